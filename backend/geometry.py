@@ -1,0 +1,398 @@
+"""Mirror geometry: raw LIDAR samples (α, β, L) → 3D points, and the rig's mount → robot frame.
+
+Frames (docs/geometry.md has the figures and the derivation):
+
+* **LIDAR frame** (the paper's Fig. 5, REFERENCE.md §1): origin O at the LIDAR's optical
+  centre, scan plane z = 0, z up the rotation axis.  A sample at rotation angle β leaves along
+  I(β) = (−cos β, sin β, 0).  The mirror turns about its *hinge line* x = −|OH|, z = 0 (along y);
+  α is its tilt against the scan plane, its normal n = (−sin α, 0, −cos α).
+* **Robot frame**: x forward, y left, z up, origin on the floor under the robot's centre.
+* **Odometry frame**: the robot frame at the pose where odometry started (x, y, heading).
+
+The fast path, :func:`reconstruct`, is the closed form of the law of reflection with the
+paper's errata corrected.  Because every ray in the scan plane meets the mirror *on its hinge
+line* (M = (|OH|/cos β)·I has x = −|OH|), the closed form simplifies to
+
+    m = L·cos β − |OH|                    (horizontal run of the path, beyond the hinge)
+    P = (−|OH| − m·cos 2α,  L·sin β,  m·sin 2α)
+
+which needs no division and has no cancellation worse than one subtraction of two lengths,
+so it is computed in float32 (the error bound is in docs/geometry.md and pinned by tests).
+:class:`MirrorModel` is the independent reference: a real ray–plane intersection and
+reflection of a finite mirror, in float64.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+DEFAULT_MIRROR_OFFSET = 0.05
+"""|OH|: distance from the LIDAR's optical centre to the mirror's hinge line, metres."""
+
+DEFAULT_MIRROR_HALF_WIDTH_DEG = 25.0
+"""Half the mirror's width seen from the LIDAR, degrees of β (protocol MIRROR_HALF_WIDTH_CDEG)."""
+
+DEFAULT_LIDAR_HEIGHT = 0.15
+"""Height of the LIDAR's optical centre above the floor, metres."""
+
+_F32 = np.float32
+
+
+# ---------------------------------------------------------------------------------------------
+# Fast path (LIDAR frame)
+# ---------------------------------------------------------------------------------------------
+
+def _as_f32(x) -> np.ndarray:
+    """The argument as a float32 array, without a copy when it already is one."""
+    return np.asarray(x, dtype=_F32)
+
+
+def _double_angle_trig(alpha) -> tuple[np.ndarray, np.ndarray]:
+    """cos 2α and sin 2α as float32.  α has one value per slice, so float64 here is free."""
+    two_alpha = 2.0 * np.asarray(alpha, dtype=np.float64)
+    return np.cos(two_alpha).astype(_F32), np.sin(two_alpha).astype(_F32)
+
+
+def _output(shape: tuple[int, ...], out: np.ndarray | None) -> np.ndarray:
+    if out is None:
+        return np.empty(shape + (3,), dtype=_F32)
+    if out.dtype != _F32 or out.shape != shape + (3,):
+        raise ValueError(f"out must be float32 of shape {shape + (3,)}, got {out.dtype} {out.shape}")
+    return out
+
+
+def _reflected_kernel(alpha, beta, distance, mirror_offset, out, rotation, translation):
+    """Mirrored points, mapped by x' = rotation·x + translation, written into a new or given out.
+
+    ``rotation`` is a 3×3 matrix whose only non-zero entries are the x/y block and [2, 2]
+    (a yaw and axis flips: every mount has that form) or None for the identity.  With the LIDAR-
+    frame point written as an affine function of two per-sample terms, m = L·cos β − |OH| and
+    q = L·sin β, each output coordinate is c0 + c1·m + c2·q: two temporaries in total.
+    """
+    beta = _as_f32(beta)
+    distance = _as_f32(distance)
+    offset = _as_f32(mirror_offset)
+    cos_2a, sin_2a = _double_angle_trig(alpha)
+    shape = np.broadcast_shapes(cos_2a.shape, beta.shape, distance.shape, offset.shape)
+    out = _output(shape, out)
+
+    m_shape = np.broadcast_shapes(beta.shape, distance.shape, offset.shape)
+    m = np.cos(beta)
+    if m.shape == m_shape:
+        m *= distance
+    else:
+        m = m * distance
+    m -= offset
+
+    q = np.sin(beta)
+    if q.shape == np.broadcast_shapes(beta.shape, distance.shape):
+        q *= distance
+    else:
+        q = q * distance
+
+    # LIDAR frame: x = −|OH| − cos2α·m, y = q, z = sin2α·m.
+    x_const, x_m = -offset, -cos_2a
+    if rotation is None:
+        r = np.eye(3)
+        translation = np.zeros(3)
+    else:
+        r = rotation
+    (a00, a01), (a10, a11) = r[:2, :2].astype(_F32)
+    a22 = _F32(r[2, 2])
+    tx, ty, tz = (_F32(v) for v in translation)
+
+    ox, oy, oz = out[..., 0], out[..., 1], out[..., 2]
+    # robot x = tx + a00·(x_const + x_m·m) + a01·q; same pattern for y; z = tz + a22·(sin2α·m).
+    for o, a_x, a_y, t in ((ox, a00, a01, tx), (oy, a10, a11, ty)):
+        if a_x != 0:
+            np.multiply(m, x_m * a_x, out=o)
+            o += x_const * a_x + t
+            if a_y != 0:
+                o += q * a_y
+        else:
+            np.multiply(q, a_y, out=o)
+            if t != 0:
+                o += t
+    np.multiply(m, sin_2a * a22, out=oz)
+    if tz != 0:
+        oz += tz
+    return out
+
+
+def reconstruct(alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_OFFSET, *, out=None) -> np.ndarray:
+    """3D points in the LIDAR frame from mirrored samples (corrected form of the paper's Eq. 5).
+
+    P = (|OH|/cos β)·I + (L − |OH|/cos β)·R with I = (−cos β, sin β, 0) and
+    R = (−cos 2α·cos β, sin β, sin 2α·cos β).
+
+    Args:
+        alpha: mirror tilt, radians.
+        beta: LIDAR rotation angle in the paper's frame (0 = perpendicular to the hinge), radians.
+        distance: measured path length L = |OM| + |MP|, metres.
+        mirror_offset: |OH|, metres.
+        out: optional float32 buffer of the result's shape to write into.
+
+    All four broadcast; the result has the broadcast shape + (3,) — (N, 3) for 1-D input —
+    in float32.  No sample is dropped: filter L = 0 (no return) and rays that missed the mirror
+    (see :meth:`Mount.reflects`) before or after.
+    """
+    return _reflected_kernel(alpha, beta, distance, mirror_offset, out, None, None)
+
+
+def planar_points(beta, distance, *, out=None) -> np.ndarray:
+    """Points of samples that miss the mirror: L·I(β) in the scan plane (z = 0), float32."""
+    return _planar_kernel(beta, distance, out, None, None)
+
+
+def _planar_kernel(beta, distance, out, rotation, translation):
+    beta = _as_f32(beta)
+    distance = _as_f32(distance)
+    shape = np.broadcast_shapes(beta.shape, distance.shape)
+    out = _output(shape, out)
+    r = np.eye(3) if rotation is None else rotation
+    t = np.zeros(3) if translation is None else translation
+    (a00, a01), (a10, a11) = r[:2, :2].astype(_F32)
+    # LIDAR frame: x = −L·cos β, y = L·sin β; rotated: x' = −a00·L·cos β + a01·L·sin β + t.
+    lc = np.cos(beta)
+    lc = np.multiply(lc, distance, out=lc if lc.shape == shape else None)
+    ls = np.sin(beta)
+    ls = np.multiply(ls, distance, out=ls if ls.shape == shape else None)
+    for j, (a_c, a_s) in enumerate(((-a00, a01), (-a10, a11))):
+        o = out[..., j]
+        np.multiply(lc, a_c, out=o)
+        if a_s != 0:
+            o += ls * a_s
+        if t[j] != 0:
+            o += _F32(t[j])
+    out[..., 2] = _F32(t[2])
+    return out
+
+
+def reconstruct_as_printed(alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_OFFSET) -> np.ndarray:
+    """The paper's Eq. 2/4 and Eq. 5 *as printed* — wrong; kept only so tests pin the erratum.
+
+    As printed the reflection matrix has 1 + 2 sin²α in its top-left (1 − 2 sin²α = cos 2α is
+    right, so its R is not a unit vector) and the path to the mirror is |OH|·tan β (|OH|/cos β is
+    right).  Never use it for points; docs/geometry.md shows by how much it is off.
+    """
+    a = np.asarray(alpha, dtype=np.float64)
+    b = np.asarray(beta, dtype=np.float64)
+    length = np.asarray(distance, dtype=np.float64)
+    to_mirror = np.asarray(mirror_offset, dtype=np.float64) * np.tan(b)
+    incident = np.stack(np.broadcast_arrays(-np.cos(b), np.sin(b), np.zeros_like(b)), axis=-1)
+    reflected = np.stack(
+        np.broadcast_arrays(-(1.0 + 2.0 * np.sin(a) ** 2) * np.cos(b), np.sin(b), np.sin(2 * a) * np.cos(b)),
+        axis=-1,
+    )
+    return to_mirror[..., None] * incident + (length - to_mirror)[..., None] * reflected
+
+
+# ---------------------------------------------------------------------------------------------
+# General mirror model (the reference)
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MirrorModel:
+    """A finite plane mirror turning about a hinge line parallel to y; exact ray tracing.
+
+    The hinge line passes through H = (−offset, 0, hinge_height).  At tilt α the mirror is the
+    plane through the hinge line with normal n(α) = (−sin α, 0, −cos α).  Its reflecting area is
+    a rectangle on that plane: |y| ≤ half_width along the hinge and |s| ≤ half_height across it
+    (s measured in the plane from the hinge line).
+
+    With the hinge in the scan plane (hinge_height = 0, the paper's rig and the fast path's
+    assumption) a ray meets the mirror on the hinge line itself, at y = offset·tan β: the width
+    alone decides which β are reflected, |β| ≤ atan(half_width / offset), whatever α is.  A
+    non-zero hinge_height (a rig whose axis is off the scan plane) is supported for
+    calibration studies; then half_height matters too.
+    """
+
+    offset: float = DEFAULT_MIRROR_OFFSET
+    half_width: float = DEFAULT_MIRROR_OFFSET * math.tan(math.radians(DEFAULT_MIRROR_HALF_WIDTH_DEG))
+    hinge_height: float = 0.0
+    half_height: float = math.inf
+
+    @classmethod
+    def from_half_width_angle(cls, offset: float, half_width_deg: float, **kwargs) -> MirrorModel:
+        """The mirror whose edges are seen from the LIDAR at ±half_width_deg of β."""
+        return cls(offset=offset, half_width=offset * math.tan(math.radians(half_width_deg)), **kwargs)
+
+    @property
+    def max_beta(self) -> float:
+        """Largest |β| (radians) that hits the mirror when the hinge is in the scan plane."""
+        return math.atan2(self.half_width, self.offset)
+
+    @staticmethod
+    def normal(alpha) -> np.ndarray:
+        """Unit normal n(α) = (−sin α, 0, −cos α), shape α.shape + (3,)."""
+        a = np.asarray(alpha, dtype=np.float64)
+        return np.stack(np.broadcast_arrays(-np.sin(a), np.zeros_like(a), -np.cos(a)), axis=-1)
+
+    def trace(self, alpha, beta, distance) -> tuple[np.ndarray, np.ndarray]:
+        """Trace samples: (points in the LIDAR frame, float64 (..., 3); hit mask, bool (...)).
+
+        A ray hits when it meets the mirror's rectangle ahead of the LIDAR and no farther than
+        the measured path (a return from nearer than the mirror never reached it).  Hits are
+        reflected (R = I − 2(n·I)n) and the rest of the path runs along R; misses are planar
+        points L·I.
+        """
+        a, b, length = np.broadcast_arrays(
+            *(np.asarray(v, dtype=np.float64) for v in (alpha, beta, distance))
+        )
+        incident = np.stack((-np.cos(b), np.sin(b), np.zeros_like(b)), axis=-1)
+        n = self.normal(a)
+        hinge = np.array([-self.offset, 0.0, self.hinge_height])
+
+        n_dot_i = np.einsum("...k,...k->...", n, incident)
+        n_dot_h = n @ hinge
+        parallel = np.abs(n_dot_i) < 1e-12
+        in_plane = parallel & (np.abs(n_dot_h) < 1e-12)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(parallel, np.nan, n_dot_h / np.where(parallel, 1.0, n_dot_i))
+            # A ray lying in the mirror plane (α = 0, hinge in the scan plane) grazes it; its
+            # reflection is itself, so any point of contact gives the same result: take the
+            # hinge line, where the ray crosses x = −offset.
+            t = np.where(in_plane, self.offset / np.cos(b), t)
+        hit_point = t[..., None] * incident
+
+        along_hinge = hit_point[..., 1]
+        across_dir = np.stack(np.broadcast_arrays(np.cos(a), np.zeros_like(a), -np.sin(a)), axis=-1)
+        across = np.einsum("...k,...k->...", hit_point - hinge, across_dir)
+        with np.errstate(invalid="ignore"):
+            hit = (
+                np.isfinite(t) & (t > 0) & (t <= length)
+                & (np.abs(along_hinge) <= self.half_width)
+                & (np.abs(across) <= self.half_height)
+            )
+
+        reflected = incident - 2.0 * n_dot_i[..., None] * n
+        mirrored = hit_point + (length - t)[..., None] * reflected
+        planar = length[..., None] * incident
+        points = np.where(hit[..., None], mirrored, planar)
+        return points, hit
+
+
+# ---------------------------------------------------------------------------------------------
+# Mount: LIDAR frame → robot frame; robot ↔ odometry frame
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Mount:
+    """How the mirror rig sits on the robot.
+
+    Args:
+        mirror_offset: |OH|, metres.
+        mirror_half_width_deg: half the mirror's width as seen from the LIDAR, degrees of β
+            (the firmware clamps the horizontal window to it: MIRROR_HALF_WIDTH_CDEG).
+        height: height of the LIDAR's optical centre above the floor, metres.
+        upside_down: the rig is mounted upside down (turned 180° about the mirror's look
+            direction), so the reflected fan goes down; the A1 then also turns the other way
+            seen from above (y flips as well as z).
+        yaw: rig yaw on the robot, radians, counter-clockwise; 0 = the mirror looks forward
+            (the β = 0 ray goes along robot +x).
+        x, y: position of the LIDAR's optical centre on the robot, metres.
+    """
+
+    mirror_offset: float = DEFAULT_MIRROR_OFFSET
+    mirror_half_width_deg: float = DEFAULT_MIRROR_HALF_WIDTH_DEG
+    height: float = DEFAULT_LIDAR_HEIGHT
+    upside_down: bool = False
+    yaw: float = 0.0
+    x: float = 0.0
+    y: float = 0.0
+    _rotation: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        # LIDAR → rig upright: the β = 0 ray (LIDAR −x) is robot +x, so turn 180° about z.
+        # Upside down: additionally 180° about the look axis, (x, y, z) → (x, −y, −z).
+        flip = np.diag([-1.0, 1.0, -1.0]) if self.upside_down else np.diag([-1.0, -1.0, 1.0])
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        object.__setattr__(self, "_rotation", yaw @ flip)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """3×3 rotation LIDAR frame → robot frame (a copy)."""
+        return self._rotation.copy()
+
+    @property
+    def translation(self) -> np.ndarray:
+        """Position of the LIDAR's optical centre in the robot frame, metres."""
+        return np.array([self.x, self.y, self.height])
+
+    @property
+    def mirror(self) -> MirrorModel:
+        """The general model of this rig's mirror."""
+        return MirrorModel.from_half_width_angle(self.mirror_offset, self.mirror_half_width_deg)
+
+    def reflects(self, beta_rad) -> np.ndarray:
+        """Mask of the samples whose β lies on the mirror (the rest are planar points)."""
+        return np.abs(np.asarray(beta_rad)) <= math.radians(self.mirror_half_width_deg)
+
+    def to_robot(self, points_lidar) -> np.ndarray:
+        """Points (..., 3) in the LIDAR frame → robot frame, float32."""
+        p = np.asarray(points_lidar)
+        out = p @ self._rotation.T.astype(_F32)
+        out += self.translation.astype(_F32)
+        return out.astype(_F32, copy=False)
+
+    def points_from_samples(self, alpha_rad, beta_rad, distance_m, *, out=None) -> np.ndarray:
+        """Mirrored samples straight to robot-frame points (float32), in one vectorised pass."""
+        return _reflected_kernel(
+            alpha_rad, beta_rad, distance_m, self.mirror_offset, out, self._rotation, self.translation
+        )
+
+    def planar_from_samples(self, beta_rad, distance_m, *, out=None) -> np.ndarray:
+        """Samples outside the mirror straight to robot-frame points (float32, z = height)."""
+        return _planar_kernel(beta_rad, distance_m, out, self._rotation, self.translation)
+
+    def samples_to_robot(self, alpha_rad, beta_rad, distance_m) -> tuple[np.ndarray, np.ndarray]:
+        """Any samples of a rotation: (robot-frame points, kind) — kind 0 mirrored, 1 planar.
+
+        For links that deliver whole rotations (a bare A1 with a fixed mirror angle).
+        """
+        beta = np.asarray(beta_rad)
+        shape = np.broadcast_shapes(np.shape(alpha_rad), beta.shape, np.shape(distance_m))
+        beta, distance = np.broadcast_to(beta, shape), np.broadcast_to(np.asarray(distance_m), shape)
+        on_mirror = self.reflects(beta)
+        points = self.planar_from_samples(beta, distance)
+        if on_mirror.any():
+            alpha = np.broadcast_to(np.asarray(alpha_rad), shape)
+            points[on_mirror] = self.points_from_samples(
+                alpha[on_mirror], beta[on_mirror], distance[on_mirror]
+            )
+        return points, np.where(on_mirror, 0, 1).astype(np.uint8)
+
+
+def to_odom(points_robot, x: float, y: float, heading: float) -> np.ndarray:
+    """Robot-frame points (..., 3) → odometry frame, for the robot at pose (x, y, heading)."""
+    c, s = math.cos(heading), math.sin(heading)
+    p = np.asarray(points_robot, dtype=_F32)
+    out = np.empty(p.shape, dtype=_F32)
+    px, py = p[..., 0], p[..., 1]
+    np.multiply(px, _F32(c), out=out[..., 0])
+    out[..., 0] -= py * _F32(s)
+    out[..., 0] += _F32(x)
+    np.multiply(px, _F32(s), out=out[..., 1])
+    out[..., 1] += py * _F32(c)
+    out[..., 1] += _F32(y)
+    out[..., 2] = p[..., 2]
+    return out
+
+
+def odom_to_robot(points_odom, x: float, y: float, heading: float) -> np.ndarray:
+    """Inverse of :func:`to_odom`: odometry-frame points → the frame of the robot at the pose."""
+    c, s = math.cos(heading), math.sin(heading)
+    p = np.asarray(points_odom, dtype=_F32)
+    out = np.empty(p.shape, dtype=_F32)
+    dx = p[..., 0] - _F32(x)
+    dy = p[..., 1] - _F32(y)
+    np.multiply(dx, _F32(c), out=out[..., 0])
+    out[..., 0] += dy * _F32(s)
+    np.multiply(dy, _F32(c), out=out[..., 1])
+    out[..., 1] -= dx * _F32(s)
+    out[..., 2] = p[..., 2]
+    return out

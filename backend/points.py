@@ -1,0 +1,205 @@
+"""Bounded, thread-safe point storage.
+
+* :class:`PointBuffer` — a ring buffer of points in the odometry frame: preallocated NumPy
+  arrays, so memory stays flat however long the robot runs.  The link thread appends; the GUI
+  or perception thread takes copies with :meth:`PointBuffer.snapshot`.
+* :class:`LatestScan` — the latest complete 360° planar scan, replaced whole and atomically.
+
+Point kinds: :data:`KIND_MIRRORED` (3D, via the mirror) and :data:`KIND_PLANAR` (scan plane).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+KIND_MIRRORED = 0
+KIND_PLANAR = 1
+
+
+@dataclass(frozen=True)
+class PointSet:
+    """Points and their per-point attributes, all of the same length; the arrays are copies."""
+
+    xyz: np.ndarray  # (N, 3) float32, odometry frame, metres
+    t: np.ndarray  # (N,) float64, capture time on the link clock, seconds
+    sweep: np.ndarray  # (N,) uint32, sweep counter
+    kind: np.ndarray  # (N,) uint8, KIND_MIRRORED or KIND_PLANAR
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def select(self, mask: np.ndarray) -> PointSet:
+        return PointSet(self.xyz[mask], self.t[mask], self.sweep[mask], self.kind[mask])
+
+    @classmethod
+    def empty(cls) -> PointSet:
+        return cls(
+            np.empty((0, 3), np.float32), np.empty(0, np.float64),
+            np.empty(0, np.uint32), np.empty(0, np.uint8),
+        )
+
+
+class PointBuffer:
+    """A ring buffer of at most ``capacity`` points; the oldest are overwritten first.
+
+    Times are expected to arrive in order (the session appends as samples are decoded);
+    :meth:`drop_older_than` relies on that, :meth:`snapshot` does not.
+    """
+
+    def __init__(self, capacity: int):
+        if capacity < 1:
+            raise ValueError(f"capacity must be at least 1, got {capacity}")
+        self.capacity = int(capacity)
+        self._xyz = np.zeros((self.capacity, 3), np.float32)
+        self._t = np.zeros(self.capacity, np.float64)
+        self._sweep = np.zeros(self.capacity, np.uint32)
+        self._kind = np.zeros(self.capacity, np.uint8)
+        self._start = 0  # index of the oldest point
+        self._len = 0
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return self._len
+
+    def append(self, xyz, t, sweep=0, kind=KIND_MIRRORED) -> None:
+        """Append N points; ``t``, ``sweep`` and ``kind`` are scalars or length-N arrays.
+
+        A batch larger than the capacity keeps only its newest ``capacity`` points.
+        """
+        xyz = np.asarray(xyz, dtype=np.float32).reshape(-1, 3)
+        n = len(xyz)
+        if n == 0:
+            return
+        # Conversions and broadcasting outside the lock: the critical section is copies only.
+        t = np.broadcast_to(np.asarray(t, dtype=np.float64), (n,))
+        sweep = np.broadcast_to(np.asarray(sweep, dtype=np.uint32), (n,))
+        kind = np.broadcast_to(np.asarray(kind, dtype=np.uint8), (n,))
+        if n > self.capacity:
+            xyz, t, sweep, kind = (a[n - self.capacity:] for a in (xyz, t, sweep, kind))
+            n = self.capacity
+        with self._lock:
+            end = (self._start + self._len) % self.capacity
+            first = min(n, self.capacity - end)  # up to the end of the arrays, then wrap to 0
+            for dst, src in ((self._xyz, xyz), (self._t, t), (self._sweep, sweep), (self._kind, kind)):
+                dst[end:end + first] = src[:first]
+                dst[:n - first] = src[first:]
+            overflow = max(0, self._len + n - self.capacity)
+            self._start = (self._start + overflow) % self.capacity
+            self._len = min(self._len + n, self.capacity)
+
+    def _ordered(self, array: np.ndarray) -> np.ndarray:
+        """Copy of the stored part of ``array``, oldest first.  Caller holds the lock."""
+        end = self._start + self._len
+        if end <= self.capacity:
+            return array[self._start:end].copy()
+        return np.concatenate((array[self._start:], array[:end - self.capacity]))
+
+    def snapshot(self, max_age: float | None = None, now: float | None = None,
+                 kind: int | None = None) -> PointSet:
+        """Copies of the stored points, oldest first.
+
+        Args:
+            max_age: keep only points with t ≥ now − max_age (seconds).
+            now: the reference time for max_age; default the newest point's time.
+            kind: keep only points of this kind.
+        """
+        with self._lock:
+            points = PointSet(*(self._ordered(a) for a in (self._xyz, self._t, self._sweep, self._kind)))
+        if len(points) == 0:
+            return points
+        mask = None
+        if max_age is not None:
+            reference = points.t[-1] if now is None else now
+            mask = points.t >= reference - max_age
+        if kind is not None:
+            mask = (points.kind == kind) if mask is None else mask & (points.kind == kind)
+        return points if mask is None else points.select(mask)
+
+    def drop_older_than(self, t: float) -> int:
+        """Forget the oldest points while their time is < t; returns how many were dropped."""
+        with self._lock:
+            end = self._start + self._len
+            segments = (
+                [self._t[self._start:end]] if end <= self.capacity
+                else [self._t[self._start:], self._t[:end - self.capacity]]
+            )
+            dropped = 0
+            for segment in segments:
+                newer = np.flatnonzero(segment >= t)
+                if len(newer):
+                    dropped += int(newer[0])
+                    break
+                dropped += len(segment)
+            self._start = (self._start + dropped) % self.capacity
+            self._len -= dropped
+            return dropped
+
+    def clear(self) -> None:
+        with self._lock:
+            self._start = 0
+            self._len = 0
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One complete planar rotation.  Its arrays are read-only, so it is shared, never copied."""
+
+    xyz: np.ndarray  # (N, 3) float32
+    t: float  # capture time of the rotation's first chunk, link clock
+    rotation: int  # the LIDAR's rotation counter
+
+
+def _frozen(array, dtype) -> np.ndarray:
+    a = np.array(array, dtype=dtype, copy=True)
+    a.flags.writeable = False
+    return a
+
+
+class LatestScan:
+    """The latest complete 360° planar scan, swapped whole so a reader never sees a mix.
+
+    Either :meth:`replace` it with a finished rotation, or :meth:`add` the chunks of each
+    rotation as they arrive: the rotation being collected is published when a chunk of a new
+    rotation arrives or when a chunk is flagged last.
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._latest: Scan | None = None
+        self._pending: list[np.ndarray] = []
+        self._pending_rotation: int | None = None
+        self._pending_t = 0.0
+
+    def replace(self, xyz, t: float, rotation: int) -> None:
+        scan = Scan(_frozen(np.reshape(xyz, (-1, 3)), np.float32), float(t), int(rotation))
+        with self._lock:
+            self._latest = scan
+
+    def add(self, xyz, t: float, rotation: int, last: bool = False) -> None:
+        """Collect one chunk of a rotation (called from one thread: the link's)."""
+        if self._pending_rotation is not None and rotation != self._pending_rotation:
+            self._publish_pending()
+        if self._pending_rotation is None:
+            self._pending_rotation, self._pending_t = int(rotation), float(t)
+        self._pending.append(np.asarray(xyz, dtype=np.float32).reshape(-1, 3))
+        if last:
+            self._publish_pending()
+
+    def _publish_pending(self) -> None:
+        self.replace(np.concatenate(self._pending), self._pending_t, self._pending_rotation)
+        self._pending = []
+        self._pending_rotation = None
+
+    def get(self) -> Scan | None:
+        """The latest complete scan (read-only arrays), or None before the first one."""
+        with self._lock:
+            return self._latest
+
+    def clear(self) -> None:
+        with self._lock:
+            self._latest = None
+        self._pending = []
+        self._pending_rotation = None
