@@ -64,6 +64,14 @@ def _output(shape: tuple[int, ...], out: np.ndarray | None) -> np.ndarray:
     return out
 
 
+def _times_distance(trig: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """trig·L, in place when the fresh trig array already has the product's shape."""
+    if isinstance(trig, np.ndarray) and trig.shape == np.broadcast_shapes(trig.shape, distance.shape):
+        trig *= distance
+        return trig
+    return trig * distance
+
+
 def _reflected_kernel(alpha, beta, distance, mirror_offset, out, rotation, translation):
     """Mirrored points, mapped by x' = rotation·x + translation, written into a new or given out.
 
@@ -79,19 +87,9 @@ def _reflected_kernel(alpha, beta, distance, mirror_offset, out, rotation, trans
     shape = np.broadcast_shapes(cos_2a.shape, beta.shape, distance.shape, offset.shape)
     out = _output(shape, out)
 
-    m_shape = np.broadcast_shapes(beta.shape, distance.shape, offset.shape)
-    m = np.cos(beta)
-    if m.shape == m_shape:
-        m *= distance
-    else:
-        m = m * distance
+    m = _times_distance(np.cos(beta), distance)
     m -= offset
-
-    q = np.sin(beta)
-    if q.shape == np.broadcast_shapes(beta.shape, distance.shape):
-        q *= distance
-    else:
-        q = q * distance
+    q = _times_distance(np.sin(beta), distance)
 
     # LIDAR frame: x = −|OH| − cos2α·m, y = q, z = sin2α·m.
     x_const, x_m = -offset, -cos_2a
@@ -156,10 +154,8 @@ def _planar_kernel(beta, distance, out, rotation, translation):
     t = np.zeros(3) if translation is None else translation
     (a00, a01), (a10, a11) = r[:2, :2].astype(_F32)
     # LIDAR frame: x = −L·cos β, y = L·sin β; rotated: x' = −a00·L·cos β + a01·L·sin β + t.
-    lc = np.cos(beta)
-    lc = np.multiply(lc, distance, out=lc if lc.shape == shape else None)
-    ls = np.sin(beta)
-    ls = np.multiply(ls, distance, out=ls if ls.shape == shape else None)
+    lc = _times_distance(np.cos(beta), distance)
+    ls = _times_distance(np.sin(beta), distance)
     for j, (a_c, a_s) in enumerate(((-a00, a01), (-a10, a11))):
         o = out[..., j]
         np.multiply(lc, a_c, out=o)
@@ -193,6 +189,9 @@ def reconstruct_as_printed(alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_O
 # ---------------------------------------------------------------------------------------------
 # General mirror model (the reference)
 # ---------------------------------------------------------------------------------------------
+
+_EDGE_TOLERANCE = 1e-9  # metres
+
 
 @dataclass(frozen=True)
 class MirrorModel:
@@ -261,11 +260,12 @@ class MirrorModel:
         along_hinge = hit_point[..., 1]
         across_dir = np.stack(np.broadcast_arrays(np.cos(a), np.zeros_like(a), -np.sin(a)), axis=-1)
         across = np.einsum("...k,...k->...", hit_point - hinge, across_dir)
+        tol = _EDGE_TOLERANCE  # edges are inclusive; rounding must not decide a ray on an edge
         with np.errstate(invalid="ignore"):
             hit = (
-                np.isfinite(t) & (t > 0) & (t <= length)
-                & (np.abs(along_hinge) <= self.half_width)
-                & (np.abs(across) <= self.half_height)
+                np.isfinite(t) & (t > 0) & (t <= length + tol)
+                & (np.abs(along_hinge) <= self.half_width + tol)
+                & (np.abs(across) <= self.half_height + tol)
             )
 
         reflected = incident - 2.0 * n_dot_i[..., None] * n

@@ -1,0 +1,166 @@
+"""Point storage: ring-buffer order and bounds, filters, dropping, thread safety, latest scan."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from backend.points import KIND_MIRRORED, KIND_PLANAR, LatestScan, PointBuffer
+
+
+def rows(values):
+    """Points whose three coordinates all equal the given values (so order is easy to check)."""
+    v = np.asarray(values, np.float32)
+    return np.repeat(v[:, None], 3, axis=1)
+
+
+def test_append_and_snapshot_keep_order_and_attributes():
+    buf = PointBuffer(10)
+    buf.append(rows([1, 2, 3]), t=np.array([0.1, 0.2, 0.3]), sweep=4, kind=KIND_MIRRORED)
+    buf.append(rows([4]), t=0.4, sweep=5, kind=KIND_PLANAR)
+    snap = buf.snapshot()
+    assert len(buf) == len(snap) == 4
+    np.testing.assert_array_equal(snap.xyz[:, 0], [1, 2, 3, 4])
+    np.testing.assert_array_equal(snap.t, [0.1, 0.2, 0.3, 0.4])
+    np.testing.assert_array_equal(snap.sweep, [4, 4, 4, 5])
+    np.testing.assert_array_equal(snap.kind, [0, 0, 0, 1])
+    assert (snap.xyz.dtype, snap.t.dtype, snap.sweep.dtype, snap.kind.dtype) == (
+        np.float32, np.float64, np.uint32, np.uint8)
+
+
+def test_wrap_around_keeps_the_newest_in_order():
+    buf = PointBuffer(5)
+    for start in range(0, 12, 3):  # 4 batches of 3 → 12 points through a ring of 5
+        values = np.arange(start, start + 3)
+        buf.append(rows(values), t=values.astype(float))
+    snap = buf.snapshot()
+    assert len(buf) == 5
+    np.testing.assert_array_equal(snap.t, [7, 8, 9, 10, 11])
+    np.testing.assert_array_equal(snap.xyz[:, 2], [7, 8, 9, 10, 11])
+
+
+def test_batch_larger_than_capacity_keeps_its_tail():
+    buf = PointBuffer(4)
+    buf.append(rows([100]), t=0.0)
+    values = np.arange(10)
+    buf.append(rows(values), t=values.astype(float), sweep=values)
+    snap = buf.snapshot()
+    np.testing.assert_array_equal(snap.t, [6, 7, 8, 9])
+    np.testing.assert_array_equal(snap.sweep, [6, 7, 8, 9])
+
+
+def test_memory_stays_bounded():
+    buf = PointBuffer(1000)
+    arrays_before = [buf._xyz, buf._t, buf._sweep, buf._kind]
+    for i in range(200):
+        buf.append(np.zeros((37, 3)), t=float(i))
+    assert len(buf) == 1000
+    assert [buf._xyz, buf._t, buf._sweep, buf._kind] == arrays_before  # same preallocated arrays
+    assert buf._xyz.shape == (1000, 3)
+
+
+def test_snapshot_is_a_copy():
+    buf = PointBuffer(4)
+    buf.append(rows([1, 2]), t=0.0)
+    snap = buf.snapshot()
+    snap.xyz[:] = -1
+    assert buf.snapshot().xyz[0, 0] == 1
+
+
+def test_max_age_and_kind_filters():
+    buf = PointBuffer(100)
+    t = np.arange(10, dtype=float)
+    buf.append(rows(t), t=t, kind=np.where(t % 2 == 0, KIND_MIRRORED, KIND_PLANAR))
+    np.testing.assert_array_equal(buf.snapshot(max_age=2.5).t, [7, 8, 9])  # relative to newest
+    np.testing.assert_array_equal(buf.snapshot(max_age=2.0, now=5.0).t, [3, 4, 5, 6, 7, 8, 9])
+    np.testing.assert_array_equal(buf.snapshot(kind=KIND_PLANAR).t, [1, 3, 5, 7, 9])
+    np.testing.assert_array_equal(buf.snapshot(max_age=4, kind=KIND_MIRRORED).t, [6, 8])
+    assert len(PointBuffer(3).snapshot(max_age=1.0)) == 0
+
+
+def test_drop_older_than_across_the_wrap():
+    buf = PointBuffer(6)
+    buf.append(rows(range(4)), t=np.arange(4.0))
+    buf.append(rows(range(4, 8)), t=np.arange(4.0, 8.0))  # wraps: stored 2..7
+    assert buf.drop_older_than(5.0) == 3
+    np.testing.assert_array_equal(buf.snapshot().t, [5, 6, 7])
+    assert buf.drop_older_than(100.0) == 3
+    assert len(buf) == 0
+    buf.append(rows([9]), t=9.0)  # still usable afterwards
+    np.testing.assert_array_equal(buf.snapshot().t, [9])
+
+
+def test_clear_and_bad_capacity():
+    buf = PointBuffer(3)
+    buf.append(rows([1, 2]), t=1.0)
+    buf.clear()
+    assert len(buf) == 0 and len(buf.snapshot()) == 0
+    with pytest.raises(ValueError):
+        PointBuffer(0)
+
+
+def test_concurrent_append_and_snapshot_never_tear():
+    """One thread appends batches whose every field encodes the batch number; another snapshots.
+    Every snapshot must have equal-length arrays, rows whose fields agree, and time in order."""
+    buf = PointBuffer(997)  # prime, so batches straddle the wrap at changing places
+    batches = 3000
+    done = threading.Event()
+    problems = []
+
+    def writer():
+        for i in range(batches):
+            n = 1 + i % 50
+            buf.append(np.full((n, 3), i, np.float32), t=float(i), sweep=i, kind=i % 2)
+        done.set()
+
+    def reader():
+        for _ in range(100_000):  # bounded; normally ends when the writer does
+            snap = buf.snapshot()
+            lengths = {len(snap.xyz), len(snap.t), len(snap.sweep), len(snap.kind)}
+            if len(lengths) != 1 or len(snap) > buf.capacity:
+                problems.append(f"lengths {lengths}")
+            elif len(snap) and not (
+                np.all(snap.xyz == snap.t[:, None]) and np.all(snap.sweep == snap.t)
+                and np.all(snap.kind == snap.sweep % 2) and np.all(np.diff(snap.t) >= 0)
+            ):
+                problems.append("torn rows")
+            if problems or done.is_set():
+                return
+
+    threads = [threading.Thread(target=writer), threading.Thread(target=reader)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(timeout=30)
+    assert not any(th.is_alive() for th in threads)
+    assert problems == []
+    assert len(buf) == buf.capacity
+    assert buf.snapshot().t[-1] == batches - 1
+
+
+def test_latest_scan_replace_is_read_only_and_whole():
+    scans = LatestScan()
+    assert scans.get() is None
+    xyz = np.ones((5, 3))
+    scans.replace(xyz, t=1.5, rotation=3)
+    scan = scans.get()
+    xyz[:] = 0  # the caller's array is not shared
+    assert scan.xyz.dtype == np.float32 and scan.xyz.shape == (5, 3) and np.all(scan.xyz == 1)
+    assert (scan.t, scan.rotation) == (1.5, 3)
+    with pytest.raises(ValueError):
+        scan.xyz[0, 0] = 2
+
+
+def test_latest_scan_collects_chunks_per_rotation():
+    scans = LatestScan()
+    scans.add(rows([1, 2]), t=1.0, rotation=7)
+    scans.add(rows([3]), t=1.1, rotation=7)
+    assert scans.get() is None  # rotation 7 still being collected
+    scans.add(rows([4]), t=1.2, rotation=8)  # a new rotation publishes the previous one
+    scan = scans.get()
+    assert scan.rotation == 7 and scan.t == 1.0
+    np.testing.assert_array_equal(scan.xyz[:, 0], [1, 2, 3])
+    scans.add(rows([5]), t=1.3, rotation=8, last=True)  # the last chunk publishes at once
+    scan = scans.get()
+    assert scan.rotation == 8
+    np.testing.assert_array_equal(scan.xyz[:, 0], [4, 5])
