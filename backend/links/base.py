@@ -4,14 +4,23 @@ A link owns exactly one I/O thread. It hands received bytes to a *sink* (the ses
 thread, ticks the sink regularly so periodic frames (heartbeats, drive commands) go out on the
 link's own clock, and reports its state. Simulated and replayed robots are links like any
 other, so everything above this layer runs unchanged on hardware, a simulation or a recording.
+
+Lifecycle: `start(sink)` first calls `_open()` on the caller's thread — so a missing port or an
+unreachable host raises `LinkError` right there, as one line — then starts the I/O thread.
+The thread runs until `close()`, or until the link clock reaches `stop_at` (used by the
+headless run: "run for exactly 20 link-clock seconds"), or until the source ends (a replay).
 """
 from __future__ import annotations
 
+import collections
 import enum
 import threading
 import time
 from dataclasses import dataclass
 from typing import Protocol
+
+#: A link ticks its sink at least this often (seconds of link clock).
+TICK_S = 0.010
 
 
 class LinkError(Exception):
@@ -48,11 +57,92 @@ class Backoff:
             d = min(d * 2, self.cap)
 
 
-class Link:
-    """Base class. Subclasses implement `_run()` (the I/O loop) and `write()`.
+class WriteQueue:
+    """Bytes waiting for the link thread to send them; thread-safe and bounded.
 
-    `_run` must return when `self._stop` is set, call `self._emit_bytes` for data,
-    `self._tick(t)` at least every 10 ms of link clock, and `self._set_state` on changes.
+    Writers (GUI thread, session) never block. When more than `max_bytes` are waiting, the
+    oldest chunks are dropped and counted: on a stalled link a stale DRIVE is worse than none.
+    """
+
+    def __init__(self, max_bytes: int = 64 * 1024):
+        self.max_bytes = max_bytes
+        self._chunks: collections.deque[bytes] = collections.deque()
+        self._size = 0
+        self._lock = threading.Lock()
+        self.dropped_bytes = 0
+
+    def put(self, data: bytes) -> None:
+        if not data:
+            return
+        with self._lock:
+            self._chunks.append(bytes(data))
+            self._size += len(data)
+            while self._size > self.max_bytes and self._chunks:
+                old = self._chunks.popleft()
+                self._size -= len(old)
+                self.dropped_bytes += len(old)
+
+    def take(self) -> bytes:
+        """Everything waiting, in order, as one bytes object (b"" if nothing)."""
+        with self._lock:
+            if not self._chunks:
+                return b""
+            data = b"".join(self._chunks)
+            self._chunks.clear()
+            self._size = 0
+            return data
+
+    def discard(self) -> int:
+        """Drop everything waiting (e.g. when the link goes down); returns the byte count."""
+        with self._lock:
+            n = self._size
+            self._chunks.clear()
+            self._size = 0
+            self.dropped_bytes += n
+            return n
+
+    def __len__(self) -> int:
+        return self._size
+
+
+class Pacer:
+    """Paces a link whose clock is virtual (simulation, replay) against wall time.
+
+    `speed` 1 = real time, 20 = twenty times faster, 0 = unpaced (as fast as possible).
+    Pacing decides only *when* a step runs, never what it computes, so results do not depend
+    on the speed. If the link falls more than `max_lag` behind (slow machine) it re-anchors
+    instead of catching up in a burst.
+    """
+
+    def __init__(self, speed: float = 1.0, max_lag: float = 0.25):
+        self.speed = speed
+        self.max_lag = max_lag
+        self._anchor: tuple[float, float, float] | None = None  # (wall, link_t, speed)
+
+    def reanchor(self) -> None:
+        self._anchor = None
+
+    def delay(self, link_t: float) -> float:
+        """Wall seconds to wait before the step at `link_t` is due (0 = run it now)."""
+        speed, now = self.speed, time.perf_counter()
+        if speed <= 0:
+            return 0.0
+        if self._anchor is None or self._anchor[2] != speed:
+            self._anchor = (now, link_t, speed)
+        wall0, t0, _ = self._anchor
+        ahead = wall0 + (link_t - t0) / speed - now
+        if ahead < -self.max_lag:
+            self._anchor = (now, link_t, speed)
+            return 0.0
+        return ahead if ahead > 0.001 else 0.0
+
+
+class Link:
+    """Base class. Subclasses implement `_run()` (the I/O loop) and `write()`, and may
+    implement `_open()` (synchronous first connection, raising LinkError).
+
+    `_run` must return when `_should_stop()` is true, call `self._emit_bytes` for data,
+    `self._tick(t)` at least every TICK_S of link clock, and `self._set_state` on changes.
     """
 
     #: URI scheme handled by this class, e.g. "serial".
@@ -66,13 +156,25 @@ class Link:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.state = LinkState.CLOSED
+        self.detail = ""
+        #: Link-clock time at which the I/O thread ends by itself (None = run until close()).
+        self.stop_at: float | None = None
+        #: Why the thread ended by itself, if it did (a replay sets "end of capture").
+        self._end_detail = "ended"
 
     # -- public API -------------------------------------------------------------------
     def start(self, sink: LinkSink) -> None:
+        """Open the transport (LinkError on failure, raised here) and start the I/O thread."""
         if self._thread is not None:
             raise RuntimeError("link already started")
         self._sink = sink
         self._stop.clear()
+        self._set_state(LinkState.CONNECTING, f"opening {self.uri}")
+        try:
+            self._open()
+        except LinkError as exc:
+            self._set_state(LinkState.CLOSED, str(exc))
+            raise
         self._thread = threading.Thread(target=self._run_guarded, name=f"link {self.uri}", daemon=True)
         self._thread.start()
 
@@ -88,15 +190,34 @@ class Link:
         if t is not None and t is not threading.current_thread():
             t.join(timeout)
         self._thread = None
+        self._close_transport()
         self._set_state(LinkState.CLOSED, "closed")
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Wait for the I/O thread to end by itself (stop_at reached, replay finished).
+        Returns True if it has ended."""
+        t = self._thread
+        if t is None:
+            return True
+        t.join(timeout)
+        return not t.is_alive()
 
     @property
     def running(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
     # -- for subclasses ----------------------------------------------------------------
+    def _open(self) -> None:
+        """First connection, on the caller's thread; raise LinkError (one line) on failure."""
+
+    def _close_transport(self) -> None:
+        """Release the OS resource (port, socket, file) after the thread has ended."""
+
     def _run(self) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def _should_stop(self) -> bool:
+        return self._stop.is_set() or (self.stop_at is not None and self.clock() >= self.stop_at)
 
     def _run_guarded(self) -> None:
         try:
@@ -104,6 +225,12 @@ class Link:
         except Exception as exc:  # a bug in a transport must not die silently
             self._set_state(LinkState.CLOSED, f"link thread failed: {type(exc).__name__}: {exc}")
             raise
+        finally:
+            if not self._stop.is_set():  # ended by itself: release the resource now
+                self._close_transport()
+        if not self._stop.is_set():
+            reached = self.stop_at is not None and self.clock() >= self.stop_at
+            self._set_state(LinkState.CLOSED, "end time reached" if reached else self._end_detail)
 
     def _emit_bytes(self, data: bytes, t: float | None = None) -> None:
         if data and self._sink is not None:
@@ -113,9 +240,125 @@ class Link:
         if self._sink is not None:
             self._sink.on_tick(self.clock() if t is None else t)
 
+    def _idle(self, seconds: float) -> None:
+        """Wait up to `seconds` of wall time (e.g. between reconnect attempts), still ticking
+        the sink every TICK_S so timers and "seconds since last frame" keep running.
+        Returns early when the link should stop."""
+        end = time.monotonic() + seconds
+        while not self._should_stop():
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            self._stop.wait(min(TICK_S, left))
+            self._tick()
+
     def _set_state(self, state: LinkState, detail: str = "") -> None:
         if state is self.state and state is LinkState.CLOSED:
             return
         self.state = state
+        self.detail = detail
         if self._sink is not None:
             self._sink.on_link_state(state, detail)
+
+
+class StreamLink(Link):
+    """A link over a byte stream that can vanish and come back (serial port, TCP socket).
+
+    Subclasses implement `_connect() -> handle` (raise LinkError, one line), `_read(handle)`
+    (a few ms at most; b"" if nothing came), `_send(handle, data)`, `_disconnect(handle)`,
+    and list the exceptions that mean "the stream is gone" in `stream_errors`.
+
+    The thread reads, sends what `write()` queued, and ticks. On a stream error: LOST (with
+    the reason), then RECONNECTING with back-off, then CONNECTED again. Bytes queued while the
+    stream is down are dropped: a drive command must not arrive late.
+    """
+
+    stream_errors: tuple[type[BaseException], ...] = (OSError,)
+
+    def __init__(self, uri: str, backoff: Backoff = Backoff()):
+        super().__init__(uri)
+        self.backoff = backoff
+        self._handle = None
+        self._out = WriteQueue()
+        self.reconnects = 0
+
+    # -- for subclasses ---------------------------------------------------------------
+    def describe(self) -> str:
+        return self.uri
+
+    def _connect(self):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _read(self, handle) -> bytes:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _send(self, handle, data: bytes) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _disconnect(self, handle) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    @staticmethod
+    def reason(exc: BaseException) -> str:
+        """A one-line, human reason from an OS / pyserial / socket exception."""
+        errno_ = getattr(exc, "errno", None)
+        text = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        text = " ".join(str(text).split())
+        return f"{text} (errno {errno_})" if errno_ else text
+
+    # -- Link ---------------------------------------------------------------------------
+    def write(self, data: bytes) -> None:
+        if self.state is LinkState.CONNECTED:
+            self._out.put(data)
+
+    @property
+    def dropped_write_bytes(self) -> int:
+        return self._out.dropped_bytes
+
+    def _open(self) -> None:
+        self._handle = self._connect()
+
+    def _close_transport(self) -> None:
+        handle, self._handle = self._handle, None
+        if handle is not None:
+            try:
+                self._disconnect(handle)
+            except Exception:  # closing a vanished stream may fail; it is gone either way
+                pass
+
+    def _run(self) -> None:
+        self._set_state(LinkState.CONNECTED, self.describe())
+        while not self._should_stop():
+            try:
+                self._pump(self._handle)
+            except self.stream_errors as exc:
+                self._close_transport()
+                self._out.discard()
+                self._set_state(LinkState.LOST, f"lost {self.describe()}: {self.reason(exc)}")
+                self._reconnect()
+
+    def _pump(self, handle) -> None:
+        while not self._should_stop():
+            out = self._out.take()
+            if out:
+                self._send(handle, out)
+            data = self._read(handle)
+            if data:
+                self._emit_bytes(data)
+            self._tick()
+
+    def _reconnect(self) -> None:
+        for delay in self.backoff.delays():
+            self._idle(delay)
+            if self._should_stop():
+                return
+            if self.state is not LinkState.RECONNECTING:
+                self._set_state(LinkState.RECONNECTING, f"trying {self.describe()} again")
+            try:
+                self._handle = self._connect()
+            except LinkError as exc:
+                self.detail = str(exc)
+                continue
+            self.reconnects += 1
+            self._set_state(LinkState.CONNECTED, f"{self.describe()} (reconnected)")
+            return

@@ -1,0 +1,73 @@
+"""`serial://` — a robot on a serial port: USB adapter, HC-05 Bluetooth (rfcomm) or COM port.
+
+    serial:///dev/ttyUSB0?baud=115200
+    serial:///dev/rfcomm0            an HC-05 bound with `rfcomm bind 0 <address>`
+    serial://COM5                    Windows (a bare "COM5" or "/dev/ttyUSB0" works too)
+    options: baud=N (default 115200)
+
+Reads use a 5 ms timeout so the session is ticked well inside every 10 ms. Loss and
+reconnect behaviour: `base.StreamLink` (a vanished port → LOST → RECONNECTING → CONNECTED).
+"""
+from __future__ import annotations
+
+import os
+
+import serial
+
+from .base import LinkError, StreamLink
+
+DEFAULT_BAUD = 115200
+READ_TIMEOUT_S = 0.005
+READ_MAX = 4096
+
+
+def port_from_uri(parts) -> str:
+    """The device path or name from a split serial:// URI."""
+    # serial:///dev/ttyUSB0 → path; serial://COM5 → netloc; serial://dev/ttyUSB0 is forgiven.
+    if parts.netloc == "dev":
+        return "/dev" + parts.path
+    return parts.netloc + parts.path
+
+
+class SerialLink(StreamLink):
+    scheme = "serial"
+    # pyserial raises SerialException for EIO on a vanished device, OSError from ioctls.
+    stream_errors = (serial.SerialException, OSError)
+
+    def __init__(self, uri: str, port: str, baud: int = DEFAULT_BAUD, **kwargs):
+        super().__init__(uri, **kwargs)
+        self.port = port
+        self.baud = baud
+
+    @classmethod
+    def from_uri(cls, uri, parts, options) -> "SerialLink":
+        port = port_from_uri(parts)
+        if not port:
+            raise LinkError(f"no serial port in {uri!r} (expected e.g. serial:///dev/ttyUSB0 or serial://COM5)")
+        try:
+            baud = int(options.get("baud", DEFAULT_BAUD))
+        except (TypeError, ValueError):
+            raise LinkError(f"bad baud rate {options.get('baud')!r} in {uri!r}") from None
+        if baud <= 0:
+            raise LinkError(f"bad baud rate {baud} in {uri!r}")
+        return cls(uri, port, baud)
+
+    def describe(self) -> str:
+        return f"{self.port} at {self.baud} baud"
+
+    def _connect(self):
+        if self.port.startswith("/") and not os.path.exists(self.port):
+            raise LinkError(f"serial port {self.port} does not exist")
+        try:
+            return serial.Serial(self.port, self.baud, timeout=READ_TIMEOUT_S, write_timeout=0.5)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise LinkError(f"cannot open serial port {self.port}: {self.reason(exc)}") from None
+
+    def _read(self, ser) -> bytes:
+        return ser.read(max(1, min(ser.in_waiting, READ_MAX)))
+
+    def _send(self, ser, data: bytes) -> None:
+        ser.write(data)
+
+    def _disconnect(self, ser) -> None:
+        ser.close()

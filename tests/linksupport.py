@@ -1,0 +1,98 @@
+"""Test helpers for links: a sink that records what a link delivers, and a pty you can close."""
+from __future__ import annotations
+
+import os
+import select
+import threading
+import time
+
+from backend.links import LinkState
+
+
+class CollectingSink:
+    """A LinkSink that keeps everything (bytes, ticks, states) for assertions."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.data = bytearray()
+        self.chunks: list[tuple[float, bytes]] = []
+        self.ticks: list[float] = []
+        self.states: list[tuple[LinkState, str]] = []
+
+    def on_bytes(self, data, t):
+        with self._lock:
+            self.data += data
+            self.chunks.append((t, bytes(data)))
+
+    def on_tick(self, t):
+        with self._lock:
+            if len(self.ticks) < 100_000:
+                self.ticks.append(t)
+
+    def on_link_state(self, state, detail):
+        with self._lock:
+            self.states.append((state, detail))
+
+    def state_names(self) -> list[str]:
+        with self._lock:
+            return [s.value for s, _ in self.states]
+
+
+def wait_for(predicate, timeout=5.0, what="condition"):
+    """Poll `predicate` (wall clock, bounded) — for real I/O that has no simulated clock."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def read_available(fd, timeout=2.0, want=1) -> bytes:
+    """Read from a pty master / socket fd until `want` bytes came or `timeout` passed."""
+    out = bytearray()
+    end = time.monotonic() + timeout
+    while len(out) < want and time.monotonic() < end:
+        ready, _, _ = select.select([fd], [], [], 0.02)
+        if ready:
+            out += os.read(fd, 4096)
+    return bytes(out)
+
+
+class Pty:
+    """A pseudo-terminal whose slave is reached through a symlink the test controls, so the
+    'port' can vanish (master closed) and come back (symlink repointed at a new pty)."""
+
+    def __init__(self, link_path):
+        self.link_path = str(link_path)
+        self.master = None
+        self.open_new()
+
+    def open_new(self):
+        master, slave = os.openpty()
+        name = os.ttyname(slave)
+        os.close(slave)  # the link opens it by name; the pty lives while the master is open
+        self.master = master
+        self._point(name)
+
+    def _point(self, target):
+        tmp = self.link_path + ".tmp"
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        os.symlink(target, tmp)
+        os.replace(tmp, self.link_path)
+
+    def vanish(self):
+        """The port disappears: point the path nowhere first (so a recycled /dev/pts number
+        of another process is never opened), then close the master."""
+        self._point(self.link_path + ".gone")
+        os.close(self.master)
+        self.master = None
+
+    def write(self, data: bytes):
+        os.write(self.master, data)
+
+    def close(self):
+        if self.master is not None:
+            os.close(self.master)
+            self.master = None

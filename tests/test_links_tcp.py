@@ -1,0 +1,58 @@
+"""tcp:// against a local server on 127.0.0.1: bytes both ways, peer hang-up, reconnect."""
+import socket
+
+import pytest
+
+from backend.links import Backoff, LinkError, LinkState, open_link
+from linksupport import CollectingSink, read_available, wait_for
+
+
+@pytest.fixture
+def server():
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(2)
+    srv.settimeout(3.0)
+    yield srv
+    srv.close()
+
+
+def test_bytes_both_ways_and_reconnect(server):
+    port = server.getsockname()[1]
+    link = open_link(f"tcp://127.0.0.1:{port}")
+    link.backoff = Backoff(first=0.02, cap=0.05)
+    sink = CollectingSink()
+    link.start(sink)
+    try:
+        conn, _ = server.accept()
+        wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
+        conn.sendall(b"robot says hi")
+        wait_for(lambda: bytes(sink.data) == b"robot says hi", what="uplink")
+        link.write(b"gateway answers")
+        assert read_available(conn.fileno(), want=15) == b"gateway answers"
+
+        conn.close()  # the robot / bridge hangs up
+        wait_for(lambda: "lost" in sink.state_names(), what="LOST")
+        assert "closed by the robot" in [d for s, d in sink.states if s is LinkState.LOST][0]
+        conn2, _ = server.accept()
+        wait_for(lambda: sink.state_names().count("connected") == 2, what="reconnected")
+        conn2.sendall(b" again")
+        wait_for(lambda: bytes(sink.data) == b"robot says hi again", what="uplink after reconnect")
+        conn2.close()
+    finally:
+        link.close()
+    assert sink.state_names()[-1] == "closed"
+
+
+def test_refused_is_one_line_error(server):
+    port = server.getsockname()[1]
+    server.close()  # nothing listens there any more
+    with pytest.raises(LinkError) as err:
+        open_link(f"tcp://127.0.0.1:{port}").start(CollectingSink())
+    assert "cannot connect to 127.0.0.1" in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("uri", ["tcp://", "tcp://host-without-port", "tcp://h:notaport"])
+def test_bad_tcp_uris(uri):
+    with pytest.raises(LinkError):
+        open_link(uri)
