@@ -72,13 +72,33 @@ def _times_distance(trig: np.ndarray, distance: np.ndarray) -> np.ndarray:
     return trig * distance
 
 
-def _reflected_kernel(alpha, beta, distance, mirror_offset, out, rotation, translation):
-    """Mirrored points, mapped by x' = rotation·x + translation, written into a new or given out.
+def _write_affine(out: np.ndarray, const, terms) -> np.ndarray:
+    """out[..., j] = const[j] + Σ value·coef[j] over terms = [(value, coef), …], skipping zeros.
 
-    ``rotation`` is a 3×3 matrix whose only non-zero entries are the x/y block and [2, 2]
-    (a yaw and axis flips: every mount has that form) or None for the identity.  With the LIDAR-
-    frame point written as an affine function of two per-sample terms, m = L·cos β − |OH| and
-    q = L·sin β, each output coordinate is c0 + c1·m + c2·q: two temporaries in total.
+    The kernels below write each output coordinate as an affine combination of a few
+    per-sample arrays, straight into out's strided columns: no (N, 3) temporaries.
+    """
+    for j in range(3):
+        column = out[..., j]
+        live = [(value, coef[j]) for value, coef in terms if np.any(coef[j] != 0)]
+        if not live:
+            column[...] = const[j]
+            continue
+        (value, coef), rest = live[0], live[1:]
+        np.multiply(value, coef, out=column)
+        for value, coef in rest:
+            column += value * coef
+        if np.any(const[j] != 0):
+            column += const[j]
+    return out
+
+
+def _reflected_kernel(alpha, beta, distance, mirror_offset, out, rotation=None, translation=None):
+    """Mirrored points mapped by p ↦ rotation·p + translation (identity by default).
+
+    In the LIDAR frame P = c + m·u + q·v with c = (−|OH|, 0, 0), u = (−cos 2α, 0, sin 2α),
+    v = (0, 1, 0) and the per-sample terms m = L·cos β − |OH|, q = L·sin β; so any rigid map
+    is out = (A·c + t) + m·(A·u) + q·(A·v), with the coefficients computed once per α.
     """
     beta = _as_f32(beta)
     distance = _as_f32(distance)
@@ -91,33 +111,12 @@ def _reflected_kernel(alpha, beta, distance, mirror_offset, out, rotation, trans
     m -= offset
     q = _times_distance(np.sin(beta), distance)
 
-    # LIDAR frame: x = −|OH| − cos2α·m, y = q, z = sin2α·m.
-    x_const, x_m = -offset, -cos_2a
-    if rotation is None:
-        r = np.eye(3)
-        translation = np.zeros(3)
-    else:
-        r = rotation
-    (a00, a01), (a10, a11) = r[:2, :2].astype(_F32)
-    a22 = _F32(r[2, 2])
-    tx, ty, tz = (_F32(v) for v in translation)
-
-    ox, oy, oz = out[..., 0], out[..., 1], out[..., 2]
-    # robot x = tx + a00·(x_const + x_m·m) + a01·q; same pattern for y; z = tz + a22·(sin2α·m).
-    for o, a_x, a_y, t in ((ox, a00, a01, tx), (oy, a10, a11, ty)):
-        if a_x != 0:
-            np.multiply(m, x_m * a_x, out=o)
-            o += x_const * a_x + t
-            if a_y != 0:
-                o += q * a_y
-        else:
-            np.multiply(q, a_y, out=o)
-            if t != 0:
-                o += t
-    np.multiply(m, sin_2a * a22, out=oz)
-    if tz != 0:
-        oz += tz
-    return out
+    a = (np.eye(3) if rotation is None else rotation).astype(_F32)
+    t = (np.zeros(3) if translation is None else translation).astype(_F32)
+    const = [t[j] - a[j, 0] * offset for j in range(3)]
+    along_m = [a[j, 2] * sin_2a - a[j, 0] * cos_2a for j in range(3)]
+    along_q = a[:, 1]
+    return _write_affine(out, const, [(m, along_m), (q, along_q)])
 
 
 def reconstruct(alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_OFFSET, *, out=None) -> np.ndarray:
@@ -137,34 +136,24 @@ def reconstruct(alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_OFFSET, *, o
     in float32.  No sample is dropped: filter L = 0 (no return) and rays that missed the mirror
     (see :meth:`Mount.reflects`) before or after.
     """
-    return _reflected_kernel(alpha, beta, distance, mirror_offset, out, None, None)
+    return _reflected_kernel(alpha, beta, distance, mirror_offset, out)
 
 
 def planar_points(beta, distance, *, out=None) -> np.ndarray:
     """Points of samples that miss the mirror: L·I(β) in the scan plane (z = 0), float32."""
-    return _planar_kernel(beta, distance, out, None, None)
+    return _planar_kernel(beta, distance, out)
 
 
-def _planar_kernel(beta, distance, out, rotation, translation):
+def _planar_kernel(beta, distance, out, rotation=None, translation=None):
+    """Planar points L·I(β) = −L·cos β·x̂ + L·sin β·ŷ, mapped like :func:`_reflected_kernel`."""
     beta = _as_f32(beta)
     distance = _as_f32(distance)
-    shape = np.broadcast_shapes(beta.shape, distance.shape)
-    out = _output(shape, out)
-    r = np.eye(3) if rotation is None else rotation
-    t = np.zeros(3) if translation is None else translation
-    (a00, a01), (a10, a11) = r[:2, :2].astype(_F32)
-    # LIDAR frame: x = −L·cos β, y = L·sin β; rotated: x' = −a00·L·cos β + a01·L·sin β + t.
-    lc = _times_distance(np.cos(beta), distance)
-    ls = _times_distance(np.sin(beta), distance)
-    for j, (a_c, a_s) in enumerate(((-a00, a01), (-a10, a11))):
-        o = out[..., j]
-        np.multiply(lc, a_c, out=o)
-        if a_s != 0:
-            o += ls * a_s
-        if t[j] != 0:
-            o += _F32(t[j])
-    out[..., 2] = _F32(t[2])
-    return out
+    out = _output(np.broadcast_shapes(beta.shape, distance.shape), out)
+    a = (np.eye(3) if rotation is None else rotation).astype(_F32)
+    t = (np.zeros(3) if translation is None else translation).astype(_F32)
+    length_cos = _times_distance(np.cos(beta), distance)
+    length_sin = _times_distance(np.sin(beta), distance)
+    return _write_affine(out, t, [(length_cos, -a[:, 0]), (length_sin, a[:, 1])])
 
 
 def reconstruct_as_printed(alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_OFFSET) -> np.ndarray:
@@ -311,7 +300,9 @@ class Mount:
         flip = np.diag([-1.0, 1.0, -1.0]) if self.upside_down else np.diag([-1.0, -1.0, 1.0])
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        object.__setattr__(self, "_rotation", yaw @ flip)
+        rotation = yaw @ flip
+        rotation[np.abs(rotation) < 1e-15] = 0.0  # exact zeros for right angles: fewer terms
+        object.__setattr__(self, "_rotation", rotation)
 
     @property
     def rotation(self) -> np.ndarray:
