@@ -219,17 +219,14 @@ class MirrorModel:
         a = np.asarray(alpha, dtype=np.float64)
         return np.stack(np.broadcast_arrays(-np.sin(a), np.zeros_like(a), -np.cos(a)), axis=-1)
 
-    def trace(self, alpha, beta, distance) -> tuple[np.ndarray, np.ndarray]:
-        """Trace samples: (points in the LIDAR frame, float64 (..., 3); hit mask, bool (...)).
+    def meet(self, alpha, beta) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where the rays I(β) meet the mirror at tilt α: (hit mask, path |OM|, reflected R).
 
-        A ray hits when it meets the mirror's rectangle ahead of the LIDAR and no farther than
-        the measured path (a return from nearer than the mirror never reached it).  Hits are
-        reflected (R = I − 2(n·I)n) and the rest of the path runs along R; misses are planar
-        points L·I.
+        A ray hits when it meets the mirror's rectangle ahead of the LIDAR.  Shapes: the
+        broadcast of α and β, with a trailing 3 for R (a unit vector, R = I − 2(n·I)n).  For
+        misses |OM| is meaningless.  A ray caster continues hits from |OM|·I along R.
         """
-        a, b, length = np.broadcast_arrays(
-            *(np.asarray(v, dtype=np.float64) for v in (alpha, beta, distance))
-        )
+        a, b = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (alpha, beta)))
         incident = np.stack((-np.cos(b), np.sin(b), np.zeros_like(b)), axis=-1)
         n = self.normal(a)
         hinge = np.array([-self.offset, 0.0, self.hinge_height])
@@ -239,29 +236,43 @@ class MirrorModel:
         parallel = np.abs(n_dot_i) < 1e-12
         in_plane = parallel & (np.abs(n_dot_h) < 1e-12)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(parallel, np.nan, n_dot_h / np.where(parallel, 1.0, n_dot_i))
+            path = np.where(parallel, np.nan, n_dot_h / np.where(parallel, 1.0, n_dot_i))
             # A ray lying in the mirror plane (α = 0, hinge in the scan plane) grazes it; its
             # reflection is itself, so any point of contact gives the same result: take the
             # hinge line, where the ray crosses x = −offset.
-            t = np.where(in_plane, self.offset / np.cos(b), t)
-        hit_point = t[..., None] * incident
+            path = np.where(in_plane, self.offset / np.cos(b), path)
+        contact = path[..., None] * incident
 
-        along_hinge = hit_point[..., 1]
-        across_dir = np.stack(np.broadcast_arrays(np.cos(a), np.zeros_like(a), -np.sin(a)), axis=-1)
-        across = np.einsum("...k,...k->...", hit_point - hinge, across_dir)
+        across_dir = np.stack((np.cos(a), np.zeros_like(a), -np.sin(a)), axis=-1)
+        across = np.einsum("...k,...k->...", contact - hinge, across_dir)
         tol = _EDGE_TOLERANCE  # edges are inclusive; rounding must not decide a ray on an edge
         with np.errstate(invalid="ignore"):
             hit = (
-                np.isfinite(t) & (t > 0) & (t <= length + tol)
-                & (np.abs(along_hinge) <= self.half_width + tol)
+                np.isfinite(path) & (path > 0)
+                & (np.abs(contact[..., 1]) <= self.half_width + tol)
                 & (np.abs(across) <= self.half_height + tol)
             )
-
         reflected = incident - 2.0 * n_dot_i[..., None] * n
-        mirrored = hit_point + (length - t)[..., None] * reflected
+        return hit, path, reflected
+
+    def trace(self, alpha, beta, distance) -> tuple[np.ndarray, np.ndarray]:
+        """Trace samples: (points in the LIDAR frame, float64 (..., 3); hit mask, bool (...)).
+
+        Hits (see :meth:`meet`) whose measured path reaches the mirror are reflected and the
+        rest of the path, L − |OM|, runs along R; a return from nearer than the mirror never
+        reached it.  Misses are planar points L·I.
+        """
+        a, b, length = np.broadcast_arrays(
+            *(np.asarray(v, dtype=np.float64) for v in (alpha, beta, distance))
+        )
+        hit, path, reflected = self.meet(a, b)
+        with np.errstate(invalid="ignore"):
+            hit &= path <= length + _EDGE_TOLERANCE
+        incident = np.stack((-np.cos(b), np.sin(b), np.zeros_like(b)), axis=-1)
+        path = np.where(hit, path, 0.0)
+        mirrored = path[..., None] * incident + (length - path)[..., None] * reflected
         planar = length[..., None] * incident
-        points = np.where(hit[..., None], mirrored, planar)
-        return points, hit
+        return np.where(hit[..., None], mirrored, planar), hit
 
 
 # ---------------------------------------------------------------------------------------------
@@ -295,6 +306,13 @@ class Mount:
     _rotation: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        values = (self.mirror_offset, self.mirror_half_width_deg, self.height, self.yaw, self.x, self.y)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError(f"mount values must be finite numbers, got {values}")
+        if self.mirror_offset <= 0:
+            raise ValueError(f"mirror_offset must be > 0 m, got {self.mirror_offset}")
+        if not 0 <= self.mirror_half_width_deg < 90:
+            raise ValueError(f"mirror_half_width_deg must be in [0, 90), got {self.mirror_half_width_deg}")
         # LIDAR → rig upright: the β = 0 ray (LIDAR −x) is robot +x, so turn 180° about z.
         # Upside down: additionally 180° about the look axis, (x, y, z) → (x, −y, −z).
         flip = np.diag([-1.0, 1.0, -1.0]) if self.upside_down else np.diag([-1.0, -1.0, 1.0])

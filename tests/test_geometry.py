@@ -308,3 +308,22 @@ def test_to_odom_rotates_then_translates_and_inverts():
     back = odom_to_robot(to_odom(pts, 2.5, 1.5, 2.2), 2.5, 1.5, 2.2)
     np.testing.assert_allclose(back, pts, atol=1e-5)
     assert back.dtype == np.float32
+
+
+def test_meet_gives_the_contact_path_and_a_unit_reflection_for_ray_casters():
+    model = MirrorModel()
+    beta = np.array([0.0, 20 * DEG, 30 * DEG, 180 * DEG])
+    hit, path, reflected = model.meet(30 * DEG, beta)
+    np.testing.assert_array_equal(hit, [True, True, False, False])
+    np.testing.assert_allclose(path[:2], OH / np.cos(beta[:2]), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(reflected, axis=-1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(reflected[0], [-math.cos(60 * DEG), 0.0, math.sin(60 * DEG)], atol=1e-12)
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"mirror_offset": 0.0}, {"mirror_offset": -0.1}, {"mirror_half_width_deg": 90.0},
+    {"mirror_half_width_deg": -1.0}, {"height": math.nan}, {"yaw": math.inf},
+])
+def test_mount_rejects_impossible_values_with_a_clear_message(kwargs):
+    with pytest.raises(ValueError, match="must be"):
+        Mount(**kwargs)
