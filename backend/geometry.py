@@ -1,6 +1,6 @@
 """Mirror geometry: raw LIDAR samples (α, β, L) → 3D points, and the rig's mount → robot frame.
 
-Frames (docs/geometry.md has the figures and the derivation):
+Frames (docs/geometry.md has the derivation, the errata and the error bound):
 
 * **LIDAR frame** (the paper's Fig. 5, REFERENCE.md §1): origin O at the LIDAR's optical
   centre, scan plane z = 0, z up the rotation axis.  A sample at rotation angle β leaves along
