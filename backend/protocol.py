@@ -213,7 +213,7 @@ def _check_ints(obj: Any, codes: str, names: tuple[str, ...]) -> tuple[int, ...]
     for name, code in zip(names, codes):
         value = getattr(obj, name)
         lo, hi = _INT_RANGES[code]
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if not isinstance(value, (int, np.integer)):  # bool is fine: True -> 1
             raise ValueError(f"{type(obj).__name__}.{name} must be an int, got {value!r}")
         if not lo <= value <= hi:
             raise ValueError(f"{type(obj).__name__}.{name} = {value} is outside {lo}..{hi}")
