@@ -766,6 +766,7 @@ class Decoder:
         frame = SecureFrame(msg_type, counter, ciphertext, tag)
         try:
             plaintext = self.open_secure(frame, bytes(buf[pos + 2 : body + COUNTER_LEN]))
+            plaintext = None if plaintext is None else bytes(plaintext)
         except Exception:  # a faulty hook must not break the stream
             plaintext = None
         if plaintext is None:
@@ -774,7 +775,7 @@ class Decoder:
         if msg_type not in MESSAGE_TYPES:
             stats.unknown_frames += 1
             return None
-        message = MESSAGE_TYPES[msg_type].parse(bytes(plaintext))
+        message = MESSAGE_TYPES[msg_type].parse(plaintext)
         if message is None:
             stats.bad_frames += 1
         return message

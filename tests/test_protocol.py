@@ -167,6 +167,9 @@ def test_frame_vectors_both_directions(vector):
     message = message_from_json(vector["message"])
     frame = bytes.fromhex(vector["hex"])
     assert p.encode(message, vector["seq"]) == frame
+    header = 10 if isinstance(message, p.SecureFrame) else 6
+    assert frame[3] == vector["msg_type"] and frame[5] == len(vector["payload"]) // 2
+    assert frame[header : header + frame[5]].hex() == vector["payload"]
     if isinstance(message, p.SecureFrame):
         seen = []
         decoder = p.Decoder(open_secure=lambda f, aad: seen.append((f, aad)))
@@ -195,6 +198,9 @@ def test_stream_vectors(vector, chunk):
     step = chunk or len(data)
     got = feed_chunks(decoder, [data[i : i + step] for i in range(0, len(data), step)])
     assert got == [message_from_json(m) for m in vector["messages"]]
+    assert [(m.TYPE, m.payload().hex()) for m in got] == [
+        (q["msg_type"], q["payload"]) for q in vector["payloads"]
+    ]
     stats = dataclasses.asdict(decoder.stats) | {"pending": decoder.pending}
     assert stats == vector["stats"]
 

@@ -8,12 +8,16 @@ host tests read it too. Regenerate only on a deliberate protocol change, and rev
 
 Layout (all byte strings are flat lowercase hex):
 - ``crc_check``: ``{"input_ascii", "crc"}`` — the catalogue check value;
-- ``frames``: ``[{"name", "seq", "message": {"type": ClassName, field: value...}, "hex"}]``;
-  ``samples`` / ``ciphertext`` / ``tag`` are hex, ``config`` is a nested object of the 8
-  block fields; a ``SecureFrame`` message has ``msg_type, counter, ciphertext, tag``;
-- ``streams``: ``[{"name", "hex", "messages": [message...], "stats": {...}}]`` — the whole
-  ``hex`` fed to a fresh decoder (in any chunking) yields ``messages`` and ends with
-  ``stats`` (``pending`` = bytes left in the decoder's buffer).
+- ``frames``: ``[{"name", "seq", "msg_type", "payload", "message", "hex"}]``: ``hex`` is
+  the whole frame, ``payload`` its payload (a secure frame's: the ciphertext), ``message``
+  ``{"type": ClassName, field: value...}`` with ``samples`` / ``ciphertext`` / ``tag`` as
+  hex and ``config`` a nested object of the 8 block fields; a ``SecureFrame`` message has
+  ``msg_type, counter, ciphertext, tag``;
+- ``streams``: ``[{"name", "hex", "messages", "payloads", "stats"}]`` — the whole ``hex``
+  fed to a fresh decoder (in any chunking) yields ``messages`` (``payloads``: the same as
+  ``{"msg_type", "payload"}``) and ends with ``stats`` (``pending`` = bytes left in the
+  decoder's buffer; a bad header or CRC drops only its 0x4D, which is not counted in
+  ``discarded_bytes``).
 """
 
 from __future__ import annotations
@@ -41,6 +45,13 @@ def message_json(message) -> dict:
             "tag": message.tag.hex(),
         }
     return p.message_to_dict(message)
+
+
+def type_and_payload(message) -> tuple[int, str]:
+    """(type byte, payload hex) — what a C decoder hands on; a secure frame's ciphertext."""
+    if isinstance(message, p.SecureFrame):
+        return message.msg_type, message.ciphertext.hex()
+    return int(message.TYPE), message.payload().hex()
 
 
 def ramp_slice(n: int) -> p.ScanSlice:
@@ -87,7 +98,14 @@ def frame_vectors() -> list[dict]:
         ),
     ]
     return [
-        {"name": name, "seq": seq, "message": message_json(m), "hex": p.encode(m, seq).hex()}
+        {
+            "name": name,
+            "seq": seq,
+            "msg_type": type_and_payload(m)[0],
+            "payload": type_and_payload(m)[1],
+            "message": message_json(m),
+            "hex": p.encode(m, seq).hex(),
+        }
         for name, m, seq in cases
     ]
 
@@ -124,6 +142,9 @@ def stream_vectors() -> list[dict]:
                 "name": name,
                 "hex": bytes(data).hex(),
                 "messages": [message_json(m) for m in messages],
+                "payloads": [
+                    {"msg_type": t, "payload": h} for t, h in map(type_and_payload, messages)
+                ],
                 "stats": stats,
             }
         )
