@@ -22,6 +22,7 @@ from __future__ import annotations
 import enum
 import struct
 from dataclasses import dataclass
+from typing import Union
 
 import numpy as np
 
@@ -177,6 +178,8 @@ class ScanSamples:
     def distance_mm(self) -> np.ndarray:
         return self.distance_q2.astype(np.float32) / np.float32(4)
 
+
+HostEvent = Union[Descriptor, DeviceInfo, DeviceHealth, SampleRate, ScanSamples]
 
 _U32 = struct.Struct("<I")
 _INFO = struct.Struct("<BBBB16s")
@@ -345,11 +348,11 @@ class HostParser:
         self._scanning = False
         self._body = None
 
-    def feed(self, data: bytes) -> list:
+    def feed(self, data: bytes) -> list[HostEvent]:
         """Consume ``data``; return the events it completed, in order."""
         buf = self._buf
         buf += data
-        events: list = []
+        events: list[HostEvent] = []
         pos = 0
         while True:
             if self._body is not None:
@@ -394,7 +397,9 @@ class HostParser:
                 best = i
         return best
 
-    def _take_samples(self, buf: bytearray, pos: int, limit: int, events: list) -> int:
+    def _take_samples(
+        self, buf: bytearray, pos: int, limit: int, events: list[HostEvent]
+    ) -> int:
         """Take the samples in buf[pos:limit]; return where the next sample would start."""
         seg = np.frombuffer(bytes(buf[pos:limit]), dtype=np.uint8)
         starts, used, dropped = _sample_starts(seg)
