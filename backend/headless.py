@@ -1,0 +1,128 @@
+"""The headless run: the whole pipeline on one link with no GUI, for tests, benchmarks and
+servers. `mirrorscan --headless --link URI --duration S …` (arguments: app/main.py).
+
+The duration is in *link-clock* seconds: simulated seconds for sim:// (so `--speed max` runs
+20 simulated seconds in a few real ones, byte-for-byte the same as at `--speed 1`), recorded
+seconds for replay://, wall seconds for serial:// and tcp://. The link ends its own thread
+when its clock reaches the end (Link.stop_at), so nothing here races the simulation.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from backend.gateway import Gateway
+from backend.links import DEFAULT_URI, LinkError
+from backend.recording import CaptureError
+from backend.session import RobotSession
+
+PROGRESS_PERIOD_S = 1.0  # wall seconds between progress lines
+
+
+class UsageError(Exception):
+    """Bad input from the user (URI, port, scene, file); one line, exit code 2."""
+
+
+def link_options(args) -> dict:
+    """The link options the command line sets, for the schemes that take them."""
+    uri = args.link or DEFAULT_URI
+    scheme = uri.split("://", 1)[0] if "://" in uri else "serial"
+    options: dict = {}
+    if scheme == "sim":
+        options.update(scene=args.scene, seed=args.seed, speed=args.speed)
+    elif scheme == "replay":
+        options.update(speed=args.speed)
+    elif args.scene is not None:
+        raise UsageError(f"--scene only applies to sim:// links, not {uri}")
+    return {k: v for k, v in options.items() if v is not None}
+
+
+def report(session: RobotSession, wall_s: float, duration_s: float) -> dict:
+    """The JSON summary of a run."""
+    s = session.stats()
+    config = session.config_state()
+    return {
+        "uri": session.link.uri,
+        "duration_s": round(duration_s, 3),
+        "wall_s": round(wall_s, 3),
+        "frames": s.frames,
+        "samples": s.samples,
+        "points": s.points,
+        "points_kept": len(session.points),
+        "slices": s.slices,
+        "sweeps": s.sweeps,
+        "planar_scans": s.planar_scans,
+        "planar_points": s.planar_points,
+        "frames_lost": s.frames_lost,
+        "frames_corrupt": s.frames_corrupt,
+        "frames_unknown": s.frames_unknown,
+        "discarded_bytes": s.discarded_bytes,
+        "bytes_received": s.bytes_received,
+        "bytes_per_sample_wire": round(s.bytes_per_sample_wire, 4),
+        "latency_ms": {"p50": round(s.latency_ms_p50, 4), "p99": round(s.latency_ms_p99, 4)},
+        "sweep_time_s": round(s.sweep_time_s, 4),
+        "slices_per_s": round(s.slices_per_s, 3),
+        "samples_per_s": round(s.samples_per_s, 2),
+        "robot_errors": s.robot_errors,
+        "link_state": session.link_state.value,
+        "link_events": [{"t": round(e.t, 3), "text": e.text} for e in session.events.recent("link")],
+        "config_applied": None if config.applied is None else {
+            "config_id": config.applied_id,
+            "clamped": list(config.clamped),
+            **{name: int(getattr(config.applied, name)) for name in config.applied.FIELD_NAMES},
+        },
+        "events": dict(session.events.counts),
+    }
+
+
+def _progress(session: RobotSession, end_t: float, start_t: float) -> str:
+    s = session.stats()
+    t = session.link.clock() - start_t
+    return (f"mirrorscan: {t:6.1f}/{end_t - start_t:.1f} s  frames {s.frames}  points {s.points}"
+            f"  lost {s.frames_lost}  corrupt {s.frames_corrupt}  {session.link_state.value}")
+
+
+def run(args, out=sys.stderr) -> int:
+    """Run headless per the parsed arguments; returns the process exit code."""
+    uri = args.link or DEFAULT_URI
+    gateway = Gateway()
+    try:
+        session = gateway.connect(uri, start=False, **link_options(args))
+        if args.capture:
+            session.start_capture(args.capture, {"argv": sys.argv[1:]})
+        link = session.link
+        start_t = link.clock()
+        link.stop_at = start_t + args.duration
+        started_wall = time.perf_counter()
+        session.start()
+    except (LinkError, CaptureError, UsageError) as exc:
+        gateway.close()
+        print(f"mirrorscan: {exc}", file=out)
+        return 2
+
+    interactive = getattr(out, "isatty", lambda: False)()
+    try:
+        while not link.wait(PROGRESS_PERIOD_S):
+            line = _progress(session, link.stop_at, start_t)
+            print(("\r" + line) if interactive else line, end="" if interactive else "\n", file=out, flush=True)
+    except KeyboardInterrupt:
+        print("\nmirrorscan: interrupted", file=out)
+    wall_s = time.perf_counter() - started_wall
+    duration_s = link.clock() - start_t
+    gateway.close()  # stops the link thread and closes the capture
+    print(("\r" if interactive else "") + _progress(session, link.stop_at, start_t) + f"  ({wall_s:.1f} s wall)",
+          file=out)
+
+    try:
+        if args.report:
+            Path(args.report).write_text(json.dumps(report(session, wall_s, duration_s), indent=2) + "\n")
+        if args.points:
+            np.save(args.points, session.points.snapshot().xyz)
+    except OSError as exc:
+        print(f"mirrorscan: cannot write output: {exc.strerror or exc} ({exc.filename})", file=out)
+        return 2
+    return 0

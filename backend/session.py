@@ -1,0 +1,523 @@
+"""One robot's session: bytes from its link → messages → points and state; commands back.
+
+`RobotSession` is the link's sink. Everything it does for incoming data runs on the link's
+I/O thread (`on_bytes`, `on_tick`, `on_link_state`); commands (`drive`, `estop`,
+`set_config`, `request`) may be called from any thread; `snapshot()` hands copies to the GUI.
+
+    bytes ─► protocol.Decoder ─► ScanSlice   ─► Mount.points_from_samples ─► to_odom ─► PointBuffer
+                                 PlanarScan  ─► Mount.planar_from_samples ─► to_odom ─► LatestScan
+                                 ConfigApplied / Heartbeat / Telemetry / Odometry / Error ─► state, events
+
+Periodic output comes from `on_tick`, on the link's clock (so a simulation at 20× real time
+gets its heartbeats at the right simulated times): HEARTBEAT every 200 ms, DRIVE at 20 Hz while
+the setpoint is non-zero and for 0.5 s after it returns to zero. `drive_setpoint(t)` is the one
+place drive commands come from — the control layer replaces it with its arbiter.
+
+Nothing here is global: several sessions (one per robot) run side by side independently.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from backend import protocol as p
+from backend.geometry import Mount, to_odom
+from backend.links import Link, LinkState
+from backend.points import KIND_MIRRORED, LatestScan, PointBuffer, PointSet, Scan
+from backend.recording import RX, TX, CaptureWriter
+
+HEARTBEAT_PERIOD_S = 0.200
+DRIVE_PERIOD_S = 0.050          # 20 Hz, inside the protocol's 10–25 Hz
+DRIVE_ZERO_TAIL_S = 0.5         # keep sending the stop this long after the setpoint returns to zero
+SILENCE_LOST_S = 1.5            # no good frame for this long (link clock) → the robot is lost
+DEFAULT_CAPACITY = 300_000      # points kept (about 20 min of the default sweep)
+LATENCY_WINDOW = 1000           # batches kept for latency percentiles
+RATE_WINDOW_S = 2.0             # slices/s and samples/s over this much link clock
+EVENTS_KEPT = 500
+
+_CDEG = math.pi / 18000.0       # centidegrees → radians
+_Q6 = math.pi / (180.0 * 64.0)  # 1/64 degree → radians
+_I16 = (-32768, 32767)
+_TIMER_SLACK_S = 1e-6           # link clocks advance in float steps of 0.01: 0.6 may be 0.59999…
+# Bytes a plain SCAN_SLICE frame costs besides its samples: framing (8) + slice header (10).
+_SLICE_FRAME_OVERHEAD = p.PLAIN_OVERHEAD + p.ScanSlice._HEADER.size
+
+EVENT_KINDS = ("link", "config", "mode", "error", "info")
+
+
+# ---------------------------------------------------------------------------------------------
+# Events
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Event:
+    t: float         # link clock, seconds
+    kind: str        # one of EVENT_KINDS
+    text: str        # one line for a log panel
+    data: dict = field(default_factory=dict)
+
+
+class EventBus:
+    """A tiny thread-safe publish/subscribe bus, one per session (no Qt here).
+
+    Subscribers are called synchronously on the publishing thread — usually the link's I/O
+    thread — so they must be quick (a Qt bridge just emits a signal). A subscriber that raises
+    is reported once as an "error" event's data and otherwise ignored: it must not kill a link.
+    The last EVENTS_KEPT events are kept for `recent()` (a late GUI, the headless report).
+    """
+
+    def __init__(self, keep: int = EVENTS_KEPT):
+        self._lock = threading.Lock()
+        self._subscribers: list[Callable[[Event], None]] = []
+        self._recent: collections.deque[Event] = collections.deque(maxlen=keep)
+        self.counts: collections.Counter[str] = collections.Counter()
+        self.subscriber_failures = 0
+
+    def subscribe(self, fn: Callable[[Event], None]) -> Callable[[], None]:
+        """Call `fn(event)` for every event from now on; returns an unsubscribe function."""
+        with self._lock:
+            self._subscribers.append(fn)
+
+        def unsubscribe():
+            with self._lock:
+                if fn in self._subscribers:
+                    self._subscribers.remove(fn)
+        return unsubscribe
+
+    def publish(self, event: Event) -> None:
+        with self._lock:
+            self._recent.append(event)
+            self.counts[event.kind] += 1
+            subscribers = list(self._subscribers)
+        for fn in subscribers:
+            try:
+                fn(event)
+            except Exception:
+                self.subscriber_failures += 1
+
+    def recent(self, kind: str | None = None) -> list[Event]:
+        with self._lock:
+            return [e for e in self._recent if kind is None or e.kind == kind]
+
+
+# ---------------------------------------------------------------------------------------------
+# State the GUI sees
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SessionStats:
+    frames: int = 0                  # good frames decoded
+    frames_lost: int = 0             # sequence gaps
+    frames_corrupt: int = 0          # bad header / CRC / length
+    frames_unknown: int = 0          # good CRC, unknown type
+    discarded_bytes: int = 0         # bytes skipped hunting for a frame start
+    bytes_received: int = 0
+    slices: int = 0
+    samples: int = 0                 # slice samples, no-returns included
+    points: int = 0                  # 3D points stored (no-returns dropped)
+    sweeps: int = 0                  # first-of-sweep flags seen
+    planar_scans: int = 0            # complete planar rotations
+    planar_points: int = 0           # points in the latest planar rotation
+    bytes_per_sample_wire: float = 0.0   # slice frame bytes / slice samples
+    latency_ms_p50: float = 0.0      # on_bytes entry → points stored, per batch with slices
+    latency_ms_p99: float = 0.0
+    sweep_time_s: float = 0.0        # between the last two sweep starts, link clock
+    slices_per_s: float = 0.0
+    samples_per_s: float = 0.0
+    robot_errors: int = 0            # ERROR messages from the robot
+    since_last_frame_s: float = math.inf
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ConfigState:
+    applied: p.ScanConfig | None             # what the robot last said it runs
+    applied_id: int | None
+    clamped: tuple[str, ...]                 # fields the robot changed in that answer
+    pending: dict[int, p.ScanConfig]         # sent, not yet echoed (config_id → requested)
+
+
+@dataclass(frozen=True)
+class SessionSnapshot:
+    """Copies of everything the GUI draws; safe to keep and read from any thread."""
+
+    name: str
+    uri: str
+    t: float                                  # link clock
+    link_state: LinkState                     # LOST also when the robot is silent > 1.5 s
+    link_detail: str
+    since_last_frame_s: float
+    points: PointSet | None                   # odometry frame; None if not asked for
+    planar: Scan | None                       # latest 360° planar rotation, odometry frame
+    pose: tuple[float, float, float]          # x m, y m, heading rad (odometry)
+    config: ConfigState
+    telemetry: p.Telemetry | None
+    robot_state: int                          # protocol.State bits of the last HEARTBEAT
+    estop_engaged: bool                       # as commanded by this gateway
+    drive: tuple[int, int, int]               # the manual setpoint: speed mm/s, turn mrad/s, mode
+    stats: SessionStats
+
+
+# ---------------------------------------------------------------------------------------------
+# The session
+# ---------------------------------------------------------------------------------------------
+
+class RobotSession:
+    """One robot: its link, decoder, points, state, counters, events and commands."""
+
+    def __init__(self, link: Link, mount: Mount | None = None, name: str | None = None,
+                 capacity: int = DEFAULT_CAPACITY):
+        self.link = link
+        self.mount = mount or link.mount or Mount()
+        self.name = name or link.uri
+        self.events = EventBus()
+        self.points = PointBuffer(capacity)
+        self.planar = LatestScan()
+
+        self._decoder = p.Decoder()
+        self._encoder = p.Encoder()
+        self._send_lock = threading.Lock()      # seq order == write order, from any thread
+        self._lock = threading.Lock()           # the state below, between link and GUI threads
+        self._capture: CaptureWriter | None = None
+
+        # link
+        self._link_state = LinkState.CLOSED
+        self._link_detail = ""
+        self._silent = False
+        self._last_frame_t: float | None = None
+        self._now = 0.0
+        # robot state
+        self._pose = (0.0, 0.0, 0.0)
+        self._telemetry: p.Telemetry | None = None
+        self._robot_state = 0
+        self._config_applied: p.ScanConfig | None = None
+        self._config_applied_id: int | None = None
+        self._config_clamped: tuple[str, ...] = ()
+        self._config_pending: dict[int, p.ScanConfig] = {}
+        self._next_config_id = 1
+        # commands
+        self._setpoint = (0, 0, int(p.DriveMode.IDLE))
+        self._setpoint_zero_since: float | None = None   # None: never driven / tail finished
+        self._estop = False
+        self._next_heartbeat_t = 0.0
+        self._next_drive_t = 0.0
+        # counters
+        self._slices = 0
+        self._samples = 0
+        self._points_stored = 0
+        self._slice_wire_bytes = 0
+        self._sweeps = 0
+        self._last_sweep_t: float | None = None
+        self._sweep_time = 0.0
+        self._planar_scans = 0
+        self._robot_errors = 0
+        self._latency_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
+        self._rate: collections.deque[tuple[float, int]] = collections.deque(maxlen=4096)
+        self._handlers = {
+            p.ScanSlice: self._on_slice,
+            p.PlanarScan: self._on_planar,
+            p.ConfigApplied: self._on_config_applied,
+            p.Heartbeat: self._on_heartbeat,
+            p.Telemetry: self._on_telemetry,
+            p.Odometry: self._on_odometry,
+            p.Error: self._on_error,
+        }
+
+    # -- lifecycle ----------------------------------------------------------------------
+    def start(self) -> None:
+        """Open the link and start its thread (LinkError if it cannot be opened)."""
+        self.link.start(self)
+
+    def stop(self) -> None:
+        self.link.close()
+        self.stop_capture()
+
+    def start_capture(self, path, meta: dict | None = None) -> None:
+        """Record every byte received and sent from now on (backend.recording format)."""
+        writer = CaptureWriter(path, {"uri": self.link.uri, "name": self.name,
+                                      "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **(meta or {})})
+        old, self._capture = self._capture, writer
+        if old is not None:
+            old.close()
+
+    def stop_capture(self) -> None:
+        writer, self._capture = self._capture, None
+        if writer is not None:
+            writer.close()
+
+    # -- commands (any thread) ----------------------------------------------------------------
+    def drive(self, speed_mm_s: int, turn_mrad_s: int, mode: int = p.DriveMode.MANUAL) -> None:
+        """Set the manual drive setpoint; sent at 20 Hz from the link thread while non-zero."""
+        speed = int(np.clip(round(speed_mm_s), *_I16))
+        turn = int(np.clip(round(turn_mrad_s), *_I16))
+        with self._lock:
+            if self._estop and (speed or turn):
+                refused = True
+                speed = turn = 0
+            else:
+                refused = False
+            was_moving = self._setpoint[0] or self._setpoint[1]
+            self._setpoint = (speed, turn, int(mode))
+            if speed or turn:
+                self._setpoint_zero_since = None
+            elif was_moving:
+                self._setpoint_zero_since = self._now
+            self._next_drive_t = 0.0  # send the change on the next tick
+        if refused:
+            self._event("mode", "drive refused: e-stop is engaged")
+
+    def estop(self, engage: bool = True) -> None:
+        """Latch (True) or release (False) the robot's e-stop; sent at once."""
+        with self._lock:
+            self._estop = bool(engage)
+            if engage:
+                if self._setpoint[0] or self._setpoint[1]:
+                    self._setpoint_zero_since = self._now
+                self._setpoint = (0, 0, int(p.DriveMode.IDLE))
+        self._send(p.EStop(1 if engage else 0))
+        self._event("mode", "e-stop engaged" if engage else "e-stop released", engage=bool(engage))
+
+    def set_config(self, config: p.ScanConfig) -> int:
+        """Send CONFIG_SET; returns its config_id. It stays pending until the robot echoes it."""
+        with self._lock:
+            config_id = self._next_config_id
+            self._next_config_id = config_id % 255 + 1  # 1 … 255; 0 is the robot's boot config
+            self._config_pending[config_id] = config
+            while len(self._config_pending) > 16:     # a robot that never answers: stay bounded
+                self._config_pending.pop(next(iter(self._config_pending)))
+        self._send(p.ConfigSet(config_id, config))
+        self._event("config", f"config {config_id} sent", config_id=config_id)
+        return config_id
+
+    def request(self, what: int) -> None:
+        """Ask the robot to send a message now (protocol.MsgType.CONFIG_APPLIED / TELEMETRY)."""
+        self._send(p.Request(int(what)))
+
+    # -- the drive hook -----------------------------------------------------------------------
+    def drive_setpoint(self, t: float) -> tuple[int, int, int] | None:
+        """The (speed_mm_s, turn_mrad_s, mode) to send at link time t, or None to send nothing.
+
+        The single source of DRIVE commands. Here: the manual setpoint while it is non-zero,
+        then zero for DRIVE_ZERO_TAIL_S. Control replaces this method with its arbiter.
+        """
+        with self._lock:
+            speed, turn, mode = self._setpoint
+            if speed or turn:
+                return self._setpoint
+            since = self._setpoint_zero_since
+            if since is None:
+                return None
+            if t - since > DRIVE_ZERO_TAIL_S:
+                self._setpoint_zero_since = None
+                return None
+            return (0, 0, mode)
+
+    # -- LinkSink (link thread) ------------------------------------------------------------
+    def on_bytes(self, data: bytes, t: float) -> None:
+        entered = time.perf_counter()
+        capture = self._capture
+        if capture is not None:
+            capture.write(RX, t, data)
+        self._now = t
+        messages = self._decoder.feed(data)
+        if not messages:
+            return
+        self._last_frame_t = t
+        if self._silent:
+            self._silent = False
+            self._event("link", "robot frames again", t=t)
+        slices_before = self._slices
+        for message in messages:
+            handler = self._handlers.get(type(message))
+            if handler is not None:
+                handler(message, t)
+        if self._slices != slices_before:
+            self._latency_ms.append((time.perf_counter() - entered) * 1000.0)
+
+    def on_tick(self, t: float) -> None:
+        self._now = t
+        if t + _TIMER_SLACK_S >= self._next_heartbeat_t:
+            self._send(p.Heartbeat(round(t * 1000) & 0xFFFFFFFF, 0))
+            self._next_heartbeat_t = max(self._next_heartbeat_t + HEARTBEAT_PERIOD_S, t)
+        if t + _TIMER_SLACK_S >= self._next_drive_t:
+            command = self.drive_setpoint(t)
+            if command is not None:
+                self._send(p.Drive(*command))
+                self._next_drive_t = max(self._next_drive_t + DRIVE_PERIOD_S, t)
+        last = self._last_frame_t
+        if (not self._silent and self._link_state is LinkState.CONNECTED and last is not None
+                and t - last > SILENCE_LOST_S):
+            self._silent = True
+            self._event("link", f"no frame from the robot for {SILENCE_LOST_S:.1f} s", t=t)
+
+    def on_link_state(self, state: LinkState, detail: str) -> None:
+        with self._lock:
+            self._link_state = state
+            self._link_detail = detail
+        t = self.link.clock()
+        if state is LinkState.CONNECTED:
+            self._last_frame_t = t  # silence is counted from the (re)connection
+            self._silent = False
+        self._event("link", f"{state.value}: {detail}" if detail else state.value, state=state.value)
+        if state is LinkState.CONNECTED:
+            self.request(p.MsgType.CONFIG_APPLIED)
+
+    # -- message handlers (link thread) -------------------------------------------------------
+    def _on_slice(self, m: p.ScanSlice, t: float) -> None:
+        n = m.n_samples
+        self._slices += 1
+        self._samples += n
+        self._slice_wire_bytes += _SLICE_FRAME_OVERHEAD + len(m.samples)
+        self._rate.append((t, n))
+        if m.flags & p.SliceFlag.FIRST_OF_SWEEP:
+            self._sweeps += 1
+            if self._last_sweep_t is not None:
+                self._sweep_time = t - self._last_sweep_t
+            self._last_sweep_t = t
+        if n == 0:
+            return
+        distance_mm = m.distance_mm()
+        hit = distance_mm > 0
+        if not hit.any():
+            return
+        beta = m.beta_q6()[hit].astype(np.float32) * np.float32(_Q6)
+        distance = distance_mm[hit].astype(np.float32) * np.float32(0.001)
+        robot_xyz = self.mount.points_from_samples(m.alpha_meas_cdeg * _CDEG, beta, distance)
+        self.points.append(to_odom(robot_xyz, *self._pose), t, sweep=self._sweeps, kind=KIND_MIRRORED)
+        self._points_stored += len(beta)
+
+    def _on_planar(self, m: p.PlanarScan, t: float) -> None:
+        distance_mm = m.distance_mm()
+        hit = distance_mm > 0
+        beta = m.beta_q6()[hit].astype(np.float32) * np.float32(_Q6)
+        distance = distance_mm[hit].astype(np.float32) * np.float32(0.001)
+        xyz = to_odom(self.mount.planar_from_samples(beta, distance), *self._pose)
+        last = bool(m.flags & p.PlanarFlag.LAST_CHUNK)
+        self.planar.add(xyz, t, m.rotation, last=last)
+        if last:
+            self._planar_scans += 1
+
+    def _on_config_applied(self, m: p.ConfigApplied, t: float) -> None:
+        clamped = tuple(m.clamped_fields())
+        with self._lock:
+            requested = self._config_pending.pop(m.config_id, None)
+            self._config_applied = m.config
+            self._config_applied_id = m.config_id
+            self._config_clamped = clamped
+        data = {"config_id": m.config_id, "clamped": list(clamped), "config": asdict(m.config)}
+        if clamped:
+            self._event("config", f"config {m.config_id} applied; robot clamped {', '.join(clamped)}", **data)
+        elif requested is not None:
+            self._event("config", f"config {m.config_id} applied as sent", **data)
+        else:
+            self._event("config", f"robot runs config {m.config_id}", **data)
+
+    def _on_heartbeat(self, m: p.Heartbeat, t: float) -> None:
+        self._set_robot_state(m.state, t)
+
+    def _on_telemetry(self, m: p.Telemetry, t: float) -> None:
+        with self._lock:
+            self._telemetry = m
+        self._set_robot_state(m.state, t)
+
+    def _on_odometry(self, m: p.Odometry, t: float) -> None:
+        self._pose = (m.x_mm / 1000.0, m.y_mm / 1000.0, m.heading_mrad / 1000.0)
+
+    def _on_error(self, m: p.Error, t: float) -> None:
+        if m.code != p.ErrorCode.RESET:  # a boot is news, not an error
+            self._robot_errors += 1
+        try:
+            code = p.ErrorCode(m.code).name
+        except ValueError:
+            code = f"code {m.code}"
+        text = {
+            p.ErrorCode.DRIVE_TIMEOUT: "robot stopped its motors: no DRIVE for 500 ms",
+            p.ErrorCode.RESET: f"robot booted (MCUSR 0x{m.detail:02x})",
+        }.get(m.code, f"robot error {code} (detail {m.detail})")
+        kind = "info" if m.code == p.ErrorCode.RESET else "error"
+        self._event(kind, text, code=m.code, detail=m.detail)
+
+    def _set_robot_state(self, state: int, t: float) -> None:
+        with self._lock:
+            old, self._robot_state = self._robot_state, state
+        changed = old ^ state
+        if changed & p.State.ESTOP_LATCHED:
+            self._event("mode", "robot e-stop latched" if state & p.State.ESTOP_LATCHED else "robot e-stop released")
+        if changed & p.State.LINK_LOST:
+            self._event("link", "robot reports: gateway link lost" if state & p.State.LINK_LOST
+                        else "robot reports: gateway link back")
+
+    # -- output -----------------------------------------------------------------------------
+    def _send(self, message) -> None:
+        with self._send_lock:
+            frame = self._encoder.encode(message)
+            self.link.write(frame)
+            capture = self._capture
+            if capture is not None:
+                capture.write(TX, self.link.clock(), frame)
+
+    def _event(self, kind: str, text: str, t: float | None = None, **data) -> None:
+        self.events.publish(Event(self.link.clock() if t is None else t, kind, text, data))
+
+    # -- reading (any thread) -------------------------------------------------------------------
+    def stats(self) -> SessionStats:
+        d = self._decoder.stats
+        latency = np.fromiter(self._latency_ms, float) if self._latency_ms else None
+        p50, p99 = (np.percentile(latency, [50, 99]) if latency is not None else (0.0, 0.0))
+        now = self._now
+        recent = [(t, n) for t, n in list(self._rate) if t > now - RATE_WINDOW_S]
+        span = min(RATE_WINDOW_S, max(now - recent[0][0], 1e-9)) if recent else 0.0
+        latest = self.planar.get()
+        last = self._last_frame_t
+        return SessionStats(
+            frames=d.frames, frames_lost=d.lost_frames, frames_corrupt=d.bad_frames,
+            frames_unknown=d.unknown_frames, discarded_bytes=d.discarded_bytes, bytes_received=d.bytes,
+            slices=self._slices, samples=self._samples, points=self._points_stored,
+            sweeps=self._sweeps, planar_scans=self._planar_scans,
+            planar_points=0 if latest is None else len(latest.xyz),
+            bytes_per_sample_wire=self._slice_wire_bytes / self._samples if self._samples else 0.0,
+            latency_ms_p50=float(p50), latency_ms_p99=float(p99), sweep_time_s=self._sweep_time,
+            slices_per_s=len(recent) / span if span else 0.0,
+            samples_per_s=sum(n for _, n in recent) / span if span else 0.0,
+            robot_errors=self._robot_errors,
+            since_last_frame_s=math.inf if last is None else max(0.0, now - last),
+        )
+
+    @property
+    def link_state(self) -> LinkState:
+        """The transport's state, but LOST while a connected robot has been silent > 1.5 s."""
+        if self._link_state is LinkState.CONNECTED and self._silent:
+            return LinkState.LOST
+        return self._link_state
+
+    def config_state(self) -> ConfigState:
+        with self._lock:
+            return ConfigState(self._config_applied, self._config_applied_id, self._config_clamped,
+                               dict(self._config_pending))
+
+    def snapshot(self, points: bool = True, max_age: float | None = None) -> SessionSnapshot:
+        """Copies for the GUI. `points=False` skips the point copy; `max_age` keeps only
+        points newer than that many seconds of link clock."""
+        stats = self.stats()
+        state = self.link_state
+        with self._lock:
+            detail = self._link_detail
+            if state is LinkState.LOST and self._link_state is LinkState.CONNECTED:
+                detail = f"no frame for {stats.since_last_frame_s:.1f} s"
+            telemetry, robot_state, estop, setpoint = self._telemetry, self._robot_state, self._estop, self._setpoint
+        return SessionSnapshot(
+            name=self.name, uri=self.link.uri, t=self._now, link_state=state, link_detail=detail,
+            since_last_frame_s=stats.since_last_frame_s,
+            points=self.points.snapshot(max_age=max_age, now=self._now) if points else None,
+            planar=self.planar.get(), pose=self._pose, config=self.config_state(),
+            telemetry=telemetry, robot_state=robot_state, estop_engaged=estop, drive=setpoint,
+            stats=stats,
+        )

@@ -1,0 +1,277 @@
+"""RobotSession: decoding, reconstruction, state, counters, periodic output, events.
+
+Most tests drive the session's sink methods directly with a link whose clock the test sets,
+so timing is exact and nothing sleeps; one test runs it end to end over a real pty.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from backend import protocol as p
+from backend.geometry import Mount, to_odom
+from backend.links import Link, LinkState, open_link
+from backend.points import KIND_MIRRORED
+from backend.session import RobotSession
+from linksupport import Pty, read_available, wait_for
+
+
+class HandLink(Link):
+    """A link the test drives by hand: set `.t`, call the session's sink methods."""
+
+    def __init__(self, uri="hand://robot", mount=None):
+        super().__init__(uri)
+        self.t = 0.0
+        self.mount = mount
+        self.sent = bytearray()
+
+    def clock(self):
+        return self.t
+
+    def write(self, data):
+        self.sent += data
+
+    def take_sent(self):
+        msgs = p.decode(bytes(self.sent))
+        self.sent.clear()
+        return msgs
+
+
+def robot_frames(messages, first_seq=0):
+    enc = p.Encoder(first_seq)
+    return b"".join(enc.encode(m) for m in messages)
+
+
+def make_slice(alpha_cdeg=1000, beta_deg=(-10, -5, 0, 5, 10), dist_mm=(1000, 0, 1200, 1500, 2000),
+               flags=0, step=0, rotation=0):
+    beta_q6 = np.round(np.asarray(beta_deg, float) * 64).astype(int)
+    return p.ScanSlice.from_samples(rotation, step, flags, alpha_cdeg, alpha_cdeg, beta_q6, np.asarray(dist_mm))
+
+
+def connected_session(mount=None, **kw):
+    link = HandLink(mount=mount)
+    session = RobotSession(link, **kw)
+    session.on_link_state(LinkState.CONNECTED, "by hand")
+    return link, session
+
+
+def feed(session, link, data, t):
+    link.t = t
+    session.on_bytes(data, t)
+
+
+def test_slice_reconstructs_with_mount_and_pose():
+    mount = Mount(mirror_offset=0.06, height=0.2, yaw=0.1, x=0.05)
+    link, s = connected_session(mount=mount)
+    sl = make_slice()
+    feed(s, link, robot_frames([p.Odometry(100, 1500, -250, 785), sl]), t=1.0)
+    pts = s.points.snapshot()
+    assert len(pts) == 4  # the no-return (0 mm) sample is dropped
+    beta = sl.beta_q6()[sl.distance_mm() > 0] / 64.0
+    dist = sl.distance_mm()[sl.distance_mm() > 0] / 1000.0
+    expected = to_odom(mount.points_from_samples(math.radians(10.0), np.radians(beta), dist), 1.5, -0.25, 0.785)
+    np.testing.assert_allclose(pts.xyz, expected, atol=1e-5)
+    assert np.all(pts.kind == KIND_MIRRORED) and np.all(pts.t == 1.0)
+    st = s.stats()
+    assert (st.slices, st.samples, st.points, st.frames) == (1, 5, 4, 2)
+    assert st.bytes_per_sample_wire == pytest.approx((18 + 3 * 5) / 5)
+
+
+def test_session_uses_the_links_mount():
+    mount = Mount(mirror_offset=0.09)
+    link, s = connected_session(mount=mount)
+    assert s.mount is mount
+
+
+def test_counters_for_loss_garbage_and_corruption():
+    link, s = connected_session()
+    frames = [p.encode(make_slice(), seq) for seq in range(6)]
+    corrupt = bytearray(frames[3])
+    corrupt[12] ^= 0x40
+    stream = frames[0] + b"\x00garbage\xff" * 3 + frames[1] + bytes(corrupt) + frames[5]  # 2, 4 never sent
+    feed(s, link, stream, t=0.5)
+    st = s.stats()
+    assert st.frames == 3 and st.slices == 3
+    assert st.frames_lost == 3          # seq 2, 3 (corrupt) and 4
+    assert st.frames_corrupt >= 1
+    assert st.discarded_bytes >= 27
+    assert st.bytes_received == len(stream)
+
+
+def test_sweep_time_sweeps_and_rates():
+    link, s = connected_session()
+    t = 0.0
+    for rotation in range(30):
+        flags = p.SliceFlag.FIRST_OF_SWEEP if rotation % 10 == 0 else 0
+        t = rotation * 0.125
+        feed(s, link, robot_frames([make_slice(flags=flags, rotation=rotation)], first_seq=rotation), t=t)
+    st = s.stats()
+    assert st.sweeps == 3 and st.sweep_time_s == pytest.approx(1.25)
+    assert st.slices_per_s == pytest.approx(8.0, rel=0.1)
+    assert st.samples_per_s == pytest.approx(40.0, rel=0.1)
+    assert set(s.points.snapshot().sweep) == {1, 2, 3}
+    assert st.latency_ms_p50 > 0 and st.latency_ms_p99 >= st.latency_ms_p50
+
+
+def test_requests_config_on_connect_and_heartbeats_every_200ms():
+    link, s = connected_session()
+    assert link.take_sent() == [p.Request(p.MsgType.CONFIG_APPLIED)]
+    for i in range(101):  # 0 … 1.0 s in 10 ms ticks
+        link.t = i * 0.01
+        s.on_tick(link.t)
+    sent = link.take_sent()
+    assert [m.time_ms for m in sent if isinstance(m, p.Heartbeat)] == [0, 200, 400, 600, 800, 1000]
+    assert not any(isinstance(m, p.Drive) for m in sent)  # never driven → no DRIVE at all
+
+
+def tick_range(s, link, start, end):
+    out = []
+    for i in range(round(start * 100), round(end * 100)):
+        link.t = i / 100
+        s.on_tick(link.t)
+        out += [(link.t, m) for m in link.take_sent() if isinstance(m, p.Drive)]
+    return out
+
+
+def test_drive_at_20hz_then_zero_tail():
+    link, s = connected_session()
+    link.take_sent()
+    s.drive(300, -150)
+    moving = tick_range(s, link, 0.0, 1.0)
+    assert len(moving) == 20 and all(m == p.Drive(300, -150, p.DriveMode.MANUAL) for _, m in moving)
+    s.drive(0, 0)
+    tail = tick_range(s, link, 1.0, 2.0)
+    assert tail and all(m.speed_mm_s == 0 and m.turn_mrad_s == 0 for _, m in tail)
+    assert tail[-1][0] <= 1.0 + 0.5 + 0.011 and 9 <= len(tail) <= 12
+
+
+def test_estop_refuses_drive():
+    link, s = connected_session()
+    link.take_sent()
+    events = []
+    s.events.subscribe(events.append)
+    s.estop(True)
+    s.drive(200, 0)
+    assert link.take_sent() == [p.EStop(1)]
+    assert not any(m.speed_mm_s for _, m in tick_range(s, link, 0.0, 0.3))
+    assert any("refused" in e.text for e in events) and s.snapshot(points=False).estop_engaged
+    s.estop(False)
+    s.drive(200, 0)
+    assert tick_range(s, link, 0.3, 0.4)[0][1].speed_mm_s == 200
+
+
+def test_config_pending_applied_and_clamped_event():
+    link, s = connected_session()
+    link.take_sent()
+    events = []
+    s.events.subscribe(events.append)
+    wanted = p.ScanConfig(-3000, 3000, 0, 2000, 100, 20, 2, 1)
+    cid = s.set_config(wanted)
+    assert link.take_sent() == [p.ConfigSet(cid, wanted)]
+    assert s.config_state().pending == {cid: wanted}
+    applied = p.ScanConfig(-2500, 2500, 0, 2000, 100, 20, 2, 1)
+    feed(s, link, robot_frames([p.ConfigApplied(cid, applied, 0b11)]), t=0.2)
+    state = s.config_state()
+    assert state.pending == {} and state.applied == applied and state.applied_id == cid
+    assert state.clamped == ("beta_min_cdeg", "beta_max_cdeg")
+    clamp = [e for e in events if e.kind == "config" and "clamped" in e.text]
+    assert len(clamp) == 1 and clamp[0].data["clamped"] == ["beta_min_cdeg", "beta_max_cdeg"]
+    assert s.set_config(wanted) == cid + 1
+
+
+def test_silence_means_lost_and_frames_bring_it_back():
+    link, s = connected_session()
+    feed(s, link, robot_frames([p.Heartbeat(0, 0)]), t=0.1)
+    for i in range(10, 200):
+        link.t = i / 100
+        s.on_tick(link.t)
+    snap = s.snapshot(points=False)
+    assert snap.link_state is LinkState.LOST and snap.since_last_frame_s == pytest.approx(1.89)
+    assert "no frame" in snap.link_detail
+    feed(s, link, robot_frames([p.Heartbeat(2000, 0)], first_seq=1), t=2.0)
+    assert s.link_state is LinkState.CONNECTED
+    texts = [e.text for e in s.events.recent("link")]
+    assert any("no frame from the robot" in x for x in texts) and "robot frames again" in texts
+
+
+def test_planar_chunks_make_one_latest_scan():
+    link, s = connected_session()
+    betas = np.arange(30 * 64, 150 * 64, 64)           # 120 samples over 120°: two chunks
+    dist = np.full(len(betas), 2000)
+    dist[5] = 0
+    chunks = [p.PlanarScan.from_samples(7, 0, 0, betas[:60], dist[:60]),
+              p.PlanarScan.from_samples(7, 1, p.PlanarFlag.LAST_CHUNK, betas[60:], dist[60:])]
+    feed(s, link, robot_frames(chunks[:1]), t=0.3)
+    assert s.planar.get() is None
+    feed(s, link, robot_frames(chunks[1:], first_seq=1), t=0.35)
+    scan = s.planar.get()
+    assert scan.rotation == 7 and len(scan.xyz) == 119
+    r = np.hypot(scan.xyz[:, 0], scan.xyz[:, 1])
+    np.testing.assert_allclose(r, 2.0, atol=2e-3)   # rig at the robot centre, 2 m all round
+    assert s.stats().planar_points == 119 and s.stats().planar_scans == 1
+
+
+def test_robot_errors_and_state_become_events():
+    link, s = connected_session()
+    feed(s, link, robot_frames([p.Error(p.ErrorCode.DRIVE_TIMEOUT, 0), p.Error(p.ErrorCode.RESET, 4),
+                                p.Heartbeat(5, p.State.ESTOP_LATCHED | p.State.LINK_LOST)]), t=1.0)
+    texts = [(e.kind, e.text) for e in s.events.recent()]
+    assert ("error", "robot stopped its motors: no DRIVE for 500 ms") in texts
+    assert ("info", "robot booted (MCUSR 0x04)") in texts
+    assert ("mode", "robot e-stop latched") in texts
+    assert ("link", "robot reports: gateway link lost") in texts
+    assert s.stats().robot_errors == 2
+
+
+def test_failing_subscriber_does_not_break_the_session():
+    link, s = connected_session()
+    s.events.subscribe(lambda e: 1 / 0)
+    got = []
+    s.events.subscribe(got.append)
+    feed(s, link, robot_frames([p.Error(p.ErrorCode.LIDAR_TIMEOUT, 0), make_slice()]), t=1.0)
+    assert got and s.stats().slices == 1 and s.events.subscriber_failures >= 1
+
+
+def test_two_sessions_are_independent():
+    (la, a), (lb, b) = connected_session(), connected_session(mount=Mount(mirror_offset=0.08))
+    feed(a, la, robot_frames([make_slice()] * 3), t=1.0)
+    feed(b, lb, b"\x00" * 50 + robot_frames([p.Odometry(0, 1000, 0, 0), make_slice(alpha_cdeg=500)]), t=2.0)
+    a.drive(100, 0)
+    sa, sb = a.stats(), b.stats()
+    assert (sa.slices, sa.points, sa.discarded_bytes, sa.frames) == (1 * 3, 12, 0, 3)
+    assert (sb.slices, sb.points, sb.discarded_bytes, sb.frames) == (1, 4, 50, 2)
+    assert a.snapshot().drive[0] == 100 and b.snapshot().drive[0] == 0
+    assert a.snapshot().pose == (0.0, 0.0, 0.0) and b.snapshot().pose == (1.0, 0.0, 0.0)
+    assert not np.allclose(a.points.snapshot().xyz[:4], b.points.snapshot().xyz)
+
+
+def test_points_stay_bounded():
+    link, s = connected_session(capacity=1000)
+    for i in range(400):
+        feed(s, link, p.encode(make_slice(), i % 256), t=i * 0.1)
+    assert len(s.points) == 1000 and s.stats().points == 1600
+
+
+def test_end_to_end_over_a_pty_with_garbage(tmp_path):
+    pty = Pty(tmp_path / "port")
+    link = open_link(f"serial://{pty.link_path}")
+    session = RobotSession(link)
+    session.start()
+    try:
+        wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
+        # the session asks for the config on connect, and heartbeats every 200 ms
+        uplink = read_available(pty.master, timeout=1.0, want=40)
+        heard = p.decode(uplink)
+        assert heard[0] == p.Request(p.MsgType.CONFIG_APPLIED)
+        assert any(isinstance(m, p.Heartbeat) for m in heard)
+        frames = robot_frames([make_slice(flags=p.SliceFlag.FIRST_OF_SWEEP)] + [make_slice()] * 9)
+        pty.write(frames[: len(frames) // 2] + bytes(range(256)) + frames[len(frames) // 2 :])
+        pty.write(robot_frames([make_slice()], first_seq=10))
+        wait_for(lambda: session.stats().frames >= 10, what="frames decoded")
+        st = session.stats()
+        assert st.discarded_bytes > 0 or st.frames_corrupt > 0  # the garbage burst is counted …
+        assert st.slices >= 10 and len(session.points) >= 40     # … and the stream goes on
+        assert session.link_state is LinkState.CONNECTED
+    finally:
+        session.stop()
+        pty.close()
