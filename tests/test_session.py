@@ -220,7 +220,7 @@ def test_robot_errors_and_state_become_events():
     assert ("info", "robot booted (MCUSR 0x04)") in texts
     assert ("mode", "robot e-stop latched") in texts
     assert ("link", "robot reports: gateway link lost") in texts
-    assert s.stats().robot_errors == 2
+    assert s.stats().robot_errors == 1  # the RESET is an info event, not an error
 
 
 def test_failing_subscriber_does_not_break_the_session():
