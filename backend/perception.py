@@ -1,0 +1,690 @@
+"""Obstacle perception: the rolling 3D point store → voxels → obstacles, corridor, clearance.
+
+Data flow of one :meth:`Perception.update` (all vectorised NumPy, no per-point or per-voxel
+Python loops; docs/perception-control.md has the figures and the tuning guide):
+
+1. **Decay** — the session's :class:`~backend.points.PointBuffer` holds points in the odometry
+   frame.  Points older than ``max_age_s`` and mirrored points from sweeps older than the
+   newest ``keep_sweeps`` are dropped; what is left is the rolling 3D store.
+2. **Robot frame** — the store is brought into the *current* robot frame with the latest pose
+   (x forward, y left, z up, origin on the floor under the robot's centre), and cropped to a
+   square of ``range_m`` around the robot (this bounds the grid and the work).
+3. **Voxels** — points are binned into cubes of ``voxel_m``.  Points below ``floor_z_m`` are
+   floor (drawn in the top view, never obstacles); points above ``max_z_m`` are ceiling.
+   A voxel needs ``min_voxel_points`` points to count (a noise gate).
+4. **Obstacles** — occupied voxels touching each other (26-neighbourhood) are one obstacle:
+   connected components by union-find over neighbour pairs found by binary search in the
+   sorted voxel keys (:func:`connected_components`).  Each gets its bounds, centroid, point
+   count and a stable id: clusters are matched to the previous update's tracks by centroid
+   distance in the odometry frame (so an obstacle keeps its id while the robot drives past).
+5. **Corridor** — the robot's footprint (plus a margin) swept along its current motion, a
+   straight band or an arc of the current turn rate, for ``lookahead_m``; over the height
+   band ``floor_z_m`` … robot height + ``height_margin_m``.  Clearance is the distance the
+   robot can travel along that path before its front meets an occupied voxel.  Overhangs
+   count: a table top at 0.40 m is in the band of a 0.5 m robot with nothing on the floor.
+6. **Occupancy** — a robot-frame top-view grid for the terminal (:class:`Occupancy`).
+
+The unmirrored 360° planar scan is part of the same store: the session appends its points with
+``kind = KIND_PLANAR`` at z = LIDAR height, so walls and legs behind and beside the robot are
+obstacles too.
+"""
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from backend.geometry import odom_to_robot
+from backend.points import KIND_MIRRORED, PointSet
+
+# Occupancy cell values (Occupancy.grid).
+CELL_UNKNOWN = 0
+"""Nothing measured in this column."""
+CELL_FLOOR = 1
+"""Only floor measured: seen and free."""
+CELL_OVERHEAD = 3
+"""Occupied only above the robot's height band: passable (e.g. a high shelf)."""
+CELL_OBSTACLE = 2
+"""Occupied inside the robot's height band: the robot cannot pass."""
+
+
+@dataclass(frozen=True)
+class PerceptionParams:
+    """Perception parameters; defaults fit the demo robot (0.35 × 0.30 × 0.5 m, LIDAR 0.15 m).
+
+    Store and decay:
+        max_age_s: points older than this are forgotten (s).  Must exceed a sweep's duration
+            (≈ 2.8 s for the default 21 positions at 7.5 Hz) or the top of the window is lost.
+        keep_sweeps: mirrored points of the newest this-many sweeps are kept (the current,
+            partial one counts); planar points decay by age only.
+        range_m: half side of the square around the robot that is processed (m).
+    Voxels:
+        voxel_m: voxel edge (m); also the occupancy grid's resolution.
+        floor_z_m: points below this height are floor (m) — raise it on a bumpy floor.
+        max_z_m: points above this height are ignored (ceiling, lamps) (m).
+        min_voxel_points: a voxel with fewer points is noise.
+        min_obstacle_points: a cluster with fewer points is not reported as an obstacle
+            (its voxels still block the corridor: safety first).
+    Robot and corridor:
+        robot_length_m, robot_width_m, robot_height_m: the body, centred on the robot origin.
+        side_margin_m: added to each side of the footprint in the corridor (m).
+        height_margin_m: added above the robot's height in the corridor (m).
+        lookahead_m: corridor length beyond the robot's front (m).
+        ignore_own_footprint: points inside the footprint are the robot's own rig (or a
+            collision the body reports anyway) and are not obstacles.
+    Tracking:
+        match_distance_m: a cluster keeps a track's id if its centroid is within this of
+            the track's last centroid (odometry frame, m).
+        forget_after_s: a track unseen for this long is forgotten; its id is never reused.
+    """
+
+    max_age_s: float = 4.0
+    keep_sweeps: int = 2
+    range_m: float = 4.0
+    voxel_m: float = 0.05
+    floor_z_m: float = 0.05
+    max_z_m: float = 2.0
+    min_voxel_points: int = 1
+    min_obstacle_points: int = 3
+    robot_length_m: float = 0.35
+    robot_width_m: float = 0.30
+    robot_height_m: float = 0.50
+    side_margin_m: float = 0.05
+    height_margin_m: float = 0.05
+    lookahead_m: float = 1.5
+    ignore_own_footprint: bool = True
+    match_distance_m: float = 0.35
+    forget_after_s: float = 2.0
+
+    def __post_init__(self):
+        for name in ("max_age_s", "range_m", "voxel_m", "robot_length_m", "robot_width_m",
+                     "robot_height_m", "lookahead_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PerceptionParams.{name} must be > 0, got {getattr(self, name)}")
+        if self.keep_sweeps < 1:
+            raise ValueError(f"PerceptionParams.keep_sweeps must be >= 1, got {self.keep_sweeps}")
+        if not self.floor_z_m < self.max_z_m:
+            raise ValueError("PerceptionParams.floor_z_m must be below max_z_m")
+
+    @property
+    def half_width_m(self) -> float:
+        """Half the corridor's width: half the body plus the side margin."""
+        return self.robot_width_m / 2 + self.side_margin_m
+
+    @property
+    def front_m(self) -> float:
+        """Distance from the robot origin to its front edge."""
+        return self.robot_length_m / 2
+
+    @property
+    def corridor_z(self) -> tuple[float, float]:
+        """Height band of the corridor: everything between floor and robot top + margin."""
+        return self.floor_z_m, self.robot_height_m + self.height_margin_m
+
+    @property
+    def turn_radius_m(self) -> float:
+        """Radius of the disc the body sweeps when it turns on the spot (half its diagonal)."""
+        return math.hypot(self.robot_length_m / 2, self.robot_width_m / 2) + self.side_margin_m
+
+
+# ---------------------------------------------------------------------------------------------
+# Results
+# ---------------------------------------------------------------------------------------------
+
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One cluster of occupied voxels, in the robot frame of the update that reported it.
+
+    first_seen: link time of the update that first reported this id; last_seen: capture time
+    of its newest point.  in_corridor: some of its voxels lie inside the drive corridor.
+    """
+
+    id: int
+    lo: Vec3
+    hi: Vec3
+    centroid: Vec3
+    count: int
+    first_seen: float
+    last_seen: float
+    in_corridor: bool
+
+
+@dataclass(frozen=True)
+class Corridor:
+    """The footprint swept along the current motion: polygon (K, 2) float32, robot frame.
+
+    ``turn_rad_per_m`` is the path's curvature (0 straight, + to the left); ``in_place``
+    means the robot turns on the spot and the polygon is the disc its body sweeps.
+    """
+
+    polygon: np.ndarray
+    z_min: float
+    z_max: float
+    length_m: float
+    turn_rad_per_m: float = 0.0
+    in_place: bool = False
+    reverse: bool = False
+
+
+@dataclass(frozen=True)
+class Occupancy:
+    """Top-view grid in the robot frame: ``grid[iy, ix]`` covers x ∈ origin_x + ix·res … .
+
+    Cell values: :data:`CELL_UNKNOWN`, :data:`CELL_FLOOR`, :data:`CELL_OBSTACLE`,
+    :data:`CELL_OVERHEAD`.
+    """
+
+    grid: np.ndarray  # (ny, nx) uint8
+    origin_xy: tuple[float, float]
+    resolution_m: float
+
+    def cell_of(self, x: float, y: float) -> tuple[int, int] | None:
+        """(iy, ix) of a robot-frame point, or None outside the grid."""
+        ix = int(math.floor((x - self.origin_xy[0]) / self.resolution_m))
+        iy = int(math.floor((y - self.origin_xy[1]) / self.resolution_m))
+        ny, nx = self.grid.shape
+        return (iy, ix) if 0 <= ix < nx and 0 <= iy < ny else None
+
+
+@dataclass(frozen=True)
+class PerceptionResult:
+    """What one update saw.  Everything is in the robot frame at ``pose`` (odometry frame).
+
+    ``blocking_xy`` (M, 2) float32: centres of the floor-plan columns holding an occupied voxel
+    inside the corridor's height band — what the avoidance policy plans against, with
+    ``params`` (the perception parameters, body grown by half a voxel: see
+    :attr:`Perception.planning_params`).
+    """
+
+    obstacles: tuple[Obstacle, ...]
+    corridor: Corridor
+    clearance_m: float
+    occupancy: Occupancy
+    t: float
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    blocking_xy: np.ndarray = field(default_factory=lambda: np.empty((0, 2), np.float32))
+    params: PerceptionParams = field(default_factory=lambda: PerceptionParams())
+    n_points: int = 0
+    n_voxels: int = 0
+
+    def obstacle(self, obstacle_id: int) -> Obstacle | None:
+        return next((o for o in self.obstacles if o.id == obstacle_id), None)
+
+    def path_clearance(self, curvature) -> np.ndarray:
+        """Free travel (m) along forward arcs of each curvature (rad/m), against what this
+        update saw; inf where the arc is clear for the look-ahead."""
+        return path_clearance(self.blocking_xy, curvature, self.params)
+
+    def spin_clear(self) -> bool:
+        """True if the robot can turn on the spot without touching anything seen."""
+        return spin_clear(self.blocking_xy, self.params)
+
+
+# ---------------------------------------------------------------------------------------------
+# Connected components of voxels
+# ---------------------------------------------------------------------------------------------
+
+# Half of the 26-neighbourhood: the other half is the same pairs seen from the other side.
+_HALF_NEIGHBOURS = np.array(
+    [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
+     if (dx, dy, dz) > (0, 0, 0)],
+    dtype=np.int64,
+)
+_KEY_BITS = 21  # per axis: voxel indices in ±2^20 (±52 km at 5 cm)
+_KEY_OFFSET = 1 << (_KEY_BITS - 1)
+
+
+def voxel_keys(ijk: np.ndarray) -> np.ndarray:
+    """One int64 per voxel index triple (N, 3); sorting keys sorts by x, then y, then z."""
+    v = ijk.astype(np.int64) + _KEY_OFFSET
+    return (v[:, 0] << (2 * _KEY_BITS)) | (v[:, 1] << _KEY_BITS) | v[:, 2]
+
+
+def neighbour_pairs(sorted_keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (a, b) of voxels that touch (26-neighbourhood), each pair once.
+
+    ``sorted_keys`` are the voxels' :func:`voxel_keys` in ascending order.  One binary search
+    per neighbour offset: 13 × O(M log M).
+    """
+    m = len(sorted_keys)
+    if m < 2:
+        empty = np.empty(0, np.int64)
+        return empty, empty
+    firsts, seconds = [], []
+    # The key is linear in the indices, so a neighbour's key is key + a constant, and the
+    # queries come out sorted too (which keeps the binary searches cache-friendly).
+    deltas = voxel_keys(_HALF_NEIGHBOURS) - voxel_keys(np.zeros((1, 3), np.int64))
+    for delta in deltas:  # 13 offsets, each vectorised over all voxels
+        wanted = sorted_keys + delta
+        pos = np.searchsorted(sorted_keys, wanted)
+        pos_clipped = np.minimum(pos, m - 1)
+        found = sorted_keys[pos_clipped] == wanted
+        firsts.append(np.flatnonzero(found))
+        seconds.append(pos_clipped[found])
+    return np.concatenate(firsts), np.concatenate(seconds)
+
+
+def connected_components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Component label (0 … C−1, in order of each component's smallest member) for n nodes.
+
+    Union-find done in bulk: every round hooks the root of each edge's larger root onto the
+    smaller one (``np.minimum.at``), then compresses paths by pointer jumping until every node
+    points at its root.  Rounds end when both ends of every edge share a root — typically
+    a handful; bounded by ``n`` in the worst case.
+    """
+    parent = np.arange(n, dtype=np.int64)
+    if n == 0 or len(a) == 0:
+        return parent
+    for _ in range(n):
+        ra, rb = parent[a], parent[b]
+        differ = ra != rb
+        if not differ.any():
+            break
+        ra, rb = ra[differ], rb[differ]
+        low, high = np.minimum(ra, rb), np.maximum(ra, rb)
+        np.minimum.at(parent, high, low)  # hook roots: the smaller index wins, so no cycles
+        while True:  # compress: point every node at its root
+            grand = parent[parent]
+            if np.array_equal(grand, parent):
+                break
+            parent = grand
+    _, labels = np.unique(parent, return_inverse=True)
+    return labels.reshape(-1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Corridor geometry (pure functions, shared with the avoidance policy)
+# ---------------------------------------------------------------------------------------------
+
+def path_travel(xy: np.ndarray, curvature, params: PerceptionParams) -> np.ndarray:
+    """(K, M) free travel (m) along forward arcs before the body meets each point.
+
+    ``xy`` (M, 2): occupied columns in the robot frame.  ``curvature`` (K,) rad/m, + to the
+    left (0 = straight).  Entry [k, m] is how far the robot's centre can move along arc k
+    before point m reaches the body's front edge, or ``inf`` where the point is not in the
+    swept band within ``lookahead_m``.  The front edge is taken ``front_m`` ahead of the centre
+    along the arc: exact for straight paths, close for arcs no tighter than the body.
+    Points beside or behind the front edge are not on the forward path; points inside the
+    body are its own rig unless ``ignore_own_footprint`` is off (then they give 0).
+    """
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    k = np.atleast_1d(np.asarray(curvature, dtype=np.float64))[:, None]
+    hw, front, look = params.half_width_m, params.front_m, params.lookahead_m
+    x, y = xy[None, :, 0], xy[None, :, 1]
+    straight = np.abs(k) < 1e-6
+    with np.errstate(divide="ignore", invalid="ignore"):
+        radius = np.where(straight, np.inf, 1.0 / np.where(straight, 1.0, k))  # centre at (0, R)
+        # On an arc: the point's distance from the turn centre decides whether it is in the
+        # band; the angle the robot turns until the point is straight ahead decides when.
+        dist = np.hypot(x, y - radius)
+        phi = np.mod(np.arctan2(x, np.where(radius > 0, radius - y, y - radius)), 2 * np.pi)
+        arc_s = np.abs(radius) * phi - front
+        arc_band = np.abs(dist - np.abs(radius)) <= hw
+    s = np.where(straight, x - front, arc_s)
+    band = np.where(straight, np.abs(y) <= hw, arc_band)
+    hits = band & (s >= 0) & (s <= look)
+    travel = np.where(hits, s, np.inf)
+    if not params.ignore_own_footprint:
+        travel = np.where(_inside_body(x, y, params), 0.0, travel)
+    return travel
+
+
+def path_clearance(xy: np.ndarray, curvature, params: PerceptionParams) -> np.ndarray:
+    """(K,) free travel along each arc of ``curvature`` (inf if nothing is in the way)."""
+    k = np.atleast_1d(np.asarray(curvature, dtype=np.float64))
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(xy) == 0:
+        return np.full(k.shape, np.inf)
+    return path_travel(xy, k, params).min(axis=1)
+
+
+def _inside_body(x, y, params: PerceptionParams) -> np.ndarray:
+    return (np.abs(x) <= params.robot_length_m / 2) & (np.abs(y) <= params.robot_width_m / 2)
+
+
+def spin_clear(xy: np.ndarray, params: PerceptionParams) -> bool:
+    """True if the body can turn on the spot: no occupied column in its swept disc."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(xy) == 0:
+        return True
+    r2 = np.einsum("ij,ij->i", xy, xy)
+    inside = r2 <= params.turn_radius_m ** 2
+    if params.ignore_own_footprint:
+        inside &= ~_inside_body(xy[:, 0], xy[:, 1], params)
+    return not inside.any()
+
+
+def corridor_polygon(curvature: float, params: PerceptionParams, in_place: bool = False,
+                     reverse: bool = False, n: int = 16) -> np.ndarray:
+    """Outline (K, 2) float32 of the corridor: the band from the body's rear to the look-ahead.
+
+    Straight or along an arc of ``curvature``; a disc of :attr:`~PerceptionParams.turn_radius_m`
+    when turning on the spot; mirrored in x for reverse motion.
+    """
+    if in_place:
+        a = np.linspace(0.0, 2 * np.pi, 4 * n, endpoint=False)
+        r = params.turn_radius_m
+        return np.stack((r * np.cos(a), r * np.sin(a)), axis=1).astype(np.float32)
+    hw = params.half_width_m
+    s = np.linspace(-params.front_m, params.front_m + params.lookahead_m, n)
+    if abs(curvature) < 1e-6:
+        cx, cy, hx, hy = s, np.zeros_like(s), np.zeros_like(s), np.ones_like(s)
+    else:
+        theta = curvature * s
+        cx, cy = np.sin(theta) / curvature, (1 - np.cos(theta)) / curvature
+        hx, hy = -np.sin(theta), np.cos(theta)  # unit normal to the left of the path
+    left = np.stack((cx + hw * hx, cy + hw * hy), axis=1)
+    right = np.stack((cx - hw * hx, cy - hw * hy), axis=1)
+    poly = np.concatenate((left, right[::-1]))
+    if reverse:
+        poly[:, 0] *= -1
+    return poly.astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------
+# Perception
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class _Tracks:
+    """Obstacle tracks between updates, all arrays of the same length (odometry frame)."""
+
+    ids: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    centroid: np.ndarray = field(default_factory=lambda: np.empty((0, 3), np.float64))
+    first_seen: np.ndarray = field(default_factory=lambda: np.empty(0, np.float64))
+    last_update: np.ndarray = field(default_factory=lambda: np.empty(0, np.float64))
+
+
+class Perception:
+    """Rolling obstacle perception for one robot.  :meth:`update` is called by the session
+    (one thread); results are immutable and can be handed to any thread."""
+
+    def __init__(self, params: PerceptionParams | None = None):
+        self.params = params or PerceptionParams()
+        self._tracks = _Tracks()
+        self._next_id = 1
+        self._lock = threading.Lock()
+        self.latest: PerceptionResult | None = None
+
+    def reset(self) -> None:
+        """Forget all tracks (e.g. after the odometry frame was reset)."""
+        with self._lock:
+            self._tracks = _Tracks()
+            self.latest = None
+
+    # -- the pipeline ------------------------------------------------------------------------
+    def update(self, points_odom, pose, now: float, motion: tuple[float, float] = (0.0, 0.0)
+               ) -> PerceptionResult:
+        """Process the store once.
+
+        Args:
+            points_odom: a :class:`~backend.points.PointSet` (odometry frame, with times,
+                sweeps and kinds), or a bare (N, 3) array (no decay applied).
+            pose: the robot's current (x, y, heading) in the odometry frame (m, m, rad).
+            now: link-clock time of this update (s).
+            motion: current (speed m/s, turn rate rad/s) — decides the corridor's shape.
+        """
+        p = self.params
+        with self._lock:
+            points = self._decayed(points_odom, now)
+            x0, y0, heading = (float(v) for v in pose)
+            xyz = odom_to_robot(points.xyz, x0, y0, heading)
+            t = points.t
+            near = (np.abs(xyz[:, 0]) <= p.range_m) & (np.abs(xyz[:, 1]) <= p.range_m)
+            if not near.all():
+                xyz, t = xyz[near], t[near]
+
+            floor = xyz[:, 2] < p.floor_z_m
+            solid = ~floor & (xyz[:, 2] <= p.max_z_m)
+            if p.ignore_own_footprint:
+                solid &= ~_inside_body(xyz[:, 0], xyz[:, 1], p)
+            solid_xyz, solid_t = xyz[solid], t[solid]
+
+            voxels, dense = _Voxels.build(solid_xyz, p)
+            if not dense.all():
+                solid_xyz, solid_t = solid_xyz[dense], solid_t[dense]
+            z_lo, z_hi = p.corridor_z
+            in_band = (voxels.hi_z > z_lo) & (voxels.lo_z < z_hi)
+            blocking_xy = _unique_columns(voxels.ijk[in_band], p.voxel_m)
+
+            corridor = self._corridor(motion)
+            planning = self.planning_params
+            clearance = _corridor_clearance(blocking_xy, corridor, planning)
+            corridor_voxel = self._corridor_voxels(voxels, in_band, corridor, planning)
+            obstacles = self._obstacles(voxels, solid_xyz, solid_t, corridor_voxel, pose, now)
+            occupancy = _occupancy(xyz[floor], voxels, in_band, p)
+
+            result = PerceptionResult(
+                obstacles=obstacles, corridor=corridor, clearance_m=clearance, occupancy=occupancy,
+                t=float(now), pose=(x0, y0, heading), blocking_xy=blocking_xy, params=planning,
+                n_points=len(xyz), n_voxels=len(voxels.keys),
+            )
+            self.latest = result
+            return result
+
+    def _decayed(self, points, now: float) -> PointSet:
+        """The rolling store: drop points by age, and mirrored points by sweep."""
+        if not isinstance(points, PointSet):
+            xyz = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+            n = len(xyz)
+            return PointSet(xyz, np.full(n, now), np.zeros(n, np.uint32), np.zeros(n, np.uint8))
+        if len(points) == 0:
+            return points
+        keep = points.t >= now - self.params.max_age_s
+        mirrored = points.kind == KIND_MIRRORED
+        if mirrored.any():
+            newest = int(points.sweep[mirrored].max())
+            oldest_kept = newest - (self.params.keep_sweeps - 1)
+            keep &= ~mirrored | (points.sweep.astype(np.int64) >= oldest_kept)
+        return points if keep.all() else points.select(keep)
+
+    @property
+    def planning_params(self) -> PerceptionParams:
+        """The parameters with the body grown by half a voxel on every side, so distances
+        computed from voxel *centres* are distances to the voxels' near faces."""
+        p, half = self.params, self.params.voxel_m / 2
+        return replace(p, robot_length_m=p.robot_length_m + 2 * half,
+                       side_margin_m=p.side_margin_m + half)
+
+    def _corridor(self, motion) -> Corridor:
+        speed, turn = float(motion[0]), float(motion[1])
+        p = self.params
+        z_lo, z_hi = p.corridor_z
+        in_place = abs(speed) < 1e-3 and abs(turn) > 1e-3
+        reverse = speed < -1e-3
+        curvature = 0.0 if abs(speed) < 1e-3 else turn / speed
+        # Reversing is driving forward in the frame mirrored in x; the signed curvature
+        # turn/speed already describes the path there (the turn centre stays at y = 1/κ).
+        poly = corridor_polygon(curvature, p, in_place, reverse)
+        return Corridor(poly, z_lo, z_hi, 0.0 if in_place else p.lookahead_m,
+                        curvature, in_place, reverse)
+
+    def _corridor_voxels(self, voxels: "_Voxels", in_band: np.ndarray, corridor: Corridor,
+                         planning: PerceptionParams) -> np.ndarray:
+        """Mask of the voxels inside the corridor (band voxels the current path would meet)."""
+        inside = np.zeros(len(voxels.keys), bool)
+        band_idx = np.flatnonzero(in_band)
+        if len(band_idx) == 0:
+            return inside
+        xy = voxels.centre_xy()[band_idx].astype(np.float64)
+        if corridor.in_place:
+            hit = np.einsum("ij,ij->i", xy, xy) <= planning.turn_radius_m ** 2
+            if planning.ignore_own_footprint:
+                hit &= ~_inside_body(xy[:, 0], xy[:, 1], planning)
+        else:
+            if corridor.reverse:
+                xy[:, 0] *= -1
+            hit = np.isfinite(path_travel(xy, [corridor.turn_rad_per_m], planning)[0])
+        inside[band_idx[hit]] = True
+        return inside
+
+    def _obstacles(self, voxels: "_Voxels", xyz: np.ndarray, t: np.ndarray, corridor_voxel,
+                   pose, now: float) -> tuple[Obstacle, ...]:
+        p = self.params
+        m = len(voxels.keys)
+        if m == 0:
+            self._expire(now)
+            return ()
+        a, b = neighbour_pairs(voxels.keys)
+        voxel_label = connected_components(m, a, b)
+        n_clusters = int(voxel_label.max()) + 1
+        point_label = voxel_label[voxels.point_voxel]
+
+        count = np.bincount(point_label, minlength=n_clusters)
+        order = np.argsort(point_label, kind="stable")
+        starts = np.concatenate(([0], np.cumsum(count)[:-1]))
+        sorted_xyz = xyz[order]
+        lo = np.minimum.reduceat(sorted_xyz, starts, axis=0)
+        hi = np.maximum.reduceat(sorted_xyz, starts, axis=0)
+        centroid = np.add.reduceat(sorted_xyz.astype(np.float64), starts, axis=0) / count[:, None]
+        last_t = np.maximum.reduceat(t[order], starts)
+        in_corridor = np.bincount(voxel_label, weights=corridor_voxel, minlength=n_clusters) > 0
+
+        keep = count >= p.min_obstacle_points
+        lo, hi, centroid, count, last_t, in_corridor = (
+            v[keep] for v in (lo, hi, centroid, count, last_t, in_corridor))
+        ids, first_seen = self._match(centroid, pose, now)
+        return tuple(
+            Obstacle(int(i), tuple(map(float, l)), tuple(map(float, h)), tuple(map(float, c)),
+                     int(n), float(f), float(lt), bool(ic))
+            for i, l, h, c, n, f, lt, ic in zip(ids, lo, hi, centroid, count, first_seen, last_t,
+                                                 in_corridor)
+        )
+
+    def _match(self, centroid_robot: np.ndarray, pose, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """Ids for this update's clusters: nearest unclaimed track within match distance.
+
+        Greedy over the pairs sorted by distance (clusters × tracks: tens, not points).
+        """
+        self._expire(now)
+        x0, y0, heading = pose
+        c, s = math.cos(heading), math.sin(heading)
+        cr = centroid_robot
+        centroid = np.stack((x0 + c * cr[:, 0] - s * cr[:, 1], y0 + s * cr[:, 0] + c * cr[:, 1],
+                             cr[:, 2]), axis=1) if len(cr) else np.empty((0, 3))
+        tracks = self._tracks
+        n_new = len(centroid)
+        ids = np.zeros(n_new, np.int64)
+        first_seen = np.full(n_new, float(now))
+        claimed = np.zeros(len(tracks.ids), bool)
+        if n_new and len(tracks.ids):
+            d = np.linalg.norm(centroid[:, None, :2] - tracks.centroid[None, :, :2], axis=2)
+            rows, cols = np.unravel_index(np.argsort(d, axis=None), d.shape)
+            close = d[rows, cols] <= self.params.match_distance_m
+            for r, k in zip(rows[close], cols[close]):
+                if ids[r] == 0 and not claimed[k]:
+                    ids[r] = tracks.ids[k]
+                    first_seen[r] = tracks.first_seen[k]
+                    claimed[k] = True
+        fresh = ids == 0
+        ids[fresh] = np.arange(self._next_id, self._next_id + int(fresh.sum()))
+        self._next_id += int(fresh.sum())
+        # Tracks now: this update's clusters, plus unclaimed old tracks not yet expired.
+        keep_old = ~claimed
+        self._tracks = _Tracks(
+            ids=np.concatenate((ids, tracks.ids[keep_old])),
+            centroid=np.concatenate((centroid, tracks.centroid[keep_old])),
+            first_seen=np.concatenate((first_seen, tracks.first_seen[keep_old])),
+            last_update=np.concatenate((np.full(n_new, float(now)), tracks.last_update[keep_old])),
+        )
+        return ids, first_seen
+
+    def _expire(self, now: float) -> None:
+        tr = self._tracks
+        alive = tr.last_update >= now - self.params.forget_after_s
+        if not alive.all():
+            self._tracks = _Tracks(tr.ids[alive], tr.centroid[alive], tr.first_seen[alive],
+                                   tr.last_update[alive])
+
+
+
+
+# ---------------------------------------------------------------------------------------------
+# Helpers of the pipeline
+# ---------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Voxels:
+    """Occupied voxels of one update: sorted keys, index triples, and each point's voxel."""
+
+    keys: np.ndarray  # (M,) int64, ascending
+    ijk: np.ndarray  # (M, 3) int64
+    point_voxel: np.ndarray  # (N,) index into keys for every point kept
+    voxel_m: float
+
+    @classmethod
+    def build(cls, xyz: np.ndarray, params: PerceptionParams) -> tuple["_Voxels", np.ndarray]:
+        """Bin points into voxels.  Returns the voxels and the mask of the points kept: voxels
+        under ``min_voxel_points`` drop out with their points (``point_voxel`` indexes the
+        kept points only)."""
+        ijk = np.floor(xyz / np.float32(params.voxel_m)).astype(np.int64)
+        keys, inverse, counts = np.unique(voxel_keys(ijk), return_inverse=True, return_counts=True)
+        inverse = inverse.reshape(-1)
+        kept = np.ones(len(xyz), bool)
+        if params.min_voxel_points > 1:
+            dense = counts >= params.min_voxel_points
+            if not dense.all():
+                kept = dense[inverse]
+                inverse = (np.cumsum(dense) - 1)[inverse[kept]]
+                keys = keys[dense]
+        mask = (1 << _KEY_BITS) - 1
+        ijk_voxel = np.stack(((keys >> (2 * _KEY_BITS)) & mask, (keys >> _KEY_BITS) & mask, keys & mask),
+                             axis=1) - _KEY_OFFSET
+        return cls(keys, ijk_voxel, inverse, params.voxel_m), kept
+
+    @property
+    def lo_z(self) -> np.ndarray:
+        return self.ijk[:, 2] * self.voxel_m
+
+    @property
+    def hi_z(self) -> np.ndarray:
+        return (self.ijk[:, 2] + 1) * self.voxel_m
+
+    def centre_xy(self) -> np.ndarray:
+        return ((self.ijk[:, :2] + 0.5) * self.voxel_m).astype(np.float32)
+
+
+def _unique_columns(ijk: np.ndarray, voxel_m: float) -> np.ndarray:
+    """Centres (M, 2) float32 of the distinct floor-plan columns of some voxels."""
+    if len(ijk) == 0:
+        return np.empty((0, 2), np.float32)
+    columns = np.unique(ijk[:, :2], axis=0)
+    return ((columns + 0.5) * voxel_m).astype(np.float32)
+
+
+def _corridor_clearance(blocking_xy: np.ndarray, corridor: Corridor, planning: PerceptionParams
+                        ) -> float:
+    """Clearance along the corridor's path (0 when turning on the spot is blocked)."""
+    if len(blocking_xy) == 0:
+        return math.inf
+    if corridor.in_place:
+        return math.inf if spin_clear(blocking_xy, planning) else 0.0
+    xy = blocking_xy * np.array([-1.0, 1.0], np.float32) if corridor.reverse else blocking_xy
+    return float(path_clearance(xy, [corridor.turn_rad_per_m], planning)[0])
+
+
+def _occupancy(floor_xyz: np.ndarray, voxels: _Voxels, in_band: np.ndarray,
+               params: PerceptionParams) -> Occupancy:
+    """Top view: floor, overhead-only and blocking columns (blocking wins)."""
+    res = params.voxel_m
+    first = int(math.floor(-params.range_m / res))
+    n = int(math.ceil(params.range_m / res)) - first + 1
+    grid = np.zeros((n, n), np.uint8)
+
+    def paint(ix, iy, value):
+        ix, iy = ix - first, iy - first
+        ok = (ix >= 0) & (ix < n) & (iy >= 0) & (iy < n)
+        grid[iy[ok], ix[ok]] = value
+
+    if len(floor_xyz):
+        f = np.floor(floor_xyz[:, :2] / np.float32(res)).astype(np.int64)
+        paint(f[:, 0], f[:, 1], CELL_FLOOR)
+    over = ~in_band
+    paint(voxels.ijk[over, 0], voxels.ijk[over, 1], CELL_OVERHEAD)
+    paint(voxels.ijk[in_band, 0], voxels.ijk[in_band, 1], CELL_OBSTACLE)
+    return Occupancy(grid, (first * res, first * res), res)
