@@ -46,6 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--report", metavar="FILE", help="write a JSON summary of the run")
     out.add_argument("--capture", metavar="FILE", help="record the raw link bytes (replay with replay://FILE)")
     out.add_argument("--points", metavar="FILE", help="save the final 3D points (odometry frame) as .npy")
+    gui = parser.add_argument_group("terminal (GUI)")
+    gui.add_argument("--screenshot", metavar="PNG", help="save a screenshot of the window (GL view included) and exit")
+    gui.add_argument("--quit-after", type=_positive_seconds, metavar="S",
+                     help="close the terminal after S wall-clock seconds (with --screenshot: when to take it; default 5)")
     # Control (autonomous mode) adds its flags here.
     return parser
 

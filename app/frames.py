@@ -1,0 +1,207 @@
+"""Draw-ready frames: session snapshots turned into float32 arrays the widgets just upload.
+
+All NumPy work of the display happens here, on the :class:`FramePump`'s thread, never on the
+GUI thread: taking the snapshot, moving points from the odometry frame into the robot frame,
+level of detail (decimation to a point budget), colouring, and the scan-window frustum.  The
+GUI thread receives a finished :class:`Frame` through a queued signal and only calls
+``setData``.  Nothing here imports Qt except :class:`FramePump`'s signal carrier.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from backend.geometry import Mount, odom_to_robot
+from backend.points import KIND_PLANAR, PointSet
+from backend.protocol import ScanConfig
+
+_F32 = np.float32
+
+DEFAULT_POINT_BUDGET = 100_000
+"""At most this many points are drawn: GLScatterPlotItem costs per point on the GUI thread
+(≈ 20–28 fps at 100k on llvmpipe, REFERENCE.md §4), so more are decimated evenly."""
+
+FRUSTUM_REACH_M = 2.5
+
+
+@dataclass(frozen=True)
+class FrameSettings:
+    """What the user chose in the 3D view's option row."""
+
+    color_by: str = "height"  # height | range | age
+    decay_s: float = 20.0
+    point_budget: int = DEFAULT_POINT_BUDGET
+    height_range: tuple[float, float] = (0.0, 1.2)
+    range_max_m: float = 6.0
+
+
+@dataclass(frozen=True)
+class Frame:
+    """Everything one display refresh draws, in the robot frame, float32."""
+
+    robot: str
+    xyz: np.ndarray  # (N, 3) drawn points
+    rgba: np.ndarray  # (N, 4)
+    total_points: int  # points in the decay window before decimation
+    planar_xy: np.ndarray | None  # (K, 2) latest 360° planar scan
+    frustum: np.ndarray | None  # (S, 3) segment end points
+    snapshot: object = field(repr=False)  # the session snapshot this frame came from
+
+
+# -- colour maps (256 × 4 float32 lookup tables) ---------------------------------------------
+
+def _lut(anchors: list[tuple[float, float, float]]) -> np.ndarray:
+    stops = np.linspace(0.0, 1.0, len(anchors))
+    x = np.linspace(0.0, 1.0, 256)
+    lut = np.ones((256, 4), _F32)
+    for c in range(3):
+        lut[:, c] = np.interp(x, stops, [a[c] for a in anchors])
+    return lut
+
+
+LUTS = {
+    # blue (floor) → cyan → green → yellow → red (high)
+    "height": _lut([(0.15, 0.25, 0.95), (0.1, 0.8, 0.95), (0.2, 0.9, 0.3), (0.98, 0.9, 0.15), (0.95, 0.2, 0.15)]),
+    # near = warm, far = cool
+    "range": _lut([(1.0, 0.35, 0.2), (1.0, 0.85, 0.2), (0.3, 0.9, 0.5), (0.3, 0.55, 1.0)]),
+    # newest bright white-cyan → oldest dim blue
+    "age": _lut([(0.95, 1.0, 1.0), (0.3, 0.8, 1.0), (0.15, 0.3, 0.6)]),
+}
+
+
+def colour_points(xyz: np.ndarray, t: np.ndarray, now: float, settings: FrameSettings) -> np.ndarray:
+    """One RGBA colour per point from its height, horizontal range or age."""
+    if settings.color_by == "range":
+        value = np.hypot(xyz[:, 0], xyz[:, 1]) / _F32(settings.range_max_m)
+    elif settings.color_by == "age":
+        value = ((now - t) / max(settings.decay_s, 1e-3)).astype(_F32)
+    else:
+        lo, hi = settings.height_range
+        value = (xyz[:, 2] - _F32(lo)) / _F32(max(hi - lo, 1e-3))
+    index = np.clip(value * 255.0, 0, 255).astype(np.intp)
+    return LUTS.get(settings.color_by, LUTS["height"])[index]
+
+
+def decimate(points: PointSet, budget: int) -> PointSet:
+    """At most ``budget`` points, evenly strided, always keeping the newest."""
+    n = len(points)
+    if n <= budget:
+        return points
+    stride = math.ceil(n / budget)
+    return points.select(slice((n - 1) % stride, None, stride))
+
+
+def scan_frustum(config: ScanConfig, mount: Mount, reach_m: float = FRUSTUM_REACH_M) -> np.ndarray:
+    """The volume the mirror sweeps as line segments (pairs of robot-frame points), float32.
+
+    Rays start where they meet the mirror (L = |OH|/cos β) and run to ``reach_m`` of path.
+    Drawn: the mirror edge, the far edge at α min and α max, and the four corner rays.
+    """
+    b0, b1 = sorted((config.beta_min_cdeg / 100.0, config.beta_max_cdeg / 100.0))
+    a0, a1 = sorted((config.alpha_min_cdeg / 100.0, config.alpha_max_cdeg / 100.0))
+    beta = np.radians(np.linspace(b0, b1, 9))
+    near = mount.mirror_offset / np.cos(beta)
+
+    def at(alpha_deg, distance):
+        return mount.points_from_samples(np.radians(alpha_deg), beta, distance)
+
+    far_lo, far_hi = at(a0, reach_m), at(a1, reach_m)
+    mirror = at(a0, near)
+    segments = []
+    for ring in (far_lo, far_hi, mirror):
+        segments.append(np.stack([ring[:-1], ring[1:]], 1))
+    for end in (0, -1):
+        segments.append(np.stack([mirror[[end, end]], np.stack([far_lo[end], far_hi[end]])], 1))
+    alphas = np.linspace(a0, a1, 7)
+    for end in (0, -1):  # the far corners' vertical arcs
+        arc = np.stack([mount.points_from_samples(np.radians(a), beta[[end]], reach_m)[0] for a in alphas])
+        segments.append(np.stack([arc[:-1], arc[1:]], 1))
+    return np.concatenate(segments).reshape(-1, 3).astype(_F32)
+
+
+def build_points(points: PointSet, pose: tuple[float, float, float], now: float,
+                 settings: FrameSettings) -> tuple[np.ndarray, np.ndarray, int]:
+    """(xyz, rgba, total): decay-window points in the robot frame, decimated and coloured."""
+    if len(points):
+        recent = points.select(points.t >= now - settings.decay_s)
+    else:
+        recent = points
+    total = len(recent)
+    shown = decimate(recent, settings.point_budget)
+    xyz = odom_to_robot(shown.xyz, *pose) if len(shown) else np.zeros((0, 3), _F32)
+    rgba = colour_points(xyz, shown.t, now, settings) if len(shown) else np.zeros((0, 4), _F32)
+    return xyz, rgba, total
+
+
+class FramePump:
+    """Builds frames for one robot session at ≤ ``rate_hz`` on its own thread.
+
+    ``snapshot_fn()`` returns the session snapshot; ``frame_fn(snapshot, settings)`` turns it
+    into a :class:`Frame`; ``deliver(frame)`` hands it over (the bridge's queued signal).
+    A frame is only built after the previous one was consumed (:meth:`consumed`), so a slow
+    GUI gets fewer frames instead of a growing queue.
+    """
+
+    def __init__(self, snapshot_fn, frame_fn, deliver, rate_hz: float = 30.0):
+        self._snapshot_fn = snapshot_fn
+        self._frame_fn = frame_fn
+        self._deliver = deliver
+        self._period = 1.0 / rate_hz
+        self._settings = FrameSettings()
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._ready.set()
+        self._thread: threading.Thread | None = None
+        self.error: str = ""
+
+    @property
+    def settings(self) -> FrameSettings:
+        return self._settings
+
+    def update_settings(self, **changes) -> None:
+        self._settings = replace(self._settings, **changes)  # swapped whole: no lock needed
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="frame pump", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        self._ready.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+    def consumed(self) -> None:
+        """The GUI has drawn the last frame: the next one may be built."""
+        self._ready.set()
+
+    def _run(self) -> None:
+        next_due = time.monotonic()
+        while not self._stop.is_set():
+            if not self._ready.wait(0.5):
+                continue
+            delay = next_due - time.monotonic()
+            if delay > 0 and self._stop.wait(delay):
+                break
+            next_due = max(next_due + self._period, time.monotonic())
+            if self._stop.is_set():
+                break
+            try:
+                frame = self._frame_fn(self._snapshot_fn(), self._settings)
+            except Exception as exc:  # keep drawing the last frame; say why once
+                message = f"display frame failed: {type(exc).__name__}: {exc}"
+                if message != self.error:
+                    self.error = message
+                continue
+            self._ready.clear()
+            self._deliver(frame)
+
+
+__all__ = ["Frame", "FrameSettings", "FramePump", "build_points", "colour_points", "decimate",
+           "scan_frustum", "KIND_PLANAR", "DEFAULT_POINT_BUDGET"]

@@ -1,0 +1,87 @@
+"""What the terminal remembers between runs (QSettings): recent links, window and layout,
+view options, drive speed limit, auto-reconnect.
+
+Values from the settings file are treated as untrusted: a corrupt or foreign file yields the
+defaults, never an exception.
+"""
+
+from __future__ import annotations
+
+from PySide6 import QtCore
+
+MAX_RECENT_LINKS = 8
+
+
+class Settings:
+    """Thin typed wrapper over QSettings; ``path`` gives an ini file (tests use a temp file)."""
+
+    def __init__(self, path: str | None = None):
+        if path:
+            self._q = QtCore.QSettings(str(path), QtCore.QSettings.IniFormat)
+        else:
+            self._q = QtCore.QSettings("mirrorscan", "terminal")
+
+    # -- links -------------------------------------------------------------------------------
+    def recent_links(self) -> list[str]:
+        value = self._q.value("links/recent", [])
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, (list, tuple)):
+            return []
+        return [str(v) for v in value if isinstance(v, str) and v.strip()][:MAX_RECENT_LINKS]
+
+    def remember_link(self, uri: str) -> None:
+        links = [uri] + [u for u in self.recent_links() if u != uri]
+        self._q.setValue("links/recent", links[:MAX_RECENT_LINKS])
+
+    def auto_reconnect(self) -> bool:
+        return self._bool("links/auto_reconnect", True)
+
+    def set_auto_reconnect(self, on: bool) -> None:
+        self._q.setValue("links/auto_reconnect", bool(on))
+
+    # -- window ------------------------------------------------------------------------------
+    def geometry(self) -> QtCore.QByteArray | None:
+        return self._bytes("window/geometry")
+
+    def window_state(self) -> QtCore.QByteArray | None:
+        return self._bytes("window/state")
+
+    def save_window(self, geometry: QtCore.QByteArray, state: QtCore.QByteArray) -> None:
+        self._q.setValue("window/geometry", geometry)
+        self._q.setValue("window/state", state)
+
+    # -- view and drive ----------------------------------------------------------------------
+    def view_options(self) -> dict:
+        self._q.beginGroup("view")
+        try:
+            return {k: self._q.value(k) for k in self._q.childKeys()}
+        finally:
+            self._q.endGroup()
+
+    def save_view_options(self, options: dict) -> None:
+        for key, value in options.items():
+            self._q.setValue(f"view/{key}", value)
+
+    def speed_limit(self, default: int) -> int:
+        try:
+            return int(self._q.value("drive/speed_limit", default))
+        except (TypeError, ValueError):
+            return default
+
+    def set_speed_limit(self, value: int) -> None:
+        self._q.setValue("drive/speed_limit", int(value))
+
+    def sync(self) -> None:
+        self._q.sync()
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _bool(self, key: str, default: bool) -> bool:
+        value = self._q.value(key, default)
+        if isinstance(value, bool):
+            return value
+        return str(value).strip().lower() in ("1", "true", "yes")
+
+    def _bytes(self, key: str) -> QtCore.QByteArray | None:
+        value = self._q.value(key)
+        return value if isinstance(value, QtCore.QByteArray) and not value.isEmpty() else None

@@ -1,0 +1,361 @@
+"""The main window: docks around the 3D view, wired to the :class:`~app.terminal.Terminal`.
+
+Layout at 1280×800 (dock widgets; the user may move them, the layout is remembered):
+
+    ┌ connection bar ───────────────────────────────────────────────────────────┐
+    │ Scan window │            3D view (central)                │ Drive        │
+    │             │                                             │              │
+    │ Telemetry   │                                             │ Top view     │
+    ├─────────────┴──────────── Event log ────────────────────────┴──────────────┤
+    └ status bar: mode (always visible) · link state ──────────────────────────┘
+
+The window only draws: finished frames arrive from the terminal (built off the GUI thread)
+and are uploaded to the widgets; user actions become terminal calls.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from app.settings import Settings
+from app.terminal import Terminal
+from backend.links import DEFAULT_URI, LinkState
+from backend.links.discovery import list_ports
+from backend.protocol import ErrorCode, ScanConfig
+from widgets.connection_bar import ConnectionBar
+from widgets.drive_panel import MODE_STYLES, DrivePanel
+from widgets.event_log import EventLog
+from widgets.scan_panel import ScanWindowPanel
+from widgets.telemetry_panel import TelemetryPanel
+from widgets.topview import TopView
+from widgets.view3d import View3D
+
+DEFAULT_SIZE = (1280, 800)
+TELEMETRY_PERIOD_S = 0.25  # the figures change slower than the points: 4 Hz is plenty
+LINK_CAPACITY_BYTES_S = 11_520  # 115200 baud 8N1, the robot's UART (REFERENCE.md §3)
+_INPUT_WIDGETS = (QtWidgets.QLineEdit, QtWidgets.QAbstractSpinBox, QtWidgets.QAbstractSlider,
+                  QtWidgets.QComboBox)
+
+
+def _mode_name(mode) -> str:
+    return getattr(mode, "name", str(mode or "IDLE")).upper()
+
+
+def link_text(state: LinkState, since_last_frame_s: float, detail: str) -> tuple[str, str]:
+    """(style key, text) for the link state shown in the bar and the status line."""
+    if state is LinkState.CONNECTED:
+        return "connected", "connected"
+    if state is LinkState.LOST:
+        age = f" {since_last_frame_s:.1f} s" if math.isfinite(since_last_frame_s) else ""
+        return "lost", f"link lost{age}"
+    if state is LinkState.RECONNECTING:
+        age = f" (lost {since_last_frame_s:.1f} s)" if math.isfinite(since_last_frame_s) else ""
+        return "reconnecting", f"reconnecting …{age}"
+    if state is LinkState.CONNECTING:
+        return "connecting", "connecting …"
+    return "closed", f"closed: {detail}" if detail else "closed"
+
+
+class MainWindow(QtWidgets.QMainWindow):
+    def __init__(self, terminal: Terminal | None = None, settings: Settings | None = None):
+        super().__init__()
+        self.setWindowTitle("mirrorscan terminal")
+        self.terminal = terminal or Terminal(parent=self)
+        self.settings = settings or Settings()
+        self.frames_drawn = 0
+        self.persist = True  # save layout and options on close
+        self._last_telemetry_t = -math.inf
+        self._last_bytes: tuple[float, int] | None = None
+        self._loaded_config_for: str = ""
+
+        self.view3d = View3D()
+        self.setCentralWidget(self.view3d)
+        self.connection = ConnectionBar()
+        bar = QtWidgets.QToolBar("Connection")
+        bar.setObjectName("connection_toolbar")
+        bar.setMovable(False)
+        bar.addWidget(self.connection)
+        self.addToolBar(QtCore.Qt.TopToolBarArea, bar)
+
+        self.scan_panel = ScanWindowPanel()
+        self.telemetry = TelemetryPanel()
+        self.drive = DrivePanel()
+        self.topview = TopView()
+        self.log = EventLog()
+        self.docks = {}
+        for key, title, widget, area in (
+            ("scan", "Scan window", self.scan_panel, QtCore.Qt.LeftDockWidgetArea),
+            ("telemetry", "Telemetry", self.telemetry, QtCore.Qt.LeftDockWidgetArea),
+            ("drive", "Drive", self.drive, QtCore.Qt.RightDockWidgetArea),
+            ("topview", "Top view", self.topview, QtCore.Qt.RightDockWidgetArea),
+            ("log", "Event log", self.log, QtCore.Qt.BottomDockWidgetArea),
+        ):
+            dock = QtWidgets.QDockWidget(title, self)
+            dock.setObjectName(f"dock_{key}")
+            if key == "scan":
+                scroll = QtWidgets.QScrollArea()
+                scroll.setWidgetResizable(True)
+                scroll.setWidget(widget)
+                scroll.setFrameShape(QtWidgets.QFrame.NoFrame)
+                dock.setWidget(scroll)
+            else:
+                dock.setWidget(widget)
+            self.addDockWidget(area, dock)
+            self.docks[key] = dock
+        self.setCorner(QtCore.Qt.BottomLeftCorner, QtCore.Qt.LeftDockWidgetArea)
+        self.setCorner(QtCore.Qt.BottomRightCorner, QtCore.Qt.RightDockWidgetArea)
+        self._default_layout()
+        view_menu = self.menuBar().addMenu("&View")
+        for dock in self.docks.values():
+            view_menu.addAction(dock.toggleViewAction())
+        view_menu.addSeparator()
+        view_menu.addAction("Reset layout", self._default_layout)
+
+        self.mode_status = QtWidgets.QLabel("IDLE")
+        self.mode_status.setMinimumWidth(90)
+        self.mode_status.setAlignment(QtCore.Qt.AlignCenter)
+        self.link_status = QtWidgets.QLabel("not connected")
+        self.statusBar().addPermanentWidget(self.link_status)
+        self.statusBar().addPermanentWidget(self.mode_status)
+        self._show_mode("IDLE")
+
+        self._wire()
+        self._restore()
+        self.refresh_ports()
+        QtWidgets.QApplication.instance().installEventFilter(self)
+
+    # -- layout and settings -----------------------------------------------------------------
+    def _default_layout(self) -> None:
+        for dock in self.docks.values():
+            dock.setFloating(False)
+            dock.show()
+        self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Horizontal)
+        self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [420, 330], QtCore.Qt.Vertical)
+        self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Vertical)
+        self.resizeDocks([self.docks["log"]], [120], QtCore.Qt.Vertical)
+
+    def _restore(self) -> None:
+        geometry = self.settings.geometry()
+        if geometry is None or not self.restoreGeometry(geometry):
+            self.resize(*DEFAULT_SIZE)
+        state = self.settings.window_state()
+        if state is not None:
+            self.restoreState(state)
+        self.view3d.set_options(self.settings.view_options())
+        self.drive.speed_limit.setValue(self.settings.speed_limit(self.drive.speed_limit.value()))
+        self.connection.auto_reconnect.setChecked(self.settings.auto_reconnect())
+        self.terminal.auto_reconnect = self.connection.auto_reconnect.isChecked()
+        self._view_options(self.view3d.options())
+
+    def save_settings(self) -> None:
+        if not self.persist:
+            return
+        self.settings.save_window(self.saveGeometry(), self.saveState())
+        self.settings.save_view_options(self.view3d.options())
+        self.settings.set_speed_limit(self.drive.speed_limit.value())
+        self.settings.set_auto_reconnect(self.connection.auto_reconnect.isChecked())
+        self.settings.sync()
+
+    def refresh_ports(self) -> None:
+        choices = [(p.uri, p.description) for p in list_ports()]
+        known = {uri for uri, _ in choices}
+        recent = [(uri, "recent") for uri in self.settings.recent_links() if uri not in known]
+        self.connection.set_choices(recent + choices if recent else choices)
+
+    # -- wiring ------------------------------------------------------------------------------
+    def _wire(self) -> None:
+        t = self.terminal
+        c = self.connection
+        c.connect_requested.connect(self.connect_robot)
+        c.disconnect_requested.connect(t.disconnect_robot)
+        c.refresh_requested.connect(self.refresh_ports)
+        c.robot_selected.connect(t.select)
+        c.auto_reconnect_changed.connect(lambda on: setattr(t, "auto_reconnect", bool(on)))
+        t.robots_changed.connect(self._robots_changed)
+        t.frame_ready.connect(self.show_frame)
+        t.event.connect(self._on_event)
+        t.message.connect(lambda kind, text: self.log.add(None, kind, text))
+
+        self.scan_panel.config_requested.connect(self._send_config)
+        self.scan_panel.mount_requested.connect(self._mount_requested)
+        self.view3d.options_changed.connect(self._view_options)
+
+        d = self.drive
+        d.manual_override.connect(t.take_manual)
+        d.auto_requested.connect(t.engage_auto)
+        d.setpoint.connect(t.manual_setpoint)
+        d.speed_limit_changed.connect(t.set_speed_limit)
+        d.estop_requested.connect(t.estop)
+        d.estop_reset_requested.connect(t.reset_estop)
+
+    def connect_robot(self, uri: str, **options) -> None:
+        self.settings.remember_link(uri)
+        self.terminal.connect_robot(uri, **options)
+
+    def _robots_changed(self, names: list, selected: str) -> None:
+        self.connection.set_robots(names, selected)
+        if not selected:
+            self.connection.show_state("closed", "not connected")
+            self.link_status.setText("not connected")
+            self.telemetry.clear()
+        else:
+            self.terminal.set_speed_limit(self.drive.speed_limit.value())
+
+    def _send_config(self, config: ScanConfig) -> None:
+        if self.terminal.set_config(config) is None:
+            self.scan_panel.summary.setText("not connected: nothing sent")
+
+    def _mount_requested(self, upside_down: bool) -> None:
+        self.terminal.set_mount(upside_down)
+        self.log.add(None, "info", "mounting " + ("upside down" if upside_down else "upright")
+                     + ": applies to robots connected from now on")
+
+    def _view_options(self, options: dict) -> None:
+        self.terminal.set_view_options(color_by=options["color_by"], decay_s=options["decay_s"])
+
+    # -- frames (GUI thread) -----------------------------------------------------------------
+    def show_frame(self, frame) -> None:
+        snap = frame.snapshot
+        self.view3d.set_points(frame.xyz, frame.rgba, frame.total_points)
+        self.view3d.set_frustum(frame.frustum)
+        self.topview.set_scan(frame.planar_xy)
+        perception = getattr(snap, "perception", None)
+        if perception is not None:
+            obstacles = perception.obstacles
+            lo = [o.lo for o in obstacles]
+            hi = [o.hi for o in obstacles]
+            colours = [(1.0, 0.25, 0.15, 1.0) if o.in_corridor else (1.0, 0.7, 0.2, 1.0) for o in obstacles]
+            self.view3d.set_boxes(lo, hi, colours)
+            corridor = perception.corridor
+            self.view3d.set_corridor(corridor.polygon, corridor.z_min, corridor.z_max)
+            self.topview.set_boxes(lo, hi)
+            self.topview.set_corridor(corridor.polygon)
+            occ = perception.occupancy
+            self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)
+        style, text = link_text(snap.link_state, snap.since_last_frame_s, snap.link_detail)
+        self.connection.show_state(style, text)
+        self.link_status.setText(f"{snap.name}: {text}")
+        self._show_config(frame.robot, snap)
+        mode = _mode_name(getattr(snap, "mode", None))
+        self._show_mode(mode)
+        drive = getattr(snap, "drive", None)
+        if drive is not None:
+            speed, turn = (drive.speed_mm_s, drive.turn_mrad_s) if hasattr(drive, "speed_mm_s") else drive[:2]
+            self.drive.show_command(int(speed), int(turn))
+        if snap.t - self._last_telemetry_t >= TELEMETRY_PERIOD_S or snap.t < self._last_telemetry_t:
+            self._last_telemetry_t = snap.t
+            self._show_telemetry(snap)
+        self.frames_drawn += 1
+
+    def _show_mode(self, mode: str, reason: str = "") -> None:
+        self.drive.show_mode(mode, reason)
+        self.mode_status.setText(mode)
+        self.mode_status.setStyleSheet(MODE_STYLES.get(mode, MODE_STYLES["IDLE"]) + " padding: 2px 8px;")
+
+    def _show_config(self, robot_name: str, snap) -> None:
+        config = snap.config
+        robot = self.terminal.robots.get(robot_name)
+        if config.applied is not None and self._loaded_config_for != robot_name and not config.pending:
+            self._loaded_config_for = robot_name
+            self.scan_panel.load(config.applied)  # start editing from what the robot runs
+        clamped = sum(1 << i for i, n in enumerate(ScanConfig.FIELD_NAMES) if n in config.clamped)
+        pending_id = max(config.pending) if config.pending else None
+        self.scan_panel.show_state(robot.requested if robot else None, config.applied, clamped,
+                                   pending_id=pending_id, applied_id=config.applied_id)
+
+    def _show_telemetry(self, snap) -> None:
+        s = snap.stats
+        values = {
+            "link": f"{snap.name} — {snap.link_state.value}",
+            "samples": f"{s.samples_per_s:,.0f}",
+            "slices": f"{s.slices_per_s:.1f}",
+            "sweep": f"{s.sweep_time_s:.2f} s" if s.sweep_time_s else "—",
+            "frames": f"{s.frames_lost} / {s.frames_corrupt}  (of {s.frames:,})",
+            "latency": f"{s.latency_ms_p50:.2f} / {s.latency_ms_p99:.2f} ms",
+            "points": f"{s.points:,}",
+        }
+        if self._last_bytes is not None and snap.t > self._last_bytes[0]:
+            rate = (s.bytes_received - self._last_bytes[1]) / (snap.t - self._last_bytes[0])
+            values["utilisation"] = f"{rate / LINK_CAPACITY_BYTES_S:.0%}  ({rate / 1000:.1f} kB/s)"
+        self._last_bytes = (snap.t, s.bytes_received)
+        tm = snap.telemetry
+        if tm is not None:
+            values["battery"] = f"{tm.battery_mv / 1000:.2f} V"
+            values["loop"] = f"{tm.loop_us_max} µs max"
+        self.telemetry.show_values(values)
+        self.telemetry.add_rates(snap.t, s.samples_per_s, s.slices_per_s)
+
+    # -- events (GUI thread) -----------------------------------------------------------------
+    def _on_event(self, robot: str, event) -> None:
+        kind = event.kind
+        if kind == "error" and event.data.get("code") == ErrorCode.CONFIG_REJECTED:
+            kind = "refused"
+            self.scan_panel.show_state(None, None, refused=event.text)
+        self.log.add(event.t, kind, event.text, robot if len(self.terminal.robots) > 1 else "")
+        if event.kind == "mode" and robot == self.terminal.selected:
+            self.drive.reason_label.setText(event.text)
+
+    # -- keys --------------------------------------------------------------------------------
+    def eventFilter(self, obj, event) -> bool:
+        etype = event.type()
+        if etype in (QtCore.QEvent.KeyPress, QtCore.QEvent.KeyRelease) and self.isActiveWindow():
+            key = event.key()
+            focus = QtWidgets.QApplication.focusWidget()
+            typing = isinstance(focus, _INPUT_WIDGETS)
+            if key == QtCore.Qt.Key_Escape or not typing:
+                return self.drive.handle_key(key, etype == QtCore.QEvent.KeyPress, event.isAutoRepeat())
+        elif etype == QtCore.QEvent.ApplicationDeactivate:
+            self.drive.release_all()
+        return False
+
+    def closeEvent(self, event: QtGui.QCloseEvent) -> None:
+        self.save_settings()
+        QtWidgets.QApplication.instance().removeEventFilter(self)
+        self.terminal.close()
+        super().closeEvent(event)
+
+
+def make_application(argv: list[str] | None = None) -> QtWidgets.QApplication:
+    """The QApplication, with GL contexts shared (a second GL view renders black otherwise)."""
+    app = QtWidgets.QApplication.instance()
+    if app is None:
+        QtCore.QCoreApplication.setAttribute(QtCore.Qt.AA_ShareOpenGLContexts)
+        app = QtWidgets.QApplication(argv if argv is not None else sys.argv[:1])
+        app.setApplicationName("mirrorscan")
+        app.setOrganizationName("mirrorscan")
+        app.setStyle("Fusion")
+    return app
+
+
+def run_terminal(args) -> int:
+    """Run the window: connect ``args.link``; ``--screenshot PATH --quit-after S`` for docs/tests."""
+    app = make_application()
+    window = MainWindow(settings=Settings(getattr(args, "settings", None)))
+    screenshot = getattr(args, "screenshot", None)
+    quit_after = getattr(args, "quit_after", None)
+    if screenshot:
+        window.resize(*DEFAULT_SIZE)  # docs show the default layout, not the last session's
+        window._default_layout()
+        window.persist = False  # and a docs run must not overwrite the user's layout
+    window.show()
+    options = {k: getattr(args, k) for k in ("seed", "speed", "scene") if getattr(args, k, None) is not None}
+    window.connect_robot(getattr(args, "link", None) or DEFAULT_URI, **options)
+    status = {"code": 0}
+
+    def finish():
+        if screenshot:
+            from app.screenshot import save_screenshot
+            error = save_screenshot(window, screenshot)
+            if error:
+                print(f"mirrorscan: {error}", file=sys.stderr)
+                status["code"] = 1
+        window.close()
+        app.quit()
+
+    if quit_after is not None or screenshot:
+        QtCore.QTimer.singleShot(int(1000 * float(quit_after if quit_after is not None else 5.0)), finish)
+    app.exec()
+    return status["code"]

@@ -1,0 +1,283 @@
+"""The scan-window panel: what the mirror sweeps, sent to the robot while you drag.
+
+Each field is a slider and a spin box that move together.  Changes are collected and sent at
+most every :data:`SEND_INTERVAL_MS` while dragging (the robot's command channel is slow and
+half-duplex, docs/protocol.md), plus once more when the drag ends, so the last value always
+goes out.  Each field then shows the round trip: *pending* until the robot's CONFIG_APPLIED
+echo, then the value the robot applied — and, where the robot clamped or refused a value, the
+applied value in orange next to what was asked, never silently replacing it.
+
+The panel speaks :class:`backend.protocol.ScanConfig` (centidegrees, ms); the user sees
+degrees.  The vertical window is shown as the elevation range of the reflected fan, 2α.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from PySide6 import QtCore, QtWidgets
+
+from backend.protocol import ScanConfig, ScanOrder
+
+SEND_INTERVAL_MS = 100
+"""Rate limit for config changes while dragging: at most 10 CONFIG_SET a second."""
+
+PENDING_STYLE = "color: #d8b040;"
+APPLIED_STYLE = "color: #60c080;"
+CLAMPED_STYLE = "color: #ff8c30; font-weight: bold;"
+
+
+@dataclass(frozen=True)
+class _Field:
+    name: str  # ScanConfig field
+    label: str
+    lo: float
+    hi: float
+    step: float
+    scale: float  # config units per displayed unit (100 for degrees → cdeg)
+    suffix: str
+    decimals: int = 0
+
+
+FIELDS = (
+    _Field("beta_min_cdeg", "β min", -30.0, 30.0, 0.5, 100, "°", 1),
+    _Field("beta_max_cdeg", "β max", -30.0, 30.0, 0.5, 100, "°", 1),
+    _Field("alpha_min_cdeg", "Tilt α min", 0.0, 35.0, 1.0, 100, "°"),
+    _Field("alpha_max_cdeg", "Tilt α max", 0.0, 35.0, 1.0, 100, "°"),
+    _Field("alpha_step_cdeg", "Tilt step", 1.0, 10.0, 1.0, 100, "°"),
+    _Field("settle_ms", "Settle", 0.0, 1000.0, 5.0, 1, " ms"),
+    _Field("planar_every", "Planar every", 0.0, 20.0, 1.0, 1, " rot"),
+)
+"""Displayed ranges are a little wider than the firmware's limits on purpose: the robot's
+clamping (reported back) is the authority, and the panel shows it."""
+
+
+class LinkedSlider(QtWidgets.QWidget):
+    """A horizontal slider and a spin box showing one value; either moves the other.
+
+    ``value_changed(float)`` fires on every change from either control (not on
+    :meth:`set_value`); ``released()`` when a slider drag ends.
+    """
+
+    value_changed = QtCore.Signal(float)
+    released = QtCore.Signal()
+
+    def __init__(self, lo: float, hi: float, step: float, suffix: str = "", decimals: int = 0, parent=None):
+        super().__init__(parent)
+        self._step = step
+        self._lo = lo
+        self.slider = QtWidgets.QSlider(QtCore.Qt.Horizontal)
+        self.slider.setRange(0, round((hi - lo) / step))
+        self.slider.setPageStep(max(1, round(self.slider.maximum() / 10)))
+        self.spin = QtWidgets.QDoubleSpinBox()
+        self.spin.setRange(lo, hi)
+        self.spin.setSingleStep(step)
+        self.spin.setDecimals(decimals)
+        self.spin.setSuffix(suffix)
+        self.spin.setKeyboardTracking(False)  # typing "15" must not send "1" first
+        self.spin.setMinimumWidth(78)
+        layout = QtWidgets.QHBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.addWidget(self.slider, 1)
+        layout.addWidget(self.spin)
+        self.slider.valueChanged.connect(self._from_slider)
+        self.spin.valueChanged.connect(self._from_spin)
+        self.slider.sliderReleased.connect(self.released)
+        self._syncing = False
+
+    def value(self) -> float:
+        return float(self.spin.value())
+
+    def set_value(self, value: float) -> None:
+        """Show ``value`` without announcing it."""
+        self._syncing = True
+        try:
+            self.spin.setValue(value)
+            self.slider.setValue(round((value - self._lo) / self._step))
+        finally:
+            self._syncing = False
+
+    def _from_slider(self, position: int) -> None:
+        if self._syncing:
+            return
+        self._syncing = True
+        try:
+            self.spin.setValue(self._lo + position * self._step)
+        finally:
+            self._syncing = False
+        self.value_changed.emit(self.value())
+
+    def _from_spin(self, value: float) -> None:
+        if self._syncing:
+            return
+        self._syncing = True
+        try:
+            self.slider.setValue(round((value - self._lo) / self._step))
+        finally:
+            self._syncing = False
+        self.value_changed.emit(float(value))
+
+
+class ScanWindowPanel(QtWidgets.QWidget):
+    """Edit the scan window; emits :attr:`config_requested` (rate-limited) with a full ScanConfig."""
+
+    config_requested = QtCore.Signal(object)  # ScanConfig
+    mount_requested = QtCore.Signal(bool)  # upside_down
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self._requested = ScanConfig.DEFAULT
+        self._dirty = False
+        self._send_timer = QtCore.QTimer(self)
+        self._send_timer.setSingleShot(True)
+        self._send_timer.setInterval(SEND_INTERVAL_MS)
+        self._send_timer.timeout.connect(self._send)
+        self._last_sent_ms = -10**9
+        self._clock = QtCore.QElapsedTimer()
+        self._clock.start()
+
+        form = QtWidgets.QGridLayout(self)
+        form.setContentsMargins(6, 6, 6, 6)
+        form.setVerticalSpacing(2)
+        self.editors: dict[str, LinkedSlider] = {}
+        self.status: dict[str, QtWidgets.QLabel] = {}
+        row = 0
+        for f in FIELDS:
+            editor = LinkedSlider(f.lo, f.hi, f.step, f.suffix, f.decimals)
+            editor.set_value(getattr(ScanConfig.DEFAULT, f.name) / f.scale)
+            editor.value_changed.connect(lambda v, name=f.name: self._edited(name, v))
+            editor.released.connect(self._flush)
+            status = QtWidgets.QLabel("")
+            status.setStyleSheet(APPLIED_STYLE)
+            form.addWidget(QtWidgets.QLabel(f.label), row, 0)
+            form.addWidget(editor, row, 1)
+            form.addWidget(status, row + 1, 1)
+            self.editors[f.name] = editor
+            self.status[f.name] = status
+            row += 2
+
+        self.order = QtWidgets.QComboBox()
+        self.order.addItems(["Linear", "Back and forth", "Interlaced"])
+        self.order.setCurrentIndex(int(ScanConfig.DEFAULT.order))
+        self.order.currentIndexChanged.connect(lambda i: self._edited("order", i))
+        self.status["order"] = QtWidgets.QLabel("")
+        form.addWidget(QtWidgets.QLabel("Sweep order"), row, 0)
+        form.addWidget(self.order, row, 1)
+        form.addWidget(self.status["order"], row + 1, 1)
+        row += 2
+
+        self.mount = QtWidgets.QComboBox()
+        self.mount.addItems(["Upright (fan up)", "Upside down (fan down)"])
+        self.mount.setToolTip("How the mirror rig sits on the robot: decides where the points go")
+        self.mount.currentIndexChanged.connect(lambda i: self.mount_requested.emit(i == 1))
+        form.addWidget(QtWidgets.QLabel("Mounting"), row, 0)
+        form.addWidget(self.mount, row, 1)
+        row += 1
+
+        self.vertical_label = QtWidgets.QLabel("")
+        self.vertical_label.setToolTip("Elevation range of the reflected fan: twice the mirror tilt")
+        form.addWidget(QtWidgets.QLabel("Vertical window"), row, 0)
+        form.addWidget(self.vertical_label, row, 1)
+        row += 1
+        self.summary = QtWidgets.QLabel("not connected")
+        self.summary.setWordWrap(True)
+        form.addWidget(self.summary, row, 0, 1, 2)
+        form.setRowStretch(row + 1, 1)
+        self._update_vertical()
+
+    # -- outgoing ----------------------------------------------------------------------------
+    def requested(self) -> ScanConfig:
+        return self._requested
+
+    def _edited(self, name: str, value: float) -> None:
+        field = next((f for f in FIELDS if f.name == name), None)
+        raw = int(value) if field is None else round(value * field.scale)
+        self._requested = replace(self._requested, **{name: raw})
+        self._dirty = True
+        self._update_vertical()
+        # Leading edge goes out at once, then at most one per interval while dragging.
+        wait = SEND_INTERVAL_MS - (self._clock.elapsed() - self._last_sent_ms)
+        if wait <= 0:
+            self._send()
+        elif not self._send_timer.isActive():
+            self._send_timer.start(int(wait))
+
+    def _flush(self) -> None:
+        if self._dirty:
+            self._send_timer.stop()
+            self._send()
+
+    def _send(self) -> None:
+        if not self._dirty:
+            return
+        self._dirty = False
+        self._last_sent_ms = self._clock.elapsed()
+        self.config_requested.emit(self._requested)
+
+    def _update_vertical(self) -> None:
+        c = self._requested
+        self.vertical_label.setText(f"{2 * c.alpha_min_cdeg / 100:.0f}° … {2 * c.alpha_max_cdeg / 100:.0f}° elevation")
+
+    # -- incoming ----------------------------------------------------------------------------
+    def load(self, config: ScanConfig) -> None:
+        """Show ``config`` in the editors as the new request base (e.g. the robot's on connect)."""
+        self._requested = config
+        for f in FIELDS:
+            self.editors[f.name].set_value(getattr(config, f.name) / f.scale)
+        self.order.blockSignals(True)
+        self.order.setCurrentIndex(int(config.order))
+        self.order.blockSignals(False)
+        self._update_vertical()
+
+    def set_mount(self, upside_down: bool) -> None:
+        self.mount.blockSignals(True)
+        self.mount.setCurrentIndex(1 if upside_down else 0)
+        self.mount.blockSignals(False)
+
+    def show_state(self, requested: ScanConfig | None, applied: ScanConfig | None,
+                   clamped: int = 0, pending_id: int | None = None, applied_id: int | None = None,
+                   refused: str = "") -> None:
+        """Show the round trip of the last config: pending, applied, and what the robot changed.
+
+        ``clamped`` has bit i set where field i (``ScanConfig.FIELD_NAMES`` order) was changed
+        by the robot; ``refused`` is a one-line reason when the robot rejected a request.
+        """
+        names = ScanConfig.FIELD_NAMES
+        for i, name in enumerate(names):
+            label = self.status.get(name)
+            if label is None:
+                continue
+            field = next((f for f in FIELDS if f.name == name), None)
+            fmt = (lambda v: ScanOrder(v).name.lower().replace("_", " ")) if name == "order" else \
+                (lambda v, f=field: f"{v / f.scale:.{f.decimals}f}{f.suffix}")
+            if pending_id is not None:
+                label.setText(f"pending (#{pending_id}) …")
+                label.setStyleSheet(PENDING_STYLE)
+            elif applied is None:
+                label.setText("")
+            elif clamped >> i & 1:
+                asked = getattr(requested, name) if requested is not None else None
+                asked_text = f" (asked {fmt(asked)})" if asked is not None else ""
+                label.setText(f"robot clamped to {fmt(getattr(applied, name))}{asked_text}")
+                label.setStyleSheet(CLAMPED_STYLE)
+            else:
+                label.setText(f"applied {fmt(getattr(applied, name))}")
+                label.setStyleSheet(APPLIED_STYLE)
+        if refused:
+            self.summary.setText(f"refused: {refused}")
+            self.summary.setStyleSheet(CLAMPED_STYLE)
+        elif pending_id is not None:
+            self.summary.setText(f"config #{pending_id} sent, waiting for the robot")
+            self.summary.setStyleSheet(PENDING_STYLE)
+        elif applied is not None:
+            changed = [n for i, n in enumerate(names) if clamped >> i & 1]
+            text = f"robot applied config #{applied_id}" if applied_id is not None else "robot config"
+            if changed:
+                text += " — clamped: " + ", ".join(changed)
+                self.summary.setStyleSheet(CLAMPED_STYLE)
+            else:
+                self.summary.setStyleSheet(APPLIED_STYLE)
+            self.summary.setText(text)
+        else:
+            self.summary.setText("no config from the robot yet")
+            self.summary.setStyleSheet("")

@@ -1,0 +1,82 @@
+"""Telemetry panel: link and robot figures as a table, plus a plot of the last minute."""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6 import QtCore, QtWidgets
+
+ROWS = (
+    ("link", "Link"),
+    ("samples", "Samples/s"),
+    ("slices", "Slices/s"),
+    ("sweep", "Sweep time"),
+    ("frames", "Frames lost / corrupt"),
+    ("utilisation", "Link utilisation"),
+    ("latency", "Latency p50 / p99"),
+    ("battery", "Battery"),
+    ("loop", "Robot loop time"),
+    ("points", "Points stored"),
+)
+HISTORY_S = 60.0
+
+
+class TelemetryPanel(QtWidgets.QWidget):
+    """Show figures with :meth:`show_values` and feed the plot with :meth:`add_rates`."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        grid = QtWidgets.QGridLayout()
+        grid.setContentsMargins(0, 0, 0, 0)
+        grid.setVerticalSpacing(1)
+        self.values: dict[str, QtWidgets.QLabel] = {}
+        for row, (key, title) in enumerate(ROWS):
+            value = QtWidgets.QLabel("—")
+            value.setTextInteractionFlags(QtCore.Qt.TextSelectableByMouse)
+            grid.addWidget(QtWidgets.QLabel(title), row, 0)
+            grid.addWidget(value, row, 1)
+            self.values[key] = value
+        grid.setColumnStretch(1, 1)
+
+        self.plot = pg.PlotWidget(background=(22, 26, 34))
+        self.plot.setMinimumHeight(90)
+        self.plot.setMaximumHeight(150)
+        self.plot.getPlotItem().hideButtons()
+        self.plot.setLabel("bottom", "s")
+        self.plot.addLegend(offset=(4, 4), labelTextSize="7pt")
+        self.plot.setXRange(-HISTORY_S, 0, padding=0)
+        self._samples_curve = self.plot.plot(name="samples/s ÷ 100", pen=pg.mkPen((120, 220, 255), width=1.5))
+        self._slices_curve = self.plot.plot(name="slices/s", pen=pg.mkPen((255, 190, 60), width=1.5))
+        self._history: deque[tuple[float, float, float]] = deque(maxlen=int(HISTORY_S * 10))
+
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.setContentsMargins(6, 6, 6, 6)
+        layout.addLayout(grid)
+        layout.addWidget(self.plot, 1)
+
+    def show_values(self, values: dict[str, str]) -> None:
+        for key, text in values.items():
+            label = self.values.get(key)
+            if label is not None:
+                label.setText(text)
+
+    def add_rates(self, t: float, samples_per_s: float, slices_per_s: float) -> None:
+        """Append one point to the last-minute plot (``t`` in seconds, any clock)."""
+        if self._history and t <= self._history[-1][0]:
+            return
+        self._history.append((t, samples_per_s, slices_per_s))
+        while self._history and self._history[0][0] < t - HISTORY_S:
+            self._history.popleft()
+        data = np.array(self._history, dtype=np.float32)
+        age = data[:, 0] - np.float32(t)
+        self._samples_curve.setData(age, data[:, 1] / 100.0)
+        self._slices_curve.setData(age, data[:, 2])
+
+    def clear(self) -> None:
+        self._history.clear()
+        self._samples_curve.setData([], [])
+        self._slices_curve.setData([], [])
+        for label in self.values.values():
+            label.setText("—")

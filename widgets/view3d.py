@@ -1,0 +1,231 @@
+"""The 3D view: live points, robot body, obstacle boxes, drive corridor and scan-window frustum.
+
+Everything is drawn in the **robot frame** (x forward, y left, z up, metres, origin on the
+floor under the robot's centre), so the robot stays put and the world moves past it — what a
+driver wants.  The widget only draws what it is given: float32 arrays prepared off the GUI
+thread (``app/frames.py``).  It never decimates, colours or transforms points itself.
+
+A small tool row above the GL area holds the view options (colour mode, decay, point size,
+grid/axes, camera presets); changes are announced with :attr:`View3D.options_changed` so the
+frame builder can recolour and re-decimate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph.opengl as gl
+from PySide6 import QtCore, QtGui, QtWidgets
+
+BACKGROUND = (22, 26, 34)
+"""Background colour (RGB 0–255): not black, so a view that failed to render cannot pass for one."""
+
+COLOR_MODES = ("height", "range", "age")
+
+CAMERA_PRESETS = {
+    # name: (distance m, elevation deg, azimuth deg, centre in the robot frame)
+    "driver": (2.2, 14.0, 180.0, (1.4, 0.0, 0.25)),
+    "top": (7.0, 90.0, 180.0, (1.5, 0.0, 0.0)),
+    "iso": (6.0, 32.0, 215.0, (1.3, 0.0, 0.2)),
+}
+
+_BOX_EDGES = np.array(
+    [(0, 1), (1, 3), (3, 2), (2, 0), (4, 5), (5, 7), (7, 6), (6, 4), (0, 4), (1, 5), (2, 6), (3, 7)],
+    dtype=np.intp,
+)
+_F32 = np.float32
+
+
+def box_edge_segments(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The 12 edges of each axis-aligned box as line-segment end points, (M·24, 3) float32."""
+    lo = np.asarray(lo, _F32).reshape(-1, 3)
+    hi = np.asarray(hi, _F32).reshape(-1, 3)
+    bits = np.array([(i & 1, i >> 1 & 1, i >> 2 & 1) for i in range(8)], dtype=bool)  # corner → hi?
+    corners = np.where(bits[None, :, :], hi[:, None, :], lo[:, None, :])  # (M, 8, 3)
+    return corners[:, _BOX_EDGES.ravel(), :].reshape(-1, 3).astype(_F32, copy=False)
+
+
+def _box_mesh(size: tuple[float, float, float], centre: tuple[float, float, float]) -> gl.MeshData:
+    sx, sy, sz = size
+    cx, cy, cz = centre
+    v = np.array([(x, y, z) for z in (-0.5, 0.5) for y in (-0.5, 0.5) for x in (-0.5, 0.5)], dtype=_F32)
+    v = v * np.array([sx, sy, sz], _F32) + np.array([cx, cy, cz], _F32)
+    faces = np.array([
+        (0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+        (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3),
+    ])
+    return gl.MeshData(vertexes=v, faces=faces)
+
+
+class View3D(QtWidgets.QWidget):
+    """GL view plus its option row.  Feed it with the ``set_*`` methods (float32 arrays)."""
+
+    options_changed = QtCore.Signal(dict)
+    """Emitted with ``{"color_by": str, "decay_s": float, "point_size": float}`` on any change."""
+
+    def __init__(self, parent=None):
+        super().__init__(parent)
+        self.gl = gl.GLViewWidget()
+        self.gl.setBackgroundColor(QtGui.QColor(*BACKGROUND))
+        self.gl.setMinimumSize(320, 240)
+
+        self._grid = gl.GLGridItem()
+        self._grid.setSize(12, 12)
+        self._grid.setSpacing(0.5, 0.5)
+        self._grid.setColor((110, 120, 140, 110))
+        self._axes = gl.GLAxisItem()
+        self._axes.setSize(0.6, 0.6, 0.6)
+        self._points = gl.GLScatterPlotItem(pos=np.zeros((0, 3), _F32), size=3.0, pxMode=True)
+        self._points.setGLOptions("opaque")
+        self._robot = gl.GLMeshItem(meshdata=_box_mesh((0.30, 0.24, 0.12), (0.0, 0.0, 0.06)),
+                                    color=(0.25, 0.55, 0.95, 1.0), shader="shaded", smooth=False)
+        self._lidar = gl.GLMeshItem(meshdata=_box_mesh((0.07, 0.07, 0.05), (0.0, 0.0, 0.14)),
+                                    color=(0.85, 0.85, 0.9, 1.0), shader="shaded", smooth=False)
+        self._boxes = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=2.0, antialias=True)
+        self._boxes.setGLOptions("opaque")
+        self._corridor = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=2.0,
+                                           color=(0.2, 0.95, 0.45, 0.9), antialias=True)
+        self._frustum = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=1.0,
+                                          color=(1.0, 0.85, 0.2, 0.7), antialias=True)
+        for item in (self._grid, self._axes, self._robot, self._lidar, self._points,
+                     self._boxes, self._corridor, self._frustum):
+            self.gl.addItem(item)
+        self.point_count = 0
+        self.box_count = 0
+
+        self._color_by = QtWidgets.QComboBox()
+        self._color_by.addItems([m.capitalize() for m in COLOR_MODES])
+        self._color_by.setToolTip("Colour the points by height, range from the robot, or age")
+        self._decay = QtWidgets.QDoubleSpinBox()
+        self._decay.setRange(0.5, 600.0)
+        self._decay.setValue(20.0)
+        self._decay.setSuffix(" s")
+        self._decay.setToolTip("Decay: points older than this are not drawn")
+        self._size = QtWidgets.QDoubleSpinBox()
+        self._size.setRange(1.0, 10.0)
+        self._size.setSingleStep(0.5)
+        self._size.setValue(3.0)
+        self._size.setSuffix(" px")
+        self._size.setToolTip("Point size")
+        self._show_grid = QtWidgets.QCheckBox("Grid")
+        self._show_grid.setChecked(True)
+        self._show_axes = QtWidgets.QCheckBox("Axes")
+        self._show_axes.setChecked(True)
+        self.count_label = QtWidgets.QLabel("no points")
+        self.count_label.setToolTip("Points drawn / points in the decay window (level of detail)")
+
+        row = QtWidgets.QHBoxLayout()
+        row.setContentsMargins(4, 2, 4, 2)
+        row.setSpacing(6)
+        for label, w in (("Colour", self._color_by), ("Decay", self._decay), ("Size", self._size)):
+            row.addWidget(QtWidgets.QLabel(label))
+            row.addWidget(w)
+        row.addWidget(self._show_grid)
+        row.addWidget(self._show_axes)
+        row.addSpacing(8)
+        self.preset_buttons = {}
+        for name in CAMERA_PRESETS:
+            b = QtWidgets.QToolButton()
+            b.setText(name.capitalize())
+            b.setToolTip(f"Camera preset: {name}")
+            b.clicked.connect(lambda _=False, n=name: self.set_camera(n))
+            row.addWidget(b)
+            self.preset_buttons[name] = b
+        row.addStretch(1)
+        row.addWidget(self.count_label)
+
+        layout = QtWidgets.QVBoxLayout(self)
+        layout.setContentsMargins(0, 0, 0, 0)
+        layout.setSpacing(0)
+        layout.addLayout(row)
+        layout.addWidget(self.gl, 1)
+
+        self._color_by.currentIndexChanged.connect(self._emit_options)
+        self._decay.valueChanged.connect(self._emit_options)
+        self._size.valueChanged.connect(self._on_size)
+        self._show_grid.toggled.connect(self._grid.setVisible)
+        self._show_axes.toggled.connect(self._axes.setVisible)
+        self.set_camera("iso")
+
+    # -- options ---------------------------------------------------------------------------
+    def options(self) -> dict:
+        return {
+            "color_by": COLOR_MODES[self._color_by.currentIndex()],
+            "decay_s": float(self._decay.value()),
+            "point_size": float(self._size.value()),
+            "grid": self._show_grid.isChecked(),
+            "axes": self._show_axes.isChecked(),
+        }
+
+    def set_options(self, options: dict) -> None:
+        """Restore saved options; unknown or bad values are ignored."""
+        mode = options.get("color_by")
+        if mode in COLOR_MODES:
+            self._color_by.setCurrentIndex(COLOR_MODES.index(mode))
+        for key, box in (("decay_s", self._decay), ("point_size", self._size)):
+            try:
+                box.setValue(float(options[key]))
+            except (KeyError, TypeError, ValueError):
+                pass
+        for key, check in (("grid", self._show_grid), ("axes", self._show_axes)):
+            if key in options:
+                check.setChecked(str(options[key]).lower() in ("1", "true"))
+
+    def _on_size(self, value: float) -> None:
+        self._points.setData(size=float(value))
+        self._emit_options()
+
+    def _emit_options(self, *_):
+        self.options_changed.emit(self.options())
+
+    def set_camera(self, preset: str) -> None:
+        distance, elevation, azimuth, centre = CAMERA_PRESETS[preset]
+        self.gl.setCameraPosition(pos=QtGui.QVector3D(*centre), distance=distance,
+                                  elevation=elevation, azimuth=azimuth)
+
+    # -- scene -----------------------------------------------------------------------------
+    def set_points(self, xyz: np.ndarray, rgba: np.ndarray, total: int | None = None) -> None:
+        """Draw these points ((N, 3) and (N, 4) float32); ``total`` = points before decimation."""
+        self._points.setData(pos=xyz, color=rgba)
+        self.point_count = len(xyz)
+        if total is None or total == len(xyz):
+            self.count_label.setText(f"{len(xyz):,} points")
+        else:
+            self.count_label.setText(f"{len(xyz):,} of {total:,} points")
+
+    def set_boxes(self, lo: np.ndarray, hi: np.ndarray, rgba: np.ndarray) -> None:
+        """Obstacle boxes: (M, 3) corners and one (M, 4) float32 colour per box."""
+        segments = box_edge_segments(lo, hi)
+        colors = np.repeat(np.asarray(rgba, _F32).reshape(-1, 4), 24, axis=0)
+        self._boxes.setData(pos=segments, color=colors if len(colors) else (1.0, 0.3, 0.2, 1.0))
+        self.box_count = len(np.asarray(lo).reshape(-1, 3))
+
+    def set_corridor(self, polygon: np.ndarray | None, z_min: float = 0.0, z_max: float = 0.0) -> None:
+        """The drive corridor: its (K, 2) footprint outline drawn at z_min and z_max, with posts."""
+        if polygon is None or len(polygon) < 2:
+            self._corridor.setData(pos=np.zeros((0, 3), _F32))
+            return
+        ring = np.asarray(polygon, _F32).reshape(-1, 2)
+        nxt = np.roll(ring, -1, axis=0)
+        k = len(ring)
+        segs = np.empty((k * 3, 2, 3), _F32)
+        for i, z in enumerate((z_min, z_max)):
+            segs[i * k:(i + 1) * k, 0, :2] = ring
+            segs[i * k:(i + 1) * k, 1, :2] = nxt
+            segs[i * k:(i + 1) * k, :, 2] = z
+        segs[2 * k:, 0, :2] = ring
+        segs[2 * k:, 1, :2] = ring
+        segs[2 * k:, 0, 2] = z_min
+        segs[2 * k:, 1, 2] = z_max
+        self._corridor.setData(pos=segs.reshape(-1, 3))
+
+    def set_frustum(self, segments: np.ndarray | None) -> None:
+        """The scan window's frustum as (S, 3) float32 segment end points (pairs)."""
+        self._frustum.setData(pos=np.zeros((0, 3), _F32) if segments is None else segments)
+
+    def set_robot_size(self, length: float, width: float, height: float) -> None:
+        self._robot.setMeshData(meshdata=_box_mesh((length, width, height), (0.0, 0.0, height / 2)))
+        self._lidar.setMeshData(meshdata=_box_mesh((0.07, 0.07, 0.05), (0.0, 0.0, height + 0.025)))
+
+    def grab_image(self) -> QtGui.QImage:
+        """The rendered GL framebuffer (a plain widget grab shows GL areas black)."""
+        return self.gl.grabFramebuffer()
