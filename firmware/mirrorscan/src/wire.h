@@ -1,0 +1,130 @@
+/* wire.h — framing of the mirrorscan wire protocol v1 (docs/protocol.md §1).
+ *
+ * Uplink: a streaming encoder. wire_begin() writes the 6-byte header, the payload goes
+ * out field by field, wire_end() appends the CRC; every byte goes straight to the sink
+ * with a running CRC, so no frame is ever buffered whole.
+ *
+ * Downlink: a small decoder with the doc's resynchronisation (drop only the 0x4D after a
+ * bad header or CRC and rescan what followed). It holds at most one frame of
+ * WIRE_RX_MAX_PAYLOAD bytes of payload: no gateway->robot message is longer, so a longer
+ * frame is counted as bad and rescanned like garbage. SECURE frames are not supported by
+ * this firmware and count as bad frames too.
+ */
+#ifndef MIRRORSCAN_WIRE_H
+#define MIRRORSCAN_WIRE_H
+
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define WIRE_MAGIC0        0x4D
+#define WIRE_MAGIC1        0x53
+#define WIRE_VERSION       1
+#define WIRE_HEADER_LEN    6
+#define WIRE_CRC_LEN       2
+#define WIRE_OVERHEAD      (WIRE_HEADER_LEN + WIRE_CRC_LEN)
+#define WIRE_RX_MAX_PAYLOAD 32
+
+/* message types (docs/protocol.md §3) */
+enum {
+    MSG_HEARTBEAT      = 0x01,
+    MSG_SCAN_SLICE     = 0x10,
+    MSG_PLANAR_SCAN    = 0x11,
+    MSG_CONFIG_APPLIED = 0x20,
+    MSG_TELEMETRY      = 0x21,
+    MSG_ODOMETRY       = 0x22,
+    MSG_ERROR          = 0x2E,
+    MSG_CONFIG_SET     = 0x40,
+    MSG_DRIVE          = 0x41,
+    MSG_ESTOP          = 0x42,
+    MSG_REQUEST        = 0x43
+};
+
+/* payload lengths of the fixed-size messages */
+enum {
+    LEN_HEARTBEAT      = 5,
+    LEN_CONFIG_BLOCK   = 14,
+    LEN_CONFIG_APPLIED = 16,
+    LEN_TELEMETRY      = 23,
+    LEN_ODOMETRY       = 14,
+    LEN_ERROR          = 3,
+    LEN_CONFIG_SET     = 15,
+    LEN_DRIVE          = 5,
+    LEN_ESTOP          = 1,
+    LEN_REQUEST        = 1,
+    LEN_SLICE_HEADER   = 10,
+    LEN_PLANAR_HEADER  = 6
+};
+
+/* ERROR codes */
+enum {
+    ERR_BAD_FRAME       = 1,
+    ERR_UNKNOWN_TYPE    = 2,
+    ERR_BAD_LENGTH      = 3,
+    ERR_LIDAR_TIMEOUT   = 4,
+    ERR_LIDAR_HEALTH    = 5,
+    ERR_CONFIG_REJECTED = 6,
+    ERR_DRIVE_TIMEOUT   = 7,
+    ERR_RESET           = 8
+};
+
+/* CRC-16/MCRF4XX, one byte: start at 0xFFFF (avr-libc's _crc_ccitt_update) */
+uint16_t wire_crc_update(uint16_t crc, uint8_t byte);
+uint16_t wire_crc(const uint8_t *data, uint16_t n);
+
+/* ---- streaming encoder ------------------------------------------------ */
+typedef void (*wire_put_fn)(uint8_t byte);
+
+typedef struct {
+    wire_put_fn put;
+    uint16_t crc;
+    uint8_t seq;    /* seq of the next frame */
+} wire_encoder;
+
+void wire_encoder_init(wire_encoder *e, wire_put_fn put);
+void wire_begin(wire_encoder *e, uint8_t type, uint8_t len);
+void wire_u8(wire_encoder *e, uint8_t v);
+void wire_u16(wire_encoder *e, uint16_t v);
+void wire_u32(wire_encoder *e, uint32_t v);
+void wire_bytes(wire_encoder *e, const uint8_t *p, uint8_t n);
+void wire_end(wire_encoder *e);
+#define wire_i16(e, v) wire_u16((e), (uint16_t)(int16_t)(v))
+#define wire_i32(e, v) wire_u32((e), (uint32_t)(int32_t)(v))
+
+/* ---- decoder ------------------------------------------------------------ */
+typedef struct {
+    uint8_t type;
+    uint8_t seq;
+    uint8_t len;
+    const uint8_t *payload;   /* valid until the next wire_decoder_* call */
+} wire_frame;
+
+typedef struct {
+    uint8_t buf[WIRE_HEADER_LEN + WIRE_RX_MAX_PAYLOAD + WIRE_CRC_LEN];
+    uint8_t n;                /* bytes held                                  */
+    uint8_t consumed;         /* length of the frame handed out last, 0 none */
+    uint8_t have_seq;
+    uint8_t last_seq;
+    uint16_t frames;          /* good frames                                 */
+    uint16_t bad_frames;      /* bad header, bad CRC, oversize               */
+    uint16_t discarded_bytes; /* bytes dropped while hunting for 4D 53       */
+    uint16_t lost_frames;     /* from seq gaps                               */
+} wire_decoder;
+
+void wire_decoder_init(wire_decoder *d);
+/* Append one received byte; then call wire_decoder_next() until it returns 0. */
+void wire_decoder_put(wire_decoder *d, uint8_t byte);
+/* 1 and *out filled when a frame with a good CRC is ready, else 0. */
+uint8_t wire_decoder_next(wire_decoder *d, wire_frame *out);
+
+/* little-endian field readers for payloads */
+uint16_t wire_get_u16(const uint8_t *p);
+uint32_t wire_get_u32(const uint8_t *p);
+#define wire_get_i16(p) ((int16_t)wire_get_u16(p))
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* MIRRORSCAN_WIRE_H */
