@@ -86,8 +86,10 @@ def _progress(session: RobotSession, end_t: float, start_t: float) -> str:
             f"  lost {s.frames_lost}  corrupt {s.frames_corrupt}  {session.link_state.value}")
 
 
-def run(args, out=sys.stderr) -> int:
-    """Run headless per the parsed arguments; returns the process exit code."""
+def run(args, out=None) -> int:
+    """Run headless per the parsed arguments; returns the process exit code.
+    Progress and errors go to `out` (default: stderr)."""
+    out = out or sys.stderr
     uri = args.link or DEFAULT_URI
     gateway = Gateway()
     try:

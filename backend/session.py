@@ -21,7 +21,7 @@ import collections
 import math
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Callable
 
 import numpy as np
@@ -242,7 +242,9 @@ class RobotSession:
 
     def start_capture(self, path, meta: dict | None = None) -> None:
         """Record every byte received and sent from now on (backend.recording format)."""
-        writer = CaptureWriter(path, {"uri": self.link.uri, "name": self.name,
+        # The rig goes into the header so a replay reconstructs with the geometry used live.
+        rig = {f.name: getattr(self.mount, f.name) for f in fields(self.mount) if f.init}
+        writer = CaptureWriter(path, {"uri": self.link.uri, "name": self.name, "mount": rig,
                                       "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **(meta or {})})
         old, self._capture = self._capture, writer
         if old is not None:

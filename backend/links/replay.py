@@ -8,6 +8,8 @@ session is ticked every 10 ms of replay clock, and `clock()` is the recorded clo
 replayed session decodes exactly the frames the live one did. What the session writes is
 discarded (there is no robot to hear it). At the end of the capture the link ends by itself;
 a damaged capture is reported (state LOST, detail with the byte offset), not raised.
+The rig geometry recorded in the capture's header becomes the link's `mount`, so the replayed
+session reconstructs with the same mount as the live one.
 """
 from __future__ import annotations
 
@@ -17,6 +19,16 @@ from .base import TICK_S, Link, LinkError, LinkState, Pacer
 from .sim import parse_speed
 
 
+def _recorded_mount(meta: dict):
+    """The rig the capture was made with (written by RobotSession.start_capture), or None."""
+    from backend.geometry import Mount
+
+    try:
+        return Mount(**meta["mount"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
 class ReplayLink(Link):
     scheme = "replay"
 
@@ -24,6 +36,7 @@ class ReplayLink(Link):
         super().__init__(uri)
         self.path = reader.path
         self.meta = reader.meta
+        self.mount = _recorded_mount(reader.meta)
         self._reader = reader
         self._chunks = iter(reader)
         self._pacer = Pacer(speed)
