@@ -48,6 +48,7 @@
 #include <avr_uart.h>
 #include <avr_ioport.h>
 #include <avr_adc.h>
+#include <avr_timer.h>
 
 #define CHANNEL_VERSION 1
 #define F_CPU_HZ 16000000u
@@ -259,6 +260,46 @@ static void ubrr_write_hook(avr_t *a, avr_io_addr_t addr, uint8_t v, void *param
     uart0->cycles_per_byte = cycles_per_bit * 10;
 }
 
+/* ------------------------------------------------------------------ Timer1 OCR writes */
+
+/* simavr 1.6 ignores an OCR1x write in PWM modes with ICR1 as TOP (mode 14, the servo's):
+ * the compare time is only recomputed when TCCR1x change, so the D9 pulse would never follow
+ * the firmware. Newer simavr fixes this; here we recompute it after each write. The compare
+ * timer for the running period is already scheduled, so the new width starts at the next
+ * BOTTOM — the datasheet's double buffering. */
+static avr_timer_t *timer1;
+static struct { avr_io_write_t orig; void *param; } ocr_write[2];
+
+static void ocr_write_hook(avr_t *a, avr_io_addr_t addr, uint8_t v, void *param)
+{
+    int k = (int)(intptr_t)param;
+    ocr_write[k].orig(a, addr, v, ocr_write[k].param);
+    avr_timer_comp_t *comp = &timer1->comp[k];
+    int pwm = timer1->mode.kind == avr_timer_wgm_pwm || timer1->mode.kind == avr_timer_wgm_fast_pwm;
+    if (!pwm || timer1->mode.top != avr_timer_wgm_reg_icr || !timer1->cs_div_value)
+        return;
+    uint32_t ocr = a->data[comp->r_ocr] | (a->data[comp->r_ocrh] << 8);
+    comp->comp_cycles = ocr <= timer1->tov_top ? (uint64_t)ocr * timer1->cs_div_value : 0;
+}
+
+static void hook_timer1_ocr(void)
+{
+    for (avr_io_t *io = avr->io_port; io; io = io->next)
+        if (!strcmp(io->kind, "timer") && ((avr_timer_t *)io)->name == '1')
+            timer1 = (avr_timer_t *)io;
+    if (!timer1)
+        return;
+    for (int k = 0; k < 2; k++) {
+        int i = AVR_DATA_TO_IO(timer1->comp[k].r_ocr);
+        ocr_write[k].orig = avr->io[i].w.c;
+        ocr_write[k].param = avr->io[i].w.param;
+        if (ocr_write[k].orig) {
+            avr->io[i].w.c = ocr_write_hook;
+            avr->io[i].w.param = (void *)(intptr_t)k;
+        }
+    }
+}
+
 /* ------------------------------------------------------------------ D2: bit-banged downlink */
 
 static avr_irq_t *portd_irq, *portb_irq;
@@ -358,7 +399,6 @@ static void servo_hook(avr_irq_t *irq, uint32_t value, void *param)
 {
     (void)irq; (void)param;
     int level = value & 1;
-    if (getenv("AVRSIM_DEBUG")) fprintf(stderr, "PB1 %llu %x\n", (unsigned long long)avr->cycle, value);
     if (level == servo_level)
         return;
     servo_level = level;
@@ -666,6 +706,7 @@ int main(int argc, char **argv)
     ubrr_write_orig = avr->io[ubrr_io].w.c;
     ubrr_write_param = avr->io[ubrr_io].w.param;
     avr->io[ubrr_io].w.c = ubrr_write_hook;
+    hook_timer1_ocr();
 
     portb_irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 0);
     portd_irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 0);
