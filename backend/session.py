@@ -342,7 +342,9 @@ class RobotSession:
             if handler is not None:
                 handler(message, t)
         if self._slices != slices_before:
-            self._latency_ms.append((time.perf_counter() - entered) * 1000.0)
+            latency_ms = (time.perf_counter() - entered) * 1000.0
+            with self._lock:
+                self._latency_ms.append(latency_ms)
 
     def on_tick(self, t: float) -> None:
         self._now = t
@@ -378,7 +380,8 @@ class RobotSession:
         self._slices += 1
         self._samples += n
         self._slice_wire_bytes += _SLICE_FRAME_OVERHEAD + len(m.samples)
-        self._rate.append((t, n))
+        with self._lock:
+            self._rate.append((t, n))
         if m.flags & p.SliceFlag.FIRST_OF_SWEEP:
             self._sweeps += 1
             if self._last_sweep_t is not None:
@@ -472,10 +475,12 @@ class RobotSession:
     # -- reading (any thread) -------------------------------------------------------------------
     def stats(self) -> SessionStats:
         d = self._decoder.stats
-        latency = np.fromiter(self._latency_ms, float) if self._latency_ms else None
-        p50, p99 = (np.percentile(latency, [50, 99]) if latency is not None else (0.0, 0.0))
+        with self._lock:  # the link thread appends to these deques
+            latency = np.array(self._latency_ms, dtype=float)
+            rate = list(self._rate)
+        p50, p99 = np.percentile(latency, [50, 99]) if len(latency) else (0.0, 0.0)
         now = self._now
-        recent = [(t, n) for t, n in list(self._rate) if t > now - RATE_WINDOW_S]
+        recent = [(t, n) for t, n in rate if t > now - RATE_WINDOW_S]
         span = min(RATE_WINDOW_S, max(now - recent[0][0], 1e-9)) if recent else 0.0
         latest = self.planar.get()
         last = self._last_frame_t
