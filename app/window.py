@@ -301,11 +301,12 @@ class MainWindow(QtWidgets.QMainWindow):
     # -- keys --------------------------------------------------------------------------------
     def eventFilter(self, obj, event) -> bool:
         etype = event.type()
-        if etype in (QtCore.QEvent.KeyPress, QtCore.QEvent.KeyRelease) and self.isActiveWindow():
+        # Keys reach the QWindow first, then the focus widget: decide at the widget, where we
+        # know whether the user is typing into a field (then only Esc is ours).
+        if (etype in (QtCore.QEvent.KeyPress, QtCore.QEvent.KeyRelease)
+                and isinstance(obj, QtWidgets.QWidget) and obj.window() is self):
             key = event.key()
-            focus = QtWidgets.QApplication.focusWidget()
-            typing = isinstance(focus, _INPUT_WIDGETS)
-            if key == QtCore.Qt.Key_Escape or not typing:
+            if key == QtCore.Qt.Key_Escape or not isinstance(obj, _INPUT_WIDGETS):
                 return self.drive.handle_key(key, etype == QtCore.QEvent.KeyPress, event.isAutoRepeat())
         elif etype == QtCore.QEvent.ApplicationDeactivate:
             self.drive.release_all()

@@ -1,0 +1,75 @@
+"""The application as users start it: `mirrorscan --screenshot`, and settings that persist."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+from PySide6 import QtGui
+
+from app.settings import Settings
+from app.window import DEFAULT_SIZE, MainWindow
+from conftest import non_background, qimage_array
+
+
+def test_screenshot_option_writes_the_window_with_its_gl_view(tmp_path):
+    out = tmp_path / "shot.png"
+    env = dict(os.environ, HOME=str(tmp_path), XDG_CONFIG_HOME=str(tmp_path))  # own QSettings
+    result = subprocess.run(
+        [sys.executable, "-m", "app.main", "--speed", "8", "--screenshot", str(out), "--quit-after", "3"],
+        capture_output=True, text=True, timeout=90, env=env,
+    )
+    assert result.returncode == 0, result.stderr
+    image = QtGui.QImage(str(out))
+    assert (image.width(), image.height()) == DEFAULT_SIZE
+    pixels = qimage_array(image)[..., :3]
+    assert (pixels.max(axis=2) > 40).mean() > 0.5  # the window is not black
+    # The 3D view (central, between the docks) is composited from its GL framebuffer:
+    # a plain widget grab would leave it black.
+    h, w = pixels.shape[:2]
+    centre = image.copy(w // 3, h // 4, w // 3, h // 2)
+    assert non_background(centre) > 500
+    assert (qimage_array(centre)[..., :3].max(axis=2) < 8).mean() < 0.05
+
+
+def test_layout_links_and_options_persist(qtbot, tmp_path):
+    path = str(tmp_path / "terminal.ini")
+    first = MainWindow(settings=Settings(path))
+    qtbot.addWidget(first)
+    first.resize(1100, 700)
+    first.show()
+    qtbot.waitExposed(first)
+    first.docks["log"].hide()
+    first.view3d.set_options({"color_by": "age", "decay_s": 7.5})
+    first.drive.speed_limit.setValue(310)
+    first.settings.remember_link("serial:///dev/rfcomm0")
+    first.close()
+
+    second = MainWindow(settings=Settings(path))
+    qtbot.addWidget(second)
+    second.show()
+    qtbot.waitExposed(second)
+    try:
+        assert second.size().width() == 1100 and second.size().height() == 700
+        assert not second.docks["log"].isVisible()
+        assert second.view3d.options()["color_by"] == "age"
+        assert second.view3d.options()["decay_s"] == 7.5
+        assert second.drive.speed_limit.value() == 310
+        uris = [second.connection.uri.itemData(i) for i in range(second.connection.uri.count())]
+        assert "serial:///dev/rfcomm0" in uris and "sim://demo" in uris
+    finally:
+        second.close()
+
+
+def test_corrupt_settings_file_gives_defaults(qtbot, tmp_path):
+    path = tmp_path / "terminal.ini"
+    path.write_bytes(b"\x00\xff[window]\ngeometry=@ByteArray(garbage)\nstate=12\n[drive]\nspeed_limit=fast\n")
+    w = MainWindow(settings=Settings(str(path)))
+    qtbot.addWidget(w)
+    try:
+        assert w.drive.speed_limit.value() == 200
+        assert np.all([d.isVisibleTo(w) for d in w.docks.values()])
+    finally:
+        w.close()

@@ -1,0 +1,60 @@
+"""The GL view really renders: points and obstacle boxes show up in its framebuffer; the top
+view draws the planar scan and the occupancy image."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from conftest import connect_sim, non_background, qimage_array, snapshot
+
+
+def _render(qtbot, window):
+    window.view3d.gl.update()
+    qtbot.wait(50)
+    return window.view3d.grab_image()
+
+
+def _changed_pixels(a, b, tolerance=30) -> int:
+    return int((np.abs(qimage_array(a)[..., :3].astype(np.int16)
+                       - qimage_array(b)[..., :3].astype(np.int16)).max(axis=2) > tolerance).sum())
+
+
+def test_framebuffer_shows_points_and_obstacle_boxes(qtbot, window):
+    connect_sim(qtbot, window)
+    window.view3d.set_camera("top")
+    # The demo room has furniture in front of the robot: perception reports it as obstacles.
+    qtbot.waitUntil(lambda: window.view3d.box_count > 0, timeout=20000)
+    assert snapshot(window).perception.obstacles
+
+    full = _render(qtbot, window)
+    assert full.width() > 300 and full.height() > 200
+    assert non_background(full) > 2000  # a black or empty view fails here
+
+    points_item, boxes_item = window.view3d._points, window.view3d._boxes
+    points_item.setVisible(False)
+    without_points = _render(qtbot, window)
+    points_item.setVisible(True)
+    boxes_item.setVisible(False)
+    without_boxes = _render(qtbot, window)
+    boxes_item.setVisible(True)
+    assert _changed_pixels(full, without_points) > 1000  # the points are drawn …
+    assert _changed_pixels(full, without_boxes) > 200  # … and so are the obstacle boxes
+
+
+def test_level_of_detail_caps_the_points_drawn(qtbot, window):
+    connect_sim(qtbot, window)
+    qtbot.waitUntil(lambda: window.view3d.point_count > 1500, timeout=20000)
+    window.terminal.set_view_options(point_budget=500)
+    qtbot.waitUntil(lambda: window.view3d.point_count == 500, timeout=5000)
+    assert "500 of" in window.view3d.count_label.text()
+    assert non_background(_render(qtbot, window)) > 200
+
+
+def test_top_view_draws_planar_scan_and_occupancy(qtbot, window):
+    connect_sim(qtbot, window)
+    qtbot.waitUntil(lambda: window.topview.scan_count > 100, timeout=20000)
+    qtbot.waitUntil(lambda: window.topview._occupancy.image is not None, timeout=20000)
+    image = window.topview._occupancy.image
+    assert (image == 1).any() and (image == 2).any()  # floor seen free, and obstacles
+    grab = window.topview.grab().toImage()
+    assert non_background(grab) > 2000
