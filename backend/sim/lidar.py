@@ -16,8 +16,8 @@ Model (parameters in :class:`backend.sim.scene.LidarSpec`, documented in docs/si
   of the scene's :class:`~backend.geometry.Mount`) are reflected there; the measured length is
   the whole path L = |OM| + |MP|.  Others are planar.  Both are cast against the scene.
 * **Range noise**: Gaussian, σ = 0.5 mm up to 1.5 m, σ = 0.5 % of the range beyond (the
-  datasheet's "< 0.5 mm" resolution read as σ, its "< 1 % of range" as a 2σ bound); then
-  quantised to the A1's 0.25 mm.
+  datasheet's "< 0.5 mm" resolution read as σ, its "< 1 % of range" as a 2σ bound), scaled
+  by `range_noise` (1; 0 gives exact ranges); then quantised to the A1's 0.25 mm.
 * **Dropouts** (distance 0, quality 0): no hit, range beyond 12 m or under 0.15 m, a random
   `dropout_rate` (1.5 %), and grazing incidence — probability rising linearly from 0 at 70°
   to 1 at 90° from the surface normal.
@@ -48,7 +48,7 @@ class A1Samples:
     """
 
     t: np.ndarray  # float64 seconds
-    start: np.ndarray  # bool: first sample of a new rotation
+    start_flag: np.ndarray  # bool: first sample of a new rotation
     quality: np.ndarray  # uint8, 0…63
     angle_q6: np.ndarray  # uint16, raw A1 angle in 1/64°, 0…23039
     distance_q2: np.ndarray  # uint16, 1/4 mm; 0 = no return
@@ -62,7 +62,7 @@ class A1Samples:
                    np.zeros(0, np.uint16))
 
     def __getitem__(self, index) -> "A1Samples":
-        return A1Samples(self.t[index], self.start[index], self.quality[index], self.angle_q6[index],
+        return A1Samples(self.t[index], self.start_flag[index], self.quality[index], self.angle_q6[index],
                          self.distance_q2[index])
 
     @classmethod
@@ -70,7 +70,7 @@ class A1Samples:
         if not parts:
             return cls.empty()
         return cls(*(np.concatenate([getattr(p, f) for p in parts])
-                     for f in ("t", "start", "quality", "angle_q6", "distance_q2")))
+                     for f in ("t", "start_flag", "quality", "angle_q6", "distance_q2")))
 
 
 def world_transform(mount: Mount, pose: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -112,7 +112,9 @@ class A1Model:
 
     def __init__(self, spec: LidarSpec, rng: np.random.Generator):
         self.spec = spec
-        self.rng = rng
+        # One stream per random quantity, each drawn once per sample (or rotation) in order, so
+        # the samples depend on simulated time only — not on how it is cut into steps.
+        self._rng_period, self._rng_drop, self._rng_range, self._rng_angle = rng.spawn(4)
         self.rotations = 0  # completed rotations
         self._k = 0  # index of the next sample (its time is k / sample_rate)
         self._rot_start = 0.0
@@ -125,7 +127,7 @@ class A1Model:
         return self._period
 
     def _draw_period(self) -> float:
-        jitter = self.spec.rotation_jitter * self.rng.standard_normal()
+        jitter = self.spec.rotation_jitter * self._rng_period.standard_normal()
         return (1.0 / self.spec.rotation_hz) * (1.0 + max(-0.5, min(0.5, jitter)))
 
     def timing(self, t_end: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -161,7 +163,7 @@ class A1Model:
         n = times.size
         if n == 0:
             return A1Samples.empty()
-        spec, rng = self.spec, self.rng
+        spec = self.spec
         beta = np.radians(np.remainder(angles - spec.azimuth_deg + 180.0, 360.0) - 180.0)
         alpha = np.radians(alpha_deg_at(times))
 
@@ -180,14 +182,15 @@ class A1Model:
         cos_inc = np.abs(np.einsum("nk,nk->n", dirs, normal))
         grazing_cos = math.cos(math.radians(GRAZING_START_DEG))
         p_drop = spec.dropout_rate + np.clip((grazing_cos - cos_inc) / grazing_cos, 0.0, 1.0)
-        dropped = (~np.isfinite(path)) | (path > RANGE_MAX_M) | (path < RANGE_MIN_M) | (rng.random(n) < p_drop)
+        dropped = (~np.isfinite(path)) | (path > RANGE_MAX_M) | (path < RANGE_MIN_M) | (self._rng_drop.random(n) < p_drop)
 
         finite = np.where(dropped, 1.0, path)
-        sigma = np.where(finite <= 1.5, 0.0005, 0.005 * finite)
-        measured = finite + sigma * rng.standard_normal(n)
+        sigma = spec.range_noise * np.where(finite <= 1.5, 0.0005, 0.005 * finite)
+        measured = finite + sigma * self._rng_range.standard_normal(n)
         distance_q2 = np.where(dropped, 0, np.clip(np.round(measured * 4000.0), 1, 0xFFFF)).astype(np.uint16)
         quality = np.where(dropped, 0, np.clip(np.round(10 + 37 * cos_inc * (1 - finite / RANGE_MAX_M)), 1, 47))
 
-        reported = angles + spec.angle_jitter_deg * rng.standard_normal(n)
-        angle_q6 = np.remainder(np.round(reported * 64.0), 360 * 64).astype(np.uint16)
+        reported = angles + spec.angle_jitter_deg * self._rng_angle.standard_normal(n)
+        # The jitter never moves a sample across the rotation's 0° (its start flag stays true).
+        angle_q6 = np.clip(np.round(reported * 64.0), 0, 360 * 64 - 1).astype(np.uint16)
         return A1Samples(times, start, quality.astype(np.uint8), angle_q6, distance_q2)

@@ -68,6 +68,7 @@ class LidarSpec:
     angle_jitter_deg: float = 0.05
     dropout_rate: float = 0.015
     azimuth_deg: float = 0.0  # A1 angle of the mirror's β = 0 ray
+    range_noise: float = 1.0  # scale of the range noise model (0: exact ranges)
 
 
 @dataclass(frozen=True)
@@ -358,7 +359,8 @@ class _Reader:
 
     def lidar(self, v, where) -> LidarSpec:
         d = self.obj(v, where, required=(), optional=("rotation_hz", "sample_rate_hz", "rotation_jitter",
-                                                       "angle_jitter_deg", "dropout_rate", "azimuth_deg"))
+                                                       "angle_jitter_deg", "dropout_rate", "azimuth_deg",
+                                                       "range_noise"))
         s = LidarSpec()
         return LidarSpec(
             rotation_hz=self.number(d.get("rotation_hz", s.rotation_hz), _join(where, "rotation_hz"), 5.5, 10.0),
@@ -370,6 +372,7 @@ class _Reader:
                                          _join(where, "angle_jitter_deg"), 0.0, 1.0),
             dropout_rate=self.number(d.get("dropout_rate", s.dropout_rate), _join(where, "dropout_rate"), 0.0, 0.5),
             azimuth_deg=self.number(d.get("azimuth_deg", s.azimuth_deg), _join(where, "azimuth_deg"), -180.0, 360.0),
+            range_noise=self.number(d.get("range_noise", s.range_noise), _join(where, "range_noise"), 0.0, 10.0),
         )
 
     def event(self, v, where) -> Event:

@@ -38,7 +38,7 @@ def sweep_sequence(n: int, order: int) -> list[tuple[int, bool]]:
         raise ValueError(f"sweep of {n} positions")
     if order == BACK_AND_FORTH and n > 1:
         down = list(range(n - 2, 0, -1))
-        return [(i, i == 0) for i in range(n)] + [(i, False) for i in down]
+        return [(i, i in (0, n - 1)) for i in range(n)] + [(i, False) for i in down]
     if order == INTERLACED:
         bits = (n - 1).bit_length()  # ⌈log₂ n⌉ for n ≥ 1
         indices = [bit_reverse(k, bits) for k in range(1 << bits)]

@@ -1,0 +1,235 @@
+"""The firmware model speaks docs/protocol.md: boot, config, sweep, slices, timers, safety."""
+import numpy as np
+import pytest
+
+from backend import protocol as wire
+from backend.protocol import ErrorCode, MsgType, ScanConfig, State
+from backend.sim import VirtualRobot, load_scene
+from backend.sim.board import Board
+from backend.sim.firmware_model import FirmwareModel
+from backend.sim.servo import FixedMirror, Servo
+from backend.sim.sweep import sweep_sequence
+
+from sim_helpers import Gateway, synthetic_samples
+
+
+@pytest.fixture
+def gw():
+    return Gateway(VirtualRobot(load_scene("demo"), seed=0))
+
+
+def errors(messages, code):
+    return [m for m in messages if isinstance(m, wire.Error) and m.code == code]
+
+
+def test_boot_messages(gw):
+    first = gw.run(0.01)
+    assert first[0] == wire.ConfigApplied(0, ScanConfig.DEFAULT, 0)
+    assert first[1] == wire.Error(ErrorCode.RESET, 1)
+
+
+def test_periodic_messages_on_simulated_time(gw):
+    gw.run(2.0)
+    beats = gw.timed(wire.Heartbeat)
+    assert [m.time_ms for _, m in beats] == list(range(200, 2001, 200))
+    assert [m.uptime_ms for m in gw.of(wire.Telemetry)] == [500, 1000, 1500, 2000]
+    assert [m.time_ms for m in gw.of(wire.Odometry)] == list(range(100, 2001, 100))
+    assert gw.decoder.stats.lost_frames == 0 and gw.decoder.stats.bad_frames == 0
+    tel = gw.of(wire.Telemetry)[-1]
+    assert tel.rotations == pytest.approx(15, abs=1) and 7000 < tel.battery_mv < 8500
+
+
+def test_slices_follow_the_interlaced_sweep(gw):
+    gw.run(6.0)
+    slices = gw.of(wire.ScanSlice)
+    order = [i for i, _ in sweep_sequence(21, 2)]
+    steps = [s.step for s in slices]
+    # After the boot rotation the slices walk the bit-reversed order, one rotation each.
+    k = steps.index(order[1])
+    assert steps[k:k + 25] == (order * 3)[1:26]
+    rotations = [s.rotation for s in slices[k:k + 25]]
+    assert np.all(np.diff(rotations) == 1)
+    for s in slices[k:k + 25]:
+        assert s.alpha_cmd_cdeg == 100 * s.step
+        assert abs(s.alpha_meas_cdeg - s.alpha_cmd_cdeg) <= 10  # settled within 0.1°
+        beta = s.beta_q6() / 64
+        assert beta.min() >= -20 - 1 / 16 and beta.max() <= 20 + 1 / 16 and 27 <= s.n_samples <= 32
+        assert np.all(np.diff(beta) > 0)
+    firsts = [s for s in slices if s.flags & wire.SliceFlag.FIRST_OF_SWEEP]
+    assert firsts and all(s.step == 0 for s in firsts)
+
+
+def test_planar_chunks_cover_the_rest_of_the_rotation(gw):
+    gw.run(2.0)
+    chunks = [c for c in gw.of(wire.PlanarScan) if c.rotation == 5]
+    assert [c.chunk for c in chunks] == list(range(len(chunks)))
+    assert [c.flags for c in chunks] == [0] * (len(chunks) - 1) + [wire.PlanarFlag.LAST_CHUNK]
+    beta = np.concatenate([c.beta_q6() for c in chunks]) / 64
+    assert all(c.n_samples <= 83 for c in chunks)
+    assert np.all(np.abs(beta) > 25)  # nothing that hit the mirror
+    assert 190 <= beta.size <= 240  # 267 a rotation less the mirror's 50°
+    assert beta.min() < -175 and beta.max() > 175
+
+
+def test_planar_every(gw):
+    gw.send(wire.ConfigSet(3, ScanConfig(-2000, 2000, 0, 2000, 100, 20, 2, 3)))
+    gw.run(3.0)
+    rotations = sorted({c.rotation for c in gw.of(wire.PlanarScan)} - {0})
+    assert rotations and all(r % 3 == 0 for r in rotations)
+    gw.send(wire.ConfigSet(4, ScanConfig(-2000, 2000, 0, 2000, 100, 20, 2, 0)))
+    since = len(gw.log)
+    gw.run(1.0)
+    assert len(gw.of(wire.PlanarScan, since)) <= 3  # at most the rotation in progress
+
+
+def test_config_set_is_clamped_echoed_and_restarts_the_sweep(gw):
+    gw.run(1.0)
+    gw.send(wire.ConfigSet(7, ScanConfig(-4000, 1000, 0, 1049, 100, 20, 1, 1)))
+    since = len(gw.log)
+    gw.run(2.0)
+    applied = gw.of(wire.ConfigApplied, since)
+    assert applied[0].config_id == 7
+    assert applied[0].config == ScanConfig(-2500, 1000, 0, 1000, 100, 20, 1, 1)
+    assert applied[0].clamped_fields() == ["beta_min_cdeg", "alpha_max_cdeg"]
+    slices = gw.of(wire.ScanSlice, since)
+    assert slices[0].step == 0 and slices[0].flags & wire.SliceFlag.FIRST_OF_SWEEP
+    assert [s.step for s in slices[:12]] == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 9]
+    beta = np.concatenate([s.beta_q6() for s in slices]) / 64
+    q3 = 1 / 16  # offsets travel in 1/8°: rounding moves a sample by up to 1/16°
+    assert beta.min() >= -25 - q3 and beta.max() <= 10 + q3 and beta.min() < -23
+
+
+def test_settle_rule_waits_rotations():
+    """settle 1000 ms: a window is used only once 1 s has passed since the command."""
+    gw = Gateway(VirtualRobot(load_scene("demo"), seed=1))
+    gw.send(wire.ConfigSet(1, ScanConfig(-2000, 2000, 0, 2000, 100, 1000, 0, 1)))
+    gw.run(6.0)
+    slices = gw.timed(wire.ScanSlice)
+    times = [t for t, _ in slices]
+    assert 4 <= len(slices) <= 6
+    assert np.all(np.diff(times) > 1.0)
+    assert [m.step for _, m in slices][:3] == [0, 1, 2]
+
+
+def test_window_over_81_samples_is_split_into_parts():
+    mcu = FirmwareModel(Board(), Servo(0.0))
+    mcu.receive(wire.encode(wire.ConfigSet(1, ScanConfig(-2500, 2500, 0, 0, 100, 0, 0, 0))), 0.0)
+    # 8000 samples/s at 5.5 Hz: ≈ 1455 a rotation, ≈ 202 in the 50° window.
+    mcu.run(synthetic_samples(0.0, 1.0, 8000, 5.5), 1.0)
+    msgs = wire.decode(mcu.take_output())
+    slices = [m for m in msgs if isinstance(m, wire.ScanSlice) and m.rotation == 2]
+    assert [s.n_samples for s in slices] == [81, 81, len(slices) and slices[-1].n_samples]
+    assert [s.flags & wire.SliceFlag.MORE_PARTS for s in slices] == [2, 2, 0]
+    beta = np.concatenate([s.beta_q6() for s in slices])
+    assert np.all(np.diff(beta) > 0) and beta.size == pytest.approx(202, abs=2)
+    assert all(s.beta_start_q6 == s.beta_q6()[0] for s in slices)
+
+
+def drive(speed=300, turn=0):
+    return wire.Drive(speed, turn, wire.DriveMode.MANUAL)
+
+
+def test_drive_watchdog_in_simulated_time(gw):
+    gw.run(0.1)
+    gw.send(drive(200, 0))
+    assert gw.robot.firmware.motor_left == gw.robot.firmware.motor_right == 68  # 200/750 × 255
+    since = len(gw.log)
+
+    def heartbeat(t):  # heartbeats keep the link alive but never the motors
+        if round(t * 100) % 20 == 0:
+            gw.send(wire.Heartbeat(int(t * 1000), 0))
+
+    gw.run(0.48, each_step=heartbeat)  # to t = 0.58
+    assert gw.robot.firmware.motor_left == 68
+    assert gw.robot.firmware.state() & State.MOTORS_ENABLED
+    gw.run(0.04, each_step=heartbeat)  # past t = 0.6
+    assert gw.robot.firmware.motor_left == gw.robot.firmware.motor_right == 0
+    gw.run(1.0, each_step=heartbeat)
+    timeouts = [(t, m) for t, m in gw.log[since:] if isinstance(m, wire.Error) and m.code == ErrorCode.DRIVE_TIMEOUT]
+    assert len(timeouts) == 1 and timeouts[0][0] == pytest.approx(0.6, abs=0.011)
+    assert not gw.robot.firmware.state() & State.LINK_LOST
+    assert gw.robot.body.distance_travelled == pytest.approx(0.1, abs=0.02)  # ≈ 0.5 s at 0.2 m/s
+
+
+def test_drive_limits_and_turning(gw):
+    gw.send(wire.Drive(3000, 0, 2))  # clamped to 500 mm/s
+    assert gw.robot.firmware.motor_left == 170
+    gw.send(wire.Drive(0, 2000, 2))  # 2 rad/s: wheels ∓250 mm/s
+    assert (gw.robot.firmware.motor_left, gw.robot.firmware.motor_right) == (-85, 85)
+    gw.run(0.4, each_step=lambda t: gw.send(wire.Drive(0, 2000, 2)))
+    heading = gw.robot.body.pose[2]
+    assert 0.6 < heading < 0.8  # ≈ 2 rad/s × 0.4 s less the motors' lag
+
+
+def test_estop_latches(gw):
+    gw.send(drive())
+    gw.send(wire.EStop(1))
+    fw = gw.robot.firmware
+    assert fw.motor_left == 0 and fw.state() & State.ESTOP_LATCHED
+    gw.send(drive())
+    assert fw.motor_left == 0  # DRIVE ignored while latched
+    gw.run(1.0, each_step=lambda t: gw.send(drive()))
+    assert fw.motor_left == 0 and gw.robot.body.distance_travelled == 0
+    assert gw.of(wire.Heartbeat)[-1].state & State.ESTOP_LATCHED
+    assert not errors(gw.of(wire.Error), ErrorCode.DRIVE_TIMEOUT)
+    gw.send(wire.EStop(0))
+    assert fw.motor_left == 0  # released, but motors wait for a new DRIVE
+    gw.send(drive())
+    assert fw.motor_left > 0 and not fw.state() & State.ESTOP_LATCHED
+
+
+def test_request_and_link_lost_bit(gw):
+    gw.run(1.5)
+    assert gw.of(wire.Heartbeat)[-1].state & State.LINK_LOST  # nothing from the gateway yet
+    since = len(gw.log)
+    gw.send(wire.Request(MsgType.TELEMETRY), wire.Request(MsgType.CONFIG_APPLIED))
+    gw.run(0.01)
+    got = [type(m) for _, m in gw.log[since:][:2]]
+    assert got == [wire.Telemetry, wire.ConfigApplied]
+    gw.run(0.3)
+    assert not gw.of(wire.Heartbeat)[-1].state & State.LINK_LOST
+    gw.run(1.0)
+    assert gw.of(wire.Heartbeat)[-1].state & State.LINK_LOST
+
+
+def test_bad_and_unknown_frames_get_errors_and_counters(gw):
+    gw.run(0.1)
+    good = wire.encode(wire.Heartbeat(1, 0))
+    corrupt = good[:-1] + bytes([good[-1] ^ 0xFF])
+    unknown = wire.raw_frame(0x55, 9, b"\x01\x02")
+    robot_type = wire.encode(wire.Telemetry(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+    gw.robot.receive(corrupt + unknown + robot_type + b"garbage")
+    gw.run(0.6)
+    errs = gw.of(wire.Error)
+    assert errors(errs, ErrorCode.UNKNOWN_TYPE)
+    assert [e.detail for e in errors(errs, ErrorCode.UNKNOWN_TYPE)][-1] == MsgType.TELEMETRY
+    assert errors(errs, ErrorCode.BAD_FRAME)[0].detail >= 1
+    tel = gw.of(wire.Telemetry)[-1]
+    assert tel.rx_ok == 2 and tel.rx_bad >= 8
+
+
+def test_bare_a1_board_sends_only_planar_scans():
+    """The rplidar:// configuration: no mirror, no motors — every sample is planar."""
+    mcu = FirmwareModel(Board.fixed_mirror(None, has_motors=False, has_odometry=False), FixedMirror(0.0))
+    mcu.receive(wire.encode(wire.Drive(300, 0, 2)), 0.0)
+    assert mcu.motor_left == 0
+    mcu.run(synthetic_samples(0.0, 1.0, 2000, 7.5), 1.0)
+    msgs = wire.decode(mcu.take_output())
+    assert not [m for m in msgs if isinstance(m, wire.ScanSlice)]
+    assert not [m for m in msgs if isinstance(m, wire.Odometry)]
+    chunks = [m for m in msgs if isinstance(m, wire.PlanarScan) and m.rotation == 3]
+    beta = np.concatenate([c.beta_q6() for c in chunks]) / 64
+    assert beta.size == pytest.approx(267, abs=2) and np.abs(beta).min() < 1.0
+    assert not msgs[-1:] or wire.Heartbeat in {type(m) for m in msgs}
+
+
+def test_fixed_mirror_board_sends_slices_at_its_angle():
+    mcu = FirmwareModel(Board.fixed_mirror(1200, has_motors=False), FixedMirror(12.0))
+    mcu.run(synthetic_samples(0.0, 1.0, 2000, 7.5), 1.0)
+    msgs = wire.decode(mcu.take_output())
+    boot = msgs[0]
+    assert (boot.config.alpha_min_cdeg, boot.config.alpha_max_cdeg) == (1200, 1200)
+    slices = [m for m in msgs if isinstance(m, wire.ScanSlice)]
+    assert len(slices) >= 6
+    assert all(s.alpha_cmd_cdeg == s.alpha_meas_cdeg == 1200 and s.step == 0 for s in slices)
+    assert all(s.flags & wire.SliceFlag.FIRST_OF_SWEEP for s in slices)
