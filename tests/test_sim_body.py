@@ -8,7 +8,7 @@ from backend.sim import VirtualRobot, load_scene
 from backend.sim.body import Body
 from backend.sim.scene import Box, RobotSpec, Scene, scene_from_dict
 
-from sim_helpers import Gateway
+from backend.sim.harness import Gateway
 
 
 def drive_for(gw, seconds, speed=300, turn=0):

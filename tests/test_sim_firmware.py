@@ -10,7 +10,7 @@ from backend.sim.firmware_model import FirmwareModel
 from backend.sim.servo import FixedMirror, Servo
 from backend.sim.sweep import sweep_sequence
 
-from sim_helpers import Gateway, synthetic_samples
+from backend.sim.harness import Gateway, synthetic_samples
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ from backend import protocol as wire
 from backend.sim import VirtualRobot, load_scene
 from backend.sim.scene import scene_from_dict
 
-from sim_helpers import Gateway
+from backend.sim.harness import Gateway
 
 
 def scripted_run(seed: int, seconds: float = 3.0) -> bytes:

@@ -1,4 +1,4 @@
-"""Shared helpers for the simulator tests: a minimal gateway driving a VirtualRobot."""
+"""A minimal gateway for driving a VirtualRobot from scripts and tests (no session, no link)."""
 from __future__ import annotations
 
 import numpy as np
