@@ -10,6 +10,7 @@ reconnect behaviour: `base.StreamLink` (a vanished port → LOST → RECONNECTIN
 """
 from __future__ import annotations
 
+import errno
 import os
 
 import serial
@@ -54,6 +55,15 @@ class SerialLink(StreamLink):
 
     def describe(self) -> str:
         return f"{self.port} at {self.baud} baud"
+
+    @staticmethod
+    def reason(exc: BaseException) -> str:
+        text = StreamLink.reason(exc)
+        # EIO, or pyserial's wording for EOF on a tty: the other end is gone (USB unplugged,
+        # Bluetooth dropped, pty closed)
+        if getattr(exc, "errno", None) == errno.EIO or "returned no data" in text:
+            return f"device disconnected ({text})"
+        return text
 
     def _connect(self):
         if self.port.startswith("/") and not os.path.exists(self.port):
