@@ -1,0 +1,111 @@
+"""Rendering results: plain text for the terminal, Markdown for docs/performance.md, JSON."""
+from __future__ import annotations
+
+import json
+
+from .harness import Result, Stat, fmt
+
+BEGIN_MARK = "<!-- bench:begin -->"
+END_MARK = "<!-- bench:end -->"
+
+
+def machine_line(machine: dict) -> str:
+    load = "/".join(str(x) for x in machine.get("load_average", [])) or "?"
+    return (f"{machine['cpu']}, {machine['cores']} cores ({machine['cores_usable']} usable), "
+            f"load {load}; {machine['os']}; Python {machine['python']}, numpy {machine['numpy']}, "
+            f"pyserial {machine.get('pyserial', '?')}, PySide6 {machine.get('PySide6', '?')}, "
+            f"pyqtgraph {machine.get('pyqtgraph', '?')}")
+
+
+def _goal_line(g) -> str:
+    mark = "MET" if g.met else "NOT MET"
+    return f"goal {g.text}: measured {fmt(g.measured)}{(' ' + g.unit) if g.unit else ''} — {mark}"
+
+
+def text(results: list[Result], machine: dict, quick: bool) -> str:
+    lines = [f"mirrorscan bench ({'quick' if quick else 'full'} run)", "machine: " + machine_line(machine), ""]
+    for r in results:
+        lines.append(f"== {r.name}: {r.title} ({r.seconds:.1f} s)")
+        if r.status != "ok":
+            lines.append(f"   {r.status}: {r.reason}")
+        for key, stat in r.metrics.items():
+            lines.append(f"   {key:<34} {stat.text()}")
+        for key, rows in r.tables.items():
+            lines.append(f"   table {key}:")
+            lines.extend("     " + line for line in _table_text(rows))
+        for g in r.goals:
+            lines.append("   " + _goal_line(g))
+        for n in r.notes:
+            lines.extend("   note: " + part for part in n.rstrip().splitlines())
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _cell(v) -> str:
+    if isinstance(v, Stat):
+        return v.text()
+    if isinstance(v, float):
+        return fmt(v)
+    return str(v)
+
+
+def _table_text(rows: list[dict]) -> list[str]:
+    if not rows:
+        return []
+    keys = list(rows[0])
+    cells = [[_cell(row.get(k, "")) for k in keys] for row in rows]
+    widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(keys)]
+    out = ["  ".join(k.ljust(w) for k, w in zip(keys, widths))]
+    out += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in cells]
+    return out
+
+
+def markdown(results: list[Result], machine: dict, quick: bool, when: str) -> str:
+    out = [f"Run: `python -m bench{' --quick' if quick else ''}` at {when}.", "",
+           f"Machine: {machine_line(machine)}.", ""]
+    goals = [(r, g) for r in results for g in r.goals]
+    if goals:
+        out += ["| benchmark | goal | measured | met |", "|---|---|---|---|"]
+        for r, g in goals:
+            unit = f" {g.unit}" if g.unit else ""
+            out.append(f"| {r.name} | {g.text} | {fmt(g.measured)}{unit} | {'yes' if g.met else '**no**'} |")
+        out.append("")
+    for r in results:
+        out += [f"### {r.name} — {r.title}", ""]
+        if r.status != "ok":
+            out += [f"*{r.status}: {r.reason}*", ""]
+        if r.metrics:
+            out += ["| figure | median [min … max, repeats] | IQR |", "|---|---|---|"]
+            for key, s in r.metrics.items():
+                iqr = "—" if s.n == 1 else f"{fmt(s.q1)} … {fmt(s.q3)}"
+                out.append(f"| {key} | {s.text()} | {iqr} |")
+            out.append("")
+        for key, rows in r.tables.items():
+            if not rows:
+                continue
+            keys = list(rows[0])
+            out += [f"*{key}*", "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+            out += ["| " + " | ".join(_cell(row.get(k, "")) for k in keys) + " |" for row in rows]
+            out.append("")
+        notes = [n for n in r.notes if "Traceback" not in n]
+        if notes:
+            out += [f"- {n}" for n in notes] + [""]
+    return "\n".join(out)
+
+
+def to_json(results: list[Result], machine: dict, quick: bool, when: str) -> str:
+    def default(v):
+        if isinstance(v, Stat):
+            return v.as_dict()
+        return str(v)
+    doc = {"when": when, "quick": quick, "machine": machine,
+           "benchmarks": {r.name: r.as_dict() for r in results}}
+    return json.dumps(doc, indent=2, default=default, allow_nan=True)
+
+
+def splice(document: str, generated: str) -> str:
+    """``document`` with the text between the bench markers replaced by ``generated``."""
+    start, end = document.find(BEGIN_MARK), document.find(END_MARK)
+    if start < 0 or end < start:
+        return document.rstrip() + f"\n\n{BEGIN_MARK}\n{generated}\n{END_MARK}\n"
+    return document[: start + len(BEGIN_MARK)] + "\n" + generated + "\n" + document[end:]

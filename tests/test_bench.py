@@ -1,0 +1,114 @@
+"""The bench runs and emits its documented fields. No timing is asserted anywhere here."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import types
+
+import pytest
+
+from bench import report, suite
+from bench.harness import NotAvailable, Stat
+
+QUICK_SET = "reconstruct,decode,wire,coverage"
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    """One `python -m bench --quick --only …` run shared by the tests below."""
+    out = tmp_path_factory.mktemp("bench")
+    json_path, md_path = out / "bench.json", out / "perf.md"
+    md_path.write_text(f"# Perf\n\nprose stays\n\n{report.BEGIN_MARK}\nold\n{report.END_MARK}\n\ntail stays\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench", "--quick", "--only", QUICK_SET, "--json", str(json_path),
+         "--markdown", str(md_path)],
+        capture_output=True, text=True, timeout=180,
+    )
+    return proc, json.loads(json_path.read_text()), md_path.read_text()
+
+
+def test_quick_run_succeeds_and_describes_the_machine(quick_run):
+    proc, doc, _ = quick_run
+    assert proc.returncode == 0, proc.stderr
+    machine = doc["machine"]
+    for key in ("cpu", "cores", "python", "numpy"):
+        assert machine[key], key
+    assert machine["cores"] >= 1
+    assert doc["quick"] is True
+    assert machine["cpu"] in proc.stdout
+
+
+def test_every_selected_benchmark_reports_figures_with_spread(quick_run):
+    _, doc, _ = quick_run
+    assert list(doc["benchmarks"]) == QUICK_SET.split(",")
+    for name, result in doc["benchmarks"].items():
+        assert result["status"] == "ok", (name, result["reason"])
+        assert result["metrics"], name
+        for key, m in result["metrics"].items():
+            assert set(m) >= {"median", "q1", "q3", "min", "max", "n", "unit"}, (name, key)
+            assert m["min"] <= m["median"] <= m["max"], (name, key)
+        assert result["goals"], name
+        for g in result["goals"]:
+            assert isinstance(g["met"], bool) and g["text"]
+
+
+def test_documented_fields_are_present(quick_run):
+    _, doc, _ = quick_run
+    b = doc["benchmarks"]
+    rec = b["reconstruct"]["metrics"]
+    assert {"reconstruct_points_per_s", "baseline_paper_points_per_s", "speedup_vs_paper"} <= set(rec)
+    assert rec["speedup_vs_paper"]["n"] >= 3          # a ratio per repeat, not one number
+    dec = b["decode"]["metrics"]
+    assert {"clean_MB_per_s", "clean_samples_per_s", "corrupt_MB_per_s", "recovered_intact_frames"} <= set(dec)
+    wire = b["wire"]["metrics"]
+    assert wire["bytes_per_sample_40deg"]["median"] == pytest.approx(108 / 30)  # docs/protocol.md §5
+    assert wire["paper_samples_per_s_at_115200"]["median"] == 1440
+    cov = b["coverage"]["metrics"]
+    assert cov["interlaced_s"]["median"] < cov["linear_s"]["median"]
+
+
+def test_markdown_is_spliced_between_the_markers(quick_run):
+    _, _, md = quick_run
+    assert md.startswith("# Perf\n\nprose stays") and md.rstrip().endswith("tail stays")
+    assert "old" not in md.split(report.BEGIN_MARK)[1].split(report.END_MARK)[0]
+    assert "### reconstruct" in md and "| benchmark | goal | measured | met |" in md
+
+
+def test_unknown_benchmark_is_one_line_and_exit_2():
+    proc = subprocess.run([sys.executable, "-m", "bench", "--only", "nosuch"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "unknown benchmark nosuch" in proc.stderr
+
+
+def test_a_missing_piece_is_reported_not_raised(monkeypatch):
+    def run(ctx):
+        raise NotAvailable("backend.gadget has not landed")
+    monkeypatch.setitem(sys.modules, "bench._fake", types.SimpleNamespace(run=run))
+    monkeypatch.setitem(suite.BENCHMARKS, "fake", ("bench._fake", "a fake"))
+    result = suite.run_one("fake", quick=True)
+    assert result.status == "not available" and "has not landed" in result.reason
+    assert "not available: backend.gadget" in report.text([result], _machine(), True)
+
+
+def test_a_crashing_benchmark_is_reported_as_failed(monkeypatch):
+    def run(ctx):
+        raise ZeroDivisionError("oops")
+    monkeypatch.setitem(sys.modules, "bench._boom", types.SimpleNamespace(run=run))
+    monkeypatch.setitem(suite.BENCHMARKS, "boom", ("bench._boom", "a crash"))
+    result = suite.run_one("boom", quick=True)
+    assert result.status == "failed" and "ZeroDivisionError: oops" in result.reason
+
+
+def test_stat_is_a_median_with_its_spread():
+    s = Stat.of([5.0, 1.0, 3.0, 2.0, 4.0], "x")
+    assert (s.median, s.min, s.max, s.n) == (3.0, 1.0, 5.0, 5)
+    assert s.q1 == 2.0 and s.q3 == 4.0
+    with pytest.raises(ValueError):
+        Stat.of([], "x")
+
+
+def _machine():
+    from bench.harness import machine
+    return machine()
