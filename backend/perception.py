@@ -37,7 +37,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from backend.geometry import odom_to_robot
-from backend.points import KIND_MIRRORED, PointSet
+from backend.points import KIND_MIRRORED, KIND_PLANAR, PointSet
 
 # Occupancy cell values (Occupancy.grid).
 CELL_UNKNOWN = 0
@@ -384,6 +384,21 @@ def corridor_polygon(curvature: float, params: PerceptionParams, in_place: bool 
     if reverse:
         poly[:, 0] *= -1
     return poly.astype(np.float32)
+
+
+def with_planar(points: PointSet, planar_xyz, planar_t: float, sweep: int = 0) -> PointSet:
+    """The store plus one planar rotation (odometry frame, z = LIDAR height) as KIND_PLANAR
+    points, for sessions that keep the latest 360° scan apart from the 3D ring buffer."""
+    xyz = np.asarray(planar_xyz, dtype=np.float32).reshape(-1, 3)
+    n = len(xyz)
+    if n == 0:
+        return points
+    return PointSet(
+        np.concatenate((points.xyz, xyz)),
+        np.concatenate((points.t, np.full(n, float(planar_t)))),
+        np.concatenate((points.sweep, np.full(n, sweep, np.uint32))),
+        np.concatenate((points.kind, np.full(n, KIND_PLANAR, np.uint8))),
+    )
 
 
 # ---------------------------------------------------------------------------------------------

@@ -9,9 +9,11 @@ I/O thread (`on_bytes`, `on_tick`, `on_link_state`); commands (`drive`, `estop`,
                                  ConfigApplied / Heartbeat / Telemetry / Odometry / Error ─► state, events
 
 Periodic output comes from `on_tick`, on the link's clock (so a simulation at 20× real time
-gets its heartbeats at the right simulated times): HEARTBEAT every 200 ms, DRIVE at 20 Hz while
-the setpoint is non-zero and for 0.5 s after it returns to zero. `drive_setpoint(t)` is the one
-place drive commands come from — the control layer replaces it with its arbiter.
+gets its heartbeats at the right simulated times): HEARTBEAT every 200 ms; perception
+(`backend.perception`) over the rolling store and the latest planar scan at 10 Hz; DRIVE at
+20 Hz from the session's `arbiter` (`backend.control`, the one place of takeover arbitration)
+in every mode but IDLE, zero speed included, and for 0.5 s after an IDLE stop — so the robot's
+own 500 ms watchdog stops it when the gateway or the link dies.
 
 Nothing here is global: several sessions (one per robot) run side by side independently.
 """
@@ -27,7 +29,9 @@ from typing import Callable
 import numpy as np
 
 from backend import protocol as p
+from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
 from backend.geometry import Mount, to_odom
+from backend.perception import Perception, PerceptionResult, with_planar
 from backend.links import Link, LinkState
 from backend.points import KIND_MIRRORED, LatestScan, PointBuffer, PointSet, Scan
 from backend.recording import RX, TX, CaptureWriter
@@ -35,6 +39,7 @@ from backend.recording import RX, TX, CaptureWriter
 HEARTBEAT_PERIOD_S = 0.200
 DRIVE_PERIOD_S = 0.050          # 20 Hz, inside the protocol's 10–25 Hz
 DRIVE_ZERO_TAIL_S = 0.5         # keep sending the stop this long after the setpoint returns to zero
+PERCEPTION_PERIOD_S = 0.100     # perception updates at 10 Hz of link clock
 SILENCE_LOST_S = 1.5            # no good frame for this long (link clock) → the robot is lost
 DEFAULT_CAPACITY = 300_000      # points kept (about 20 min of the default sweep)
 LATENCY_WINDOW = 1000           # batches kept for latency percentiles
@@ -48,7 +53,7 @@ _TIMER_SLACK_S = 1e-6           # link clocks advance in float steps of 0.01: 0.
 # Bytes a plain SCAN_SLICE frame costs besides its samples: framing (8) + slice header (10).
 _SLICE_FRAME_OVERHEAD = p.PLAIN_OVERHEAD + p.ScanSlice._HEADER.size
 
-EVENT_KINDS = ("link", "config", "mode", "error", "info")
+EVENT_KINDS = ("link", "config", "mode", "control", "error", "info")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -162,8 +167,10 @@ class SessionSnapshot:
     telemetry: p.Telemetry | None
     robot_state: int                          # protocol.State bits of the last HEARTBEAT
     estop_engaged: bool                       # as commanded by this gateway
-    drive: tuple[int, int, int]               # the manual setpoint: speed mm/s, turn mrad/s, mode
+    drive: DriveCommand                       # the arbiter's last command (what DRIVE carries)
     stats: SessionStats
+    mode: Mode = Mode.IDLE                    # the arbiter's mode
+    perception: PerceptionResult | None = None  # the latest perception update
 
 
 # ---------------------------------------------------------------------------------------------
@@ -203,12 +210,16 @@ class RobotSession:
         self._config_clamped: tuple[str, ...] = ()
         self._config_pending: dict[int, p.ScanConfig] = {}
         self._next_config_id = 1
-        # commands
-        self._setpoint = (0, 0, int(p.DriveMode.IDLE))
-        self._setpoint_zero_since: float | None = None   # None: never driven / tail finished
+        # perception and commands: one Perception and one Arbiter per robot
+        self.perception = Perception()
+        self.arbiter = Arbiter(listener=self._on_control_event)
+        self._perception_result: PerceptionResult | None = None
+        self._drive = DriveCommand(0, 0, Mode.IDLE)
+        self._last_active_drive_t: float | None = None    # last DRIVE sent outside IDLE-at-rest
         self._estop = False
         self._next_heartbeat_t = 0.0
         self._next_drive_t = 0.0
+        self._next_perception_t = 0.0
         # counters
         self._slices = 0
         self._samples = 0
@@ -257,35 +268,16 @@ class RobotSession:
 
     # -- commands (any thread) ----------------------------------------------------------------
     def drive(self, speed_mm_s: int, turn_mrad_s: int, mode: int = p.DriveMode.MANUAL) -> None:
-        """Set the manual drive setpoint; sent at 20 Hz from the link thread while non-zero."""
-        speed = int(np.clip(round(speed_mm_s), *_I16))
-        turn = int(np.clip(round(turn_mrad_s), *_I16))
-        with self._lock:
-            if self._estop and (speed or turn):
-                refused = True
-                speed = turn = 0
-            else:
-                refused = False
-            was_moving = self._setpoint[0] or self._setpoint[1]
-            self._setpoint = (speed, turn, int(mode))
-            if speed or turn:
-                self._setpoint_zero_since = None
-            elif was_moving:
-                self._setpoint_zero_since = self._now
-            self._next_drive_t = 0.0  # send the change on the next tick
-        if refused:
-            self._event("mode", "drive refused: e-stop is engaged")
+        """A manual setpoint, through the arbiter (takes over from AUTO; refused during e-stop;
+        stale after 500 ms without a new one).  ``mode`` is kept for compatibility: manual."""
+        self.arbiter.manual_setpoint(speed_mm_s, turn_mrad_s, self.link.clock())
 
     def estop(self, engage: bool = True) -> None:
-        """Latch (True) or release (False) the robot's e-stop; sent at once."""
-        with self._lock:
-            self._estop = bool(engage)
-            if engage:
-                if self._setpoint[0] or self._setpoint[1]:
-                    self._setpoint_zero_since = self._now
-                self._setpoint = (0, 0, int(p.DriveMode.IDLE))
-        self._send(p.EStop(1 if engage else 0))
-        self._event("mode", "e-stop engaged" if engage else "e-stop released", engage=bool(engage))
+        """Latch (True) or release (False) the e-stop through the arbiter; ESTOP goes out at once."""
+        if engage:
+            self.arbiter.estop(self.link.clock(), reason="session")
+        else:
+            self.arbiter.reset_estop(self.link.clock())
 
     def set_config(self, config: p.ScanConfig) -> int:
         """Send CONFIG_SET; returns its config_id. It stays pending until the robot echoes it."""
@@ -303,24 +295,50 @@ class RobotSession:
         """Ask the robot to send a message now (protocol.MsgType.CONFIG_APPLIED / TELEMETRY)."""
         self._send(p.Request(int(what)))
 
-    # -- the drive hook -----------------------------------------------------------------------
+    # -- perception and the drive hook (link thread) ------------------------------------------
+    def update_perception(self, t: float) -> PerceptionResult:
+        """One perception update at link time t: the rolling store plus the latest planar
+        rotation, in the robot frame of the latest pose, the corridor along the last command."""
+        store = self.points.snapshot(max_age=self.perception.params.max_age_s, now=t)
+        planar = self.planar.get()
+        if planar is not None and t - planar.t <= self.perception.params.max_age_s:
+            store = with_planar(store, planar.xyz, planar.t, sweep=self._sweeps)
+        last = self.arbiter.last_command
+        result = self.perception.update(store, self._pose, t,
+                                        motion=(last.speed_mm_s / 1000.0, last.turn_mrad_s / 1000.0))
+        self._perception_result = result
+        return result
+
     def drive_setpoint(self, t: float) -> tuple[int, int, int] | None:
         """The (speed_mm_s, turn_mrad_s, mode) to send at link time t, or None to send nothing.
 
-        The single source of DRIVE commands. Here: the manual setpoint while it is non-zero,
-        then zero for DRIVE_ZERO_TAIL_S. Control replaces this method with its arbiter.
+        The single source of DRIVE commands: the arbiter's command (limits applied).  Sent in
+        every mode but IDLE, zero included; in IDLE until at rest plus DRIVE_ZERO_TAIL_S.
         """
+        command = self.arbiter.command(t, self._perception_result)
         with self._lock:
-            speed, turn, mode = self._setpoint
-            if speed or turn:
-                return self._setpoint
-            since = self._setpoint_zero_since
-            if since is None:
-                return None
-            if t - since > DRIVE_ZERO_TAIL_S:
-                self._setpoint_zero_since = None
-                return None
-            return (0, 0, mode)
+            self._drive = command
+        if command.mode is not Mode.IDLE or not command.is_stop:
+            self._last_active_drive_t = t
+        elif self._last_active_drive_t is None or t - self._last_active_drive_t > DRIVE_ZERO_TAIL_S:
+            self._last_active_drive_t = None
+            return None
+        return (command.speed_mm_s, command.turn_mrad_s, WIRE_MODE[command.mode])
+
+    def _on_control_event(self, t: float, kind: str, text: str, data: dict) -> None:
+        """Arbiter events onto the bus; e-stop transitions send ESTOP at once."""
+        if kind == "mode":
+            if data.get("to") == Mode.ESTOP.value:
+                with self._lock:
+                    self._estop = True
+                    self._drive = DriveCommand(0, 0, Mode.ESTOP, "e-stop latched")
+                self._send(p.EStop(1))
+            elif data.get("from") == Mode.ESTOP.value:
+                with self._lock:
+                    self._estop = False
+                self._send(p.EStop(0))
+            self._next_drive_t = 0.0  # a new mode goes out on the next tick
+        self.events.publish(Event(t, kind, text, dict(data)))
 
     # -- LinkSink (link thread) ------------------------------------------------------------
     def on_bytes(self, data: bytes, t: float) -> None:
@@ -348,6 +366,9 @@ class RobotSession:
 
     def on_tick(self, t: float) -> None:
         self._now = t
+        if t + _TIMER_SLACK_S >= self._next_perception_t:
+            self.update_perception(t)
+            self._next_perception_t = max(self._next_perception_t + PERCEPTION_PERIOD_S, t)
         if t + _TIMER_SLACK_S >= self._next_heartbeat_t:
             self._send(p.Heartbeat(round(t * 1000) & 0xFFFFFFFF, 0))
             self._next_heartbeat_t = max(self._next_heartbeat_t + HEARTBEAT_PERIOD_S, t)
@@ -519,12 +540,12 @@ class RobotSession:
             detail = self._link_detail
             if state is LinkState.LOST and self._link_state is LinkState.CONNECTED:
                 detail = f"no frame for {stats.since_last_frame_s:.1f} s"
-            telemetry, robot_state, estop, setpoint = self._telemetry, self._robot_state, self._estop, self._setpoint
+            telemetry, robot_state, estop, drive = self._telemetry, self._robot_state, self._estop, self._drive
         return SessionSnapshot(
             name=self.name, uri=self.link.uri, t=self._now, link_state=state, link_detail=detail,
             since_last_frame_s=stats.since_last_frame_s,
             points=self.points.snapshot(max_age=max_age, now=self._now) if points else None,
             planar=self.planar.get(), pose=self._pose, config=self.config_state(),
-            telemetry=telemetry, robot_state=robot_state, estop_engaged=estop, drive=setpoint,
-            stats=stats,
+            telemetry=telemetry, robot_state=robot_state, estop_engaged=estop, drive=drive,
+            stats=stats, mode=self.arbiter.mode, perception=self._perception_result,
         )

@@ -142,6 +142,7 @@ def test_two_sessions_at_once_are_independent():
         assert a.name != b.name and gateway.sessions == [a, b]
         for s in (a, b):
             s.link.stop_at = 3.0
+        a.arbiter.manual_timeout_s = 10.0  # one setpoint held for the whole run
         a.drive(200, 0)  # only robot a is told to move
         a.start()
         b.start()

@@ -133,13 +133,22 @@ def tick_range(s, link, start, end):
     return out
 
 
+def no_ramps(s, hold_s=None):
+    """Let the arbiter pass setpoints through exactly (its limits' ramps off) and, with hold_s,
+    keep one manual setpoint fresh that long (its stale-input stop is tested in test_control)."""
+    s.arbiter.set_limits(max_accel_mm_s2=1e6, max_decel_mm_s2=1e6, max_turn_accel_mrad_s2=1e6)
+    if hold_s is not None:
+        s.arbiter.manual_timeout_s = hold_s
+
+
 def test_drive_at_20hz_then_zero_tail():
     link, s = connected_session()
+    no_ramps(s, hold_s=2.0)
     link.take_sent()
     s.drive(300, -150)
     moving = tick_range(s, link, 0.0, 1.0)
     assert len(moving) == 20 and all(m == p.Drive(300, -150, p.DriveMode.MANUAL) for _, m in moving)
-    s.drive(0, 0)
+    s.arbiter.stop(link.t)  # → IDLE: zeros for 0.5 s, then nothing (MANUAL keeps sending zeros)
     tail = tick_range(s, link, 1.0, 2.0)
     assert tail and all(m.speed_mm_s == 0 and m.turn_mrad_s == 0 for _, m in tail)
     assert tail[-1][0] <= 1.0 + 0.5 + 0.011 and 9 <= len(tail) <= 12
@@ -147,6 +156,7 @@ def test_drive_at_20hz_then_zero_tail():
 
 def test_estop_refuses_drive():
     link, s = connected_session()
+    no_ramps(s)
     link.take_sent()
     events = []
     s.events.subscribe(events.append)
@@ -240,7 +250,7 @@ def test_two_sessions_are_independent():
     sa, sb = a.stats(), b.stats()
     assert (sa.slices, sa.points, sa.discarded_bytes, sa.frames) == (1 * 3, 12, 0, 3)
     assert (sb.slices, sb.points, sb.discarded_bytes, sb.frames) == (1, 4, 50, 2)
-    assert a.snapshot().drive[0] == 100 and b.snapshot().drive[0] == 0
+    assert a.snapshot().mode.value == "MANUAL" and b.snapshot().mode.value == "IDLE"
     assert a.snapshot().pose == (0.0, 0.0, 0.0) and b.snapshot().pose == (1.0, 0.0, 0.0)
     assert not np.allclose(a.points.snapshot().xyz[:4], b.points.snapshot().xyz)
 
