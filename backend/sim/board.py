@@ -62,5 +62,5 @@ class Board:
         """A rig whose mirror does not move: alpha limited to one angle (None: no mirror)."""
         if alpha_cdeg is None:
             return cls(has_mirror=False, alpha_limit_min_cdeg=0, alpha_limit_max_cdeg=0, **kwargs)
-        a = int(round(alpha_cdeg / 100.0)) * 100
+        a = int(round(alpha_cdeg))
         return cls(alpha_limit_min_cdeg=a, alpha_limit_max_cdeg=a, **kwargs)

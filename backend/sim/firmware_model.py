@@ -54,8 +54,10 @@ def clamp_config(requested: ScanConfig, board: Board = Board()) -> tuple[ScanCon
     if b_min > b_max:
         b_min, b_max = b_max, b_min
     lo, hi = board.alpha_limit_min_cdeg, board.alpha_limit_max_cdeg
-    a_min = round_to_degree(min(max(requested.alpha_min_cdeg, lo), hi))
-    a_max = round_to_degree(min(max(requested.alpha_max_cdeg, lo), hi))
+    # Into the limits, to whole degrees, and into the limits again (a fixed rig's limit may
+    # be a fraction of a degree; the Uno's are whole degrees, so the second clamp is a no-op).
+    a_min = min(max(round_to_degree(min(max(requested.alpha_min_cdeg, lo), hi)), lo), hi)
+    a_max = min(max(round_to_degree(min(max(requested.alpha_max_cdeg, lo), hi)), lo), hi)
     if a_min > a_max:
         a_min, a_max = a_max, a_min
     step = max(round_to_degree(requested.alpha_step_cdeg), B.ALPHA_STEP_MIN_CDEG)
