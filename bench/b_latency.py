@@ -1,0 +1,97 @@
+"""End-to-end latency: last byte of a slice frame written to a pty → points and obstacle verdict.
+
+A real `serial://` link (pyserial on the slave side of a pseudo-terminal) feeds a
+`RobotSession`; the bench writes the virtual robot's uplink into the master side and times
+every slice (bench/latency_worker.py has the details).  Three figures per slice:
+
+* ``points`` — decoded and its 3D points stored;
+* ``verdict`` (on arrival) — plus one perception update over the rolling store (two sweeps
+  and the planar scan), i.e. the obstacle verdict that includes the slice;
+* ``verdict_scheduled`` — as the session runs today: perception every 100 ms of link clock,
+  so the wait for the next update dominates.
+
+Each variant runs without and with the GUI (the terminal's main window drawing the robot
+live, under Xvfb or $DISPLAY) in a child process.  p50 and p99 are taken per run; the figure
+is the median over runs with its spread.  Reference: the paper's edge gateway needed
+7.42 ms of processing per scan (Table I), a figure from its machine, not this run.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from .display import gui_command, gui_env
+from .harness import Context, NotAvailable
+
+PAPER_PROCESSING_MS = 7.42
+
+
+def run_worker(gui: bool, slices: int, timeout: float) -> dict:
+    argv = [sys.executable, "-m", "bench.latency_worker", "--slices", str(slices)]
+    env = None
+    if gui:
+        argv, _ = gui_command(argv + ["--gui"])
+        env = gui_env()
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, env=env)
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
+    if not lines:
+        tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"latency worker{' (GUI)' if gui else ''} exited {proc.returncode}: {tail}")
+    result = json.loads(lines[-1])
+    if "error" in result:
+        raise RuntimeError(f"latency worker{' (GUI)' if gui else ''}: {result['error']}")
+    return result
+
+
+def run(ctx: Context) -> None:
+    try:
+        import serial  # noqa: F401
+        from backend.session import RobotSession  # noqa: F401
+    except ImportError as exc:
+        raise NotAvailable(f"serial link or session: {exc}") from None
+    r = ctx.result
+    runs = ctx.pick(1, 3)
+    slices = ctx.pick(60, 200)
+    variants = [("", False)]
+    try:
+        gui_command([])
+        variants.append(("gui_", True))
+    except NotAvailable as exc:
+        r.note(f"with GUI: not available: {exc}")
+    p99 = {}
+    for prefix, gui in variants:
+        per_run = {"points_ms": [], "verdict_on_arrival_ms": [], "verdict_scheduled_ms": []}
+        for k in range(runs):
+            ctx.log(f"{'with' if gui else 'without'} GUI, run {k + 1}/{runs}, {slices} slices")
+            try:
+                out = run_worker(gui, slices, timeout=120)
+            except (RuntimeError, subprocess.TimeoutExpired, NotAvailable) as exc:
+                if not gui:
+                    raise
+                r.note(f"with GUI: not available: {exc}")
+                break
+            for key in per_run:
+                per_run[key].append(np.asarray(out[key], float))
+            store = out.get("store_points")
+        if not per_run["points_ms"]:
+            continue
+        for key, label in (("points_ms", "points"), ("verdict_on_arrival_ms", "verdict"),
+                           ("verdict_scheduled_ms", "verdict_scheduled")):
+            runs_data = [v for v in per_run[key] if v.size]
+            if not runs_data:
+                continue
+            r.metric(f"{prefix}{label}_p50_ms", [np.percentile(v, 50) for v in runs_data], "ms")
+            stat = r.metric(f"{prefix}{label}_p99_ms", [np.percentile(v, 99) for v in runs_data], "ms")
+            p99[prefix + label] = stat.median
+        r.note(f"{'with' if gui else 'without'} GUI: {runs} run(s) × {slices} slices, store of "
+               f"{store} points (two sweeps + planar) when perception runs")
+
+    r.goal("p99 slice → points + verdict ≤ 2 ms (no GUI)", p99["verdict"], 2.0, False, "ms")
+    if "gui_verdict" in p99:
+        r.goal("p99 slice → points + verdict ≤ 2 ms (GUI running)", p99["gui_verdict"], 2.0, False, "ms")
+        r.exact("gui_over_no_gui_p99", p99["gui_verdict"] / p99["verdict"], "×")
+    r.exact("paper_processing_over_our_p99", PAPER_PROCESSING_MS / p99["verdict"], "×")
+    r.note(f"paper: {PAPER_PROCESSING_MS} ms processing per scan on its gateway (its machine, not this run)")

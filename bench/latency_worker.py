@@ -1,0 +1,253 @@
+"""Child process of the latency benchmark: a real serial:// session on a pty, timed per slice.
+
+    python -m bench.latency_worker --slices 200 [--gui] [--settings FILE]
+
+Prints one JSON line: per-slice latencies in ms, measured from the moment `os.write` of a
+slice frame's last byte to the pty's master side returns, to
+
+* ``points``: the session has decoded the frame and stored the slice's 3D points
+  (`RobotSession.on_bytes` returned, on the link's thread);
+* ``verdict_scheduled``: the first perception update that includes the slice has finished,
+  with the session's own schedule (perception every 100 ms of link clock, from `on_tick`);
+* ``verdict_on_arrival``: the same, with perception run right after the slice is stored
+  (a second pass; what an event-driven gateway would do).
+
+With ``--gui`` the terminal's main window (app.window.MainWindow) shows the robot live on the
+GUI thread while this runs — the terminal embeds the backend in one process, so its drawing
+competes with the link thread for the interpreter.  The feeder writes the virtual robot's
+uplink frame by frame: other frames are written 3 ms ahead of each slice so that every timed
+write carries exactly one slice frame; 2–8 ms of random idle separate slices.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import sys
+import tempfile
+import threading
+import time
+import tty
+
+from bench.streams import capture, frame_spans
+
+SLICE_TYPE = 0x10
+PREFILL_S = 6.0   # robot stream fed untimed first, so the store holds two sweeps
+STREAM_S = 30.0   # then this much more of it, repeated as needed
+
+
+def make_session_class():
+    from backend.session import RobotSession
+
+    class TimedSession(RobotSession):
+        """A RobotSession that stamps when each slice's points and verdict are ready."""
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.slice_stored = threading.Event()
+            self.points_at: list[float] = []          # perf_counter when slice k was stored
+            self.updates: list[tuple[int, float]] = []  # (slices included, perf_counter at end)
+            self.verdict_on_arrival = False
+
+        def on_bytes(self, data, t):
+            before = self._slices
+            super().on_bytes(data, t)
+            if self._slices != before:
+                done = time.perf_counter()
+                self.points_at.extend([done] * (self._slices - before))
+                if self.verdict_on_arrival:
+                    self.update_perception(t)
+                self.slice_stored.set()
+
+        def update_perception(self, t):
+            included = self._slices
+            result = super().update_perception(t)
+            self.updates.append((included, time.perf_counter()))
+            return result
+
+    return TimedSession
+
+
+class Feeder:
+    """Writes a robot stream into the pty master, one timed slice frame at a time."""
+
+    def __init__(self, master: int, stream: bytes):
+        self.master = master
+        spans = frame_spans(stream)
+        self.frames = [(stream[a:b], stream[a + 3] == SLICE_TYPE) for a, b in spans]
+        self.pos = 0
+        self.rng = random.Random(5)
+
+    def write(self, data: bytes) -> float:
+        view = memoryview(data)
+        while view:
+            n = os.write(self.master, view)
+            view = view[n:]
+        return time.perf_counter()
+
+    def prefill(self, n_frames: int) -> None:
+        end = min(n_frames, len(self.frames))
+        while self.pos < end:
+            self.write(self.frames[self.pos][0])
+            self.pos += 1
+            time.sleep(0.0005)
+
+    def timed_slices(self, session, count: int, on_arrival: bool) -> list[tuple[float, int]]:
+        """(write time, slice number) for `count` slices; waits for each to be stored."""
+        session.verdict_on_arrival = on_arrival
+        written = []
+        while len(written) < count:
+            if self.pos >= len(self.frames):
+                self.pos = 0  # the stream repeats; seq jumps once (counted as lost, harmless)
+            frame, is_slice = self.frames[self.pos]
+            self.pos += 1
+            if not is_slice:
+                self.write(frame)
+                continue
+            time.sleep(0.003)
+            session.slice_stored.clear()
+            expected = session._slices + 1
+            t_written = self.write(frame)
+            if session.slice_stored.wait(1.0):
+                written.append((t_written, expected))
+            time.sleep(self.rng.uniform(0.002, 0.008))
+        time.sleep(0.25)  # let the scheduled perception catch up with the last slices
+        return written
+
+
+def latencies(session, written) -> dict:
+    points, scheduled = [], []
+    updates = list(session.updates)
+    for t_written, k in written:
+        points.append((session.points_at[k - 1] - t_written) * 1000)
+        done = next((t for included, t in updates if included >= k and t >= session.points_at[k - 1]), None)
+        if done is not None:
+            scheduled.append((done - t_written) * 1000)
+    return {"points": points, "verdict": scheduled}
+
+
+def drain(master: int, stop: threading.Event) -> None:
+    """Read (and drop) what the session sends to the robot, so its writes never block."""
+    import select
+    while not stop.is_set():
+        ready, _, _ = select.select([master], [], [], 0.05)
+        if ready:
+            try:
+                os.read(master, 4096)
+            except OSError:
+                return
+
+
+def measure(session_cls, slices: int, gateway_connect) -> dict:
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    port = os.ttyname(slave)
+    stop = threading.Event()
+    threading.Thread(target=drain, args=(master, stop), daemon=True).start()
+    stream, source = capture(PREFILL_S + STREAM_S)
+    feeder = Feeder(master, stream)
+    session = gateway_connect(f"serial://{port}")
+    try:
+        deadline = time.monotonic() + 5
+        while session.link.state.value != "connected" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        feeder.prefill(int(len(feeder.frames) * PREFILL_S / (PREFILL_S + STREAM_S)))
+        time.sleep(0.2)
+        scheduled = latencies(session, feeder.timed_slices(session, slices, on_arrival=False))
+        arrival_written = feeder.timed_slices(session, slices, on_arrival=True)
+        on_arrival = []
+        for t_written, k in arrival_written:
+            done = next((t for included, t in session.updates if included >= k), None)
+            if done is not None:
+                on_arrival.append((done - t_written) * 1000)
+        snap = session.snapshot(points=True)
+        return {
+            "source": source, "port": port,
+            "points_ms": scheduled["points"], "verdict_scheduled_ms": scheduled["verdict"],
+            "verdict_on_arrival_ms": on_arrival,
+            "store_points": len(snap.points) if snap.points is not None else 0,
+            "frames_lost": snap.stats.frames_lost, "frames_corrupt": snap.stats.frames_corrupt,
+        }
+    finally:
+        stop.set()
+        session.stop()
+        os.close(master)
+        os.close(slave)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--slices", type=int, default=200)
+    ap.add_argument("--gui", action="store_true")
+    args = ap.parse_args(argv)
+    session_cls = make_session_class()
+
+    if not args.gui:
+        from backend.links import open_link
+
+        def connect(uri):
+            session = session_cls(open_link(uri))
+            session.start()
+            return session
+        result = measure(session_cls, args.slices, connect)
+        print(json.dumps(result))
+        return 0
+
+    from backend.gateway import Gateway
+    from backend.links import open_link
+    from app.settings import Settings
+    from app.terminal import Terminal
+    from app.window import MainWindow, make_application
+    from PySide6 import QtCore
+
+    class TimedGateway(Gateway):
+        def connect(self, uri, *, name=None, mount=None, capacity=None, start=True, **options):
+            session = session_cls(open_link(uri, **options), mount=mount, name=name)
+            session.start()
+            with self._lock:
+                self._sessions.append(session)
+            return session
+
+    app = make_application()
+    settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
+    settings_file.close()
+    terminal = Terminal(gateway=TimedGateway())
+    window = MainWindow(terminal=terminal, settings=Settings(settings_file.name))
+    window.persist = False
+    window.show()
+    out: dict = {}
+
+    def connect(uri):
+        window.connect_robot(uri)
+        deadline = time.monotonic() + 10
+        while not terminal.gateway.sessions and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if not terminal.gateway.sessions:
+            raise RuntimeError("the terminal did not connect the pty robot")
+        return terminal.gateway.sessions[0]
+
+    def work():
+        try:
+            frames_before = window.frames_drawn
+            out.update(measure(session_cls, args.slices, connect))
+            out["gui_frames_drawn"] = window.frames_drawn - frames_before
+        except Exception as exc:  # reported to the parent, which says "failed: …"
+            out["error"] = f"{type(exc).__name__}: {exc}"
+        finally:
+            finished.set()
+
+    finished = threading.Event()
+    threading.Thread(target=work, daemon=True).start()
+    poll = QtCore.QTimer()
+    poll.timeout.connect(lambda: finished.is_set() and app.quit())
+    poll.start(50)
+    app.exec()
+    window.close()
+    os.unlink(settings_file.name)
+    print(json.dumps(out))
+    return 0 if "error" not in out else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
