@@ -100,6 +100,7 @@ class MainWindow(QtWidgets.QMainWindow):
                 scroll.setWidgetResizable(True)
                 scroll.setWidget(widget)
                 scroll.setFrameShape(QtWidgets.QFrame.NoFrame)
+                scroll.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarAlwaysOff)
                 dock.setWidget(scroll)
             else:
                 dock.setWidget(widget)

@@ -149,6 +149,7 @@ class ScanWindowPanel(QtWidgets.QWidget):
             editor.released.connect(self._flush)
             status = QtWidgets.QLabel("")
             status.setStyleSheet(APPLIED_STYLE)
+            status.setWordWrap(True)
             form.addWidget(QtWidgets.QLabel(f.label), row, 0)
             form.addWidget(editor, row, 1)
             form.addWidget(status, row + 1, 1)

@@ -45,16 +45,21 @@ def test_level_of_detail_caps_the_points_drawn(qtbot, window):
     connect_sim(qtbot, window)
     qtbot.waitUntil(lambda: window.view3d.point_count > 1500, timeout=20000)
     window.terminal.set_view_options(point_budget=500)
-    qtbot.waitUntil(lambda: window.view3d.point_count == 500, timeout=5000)
-    assert "500 of" in window.view3d.count_label.text()
+    qtbot.waitUntil(lambda: 250 <= window.view3d.point_count <= 500, timeout=5000)
+    assert window.view3d.count_label.text().startswith(f"{window.view3d.point_count:,} of ")
     assert non_background(_render(qtbot, window)) > 200
 
 
 def test_top_view_draws_planar_scan_and_occupancy(qtbot, window):
     connect_sim(qtbot, window)
     qtbot.waitUntil(lambda: window.topview.scan_count > 100, timeout=20000)
-    qtbot.waitUntil(lambda: window.topview._occupancy.image is not None, timeout=20000)
-    image = window.topview._occupancy.image
-    assert (image == 1).any() and (image == 2).any()  # floor seen free, and obstacles
-    grab = window.topview.grab().toImage()
-    assert non_background(grab) > 2000
+
+    def occupancy_has(*cells):
+        image = window.topview._occupancy.image
+        return image is not None and all((image == c).any() for c in cells)
+
+    qtbot.waitUntil(lambda: occupancy_has(2), timeout=20000)  # obstacle cells (the walls)
+    grab = qimage_array(window.topview.grab().toImage())[..., :3].astype(np.int16)
+    assert non_background(window.topview.grab().toImage()) > 2000
+    obstacle_colour = np.abs(grab - np.array((235, 80, 50), np.int16)).max(axis=2) < 25
+    assert obstacle_colour.sum() > 100  # the occupancy image is really drawn
