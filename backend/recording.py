@@ -65,32 +65,53 @@ class CaptureWriter:
         self._last_t = -math.inf
         self.chunks = 0
         self.bytes = {RX: 0, TX: 0}
+        self.error: str | None = None
 
-    def write(self, direction: str, t: float, data: bytes) -> None:
+    def write(self, direction: str, t: float, data: bytes) -> bool:
+        """Append `data`; False once the capture has stopped (closed, or the disk failed —
+        then `error` says why, and the file holds every chunk written before)."""
         if direction not in (RX, TX):
             raise ValueError(f"direction must be {RX!r} or {TX!r}")
         with self._lock:
-            if self._file is None or not data:
-                return
+            if self._file is None:
+                return False
+            if not data:
+                return True
             t = max(float(t), self._last_t)  # writes from two threads may race by a hair
             self._last_t = t
-            for start in range(0, len(data), MAX_CHUNK):
-                part = bytes(data[start:start + MAX_CHUNK])
-                body = _CHUNK.pack(direction.encode(), t, len(part)) + part
-                self._file.write(body + _CRC.pack(zlib.crc32(body)))
-                self.chunks += 1
+            try:
+                for start in range(0, len(data), MAX_CHUNK):
+                    part = bytes(data[start:start + MAX_CHUNK])
+                    body = _CHUNK.pack(direction.encode(), t, len(part)) + part
+                    self._file.write(body + _CRC.pack(zlib.crc32(body)))
+                    self.chunks += 1
+            except OSError as exc:  # disk full, USB stick pulled: stop recording, keep running
+                self.error = f"capture {self.path} stopped: {exc.strerror or exc}"
+                self._close_quietly()
+                return False
             self.bytes[direction] += len(data)
+            return True
+
+    def _close_quietly(self) -> None:
+        try:
+            self._file.close()
+        except OSError:
+            pass
+        self._file = None
 
     def flush(self) -> None:
         with self._lock:
             if self._file is not None:
-                self._file.flush()
+                try:
+                    self._file.flush()
+                except OSError as exc:
+                    self.error = f"capture {self.path} stopped: {exc.strerror or exc}"
+                    self._close_quietly()
 
     def close(self) -> None:
         with self._lock:
             if self._file is not None:
-                self._file.close()
-                self._file = None
+                self._close_quietly()
 
     def __enter__(self):
         return self

@@ -266,6 +266,12 @@ class RobotSession:
         if writer is not None:
             writer.close()
 
+    def _capture_failed(self, writer: CaptureWriter) -> None:
+        """The capture could not be written (disk full …): report once, carry on without it."""
+        if self._capture is writer:
+            self._capture = None
+            self._event("error", writer.error or f"capture {writer.path} stopped")
+
     # -- commands (any thread) ----------------------------------------------------------------
     def drive(self, speed_mm_s: int, turn_mrad_s: int, mode: int = p.DriveMode.MANUAL) -> None:
         """A manual setpoint, through the arbiter (takes over from AUTO; refused during e-stop;
@@ -344,8 +350,8 @@ class RobotSession:
     def on_bytes(self, data: bytes, t: float) -> None:
         entered = time.perf_counter()
         capture = self._capture
-        if capture is not None:
-            capture.write(RX, t, data)
+        if capture is not None and not capture.write(RX, t, data):
+            self._capture_failed(capture)
         self._now = t
         messages = self._decoder.feed(data)
         if not messages:
@@ -487,8 +493,8 @@ class RobotSession:
             frame = self._encoder.encode(message)
             self.link.write(frame)
             capture = self._capture
-            if capture is not None:
-                capture.write(TX, self.link.clock(), frame)
+            if capture is not None and not capture.write(TX, self.link.clock(), frame):
+                self._capture_failed(capture)
 
     def _event(self, kind: str, text: str, t: float | None = None, **data) -> None:
         self.events.publish(Event(self.link.clock() if t is None else t, kind, text, data))

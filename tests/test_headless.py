@@ -164,6 +164,7 @@ def test_two_sessions_at_once_are_independent():
     (["--link", "sim:///no/such/scene.json"], "no such scene"),
     (["--link", "sim://demo?speed=warp"], "bad speed"),
     (["--link", "replay://{bad_scene}"], "not a mirrorscan capture"),
+    (["--capture", "/nonexistent-dir/c.bin"], "cannot write capture"),
 ])
 def test_bad_input_exits_2_with_one_line(argv, what, tmp_path, capsys):
     bad_scene = tmp_path / "broken.json"

@@ -120,3 +120,11 @@ def test_replay_stop_at(tmp_path):
 def test_bad_replay_uris(uri, what):
     with pytest.raises(LinkError, match=what):
         open_link(uri)
+
+
+def test_writer_stops_cleanly_when_the_disk_fails():
+    writer = CaptureWriter("/dev/full")  # every write: ENOSPC, once the buffer is flushed
+    results = [writer.write(RX, i * 0.01, bytes(1000)) for i in range(100)]
+    assert results[0] is True and results[-1] is False
+    assert "No space left on device" in writer.error and "\n" not in writer.error
+    writer.close()

@@ -285,3 +285,16 @@ def test_end_to_end_over_a_pty_with_garbage(tmp_path):
     finally:
         session.stop()
         pty.close()
+
+
+def test_capture_failure_is_an_event_not_a_crash():
+    link, s = connected_session()
+    s.start_capture("/dev/full")
+    events = []
+    s.events.subscribe(events.append)
+    for i in range(200):
+        feed(s, link, p.encode(make_slice(), i % 256), t=i * 0.01)
+    assert s.stats().slices == 200
+    errors = [e.text for e in events if e.kind == "error"]
+    assert len(errors) == 1 and "capture /dev/full stopped" in errors[0]
+    s.stop_capture()
