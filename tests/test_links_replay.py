@@ -1,5 +1,4 @@
 """Capture format (backend.recording) and replay:// — round trip, damage reported where it is."""
-import struct
 
 import pytest
 

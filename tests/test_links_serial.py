@@ -1,5 +1,4 @@
 """serial:// on real pseudo-terminals with real pyserial: bytes both ways, loss, reconnect."""
-import os
 
 import pytest
 
