@@ -48,7 +48,7 @@ class Frame:
     xyz: np.ndarray  # (N, 3) drawn points
     rgba: np.ndarray  # (N, 4)
     total_points: int  # points in the decay window before decimation
-    planar_xy: np.ndarray | None  # (K, 2) latest 360° planar scan
+    planar: np.ndarray | None  # (K, 3) latest 360° planar scan
     frustum: np.ndarray | None  # (S, 3) segment end points
     snapshot: object = field(repr=False)  # the session snapshot this frame came from
 

@@ -51,7 +51,7 @@ def build_frame(robot: str, snapshot, settings: FrameSettings, mount: Mount) -> 
     xyz, rgba, total = build_points(snapshot.points, snapshot.pose, snapshot.t, settings)
     planar = None
     if snapshot.planar is not None and len(snapshot.planar.xyz):
-        planar = odom_to_robot(snapshot.planar.xyz, *snapshot.pose)[:, :2]
+        planar = odom_to_robot(snapshot.planar.xyz, *snapshot.pose)
     config = snapshot.config.applied
     frustum = scan_frustum(config, mount) if config is not None else None
     return Frame(robot, xyz, rgba, total, planar, frustum, snapshot)
@@ -92,13 +92,17 @@ class Terminal(QtCore.QObject):
         mount = self.mount
 
         def work():
+            session = None
             try:
-                session = self.gateway.connect(uri, mount=mount, **options)
-            except LinkError as exc:
-                self.bridge.connect_failed.emit(uri, str(exc))
-                return
-            except Exception as exc:  # a bug or an OS surprise: say it in one line, stay usable
-                self.bridge.connect_failed.emit(uri, f"{type(exc).__name__}: {exc}")
+                session = self.gateway.connect(uri, mount=mount, start=False, **options)
+                # Subscribe before the link starts, so the log misses nothing (boot config …).
+                session.events.subscribe(lambda event, n=session.name: self.bridge.post_event(n, event))
+                session.start()
+            except Exception as exc:  # LinkError is one line; anything else must not be a traceback
+                if session is not None:
+                    self.gateway.disconnect(session)
+                reason = str(exc) if isinstance(exc, LinkError) else f"{type(exc).__name__}: {exc}"
+                self.bridge.connect_failed.emit(uri, reason)
                 return
             self.bridge.connected.emit(uri, (session, options))
 
@@ -154,7 +158,6 @@ class Terminal(QtCore.QObject):
         self._connecting.discard(uri)
         robot = Robot(session, uri, options)
         self.robots[robot.name] = robot
-        session.events.subscribe(lambda event, n=robot.name: self.bridge.post_event(n, event))
         self.message.emit("link", f"connected {robot.name}")
         self._select(robot.name)
 

@@ -222,7 +222,8 @@ class MainWindow(QtWidgets.QMainWindow):
         snap = frame.snapshot
         self.view3d.set_points(frame.xyz, frame.rgba, frame.total_points)
         self.view3d.set_frustum(frame.frustum)
-        self.topview.set_scan(frame.planar_xy)
+        self.topview.set_scan(frame.planar)
+        self.view3d.set_planar(frame.planar)
         perception = getattr(snap, "perception", None)
         if perception is not None:
             obstacles = perception.obstacles

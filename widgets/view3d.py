@@ -80,13 +80,16 @@ class View3D(QtWidgets.QWidget):
                                     color=(0.25, 0.55, 0.95, 1.0), shader="shaded", smooth=False)
         self._lidar = gl.GLMeshItem(meshdata=_box_mesh((0.07, 0.07, 0.05), (0.0, 0.0, 0.14)),
                                     color=(0.85, 0.85, 0.9, 1.0), shader="shaded", smooth=False)
+        self._planar = gl.GLScatterPlotItem(pos=np.zeros((0, 3), _F32), size=2.0, pxMode=True,
+                                            color=(0.45, 0.85, 1.0, 0.9))
+        self._planar.setGLOptions("opaque")
         self._boxes = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=2.0, antialias=True)
         self._boxes.setGLOptions("opaque")
         self._corridor = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=2.0,
                                            color=(0.2, 0.95, 0.45, 0.9), antialias=True)
         self._frustum = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=1.0,
                                           color=(1.0, 0.85, 0.2, 0.7), antialias=True)
-        for item in (self._grid, self._axes, self._robot, self._lidar, self._points,
+        for item in (self._grid, self._axes, self._robot, self._lidar, self._points, self._planar,
                      self._boxes, self._corridor, self._frustum):
             self.gl.addItem(item)
         self.point_count = 0
@@ -192,6 +195,10 @@ class View3D(QtWidgets.QWidget):
         else:
             self.count_label.setText(f"{len(xyz):,} of {total:,} points")
 
+    def set_planar(self, xyz: np.ndarray | None) -> None:
+        """The latest 360° planar scan ((K, 3) float32, robot frame), drawn small and cyan."""
+        self._planar.setData(pos=np.zeros((0, 3), _F32) if xyz is None else xyz)
+
     def set_boxes(self, lo: np.ndarray, hi: np.ndarray, rgba: np.ndarray) -> None:
         """Obstacle boxes: (M, 3) corners and one (M, 4) float32 colour per box."""
         segments = box_edge_segments(lo, hi)
@@ -206,14 +213,15 @@ class View3D(QtWidgets.QWidget):
             return
         ring = np.asarray(polygon, _F32).reshape(-1, 2)
         nxt = np.roll(ring, -1, axis=0)
-        k = len(ring)
-        segs = np.empty((k * 3, 2, 3), _F32)
+        posts = ring[:: max(1, len(ring) // 8)]  # a few uprights, not one per outline vertex
+        k, n = len(ring), len(posts)
+        segs = np.empty((2 * k + n, 2, 3), _F32)
         for i, z in enumerate((z_min, z_max)):
             segs[i * k:(i + 1) * k, 0, :2] = ring
             segs[i * k:(i + 1) * k, 1, :2] = nxt
             segs[i * k:(i + 1) * k, :, 2] = z
-        segs[2 * k:, 0, :2] = ring
-        segs[2 * k:, 1, :2] = ring
+        segs[2 * k:, 0, :2] = posts
+        segs[2 * k:, 1, :2] = posts
         segs[2 * k:, 0, 2] = z_min
         segs[2 * k:, 1, 2] = z_max
         self._corridor.setData(pos=segs.reshape(-1, 3))
