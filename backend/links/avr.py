@@ -41,6 +41,7 @@ SERVO_US_AT_ALPHA0 = 1000.0
 SERVO_US_PER_DEG = 10.0
 SERVO_US_VALID = (544.0, 2400.0)
 BATTERY_DIVIDER = 3.0
+MAX_SPEED_MM_S = 500
 PWM_MAX = 255
 
 
@@ -391,7 +392,8 @@ class FirmwareRig:
         self.lidar = A1Model(self.scene.lidar, rng_lidar)
         self.a1 = A1Device()
         self.servo = Servo(0.0)
-        self.body = Body(self.scene)
+        # PWM 255 drives a wheel at MAX_SPEED_MM_S (board.h), the speed the firmware dead-reckons with
+        self.body = Body(self.scene, wheel_max_mm_s=MAX_SPEED_MM_S)
         self.record = PinRecord()
         self.pwm_left = self.pwm_right = 0
         self._duty = (0.0, 0.0)
@@ -448,7 +450,7 @@ class FirmwareRig:
         if not keep.any():
             return
         s = s[keep]
-        raw = self._np.frombuffer(self._rp.encode_samples(s.start, s.quality, s.angle_q6, s.distance_q2),
+        raw = self._np.frombuffer(self._rp.encode_samples(s.start_flag, s.quality, s.angle_q6, s.distance_q2),
                                   dtype=self._np.uint8).reshape(-1, 5)
         # One 'U' command per sample: header (kind, len = 13), start cycle, 5 bytes.
         cmd = self._np.zeros(len(s), dtype=[("kind", "u1"), ("len", "<u2"), ("start", "<u8"), ("data", "u1", 5)])
