@@ -275,12 +275,14 @@ def test_end_to_end_over_a_pty_with_garbage(tmp_path):
         assert heard[0] == p.Request(p.MsgType.CONFIG_APPLIED)
         assert any(isinstance(m, p.Heartbeat) for m in heard)
         frames = robot_frames([make_slice(flags=p.SliceFlag.FIRST_OF_SWEEP)] + [make_slice()] * 9)
-        pty.write(frames[: len(frames) // 2] + bytes(range(256)) + frames[len(frames) // 2 :])
+        cut = len(frames) // 2 + 7  # inside the sixth frame
+        pty.write(frames[:cut] + bytes(range(256)) + frames[cut:])
         pty.write(robot_frames([make_slice()], first_seq=10))
-        wait_for(lambda: session.stats().frames >= 10, what="frames decoded")
+        wait_for(lambda: session.stats().slices >= 10, what="frames decoded")
         st = session.stats()
-        assert st.discarded_bytes > 0 or st.frames_corrupt > 0  # the garbage burst is counted …
-        assert st.slices >= 10 and len(session.points) >= 40     # … and the stream goes on
+        # the frame the burst cut is corrupt and lost, the burst itself discarded …
+        assert st.frames_corrupt >= 1 and st.frames_lost == 1 and st.discarded_bytes >= 200
+        assert st.slices == 10 and len(session.points) == 40      # … and the stream goes on
         assert session.link_state is LinkState.CONNECTED
     finally:
         session.stop()
