@@ -12,7 +12,7 @@ Python loops; docs/perception-control.md has the figures and the tuning guide):
 3. **Voxels** — points are binned into cubes of ``voxel_m``.  Points below ``floor_z_m`` are
    floor (drawn in the top view, never obstacles); points above ``max_z_m`` are ceiling.
    A voxel needs ``min_voxel_points`` points to count (a noise gate).
-4. **Obstacles** — occupied voxels touching each other (26-neighbourhood) are one obstacle:
+4. **Obstacles** — occupied voxels near each other (within ``cluster_reach`` voxels) are one obstacle:
    connected components by union-find over neighbour pairs found by binary search in the
    sorted voxel keys (:func:`connected_components`).  Each gets its bounds, centroid, point
    count and a stable id: clusters are matched to the previous update's tracks by centroid
@@ -56,7 +56,9 @@ class PerceptionParams:
 
     Store and decay:
         max_age_s: points older than this are forgotten (s).  Must exceed a sweep's duration
-            (≈ 2.8 s for the default 21 positions at 7.5 Hz) or the top of the window is lost.
+            (2.8 s for the default 21 positions at 7.5 Hz) or the top of the window is lost;
+            6 s holds two sweeps.  Longer memory sees more of the sparse 3D data but trusts
+            odometry longer.
         keep_sweeps: mirrored points of the newest this-many sweeps are kept (the current,
             partial one counts); planar points decay by age only.
         range_m: half side of the square around the robot that is processed (m).
@@ -67,6 +69,9 @@ class PerceptionParams:
         min_voxel_points: a voxel with fewer points is noise.
         min_obstacle_points: a cluster with fewer points is not reported as an obstacle
             (its voxels still block the corridor: safety first).
+        cluster_reach: voxels this many voxel steps apart (Chebyshev) belong to one obstacle:
+            1 = touching only; 2 (default) bridges one empty voxel, which the sparse 3D data
+            of an A1 needs (1.35° between samples is 6 cm at 2.5 m).
     Robot and corridor:
         robot_length_m, robot_width_m, robot_height_m: the body, centred on the robot origin.
         side_margin_m: added to each side of the footprint in the corridor (m).
@@ -75,12 +80,12 @@ class PerceptionParams:
         ignore_own_footprint: points inside the footprint are the robot's own rig (or a
             collision the body reports anyway) and are not obstacles.
     Tracking:
-        match_distance_m: a cluster keeps a track's id if its centroid is within this of
-            the track's last centroid (odometry frame, m).
+        match_distance_m: a cluster keeps a track's id if its footprint box comes within
+            this of the track's last box (odometry frame, m; 0 = overlapping).
         forget_after_s: a track unseen for this long is forgotten; its id is never reused.
     """
 
-    max_age_s: float = 4.0
+    max_age_s: float = 6.0
     keep_sweeps: int = 2
     range_m: float = 4.0
     voxel_m: float = 0.05
@@ -88,6 +93,7 @@ class PerceptionParams:
     max_z_m: float = 2.0
     min_voxel_points: int = 1
     min_obstacle_points: int = 3
+    cluster_reach: int = 2
     robot_length_m: float = 0.35
     robot_width_m: float = 0.30
     robot_height_m: float = 0.50
@@ -95,7 +101,7 @@ class PerceptionParams:
     height_margin_m: float = 0.05
     lookahead_m: float = 1.5
     ignore_own_footprint: bool = True
-    match_distance_m: float = 0.35
+    match_distance_m: float = 0.15
     forget_after_s: float = 2.0
 
     def __post_init__(self):
@@ -103,6 +109,8 @@ class PerceptionParams:
                      "robot_height_m", "lookahead_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"PerceptionParams.{name} must be > 0, got {getattr(self, name)}")
+        if self.cluster_reach < 1:
+            raise ValueError(f"PerceptionParams.cluster_reach must be >= 1, got {self.cluster_reach}")
         if self.keep_sweeps < 1:
             raise ValueError(f"PerceptionParams.keep_sweeps must be >= 1, got {self.keep_sweeps}")
         if not self.floor_z_m < self.max_z_m:
@@ -229,12 +237,14 @@ class PerceptionResult:
 # Connected components of voxels
 # ---------------------------------------------------------------------------------------------
 
-# Half of the 26-neighbourhood: the other half is the same pairs seen from the other side.
-_HALF_NEIGHBOURS = np.array(
-    [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)
-     if (dx, dy, dz) > (0, 0, 0)],
-    dtype=np.int64,
-)
+def half_neighbourhood(reach: int) -> np.ndarray:
+    """Offsets (K, 3) to the voxels within Chebyshev distance ``reach``, one of each ± pair
+    (the other half is the same pairs seen from the other side): 13 for reach 1 (the
+    26-neighbourhood), 62 for reach 2."""
+    r = range(-reach, reach + 1)
+    return np.array([(dx, dy, dz) for dx in r for dy in r for dz in r if (dx, dy, dz) > (0, 0, 0)],
+                    dtype=np.int64)
+
 _KEY_BITS = 21  # per axis: voxel indices in ±2^20 (±52 km at 5 cm)
 _KEY_OFFSET = 1 << (_KEY_BITS - 1)
 
@@ -245,11 +255,12 @@ def voxel_keys(ijk: np.ndarray) -> np.ndarray:
     return (v[:, 0] << (2 * _KEY_BITS)) | (v[:, 1] << _KEY_BITS) | v[:, 2]
 
 
-def neighbour_pairs(sorted_keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (a, b) of voxels that touch (26-neighbourhood), each pair once.
+def neighbour_pairs(sorted_keys: np.ndarray, reach: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (a, b) of voxels within Chebyshev distance ``reach``, each pair once.
 
     ``sorted_keys`` are the voxels' :func:`voxel_keys` in ascending order.  One binary search
-    per neighbour offset: 13 × O(M log M).
+    per neighbour offset: 13 (reach 1: touching, the 26-neighbourhood) or 62 (reach 2: one
+    empty voxel may lie between) × O(M log M).
     """
     m = len(sorted_keys)
     if m < 2:
@@ -258,8 +269,8 @@ def neighbour_pairs(sorted_keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     firsts, seconds = [], []
     # The key is linear in the indices, so a neighbour's key is key + a constant, and the
     # queries come out sorted too (which keeps the binary searches cache-friendly).
-    deltas = voxel_keys(_HALF_NEIGHBOURS) - voxel_keys(np.zeros((1, 3), np.int64))
-    for delta in deltas:  # 13 offsets, each vectorised over all voxels
+    deltas = voxel_keys(half_neighbourhood(reach)) - voxel_keys(np.zeros((1, 3), np.int64))
+    for delta in deltas:  # one vectorised search per offset
         wanted = sorted_keys + delta
         pos = np.searchsorted(sorted_keys, wanted)
         pos_clipped = np.minimum(pos, m - 1)
@@ -410,9 +421,20 @@ class _Tracks:
     """Obstacle tracks between updates, all arrays of the same length (odometry frame)."""
 
     ids: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
-    centroid: np.ndarray = field(default_factory=lambda: np.empty((0, 3), np.float64))
+    centroid: np.ndarray = field(default_factory=lambda: np.empty((0, 2), np.float64))
+    lo: np.ndarray = field(default_factory=lambda: np.empty((0, 2), np.float64))  # footprint box
+    hi: np.ndarray = field(default_factory=lambda: np.empty((0, 2), np.float64))
     first_seen: np.ndarray = field(default_factory=lambda: np.empty(0, np.float64))
     last_update: np.ndarray = field(default_factory=lambda: np.empty(0, np.float64))
+
+    def select(self, mask: np.ndarray) -> "_Tracks":
+        return _Tracks(*(getattr(self, f)[mask] for f in
+                         ("ids", "centroid", "lo", "hi", "first_seen", "last_update")))
+
+    @staticmethod
+    def concatenate(a: "_Tracks", b: "_Tracks") -> "_Tracks":
+        return _Tracks(*(np.concatenate((getattr(a, f), getattr(b, f))) for f in
+                         ("ids", "centroid", "lo", "hi", "first_seen", "last_update")))
 
 
 class Perception:
@@ -424,7 +446,12 @@ class Perception:
         self._tracks = _Tracks()
         self._next_id = 1
         self._lock = threading.Lock()
+        self._listeners: list = []
         self.latest: PerceptionResult | None = None
+
+    def subscribe(self, fn) -> None:
+        """Call ``fn(result)`` after every update, on the updating thread (keep it quick)."""
+        self._listeners.append(fn)
 
     def reset(self) -> None:
         """Forget all tracks (e.g. after the odometry frame was reset)."""
@@ -480,7 +507,9 @@ class Perception:
                 n_points=len(xyz), n_voxels=len(voxels.keys),
             )
             self.latest = result
-            return result
+        for fn in list(self._listeners):
+            fn(result)
+        return result
 
     def _decayed(self, points, now: float) -> PointSet:
         """The rolling store: drop points by age, and mirrored points by sweep."""
@@ -545,7 +574,7 @@ class Perception:
         if m == 0:
             self._expire(now)
             return ()
-        a, b = neighbour_pairs(voxels.keys)
+        a, b = neighbour_pairs(voxels.keys, p.cluster_reach)
         voxel_label = connected_components(m, a, b)
         n_clusters = int(voxel_label.max()) + 1
         point_label = voxel_label[voxels.point_voxel]
@@ -563,7 +592,7 @@ class Perception:
         keep = count >= p.min_obstacle_points
         lo, hi, centroid, count, last_t, in_corridor = (
             v[keep] for v in (lo, hi, centroid, count, last_t, in_corridor))
-        ids, first_seen = self._match(centroid, pose, now)
+        ids, first_seen = self._match(centroid, lo, hi, pose, now)
         return tuple(
             Obstacle(int(i), tuple(map(float, l)), tuple(map(float, h)), tuple(map(float, c)),
                      int(n), float(f), float(lt), bool(ic))
@@ -571,26 +600,27 @@ class Perception:
                                                  in_corridor)
         )
 
-    def _match(self, centroid_robot: np.ndarray, pose, now: float) -> tuple[np.ndarray, np.ndarray]:
-        """Ids for this update's clusters: nearest unclaimed track within match distance.
-
-        Greedy over the pairs sorted by distance (clusters × tracks: tens, not points).
+    def _match(self, centroid_robot: np.ndarray, lo_robot: np.ndarray, hi_robot: np.ndarray,
+               pose, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """Ids for this update's clusters: each takes the unclaimed track whose footprint box
+        (odometry frame) is nearest to its own — 0 when they overlap, so a wall keeps its id
+        while more of it comes into view — if that is within ``match_distance_m``; centroid
+        distance breaks ties.  Greedy over the sorted pairs (clusters × tracks: tens, not points).
         """
         self._expire(now)
-        x0, y0, heading = pose
-        c, s = math.cos(heading), math.sin(heading)
-        cr = centroid_robot
-        centroid = np.stack((x0 + c * cr[:, 0] - s * cr[:, 1], y0 + s * cr[:, 0] + c * cr[:, 1],
-                             cr[:, 2]), axis=1) if len(cr) else np.empty((0, 3))
+        centroid, lo, hi = _footprints_to_odom(centroid_robot, lo_robot, hi_robot, pose)
         tracks = self._tracks
         n_new = len(centroid)
         ids = np.zeros(n_new, np.int64)
         first_seen = np.full(n_new, float(now))
         claimed = np.zeros(len(tracks.ids), bool)
         if n_new and len(tracks.ids):
-            d = np.linalg.norm(centroid[:, None, :2] - tracks.centroid[None, :, :2], axis=2)
-            rows, cols = np.unravel_index(np.argsort(d, axis=None), d.shape)
-            close = d[rows, cols] <= self.params.match_distance_m
+            gap = np.maximum(np.maximum(lo[:, None, :] - tracks.hi[None], tracks.lo[None] - hi[:, None, :]), 0.0)
+            gap = np.linalg.norm(gap, axis=2)
+            spread = np.linalg.norm(centroid[:, None, :] - tracks.centroid[None], axis=2)
+            cost = gap + 1e-3 * spread
+            rows, cols = np.unravel_index(np.argsort(cost, axis=None), cost.shape)
+            close = gap[rows, cols] <= self.params.match_distance_m
             for r, k in zip(rows[close], cols[close]):
                 if ids[r] == 0 and not claimed[k]:
                     ids[r] = tracks.ids[k]
@@ -600,21 +630,14 @@ class Perception:
         ids[fresh] = np.arange(self._next_id, self._next_id + int(fresh.sum()))
         self._next_id += int(fresh.sum())
         # Tracks now: this update's clusters, plus unclaimed old tracks not yet expired.
-        keep_old = ~claimed
-        self._tracks = _Tracks(
-            ids=np.concatenate((ids, tracks.ids[keep_old])),
-            centroid=np.concatenate((centroid, tracks.centroid[keep_old])),
-            first_seen=np.concatenate((first_seen, tracks.first_seen[keep_old])),
-            last_update=np.concatenate((np.full(n_new, float(now)), tracks.last_update[keep_old])),
-        )
+        current = _Tracks(ids, centroid, lo, hi, first_seen, np.full(n_new, float(now)))
+        self._tracks = _Tracks.concatenate(current, tracks.select(~claimed))
         return ids, first_seen
 
     def _expire(self, now: float) -> None:
-        tr = self._tracks
-        alive = tr.last_update >= now - self.params.forget_after_s
+        alive = self._tracks.last_update >= now - self.params.forget_after_s
         if not alive.all():
-            self._tracks = _Tracks(tr.ids[alive], tr.centroid[alive], tr.first_seen[alive],
-                                   tr.last_update[alive])
+            self._tracks = self._tracks.select(alive)
 
 
 
@@ -662,6 +685,20 @@ class _Voxels:
 
     def centre_xy(self) -> np.ndarray:
         return ((self.ijk[:, :2] + 0.5) * self.voxel_m).astype(np.float32)
+
+
+def _footprints_to_odom(centroid, lo, hi, pose):
+    """Robot-frame centroids and boxes → odometry-frame xy centroids (K, 2) and the xy boxes
+    (K, 2) each bounding the turned boxes' corners."""
+    x0, y0, heading = pose
+    c, s = math.cos(heading), math.sin(heading)
+    rot = np.array([[c, -s], [s, c]])
+    shift = np.array([x0, y0])
+    centroid_odom = np.asarray(centroid, np.float64).reshape(-1, 3)[:, :2] @ rot.T + shift
+    lo2, hi2 = np.asarray(lo, np.float64).reshape(-1, 3)[:, :2], np.asarray(hi, np.float64).reshape(-1, 3)[:, :2]
+    corners = np.stack((lo2, np.c_[hi2[:, 0], lo2[:, 1]], hi2, np.c_[lo2[:, 0], hi2[:, 1]]), axis=1)  # (K, 4, 2)
+    corners = corners @ rot.T + shift
+    return centroid_odom, corners.min(axis=1), corners.max(axis=1)
 
 
 def _unique_columns(ijk: np.ndarray, voxel_m: float) -> np.ndarray:

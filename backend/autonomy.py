@@ -1,0 +1,156 @@
+"""Measuring an autonomous run: what the headless report and the scenario tests state.
+
+:class:`RunMonitor` watches one :class:`~backend.session.RobotSession` — every perception
+update (on the link thread) and the arbiter's transitions — and, when the link is the virtual
+robot, the simulator's ground truth: the body's collisions and distance travelled, and the
+scene's scripted boxes, so the *detection latency* of a box that appears mid-run is measured:
+the time from the box appearing to the first perception update that reports an obstacle
+overlapping it (this includes waiting for the LIDAR to pass over it, ≤ one rotation for the
+planar scan, and up to one perception period).
+
+The report's fields (docs/perception-control.md):
+
+* ``collisions``: contacts the simulated body recorded ([t, obstacle name]); None off the sim.
+* ``min_clearance_m``: smallest corridor clearance while driving forward (None: never blocked
+  within the look-ahead).
+* ``distance_m``: travelled (the body's odometer in the sim, else summed odometry poses).
+* ``transitions``: the arbiter's mode transitions with their reasons.
+* ``obstacles_seen``: distinct obstacle ids reported; ``obstacles_persistent``: those reported
+  in at least PERSISTENT_UPDATES updates; ``obstacles_in_corridor``: ever inside the corridor.
+* ``detections``: per scripted box: appeared_t, first_report_t, latency_s, obstacle id.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from backend.geometry import odom_to_robot, to_odom
+from backend.perception import PerceptionResult
+
+PERSISTENT_UPDATES = 10
+"""An obstacle id reported in at least this many perception updates (1 s at 10 Hz) counts as
+persistent — not a fragment of sparse points that came and went."""
+
+
+@dataclass
+class Watched:
+    """A scripted box the monitor waits to see reported (odometry-frame footprint)."""
+
+    name: str
+    appeared_t: float
+    corners_odom: np.ndarray  # (4, 2)
+    z: tuple[float, float]
+    first_report_t: float | None = None
+    obstacle_id: int | None = None
+
+    def as_dict(self) -> dict:
+        latency = None if self.first_report_t is None else round(self.first_report_t - self.appeared_t, 3)
+        return {"name": self.name, "appeared_t": round(self.appeared_t, 3),
+                "first_report_t": None if self.first_report_t is None else round(self.first_report_t, 3),
+                "latency_s": latency, "obstacle_id": self.obstacle_id}
+
+
+class RunMonitor:
+    """Collects an autonomous run's figures from a session (and its virtual robot, if any).
+
+    Args:
+        session: the robot's session; the monitor subscribes to its perception.
+        robot: the :class:`~backend.sim.VirtualRobot` behind a sim link (default: the link's
+            ``robot`` attribute when it has one), for collisions and scripted boxes.
+        margin_m: a reported obstacle matches a scripted box if their footprints overlap
+            after growing the box by this much.
+    """
+
+    def __init__(self, session, robot=None, margin_m: float = 0.05):
+        self.session = session
+        self.robot = robot if robot is not None else getattr(session.link, "robot", None)
+        self.margin_m = margin_m
+        self._lock = threading.Lock()
+        self.min_clearance_m = math.inf
+        self.updates = 0
+        self.obstacles_seen: collections.Counter[int] = collections.Counter()  # id → updates
+        self.obstacles_in_corridor: set[int] = set()
+        self._odometry_distance = 0.0
+        self._last_pose: tuple[float, float, float] | None = None
+        self.watched = self._scripted_boxes()
+        session.perception.subscribe(self._on_perception)
+
+    def _scripted_boxes(self) -> list[Watched]:
+        if self.robot is None:
+            return []
+        scene = self.robot.scene
+        x0, y0, h0 = scene.robot.start
+        watched = []
+        for event in scene.events:
+            box = event.add_box
+            if box is None:
+                continue
+            # World → odometry frame (odometry starts at the start pose).
+            corners = odom_to_robot(np.c_[box.corners(), np.zeros(4)].astype(np.float32), x0, y0, h0)[:, :2]
+            watched.append(Watched(box.name, float(event.t), corners, tuple(box.z)))
+        return watched
+
+    def _on_perception(self, result: PerceptionResult) -> None:
+        command = self.session.arbiter.last_command
+        with self._lock:
+            self.updates += 1
+            if command.speed_mm_s > 0 and not result.corridor.in_place:
+                self.min_clearance_m = min(self.min_clearance_m, result.clearance_m)
+            for o in result.obstacles:
+                self.obstacles_seen[o.id] += 1
+                if o.in_corridor:
+                    self.obstacles_in_corridor.add(o.id)
+            if self._last_pose is not None:
+                self._odometry_distance += math.hypot(result.pose[0] - self._last_pose[0],
+                                                      result.pose[1] - self._last_pose[1])
+            self._last_pose = result.pose
+            for w in self.watched:
+                if w.first_report_t is None and result.t >= w.appeared_t:
+                    hit = self._reported(w, result)
+                    if hit is not None:
+                        w.first_report_t, w.obstacle_id = result.t, hit
+
+    def _reported(self, w: Watched, result: PerceptionResult) -> int | None:
+        """Id of an obstacle of this result overlapping the box's footprint, or None."""
+        lo_box = w.corners_odom.min(axis=0) - self.margin_m
+        hi_box = w.corners_odom.max(axis=0) + self.margin_m
+        for o in result.obstacles:
+            corners = np.array([[o.lo[0], o.lo[1], 0], [o.hi[0], o.lo[1], 0],
+                                [o.lo[0], o.hi[1], 0], [o.hi[0], o.hi[1], 0]], np.float32)
+            odom = to_odom(corners, *result.pose)[:, :2]
+            lo, hi = odom.min(axis=0), odom.max(axis=0)
+            if np.all(lo <= hi_box) and np.all(hi >= lo_box) and o.lo[2] <= w.z[1] and o.hi[2] >= w.z[0]:
+                return o.id
+        return None
+
+    # -- results -----------------------------------------------------------------------------
+    @property
+    def collisions(self) -> list[tuple[float, str]] | None:
+        return None if self.robot is None else list(self.robot.body.collisions)
+
+    @property
+    def distance_m(self) -> float:
+        return self.robot.body.distance_travelled if self.robot is not None else self._odometry_distance
+
+    def report(self) -> dict:
+        """The autonomy part of the headless report (JSON-ready)."""
+        collisions = self.collisions
+        with self._lock:
+            return {
+                "collisions": None if collisions is None else [[round(t, 3), name] for t, name in collisions],
+                "collision_count": None if collisions is None else len(collisions),
+                "min_clearance_m": None if math.isinf(self.min_clearance_m) else round(self.min_clearance_m, 3),
+                "distance_m": round(self.distance_m, 3),
+                "transitions": [{"t": round(d["t"], 3), "from": d["from"], "to": d["to"], "reason": d["reason"]}
+                                for d in list(self.session.arbiter.transitions)],
+                "obstacles_seen": len(self.obstacles_seen),
+                "obstacles_persistent": sum(1 for n in self.obstacles_seen.values() if n >= PERSISTENT_UPDATES),
+                "obstacles_in_corridor": len(self.obstacles_in_corridor),
+                "perception_updates": self.updates,
+                "detections": [w.as_dict() for w in self.watched],
+                "final_mode": self.session.arbiter.mode.value,
+            }
