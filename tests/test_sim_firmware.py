@@ -233,3 +233,37 @@ def test_fixed_mirror_board_sends_slices_at_its_angle():
     assert len(slices) >= 6
     assert all(s.alpha_cmd_cdeg == s.alpha_meas_cdeg == 1200 and s.step == 0 for s in slices)
     assert all(s.flags & wire.SliceFlag.FIRST_OF_SWEEP for s in slices)
+
+
+from hypothesis import given, settings, strategies as st
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    angles=st.lists(st.integers(0, 360 * 64 - 1), min_size=1, max_size=600),
+    distances=st.lists(st.integers(0, 0xFFFF), min_size=1, max_size=600),
+    cuts=st.lists(st.integers(1, 50), min_size=1, max_size=20),
+    alpha=st.sampled_from([None, 0, 1000]),
+)
+def test_any_sample_stream_gives_valid_frames(angles, distances, cuts, alpha):
+    """Garbage from a real A1 (any angles, any order, any chunking) never breaks the model."""
+    n = min(len(angles), len(distances))
+    t = np.linspace(0.0, 2.0, n)
+    from backend.sim.lidar import A1Samples
+    samples = A1Samples(t, np.zeros(n, bool), np.full(n, 10, np.uint8), np.array(angles[:n], np.uint16),
+                        np.array(distances[:n], np.uint16))
+    mcu = FirmwareModel(Board.fixed_mirror(alpha, has_motors=False), FixedMirror((alpha or 0) / 100))
+    i = 0
+    for cut in cuts * 30:
+        if i >= n:
+            break
+        mcu.run(samples[i:i + cut], float(t[min(i + cut, n) - 1]))
+        i += cut
+    mcu.run(samples[i:], 2.5)
+    out = mcu.take_output()
+    decoder = wire.Decoder()
+    msgs = decoder.feed(out)
+    assert decoder.stats.bad_frames == 0 and decoder.stats.discarded_bytes == 0 and decoder.pending == 0
+    for m in msgs:
+        if isinstance(m, (wire.ScanSlice, wire.PlanarScan)):
+            assert np.all(np.diff(m.beta_q6()) >= 0)

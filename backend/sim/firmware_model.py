@@ -118,6 +118,7 @@ class FirmwareModel:
         self.rotations = 0
         self.lidar_bytes_lost = 0
         self.lidar_resyncs = 0
+        self.samples_out_of_order = 0  # dropped: β went back within a rotation
 
         # Drive and safety.
         self.motor_left = 0
@@ -175,6 +176,10 @@ class FirmwareModel:
         if self.board.has_mirror and self._sweep.n > 1:
             bits |= State.SWEEPING
         return int(bits)
+
+    def report_lidar_health(self, error_code: int) -> None:
+        """The A1 answered GET_HEALTH with an error: ERROR LIDAR_HEALTH(code)."""
+        self._send(wire.Error(ErrorCode.LIDAR_HEALTH, error_code & 0xFFFF))
 
     @property
     def decoder_stats(self) -> wire.DecoderStats:
@@ -351,9 +356,17 @@ class FirmwareModel:
             if k > 0:
                 self._end_rotation(float(s.t[a]))
             if b > a:
-                self._rotation_piece(beta[a:b], distance[a:b], s.t[a:b])
+                piece_beta = beta[a:b]
+                # β must rise within a rotation: a sample that goes back (angle noise, bytes
+                # lost on a real A1, a restarted scan) is dropped rather than sent out of order.
+                so_far = np.maximum.accumulate(np.concatenate(([self._beta_max], piece_beta[:-1])))
+                rising = piece_beta >= so_far
+                self._beta_max = max(self._beta_max, int(piece_beta.max()))
+                self.samples_out_of_order += int((~rising).sum())
+                self._rotation_piece(piece_beta[rising], distance[a:b][rising], s.t[a:b][rising])
 
     def _begin_rotation(self) -> None:
+        self._beta_max = -_Q6_HALF_TURN
         self._phase = 0
         self._use_window = False
         every = self.config.planar_every
@@ -369,6 +382,8 @@ class FirmwareModel:
         self._begin_rotation()
 
     def _rotation_piece(self, beta: np.ndarray, distance: np.ndarray, t: np.ndarray) -> None:
+        if beta.size == 0:
+            return
         if not self.board.has_mirror:
             self._add_planar(beta, distance)
             return
