@@ -70,6 +70,18 @@ def test_missing_port_is_one_line_error(tmp_path):
     assert not link.running
 
 
+def test_a_port_in_use_is_refused(pty):
+    first = open_link(f"serial://{pty.link_path}")
+    first.start(CollectingSink())
+    try:
+        with pytest.raises(LinkError) as err:
+            open_link(f"serial://{pty.link_path}").start(CollectingSink())
+        assert str(err.value) == f"cannot open serial port {pty.link_path}: the port is in use by another program"
+        assert first.state is LinkState.CONNECTED
+    finally:
+        first.close()
+
+
 def test_not_a_serial_device_is_one_line_error(tmp_path):
     plain = tmp_path / "plain-file"
     plain.write_bytes(b"")

@@ -304,7 +304,7 @@ class StreamLink(Link):
         errno_ = getattr(exc, "errno", None)
         text = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
         text = " ".join(str(text).split())
-        return f"{text} (errno {errno_})" if errno_ else text
+        return f"{text} (errno {errno_})" if errno_ and "rrno" not in text else text
 
     # -- Link ---------------------------------------------------------------------------
     def write(self, data: bytes) -> None:

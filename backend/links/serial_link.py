@@ -63,13 +63,19 @@ class SerialLink(StreamLink):
         # Bluetooth dropped, pty closed)
         if getattr(exc, "errno", None) == errno.EIO or "returned no data" in text:
             return f"device disconnected ({text})"
+        if "exclusively lock" in text:
+            return "the port is in use by another program"
         return text
 
     def _connect(self):
         if self.port.startswith("/") and not os.path.exists(self.port):
             raise LinkError(f"serial port {self.port} does not exist")
+        # exclusive: a second program (or a second link) on the same port would steal bytes
+        # from the first; flock makes it fail at open instead (POSIX; Windows ports are
+        # exclusive anyway).
+        exclusive = {"exclusive": True} if os.name == "posix" else {}
         try:
-            return serial.Serial(self.port, self.baud, timeout=READ_TIMEOUT_S, write_timeout=0.5)
+            return serial.Serial(self.port, self.baud, timeout=READ_TIMEOUT_S, write_timeout=0.5, **exclusive)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"cannot open serial port {self.port}: {self.reason(exc)}") from None
 
