@@ -687,6 +687,10 @@ class Decoder:
     def __init__(self, open_secure: OpenSecure | None = None) -> None:
         self.open_secure = open_secure
         self.stats = DecoderStats()
+        #: Good-CRC frames the last ``feed`` skipped, as (reason, type) with reason "unknown"
+        #: (unknown type) or "length" (payload length not fitting the type): a robot answers
+        #: them with ERROR UNKNOWN_TYPE / BAD_LENGTH naming the type.
+        self.rejected: list[tuple[str, int]] = []
         self._buf = bytearray()
         self._last_seq: int | None = None
 
@@ -699,6 +703,7 @@ class Decoder:
         """Consume ``data``; return the messages completed by it, in order."""
         stats = self.stats
         stats.bytes += len(data)
+        self.rejected = []
         buf = self._buf
         buf += data
         out: list[Message] = []
@@ -740,12 +745,14 @@ class Decoder:
                 message = self._open(buf, pos, msg_type, seq, length)
             elif msg_type not in MESSAGE_TYPES:
                 stats.unknown_frames += 1
+                self.rejected.append(("unknown", msg_type))
                 message = None
             else:
                 payload = bytes(buf[pos + HEADER_LEN : frame_end - CRC_LEN])
                 message = MESSAGE_TYPES[msg_type].parse(payload)
                 if message is None:
                     stats.bad_frames += 1
+                    self.rejected.append(("length", msg_type))
             if message is not None:
                 stats.frames += 1
                 out.append(message)
@@ -774,10 +781,12 @@ class Decoder:
             return None
         if msg_type not in MESSAGE_TYPES:
             stats.unknown_frames += 1
+            self.rejected.append(("unknown", msg_type))
             return None
         message = MESSAGE_TYPES[msg_type].parse(plaintext)
         if message is None:
             stats.bad_frames += 1
+            self.rejected.append(("length", msg_type))
         return message
 
 

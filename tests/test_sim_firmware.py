@@ -198,14 +198,15 @@ def test_bad_and_unknown_frames_get_errors_and_counters(gw):
     corrupt = good[:-1] + bytes([good[-1] ^ 0xFF])
     unknown = wire.raw_frame(0x55, 9, b"\x01\x02")
     robot_type = wire.encode(wire.Telemetry(0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
-    gw.robot.receive(corrupt + unknown + robot_type + b"garbage")
+    short_drive = wire.raw_frame(MsgType.DRIVE, 10, b"\x01\x02")
+    gw.robot.receive(corrupt + unknown + robot_type + short_drive + b"garbage")
     gw.run(0.6)
     errs = gw.of(wire.Error)
-    assert errors(errs, ErrorCode.UNKNOWN_TYPE)
-    assert [e.detail for e in errors(errs, ErrorCode.UNKNOWN_TYPE)][-1] == MsgType.TELEMETRY
-    assert errors(errs, ErrorCode.BAD_FRAME)[0].detail >= 1
+    assert [e.detail for e in errors(errs, ErrorCode.UNKNOWN_TYPE)] == [0x55, MsgType.TELEMETRY]
+    assert [e.detail for e in errors(errs, ErrorCode.BAD_LENGTH)] == [MsgType.DRIVE]
+    assert errors(errs, ErrorCode.BAD_FRAME)[0].detail >= 2  # the corrupt frame and the short DRIVE
     tel = gw.of(wire.Telemetry)[-1]
-    assert tel.rx_ok == 2 and tel.rx_bad >= 8
+    assert tel.rx_ok == 2 and tel.rx_bad >= 9
 
 
 def test_bare_a1_board_sends_only_planar_scans():

@@ -194,13 +194,12 @@ class FirmwareModel:
         t = self.time if t is None else t
         stats = self._decoder.stats
         good_before = stats.frames + stats.unknown_frames
-        unknown_before = stats.unknown_frames
         messages = self._decoder.feed(data)
         if stats.frames + stats.unknown_frames > good_before:
             self._last_rx_t = t
-        for _ in range(stats.unknown_frames - unknown_before):
-            # The decoder does not say which type it skipped.
-            self._send(wire.Error(ErrorCode.UNKNOWN_TYPE, 0))
+        for reason, msg_type in self._decoder.rejected:
+            code = ErrorCode.UNKNOWN_TYPE if reason == "unknown" else ErrorCode.BAD_LENGTH
+            self._send(wire.Error(code, msg_type))
         for message in messages:
             self._handle(message, t)
 
