@@ -25,6 +25,16 @@ def _positive_seconds(text: str) -> float:
     return value
 
 
+def _goal_xy(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected X,Y in metres, got {text!r}") from None
+    if not all(map(lambda v: abs(v) < 1e6, (x, y))):
+        raise argparse.ArgumentTypeError(f"goal out of range: {text!r}")
+    return x, y
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mirrorscan",
@@ -50,7 +60,13 @@ def build_parser() -> argparse.ArgumentParser:
     gui.add_argument("--screenshot", metavar="PNG", help="save a screenshot of the window (GL view included) and exit")
     gui.add_argument("--quit-after", type=_positive_seconds, metavar="S",
                      help="close the terminal after S wall-clock seconds (with --screenshot: when to take it; default 5)")
-    # Control (autonomous mode) adds its flags here.
+    auto = parser.add_argument_group("autonomous driving (backend.control)")
+    auto.add_argument("--autonomous", action="store_true",
+                      help="headless: drive in AUTO from the start (reactive avoidance); the report gains "
+                           "collisions, clearance, distance, mode transitions, obstacles, detection latency")
+    auto.add_argument("--goal", type=_goal_xy, metavar="X,Y",
+                      help="with --autonomous: stop at this point, metres in the odometry frame "
+                           "(x ahead of the start pose); default: keep heading along +x")
     return parser
 
 
@@ -59,8 +75,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.headless and args.duration is None:
         parser.error("--headless needs --duration S")
+    if args.goal is not None and not args.autonomous:
+        parser.error("--goal only applies with --autonomous")
     if not args.headless:
-        stray = [f"--{name}" for name in ("duration", "report", "capture", "points") if getattr(args, name)]
+        stray = [f"--{name}" for name in ("duration", "report", "capture", "points", "autonomous", "goal")
+                 if getattr(args, name)]
         if stray:
             parser.error(f"{', '.join(stray)} only apply with --headless")
     return args

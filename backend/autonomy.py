@@ -154,3 +154,13 @@ class RunMonitor:
                 "detections": [w.as_dict() for w in self.watched],
                 "final_mode": self.session.arbiter.mode.value,
             }
+
+
+def engage_autonomy(session, goal: tuple[float, float] | None = None) -> RunMonitor:
+    """Put a session's arbiter into AUTO now (toward ``goal``, odometry frame, or along +x)
+    and return the monitor that measures the run.  Used by ``mirrorscan --autonomous``."""
+    monitor = RunMonitor(session)
+    if goal is not None:
+        session.arbiter.set_auto(goal_xy=(float(goal[0]), float(goal[1])))
+    session.arbiter.engage_auto(session.link.clock(), reason="autonomous run")
+    return monitor

@@ -352,6 +352,13 @@ class Arbiter:
             self.limits = Limits(**{**self.limits.__dict__, **{k: float(v) for k, v in changes.items()}})
             return self.limits
 
+    def set_auto(self, **changes) -> AutoParams:
+        """Change AUTO parameters by keyword (e.g. ``goal_xy=(4.0, 0.0)``); resets the policy."""
+        with self._lock:
+            params = AutoParams(**{**self.policy.params.__dict__, **changes})
+            self.policy = AvoidancePolicy(params)
+            return params
+
     # -- the command (link thread, every period) ------------------------------------------------
     def command(self, now: float, perception: PerceptionResult | None = None) -> DriveCommand:
         """The DRIVE for this period, after arbitration and limits."""

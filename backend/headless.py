@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from backend.autonomy import engage_autonomy
 from backend.gateway import Gateway
 from backend.links import DEFAULT_URI, LinkError
 from backend.recording import CaptureError
@@ -99,6 +100,7 @@ def run(args, out=None) -> int:
         link = session.link
         start_t = link.clock()
         link.stop_at = start_t + args.duration
+        monitor = engage_autonomy(session, goal=args.goal) if getattr(args, "autonomous", False) else None
         started_wall = time.perf_counter()
         session.start()
     except (LinkError, CaptureError, UsageError) as exc:
@@ -121,7 +123,10 @@ def run(args, out=None) -> int:
 
     try:
         if args.report:
-            Path(args.report).write_text(json.dumps(report(session, wall_s, duration_s), indent=2) + "\n")
+            summary = report(session, wall_s, duration_s)
+            if monitor is not None:
+                summary["autonomy"] = monitor.report()
+            Path(args.report).write_text(json.dumps(summary, indent=2) + "\n")
         if args.points:
             np.save(args.points, session.points.snapshot().xyz)
     except OSError as exc:

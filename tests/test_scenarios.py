@@ -247,3 +247,36 @@ def test_link_dying_stops_the_robot_by_its_own_watchdog():
     x = run.robot.body.pose[0]
     run.advance(1.0)
     assert run.robot.body.pose[0] == pytest.approx(x, abs=0.002)
+
+
+# -- the headless run --------------------------------------------------------------------------
+
+def test_headless_autonomous_report(tmp_path):
+    from app.main import main
+
+    out = tmp_path / "report.json"
+    scene = SCENES / "box_appears.json"
+    code = main(["--headless", "--link", "sim://", "--scene", str(scene), "--speed", "max",
+                 "--duration", "8", "--autonomous", "--goal", "4.5,0", "--report", str(out)])
+    assert code == 0
+    import json
+
+    auto = json.loads(out.read_text())["autonomy"]
+    assert auto["collisions"] == [] and auto["collision_count"] == 0
+    assert auto["transitions"][0]["to"] == "AUTO" and auto["transitions"][0]["reason"] == "autonomous run"
+    assert auto["distance_m"] > 1.0 and auto["perception_updates"] >= 70
+    (box,) = auto["detections"]
+    assert box["name"] == "dropped box" and 0 < box["latency_s"] < 0.5
+    assert auto["obstacles_seen"] >= 1 and auto["min_clearance_m"] > 0
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--goal", "1,2"], "--goal only applies with --autonomous"),
+    (["--autonomous", "--goal", "north"], "expected X,Y"),
+])
+def test_headless_autonomous_bad_arguments(argv, message, capsys):
+    from app.main import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--headless", "--duration", "1"] + argv)
+    assert exc.value.code == 2 and message in capsys.readouterr().err
