@@ -93,3 +93,19 @@ def test_paused_until_resumed():
 def test_bad_options(uri, what):
     with pytest.raises(LinkError, match=what):
         open_link(uri)
+
+
+def test_demo_link_exposes_robot_and_the_scenes_rig(tmp_path):
+    from backend.session import RobotSession
+    from backend.sim import VirtualRobot, load_scene
+    from backend.sim.scene import SCENES_DIR
+
+    link = open_link("sim://demo?seed=4&speed=max")
+    assert isinstance(link.robot, VirtualRobot) and link.robot.seed == 4 and link.speed == 0
+    assert link.mount == load_scene("demo").mount and link.mount.x != 0  # the demo rig sits forward
+    assert RobotSession(link).mount is link.mount
+    # a scene file by path, and --scene overriding the URI's scene
+    scene_file = tmp_path / "room.json"
+    scene_file.write_text((SCENES_DIR / "demo.json").read_text())
+    assert open_link(f"sim://{scene_file}").scene_name == "room"
+    assert open_link("sim://demo", scene=str(scene_file)).scene_name == "room"
