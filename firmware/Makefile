@@ -101,16 +101,23 @@ flash: $(HEX)
 
 # ---- host unit tests (portable modules only, the machine's gcc) -------------
 HOST_CC     ?= gcc
-HOST_CFLAGS := -std=c99 -O1 -g -Wall -Wextra -Werror -I$(SRC_DIR) -Itest
-HOST_SRC    := $(addprefix $(SRC_DIR)/,wire.c config.c commands.c rplidar.c sweep.c scan.c \
-                 motors.c servo.c app.c) $(wildcard test/*.c)
+HOST_CFLAGS := -std=gnu99 -O1 -g -Wall -Wextra -Werror -I$(SRC_DIR) -Itest
+# every C module (AVR-only code is inside #ifdef __AVR__), the fake HAL and the tests
+HOST_SRC    := $(FW_C) $(wildcard test/*.c)
 HOST_BIN    := $(BUILD)/host/test_firmware
 
 $(HOST_BIN): $(HOST_SRC) $(wildcard $(SRC_DIR)/*.h) $(wildcard test/*.h) | $(BUILD)/host
 	$(HOST_CC) $(HOST_CFLAGS) $(HOST_SRC) -o $@ -lm
 
-host-test: $(HOST_BIN)
-	./$(HOST_BIN) $(if $(VECTORS),--vectors $(VECTORS))
+# the shared vectors (tests/vectors/frames.json) reach the C test as plain text lines
+VECTORS_JSON ?= ../tests/vectors/frames.json
+VECTORS_TXT  := $(BUILD)/host/vectors.txt
+
+$(VECTORS_TXT): $(VECTORS_JSON) test/vectors_to_text.py | $(BUILD)/host
+	python3 test/vectors_to_text.py $< > $@
+
+host-test: $(HOST_BIN) $(VECTORS_TXT)
+	./$(HOST_BIN) --vectors $(VECTORS_TXT)
 
 clean:
 	rm -rf $(BUILD)

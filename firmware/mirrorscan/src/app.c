@@ -4,6 +4,7 @@
 #include "board.h"
 #include "commands.h"
 #include "hal.h"
+#include "messages.h"
 
 enum {
     WANT_HEARTBEAT = 0x01,
@@ -50,7 +51,7 @@ uint8_t app_state_bits(uint32_t now_ms)
     if (a->mot.estop) s |= STATE_ESTOP;
     if (a->mot.enabled) s |= STATE_MOTORS_ENABLED;
     if (now_ms - a->last_rx_ms >= GATEWAY_LOST_MS) s |= STATE_LINK_LOST;
-    if (a->lidar.state == RPLIDAR_SCANNING) s |= STATE_SWEEPING;
+    if (a->scan.sw.n > 1) s |= STATE_SWEEPING;     /* the mirror has somewhere to go */
     return s;
 }
 
@@ -79,14 +80,21 @@ static void handle_frame(app *a, const wire_frame *f, uint32_t now_ms)
 {
     command c;
     command_parse(f, &c);
-    a->last_rx_ms = now_ms;           /* any good frame keeps the link alive */
-    if (c.kind == CMD_REJECTED) {
-        a->rx_rejected++;
-        push_error(a, c.error_code, c.error_detail);
+    if (c.kind == CMD_SECURE) {
+        a->rx_secure++;
+        return;
+    }
+    if (c.kind == CMD_REJECTED && c.error_code == ERR_BAD_LENGTH) {
+        a->rx_bad_length++;           /* a bad frame (docs §1 step 4), not a sign of life */
+        push_error(a, ERR_BAD_LENGTH, c.error_detail);
         return;
     }
     a->rx_ok++;
+    a->last_rx_ms = now_ms;           /* the gateway is alive */
     switch (c.kind) {
+    case CMD_REJECTED:
+        push_error(a, c.error_code, c.error_detail);
+        break;
     case CMD_CONFIG_SET:
         apply_config(a, c.u.config_set.id, &c.u.config_set.config, now_ms);
         break;
@@ -114,10 +122,12 @@ static void receive_commands(app *a, uint32_t now_ms)
         while (wire_decoder_next(&a->dec, &f))
             handle_frame(a, &f, now_ms);
     }
-    if (a->dec.bad_frames != a->last_bad_frames) {
-        a->last_bad_frames = a->dec.bad_frames;
-        push_error(a, ERR_BAD_FRAME, a->dec.bad_frames);
-    }
+}
+
+/* bad frames as the doc counts them: bad header or CRC, and good CRC with a bad length */
+static uint16_t bad_frames(const app *a)
+{
+    return (uint16_t)(a->dec.bad_frames + a->rx_bad_length);
 }
 
 /* ---- LIDAR --------------------------------------------------------------- */
@@ -127,67 +137,63 @@ static void receive_lidar(app *a, uint32_t now_ms)
     uint8_t budget = LIDAR_BYTES_PER_PASS;
     int16_t c;
     rplidar_sample s;
-    while (budget-- && (c = hal_lidar_read()) >= 0)
-        if (rplidar_feed(&a->lidar, (uint8_t)c, now_ms, &s))
+    while (budget-- && (c = hal_lidar_read()) >= 0) {
+        if (rplidar_feed(&a->lidar, (uint8_t)c, now_ms, &s)) {
             scan_feed(&a->scan, &s, now_ms);
-    if (rplidar_poll(&a->lidar, now_ms) != RPLIDAR_OK)
-        push_error(a, ERR_LIDAR_TIMEOUT, a->lidar.restarts);
+            a->lidar_timeout_reported = 0;    /* samples again: the next outage is news */
+        }
+    }
+    if (rplidar_poll(&a->lidar, now_ms) != RPLIDAR_OK && !a->lidar_timeout_reported) {
+        a->lidar_timeout_reported = 1;
+        push_error(a, ERR_LIDAR_TIMEOUT, 0);
+    }
 }
 
 /* ---- output ---------------------------------------------------------------- */
 
+static void send_telemetry(app *a, uint32_t now_ms)
+{
+    telemetry_msg t;
+    t.uptime_ms = now_ms;
+    t.battery_mv = hal_battery_mv();
+    t.loop_us_max = a->loop_us_max;
+    t.rotations = a->scan.rotation;
+    t.lidar_bytes_lost = app_lidar_bytes_lost();
+    t.lidar_resyncs = a->lidar.restarts;
+    t.rx_ok = a->rx_ok;
+    t.rx_bad = (uint16_t)(bad_frames(a) + a->dec.discarded_bytes + a->rx_secure);
+    t.motor_left = a->mot.left_pwm;
+    t.motor_right = a->mot.right_pwm;
+    t.state = app_state_bits(now_ms);
+    msg_telemetry(&a->enc, &t);
+    a->loop_us_max = 0;
+}
+
+/* Every small message that is due and fits the TX ring now, most urgent first
+ * (CONFIG_APPLIED before ERROR: at boot the config comes first, then ERROR RESET). */
 static void send_small(app *a, uint32_t now_ms)
 {
     wire_encoder *e = &a->enc;
     for (;;) {
         uint8_t room = hal_link_tx_free();
-        if (a->n_errors && room >= WIRE_OVERHEAD + LEN_ERROR) {
+        if ((a->want & WANT_CONFIG_APPLIED) && room >= WIRE_OVERHEAD + LEN_CONFIG_APPLIED) {
+            msg_config_applied(e, a->config_id, &a->config, a->config_clamped);
+            a->want &= (uint8_t)~WANT_CONFIG_APPLIED;
+        } else if (a->n_errors && room >= WIRE_OVERHEAD + LEN_ERROR) {
             uint8_t i;
-            wire_begin(e, MSG_ERROR, LEN_ERROR);
-            wire_u8(e, a->errors[0].code);
-            wire_u16(e, a->errors[0].detail);
-            wire_end(e);
+            msg_error(e, a->errors[0].code, a->errors[0].detail);
             for (i = 1; i < a->n_errors; i++)
                 a->errors[i - 1] = a->errors[i];
             a->n_errors--;
-        } else if ((a->want & WANT_CONFIG_APPLIED) && room >= WIRE_OVERHEAD + LEN_CONFIG_APPLIED) {
-            uint8_t block[LEN_CONFIG_BLOCK];
-            config_pack(&a->config, block);
-            wire_begin(e, MSG_CONFIG_APPLIED, LEN_CONFIG_APPLIED);
-            wire_u8(e, a->config_id);
-            wire_bytes(e, block, LEN_CONFIG_BLOCK);
-            wire_u8(e, a->config_clamped);
-            wire_end(e);
-            a->want &= (uint8_t)~WANT_CONFIG_APPLIED;
         } else if ((a->want & WANT_HEARTBEAT) && room >= WIRE_OVERHEAD + LEN_HEARTBEAT) {
-            wire_begin(e, MSG_HEARTBEAT, LEN_HEARTBEAT);
-            wire_u32(e, now_ms);
-            wire_u8(e, app_state_bits(now_ms));
-            wire_end(e);
+            msg_heartbeat(e, now_ms, app_state_bits(now_ms));
             a->want &= (uint8_t)~WANT_HEARTBEAT;
         } else if ((a->want & WANT_TELEMETRY) && room >= WIRE_OVERHEAD + LEN_TELEMETRY) {
-            wire_begin(e, MSG_TELEMETRY, LEN_TELEMETRY);
-            wire_u32(e, now_ms);
-            wire_u16(e, hal_battery_mv());
-            wire_u16(e, a->loop_us_max);
-            wire_u16(e, a->scan.rotation);
-            wire_u16(e, app_lidar_bytes_lost());
-            wire_u16(e, a->lidar.restarts);
-            wire_u16(e, a->rx_ok);
-            wire_u16(e, (uint16_t)(a->dec.bad_frames + a->dec.discarded_bytes + a->rx_rejected));
-            wire_i16(e, a->mot.left_pwm);
-            wire_i16(e, a->mot.right_pwm);
-            wire_u8(e, app_state_bits(now_ms));
-            wire_end(e);
-            a->loop_us_max = 0;
+            send_telemetry(a, now_ms);
             a->want &= (uint8_t)~WANT_TELEMETRY;
         } else if ((a->want & WANT_ODOMETRY) && room >= WIRE_OVERHEAD + LEN_ODOMETRY) {
-            wire_begin(e, MSG_ODOMETRY, LEN_ODOMETRY);
-            wire_u32(e, now_ms);
-            wire_i32(e, (int32_t)a->mot.x_mm);
-            wire_i32(e, (int32_t)a->mot.y_mm);
-            wire_i16(e, motors_heading_mrad(&a->mot));
-            wire_end(e);
+            msg_odometry(e, now_ms, (int32_t)a->mot.x_mm, (int32_t)a->mot.y_mm,
+                         motors_heading_mrad(&a->mot));
             a->want &= (uint8_t)~WANT_ODOMETRY;
         } else {
             return;                   /* nothing due, or no room for it yet */
@@ -232,6 +238,8 @@ static void send_output(app *a, uint32_t now_ms)
             a->sending = 0;
         }
         send_small(a, now_ms);
+        if (a->want || a->n_errors)
+            return;                    /* small messages first: wait for room */
         a->sending = scan_take_ready(&a->scan);
         if (!a->sending)
             return;
@@ -246,7 +254,11 @@ static void schedule(app *a, uint32_t now_ms)
     if (now_ms - a->heartbeat_ms >= HEARTBEAT_PERIOD_MS) {
         a->heartbeat_ms = now_ms;
         a->want |= WANT_HEARTBEAT;
-        hal_status_led(a->mot.estop ? 1 : (uint8_t)((now_ms / HEARTBEAT_PERIOD_MS) & 1u));
+        if (bad_frames(a) != a->bad_reported) {   /* at most one BAD_FRAME per period */
+            a->bad_reported = bad_frames(a);
+            push_error(a, ERR_BAD_FRAME, a->bad_reported);
+        }
+        hal_status_led(!(app_state_bits(now_ms) & STATE_LINK_LOST));  /* lit: gateway heard */
     }
     if (now_ms - a->telemetry_ms >= TELEMETRY_PERIOD_MS) {
         a->telemetry_ms = now_ms;
@@ -272,17 +284,18 @@ void app_init(uint32_t now_ms, uint32_t now_us, uint8_t reset_flags)
 {
     app *a = &the_app;
     wire_encoder_init(&a->enc, link_put);
-    wire_decoder_init(&a->dec);
+    wire_decoder_init(&a->dec, a->rx_buf, sizeof a->rx_buf);
     config_defaults(&a->config);
     a->config_id = 0;
     a->config_clamped = 0;
     a->n_errors = 0;
     a->errors_dropped = 0;
-    a->rx_ok = a->rx_rejected = 0;
-    a->last_bad_frames = 0;
+    a->rx_ok = a->rx_bad_length = a->rx_secure = 0;
+    a->bad_reported = 0;
+    a->lidar_timeout_reported = 0;
     a->sending = 0;
     a->sending_done = 0;
-    a->last_rx_ms = now_ms;
+    a->last_rx_ms = now_ms - GATEWAY_LOST_MS;   /* no gateway yet: the link is lost */
     a->heartbeat_ms = a->telemetry_ms = a->odometry_ms = now_ms;
     a->prev_loop_us = now_us;
     a->loop_us_max = 0;
@@ -290,8 +303,9 @@ void app_init(uint32_t now_ms, uint32_t now_us, uint8_t reset_flags)
     scan_init(&a->scan, &a->config, now_ms);
     hal_lidar_motor(1);
     rplidar_init(&a->lidar, lidar_send, now_ms);
+    /* boot: the config in force, then why we booted */
+    a->want = WANT_CONFIG_APPLIED;
     push_error(a, ERR_RESET, reset_flags);
-    a->want = WANT_CONFIG_APPLIED | WANT_HEARTBEAT;
 }
 
 void app_poll(uint32_t now_ms, uint32_t now_us)

@@ -39,6 +39,7 @@ typedef struct {
 typedef struct {
     wire_encoder enc;
     wire_decoder dec;
+    uint8_t rx_buf[WIRE_RX_ROBOT_BUFFER];
     rplidar lidar;
     scanner scan;
     motors mot;
@@ -53,8 +54,11 @@ typedef struct {
     uint32_t heartbeat_ms, telemetry_ms, odometry_ms;   /* last due times         */
     uint32_t prev_loop_us;
     uint16_t loop_us_max;
-    uint16_t rx_ok, rx_rejected;
-    uint16_t last_bad_frames;        /* decoder count already reported            */
+    uint16_t rx_ok;                  /* good frames (commands and unknown types)  */
+    uint16_t rx_bad_length;          /* good CRC, length not fitting the type     */
+    uint16_t rx_secure;              /* SECURE frames (no key here: skipped)      */
+    uint16_t bad_reported;           /* bad-frame count in the last BAD_FRAME     */
+    uint8_t lidar_timeout_reported;  /* LIDAR_TIMEOUT once per outage             */
     scan_block *sending;             /* block on the wire, 0 if none              */
     uint8_t sending_done;            /* samples bytes of it written               */
 } app;

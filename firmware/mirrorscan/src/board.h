@@ -59,7 +59,7 @@
 #define TELEMETRY_PERIOD_MS     500
 #define ODOMETRY_PERIOD_MS      100
 #define ODOMETRY_STEP_MS         10  /* dead-reckoning integration step       */
-#define LIDAR_STALL_MS          500  /* no valid sample this long -> restart  */
+#define LIDAR_STALL_MS         1000  /* no valid sample this long -> restart  */
 #define LIDAR_DESCRIPTOR_MS    1000  /* SCAN answered within this, or RESET   */
 #define LIDAR_STOP_WAIT_MS       10  /* after STOP (A1 needs >= 1 ms)         */
 #define LIDAR_RESET_WAIT_MS     800  /* after RESET the A1 boots and prints   */

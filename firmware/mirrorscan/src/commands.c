@@ -1,39 +1,42 @@
 /* commands.c — see commands.h. */
 #include "commands.h"
 
-static uint8_t expected_length(uint8_t type, uint8_t *kind)
+static uint8_t command_kind(uint8_t type)
 {
     switch (type) {
-    case MSG_HEARTBEAT:  *kind = CMD_HEARTBEAT;  return LEN_HEARTBEAT;
-    case MSG_ERROR:      *kind = CMD_ERROR;      return LEN_ERROR;
-    case MSG_CONFIG_SET: *kind = CMD_CONFIG_SET; return LEN_CONFIG_SET;
-    case MSG_DRIVE:      *kind = CMD_DRIVE;      return LEN_DRIVE;
-    case MSG_ESTOP:      *kind = CMD_ESTOP;      return LEN_ESTOP;
-    case MSG_REQUEST:    *kind = CMD_REQUEST;    return LEN_REQUEST;
-    default:             *kind = CMD_REJECTED;   return 0;
+    case MSG_HEARTBEAT:  return CMD_HEARTBEAT;
+    case MSG_ERROR:      return CMD_ERROR;
+    case MSG_CONFIG_SET: return CMD_CONFIG_SET;
+    case MSG_DRIVE:      return CMD_DRIVE;
+    case MSG_ESTOP:      return CMD_ESTOP;
+    case MSG_REQUEST:    return CMD_REQUEST;
+    default:             return CMD_REJECTED;
     }
 }
 
 void command_parse(const wire_frame *f, command *out)
 {
     const uint8_t *p = f->payload;
-    uint8_t kind;
-    uint8_t want = expected_length(f->type, &kind);
+    int8_t fits = wire_length_ok(f->type, f->len);
 
     out->error_code = 0;
     out->error_detail = f->type;
-    if (kind == CMD_REJECTED) {
-        out->kind = CMD_REJECTED;
-        out->error_code = ERR_UNKNOWN_TYPE;
+    if (f->secure) {
+        out->kind = CMD_SECURE;
         return;
     }
-    if (f->len != want) {
+    if (fits == 0) {
         out->kind = CMD_REJECTED;
         out->error_code = ERR_BAD_LENGTH;
         return;
     }
-    out->kind = kind;
-    switch (kind) {
+    out->kind = command_kind(f->type);
+    if (fits < 0 || out->kind == CMD_REJECTED) {
+        out->kind = CMD_REJECTED;
+        out->error_code = ERR_UNKNOWN_TYPE;
+        return;
+    }
+    switch (out->kind) {
     case CMD_CONFIG_SET:
         out->u.config_set.id = p[0];
         config_unpack(p + 1, &out->u.config_set.config);

@@ -2,6 +2,8 @@
  *
  * command_parse() checks type and length (docs/protocol.md §1 step 4) and unpacks the
  * payload; it never acts. The app applies the result (config, drive, e-stop, ...).
+ * A well-formed robot->gateway message sent to the robot is rejected as UNKNOWN_TYPE
+ * (it is not a command); a known type with the wrong length as BAD_LENGTH.
  */
 #ifndef MIRRORSCAN_COMMANDS_H
 #define MIRRORSCAN_COMMANDS_H
@@ -22,7 +24,8 @@ enum {
     CMD_DRIVE,
     CMD_ESTOP,
     CMD_REQUEST,
-    CMD_REJECTED      /* unknown type / bad length: error_code, error_detail */
+    CMD_REJECTED,     /* unknown type / bad length: error_code, error_detail */
+    CMD_SECURE        /* a SECURE frame: this firmware has no key, skipped   */
 };
 
 typedef struct {

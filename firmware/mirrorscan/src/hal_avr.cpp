@@ -65,10 +65,18 @@ void hal_lidar_motor(uint8_t on) { digitalWrite(PIN_LIDAR_MOTOR, on ? HIGH : LOW
 
 void hal_servo_write_us(uint16_t pulse_us) { servo_write_us(pulse_us); }
 
+/* Pins on PORTB (D8 DIR, D13 LED) are written only when they change: each write of
+ * PORTB also glitches D9 in simavr, whose timer output does not update PORTB. */
+static uint8_t dir_bits = 0xFF, led_state = 0;   /* pins come out of reset LOW */
+
 void hal_motors_write(int16_t left_pwm, int16_t right_pwm)
 {
-    digitalWrite(PIN_MOTOR_L_DIR, left_pwm >= 0 ? HIGH : LOW);
-    digitalWrite(PIN_MOTOR_R_DIR, right_pwm >= 0 ? HIGH : LOW);
+    uint8_t dirs = (uint8_t)((left_pwm >= 0 ? 1u : 0u) | (right_pwm >= 0 ? 2u : 0u));
+    if (dirs != dir_bits) {
+        dir_bits = dirs;
+        digitalWrite(PIN_MOTOR_L_DIR, (dirs & 1u) ? HIGH : LOW);
+        digitalWrite(PIN_MOTOR_R_DIR, (dirs & 2u) ? HIGH : LOW);
+    }
     analogWrite(PIN_MOTOR_L_PWM, left_pwm >= 0 ? left_pwm : -left_pwm);
     analogWrite(PIN_MOTOR_R_PWM, right_pwm >= 0 ? right_pwm : -right_pwm);
 }
@@ -79,5 +87,12 @@ uint16_t hal_battery_mv(void)
     return (uint16_t)(adc * ADC_REF_MV * BATTERY_DIVIDER / ADC_FULL_SCALE);
 }
 
-void hal_status_led(uint8_t on) { digitalWrite(PIN_STATUS_LED, on ? HIGH : LOW); }
+void hal_status_led(uint8_t on)
+{
+    on = on ? 1 : 0;
+    if (on != led_state) {
+        led_state = on;
+        digitalWrite(PIN_STATUS_LED, on ? HIGH : LOW);
+    }
+}
 #endif /* __AVR__ */

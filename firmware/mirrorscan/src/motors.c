@@ -8,9 +8,16 @@
 
 #define PI_F 3.14159265f
 
+static int32_t clamp32(int32_t v, int32_t limit)
+{
+    return v > limit ? limit : (v < -limit ? -limit : v);
+}
+
+/* v * 255 / MAX_SPEED, rounded to nearest (halves away from zero), clamped to +-255 */
 static int16_t to_pwm(int32_t v_mm_s)
 {
-    int32_t pwm = v_mm_s * MOTOR_PWM_MAX / MAX_SPEED_MM_S;
+    int32_t scaled = v_mm_s * MOTOR_PWM_MAX;
+    int32_t pwm = (scaled >= 0 ? scaled + MAX_SPEED_MM_S / 2 : scaled - MAX_SPEED_MM_S / 2) / MAX_SPEED_MM_S;
     if (pwm > MOTOR_PWM_MAX) pwm = MOTOR_PWM_MAX;
     if (pwm < -MOTOR_PWM_MAX) pwm = -MOTOR_PWM_MAX;
     return (int16_t)pwm;
@@ -18,9 +25,10 @@ static int16_t to_pwm(int32_t v_mm_s)
 
 void motors_map(int16_t speed_mm_s, int16_t turn_mrad_s, int16_t *left_pwm, int16_t *right_pwm)
 {
-    int32_t half = (int32_t)turn_mrad_s * WHEEL_TRACK_MM / 2000;
-    *left_pwm = to_pwm((int32_t)speed_mm_s - half);
-    *right_pwm = to_pwm((int32_t)speed_mm_s + half);
+    int32_t speed = clamp32(speed_mm_s, MAX_SPEED_MM_S);
+    int32_t half = clamp32(turn_mrad_s, MAX_TURN_MRAD_S) * WHEEL_TRACK_MM / 2000;
+    *left_pwm = to_pwm(speed - half);
+    *right_pwm = to_pwm(speed + half);
 }
 
 static void output(motors *m, int16_t left, int16_t right)
@@ -78,7 +86,8 @@ static void integrate(motors *m, uint32_t dt_ms)
 uint8_t motors_poll(motors *m, uint32_t now_ms)
 {
     uint8_t timed_out = 0;
-    /* integrate up to the watchdog's stop so odometry sees the same motion */
+    if (now_ms - m->odo_ms > 1000u)   /* the loop stalled: do not replay a second of steps */
+        m->odo_ms = now_ms - ODOMETRY_STEP_MS;
     while (now_ms - m->odo_ms >= ODOMETRY_STEP_MS) {
         m->odo_ms += ODOMETRY_STEP_MS;
         if (m->left_pwm || m->right_pwm)

@@ -3,8 +3,9 @@
  * encoders; the ODOMETRY message says where the robot would be if the wheels did
  * exactly what they were told).
  *
+ *   speed, turn clamped to +-MAX_SPEED_MM_S, +-MAX_TURN_MRAD_S, then
  *   v_left = speed - turn * track / 2000, v_right = speed + turn * track / 2000  (mm/s)
- *   pwm = clamp(v * 255 / MAX_SPEED_MM_S, -255, 255)   (C division: toward zero)
+ *   pwm = clamp(round(v * 255 / MAX_SPEED_MM_S), -255, 255); DIR = sign, PWM = |pwm|
  */
 #ifndef MIRRORSCAN_MOTORS_H
 #define MIRRORSCAN_MOTORS_H

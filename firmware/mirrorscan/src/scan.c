@@ -8,8 +8,9 @@
 
 #define Q6_FULL  23040
 #define Q6_HALF  11520
-#define ROTATION_FALLBACK_Q6 5760   /* beta falling back by > 90 deg = new rotation */
 #define DISTANCE_MAX_MM 16383
+/* the largest beta - beta_start whose rounded offset still fits 10 bits: 1023 * 8 + 3 */
+#define SPAN_MAX_Q6 (SCAN_OFFSET_MAX_Q3 * 8 + 3)
 
 int16_t scan_beta_q6(uint16_t angle_q6)
 {
@@ -19,11 +20,9 @@ int16_t scan_beta_q6(uint16_t angle_q6)
     return (int16_t)b;
 }
 
-/* beta_q6 / 64 deg against cdeg / 100 deg, exactly */
-static uint8_t in_window(const scanner *s, int16_t beta_q6)
+static int16_t cdeg_to_q6(int16_t cdeg)
 {
-    int32_t b = (int32_t)beta_q6 * 100;
-    return b >= (int32_t)s->cfg.beta_min_cdeg * 64 && b <= (int32_t)s->cfg.beta_max_cdeg * 64;
+    return (int16_t)((int32_t)cdeg * 64 / 100);   /* truncates toward zero */
 }
 
 static void command_position(scanner *s, uint32_t now_ms)
@@ -35,36 +34,28 @@ static void command_position(scanner *s, uint32_t now_ms)
     hal_servo_write_us(s->pulse_us);
 }
 
-static void seal(scanner *s, uint8_t extra_flags)
+/* ---- blocks ------------------------------------------------------------- */
+
+static void seal(scanner *s, uint8_t fill, uint8_t extra_flags)
 {
     scan_block *b;
-    if (s->filling >= SCAN_BLOCKS)
+    if (s->filling[fill] >= SCAN_BLOCKS)
         return;
-    b = &s->blocks[s->filling];
+    b = &s->blocks[s->filling[fill]];
+    s->filling[fill] = SCAN_BLOCKS;
+    if (b->n == 0) {                 /* nothing to say */
+        b->state = BLOCK_FREE;
+        return;
+    }
     b->flags |= extra_flags;
     b->state = BLOCK_READY;
     b->ticket = s->next_ticket++;
-    s->filling = SCAN_BLOCKS;
 }
 
-static void discard_filling(scanner *s)
-{
-    if (s->filling < SCAN_BLOCKS)
-        s->blocks[s->filling].state = BLOCK_FREE;
-    s->filling = SCAN_BLOCKS;
-}
-
-/* The block being filled with `type`, or a fresh one starting at beta; 0 if none free. */
-static scan_block *open_block(scanner *s, uint8_t type, int16_t beta_q6)
+static scan_block *open_block(scanner *s, uint8_t fill, int16_t beta_q6)
 {
     uint8_t i;
     scan_block *b;
-    if (s->filling < SCAN_BLOCKS) {
-        b = &s->blocks[s->filling];
-        if (b->type == type)
-            return b;
-        seal(s, 0);               /* not expected: the caller seals at boundaries */
-    }
     for (i = 0; i < SCAN_BLOCKS; i++)
         if (s->blocks[i].state == BLOCK_FREE)
             break;
@@ -72,12 +63,12 @@ static scan_block *open_block(scanner *s, uint8_t type, int16_t beta_q6)
         return 0;
     b = &s->blocks[i];
     b->state = BLOCK_FILLING;
-    b->type = type;
     b->n = 0;
     b->flags = 0;
     b->rotation = s->rotation;
     b->beta_start_q6 = beta_q6;
-    if (type == MSG_SCAN_SLICE) {
+    if (fill == FILL_SLICE) {
+        b->type = MSG_SCAN_SLICE;
         b->index = s->sw.index;
         if (s->sw.first && s->slice_part == 0)
             b->flags = SLICE_FIRST_OF_SWEEP;
@@ -85,78 +76,79 @@ static scan_block *open_block(scanner *s, uint8_t type, int16_t beta_q6)
         b->alpha_cmd_cdeg = s->alpha_cmd_cdeg;
         b->alpha_meas_cdeg = servo_alpha_for_pulse(s->pulse_us);
     } else {
+        b->type = MSG_PLANAR_SCAN;
         b->index = s->chunk++;
         b->alpha_cmd_cdeg = b->alpha_meas_cdeg = 0;
     }
-    s->filling = i;
+    s->filling[fill] = i;
     return b;
 }
 
-/* Append a sample; seals the block first if it is full or the offset would overflow. */
-static void add_sample(scanner *s, uint8_t type, int16_t beta_q6, uint16_t distance_mm)
+/* Append a sample; a full block (count or span) is sealed first and a new one opened. */
+static void add_sample(scanner *s, uint8_t fill, int16_t beta_q6, uint16_t distance_mm)
 {
-    uint8_t max = (type == MSG_SCAN_SLICE) ? SCAN_SLICE_MAX_SAMPLES : SCAN_PLANAR_MAX_SAMPLES;
-    scan_block *b = open_block(s, type, beta_q6);
-    int32_t offset;
+    uint8_t max = (fill == FILL_SLICE) ? SCAN_SLICE_MAX_SAMPLES : SCAN_PLANAR_MAX_SAMPLES;
+    scan_block *b = s->filling[fill] < SCAN_BLOCKS ? &s->blocks[s->filling[fill]] : 0;
+    int32_t delta;
     uint32_t packed;
     uint8_t *p;
 
+    if (b && (b->n == max || (int32_t)beta_q6 - b->beta_start_q6 > SPAN_MAX_Q6)) {
+        seal(s, fill, fill == FILL_SLICE ? SLICE_MORE_PARTS : 0);
+        b = 0;
+    }
+    if (!b)
+        b = open_block(s, fill, beta_q6);
     if (!b) {
-        s->dropped_samples++;
+        s->dropped_samples++;        /* the sender is behind: all blocks queued */
         return;
     }
-    offset = ((int32_t)beta_q6 - b->beta_start_q6) >> 3;
-    if (b->n == max || offset > SCAN_OFFSET_MAX_Q3) {
-        seal(s, type == MSG_SCAN_SLICE ? SLICE_MORE_PARTS : 0);
-        b = open_block(s, type, beta_q6);
-        if (!b) {
-            s->dropped_samples++;
-            return;
-        }
-        offset = 0;
-    }
-    if (offset < 0)
-        offset = 0;               /* a sample measured out of order: keep it at the start */
-    packed = (uint32_t)distance_mm | ((uint32_t)offset << 14);
+    delta = (int32_t)beta_q6 - b->beta_start_q6;
+    if (delta < 0)
+        delta = 0;                   /* measured out of order: keep it at the start */
+    packed = (uint32_t)distance_mm | ((uint32_t)((delta + 4) >> 3) << 14);
     p = &b->samples[3 * b->n++];
     p[0] = (uint8_t)packed;
     p[1] = (uint8_t)(packed >> 8);
     p[2] = (uint8_t)(packed >> 16);
 }
 
-static uint8_t settled(const scanner *s, uint32_t now_ms)
+/* ---- the window and the sweep -------------------------------------------- */
+
+static void enter_window(scanner *s, uint32_t now_ms)
 {
-    return now_ms - s->commanded_ms >= s->cfg.settle_ms;
+    s->use_window = now_ms - s->commanded_ms >= s->cfg.settle_ms;
+    s->slice_part = 0;
+    s->phase = PHASE_IN;
 }
 
 /* The rotation has passed the window: seal its slice, move the mirror on if it was used. */
-static void pass_window(scanner *s, uint32_t now_ms)
+static void leave_window(scanner *s, uint32_t now_ms)
 {
-    uint8_t used = (s->window == WINDOW_USED) ||
-                   (s->window == WINDOW_AHEAD && settled(s, now_ms)); /* empty window */
-    if (s->window == WINDOW_USED && s->filling < SCAN_BLOCKS &&
-        s->blocks[s->filling].type == MSG_SCAN_SLICE)
-        seal(s, 0);
-    s->window = WINDOW_PASSED;
-    if (used) {
-        sweep_advance(&s->sw);
-        command_position(s, now_ms);
-    }
+    s->phase = PHASE_PAST;
+    if (!s->use_window)
+        return;                      /* not settled: measure this position once more */
+    seal(s, FILL_SLICE, 0);
+    sweep_advance(&s->sw);
+    command_position(s, now_ms);
 }
 
-static void new_rotation(scanner *s, uint32_t now_ms)
+static void begin_rotation(scanner *s)
 {
-    if (s->window != WINDOW_PASSED)
-        pass_window(s, now_ms);
-    if (s->filling < SCAN_BLOCKS && s->blocks[s->filling].type == MSG_PLANAR_SCAN)
-        seal(s, PLANAR_LAST_CHUNK);
-    else
-        seal(s, 0);
-    s->rotation++;
-    s->window = WINDOW_AHEAD;
+    s->phase = PHASE_AHEAD;
+    s->use_window = 0;
     s->slice_part = 0;
     s->chunk = 0;
     s->planar_now = s->cfg.planar_every && (s->rotation % s->cfg.planar_every) == 0;
+}
+
+static void end_rotation(scanner *s, uint32_t now_ms)
+{
+    if (s->phase != PHASE_PAST)
+        leave_window(s, now_ms);
+    seal(s, FILL_PLANAR, PLANAR_LAST_CHUNK);
+    s->rotation++;
+    begin_rotation(s);
 }
 
 void scan_init(scanner *s, const scan_config *clamped, uint32_t now_ms)
@@ -164,63 +156,63 @@ void scan_init(scanner *s, const scan_config *clamped, uint32_t now_ms)
     uint8_t i;
     for (i = 0; i < SCAN_BLOCKS; i++)
         s->blocks[i].state = BLOCK_FREE;
-    s->filling = SCAN_BLOCKS;
+    s->filling[FILL_SLICE] = s->filling[FILL_PLANAR] = SCAN_BLOCKS;
     s->next_ticket = 0;
     s->rotation = 0;
     s->have_prev = 0;
     s->prev_beta_q6 = 0;
     s->dropped_samples = 0;
-    s->window = WINDOW_AHEAD;
-    s->slice_part = 0;
-    s->chunk = 0;
+    s->half_width_q6 = cdeg_to_q6(MIRROR_HALF_WIDTH_CDEG);
+    s->cfg = *clamped;
+    begin_rotation(s);
     scan_configure(s, clamped, now_ms);
-    s->planar_now = s->cfg.planar_every != 0;
 }
 
 void scan_configure(scanner *s, const scan_config *clamped, uint32_t now_ms)
 {
     s->cfg = *clamped;
-    if (s->filling < SCAN_BLOCKS && s->blocks[s->filling].type == MSG_SCAN_SLICE)
-        discard_filling(s);      /* measured under the old config */
+    s->win_min_q6 = cdeg_to_q6(s->cfg.beta_min_cdeg);
+    s->win_max_q6 = cdeg_to_q6(s->cfg.beta_max_cdeg);
     sweep_init(&s->sw, sweep_positions(s->cfg.alpha_min_cdeg, s->cfg.alpha_max_cdeg,
                                        s->cfg.alpha_step_cdeg),
                s->cfg.order);
     command_position(s, now_ms);
-    s->slice_part = 0;
-    /* the rest of this rotation: a window already under way is not used */
-    if (!s->have_prev || (int32_t)s->prev_beta_q6 * 100 < (int32_t)s->cfg.beta_min_cdeg * 64)
-        s->window = WINDOW_AHEAD;
-    else
-        s->window = in_window(s, s->prev_beta_q6) ? WINDOW_SKIPPED : WINDOW_PASSED;
-    s->planar_now = s->planar_now && s->cfg.planar_every != 0;
+    if (s->phase == PHASE_IN) {      /* the window under way was measured for the old config */
+        if (s->filling[FILL_SLICE] < SCAN_BLOCKS)
+            s->blocks[s->filling[FILL_SLICE]].state = BLOCK_FREE;
+        s->filling[FILL_SLICE] = SCAN_BLOCKS;
+        s->use_window = 0;
+    }
 }
 
 void scan_feed(scanner *s, const rplidar_sample *sample, uint32_t now_ms)
 {
     int16_t beta = scan_beta_q6(sample->angle_q6);
-    uint16_t mm = sample->distance_q2 >> 2;
+    uint16_t mm = (uint16_t)(((uint32_t)sample->distance_q2 + 2) >> 2);
+    uint8_t raw;
     if (mm > DISTANCE_MAX_MM)
         mm = DISTANCE_MAX_MM;
 
-    if (s->have_prev && (int32_t)beta < (int32_t)s->prev_beta_q6 - ROTATION_FALLBACK_Q6)
-        new_rotation(s, now_ms);
+    /* a rotation runs from beta -180 to +180: falling back by half a turn starts one */
+    if (s->have_prev && (int32_t)beta < (int32_t)s->prev_beta_q6 - Q6_HALF)
+        end_rotation(s, now_ms);
     s->have_prev = 1;
     s->prev_beta_q6 = beta;
 
-    if (in_window(s, beta)) {
-        if (s->window == WINDOW_AHEAD) {
-            if (s->filling < SCAN_BLOCKS)
-                seal(s, 0);           /* the planar chunk before the window */
-            s->window = settled(s, now_ms) ? WINDOW_USED : WINDOW_SKIPPED;
-        }
-        if (s->window == WINDOW_USED)
-            add_sample(s, MSG_SCAN_SLICE, beta, mm);
-        return;                       /* mirror samples never go to planar chunks */
+    raw = beta < s->win_min_q6 ? PHASE_AHEAD : (beta <= s->win_max_q6 ? PHASE_IN : PHASE_PAST);
+    if (raw > s->phase) {
+        if (s->phase == PHASE_AHEAD)
+            enter_window(s, now_ms);    /* also for an empty window: the settle rule */
+        if (raw == PHASE_PAST)
+            leave_window(s, now_ms);
     }
-    if (s->window != WINDOW_PASSED && (int32_t)beta * 100 > (int32_t)s->cfg.beta_max_cdeg * 64)
-        pass_window(s, now_ms);
-    if (s->planar_now)
-        add_sample(s, MSG_PLANAR_SCAN, beta, mm);
+    if (s->phase == PHASE_IN) {
+        if (s->use_window)
+            add_sample(s, FILL_SLICE, beta, mm);
+        return;
+    }
+    if (s->planar_now && (beta > s->half_width_q6 || beta < -s->half_width_q6))
+        add_sample(s, FILL_PLANAR, beta, mm);
 }
 
 scan_block *scan_take_ready(scanner *s)

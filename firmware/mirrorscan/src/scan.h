@@ -5,18 +5,22 @@
  * horizontal window [beta_min, beta_max] (at most +-25 deg) lies inside one rotation.
  * A rotation begins where beta falls back by more than 90 deg.
  *
- * Per rotation (docs/protocol.md §4):
- *  - samples before and after the window go to planar chunks (every planar_every-th
- *    rotation; <= 83 samples and < 128 deg each; the chunk open at the rotation's end is
- *    flagged last);
+ * Per rotation (docs/protocol.md §4), in the phases AHEAD -> IN -> PAST of the window
+ * (a phase never goes back within a rotation, so jitter cannot re-open the window):
+ *  - samples off the mirror (|beta| > MIRROR_HALF_WIDTH_CDEG) go to planar chunks every
+ *    planar_every-th rotation: <= 83 samples and < 128 deg each; a chunk may span the
+ *    mirror; the one open at the rotation's end is flagged last;
+ *  - samples on the mirror but outside the window are sent nowhere;
  *  - at the window's first sample the settle rule decides: settle_ms passed since the
  *    mirror was commanded -> the window is used (slices of <= 81 samples, flagged "more"
  *    when another part follows); otherwise this rotation's window is skipped;
  *  - when the rotation passes the window, a used window moves the sweep on and the next
  *    position is commanded at once; a skipped one keeps the position for a rotation.
- * Blocks are sealed only when the sample that does not fit arrives, so their flags are
- * final; SCAN_BLOCKS of them queue for the sender (a slice can wait while a long planar
- * chunk is on the wire while the next chunk fills).
+ * Blocks are sealed only when the sample that does not fit arrives (or the window or
+ * rotation ends), so their flags are final. SCAN_BLOCKS blocks: one slice and one
+ * planar chunk can fill while a third is on the wire.
+ * Offsets are rounded to 1/8 deg, distances to mm, window bounds truncated to q6 -
+ * the rules of backend/sim/firmware_model.py.
  */
 #ifndef MIRRORSCAN_SCAN_H
 #define MIRRORSCAN_SCAN_H
@@ -54,7 +58,8 @@ typedef struct {
     uint8_t samples[3 * SCAN_PLANAR_MAX_SAMPLES];
 } scan_block;
 
-enum { WINDOW_AHEAD, WINDOW_USED, WINDOW_SKIPPED, WINDOW_PASSED };
+enum { PHASE_AHEAD, PHASE_IN, PHASE_PAST };
+enum { FILL_SLICE, FILL_PLANAR };
 
 typedef struct {
     scan_config cfg;          /* as applied (clamped)                        */
@@ -62,11 +67,13 @@ typedef struct {
     uint16_t rotation;
     int16_t prev_beta_q6;
     uint8_t have_prev;
-    uint8_t window;           /* WINDOW_* for the current rotation           */
+    int16_t win_min_q6, win_max_q6, half_width_q6;
+    uint8_t phase;            /* PHASE_* of the current rotation             */
+    uint8_t use_window;       /* settled when the window began               */
     uint8_t slice_part;       /* parts of this rotation's window so far      */
     uint8_t planar_now;       /* this rotation is a planar one               */
     uint8_t chunk;
-    uint8_t filling;          /* block index or SCAN_BLOCKS                  */
+    uint8_t filling[2];       /* FILL_*: block index or SCAN_BLOCKS (none)   */
     uint8_t next_ticket;
     int16_t alpha_cmd_cdeg;
     uint16_t pulse_us;        /* what the servo is driven with               */

@@ -36,7 +36,6 @@ void servo_write_us(uint16_t pulse_us)
 
 void servo_init(uint16_t pulse_us)
 {
-    DDRB |= _BV(DDB1);                           /* D9 = PB1 = OC1A */
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
         TCCR1B = 0;                              /* stop while configuring */
         TCCR1A = _BV(COM1A1) | _BV(WGM11);       /* non-inverting OC1A, mode 14 */
@@ -45,6 +44,7 @@ void servo_init(uint16_t pulse_us)
     }
     servo_write_us(pulse_us);
     TCCR1B = _BV(WGM13) | _BV(WGM12) | _BV(CS11);  /* mode 14, clk/8 */
+    DDRB |= _BV(DDB1);                           /* D9 = PB1 = OC1A: drive it now */
 }
 
 #endif /* __AVR__ */

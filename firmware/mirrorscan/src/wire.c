@@ -92,19 +92,21 @@ uint32_t wire_get_u32(const uint8_t *p)
     return wire_get_u16(p) | ((uint32_t)wire_get_u16(p + 2) << 16);
 }
 
-void wire_decoder_init(wire_decoder *d)
+void wire_decoder_init(wire_decoder *d, uint8_t *buf, uint16_t cap)
 {
     memset(d, 0, sizeof *d);
+    d->buf = buf;
+    d->cap = cap;
 }
 
-static void drop_front(wire_decoder *d, uint8_t k)
+static void drop_front(wire_decoder *d, uint16_t k)
 {
     if (k >= d->n) {
         d->n = 0;
         return;
     }
     memmove(d->buf, d->buf + k, (size_t)(d->n - k));
-    d->n = (uint8_t)(d->n - k);
+    d->n = (uint16_t)(d->n - k);
 }
 
 void wire_decoder_put(wire_decoder *d, uint8_t byte)
@@ -113,7 +115,7 @@ void wire_decoder_put(wire_decoder *d, uint8_t byte)
         drop_front(d, d->consumed);
         d->consumed = 0;
     }
-    if (d->n >= sizeof d->buf) {   /* only if next() was not drained: stay safe */
+    if (d->n >= d->cap) {          /* only if next() was not drained: stay safe */
         drop_front(d, 1);
         d->discarded_bytes++;
     }
@@ -128,8 +130,8 @@ uint8_t wire_decoder_next(wire_decoder *d, wire_frame *out)
     }
     /* every pass either returns (needs more bytes / frame ready) or drops >= 1 byte */
     while (d->n > 0) {
-        uint8_t len, total;
-        uint16_t crc;
+        uint8_t len, flags;
+        uint16_t total, crc;
         if (d->buf[0] != WIRE_MAGIC0 || (d->n >= 2 && d->buf[1] != WIRE_MAGIC1)) {
             drop_front(d, 1);
             d->discarded_bytes++;
@@ -138,13 +140,13 @@ uint8_t wire_decoder_next(wire_decoder *d, wire_frame *out)
         if (d->n < WIRE_HEADER_LEN)
             return 0;
         len = d->buf[5];
-        /* version 1, no flag: SECURE is not supported here, reserved bits are bad */
-        if (d->buf[2] != (WIRE_VERSION << 4) || len > WIRE_RX_MAX_PAYLOAD) {
+        flags = d->buf[2] & 0x0Fu;
+        total = (uint16_t)(WIRE_OVERHEAD + len + ((flags & WIRE_FLAG_SECURE) ? WIRE_SECURE_EXTRA : 0));
+        if ((d->buf[2] >> 4) != WIRE_VERSION || (flags & WIRE_FLAGS_RESERVED) || total > d->cap) {
             d->bad_frames++;
             drop_front(d, 1);      /* only the 4D: a frame may start inside */
             continue;
         }
-        total = (uint8_t)(WIRE_OVERHEAD + len);
         if (d->n < total)
             return 0;
         crc = wire_crc(d->buf + 2, (uint16_t)(total - 4));
@@ -156,7 +158,8 @@ uint8_t wire_decoder_next(wire_decoder *d, wire_frame *out)
         out->type = d->buf[3];
         out->seq = d->buf[4];
         out->len = len;
-        out->payload = d->buf + WIRE_HEADER_LEN;
+        out->secure = flags & WIRE_FLAG_SECURE;
+        out->payload = d->buf + WIRE_HEADER_LEN + (out->secure ? 4 : 0);
         if (d->have_seq)
             d->lost_frames = (uint16_t)(d->lost_frames + (uint8_t)(out->seq - d->last_seq - 1));
         d->have_seq = 1;
@@ -166,4 +169,22 @@ uint8_t wire_decoder_next(wire_decoder *d, wire_frame *out)
         return 1;
     }
     return 0;
+}
+
+int8_t wire_length_ok(uint8_t type, uint8_t len)
+{
+    switch (type) {
+    case MSG_HEARTBEAT:      return len == LEN_HEARTBEAT;
+    case MSG_SCAN_SLICE:     return len >= LEN_SLICE_HEADER && (len - LEN_SLICE_HEADER) % 3 == 0;
+    case MSG_PLANAR_SCAN:    return len >= LEN_PLANAR_HEADER && (len - LEN_PLANAR_HEADER) % 3 == 0;
+    case MSG_CONFIG_APPLIED: return len == LEN_CONFIG_APPLIED;
+    case MSG_TELEMETRY:      return len == LEN_TELEMETRY;
+    case MSG_ODOMETRY:       return len == LEN_ODOMETRY;
+    case MSG_ERROR:          return len == LEN_ERROR;
+    case MSG_CONFIG_SET:     return len == LEN_CONFIG_SET;
+    case MSG_DRIVE:          return len == LEN_DRIVE;
+    case MSG_ESTOP:          return len == LEN_ESTOP;
+    case MSG_REQUEST:        return len == LEN_REQUEST;
+    default:                 return -1;
+    }
 }

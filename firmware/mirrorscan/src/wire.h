@@ -5,10 +5,11 @@
  * with a running CRC, so no frame is ever buffered whole.
  *
  * Downlink: a small decoder with the doc's resynchronisation (drop only the 0x4D after a
- * bad header or CRC and rescan what followed). It holds at most one frame of
- * WIRE_RX_MAX_PAYLOAD bytes of payload: no gateway->robot message is longer, so a longer
- * frame is counted as bad and rescanned like garbage. SECURE frames are not supported by
- * this firmware and count as bad frames too.
+ * bad header or CRC and rescan what followed; that 4D counts as the bad frame, not as a
+ * discarded byte). It works in a buffer the caller provides: the robot gives it
+ * WIRE_RX_ROBOT_BUFFER bytes, enough for every gateway->robot message even when SECURE;
+ * a frame that cannot fit is counted as bad and rescanned like garbage. SECURE frames are
+ * framed and CRC-checked, then handed out flagged: this firmware cannot open them.
  */
 #ifndef MIRRORSCAN_WIRE_H
 #define MIRRORSCAN_WIRE_H
@@ -25,7 +26,11 @@ extern "C" {
 #define WIRE_HEADER_LEN    6
 #define WIRE_CRC_LEN       2
 #define WIRE_OVERHEAD      (WIRE_HEADER_LEN + WIRE_CRC_LEN)
-#define WIRE_RX_MAX_PAYLOAD 32
+#define WIRE_SECURE_EXTRA  20   /* counter u32 + tag 16 */
+#define WIRE_FLAG_SECURE   0x01
+#define WIRE_FLAGS_RESERVED 0x0E
+/* the longest downlink frame: a SECURE CONFIG_SET, 6 + 4 + 15 + 16 + 2 */
+#define WIRE_RX_ROBOT_BUFFER 48
 
 /* message types (docs/protocol.md §3) */
 enum {
@@ -98,13 +103,15 @@ typedef struct {
     uint8_t type;
     uint8_t seq;
     uint8_t len;
-    const uint8_t *payload;   /* valid until the next wire_decoder_* call */
+    uint8_t secure;           /* SECURE flag: payload is ciphertext            */
+    const uint8_t *payload;   /* valid until the next wire_decoder_* call     */
 } wire_frame;
 
 typedef struct {
-    uint8_t buf[WIRE_HEADER_LEN + WIRE_RX_MAX_PAYLOAD + WIRE_CRC_LEN];
-    uint8_t n;                /* bytes held                                  */
-    uint8_t consumed;         /* length of the frame handed out last, 0 none */
+    uint8_t *buf;
+    uint16_t cap;
+    uint16_t n;               /* bytes held                                  */
+    uint16_t consumed;        /* length of the frame handed out last, 0 none */
     uint8_t have_seq;
     uint8_t last_seq;
     uint16_t frames;          /* good frames                                 */
@@ -113,11 +120,14 @@ typedef struct {
     uint16_t lost_frames;     /* from seq gaps                               */
 } wire_decoder;
 
-void wire_decoder_init(wire_decoder *d);
+void wire_decoder_init(wire_decoder *d, uint8_t *buf, uint16_t cap);
 /* Append one received byte; then call wire_decoder_next() until it returns 0. */
 void wire_decoder_put(wire_decoder *d, uint8_t byte);
 /* 1 and *out filled when a frame with a good CRC is ready, else 0. */
 uint8_t wire_decoder_next(wire_decoder *d, wire_frame *out);
+
+/* Does `len` fit message `type`? 1 yes, 0 bad length, -1 unknown type (docs §3). */
+int8_t wire_length_ok(uint8_t type, uint8_t len);
 
 /* little-endian field readers for payloads */
 uint16_t wire_get_u16(const uint8_t *p);
