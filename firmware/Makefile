@@ -21,7 +21,7 @@ PROG_BAUD ?= 115200
 
 SKETCH  := mirrorscan/mirrorscan.ino
 SRC_DIR := mirrorscan/src
-BUILD   := build
+BUILD   ?= build
 ELF     := $(BUILD)/mirrorscan.elf
 HEX     := $(BUILD)/mirrorscan.hex
 
@@ -117,7 +117,7 @@ $(VECTORS_TXT): $(VECTORS_JSON) test/vectors_to_text.py | $(BUILD)/host
 	python3 test/vectors_to_text.py $< > $@
 
 host-test: $(HOST_BIN) $(VECTORS_TXT)
-	./$(HOST_BIN) --vectors $(VECTORS_TXT)
+	$(HOST_BIN) --vectors $(VECTORS_TXT)
 
 clean:
 	rm -rf $(BUILD)
