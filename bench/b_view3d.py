@@ -1,0 +1,92 @@
+"""3D view frame rate and GUI-thread stall while streaming, at 10 k / 100 k / 1 M points.
+
+The terminal's real window (bench/view3d_worker.py) runs on the live virtual robot with N
+extra scene-like points in the session's store, under Xvfb (Mesa llvmpipe: software GL on
+the CPU) or $DISPLAY.  Frame rate = frames the GL widget swapped per second; stall = how late
+a 5 ms timer on the GUI thread fired (max and p99) — the longest a click or key waited.
+
+Level of detail: the frame builder decimates to `FrameSettings.point_budget` points
+(app/frames.py) off the GUI thread.  Variants: the default budget at each size, a 30 k
+budget at 100 k, and no LOD at 1 M (the baseline LOD is measured against).  A second
+baseline is a bare GLScatterPlotItem of the same point count at the same widget size
+(bench/gl_baseline_worker.py): the toolkit's own cost, without the terminal around it.
+One child process per variant; the machine's load shows up in both alike.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from .display import gui_command, gui_env
+from .harness import Context, NotAvailable
+
+VARIANTS = [  # (key, store points, point budget: None = the terminal's default, 0 = no LOD)
+    ("10k", 10_000, None),
+    ("100k", 100_000, None),
+    ("100k_budget30k", 100_000, 30_000),
+    ("1M", 1_000_000, None),
+    ("1M_no_lod", 1_000_000, 0),
+]
+
+
+def child(module: str, args: list[str], timeout: float) -> dict:
+    argv, _ = gui_command([sys.executable, "-m", module, *args])
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, env=gui_env())
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
+    if not lines:
+        tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"{module} exited {proc.returncode}: {tail}")
+    out = json.loads(lines[-1])
+    if "error" in out:
+        raise RuntimeError(f"{module}: {out['error']}")
+    return out
+
+
+def run(ctx: Context) -> None:
+    try:
+        import app.window  # noqa: F401
+        import widgets.view3d  # noqa: F401
+    except ImportError as exc:
+        raise NotAvailable(f"the terminal: {exc}") from None
+    r = ctx.result
+    _, display = gui_command([])
+    r.note(f"display: {display}")
+    seconds = ctx.pick(2.0, 4.0)
+    repeats = ctx.pick(1, 3)
+    variants = VARIANTS[:3] if ctx.quick else VARIANTS
+    rows, fps_of, gl_size = [], {}, "1000x700"
+    for key, n, budget in variants:
+        runs = []
+        for _ in range(repeats):
+            args = ["--points", str(n), "--seconds", str(seconds)]
+            if budget is not None:
+                args += ["--budget", str(budget)]
+            ctx.log(f"terminal, {key}")
+            runs.append(child("bench.view3d_worker", args, timeout=120))
+        gl_size = runs[0].get("gl_size", gl_size)
+        fps = r.metric(f"fps_{key}", [o["fps"] for o in runs], "fps")
+        stall = r.metric(f"stall_max_ms_{key}", [o["stall_max_ms"] for o in runs], "ms")
+        r.metric(f"stall_p99_ms_{key}", [o["stall_p99_ms"] for o in runs], "ms")
+        fps_of[key] = fps.median
+        rows.append({"variant": key, "store": runs[0]["store_points"], "drawn": runs[0]["drawn_points"],
+                     "fps": fps, "stall max (ms)": stall})
+    for n in (10_000, 100_000):
+        key = f"{n // 1000}k"
+        ctx.log(f"bare GLScatterPlotItem, {key}")
+        runs = [child("bench.gl_baseline_worker", ["--points", str(n), "--seconds", str(seconds),
+                                                   "--size", gl_size], timeout=90) for _ in range(repeats)]
+        fps = r.metric(f"bare_gl_fps_{key}", [o["fps"] for o in runs], "fps")
+        stall = r.metric(f"bare_gl_stall_max_ms_{key}", [o["stall_max_ms"] for o in runs], "ms")
+        rows.append({"variant": f"bare GL {key}", "store": n, "drawn": n, "fps": fps, "stall max (ms)": stall})
+        if key in fps_of and fps.median > 0:
+            r.exact(f"terminal_over_bare_fps_{key}", fps_of[key] / fps.median, "×")
+    r.table("frame rate and stall", rows)
+    r.note(f"GL area {gl_size} px in the {'1280×800'} window; frames are pushed at ≤ 30 Hz by the frame pump")
+    if "1M_no_lod" in fps_of and fps_of["1M_no_lod"] > 0:
+        r.exact("lod_speedup_at_1M", fps_of["1M"] / fps_of["1M_no_lod"], "×")
+
+    best_100k = max(fps_of.get("100k", 0.0), fps_of.get("100k_budget30k", 0.0))
+    r.goal("≥ 20 fps at 100 k points with LOD", best_100k, 20, True, "fps")
+    worst_stall = max(r.metrics[f"stall_max_ms_{k}"].median for k, _, _ in variants)
+    r.goal("GUI-thread stall ≤ 50 ms (worst variant)", worst_stall, 50, False, "ms")

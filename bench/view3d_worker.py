@@ -1,0 +1,130 @@
+"""Child process of the 3D view benchmark: the terminal's window with N points in the store.
+
+    python -m bench.view3d_worker --points 100000 [--budget 100000] [--seconds 4]
+
+Runs the real terminal (app.window.MainWindow on app.terminal.Terminal) on the virtual robot
+(`sim://demo`, real time, so slices keep streaming), adds N scene-like points to the
+session's store (bench.b_perception.scene_cloud, stamped now so the 20 s display decay keeps
+them), warms up for a second, then measures for ``--seconds``:
+
+* ``fps`` — frames the GL widget actually swapped per second (QOpenGLWidget.frameSwapped);
+* ``stall_max_ms`` / ``stall_p99_ms`` — how late a 5 ms precise timer on the GUI thread
+  fires: the longest the event loop was blocked (input would have waited that long).
+
+``--budget`` sets the level-of-detail point budget (FrameSettings.point_budget; 0 = draw
+everything: the no-LOD baseline).  Prints one JSON line.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+
+TICK_MS = 5
+
+
+def spin(seconds: float, until=None) -> bool:
+    """Run the Qt event loop for `seconds`, or until `until()` is true (checked every 10 ms)."""
+    from PySide6 import QtCore
+
+    loop = QtCore.QEventLoop()
+    QtCore.QTimer.singleShot(int(seconds * 1000), loop.quit)
+    poll = QtCore.QTimer()
+    if until is not None:
+        poll.timeout.connect(lambda: until() and loop.quit())
+        poll.start(10)
+    loop.exec()
+    poll.stop()
+    return until() if until is not None else True
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--points", type=int, required=True)
+    ap.add_argument("--budget", type=int, default=None)
+    ap.add_argument("--seconds", type=float, default=4.0)
+    args = ap.parse_args(argv)
+
+    from PySide6 import QtCore
+
+    from app.settings import Settings
+    from app.terminal import Terminal
+    from app.window import DEFAULT_SIZE, MainWindow, make_application
+    from backend.gateway import Gateway
+    from backend.session import DEFAULT_CAPACITY
+    from bench.b_perception import scene_cloud
+
+    capacity = max(DEFAULT_CAPACITY, args.points + 200_000)
+
+    class RoomyGateway(Gateway):
+        """Sessions with a store big enough for the benchmark's points plus the live ones."""
+
+        def connect(self, uri, **kwargs):
+            kwargs["capacity"] = capacity
+            return super().connect(uri, **kwargs)
+
+    app = make_application()
+    settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
+    settings_file.close()
+    terminal = Terminal(gateway=RoomyGateway())
+    window = MainWindow(terminal=terminal, settings=Settings(settings_file.name))
+    window.persist = False
+    window.resize(*DEFAULT_SIZE)
+    window.show()
+    out: dict = {"points": args.points}
+    try:
+        if args.budget is not None:
+            terminal.set_view_options(point_budget=args.budget if args.budget > 0 else 1 << 62)
+        window.connect_robot("sim://demo")
+        if not spin(15, lambda: terminal.current() is not None):
+            raise RuntimeError("the terminal did not connect sim://demo")
+        session = terminal.current().session
+        xyz, _, sweep, kind = scene_cloud(args.points)
+        session.points.append(xyz, session.link.clock(), sweep=0, kind=kind)
+
+        swaps = [0]
+        window.view3d.gl.frameSwapped.connect(lambda: swaps.__setitem__(0, swaps[0] + 1))
+        gaps: list[float] = []
+        last = [time.perf_counter()]
+
+        def tick():
+            now = time.perf_counter()
+            gaps.append((now - last[0]) * 1000 - TICK_MS)
+            last[0] = now
+
+        timer = QtCore.QTimer()
+        timer.setTimerType(QtCore.Qt.PreciseTimer)
+        timer.timeout.connect(tick)
+        timer.start(TICK_MS)
+        spin(1.0)  # warm-up: first uploads, shader compiles
+        swaps[0], gaps[:] = 0, []
+        last[0] = time.perf_counter()
+        start = time.perf_counter()
+        spin(args.seconds)
+        elapsed = time.perf_counter() - start
+        timer.stop()
+        gaps.sort()
+        out.update({
+            "fps": swaps[0] / elapsed,
+            "stall_max_ms": max(0.0, gaps[-1]) if gaps else None,
+            "stall_p99_ms": max(0.0, gaps[int(0.99 * (len(gaps) - 1))]) if gaps else None,
+            "drawn_points": getattr(window.view3d, "point_count", None),
+            "store_points": len(session.points),
+            "frames_delivered": window.frames_drawn,
+            "gl_size": f"{window.view3d.gl.width()}x{window.view3d.gl.height()}",
+        })
+    except Exception as exc:  # the parent reports it as "failed: …"
+        out["error"] = f"{type(exc).__name__}: {exc}"
+    finally:
+        window.close()
+        terminal.close()
+        os.unlink(settings_file.name)
+    print(json.dumps(out), flush=True)
+    return 0 if "error" not in out else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
