@@ -55,7 +55,7 @@ def test_a_higher_table_lets_the_robot_pass_between_its_legs():
 def test_legs_collide_when_the_robot_drives_into_one():
     scene = Scene(name="t", boxes=[Box("leg", (1.0, 0.1), (0.05, 0.05), (0.0, 0.4))])
     body = Body(scene, RobotSpec(start=(0.0, 0.0, 0.0)))
-    for i in range(400):
+    for i in range(600):  # PWM 100 ≈ 0.2 m/s for 6 s
         body.step(i * 0.01, 0.01, 100, 100)
     assert [n for _, n in body.collisions] == ["leg"]
     assert body.pose[0] + 0.175 == pytest.approx(0.975, abs=0.01)
@@ -66,7 +66,7 @@ def test_yawed_obstacle_and_turning_in_place():
     body = Body(scene, RobotSpec(start=(0.0, 0.0, 0.0)))
     # Turn in place: a 0.35 × 0.3 footprint sweeps a circle of radius 0.23 — clear of the slab.
     for i in range(100):
-        body.step(i * 0.01, 0.01, -85, 85)
+        body.step(i * 0.01, 0.01, -128, 128)
     assert body.collisions == [] and body.pose[0] == pytest.approx(0.0, abs=1e-9)
     assert abs(body.pose[2]) > 0.5
     assert body.overlapping(0.0, 0.35, 0.0) == ["slab"]

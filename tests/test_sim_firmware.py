@@ -132,7 +132,7 @@ def drive(speed=300, turn=0):
 def test_drive_watchdog_in_simulated_time(gw):
     gw.run(0.1)
     gw.send(drive(200, 0))
-    assert gw.robot.firmware.motor_left == gw.robot.firmware.motor_right == 68  # 200/750 × 255
+    assert gw.robot.firmware.motor_left == gw.robot.firmware.motor_right == 102  # 200/500 × 255
     since = len(gw.log)
 
     def heartbeat(t):  # heartbeats keep the link alive but never the motors
@@ -140,7 +140,7 @@ def test_drive_watchdog_in_simulated_time(gw):
             gw.send(wire.Heartbeat(int(t * 1000), 0))
 
     gw.run(0.48, each_step=heartbeat)  # to t = 0.58
-    assert gw.robot.firmware.motor_left == 68
+    assert gw.robot.firmware.motor_left == 102
     assert gw.robot.firmware.state() & State.MOTORS_ENABLED
     gw.run(0.04, each_step=heartbeat)  # past t = 0.6
     assert gw.robot.firmware.motor_left == gw.robot.firmware.motor_right == 0
@@ -153,9 +153,13 @@ def test_drive_watchdog_in_simulated_time(gw):
 
 def test_drive_limits_and_turning(gw):
     gw.send(wire.Drive(3000, 0, 2))  # clamped to 500 mm/s
-    assert gw.robot.firmware.motor_left == 170
+    assert gw.robot.firmware.motor_left == 255
     gw.send(wire.Drive(0, 2000, 2))  # 2 rad/s: wheels ∓250 mm/s
-    assert (gw.robot.firmware.motor_left, gw.robot.firmware.motor_right) == (-85, 85)
+    assert (gw.robot.firmware.motor_left, gw.robot.firmware.motor_right) == (-128, 128)  # 127.5: halves away
+    gw.send(wire.Drive(200, 800, 2))  # wheels 100 and 300 mm/s
+    assert (gw.robot.firmware.motor_left, gw.robot.firmware.motor_right) == (51, 153)
+    gw.send(wire.Drive(400, 2000, 2))  # the outer wheel saturates
+    assert (gw.robot.firmware.motor_left, gw.robot.firmware.motor_right) == (77, 255)
     gw.run(0.4, each_step=lambda t: gw.send(wire.Drive(0, 2000, 2)))
     heading = gw.robot.body.pose[2]
     assert 0.6 < heading < 0.8  # ≈ 2 rad/s × 0.4 s less the motors' lag

@@ -23,8 +23,9 @@ ALPHA_STEP_MIN_CDEG = 100  # the servo's precision: 1°
 MAX_SPEED_MM_S = 500
 MAX_TURN_MRAD_S = 2000
 WHEEL_TRACK_M = 0.25
-# Wheel speed at PWM 255: the fastest wheel of a full-speed turn, 500 + 2.0 · 125 mm/s.
-WHEEL_MAX_MM_S = 750
+WHEEL_TRACK_MM = 250
+# A wheel at PWM 255 runs at MAX_SPEED_MM_S (firmware/src/motors.h): a wheel's speed
+# v = speed ± turn·track/2 maps to pwm = round(v · 255 / MAX_SPEED_MM_S), clamped to ±255.
 PWM_MAX = 255
 
 # Timing, milliseconds.
@@ -54,8 +55,7 @@ class Board:
     has_odometry: bool = True
     max_speed_mm_s: int = MAX_SPEED_MM_S
     max_turn_mrad_s: int = MAX_TURN_MRAD_S
-    wheel_track_m: float = WHEEL_TRACK_M
-    wheel_max_mm_s: int = WHEEL_MAX_MM_S
+    wheel_track_mm: int = WHEEL_TRACK_MM
 
     @classmethod
     def fixed_mirror(cls, alpha_cdeg: int | None, **kwargs) -> "Board":

@@ -1,7 +1,7 @@
 """The differential-drive robot body: wheels, pose integration, collisions with the scene.
 
 The firmware model drives two motors with PWM −255…255; each wheel's speed follows its PWM
-(linear, `Board.wheel_max_mm_s` at 255) through a first-order lag (`motor_tau_s`).  The pose
+(linear, MAX_SPEED_MM_S at 255, as the firmware maps it) through a first-order lag (`motor_tau_s`).  The pose
 integrates the unicycle model exactly over each sub-step.  The footprint is a rectangle
 (length along the heading, width across) tested against every box whose z-range overlaps
 [0, robot height] — a table top at 0.40–0.45 m blocks a 0.5 m robot, its legs only where the
@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .board import PWM_MAX, WHEEL_MAX_MM_S, WHEEL_TRACK_M
+from .board import MAX_SPEED_MM_S, PWM_MAX, WHEEL_TRACK_M
 from .scene import RobotSpec, Scene
 
 _MAX_SUBSTEP_S = 0.01
@@ -24,7 +24,7 @@ class Body:
     """The robot's body in the world: `pose`, `collisions`, `distance_travelled`."""
 
     def __init__(self, scene: Scene, spec: RobotSpec | None = None, *, wheel_track_m: float = WHEEL_TRACK_M,
-                 wheel_max_mm_s: float = WHEEL_MAX_MM_S, motor_tau_s: float = 0.05):
+                 wheel_max_mm_s: float = MAX_SPEED_MM_S, motor_tau_s: float = 0.05):
         self.scene = scene
         self.spec = spec or scene.robot
         self.wheel_track_m = wheel_track_m

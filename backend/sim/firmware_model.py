@@ -71,6 +71,28 @@ def clamp_config(requested: ScanConfig, board: Board = Board()) -> tuple[ScanCon
     return applied, clamped
 
 
+def _c_div(a: int, b: int) -> int:
+    """Integer division truncating towards zero, as C's `/`."""
+    q = abs(a) // abs(b)
+    return q if (a >= 0) == (b > 0) else -q
+
+
+def drive_to_pwm(speed_mm_s: int, turn_mrad_s: int, board: Board = Board()) -> tuple[int, int]:
+    """DRIVE → (left, right) PWM, in the firmware's integer arithmetic (firmware motors.c):
+    clamp speed and turn, v = speed ∓ turn·track_mm/2000, pwm = v·255/MAX_SPEED rounded
+    (halves away from zero) and clamped to ±255."""
+    speed = min(max(speed_mm_s, -board.max_speed_mm_s), board.max_speed_mm_s)
+    half = _c_div(min(max(turn_mrad_s, -board.max_turn_mrad_s), board.max_turn_mrad_s) * board.wheel_track_mm, 2000)
+
+    def pwm(v: int) -> int:
+        scaled = v * B.PWM_MAX
+        rounded = _c_div(scaled + (board.max_speed_mm_s // 2 if scaled >= 0 else -(board.max_speed_mm_s // 2)),
+                         board.max_speed_mm_s)
+        return min(max(rounded, -B.PWM_MAX), B.PWM_MAX)
+
+    return pwm(speed - half), pwm(speed + half)
+
+
 def cdeg_to_q6(cdeg: int) -> int:
     """Centidegrees → 1/64°, truncating towards zero as the C firmware's integer division."""
     return int(cdeg * 64 / 100)
@@ -234,15 +256,8 @@ class FirmwareModel:
     def _drive(self, m: wire.Drive, t: float) -> None:
         if self.estop_latched:
             return
-        b = self.board
-        speed = min(max(m.speed_mm_s, -b.max_speed_mm_s), b.max_speed_mm_s)
-        turn = min(max(m.turn_mrad_s, -b.max_turn_mrad_s), b.max_turn_mrad_s)
-        half_track_mm = b.wheel_track_m * 1000 / 2
-        left = speed - turn / 1000 * half_track_mm
-        right = speed + turn / 1000 * half_track_mm
-        if b.has_motors:
-            self.motor_left = _pwm(left, b.wheel_max_mm_s)
-            self.motor_right = _pwm(right, b.wheel_max_mm_s)
+        if self.board.has_motors:
+            self.motor_left, self.motor_right = drive_to_pwm(m.speed_mm_s, m.turn_mrad_s, self.board)
         self._drive_until = t + B.DRIVE_TIMEOUT_MS / 1000
 
     def _stop_motors(self) -> None:
@@ -477,5 +492,3 @@ class FirmwareModel:
         self._planar_chunk += 1
 
 
-def _pwm(wheel_mm_s: float, wheel_max_mm_s: float) -> int:
-    return int(min(max(round(B.PWM_MAX * wheel_mm_s / wheel_max_mm_s), -B.PWM_MAX), B.PWM_MAX))

@@ -47,7 +47,7 @@ class VirtualRobot:
         azimuth_q6 = int(round(self.scene.lidar.azimuth_deg * 64)) % (360 * 64)
         board = board or Board(mirror_azimuth_q6=azimuth_q6,
                                mirror_half_width_cdeg=int(round(self.mount.mirror_half_width_deg * 100)))
-        self.body = Body(self.scene, wheel_track_m=board.wheel_track_m, wheel_max_mm_s=board.wheel_max_mm_s)
+        self.body = Body(self.scene, wheel_track_m=board.wheel_track_mm / 1000, wheel_max_mm_s=board.max_speed_mm_s)
         self.servo = Servo(board.alpha_limit_min_cdeg / 100)
         self.firmware = FirmwareModel(board, self.servo, odometry=self._odometry, battery_mv=self._battery_mv,
                                       loop_us=self._loop_us)
