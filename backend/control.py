@@ -96,7 +96,8 @@ class AutoParams:
     ``w_free``·free/lookahead − ``w_goal``·|heading error after probe_m|/π −
     ``w_smooth``·|change of curvature|/(2·max).  A goal more than ``spin_to_goal_rad`` off
     the nose is turned toward on the spot.
-    Safety: perception older than ``perception_timeout_s`` stops the robot.
+    Safety: a perception update, or sensor data behind it, older than ``perception_timeout_s``
+    stops the robot (AUTO never drives blind on a store that stopped filling).
     """
 
     goal_heading_rad: float = 0.0
@@ -340,6 +341,14 @@ class Arbiter:
         self._flush()
         return ok
 
+    def link_lost(self, now: float, detail: str = "link lost") -> None:
+        """The robot's link is down or silent: AUTO and MANUAL fall back to IDLE, so nothing
+        resumes motion by itself when it comes back.  A latched e-stop stays latched."""
+        with self._lock:
+            if self._mode in (Mode.AUTO, Mode.MANUAL):
+                self._transition(now, Mode.IDLE, detail)
+        self._flush()
+
     def set_limits(self, max_speed_mm_s: float | None = None, max_accel_mm_s2: float | None = None,
                    **others: float) -> Limits:
         """Change limits (any :class:`Limits` field by keyword); returns the new limits."""
@@ -397,10 +406,11 @@ class Arbiter:
                 return (0.0, 0.0), "manual input stale: stopped"
             return self._setpoint, "manual"
         # AUTO
-        if perception is None or now - perception.t > self.policy.params.perception_timeout_s:
+        timeout = self.policy.params.perception_timeout_s
+        if perception is None or now - perception.t > timeout or now - perception.newest_t > timeout:
             if not self._perception_stale_reported:
                 self._perception_stale_reported = True
-                self._emit(now, "control", "AUTO holding: no fresh perception", {})
+                self._emit(now, "control", "AUTO holding: no fresh perception or sensor data", {})
             return (0.0, 0.0), "waiting for perception"
         self._perception_stale_reported = False
         if self.policy.goal_reached(perception.pose):

@@ -206,7 +206,7 @@ class PerceptionResult:
     ``blocking_xy`` (M, 2) float32: centres of the floor-plan columns holding an occupied voxel
     inside the corridor's height band — what the avoidance policy plans against, with
     ``params`` (the perception parameters, body grown by half a voxel: see
-    :attr:`Perception.planning_params`).
+    :attr:`Perception.planning_params`).  ``newest_t`` tells how fresh the data behind it is.
     """
 
     obstacles: tuple[Obstacle, ...]
@@ -217,6 +217,7 @@ class PerceptionResult:
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     blocking_xy: np.ndarray = field(default_factory=lambda: np.empty((0, 2), np.float32))
     params: PerceptionParams = field(default_factory=lambda: PerceptionParams())
+    newest_t: float = -math.inf  # capture time of the newest point used (-inf: none)
     n_points: int = 0
     n_voxels: int = 0
 
@@ -247,6 +248,7 @@ def half_neighbourhood(reach: int) -> np.ndarray:
 
 _KEY_BITS = 21  # per axis: voxel indices in ±2^20 (±52 km at 5 cm)
 _KEY_OFFSET = 1 << (_KEY_BITS - 1)
+_PAIR_BATCH = 2_000_000  # neighbour queries searched in one call (16 MB of keys)
 
 
 def voxel_keys(ijk: np.ndarray) -> np.ndarray:
@@ -266,17 +268,21 @@ def neighbour_pairs(sorted_keys: np.ndarray, reach: int = 1) -> tuple[np.ndarray
     if m < 2:
         empty = np.empty(0, np.int64)
         return empty, empty
-    firsts, seconds = [], []
-    # The key is linear in the indices, so a neighbour's key is key + a constant, and the
-    # queries come out sorted too (which keeps the binary searches cache-friendly).
+    # The key is linear in the indices, so a neighbour's key is key + a constant per offset.
     deltas = voxel_keys(half_neighbourhood(reach)) - voxel_keys(np.zeros((1, 3), np.int64))
-    for delta in deltas:  # one vectorised search per offset
-        wanted = sorted_keys + delta
-        pos = np.searchsorted(sorted_keys, wanted)
-        pos_clipped = np.minimum(pos, m - 1)
-        found = sorted_keys[pos_clipped] == wanted
+    if m * len(deltas) <= _PAIR_BATCH:
+        # Small sets: every offset in one search (per-call overhead dominates there).
+        wanted = (sorted_keys[None, :] + deltas[:, None]).ravel()
+        pos = np.minimum(np.searchsorted(sorted_keys, wanted), m - 1)
+        found = np.flatnonzero(sorted_keys[pos] == wanted)
+        return found % m, pos[found]
+    firsts, seconds = [], []
+    for delta in deltas:  # large sets: one search per offset keeps memory flat
+        wanted = sorted_keys + delta  # sorted, like the keys: cache-friendly searches
+        pos = np.minimum(np.searchsorted(sorted_keys, wanted), m - 1)
+        found = sorted_keys[pos] == wanted
         firsts.append(np.flatnonzero(found))
-        seconds.append(pos_clipped[found])
+        seconds.append(pos[found])
     return np.concatenate(firsts), np.concatenate(seconds)
 
 
@@ -504,6 +510,7 @@ class Perception:
             result = PerceptionResult(
                 obstacles=obstacles, corridor=corridor, clearance_m=clearance, occupancy=occupancy,
                 t=float(now), pose=(x0, y0, heading), blocking_xy=blocking_xy, params=planning,
+                newest_t=float(points.t.max()) if len(points) else -math.inf,
                 n_points=len(xyz), n_voxels=len(voxels.keys),
             )
             self.latest = result

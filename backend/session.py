@@ -40,6 +40,7 @@ HEARTBEAT_PERIOD_S = 0.200
 DRIVE_PERIOD_S = 0.050          # 20 Hz, inside the protocol's 10–25 Hz
 DRIVE_ZERO_TAIL_S = 0.5         # keep sending the stop this long after the setpoint returns to zero
 PERCEPTION_PERIOD_S = 0.100     # perception updates at 10 Hz of link clock
+ESTOP_REPEAT_S = 0.5            # ESTOP is repeated this often until the robot reports it latched
 SILENCE_LOST_S = 1.5            # no good frame for this long (link clock) → the robot is lost
 DEFAULT_CAPACITY = 300_000      # points kept (about 20 min of the default sweep)
 LATENCY_WINDOW = 1000           # batches kept for latency percentiles
@@ -216,6 +217,7 @@ class RobotSession:
         self._drive = DriveCommand(0, 0, Mode.IDLE)
         self._last_active_drive_t: float | None = None    # last DRIVE sent outside IDLE-at-rest
         self._estop = False
+        self._estop_sent_t = -math.inf
         self._next_heartbeat_t = 0.0
         self._next_drive_t = 0.0
         self._next_perception_t = 0.0
@@ -330,6 +332,13 @@ class RobotSession:
             return None
         return (command.speed_mm_s, command.turn_mrad_s, WIRE_MODE[command.mode])
 
+    def _repeat_estop(self, t: float) -> None:
+        """An ESTOP frame may be lost on the wire: repeat it until the robot reports it latched."""
+        if (self.arbiter.mode is Mode.ESTOP and not self._robot_state & p.State.ESTOP_LATCHED
+                and t - self._estop_sent_t >= ESTOP_REPEAT_S):
+            self._estop_sent_t = t
+            self._send(p.EStop(1))
+
     def _on_control_event(self, t: float, kind: str, text: str, data: dict) -> None:
         """Arbiter events onto the bus; e-stop transitions send ESTOP at once."""
         if kind == "mode":
@@ -337,6 +346,7 @@ class RobotSession:
                 with self._lock:
                     self._estop = True
                     self._drive = DriveCommand(0, 0, Mode.ESTOP, "e-stop latched")
+                self._estop_sent_t = t
                 self._send(p.EStop(1))
             elif data.get("from") == Mode.ESTOP.value:
                 with self._lock:
@@ -377,6 +387,7 @@ class RobotSession:
         if t + _TIMER_SLACK_S >= self._next_heartbeat_t:
             self._send(p.Heartbeat(round(t * 1000) & 0xFFFFFFFF, 0))
             self._next_heartbeat_t = max(self._next_heartbeat_t + HEARTBEAT_PERIOD_S, t)
+            self._repeat_estop(t)
         if t + _TIMER_SLACK_S >= self._next_drive_t:
             command = self.drive_setpoint(t)
             if command is not None:
@@ -387,6 +398,7 @@ class RobotSession:
                 and t - last > SILENCE_LOST_S):
             self._silent = True
             self._event("link", f"no frame from the robot for {SILENCE_LOST_S:.1f} s", t=t)
+            self.arbiter.link_lost(t, "robot silent")
 
     def on_link_state(self, state: LinkState, detail: str) -> None:
         with self._lock:
@@ -399,6 +411,8 @@ class RobotSession:
         self._event("link", f"{state.value}: {detail}" if detail else state.value, state=state.value)
         if state is LinkState.CONNECTED:
             self.request(p.MsgType.CONFIG_APPLIED)
+        elif state in (LinkState.LOST, LinkState.RECONNECTING):
+            self.arbiter.link_lost(t, f"link {state.value}")
 
     # -- message handlers (link thread) -------------------------------------------------------
     def _on_slice(self, m: p.ScanSlice, t: float) -> None:
@@ -482,6 +496,8 @@ class RobotSession:
         changed = old ^ state
         if changed & p.State.ESTOP_LATCHED:
             self._event("mode", "robot e-stop latched" if state & p.State.ESTOP_LATCHED else "robot e-stop released")
+            if state & p.State.ESTOP_LATCHED and self.arbiter.mode is not Mode.ESTOP:
+                self.arbiter.estop(t, reason="the robot reports its e-stop latched")
         if changed & p.State.LINK_LOST:
             self._event("link", "robot reports: gateway link lost" if state & p.State.LINK_LOST
                         else "robot reports: gateway link back")

@@ -36,7 +36,9 @@ def run(arbiter, t0, seconds, perception=None):
 
 
 def free_space(t, pose=(0.0, 0.0, 0.0)):
-    return Perception().update(np.empty((0, 3), np.float32), pose, now=t)
+    """A fresh update that sees only a wall far behind the robot."""
+    far_behind = np.array([[pose[0] - 3.0, pose[1] + y, 0.15] for y in (-0.5, 0.0, 0.5)], np.float32)
+    return Perception().update(far_behind, pose, now=t)
 
 
 @pytest.fixture
@@ -280,3 +282,30 @@ def test_closed_loop_passes_under_nothing_and_around_the_table():
     assert arbiter.mode is Mode.IDLE  # reached the goal behind the table
     assert poses[-1][0] > 3.0
     assert closest > 0.02  # never touched anything in its height band, table top included
+
+
+def test_auto_holds_when_the_sensor_data_behind_perception_is_stale(rec):
+    from backend.points import PointBuffer
+
+    buf = PointBuffer(100)
+    buf.append(np.array([[-3.0, 0.0, 0.15]] * 3, np.float32), t=0.0)
+    arbiter = Arbiter(listener=rec)
+    arbiter.engage_auto(0.0)
+    perception = Perception(PerceptionParams(max_age_s=100.0))
+    for step in range(1, 40):  # perception is fresh (t = now) but its newest point is from t = 0
+        t = step * PERIOD
+        cmd = arbiter.command(t, perception.update(buf.snapshot(), (0, 0, 0), now=t))
+    assert cmd.is_stop and cmd.note == "waiting for perception"
+    assert any("sensor data" in x for x in rec.texts("control"))
+
+
+def test_link_loss_falls_back_to_idle_but_keeps_an_estop(rec):
+    for start in ("auto", "manual"):
+        arbiter = Arbiter(listener=rec)
+        arbiter.engage_auto(0.0) if start == "auto" else arbiter.take_manual(0.0)
+        arbiter.link_lost(1.0, "link lost")
+        assert arbiter.mode is Mode.IDLE and arbiter.transitions[-1]["reason"] == "link lost"
+    arbiter = Arbiter()
+    arbiter.estop(0.0)
+    arbiter.link_lost(1.0)
+    assert arbiter.mode is Mode.ESTOP

@@ -86,6 +86,23 @@ def test_neighbour_pairs_use_26_neighbourhood():
     assert found == {(0, 1), (3, 4)}
 
 
+@pytest.mark.parametrize("batch", [True, False])
+def test_neighbour_pairs_with_reach_two_match_brute_force(batch, monkeypatch):
+    import backend.perception as perception
+
+    if not batch:
+        monkeypatch.setattr(perception, "_PAIR_BATCH", 0)  # the one-search-per-offset path
+    rng = np.random.default_rng(11)
+    ijk = np.unique(rng.integers(-6, 6, (120, 3)), axis=0)
+    keys = voxel_keys(ijk)
+    order = np.argsort(keys)
+    a, b = neighbour_pairs(keys[order], reach=2)
+    found = {tuple(sorted((int(order[i]), int(order[j])))) for i, j in zip(a, b)}
+    chebyshev = np.abs(ijk[:, None, :] - ijk[None, :, :]).max(axis=2)
+    expected = {(i, j) for i, j in zip(*np.nonzero(chebyshev <= 2)) if i < j}
+    assert found == expected and len(a) == len(expected)
+
+
 # -- obstacles ----------------------------------------------------------------------------------
 
 def test_two_boxes_are_two_obstacles_with_their_bounds():

@@ -35,6 +35,7 @@ class LockstepLink(Link):
         self.mount = robot.mount
         self.t = 0.0
         self.alive = True
+        self.drop_estops = False  # lose ESTOP frames on the wire (DRIVE still gets through)
         self._downlink = bytearray()
         self.drives: list[tuple[float, p.Drive]] = []  # DRIVE frames as the robot received them
         self._decoder = p.Decoder()
@@ -43,7 +44,7 @@ class LockstepLink(Link):
         return self.t
 
     def write(self, data: bytes) -> None:
-        if self.alive:
+        if self.alive and not (self.drop_estops and p.decode(data) and isinstance(p.decode(data)[0], p.EStop)):
             self._downlink += data
 
     def step(self, session: RobotSession) -> None:
@@ -247,6 +248,31 @@ def test_link_dying_stops_the_robot_by_its_own_watchdog():
     x = run.robot.body.pose[0]
     run.advance(1.0)
     assert run.robot.body.pose[0] == pytest.approx(x, abs=0.002)
+    # The gateway noticed the silence and left AUTO, so the link coming back moves nothing.
+    assert run.arbiter.mode is Mode.IDLE and run.arbiter.transitions[-1]["reason"] == "robot silent"
+    run.link.alive = True
+    run.advance(2.0)
+    assert run.robot.body.pose[0] == pytest.approx(x, abs=0.002)
+
+
+def test_a_lost_estop_frame_is_repeated_until_the_robot_latches():
+    run = cruising_in_auto()
+    run.link.drop_estops = True
+    run.arbiter.estop(run.t, reason="test")
+    run.advance(0.3)
+    assert not run.robot.firmware.estop_latched  # the frame was lost …
+    assert run.robot.firmware.motor_left == 0  # … but the zero DRIVEs stopped the motors
+    run.link.drop_estops = False
+    run.advance(0.8)
+    assert run.robot.firmware.estop_latched
+
+
+def test_an_estop_latched_on_the_robot_is_taken_over_by_the_arbiter():
+    run = cruising_in_auto()
+    run.robot.receive(p.encode(p.EStop(1)))  # latched by someone else (another gateway)
+    run.advance(0.5)
+    assert run.arbiter.mode is Mode.ESTOP
+    assert "robot reports" in run.arbiter.transitions[-1]["reason"]
 
 
 # -- the headless run --------------------------------------------------------------------------
