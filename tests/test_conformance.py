@@ -17,9 +17,6 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
-import shutil
-import subprocess
-from pathlib import Path
 
 import pytest
 
@@ -27,27 +24,7 @@ from backend import protocol as wire
 from backend.links import LinkState, open_link
 from backend.protocol import ErrorCode, ScanConfig, State
 
-REPO = Path(__file__).resolve().parents[1]
-ELF = REPO / "firmware" / "build" / "mirrorscan.elf"
-
-
-def _have_avr_toolchain() -> bool:
-    return all(shutil.which(t) for t in ("avr-gcc", "make", "gcc")) and Path("/usr/include/simavr/sim_avr.h").exists()
-
-
-@pytest.fixture(scope="session")
-def firmware_elf(tmp_path_factory):
-    """Builds the firmware and the harness once and returns a private copy of the ELF (so a
-    rebuild running next to the tests cannot pull it away); skips only where the AVR tools
-    are absent."""
-    if not _have_avr_toolchain():
-        pytest.skip("avr-gcc / simavr not installed (CI installs them: bash .ci/setup --test)")
-    for target in (["make", "-C", str(REPO / "firmware")], ["make", "-C", str(REPO / "firmware" / "sim"), "harness"]):
-        r = subprocess.run(target, capture_output=True, text=True, timeout=300)
-        assert r.returncode == 0, f"{' '.join(target)} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
-    copy = tmp_path_factory.mktemp("firmware") / ELF.name
-    shutil.copyfile(ELF, copy)
-    return copy
+from avr_support import firmware_elf  # noqa: F401  (fixture)
 
 
 @pytest.fixture(params=["sim", "avr"])

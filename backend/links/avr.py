@@ -23,8 +23,6 @@ import shutil
 import struct
 import subprocess
 import tempfile
-import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -160,6 +158,7 @@ class AvrHarness:
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       stderr=self._stderr, bufsize=0)
         self._rbuf = bytearray()
+        self._wbuf = bytearray()
         self.cycle = 0
         self.done: RunDone | None = None
         kind, p = self._read_frame()
@@ -175,8 +174,13 @@ class AvrHarness:
         self._send_raw(struct.pack("<BH", ord(kind), len(payload)) + payload)
 
     def _send_raw(self, frames: bytes) -> None:
-        """Already framed commands (a batch built with NumPy)."""
-        view = memoryview(frames)
+        """Queue already framed commands (e.g. a batch built with NumPy); they go out with the
+        next run command, in one write."""
+        self._wbuf += frames
+
+    def _flush(self) -> None:
+        view = memoryview(bytes(self._wbuf))
+        self._wbuf.clear()
         try:
             while view:
                 n = self._proc.stdin.write(view)
@@ -200,6 +204,7 @@ class AvrHarness:
 
     def run_until(self, cycle: int) -> list:
         self._send("R", struct.pack("<Q", int(cycle)))
+        self._flush()
         events = []
         while True:
             kind, p = self._read_frame()
@@ -252,7 +257,9 @@ class AvrHarness:
         p = self._proc
         if p.poll() is None:
             try:
+                self._wbuf.clear()
                 self._send("Q")
+                self._flush()
                 p.stdin.close()
             except (HarnessError, OSError):
                 pass

@@ -282,11 +282,11 @@ static void ocr_write_hook(avr_t *a, avr_io_addr_t addr, uint8_t v, void *param)
     comp->comp_cycles = ocr <= timer1->tov_top ? (uint64_t)ocr * timer1->cs_div_value : 0;
 }
 
+static avr_timer_t *find_timer(char name);
+
 static void hook_timer1_ocr(void)
 {
-    for (avr_io_t *io = avr->io_port; io; io = io->next)
-        if (!strcmp(io->kind, "timer") && ((avr_timer_t *)io)->name == '1')
-            timer1 = (avr_timer_t *)io;
+    timer1 = find_timer('1');
     if (!timer1)
         return;
     for (int k = 0; k < 2; k++) {
@@ -395,10 +395,8 @@ static void d3_hook(avr_irq_t *irq, uint32_t value, void *param)
 static uint64_t servo_rise;
 static int servo_level;
 
-static void servo_hook(avr_irq_t *irq, uint32_t value, void *param)
+static void servo_level_changed(int level)
 {
-    (void)irq; (void)param;
-    int level = value & 1;
     if (level == servo_level)
         return;
     servo_level = level;
@@ -431,13 +429,16 @@ static void pwm_edge(struct pwm_meter *m, int level)
     m->level = level;
 }
 
-static void pwm_l_hook(avr_irq_t *irq, uint32_t value, void *param) { (void)irq; (void)param; pwm_edge(&pwm[0], value & 1); }
-static void pwm_r_hook(avr_irq_t *irq, uint32_t value, void *param) { (void)irq; (void)param; pwm_edge(&pwm[1], value & 1); }
+static void pwm_l_changed(int level) { pwm_edge(&pwm[0], level); }
+static void pwm_r_changed(int level) { pwm_edge(&pwm[1], level); }
 
 /* Every window (one PWM period, so the phase does not matter) the duty is high/window. */
+static void oc_update_all(void);
+
 static avr_cycle_count_t pwm_window(avr_t *a, avr_cycle_count_t when, void *param)
 {
     (void)param;
+    oc_update_all();
     uint16_t duty[2];
     int changed = 0;
     for (int k = 0; k < 2; k++) {
@@ -461,6 +462,85 @@ static avr_cycle_count_t pwm_window(avr_t *a, avr_cycle_count_t when, void *para
         put_u16(duty[1]);
     }
     return when + opt.pwm_window;
+}
+
+/* ------------------------------------------------------------------ output-compare pins */
+
+/* D5, D6 and D9 are driven by a timer's compare output while its COM bits connect it, and by
+ * PORT otherwise (analogWrite 0/255 is a plain digitalWrite). simavr 1.6 re-raises every
+ * output pin from PORT on any write to the port — a digitalWrite(8) or the SoftwareSerial TX
+ * on D3 would cut a running pulse short, which the real override logic never does. So each
+ * of these pins is measured from the timer's compare output while COM is set, from the pin
+ * otherwise. */
+struct oc_pin {
+    avr_timer_t *timer;
+    int comp;
+    avr_io_addr_t r_port; /* PORTx, for the level while the timer is disconnected */
+    int bit;
+    int timer_level, level;
+    void (*changed)(int level);
+};
+static struct oc_pin oc_servo = {.comp = 0, .changed = servo_level_changed};
+static struct oc_pin oc_pwm_l = {.comp = 1, .changed = pwm_l_changed};   /* OC0B */
+static struct oc_pin oc_pwm_r = {.comp = 0, .changed = pwm_r_changed};   /* OC0A */
+
+static void oc_update(struct oc_pin *o)
+{
+    int connected = o->timer && avr_regbit_get(avr, o->timer->comp[o->comp].com) != 0;
+    int level = connected ? o->timer_level : (avr->data[o->r_port] >> o->bit) & 1;
+    if (level != o->level) {
+        o->level = level;
+        o->changed(level);
+    }
+}
+
+static void oc_timer_hook(avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    struct oc_pin *o = param;
+    o->timer_level = value & 1;
+    oc_update(o);
+}
+
+static void oc_port_hook(avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq; (void)value;
+    oc_update((struct oc_pin *)param);
+}
+
+/* A COM write raises no IRQ: the PWM window re-evaluates the pins every millisecond too. */
+static void oc_update_all(void);
+
+static avr_timer_t *find_timer(char name)
+{
+    for (avr_io_t *io = avr->io_port; io; io = io->next)
+        if (!strcmp(io->kind, "timer") && ((avr_timer_t *)io)->name == name)
+            return (avr_timer_t *)io;
+    return NULL;
+}
+
+static void connect_oc_pin(struct oc_pin *o, char timer, char port_name, avr_irq_t *port, int bit)
+{
+    for (avr_io_t *io = avr->io_port; io; io = io->next)
+        if (!strcmp(io->kind, "port") && ((avr_ioport_t *)io)->name == port_name)
+            o->r_port = ((avr_ioport_t *)io)->r_port;
+    if (!o->r_port) {
+        fprintf(stderr, "avrsim: no port %c\n", port_name);
+        exit(1);
+    }
+    o->bit = bit;
+    o->timer = find_timer(timer);
+    if (o->timer)
+        avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TIMER_GETIRQ(timer), TIMER_IRQ_OUT_COMP + o->comp),
+                                oc_timer_hook, o);
+    avr_irq_register_notify(port + bit, oc_port_hook, o);
+}
+
+static void oc_update_all(void)
+{
+    oc_update(&oc_servo);
+    oc_update(&oc_pwm_l);
+    oc_update(&oc_pwm_r);
 }
 
 /* ------------------------------------------------------------------ other pins */
@@ -592,7 +672,7 @@ static int serve(void)
         const uint8_t *p = in_buf + 3;
         switch (kind) {
         case 'R':
-            if (len != 8 || !run_until(get_u64(p)))
+            if (len != 8 || !run_until(get_u64(p)) || stop_requested)
                 return 0;
             break;
         case 'U':
@@ -666,8 +746,12 @@ int main(int argc, char **argv)
     events_fd = dup(1);
     dup2(2, 1);
 
-    signal(SIGTERM, on_sigterm);
-    signal(SIGINT, on_sigterm);
+    /* no SA_RESTART: a signal must interrupt the blocking read of the next command */
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_sigterm;
+    sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGINT, &sa, NULL);
     signal(SIGPIPE, SIG_IGN);
     signal(SIGALRM, on_alarm);
     if (opt.watchdog_s)
@@ -711,9 +795,9 @@ int main(int argc, char **argv)
     portb_irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 0);
     portd_irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 0);
     connect_pin(portd_irq, PIN_SOFT_TX, d3_hook, 0);
-    connect_pin(portb_irq, PIN_SERVO, servo_hook, 0);
-    connect_pin(portd_irq, PIN_PWM_L, pwm_l_hook, 0);
-    connect_pin(portd_irq, PIN_PWM_R, pwm_r_hook, 0);
+    connect_oc_pin(&oc_servo, '1', 'B', portb_irq, PIN_SERVO);
+    connect_oc_pin(&oc_pwm_l, '0', 'D', portd_irq, PIN_PWM_L);
+    connect_oc_pin(&oc_pwm_r, '0', 'D', portd_irq, PIN_PWM_R);
     connect_pin(portd_irq, PIN_MOTOCTL, gpio_hook, ('D' << 8) | PIN_MOTOCTL);
     connect_pin(portd_irq, PIN_DIR_L, gpio_hook, ('D' << 8) | PIN_DIR_L);
     connect_pin(portb_irq, PIN_DIR_R, gpio_hook, ('B' << 8) | PIN_DIR_R);
