@@ -204,6 +204,12 @@ class MainWindow(QtWidgets.QMainWindow):
             self.telemetry.clear()
         else:
             self.terminal.set_speed_limit(self.drive.speed_limit.value())
+            session = self.terminal.current().session
+            body = session.perception.params
+            lidar = session.mount.translation
+            self.view3d.set_robot(body.robot_length_m, body.robot_width_m, body.robot_height_m,
+                                  tuple(float(v) for v in lidar))
+            self.topview.set_robot_size(body.robot_length_m, body.robot_width_m)
 
     def _send_config(self, config: ScanConfig) -> None:
         if self.terminal.set_config(config) is None:
@@ -233,7 +239,7 @@ class MainWindow(QtWidgets.QMainWindow):
             self.view3d.set_boxes(lo, hi, colours)
             corridor = perception.corridor
             self.view3d.set_corridor(corridor.polygon, corridor.z_min, corridor.z_max)
-            self.topview.set_boxes(lo, hi)
+            self.topview.set_boxes(lo, hi, [o.in_corridor for o in obstacles])
             self.topview.set_corridor(corridor.polygon)
             occ = perception.occupancy
             self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)

@@ -49,13 +49,14 @@ class TopView(pg.PlotWidget):
         self._occupancy.setLevels((0, 255))
         self.addItem(self._occupancy)
         self._corridor = pg.PlotDataItem(pen=pg.mkPen((60, 240, 115), width=2))
-        self._boxes = pg.PlotDataItem(pen=pg.mkPen((255, 90, 60), width=2), connect="pairs")
+        self._boxes = pg.PlotDataItem(pen=pg.mkPen((255, 180, 50), width=2), connect="pairs")
+        self._blocking = pg.PlotDataItem(pen=pg.mkPen((255, 60, 40), width=3), connect="pairs")
         self._scan = pg.ScatterPlotItem(size=3, pen=None, brush=pg.mkBrush(120, 220, 255))
-        robot = QtWidgets.QGraphicsRectItem(-0.12, -0.15, 0.24, 0.30)
+        robot = QtWidgets.QGraphicsRectItem(-0.15, -0.175, 0.30, 0.35)
         robot.setPen(pg.mkPen((70, 140, 245), width=2))
         robot.setBrush(QtGui.QBrush(QtGui.QColor(70, 140, 245, 90)))
         self._robot = robot
-        for item in (self._corridor, self._boxes, self._scan):
+        for item in (self._corridor, self._boxes, self._blocking, self._scan):
             self.addItem(item)
         self.addItem(robot)
         self.setRange(xRange=(-3, 3), yRange=(-1.5, 4.5))
@@ -89,13 +90,17 @@ class TopView(pg.PlotWidget):
         self._occupancy.setRect(QtCore.QRectF(-(y0 + ny * resolution_m), x0,
                                               ny * resolution_m, nx * resolution_m))
 
-    def set_boxes(self, lo: np.ndarray, hi: np.ndarray) -> None:
+    def set_boxes(self, lo: np.ndarray, hi: np.ndarray, in_corridor=None) -> None:
+        """Obstacle outlines; those in the corridor (``in_corridor`` mask) are drawn red."""
         lo = np.asarray(lo, _F32).reshape(-1, 3)
-        if len(lo) == 0:
-            self._boxes.setData(x=np.zeros(0), y=np.zeros(0))
-        else:
-            x, y = _rect_segments(lo, hi)
-            self._boxes.setData(x=x, y=y)
+        hi = np.asarray(hi, _F32).reshape(-1, 3)
+        blocking = np.zeros(len(lo), bool) if in_corridor is None else np.asarray(in_corridor, bool)
+        for item, mask in ((self._boxes, ~blocking), (self._blocking, blocking)):
+            if mask.any():
+                x, y = _rect_segments(lo[mask], hi[mask])
+                item.setData(x=x, y=y)
+            else:
+                item.setData(x=np.zeros(0), y=np.zeros(0))
         self.box_count = len(lo)
 
     def set_corridor(self, polygon: np.ndarray | None) -> None:

@@ -76,10 +76,11 @@ class View3D(QtWidgets.QWidget):
         self._axes.setSize(0.6, 0.6, 0.6)
         self._points = gl.GLScatterPlotItem(pos=np.zeros((0, 3), _F32), size=3.0, pxMode=True)
         self._points.setGLOptions("opaque")
-        self._robot = gl.GLMeshItem(meshdata=_box_mesh((0.30, 0.24, 0.12), (0.0, 0.0, 0.06)),
-                                    color=(0.25, 0.55, 0.95, 1.0), shader="shaded", smooth=False)
-        self._lidar = gl.GLMeshItem(meshdata=_box_mesh((0.07, 0.07, 0.05), (0.0, 0.0, 0.14)),
-                                    color=(0.85, 0.85, 0.9, 1.0), shader="shaded", smooth=False)
+        self._robot = gl.GLMeshItem(meshdata=_box_mesh((0.35, 0.30, 0.5), (0.0, 0.0, 0.25)),
+                                    color=(0.25, 0.55, 0.95, 0.35), shader="shaded", smooth=False,
+                                    glOptions="translucent")
+        self._lidar = gl.GLMeshItem(meshdata=_box_mesh((0.07, 0.07, 0.05), (0.0, 0.0, 0.15)),
+                                    color=(0.9, 0.9, 0.95, 1.0), shader="shaded", smooth=False)
         self._planar = gl.GLScatterPlotItem(pos=np.zeros((0, 3), _F32), size=2.0, pxMode=True,
                                             color=(0.45, 0.85, 1.0, 0.9))
         self._planar.setGLOptions("opaque")
@@ -89,8 +90,8 @@ class View3D(QtWidgets.QWidget):
                                            color=(0.2, 0.95, 0.45, 0.9), antialias=True)
         self._frustum = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=1.0,
                                           color=(1.0, 0.85, 0.2, 0.7), antialias=True)
-        for item in (self._grid, self._axes, self._robot, self._lidar, self._points, self._planar,
-                     self._boxes, self._corridor, self._frustum):
+        for item in (self._grid, self._axes, self._lidar, self._points, self._planar,
+                     self._boxes, self._corridor, self._frustum, self._robot):
             self.gl.addItem(item)
         self.point_count = 0
         self.box_count = 0
@@ -230,9 +231,11 @@ class View3D(QtWidgets.QWidget):
         """The scan window's frustum as (S, 3) float32 segment end points (pairs)."""
         self._frustum.setData(pos=np.zeros((0, 3), _F32) if segments is None else segments)
 
-    def set_robot_size(self, length: float, width: float, height: float) -> None:
+    def set_robot(self, length: float, width: float, height: float,
+                  lidar_xyz: tuple[float, float, float] = (0.0, 0.0, 0.15)) -> None:
+        """The robot's body (a see-through box on the floor) and where its LIDAR sits."""
         self._robot.setMeshData(meshdata=_box_mesh((length, width, height), (0.0, 0.0, height / 2)))
-        self._lidar.setMeshData(meshdata=_box_mesh((0.07, 0.07, 0.05), (0.0, 0.0, height + 0.025)))
+        self._lidar.setMeshData(meshdata=_box_mesh((0.07, 0.07, 0.05), lidar_xyz))
 
     def grab_image(self) -> QtGui.QImage:
         """The rendered GL framebuffer (a plain widget grab shows GL areas black)."""

@@ -74,6 +74,21 @@ def test_manual_override_keys_and_estop(qtbot, window):
     assert not drive.override_button.isChecked()
 
 
+def test_auto_then_a_drive_key_takes_over_at_once(qtbot, window):
+    connect_sim(qtbot, window, speed=4)
+    qtbot.mouseClick(window.drive.auto_button, QtCore.Qt.LeftButton)
+    qtbot.waitUntil(lambda: snapshot(window).mode is Mode.AUTO, timeout=5000)
+    qtbot.waitUntil(lambda: window.mode_status.text() == "AUTO", timeout=2000)
+    assert not window.drive.override_button.isChecked()
+    QTest.keyPress(window.view3d.gl, QtCore.Qt.Key_S)  # backwards: manual wins over AUTO
+    try:
+        qtbot.waitUntil(lambda: snapshot(window).mode is Mode.MANUAL, timeout=5000)
+        qtbot.waitUntil(lambda: snapshot(window).drive.speed_mm_s < 0, timeout=5000)
+    finally:
+        QTest.keyRelease(window.view3d.gl, QtCore.Qt.Key_S)
+    qtbot.waitUntil(lambda: window.drive.override_button.isChecked(), timeout=2000)
+
+
 def test_estop_button_stops_every_robot(qtbot, window):
     first = connect_sim(qtbot, window, "sim://demo")
     second = connect_sim(qtbot, window, "sim://demo", seed=1)

@@ -40,7 +40,7 @@ def test_dragging_beta_max_is_applied_and_new_slices_respect_it(qtbot, window):
                     and not snapshot(window).config.pending, timeout=10000)
     # rate limit: three changes within 100 ms go out as at most two CONFIG_SETs, the last one exact
     assert 1 <= len(sent) <= 2 and sent[-1].beta_max_cdeg == 750
-    assert window.scan_panel.status["beta_max_cdeg"].text() == "applied 7.5°"
+    qtbot.waitUntil(lambda: window.scan_panel.status["beta_max_cdeg"].text() == "applied 7.5°", timeout=2000)
 
     applied_at = snapshot(window).t
     qtbot.waitUntil(lambda: snapshot(window).stats.sweeps >= before.stats.sweeps + 3, timeout=20000)

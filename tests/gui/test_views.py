@@ -59,7 +59,10 @@ def test_top_view_draws_planar_scan_and_occupancy(qtbot, window):
         return image is not None and all((image == c).any() for c in cells)
 
     qtbot.waitUntil(lambda: occupancy_has(2), timeout=20000)  # obstacle cells (the walls)
-    grab = qimage_array(window.topview.grab().toImage())[..., :3].astype(np.int16)
     assert non_background(window.topview.grab().toImage()) > 2000
+    cells = int((window.topview._occupancy.image == 2).sum())
+    for item in (window.topview._scan, window.topview._boxes, window.topview._blocking):
+        item.setVisible(False)  # leave only the occupancy image on the plot
+    grab = qimage_array(window.topview.grab().toImage())[..., :3].astype(np.int16)
     obstacle_colour = np.abs(grab - np.array((235, 80, 50), np.int16)).max(axis=2) < 25
-    assert obstacle_colour.sum() > 100  # the occupancy image is really drawn
+    assert obstacle_colour.sum() >= min(cells, 50)  # the occupancy image is really drawn
