@@ -1,0 +1,223 @@
+"""Gateway scale: how many robots at full link rate one gateway process ingests.
+
+Set-up: this process plays N robots, the gateway runs in a child process
+(bench/gateway_worker.py: `backend.gateway.Gateway`, one `serial://` session per robot,
+each with its link thread, decoder, reconstruction, store and 10 Hz perception — exactly as
+the terminal runs them).  Each robot is a pseudo-terminal: the child opens the slave side
+with pyserial, this process writes the master side.
+
+Streams: the virtual robot's uplink (demo scene, default config), re-stamped per robot with
+its own continuous frame counter and started at a different frame so robots are not in
+lock-step.  Each is paced at the full link rate, 11 520 B/s (115 200 baud), in 10 ms
+chunks — a USB-serial adapter delivers in chunks like that (its latency timer).  At that
+rate the default stream (58 % of the link) plays 1.7× faster than real time: more slices
+per second than a real robot sends, so this is a worst case per robot.
+
+Criteria for N robots, over a run of a few seconds:
+* zero frame loss — no sequence gap, no corrupt frame, every slice written was stored, and
+  no robot's unread backlog ever exceeded 4096 bytes (a real UART driver's receive buffer
+  would have overrun; a pty only blocks the writer, so this is checked here);
+* p99 latency ≤ 5 ms — from the write of a slice frame's last byte to its points stored,
+  pooled over all robots (perf_counter is CLOCK_MONOTONIC in both processes).
+N is stepped up until a criterion fails; the largest N that met both is the figure.  The
+same steps are run with perception off (`--ingest-only`) to show where the ceiling is.
+This process's own writing costs CPU on the same 2 cores; it is part of the measurement.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+import tty
+
+import numpy as np
+
+from .harness import Context, NotAvailable, percentiles
+from .streams import capture, frame_spans
+
+LINK_BYTES_PER_S = 11_520
+TICK_S = 0.010
+BACKLOG_LIMIT = 4096
+SLICE_TYPE = 0x10
+
+
+def restamped(frames: list[bytes], start: int, total_bytes: int) -> tuple[bytes, np.ndarray]:
+    """One robot's stream: frames from `start` on (cycling), seq 0, 1, 2 … with fresh CRCs,
+    until `total_bytes`; and the end offsets of its slice frames."""
+    from backend.protocol import crc16_mcrf4xx
+
+    out = bytearray()
+    slice_ends = []
+    k, seq = start, 0
+    while len(out) < total_bytes:
+        frame = bytearray(frames[k % len(frames)])
+        frame[4] = seq
+        crc = crc16_mcrf4xx(bytes(frame[2:-2]))
+        frame[-2:] = crc.to_bytes(2, "little")
+        out += frame
+        if frame[3] == SLICE_TYPE:
+            slice_ends.append(len(out))
+        k += 1
+        seq = (seq + 1) & 0xFF
+    return bytes(out), np.asarray(slice_ends, np.int64)
+
+
+class Fleet:
+    """N pty robots, paced at the link rate; keeps what was written when."""
+
+    def __init__(self, n: int, frames: list[bytes], seconds: float):
+        self.n = n
+        self.seconds = seconds
+        self.ticks = int(seconds / TICK_S)
+        total = int(LINK_BYTES_PER_S * seconds) + 512
+        self.masters, self.slaves, self.ports = [], [], []
+        for _ in range(n):
+            master, slave = os.openpty()
+            tty.setraw(slave)
+            os.set_blocking(master, False)
+            self.masters.append(master)
+            self.slaves.append(slave)
+            self.ports.append(os.ttyname(slave))
+        step = max(1, len(frames) // max(1, n))
+        self.streams = [restamped(frames, i * step + i, total) for i in range(n)]
+        self.sent_at = np.zeros((self.ticks, n), np.int64)   # bytes sent by the end of each tick
+        self.tick_time = np.zeros(self.ticks)
+        self.max_backlog = np.zeros(n, np.int64)
+
+    def play(self) -> None:
+        sent = [0] * self.n
+        views = [memoryview(s) for s, _ in self.streams]
+        start = time.perf_counter()
+        drain_every = 10
+        for tick in range(self.ticks):
+            due_t = start + (tick + 1) * TICK_S
+            delay = due_t - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            due = int((tick + 1) * TICK_S * LINK_BYTES_PER_S)
+            for i, fd in enumerate(self.masters):
+                if sent[i] < due:
+                    try:
+                        sent[i] += os.write(fd, views[i][sent[i]:due])
+                    except BlockingIOError:
+                        pass
+                    backlog = due - sent[i]
+                    if backlog > self.max_backlog[i]:
+                        self.max_backlog[i] = backlog
+            now = time.perf_counter()
+            self.tick_time[tick] = now
+            self.sent_at[tick] = sent
+            if tick % drain_every == 0:
+                self.drain()
+        self.final_sent = list(sent)
+
+    def drain(self) -> None:
+        """Read what the sessions send to their robots, so their writes never block."""
+        for fd in self.masters:
+            try:
+                while os.read(fd, 65536):
+                    pass
+            except (BlockingIOError, OSError):
+                pass
+
+    def slice_write_times(self, i: int) -> np.ndarray:
+        """perf_counter at which each slice frame of robot i had its last byte written."""
+        _, ends = self.streams[i]
+        ends = ends[ends <= self.final_sent[i]]
+        tick = np.searchsorted(self.sent_at[:, i], ends, side="left")
+        return self.tick_time[np.minimum(tick, self.ticks - 1)]
+
+    def close(self) -> None:
+        for fd in self.masters + self.slaves:
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool) -> dict:
+    fleet = Fleet(n, frames, seconds)
+    argv = [sys.executable, "-m", "bench.gateway_worker", *(["--ingest-only"] if ingest_only else []),
+            *fleet.ports]
+    child = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    try:
+        line = child.stdout.readline()
+        if line.strip() != "ready":
+            raise RuntimeError(f"gateway worker did not start: {child.stderr.read()[-300:]}")
+        time.sleep(0.3)
+        fleet.play()
+        end = time.perf_counter() + 1.0
+        while time.perf_counter() < end:  # let the sessions finish what was written
+            fleet.drain()
+            time.sleep(0.05)
+        out, err = child.communicate("stop\n", timeout=60)
+        lines = [x for x in out.splitlines() if x.startswith("{")]
+        if not lines:
+            raise RuntimeError(f"gateway worker gave no result: {err.strip().splitlines()[-1:]}")
+        robots = json.loads(lines[-1])["robots"]
+    finally:
+        if child.poll() is None:
+            child.kill()
+            child.wait(10)
+        fleet.close()
+    latencies, lost, missing = [], 0, 0
+    for i, robot in enumerate(robots):
+        written = fleet.slice_write_times(i)
+        stored = np.asarray(robot["stored_at"])
+        lost += robot["frames_lost"] + robot["frames_corrupt"]
+        missing += max(0, len(written) - len(stored))
+        k = min(len(written), len(stored))
+        latencies.extend(((stored[:k] - written[:k]) * 1000).tolist())
+    p50, p99 = percentiles(latencies, (50, 99))
+    overrun = int((fleet.max_backlog > BACKLOG_LIMIT).sum())
+    return {"robots": n, "p50_ms": p50, "p99_ms": p99, "frames_lost": lost, "slices_missing": missing,
+            "robots_overrun": overrun, "max_backlog": int(fleet.max_backlog.max()) if n else 0,
+            "slices": len(latencies)}
+
+
+def ok(res: dict, p99_limit: float) -> bool:
+    return (res["frames_lost"] == 0 and res["slices_missing"] == 0 and res["robots_overrun"] == 0
+            and res["p99_ms"] <= p99_limit)
+
+
+def run(ctx: Context) -> None:
+    try:
+        import serial  # noqa: F401
+        from backend.gateway import Gateway  # noqa: F401
+    except ImportError as exc:
+        raise NotAvailable(f"gateway or serial link: {exc}") from None
+    r = ctx.result
+    stream, source = capture(30.0)
+    frames = [stream[a:b] for a, b in frame_spans(stream)]
+    seconds = ctx.pick(2.0, 5.0)
+    steps = ctx.pick([1, 10, 25], [1, 10, 25, 50, 75, 100, 150, 200])
+    p99_limit = 5.0
+    rows = []
+    best = {}
+    for mode, ingest_only in (("full", False), ("ingest_only", True)):
+        best[mode] = 0
+        for n in steps:
+            ctx.log(f"{mode}: {n} robots for {seconds:g} s")
+            res = run_fleet(n, frames, seconds, ingest_only)
+            met = ok(res, p99_limit)
+            rows.append({"mode": mode, **res, "meets both": met})
+            if not met:
+                break
+            best[mode] = n
+    r.table("robots stepped", rows)
+    for mode in best:
+        r.exact(f"max_robots_{mode}", best[mode], "robots")
+    full_rows = [row for row in rows if row["mode"] == "full"]
+    at_best = next((row for row in full_rows if row["robots"] == best["full"]), None)
+    if at_best:
+        r.exact("p99_ms_at_max", at_best["p99_ms"], "ms")
+        r.exact("p50_ms_at_max", at_best["p50_ms"], "ms")
+    single = next((row for row in full_rows if row["robots"] == 1), None)
+    if single and at_best:
+        r.exact("p99_at_max_over_single_robot", at_best["p99_ms"] / max(single["p99_ms"], 1e-9), "×")
+    r.note(f"streams: {source}, paced at {LINK_BYTES_PER_S} B/s per robot in {TICK_S * 1000:.0f} ms chunks, "
+           f"{seconds:g} s per step; criteria: zero loss and p99 ≤ {p99_limit:g} ms")
+    r.goal("≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms", best["full"], 100, True, "robots")

@@ -1,0 +1,78 @@
+"""Child process of the gateway-scale benchmark: one gateway process, N serial:// robots.
+
+    python -m bench.gateway_worker [--ingest-only] PTY …
+
+Opens one `serial://PTY` session per argument through `backend.gateway.Gateway` (each with
+its own link thread, decoder, store and 10 Hz perception, as the terminal runs them), prints
+``ready`` once all are connected, and waits for a line on stdin.  Then it prints one JSON
+line: per robot, the perf_counter stamp at which each slice had been stored (in order) and
+the decoder's loss counters.  ``--ingest-only`` skips perception (decode, reconstruct, store
+only), to show where the ceiling comes from.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+
+def main(argv=None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    ingest_only = "--ingest-only" in args
+    ports = [a for a in args if not a.startswith("--")]
+
+    from backend.gateway import Gateway
+    from backend.links import open_link
+    from backend.session import RobotSession
+
+    class TimedSession(RobotSession):
+        """Stamps the moment each slice's points are stored."""
+
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            self.stored_at: list[float] = []
+
+        def on_bytes(self, data, t):
+            before = self._slices
+            super().on_bytes(data, t)
+            if self._slices != before:
+                now = time.perf_counter()
+                self.stored_at.extend([now] * (self._slices - before))
+
+        def update_perception(self, t):
+            if ingest_only:
+                return self._perception_result
+            return super().update_perception(t)
+
+    class TimedGateway(Gateway):
+        def connect(self, uri, *, name=None, mount=None, capacity=None, start=True, **options):
+            session = TimedSession(open_link(uri, **options), mount=mount, name=name or uri)
+            if start:
+                session.start()
+            with self._lock:
+                self._sessions.append(session)
+            return session
+
+    gateway = TimedGateway()
+    try:
+        sessions = [gateway.connect(f"serial://{port}") for port in ports]
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not all(s.link.state.value == "connected" for s in sessions):
+            time.sleep(0.01)
+        print("ready", flush=True)
+        sys.stdin.readline()
+        out = []
+        for s in sessions:
+            st = s.stats()
+            out.append({"port": s.link.port if hasattr(s.link, "port") else s.name,
+                        "stored_at": s.stored_at, "frames": st.frames, "frames_lost": st.frames_lost,
+                        "frames_corrupt": st.frames_corrupt, "discarded_bytes": st.discarded_bytes,
+                        "bytes": st.bytes_received})
+        print(json.dumps({"robots": out}), flush=True)
+    finally:
+        gateway.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
