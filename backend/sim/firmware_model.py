@@ -13,8 +13,9 @@ robot drives it with the A1 model and a servo; the `rplidar://` link drives it w
 motors (:meth:`Board.fixed_mirror`), so a bare A1 on USB speaks our protocol too.
 
 Rotations are counted by the firmware, not by the A1's start flag: a rotation runs from β =
-−180° to +180° (the side opposite the mirror), so the horizontal window around β = 0 never
-straddles a rotation boundary.  Samples between the window and the mirror's edge hit the
+−180° to +180° (the side opposite the mirror) and begins where β falls back by more than 90°,
+so the horizontal window around β = 0 never straddles a rotation boundary.  A sample whose β
+falls back less than that is dropped (counted in `samples_out_of_order`).  Samples between the window and the mirror's edge hit the
 mirror but are outside the window: they are sent neither as slice nor as planar samples.
 """
 from __future__ import annotations
@@ -34,6 +35,7 @@ from .sweep import Sweep, position_count
 
 _Q6_HALF_TURN = 180 * 64
 _Q6_TURN = 360 * 64
+_WRAP_DROP_Q6 = 90 * 64  # β falling back by more than this starts a new rotation
 _MAX_SPAN_Q6 = wire.OFFSET_MAX_Q3 * wire.Q6_PER_Q3 + wire.Q6_PER_Q3 // 2 - 1  # offset still ≤ 1023 after rounding
 
 
@@ -362,7 +364,7 @@ class FirmwareModel:
         beta = beta_q6_of(s.angle_q6, self.board.mirror_azimuth_q6)
         distance = np.minimum((s.distance_q2.astype(np.int32) + 2) // 4, wire.DISTANCE_MAX_MM)
         prev = np.concatenate(([beta[0] if self._prev_beta is None else self._prev_beta], beta[:-1]))
-        wraps = np.flatnonzero(beta < prev - _Q6_HALF_TURN)
+        wraps = np.flatnonzero(beta < prev - _WRAP_DROP_Q6)
         self._prev_beta = int(beta[-1])
         bounds = [0, *wraps.tolist(), len(beta)]
         for k in range(len(bounds) - 1):

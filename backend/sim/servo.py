@@ -66,11 +66,15 @@ class Servo:
         """Horn angle in degrees at time(s) t (array-like → float64 array of its shape)."""
         t = np.asarray(t, dtype=np.float64)
         out = np.full(t.shape, self._moves[0].target_deg)
-        for move in self._moves:  # ≤ 8 moves, each vectorised over t
+        if t.size == 0:
+            return out
+        # Only the move in force at min(t) and later ones matter (usually just one).
+        t_min = float(t.min())
+        first = max((i for i, m in enumerate(self._moves) if m.t <= t_min), default=0)
+        for move in list(self._moves)[first:]:  # ≤ 8 moves, each vectorised over t
             after = t >= move.t
-            if not after.any():
-                continue
-            out = np.where(after, self._profile(move, t), out)
+            if after.any():
+                out = np.where(after, self._profile(move, t), out)
         return out
 
     def _profile(self, move: _Move, t: np.ndarray) -> np.ndarray:
