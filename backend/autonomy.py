@@ -4,9 +4,10 @@
 update (on the link thread) and the arbiter's transitions — and, when the link is the virtual
 robot, the simulator's ground truth: the body's collisions and distance travelled, and the
 scene's scripted boxes, so the *detection latency* of a box that appears mid-run is measured:
-the time from the box appearing to the first perception update that reports an obstacle
-overlapping it (this includes waiting for the LIDAR to pass over it, ≤ one rotation for the
-planar scan, and up to one perception period).
+the time from the box appearing to the first perception update with an occupied voxel
+inside its footprint.  That includes waiting for the LIDAR to pass over it — ahead of the
+robot only the mirrored fan looks, so until the sweep reaches a mirror angle whose ray meets
+the box — and up to one perception period.
 
 The report's fields (docs/perception-control.md):
 
@@ -17,7 +18,8 @@ The report's fields (docs/perception-control.md):
 * ``transitions``: the arbiter's mode transitions with their reasons.
 * ``obstacles_seen``: distinct obstacle ids reported; ``obstacles_persistent``: those reported
   in at least PERSISTENT_UPDATES updates; ``obstacles_in_corridor``: ever inside the corridor.
-* ``detections``: per scripted box: appeared_t, first_report_t, latency_s, obstacle id.
+* ``detections``: per scripted box: appeared_t, first_report_t, latency_s, and the id of the
+  smallest reported obstacle holding the detection (0: occupied voxels, no obstacle yet).
 """
 from __future__ import annotations
 
@@ -115,17 +117,24 @@ class RunMonitor:
                         w.first_report_t, w.obstacle_id = result.t, hit
 
     def _reported(self, w: Watched, result: PerceptionResult) -> int | None:
-        """Id of an obstacle of this result overlapping the box's footprint, or None."""
-        lo_box = w.corners_odom.min(axis=0) - self.margin_m
-        hi_box = w.corners_odom.max(axis=0) + self.margin_m
+        """If this result has an occupied voxel column inside the box's footprint (grown by
+        the margin), the id of the smallest obstacle whose bounds hold one; else None."""
+        xy = result.blocking_xy
+        if len(xy) == 0:
+            return None
+        corners = odom_to_robot(np.c_[w.corners_odom, np.zeros(4)].astype(np.float32), *result.pose)[:, :2]
+        inside = _in_convex(xy, corners, self.margin_m)
+        if not inside.any():
+            return None
+        hits = xy[inside]
+        best, best_area = 0, math.inf  # 0: occupied, but not part of a reported obstacle
         for o in result.obstacles:
-            corners = np.array([[o.lo[0], o.lo[1], 0], [o.hi[0], o.lo[1], 0],
-                                [o.lo[0], o.hi[1], 0], [o.hi[0], o.hi[1], 0]], np.float32)
-            odom = to_odom(corners, *result.pose)[:, :2]
-            lo, hi = odom.min(axis=0), odom.max(axis=0)
-            if np.all(lo <= hi_box) and np.all(hi >= lo_box) and o.lo[2] <= w.z[1] and o.hi[2] >= w.z[0]:
-                return o.id
-        return None
+            holds = ((hits[:, 0] >= o.lo[0] - 0.05) & (hits[:, 0] <= o.hi[0] + 0.05)
+                     & (hits[:, 1] >= o.lo[1] - 0.05) & (hits[:, 1] <= o.hi[1] + 0.05)).any()
+            area = (o.hi[0] - o.lo[0]) * (o.hi[1] - o.lo[1])
+            if holds and area < best_area:
+                best, best_area = o.id, area
+        return best
 
     # -- results -----------------------------------------------------------------------------
     @property
@@ -164,3 +173,16 @@ def engage_autonomy(session, goal: tuple[float, float] | None = None) -> RunMoni
         session.arbiter.set_auto(goal_xy=(float(goal[0]), float(goal[1])))
     session.arbiter.engage_auto(session.link.clock(), reason="autonomous run")
     return monitor
+
+
+def _in_convex(xy: np.ndarray, corners: np.ndarray, margin: float) -> np.ndarray:
+    """Mask of the points within ``margin`` of (or inside) the convex polygon ``corners``
+    (counter-clockwise or clockwise, (4, 2))."""
+    edges = np.roll(corners, -1, axis=0) - corners
+    normals = np.stack((edges[:, 1], -edges[:, 0]), axis=1)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    centre = corners.mean(axis=0)
+    # Point every normal outward, then a point is inside if it is behind all edges (+ margin).
+    outward = np.sign(np.einsum("ij,ij->i", corners - centre, normals))[:, None] * normals
+    depth = np.einsum("kj,nj->nk", outward, xy) - np.einsum("kj,kj->k", outward, corners)[None, :]
+    return np.all(depth <= margin, axis=1)

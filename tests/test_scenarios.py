@@ -165,13 +165,32 @@ def test_a_box_appearing_in_the_path_is_detected_and_avoided():
     (detection,) = report["detections"]
     assert detection["name"] == "dropped box" and detection["appeared_t"] == 3.0
     assert detection["first_report_t"] is not None
-    assert 0.0 < detection["latency_s"] < 0.5
+    assert 0.0 < detection["latency_s"] < 0.5 and detection["obstacle_id"] > 0
     # When it appeared the robot was well short of it, heading for it.
     at_drop = run.world_track()[np.searchsorted(run.world_track()[:, 0], 3.0)]
     assert 2.7 - 0.2 - at_drop[1] > 0.8 and abs(at_drop[2] - 1.5) < 0.05
     assert report["collisions"] == []
     assert run.arbiter.transitions[-1]["reason"] == "goal reached"
     assert run.robot.body.pose[0] > 4.7
+
+
+def test_detection_needs_points_in_the_box_not_a_big_bounding_box():
+    from backend.perception import Perception
+
+    run = Run(str(SCENES / "box_appears.json"))
+    (watched,) = run.monitor.watched  # the dropped box: odometry (2.2, 0), 0.4 m square
+    ys = np.linspace(-1.5, 1.5, 61)
+    xs = np.linspace(-0.5, 5.5, 121)
+    hall = np.vstack([np.c_[xs, np.full_like(xs, y), np.full_like(xs, 0.15)] for y in (-1.5, 1.5)]
+                     + [np.c_[np.full_like(ys, x), ys, np.full_like(ys, 0.15)] for x in (-0.5, 5.5)])
+    perception = Perception()
+    empty = perception.update(hall.astype(np.float32), (0.0, 0.0, 0.0), now=3.1)
+    assert len(empty.obstacles) == 1  # one cluster whose bounds span the whole hall …
+    assert run.monitor._reported(watched, empty) is None  # … is not the box
+    box = (np.array([2.0, -0.2, 0.0]) + np.random.default_rng(2).random((300, 3)) * [0.4, 0.4, 0.4])
+    seen = perception.update(np.vstack((hall, box)).astype(np.float32), (0.5, 0.1, 0.2), now=3.2)
+    found = run.monitor._reported(watched, seen)
+    assert found and seen.obstacle(found).count < 300
 
 
 # -- manual takeover ------------------------------------------------------------------------
