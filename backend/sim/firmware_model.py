@@ -31,6 +31,7 @@ from backend.protocol import ErrorCode, MsgType, ScanConfig, State
 from . import board as B
 from .board import Board
 from .lidar import A1Samples
+from .servo import FixedMirror
 from .sweep import Sweep, position_count
 
 _Q6_HALF_TURN = 180 * 64
@@ -125,8 +126,6 @@ class FirmwareModel:
     def __init__(self, board: Board = Board(), mirror=None, *, odometry: Callable[[], tuple] | None = None,
                  battery_mv: Callable[[float], int] | None = None, loop_us: Callable[[], int] | None = None,
                  t0: float = 0.0):
-        from .servo import FixedMirror
-
         self.board = board
         self.mirror = mirror if mirror is not None else FixedMirror(board.alpha_limit_min_cdeg / 100)
         self.odometry = odometry if board.has_odometry else None

@@ -37,6 +37,7 @@ A1_FIRMWARE = (1, 29)  # major, minor
 A1_HARDWARE = 7
 BOOT_BANNER = b"RP LIDAR System.\r\nFirmware Ver 1.29 - rtm, HW Ver 7\r\nModel: 18\r\n"
 POLL_S = 0.005
+BACKLOG_MAX = 32 * 1024  # ≈ 3 s of samples held for a slow reader, then the oldest are lost
 
 
 class EmulatedA1:
@@ -123,29 +124,27 @@ def main(argv=None) -> int:
     print(os.ttyname(slave), flush=True)
 
     t0 = time.monotonic()
+    backlog = bytearray()  # what the pty would not take yet (a USB adapter's buffer)
     dropped = 0
     try:
         while not stop:
             readable, _, _ = select.select([master], [], [], POLL_S)
             now = time.monotonic() - t0
-            out = b""
             if readable:
                 try:
                     data = os.read(master, 4096)
-                except (BlockingIOError, InterruptedError):
+                except OSError:  # EAGAIN, EINTR, or EIO while nobody has the slave open
                     data = b""
-                except OSError:  # EIO: no reader on the slave side right now
-                    data = b""
-                out = device.receive(data, now)
-            out += device.poll(now)
-            if out:
+                backlog += device.receive(data, now)
+            backlog += device.poll(now)
+            if backlog:
                 try:
-                    written = os.write(master, out)
-                except (BlockingIOError, InterruptedError):
-                    written = 0
+                    del backlog[:os.write(master, backlog)]
                 except OSError:
-                    written = 0
-                dropped += len(out) - written  # nobody reads: a real A1 does not wait either
+                    pass
+                if len(backlog) > BACKLOG_MAX:  # nobody reads: the A1 does not wait for them
+                    dropped += len(backlog) - BACKLOG_MAX
+                    del backlog[:len(backlog) - BACKLOG_MAX]
     finally:
         os.close(master)
         os.close(slave)
