@@ -25,19 +25,28 @@ void uart_init(uint32_t baud)
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
 }
 
+/* SoftwareSerial samples the gateway's bits from its pin-change ISR, timed from the
+ * moment that ISR starts: every microsecond another ISR holds interrupts off shifts its
+ * samples (a bit is 8.7 us at 115200). So this ISR takes the byte and lets interrupts in
+ * again at once, with its own interrupt masked so it cannot nest. */
 ISR(USART_RX_vect)
 {
     uint8_t overrun = UCSR0A & _BV(DOR0);          /* read before UDR0 */
     uint8_t byte = UDR0;
-    uint8_t next = (uint8_t)((rx_head + 1u) & (UART_RX_RING - 1u));
+    uint8_t next;
+    UCSR0B &= (uint8_t)~_BV(RXCIE0);
+    sei();
+    next = (uint8_t)((rx_head + 1u) & (UART_RX_RING - 1u));
     if (overrun)
         rx_lost++;
     if (next == rx_tail) {
         rx_lost++;
-        return;
+    } else {
+        rx_buf[rx_head] = byte;
+        rx_head = next;
     }
-    rx_buf[rx_head] = byte;
-    rx_head = next;
+    cli();
+    UCSR0B |= _BV(RXCIE0);
 }
 
 ISR(USART_UDRE_vect)
@@ -81,6 +90,8 @@ void uart_put(uint8_t byte)
     }
     tx_buf[tx_head] = byte;
     tx_head = next;
-    UCSR0B |= _BV(UDRIE0);
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {   /* the RX ISR also rewrites UCSR0B */
+        UCSR0B |= _BV(UDRIE0);
+    }
 }
 #endif /* __AVR__ */
