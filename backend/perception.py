@@ -12,11 +12,13 @@ Python loops; docs/perception-control.md has the figures and the tuning guide):
 3. **Voxels** — points are binned into cubes of ``voxel_m``.  Points below ``floor_z_m`` are
    floor (drawn in the top view, never obstacles); points above ``max_z_m`` are ceiling.
    A voxel needs ``min_voxel_points`` points to count (a noise gate).
-4. **Obstacles** — occupied voxels near each other (within ``cluster_reach`` voxels) are one obstacle:
-   connected components by union-find over neighbour pairs found by binary search in the
-   sorted voxel keys (:func:`connected_components`).  Each gets its bounds, centroid, point
-   count and a stable id: clusters are matched to the previous update's tracks by centroid
-   distance in the odometry frame (so an obstacle keeps its id while the robot drives past).
+4. **Obstacles** — occupied voxels are grouped into cells of ``cluster_cell_voxels`` voxels
+   on a side; voxels in touching cells (26-neighbourhood) are one obstacle: connected
+   components by union-find (:func:`connected_components`) over neighbour pairs found by
+   binary search in the sorted cell keys (:func:`neighbour_pairs`).  Each gets its bounds,
+   centroid, point count and a stable id: clusters are matched to the previous update's
+   tracks by the gap between their footprint boxes in the odometry frame (so an obstacle
+   keeps its id while the robot drives past and while more of it comes into view).
 5. **Corridor** — the robot's footprint (plus a margin) swept along its current motion, a
    straight band or an arc of the current turn rate, for ``lookahead_m``; over the height
    band ``floor_z_m`` … robot height + ``height_margin_m``.  Clearance is the distance the
@@ -69,9 +71,11 @@ class PerceptionParams:
         min_voxel_points: a voxel with fewer points is noise.
         min_obstacle_points: a cluster with fewer points is not reported as an obstacle
             (its voxels still block the corridor: safety first).
-        cluster_reach: voxels this many voxel steps apart (Chebyshev) belong to one obstacle:
-            1 = touching only; 2 (default) bridges one empty voxel, which the sparse 3D data
-            of an A1 needs (1.35° between samples is 6 cm at 2.5 m).
+        cluster_cell_voxels: voxels are clustered on cells this many voxels on a side, and
+            voxels in touching cells are one obstacle: 1 = the voxels themselves must touch;
+            2 (default) bridges gaps of one voxel (up to three), which the sparse 3D data of an
+            A1 needs (1.35° between samples is 6 cm at 2.5 m) — and is 10× cheaper than a
+            reach-2 neighbourhood on the voxels.
     Robot and corridor:
         robot_length_m, robot_width_m, robot_height_m: the body, centred on the robot origin.
         side_margin_m: added to each side of the footprint in the corridor (m).
@@ -93,7 +97,7 @@ class PerceptionParams:
     max_z_m: float = 2.0
     min_voxel_points: int = 1
     min_obstacle_points: int = 3
-    cluster_reach: int = 2
+    cluster_cell_voxels: int = 2
     robot_length_m: float = 0.35
     robot_width_m: float = 0.30
     robot_height_m: float = 0.50
@@ -109,8 +113,8 @@ class PerceptionParams:
                      "robot_height_m", "lookahead_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"PerceptionParams.{name} must be > 0, got {getattr(self, name)}")
-        if self.cluster_reach < 1:
-            raise ValueError(f"PerceptionParams.cluster_reach must be >= 1, got {self.cluster_reach}")
+        if self.cluster_cell_voxels < 1:
+            raise ValueError(f"PerceptionParams.cluster_cell_voxels must be >= 1, got {self.cluster_cell_voxels}")
         if self.keep_sweeps < 1:
             raise ValueError(f"PerceptionParams.keep_sweeps must be >= 1, got {self.keep_sweeps}")
         if not self.floor_z_m < self.max_z_m:
@@ -284,6 +288,15 @@ def neighbour_pairs(sorted_keys: np.ndarray, reach: int = 1) -> tuple[np.ndarray
         firsts.append(np.flatnonzero(found))
         seconds.append(pos[found])
     return np.concatenate(firsts), np.concatenate(seconds)
+
+
+def cluster_voxels(ijk: np.ndarray, cell_voxels: int = 1) -> np.ndarray:
+    """Obstacle label (0 … C−1) of each voxel (M, 3): voxels in touching cells of
+    ``cell_voxels`` voxels on a side share a label."""
+    cells = np.floor_divide(ijk, cell_voxels) if cell_voxels > 1 else ijk
+    cell_keys, cell_of_voxel = np.unique(voxel_keys(cells), return_inverse=True)
+    a, b = neighbour_pairs(cell_keys)
+    return connected_components(len(cell_keys), a, b)[cell_of_voxel.reshape(-1)]
 
 
 def connected_components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -581,8 +594,7 @@ class Perception:
         if m == 0:
             self._expire(now)
             return ()
-        a, b = neighbour_pairs(voxels.keys, p.cluster_reach)
-        voxel_label = connected_components(m, a, b)
+        voxel_label = cluster_voxels(voxels.ijk, p.cluster_cell_voxels)
         n_clusters = int(voxel_label.max()) + 1
         point_label = voxel_label[voxels.point_voxel]
 

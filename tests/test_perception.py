@@ -9,7 +9,7 @@ import pytest
 from backend.geometry import to_odom
 from backend.perception import (
     CELL_FLOOR, CELL_OBSTACLE, CELL_OVERHEAD, CELL_UNKNOWN, Perception, PerceptionParams,
-    connected_components, neighbour_pairs, path_clearance, voxel_keys,
+    cluster_voxels, connected_components, neighbour_pairs, path_clearance, voxel_keys,
 )
 from backend.points import KIND_MIRRORED, KIND_PLANAR, PointBuffer
 
@@ -101,6 +101,15 @@ def test_neighbour_pairs_with_reach_two_match_brute_force(batch, monkeypatch):
     chebyshev = np.abs(ijk[:, None, :] - ijk[None, :, :]).max(axis=2)
     expected = {(i, j) for i, j in zip(*np.nonzero(chebyshev <= 2)) if i < j}
     assert found == expected and len(a) == len(expected)
+
+
+def test_cluster_cells_bridge_a_one_voxel_gap():
+    # Three voxels in a row with one-voxel gaps, and one far away.
+    ijk = np.array([[0, 0, 0], [2, 0, 0], [4, 1, 0], [10, 0, 0]])
+    touching = cluster_voxels(ijk, 1)
+    bridged = cluster_voxels(ijk, 2)
+    assert len(set(touching.tolist())) == 4
+    assert bridged[0] == bridged[1] == bridged[2] != bridged[3]
 
 
 # -- obstacles ----------------------------------------------------------------------------------
