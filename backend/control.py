@@ -288,6 +288,10 @@ class Arbiter:
         with self._lock:
             if self._mode is Mode.ESTOP:
                 ok = self._refuse(now, "manual setpoint")
+            elif not (math.isfinite(speed_mm_s) and math.isfinite(turn_mrad_s)):
+                self._emit(now, "control", f"manual setpoint ignored: not a number "
+                           f"({speed_mm_s!r}, {turn_mrad_s!r})", {"request": "manual setpoint"})
+                ok = False
             else:
                 if self._mode is not Mode.MANUAL:
                     self._transition(now, Mode.MANUAL, f"manual input overrides {self._mode.value}")

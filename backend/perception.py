@@ -26,9 +26,9 @@ Python loops; docs/perception-control.md has the figures and the tuning guide):
    count: a table top at 0.40 m is in the band of a 0.5 m robot with nothing on the floor.
 6. **Occupancy** — a robot-frame top-view grid for the terminal (:class:`Occupancy`).
 
-The unmirrored 360° planar scan is part of the same store: the session appends its points with
-``kind = KIND_PLANAR`` at z = LIDAR height, so walls and legs behind and beside the robot are
-obstacles too.
+The unmirrored 360° planar scan is part of the same store: the session adds its latest rotation
+(:func:`with_planar`, ``kind = KIND_PLANAR``, z = LIDAR height) to the ring buffer's mirrored
+points, so walls and legs behind and beside the robot are obstacles too.
 """
 from __future__ import annotations
 
@@ -46,10 +46,10 @@ CELL_UNKNOWN = 0
 """Nothing measured in this column."""
 CELL_FLOOR = 1
 """Only floor measured: seen and free."""
-CELL_OVERHEAD = 3
-"""Occupied only above the robot's height band: passable (e.g. a high shelf)."""
 CELL_OBSTACLE = 2
 """Occupied inside the robot's height band: the robot cannot pass."""
+CELL_OVERHEAD = 3
+"""Occupied only above the robot's height band: passable (e.g. a high shelf)."""
 
 
 @dataclass(frozen=True)

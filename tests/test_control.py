@@ -309,3 +309,10 @@ def test_link_loss_falls_back_to_idle_but_keeps_an_estop(rec):
     arbiter.estop(0.0)
     arbiter.link_lost(1.0)
     assert arbiter.mode is Mode.ESTOP
+
+
+def test_a_setpoint_that_is_not_a_number_is_ignored(arbiter, rec):
+    assert not arbiter.manual_setpoint(float("nan"), 0, 0.0)
+    assert not arbiter.manual_setpoint(100, float("inf"), 0.0)
+    assert arbiter.mode is Mode.IDLE and arbiter.command(0.05).is_stop
+    assert len([x for x in rec.texts("control") if "not a number" in x]) == 2
