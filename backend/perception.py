@@ -532,14 +532,16 @@ class Perception:
         return result
 
     def _decayed(self, points, now: float) -> PointSet:
-        """The rolling store: drop points by age, and mirrored points by sweep."""
+        """The rolling store: drop points by age, mirrored points by sweep, and any
+        non-finite point."""
         if not isinstance(points, PointSet):
             xyz = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+            xyz = xyz[np.isfinite(xyz).all(axis=1)]
             n = len(xyz)
             return PointSet(xyz, np.full(n, now), np.zeros(n, np.uint32), np.zeros(n, np.uint8))
         if len(points) == 0:
             return points
-        keep = points.t >= now - self.params.max_age_s
+        keep = (points.t >= now - self.params.max_age_s) & np.isfinite(points.xyz).all(axis=1)
         mirrored = points.kind == KIND_MIRRORED
         if mirrored.any():
             newest = int(points.sweep[mirrored].max())

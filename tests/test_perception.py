@@ -357,3 +357,10 @@ def test_bad_parameters_are_refused():
         PerceptionParams(voxel_m=0)
     with pytest.raises(ValueError, match="keep_sweeps"):
         PerceptionParams(keep_sweeps=0)
+
+
+def test_non_finite_points_are_dropped():
+    box = box_points((1.0, -0.1, 0.1), (1.2, 0.1, 0.3), 200)
+    bad = np.array([[np.nan, 0, 0.2], [1.0, np.inf, 0.2], [1.0, 0.0, np.nan]], np.float32)
+    r = Perception().update(np.vstack((box, bad)), (0, 0, 0), now=0.0)
+    assert r.n_points == 200 and len(r.obstacles) == 1 and r.obstacles[0].count == 200
