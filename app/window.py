@@ -119,6 +119,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.mode_status.setMinimumWidth(90)
         self.mode_status.setAlignment(QtCore.Qt.AlignCenter)
         self.link_status = QtWidgets.QLabel("not connected")
+        self.statusBar().addPermanentWidget(self.view3d.count_label)
         self.statusBar().addPermanentWidget(self.link_status)
         self.statusBar().addPermanentWidget(self.mode_status)
         self._show_mode("IDLE")
@@ -221,7 +222,8 @@ class MainWindow(QtWidgets.QMainWindow):
                      + ": applies to robots connected from now on")
 
     def _view_options(self, options: dict) -> None:
-        self.terminal.set_view_options(color_by=options["color_by"], decay_s=options["decay_s"])
+        self.terminal.set_view_options(color_by=options["color_by"], decay_s=options["decay_s"],
+                                       point_budget=options["point_budget"])
 
     # -- frames (GUI thread) -----------------------------------------------------------------
     def show_frame(self, frame) -> None:

@@ -60,7 +60,7 @@ class View3D(QtWidgets.QWidget):
     """GL view plus its option row.  Feed it with the ``set_*`` methods (float32 arrays)."""
 
     options_changed = QtCore.Signal(dict)
-    """Emitted with ``{"color_by": str, "decay_s": float, "point_size": float}`` on any change."""
+    """Emitted with :meth:`options` (colour mode, decay, point size, point budget …) on any change."""
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -97,35 +97,47 @@ class View3D(QtWidgets.QWidget):
         self.box_count = 0
 
         self._color_by = QtWidgets.QComboBox()
-        self._color_by.addItems([m.capitalize() for m in COLOR_MODES])
+        self._color_by.addItems([f"by {m}" for m in COLOR_MODES])
         self._color_by.setToolTip("Colour the points by height, range from the robot, or age")
         self._decay = QtWidgets.QDoubleSpinBox()
-        self._decay.setRange(0.5, 600.0)
+        self._decay.setRange(1.0, 600.0)
+        self._decay.setDecimals(0)
         self._decay.setValue(20.0)
         self._decay.setSuffix(" s")
         self._decay.setToolTip("Decay: points older than this are not drawn")
         self._size = QtWidgets.QDoubleSpinBox()
         self._size.setRange(1.0, 10.0)
-        self._size.setSingleStep(0.5)
+        self._size.setSingleStep(1.0)
+        self._size.setDecimals(0)
         self._size.setValue(3.0)
         self._size.setSuffix(" px")
         self._size.setToolTip("Point size")
+        self._budget = QtWidgets.QSpinBox()
+        self._budget.setRange(10, 1000)
+        self._budget.setSingleStep(10)
+        self._budget.setValue(100)
+        self._budget.setSuffix(" k")
+        self._budget.setToolTip("Level of detail: at most this many thousand points are drawn;\n"
+                                "more are thinned evenly (lower it if the view is sluggish)")
         self._show_grid = QtWidgets.QCheckBox("Grid")
         self._show_grid.setChecked(True)
         self._show_axes = QtWidgets.QCheckBox("Axes")
         self._show_axes.setChecked(True)
+        # Not in the option row (no room at 1280 px): the window puts it in its status bar.
         self.count_label = QtWidgets.QLabel("no points")
         self.count_label.setToolTip("Points drawn / points in the decay window (level of detail)")
 
         row = QtWidgets.QHBoxLayout()
         row.setContentsMargins(4, 2, 4, 2)
         row.setSpacing(6)
-        for label, w in (("Colour", self._color_by), ("Decay", self._decay), ("Size", self._size)):
-            row.addWidget(QtWidgets.QLabel(label))
+        # Prefixes instead of labels keep the row narrow enough for the default 1280 px window.
+        for prefix, w in (("decay ", self._decay), ("size ", self._size), ("max ", self._budget)):
+            w.setPrefix(prefix)
+        for w in (self._color_by, self._decay, self._size, self._budget):
             row.addWidget(w)
         row.addWidget(self._show_grid)
         row.addWidget(self._show_axes)
-        row.addSpacing(8)
+        row.addSpacing(4)
         self.preset_buttons = {}
         for name in CAMERA_PRESETS:
             b = QtWidgets.QToolButton()
@@ -135,7 +147,6 @@ class View3D(QtWidgets.QWidget):
             row.addWidget(b)
             self.preset_buttons[name] = b
         row.addStretch(1)
-        row.addWidget(self.count_label)
 
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -145,6 +156,7 @@ class View3D(QtWidgets.QWidget):
 
         self._color_by.currentIndexChanged.connect(self._emit_options)
         self._decay.valueChanged.connect(self._emit_options)
+        self._budget.valueChanged.connect(self._emit_options)
         self._size.valueChanged.connect(self._on_size)
         self._show_grid.toggled.connect(self._grid.setVisible)
         self._show_axes.toggled.connect(self._axes.setVisible)
@@ -156,6 +168,7 @@ class View3D(QtWidgets.QWidget):
             "color_by": COLOR_MODES[self._color_by.currentIndex()],
             "decay_s": float(self._decay.value()),
             "point_size": float(self._size.value()),
+            "point_budget": int(self._budget.value()) * 1000,
             "grid": self._show_grid.isChecked(),
             "axes": self._show_axes.isChecked(),
         }
@@ -165,11 +178,13 @@ class View3D(QtWidgets.QWidget):
         mode = options.get("color_by")
         if mode in COLOR_MODES:
             self._color_by.setCurrentIndex(COLOR_MODES.index(mode))
-        for key, box in (("decay_s", self._decay), ("point_size", self._size)):
+        for key, box, scale in (("decay_s", self._decay, 1), ("point_size", self._size, 1),
+                                ("point_budget", self._budget, 1000)):
             try:
-                box.setValue(float(options[key]))
+                value = float(options[key]) / scale
             except (KeyError, TypeError, ValueError):
-                pass
+                continue
+            box.setValue(int(value) if isinstance(box, QtWidgets.QSpinBox) else value)
         for key, check in (("grid", self._show_grid), ("axes", self._show_axes)):
             if key in options:
                 check.setChecked(str(options[key]).lower() in ("1", "true"))

@@ -42,7 +42,7 @@ def test_layout_links_and_options_persist(qtbot, tmp_path):
     first.show()
     qtbot.waitExposed(first)
     first.docks["log"].hide()
-    first.view3d.set_options({"color_by": "age", "decay_s": 7.5})
+    first.view3d.set_options({"color_by": "age", "decay_s": 7.0, "point_budget": 40_000})
     first.drive.speed_limit.setValue(310)
     first.settings.remember_link("serial:///dev/rfcomm0")
     first.close()
@@ -55,7 +55,8 @@ def test_layout_links_and_options_persist(qtbot, tmp_path):
         assert second.size().width() == 1100 and second.size().height() == 700
         assert not second.docks["log"].isVisible()
         assert second.view3d.options()["color_by"] == "age"
-        assert second.view3d.options()["decay_s"] == 7.5
+        assert second.view3d.options()["decay_s"] == 7.0
+        assert second.view3d.options()["point_budget"] == 40_000
         assert second.drive.speed_limit.value() == 310
         uris = [second.connection.uri.itemData(i) for i in range(second.connection.uri.count())]
         assert "serial:///dev/rfcomm0" in uris and "sim://demo" in uris

@@ -44,7 +44,9 @@ def test_framebuffer_shows_points_and_obstacle_boxes(qtbot, window):
 def test_level_of_detail_caps_the_points_drawn(qtbot, window):
     connect_sim(qtbot, window)
     qtbot.waitUntil(lambda: window.view3d.point_count > 1500, timeout=20000)
-    window.terminal.set_view_options(point_budget=500)
+    window.view3d._budget.setValue(10)  # the option row's "Max 10 k": the terminal follows it
+    assert window.terminal._settings.point_budget == 10_000
+    window.terminal.set_view_options(point_budget=500)  # below the row's minimum, for a small scene
     qtbot.waitUntil(lambda: 250 <= window.view3d.point_count <= 500, timeout=5000)
     assert window.view3d.count_label.text().startswith(f"{window.view3d.point_count:,} of ")
     assert non_background(_render(qtbot, window)) > 200
