@@ -67,8 +67,9 @@ def restamped(frames: list[bytes], start: int, total_bytes: int) -> tuple[bytes,
 class Fleet:
     """N pty robots, paced at the link rate; keeps what was written when."""
 
-    def __init__(self, n: int, frames: list[bytes], seconds: float):
+    def __init__(self, n: int, frames: list[bytes], seconds: float, rate: float = LINK_BYTES_PER_S):
         self.n = n
+        self.rate = rate
         self.seconds = seconds
         self.ticks = int(seconds / TICK_S)
         total = int(LINK_BYTES_PER_S * seconds) + 512
@@ -96,7 +97,7 @@ class Fleet:
             delay = due_t - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-            due = int((tick + 1) * TICK_S * LINK_BYTES_PER_S)
+            due = int((tick + 1) * TICK_S * self.rate)
             for i, fd in enumerate(self.masters):
                 if sent[i] < due:
                     try:
@@ -137,10 +138,12 @@ class Fleet:
                 pass
 
 
-def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool) -> dict:
-    fleet = Fleet(n, frames, seconds)
-    argv = [sys.executable, "-m", "bench.gateway_worker", *(["--ingest-only"] if ingest_only else []),
-            *fleet.ports]
+def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = False,
+              switch_interval: float | None = None, rate: float = LINK_BYTES_PER_S) -> dict:
+    fleet = Fleet(n, frames, seconds, rate)
+    options = (["--ingest-only"] if ingest_only else []) + (
+        [f"--switch-interval={switch_interval}"] if switch_interval else [])
+    argv = [sys.executable, "-m", "bench.gateway_worker", *options, *fleet.ports]
     child = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
     try:
@@ -157,7 +160,8 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool) ->
         lines = [x for x in out.splitlines() if x.startswith("{")]
         if not lines:
             raise RuntimeError(f"gateway worker gave no result: {err.strip().splitlines()[-1:]}")
-        robots = json.loads(lines[-1])["robots"]
+        result = json.loads(lines[-1])
+        robots = result["robots"]
     finally:
         if child.poll() is None:
             child.kill()
@@ -175,12 +179,44 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool) ->
     overrun = int((fleet.max_backlog > BACKLOG_LIMIT).sum())
     return {"robots": n, "p50_ms": p50, "p99_ms": p99, "frames_lost": lost, "slices_missing": missing,
             "robots_overrun": overrun, "max_backlog": int(fleet.max_backlog.max()) if n else 0,
-            "slices": len(latencies)}
+            "slices": len(latencies),
+            # CPU of the gateway process per robot per streamed second (its idle second of
+            # draining is included, so this slightly overstates the streaming cost).
+            "cpu_ms_per_robot_s": result["cpu_s"] * 1000 / max(1, n) / seconds}
 
 
 def ok(res: dict, p99_limit: float) -> bool:
     return (res["frames_lost"] == 0 and res["slices_missing"] == 0 and res["robots_overrun"] == 0
             and res["p99_ms"] <= p99_limit)
+
+
+class _NullLink:
+    """Just enough of a Link for a session fed by hand (no thread, no transport)."""
+
+    uri = "bench://null"
+    mount = None
+
+    def write(self, data: bytes) -> None:
+        pass
+
+    def clock(self) -> float:
+        return 0.0
+
+
+def session_ingest_ms_per_robot_s(stream: bytes, repeats: int) -> list[float]:
+    """CPU ms a bare RobotSession.on_bytes needs per robot-second of full link rate."""
+    from backend.session import RobotSession
+
+    chunks = [stream[i:i + 115] for i in range(0, len(stream), 115)]  # 10 ms at 115200 baud
+    link_seconds = len(stream) / LINK_BYTES_PER_S
+    out = []
+    for _ in range(repeats):
+        session = RobotSession(_NullLink())
+        start = time.process_time()
+        for k, chunk in enumerate(chunks):
+            session.on_bytes(chunk, k * TICK_S)
+        out.append((time.process_time() - start) * 1000 / link_seconds)
+    return out
 
 
 def run(ctx: Context) -> None:
@@ -193,8 +229,28 @@ def run(ctx: Context) -> None:
     stream, source = capture(30.0)
     frames = [stream[a:b] for a, b in frame_spans(stream)]
     seconds = ctx.pick(2.0, 5.0)
-    steps = ctx.pick([1, 10, 25], [1, 10, 25, 50, 75, 100, 150, 200])
     p99_limit = 5.0
+
+    # Where a robot's CPU goes: the same N robots idle, ingesting only, and in full.
+    n_cost = ctx.pick(5, 10)
+    costs = {}
+    for label, ingest_only, rate in (("idle_link", True, 0), ("idle_link_with_perception", False, 0),
+                                     ("ingest_only", True, LINK_BYTES_PER_S), ("full", False, LINK_BYTES_PER_S)):
+        ctx.log(f"cost per robot: {label}, {n_cost} robots")
+        runs = [run_fleet(n_cost, frames, seconds, ingest_only, rate=rate)["cpu_ms_per_robot_s"]
+                for _ in range(ctx.pick(1, 2))]
+        costs[label] = r.metric(f"cpu_ms_per_robot_s_{label}", runs, "ms/s").median
+    r.metric("cpu_ms_per_robot_s_session_on_bytes_only", session_ingest_ms_per_robot_s(stream, ctx.pick(3, 5)),
+             "ms/s")
+    projected = r.exact("projected_max_robots_one_core", 1000.0 / costs["full"], "robots")
+    r.note(f"per robot at full link rate: {costs['full']:.1f} ms of CPU per second in full — of which an idle "
+           f"link (thread polling every 5 ms, 10 ms ticks) {costs['idle_link']:.1f}, perception on an idle "
+           f"store {costs['idle_link_with_perception'] - costs['idle_link']:.1f}, ingest "
+           f"{costs['ingest_only'] - costs['idle_link']:.1f}, perception on live data "
+           f"{costs['full'] - costs['ingest_only']:.1f}; one interpreter lock ≈ one core → ≈ "
+           f"{projected.median:.0f} robots at most")
+
+    steps = ctx.pick([1, 5, 10], [1, 5, 10, 20, 30, 50, 75, 100, 150])
     rows = []
     best = {}
     for mode, ingest_only in (("full", False), ("ingest_only", True)):
@@ -215,9 +271,7 @@ def run(ctx: Context) -> None:
     if at_best:
         r.exact("p99_ms_at_max", at_best["p99_ms"], "ms")
         r.exact("p50_ms_at_max", at_best["p50_ms"], "ms")
-    single = next((row for row in full_rows if row["robots"] == 1), None)
-    if single and at_best:
-        r.exact("p99_at_max_over_single_robot", at_best["p99_ms"] / max(single["p99_ms"], 1e-9), "×")
     r.note(f"streams: {source}, paced at {LINK_BYTES_PER_S} B/s per robot in {TICK_S * 1000:.0f} ms chunks, "
-           f"{seconds:g} s per step; criteria: zero loss and p99 ≤ {p99_limit:g} ms")
+           f"{seconds:g} s per step; criteria: zero loss and p99 ≤ {p99_limit:g} ms; the largest N stepped "
+           f"that met both")
     r.goal("≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms", best["full"], 100, True, "robots")
