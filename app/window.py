@@ -29,6 +29,7 @@ from widgets.connection_bar import ConnectionBar
 from widgets.drive_panel import MODE_STYLES, DrivePanel
 from widgets.event_log import EventLog
 from widgets.scan_panel import ScanWindowPanel
+from widgets.status import show_status
 from widgets.telemetry_panel import TelemetryPanel
 from widgets.topview import TopView
 from widgets.view3d import View3D
@@ -203,6 +204,7 @@ class MainWindow(QtWidgets.QMainWindow):
             self.connection.show_state("closed", "not connected")
             self.link_status.setText("not connected")
             self.telemetry.clear()
+            self._show_mode("IDLE", "no robot connected")
         else:
             self.terminal.set_speed_limit(self.drive.speed_limit.value())
             session = self.terminal.current().session
@@ -247,7 +249,7 @@ class MainWindow(QtWidgets.QMainWindow):
             self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)
         style, text = link_text(snap.link_state, snap.since_last_frame_s, snap.link_detail)
         self.connection.show_state(style, text)
-        self.link_status.setText(f"{snap.name}: {text}")
+        show_status(self.link_status, f"{snap.name}: {text}")
         self._show_config(frame.robot, snap)
         mode = _mode_name(getattr(snap, "mode", None))
         self._show_mode(mode)
@@ -262,8 +264,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _show_mode(self, mode: str, reason: str = "") -> None:
         self.drive.show_mode(mode, reason)
-        self.mode_status.setText(mode)
-        self.mode_status.setStyleSheet(MODE_STYLES.get(mode, MODE_STYLES["IDLE"]) + " padding: 2px 8px;")
+        show_status(self.mode_status, mode, MODE_STYLES.get(mode, MODE_STYLES["IDLE"]) + " padding: 2px 8px;")
 
     def _show_config(self, robot_name: str, snap) -> None:
         config = snap.config
@@ -303,7 +304,8 @@ class MainWindow(QtWidgets.QMainWindow):
         kind = event.kind
         if kind == "error" and event.data.get("code") == ErrorCode.CONFIG_REJECTED:
             kind = "refused"
-            self.scan_panel.show_state(None, None, refused=event.text)
+            if robot == self.terminal.selected:
+                self.scan_panel.show_refused(event.text)
         self.log.add(event.t, kind, event.text, robot if len(self.terminal.robots) > 1 else "")
         if event.kind == "mode" and robot == self.terminal.selected:
             self.drive.reason_label.setText(event.text)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtWidgets
 
+from widgets.status import show_status
+
 STATE_STYLES = {
     "connected": "color: #60d080; font-weight: bold;",
     "connecting": "color: #d8b040;",
@@ -95,8 +97,7 @@ class ConnectionBar(QtWidgets.QWidget):
 
     def show_state(self, state: str, text: str) -> None:
         """``state`` picks the colour (connected, connecting, lost, reconnecting, closed, error)."""
-        self.state.setText(text)
-        self.state.setStyleSheet(STATE_STYLES.get(state, ""))
+        show_status(self.state, text, STATE_STYLES.get(state, ""))
 
     def _connect_clicked(self) -> None:
         uri = self.current_uri()

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtWidgets
 
+from widgets.status import show_status
+
 SETPOINT_HZ = 25
 TURN_MRAD_S_AT_FULL = 1200  # turn rate at full stick, scaled with the speed limit's share
 
@@ -129,10 +131,9 @@ class DrivePanel(QtWidgets.QWidget):
     def show_mode(self, mode: str, reason: str = "") -> None:
         """Show the arbiter's mode (AUTO / MANUAL / ESTOP / IDLE) and why it is in it."""
         self._mode = mode
-        self.mode_label.setText(mode)
-        self.mode_label.setStyleSheet(MODE_STYLES.get(mode, MODE_STYLES["IDLE"]))
+        show_status(self.mode_label, mode, MODE_STYLES.get(mode, MODE_STYLES["IDLE"]))
         if reason:
-            self.reason_label.setText(reason)
+            show_status(self.reason_label, reason)
         self.reset_button.setEnabled(mode == "ESTOP")
         manual = mode == "MANUAL"
         if manual != self.override_button.isChecked():
@@ -142,7 +143,7 @@ class DrivePanel(QtWidgets.QWidget):
         self._set_manual(manual)
 
     def show_command(self, speed_mm_s: int, turn_mrad_s: int) -> None:
-        self.drive_label.setText(f"command: {speed_mm_s:+d} mm/s, {turn_mrad_s:+d} mrad/s")
+        show_status(self.drive_label, f"command: {speed_mm_s:+d} mm/s, {turn_mrad_s:+d} mrad/s")
 
     # -- input ---------------------------------------------------------------------------
     def handle_key(self, key: int, pressed: bool, auto_repeat: bool = False) -> bool:

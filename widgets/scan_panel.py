@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 from PySide6 import QtCore, QtWidgets
 
 from backend.protocol import ScanConfig, ScanOrder
+from widgets.status import show_status
 
 SEND_INTERVAL_MS = 100
 """Rate limit for config changes while dragging: at most 10 CONFIG_SET a second."""
@@ -127,6 +128,7 @@ class ScanWindowPanel(QtWidgets.QWidget):
     def __init__(self, parent=None):
         super().__init__(parent)
         self._requested = ScanConfig.DEFAULT
+        self._refused = ""  # the robot's last refusal, shown until the next request
         self._dirty = False
         self._send_timer = QtCore.QTimer(self)
         self._send_timer.setSingleShot(True)
@@ -212,6 +214,7 @@ class ScanWindowPanel(QtWidgets.QWidget):
         if not self._dirty:
             return
         self._dirty = False
+        self._refused = ""
         self._last_sent_ms = self._clock.elapsed()
         self.config_requested.emit(self._requested)
 
@@ -235,14 +238,19 @@ class ScanWindowPanel(QtWidgets.QWidget):
         self.mount.setCurrentIndex(1 if upside_down else 0)
         self.mount.blockSignals(False)
 
+    def show_refused(self, reason: str) -> None:
+        """The robot rejected a request: say so (one line) until the next request goes out."""
+        self._refused = reason
+        show_status(self.summary, f"refused: {reason}", CLAMPED_STYLE)
+
     def show_state(self, requested: ScanConfig | None, applied: ScanConfig | None,
-                   clamped: int = 0, pending_id: int | None = None, applied_id: int | None = None,
-                   refused: str = "") -> None:
+                   clamped: int = 0, pending_id: int | None = None, applied_id: int | None = None) -> None:
         """Show the round trip of the last config: pending, applied, and what the robot changed.
 
         ``clamped`` has bit i set where field i (``ScanConfig.FIELD_NAMES`` order) was changed
-        by the robot; ``refused`` is a one-line reason when the robot rejected a request.
+        by the robot.
         """
+        refused = self._refused
         names = ScanConfig.FIELD_NAMES
         for i, name in enumerate(names):
             label = self.status.get(name)
@@ -252,33 +260,25 @@ class ScanWindowPanel(QtWidgets.QWidget):
             fmt = (lambda v: ScanOrder(v).name.lower().replace("_", " ")) if name == "order" else \
                 (lambda v, f=field: f"{v / f.scale:.{f.decimals}f}{f.suffix}")
             if pending_id is not None:
-                label.setText(f"pending (#{pending_id}) …")
-                label.setStyleSheet(PENDING_STYLE)
+                show_status(label, f"pending (#{pending_id}) …", PENDING_STYLE)
             elif applied is None:
-                label.setText("")
+                show_status(label, "")
             elif clamped >> i & 1:
                 asked = getattr(requested, name) if requested is not None else None
                 asked_text = f" (asked {fmt(asked)})" if asked is not None else ""
-                label.setText(f"robot clamped to {fmt(getattr(applied, name))}{asked_text}")
-                label.setStyleSheet(CLAMPED_STYLE)
+                show_status(label, f"robot clamped to {fmt(getattr(applied, name))}{asked_text}", CLAMPED_STYLE)
             else:
-                label.setText(f"applied {fmt(getattr(applied, name))}")
-                label.setStyleSheet(APPLIED_STYLE)
+                show_status(label, f"applied {fmt(getattr(applied, name))}", APPLIED_STYLE)
         if refused:
-            self.summary.setText(f"refused: {refused}")
-            self.summary.setStyleSheet(CLAMPED_STYLE)
+            show_status(self.summary, f"refused: {refused}", CLAMPED_STYLE)
         elif pending_id is not None:
-            self.summary.setText(f"config #{pending_id} sent, waiting for the robot")
-            self.summary.setStyleSheet(PENDING_STYLE)
+            show_status(self.summary, f"config #{pending_id} sent, waiting for the robot", PENDING_STYLE)
         elif applied is not None:
             changed = [n for i, n in enumerate(names) if clamped >> i & 1]
             text = f"robot applied config #{applied_id}" if applied_id is not None else "robot config"
             if changed:
-                text += " — clamped: " + ", ".join(changed)
-                self.summary.setStyleSheet(CLAMPED_STYLE)
+                show_status(self.summary, text + " — clamped: " + ", ".join(changed), CLAMPED_STYLE)
             else:
-                self.summary.setStyleSheet(APPLIED_STYLE)
-            self.summary.setText(text)
+                show_status(self.summary, text, APPLIED_STYLE)
         else:
-            self.summary.setText("no config from the robot yet")
-            self.summary.setStyleSheet("")
+            show_status(self.summary, "no config from the robot yet")

@@ -56,3 +56,17 @@ def test_two_robots_are_listed_and_selectable(qtbot, window):
     window.connection.disconnect_button.click()
     qtbot.waitUntil(lambda: window.connection.robot.count() == 1, timeout=5000)
     assert window.terminal.selected == second.name
+
+
+def test_bad_uri_is_one_clear_line_and_no_robot(qtbot, window):
+    window.connection.uri.setEditText("bogus://nowhere")
+    window.connection.connect_button.click()
+    qtbot.waitUntil(lambda: any("cannot connect bogus://nowhere" in line for line in window.log.lines()),
+                    timeout=5000)
+    line = next(line for line in window.log.lines() if "cannot connect" in line)
+    assert "unknown link type" in line and "Traceback" not in line
+    assert window.terminal.robots == {} and window.connection.robot.count() == 0
+    window.connection.uri.setEditText(f"serial://{window.settings._q.fileName()}.missing")
+    window.connection.connect_button.click()
+    qtbot.waitUntil(lambda: sum("cannot connect" in line for line in window.log.lines()) == 2, timeout=5000)
+    assert window.terminal.robots == {}

@@ -67,3 +67,20 @@ def test_clamped_value_is_shown_plainly(qtbot, window):
     assert f"{applied.beta_max_cdeg / 100:.1f}°" in text and "asked 30.0°" in text
     assert editor.value() == 30.0  # the request is not silently replaced
     assert any("clamped" in line for line in window.log.lines())
+
+
+def test_refusal_stays_visible_until_the_next_request(qtbot):
+    from backend.protocol import ScanConfig
+    from widgets.scan_panel import ScanWindowPanel
+
+    panel = ScanWindowPanel()
+    qtbot.addWidget(panel)
+    panel.show_refused("robot error CONFIG_REJECTED (detail 3)")
+    panel.show_state(ScanConfig.DEFAULT, ScanConfig.DEFAULT, applied_id=0)  # next display frame
+    assert panel.summary.text().startswith("refused: robot error CONFIG_REJECTED")
+    sent = []
+    panel.config_requested.connect(sent.append)
+    QTest.keyClick(panel.editors["settle_ms"].slider, QtCore.Qt.Key_Right)
+    assert sent and sent[-1].settle_ms == ScanConfig.DEFAULT.settle_ms + 5
+    panel.show_state(sent[-1], ScanConfig.DEFAULT, pending_id=1)
+    assert panel.summary.text() == "config #1 sent, waiting for the robot"
