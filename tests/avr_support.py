@@ -3,6 +3,7 @@ test_conformance.py): build the ELF and the harness once per session, skip only 
 toolchain or simavr is missing (CI installs both: bash .ci/setup --test)."""
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -32,11 +33,18 @@ def _private_copy(src: Path, tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def firmware_elf(tmp_path_factory) -> Path:
-    """The real firmware (make -C firmware) and the harness, built once."""
+    """The real firmware (make -C firmware) and the harness, built once.
+
+    MIRRORSCAN_FIRMWARE_ELF=path runs the tests on that ELF instead of building one (a
+    candidate build, or the committed firmware while the working tree is being edited)."""
     if not have_avr_toolchain():
         pytest.skip("avr-gcc / simavr not installed (CI installs them: bash .ci/setup --test)")
-    _make("-C", str(REPO / "firmware"))
     _make("-C", str(REPO / "firmware" / "sim"), "harness")
+    given = os.environ.get("MIRRORSCAN_FIRMWARE_ELF")
+    if given:
+        assert Path(given).is_file(), f"MIRRORSCAN_FIRMWARE_ELF={given}: no such file"
+        return _private_copy(Path(given), tmp_path_factory)
+    _make("-C", str(REPO / "firmware"))
     return _private_copy(ELF, tmp_path_factory)
 
 

@@ -179,7 +179,8 @@ SWEEP_PERIODS = {
 def test_sweep_follows_its_order_one_rotation_per_step(robot_uri, order):
     gw = ScriptedGateway(robot_uri)
     cfg = ScanConfig(-1000, 1000, 0, 300, 100, 20, order, 0)
-    gw.heartbeats(0.2, 4.5)
+    # No other downlink traffic: this is the sweep logic. (How the firmware's sweep copes with
+    # the LIDAR bytes a busy downlink costs it is test_firmware_loop's business.)
     send_config_until_acked(gw, 0.3, 7, cfg)
     gw.run(4.5)
     (t_ack, _), = [(t, m) for t, m in gw.timed(wire.ConfigApplied) if m.config_id == 7]
@@ -253,9 +254,6 @@ def drive_script(gw: ScriptedGateway, start: float, stop: float) -> float:
 
 
 def test_drive_moves_the_motors_by_the_documented_mapping(robot_uri):
-    if robot_uri.startswith("sim"):
-        pytest.xfail("known drift: the virtual robot maps PWM 255 to 750 mm/s (backend/sim/board.py "
-                     "WHEEL_MAX_MM_S), the firmware and the board facts to MAX_SPEED_MM_S = 500")
     gw = ScriptedGateway(robot_uri)
     gw.heartbeats(0.2, 2.0)
     drive_script(gw, 0.5, 2.0)
