@@ -25,39 +25,9 @@ def main(argv=None) -> int:
         sys.setswitchinterval(switch)  # how long a thread may hold the GIL while others wait
     ports = [a for a in args if not a.startswith("--")]
 
-    from backend.gateway import Gateway
-    from backend.links import open_link
-    from backend.session import RobotSession
+    from bench.timed import TimedGateway
 
-    class TimedSession(RobotSession):
-        """Stamps the moment each slice's points are stored."""
-
-        def __init__(self, *a, **k):
-            super().__init__(*a, **k)
-            self.stored_at: list[float] = []
-
-        def on_bytes(self, data, t):
-            before = self._slices
-            super().on_bytes(data, t)
-            if self._slices != before:
-                now = time.perf_counter()
-                self.stored_at.extend([now] * (self._slices - before))
-
-        def update_perception(self, t):
-            if ingest_only:
-                return self._perception_result
-            return super().update_perception(t)
-
-    class TimedGateway(Gateway):
-        def connect(self, uri, *, name=None, mount=None, capacity=None, start=True, **options):
-            session = TimedSession(open_link(uri, **options), mount=mount, name=name or uri)
-            if start:
-                session.start()
-            with self._lock:
-                self._sessions.append(session)
-            return session
-
-    gateway = TimedGateway()
+    gateway = TimedGateway(perception=not ingest_only)
     try:
         sessions = [gateway.connect(f"serial://{port}") for port in ports]
         deadline = time.monotonic() + 30

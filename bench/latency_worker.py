@@ -37,38 +37,6 @@ PREFILL_S = 6.0   # robot stream fed untimed first, so the store holds two sweep
 STREAM_S = 30.0   # then this much more of it, repeated as needed
 
 
-def make_session_class():
-    from backend.session import RobotSession
-
-    class TimedSession(RobotSession):
-        """A RobotSession that stamps when each slice's points and verdict are ready."""
-
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            self.slice_stored = threading.Event()
-            self.points_at: list[float] = []          # perf_counter when slice k was stored
-            self.updates: list[tuple[int, float]] = []  # (slices included, perf_counter at end)
-            self.verdict_on_arrival = False
-
-        def on_bytes(self, data, t):
-            before = self._slices
-            super().on_bytes(data, t)
-            if self._slices != before:
-                done = time.perf_counter()
-                self.points_at.extend([done] * (self._slices - before))
-                if self.verdict_on_arrival:
-                    self.update_perception(t)
-                self.slice_stored.set()
-
-        def update_perception(self, t):
-            included = self._slices
-            result = super().update_perception(t)
-            self.updates.append((included, time.perf_counter()))
-            return result
-
-    return TimedSession
-
-
 class Feeder:
     """Writes a robot stream into the pty master, one timed slice frame at a time."""
 
@@ -107,7 +75,7 @@ class Feeder:
                 continue
             time.sleep(0.003)
             session.slice_stored.clear()
-            expected = session._slices + 1
+            expected = session.slice_count + 1
             t_written = self.write(frame)
             if session.slice_stored.wait(1.0):
                 written.append((t_written, expected))
@@ -120,8 +88,8 @@ def latencies(session, written) -> dict:
     points, scheduled = [], []
     updates = list(session.updates)
     for t_written, k in written:
-        points.append((session.points_at[k - 1] - t_written) * 1000)
-        done = next((t for included, t in updates if included >= k and t >= session.points_at[k - 1]), None)
+        points.append((session.stored_at[k - 1] - t_written) * 1000)
+        done = next((t for included, t in updates if included >= k and t >= session.stored_at[k - 1]), None)
         if done is not None:
             scheduled.append((done - t_written) * 1000)
     return {"points": points, "verdict": scheduled}
@@ -139,7 +107,7 @@ def drain(master: int, stop: threading.Event) -> None:
                 return
 
 
-def measure(session_cls, slices: int, gateway_connect) -> dict:
+def measure(slices: int, gateway_connect) -> dict:
     master, slave = os.openpty()
     tty.setraw(slave)
     port = os.ttyname(slave)
@@ -181,33 +149,19 @@ def main(argv=None) -> int:
     ap.add_argument("--slices", type=int, default=200)
     ap.add_argument("--gui", action="store_true")
     args = ap.parse_args(argv)
-    session_cls = make_session_class()
+    from bench.timed import TimedGateway
 
     if not args.gui:
-        from backend.links import open_link
-
-        def connect(uri):
-            session = session_cls(open_link(uri))
-            session.start()
-            return session
-        result = measure(session_cls, args.slices, connect)
+        with TimedGateway() as gateway:
+            result = measure(args.slices, gateway.connect)
         print(json.dumps(result))
         return 0
 
-    from backend.gateway import Gateway
-    from backend.links import open_link
+    from PySide6 import QtCore
+
     from app.settings import Settings
     from app.terminal import Terminal
     from app.window import MainWindow, make_application
-    from PySide6 import QtCore
-
-    class TimedGateway(Gateway):
-        def connect(self, uri, *, name=None, mount=None, capacity=None, start=True, **options):
-            session = session_cls(open_link(uri, **options), mount=mount, name=name)
-            session.start()
-            with self._lock:
-                self._sessions.append(session)
-            return session
 
     app = make_application()
     settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
@@ -221,16 +175,17 @@ def main(argv=None) -> int:
     def connect(uri):
         window.connect_robot(uri)
         deadline = time.monotonic() + 10
-        while not terminal.gateway.sessions and time.monotonic() < deadline:
+        while time.monotonic() < deadline:
+            sessions = terminal.gateway.sessions
+            if sessions and sessions[0].link.running:
+                return sessions[0]
             time.sleep(0.01)
-        if not terminal.gateway.sessions:
-            raise RuntimeError("the terminal did not connect the pty robot")
-        return terminal.gateway.sessions[0]
+        raise RuntimeError("the terminal did not connect the pty robot within 10 s")
 
     def work():
         try:
             frames_before = window.frames_drawn
-            out.update(measure(session_cls, args.slices, connect))
+            out.update(measure(args.slices, connect))
             out["gui_frames_drawn"] = window.frames_drawn - frames_before
         except Exception as exc:  # reported to the parent, which says "failed: …"
             out["error"] = f"{type(exc).__name__}: {exc}"

@@ -53,23 +53,16 @@ def main(argv=None) -> int:
     from app.settings import Settings
     from app.terminal import Terminal
     from app.window import DEFAULT_SIZE, MainWindow, make_application
-    from backend.gateway import Gateway
     from backend.session import DEFAULT_CAPACITY
     from bench.b_perception import scene_cloud
+    from bench.timed import TimedGateway
 
     capacity = max(DEFAULT_CAPACITY, args.points + 200_000)
-
-    class RoomyGateway(Gateway):
-        """Sessions with a store big enough for the benchmark's points plus the live ones."""
-
-        def connect(self, uri, **kwargs):
-            kwargs["capacity"] = capacity
-            return super().connect(uri, **kwargs)
 
     app = make_application()
     settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
     settings_file.close()
-    terminal = Terminal(gateway=RoomyGateway())
+    terminal = Terminal(gateway=TimedGateway(capacity=capacity))  # a store big enough for N + live
     window = MainWindow(terminal=terminal, settings=Settings(settings_file.name))
     window.persist = False
     window.resize(*DEFAULT_SIZE)
