@@ -12,7 +12,6 @@
 ARDUINO_AVR ?= /usr/share/arduino/hardware/arduino/avr
 CORE_DIR    := $(ARDUINO_AVR)/cores/arduino
 VARIANT_DIR := $(ARDUINO_AVR)/variants/standard
-SOFTSER_DIR := $(ARDUINO_AVR)/libraries/SoftwareSerial/src
 
 MCU     := atmega328p
 F_CPU   := 16000000L
@@ -34,7 +33,7 @@ AVRDUDE := avrdude
 
 DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10807 -DARDUINO_AVR_UNO \
             -DARDUINO_ARCH_AVR -DDECIMAL_DIG=__DECIMAL_DIG__
-INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR) -I$(SOFTSER_DIR)
+INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR)
 OPT      := -Os -g -flto -ffunction-sections -fdata-sections
 CFLAGS_COMMON   := $(DEFS) $(INCLUDES) $(OPT) -MMD -MP
 CXXFLAGS_COMMON := $(CFLAGS_COMMON) -std=gnu++11 -fno-exceptions -fno-threadsafe-statics \
@@ -48,13 +47,13 @@ FW_CPP := $(wildcard $(SRC_DIR)/*.cpp)
 FW_OBJ := $(patsubst $(SRC_DIR)/%,$(BUILD)/fw/%.o,$(FW_C) $(FW_CPP)) $(BUILD)/fw/mirrorscan.ino.o
 
 CORE_C   := $(wildcard $(CORE_DIR)/*.c)
-CORE_CPP := $(wildcard $(CORE_DIR)/*.cpp) $(SOFTSER_DIR)/SoftwareSerial.cpp
+CORE_CPP := $(wildcard $(CORE_DIR)/*.cpp)
 CORE_S   := $(wildcard $(CORE_DIR)/*.S)
 CORE_OBJ := $(patsubst %,$(BUILD)/core/%.o,$(notdir $(CORE_C) $(CORE_CPP) $(CORE_S)))
 CORE_LIB := $(BUILD)/core/libcore.a
 
 vpath %.c   $(CORE_DIR)
-vpath %.cpp $(CORE_DIR) $(SOFTSER_DIR)
+vpath %.cpp $(CORE_DIR)
 vpath %.S   $(CORE_DIR)
 
 .PHONY: all hex size flash host-test clean

@@ -2,8 +2,6 @@
  * HC-05 + differential drive). The logic lives in src/ (the IDE compiles that folder
  * too); this sketch only hands the main loop to it. Wiring and build: firmware/README.md.
  */
-#include <SoftwareSerial.h>   /* tells the IDE to link the bundled library (used in src/) */
-
 #include "src/app.h"
 #include "src/hal.h"
 

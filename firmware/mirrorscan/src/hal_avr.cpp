@@ -7,16 +7,13 @@
  */
 #ifdef __AVR__
 #include <Arduino.h>
-#include <SoftwareSerial.h>
 #include <avr/wdt.h>
 
 #include "board.h"
 #include "hal.h"
 #include "servo.h"
+#include "softuart.h"
 #include "uart.h"
-
-/* one SoftwareSerial: it listens to the HC-05 and talks to the A1 */
-static SoftwareSerial soft_serial(PIN_GATEWAY_RX, PIN_LIDAR_TX);
 
 static uint8_t mcusr_at_boot __attribute__((section(".noinit")));
 
@@ -38,7 +35,7 @@ void hal_init(void)
     pinMode(PIN_STATUS_LED, OUTPUT);
     hal_motors_write(0, 0);
     uart_init(LINK_BAUD);
-    soft_serial.begin(LINK_BAUD);
+    softuart_init();               /* D2 <- HC-05, D3 -> A1 */
     servo_init(servo_pulse_for_alpha(DEFAULT_ALPHA_MIN_CDEG));
     wdt_enable(WDTO_500MS);
 }
@@ -51,14 +48,11 @@ uint16_t hal_lidar_overruns(void) { return uart_rx_lost(); }
 uint8_t hal_link_tx_free(void) { return uart_tx_free(); }
 void hal_link_put(uint8_t byte) { uart_put(byte); }
 
-int16_t hal_gateway_read(void)
-{
-    return soft_serial.available() ? (int16_t)soft_serial.read() : -1;
-}
+int16_t hal_gateway_read(void) { return softuart_read(); }
 
 void hal_lidar_send(const uint8_t *bytes, uint8_t n)
 {
-    soft_serial.write(bytes, n);   /* ~87 us per byte with interrupts off */
+    softuart_write(bytes, n);      /* ~87 us per byte with interrupts off */
 }
 
 void hal_lidar_motor(uint8_t on) { digitalWrite(PIN_LIDAR_MOTOR, on ? HIGH : LOW); }
