@@ -16,6 +16,7 @@ class Bridge(QtCore.QObject):
     frame = QtCore.Signal(object)  # app.frames.Frame
     connected = QtCore.Signal(str, object)  # uri, session (or None) — from the connect worker
     connect_failed = QtCore.Signal(str, str)  # uri, one-line reason
+    message = QtCore.Signal(str, str)  # kind, one line (e.g. a display frame that failed)
 
     def post_event(self, robot: str, event) -> None:
         self.event.emit(robot, event)

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from backend.geometry import Mount, odom_to_robot
-from backend.points import KIND_PLANAR, PointSet
+from backend.points import PointSet
 from backend.protocol import ScanConfig
 
 _F32 = np.float32
@@ -142,15 +142,17 @@ class FramePump:
     """Builds frames for one robot session at ≤ ``rate_hz`` on its own thread.
 
     ``snapshot_fn()`` returns the session snapshot; ``frame_fn(snapshot, settings)`` turns it
-    into a :class:`Frame`; ``deliver(frame)`` hands it over (the bridge's queued signal).
+    into a :class:`Frame`; ``deliver(frame)`` hands it over (the bridge's queued signal);
+    ``on_error(text)`` is told once, in one line, when building frames starts failing.
     A frame is only built after the previous one was consumed (:meth:`consumed`), so a slow
     GUI gets fewer frames instead of a growing queue.
     """
 
-    def __init__(self, snapshot_fn, frame_fn, deliver, rate_hz: float = 30.0):
+    def __init__(self, snapshot_fn, frame_fn, deliver, on_error=None, rate_hz: float = 30.0):
         self._snapshot_fn = snapshot_fn
         self._frame_fn = frame_fn
         self._deliver = deliver
+        self._on_error = on_error
         self._period = 1.0 / rate_hz
         self._settings = FrameSettings()
         self._stop = threading.Event()
@@ -198,10 +200,13 @@ class FramePump:
                 message = f"display frame failed: {type(exc).__name__}: {exc}"
                 if message != self.error:
                     self.error = message
+                    if self._on_error is not None:
+                        self._on_error(message)
                 continue
+            self.error = ""
             self._ready.clear()
             self._deliver(frame)
 
 
 __all__ = ["Frame", "FrameSettings", "FramePump", "build_points", "colour_points", "decimate",
-           "scan_frustum", "KIND_PLANAR", "DEFAULT_POINT_BUDGET"]
+           "scan_frustum", "DEFAULT_POINT_BUDGET"]

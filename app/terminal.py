@@ -80,6 +80,7 @@ class Terminal(QtCore.QObject):
         self.bridge.receive(self.bridge.frame, self._on_frame)
         self.bridge.receive(self.bridge.connected, self._on_connected)
         self.bridge.receive(self.bridge.connect_failed, self._on_connect_failed)
+        self.bridge.receive(self.bridge.message, self.message.emit)
 
     # -- robots ------------------------------------------------------------------------------
     def connect_robot(self, uri: str, **options) -> None:
@@ -143,6 +144,7 @@ class Terminal(QtCore.QObject):
                 lambda: session.snapshot(max_age=self._settings.decay_s),
                 lambda snap, settings: build_frame(name, snap, settings, session.mount),
                 self.bridge.post_frame,
+                on_error=lambda text: self.bridge.message.emit("error", text),
             )
             self._pump.update_settings(**self._settings.__dict__)
             self._pump.start()

@@ -6,16 +6,14 @@ Run with::
 
 GL views cannot render on QT_QPA_PLATFORM=offscreen, and Qt aborts the whole process when
 it finds no display, so without DISPLAY these tests are skipped with that reason instead.
+Helpers the tests share live in guisupport.py.
 """
 
 from __future__ import annotations
 
 import os
 import sys
-import threading
-import time
 
-import numpy as np
 import pytest
 
 if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
@@ -30,10 +28,6 @@ QtCore.QCoreApplication.setAttribute(QtCore.Qt.AA_ShareOpenGLContexts)
 
 from app.settings import Settings  # noqa: E402
 from app.window import DEFAULT_SIZE, MainWindow  # noqa: E402
-from backend.geometry import odom_to_robot  # noqa: E402
-from widgets.view3d import BACKGROUND  # noqa: E402
-
-SIM_SPEED = 8  # simulated seconds per wall second: sweeps take ≈ 0.35 s of wall time
 
 
 @pytest.fixture
@@ -46,123 +40,3 @@ def window(qtbot, tmp_path):
     qtbot.waitExposed(w)
     yield w
     w.close()
-
-
-def connect_sim(qtbot, window, uri="sim://demo", timeout_ms=20000, **options):
-    """Connect a virtual robot and wait for drawn points and the robot's config."""
-    before = len(window.terminal.robots)
-    window.connect_robot(uri, speed=options.pop("speed", SIM_SPEED), **options)
-    qtbot.waitUntil(lambda: len(window.terminal.robots) > before, timeout=timeout_ms)
-    qtbot.waitUntil(lambda: window.view3d.point_count > 0, timeout=timeout_ms)
-    return window.terminal.current().session
-
-
-def snapshot(window):
-    return window.terminal.current().session.snapshot()
-
-
-def non_background(image, tolerance=40) -> int:
-    """Pixels of a QImage that differ clearly from the 3D view's background colour."""
-    a = qimage_array(image)[..., :3].astype(np.int16)
-    return int((np.abs(a - np.array(BACKGROUND, np.int16)).max(axis=2) > tolerance).sum())
-
-
-def qimage_array(image) -> np.ndarray:
-    """(H, W, 4) uint8 copy of a QImage (converted to RGBA8888)."""
-    from PySide6 import QtGui
-
-    img = image.convertToFormat(QtGui.QImage.Format_RGBA8888)
-    ptr = img.constBits()
-    return np.frombuffer(ptr, np.uint8, count=img.sizeInBytes()).reshape(
-        img.height(), img.bytesPerLine() // 4, 4)[:, : img.width()].copy()
-
-
-def robot_frame_points(snap, kind=None, since=None):
-    """Points of a snapshot in the robot frame, optionally of one kind and newer than ``since``."""
-    pts = snap.points
-    mask = np.ones(len(pts), bool)
-    if kind is not None:
-        mask &= pts.kind == kind
-    if since is not None:
-        mask &= pts.t >= since
-    return odom_to_robot(pts.xyz[mask], *snap.pose)
-
-
-class PtyRobot:
-    """A virtual robot behind a pseudo-terminal, reached by the terminal as serial://PATH.
-
-    The path is a symlink the test controls, so the "port" can vanish (master closed) and
-    come back (a new pty behind the same path), like an HC-05 that drops out of range.
-    The robot runs on a thread at ``speed`` × real time in 10 ms steps.
-    """
-
-    def __init__(self, path, speed=2.0, seed=0):
-        from backend.sim import VirtualRobot, load_scene
-
-        self.path = str(path)
-        self.robot = VirtualRobot(load_scene("demo"), seed=seed)
-        self.speed = speed
-        self._lock = threading.Lock()
-        self._master = None
-        self._stop = threading.Event()
-        self.open()
-        self._thread = threading.Thread(target=self._run, name="pty robot", daemon=True)
-        self._thread.start()
-
-    def open(self):
-        master, slave = os.openpty()
-        name = os.ttyname(slave)
-        os.close(slave)  # the link opens it by name; the pty lives while the master is open
-        os.set_blocking(master, False)
-        self._point(name)
-        with self._lock:
-            self._master = master
-
-    def vanish(self):
-        self._point(self.path + ".gone")  # never leave the path on a recycled /dev/pts number
-        with self._lock:
-            master, self._master = self._master, None
-        if master is not None:
-            os.close(master)
-
-    def _point(self, target):
-        tmp = self.path + ".tmp"
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-        os.symlink(target, tmp)
-        os.replace(tmp, self.path)
-
-    def _run(self):
-        step = 0.010
-        next_t = time.monotonic()
-        deadline = next_t + 120.0  # bound the thread whatever happens to the test
-        while not self._stop.is_set() and time.monotonic() < deadline:
-            with self._lock:
-                master = self._master
-                if master is not None:
-                    try:
-                        data = os.read(master, 4096)
-                    except (BlockingIOError, OSError):
-                        data = b""
-                    if data:
-                        self.robot.receive(data)
-                    out = self.robot.step(step)
-                    try:
-                        if out:
-                            os.write(master, out)
-                    except (BlockingIOError, OSError):
-                        pass  # nobody reading (port closed): the bytes are lost, as on a radio
-            next_t += step / self.speed
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                self._stop.wait(delay)
-            else:
-                next_t = time.monotonic()
-
-    def close(self):
-        self._stop.set()
-        self._thread.join(5)
-        self.vanish()
-        for p in (self.path, self.path + ".tmp"):
-            if os.path.lexists(p):
-                os.unlink(p)

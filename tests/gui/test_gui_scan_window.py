@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from PySide6 import QtCore
 from PySide6.QtTest import QTest
 
 from backend.points import KIND_MIRRORED
-from conftest import connect_sim, robot_frame_points, snapshot
+from guisupport import connect_sim, robot_frame_points, snapshot
 
 
 def mirrored_beta_deg(xyz, mount):

@@ -11,7 +11,7 @@ from PySide6 import QtGui
 
 from app.settings import Settings
 from app.window import DEFAULT_SIZE, MainWindow
-from conftest import non_background, qimage_array
+from guisupport import non_background, qimage_array
 
 
 def test_screenshot_option_writes_the_window_with_its_gl_view(tmp_path):

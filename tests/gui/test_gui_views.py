@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from conftest import connect_sim, non_background, qimage_array, snapshot
+from guisupport import connect_sim, non_background, qimage_array, snapshot
 
 
 def _render(qtbot, window):

@@ -3,7 +3,7 @@ view comes back; several robots are listed and selectable."""
 
 from __future__ import annotations
 
-from conftest import PtyRobot, connect_sim, snapshot
+from guisupport import PtyRobot, connect_sim, snapshot
 
 
 def test_serial_link_loss_is_shown_and_recovered(qtbot, window, tmp_path):

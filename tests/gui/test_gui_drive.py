@@ -9,7 +9,7 @@ from PySide6 import QtCore
 from PySide6.QtTest import QTest
 
 from backend.control import Mode
-from conftest import connect_sim, snapshot
+from guisupport import connect_sim, snapshot
 
 
 def _moved(a, b) -> float:
