@@ -23,7 +23,7 @@ COLOR_MODES = ("height", "range", "age")
 
 CAMERA_PRESETS = {
     # name: (distance m, elevation deg, azimuth deg, centre in the robot frame)
-    "driver": (2.2, 14.0, 180.0, (1.4, 0.0, 0.25)),
+    "driver": (2.8, 24.0, 180.0, (1.5, 0.0, 0.2)),
     "top": (7.0, 90.0, 180.0, (1.5, 0.0, 0.0)),
     "iso": (6.0, 32.0, 215.0, (1.3, 0.0, 0.2)),
 }
