@@ -92,7 +92,8 @@ class AutoParams:
     robot stops and turns on the spot (``spin_turn_mrad_s``) toward the freer side — the side
     with less obstacle density within ``side_density_radius_m``, each occupied column weighted
     by (radius − its distance) — until an arc is free for ``stop_distance_m + resume_margin_m``.
-    Arcs: ``n_arcs`` curvatures in ±``max_curvature`` (rad/m; 2.5 = 0.4 m radius), scored by
+    Arcs: ``n_arcs`` curvatures in ±``max_curvature`` (rad/m; 2.5 = 0.4 m radius), each as
+    free as the least free of it and its two neighbours in the fan, scored by
     ``w_free``·free/lookahead − ``w_goal``·|heading error after probe_m|/π −
     ``w_smooth``·|change of curvature|/(2·max).  A goal more than ``spin_to_goal_rad`` off
     the nose is turned toward on the spot.
@@ -158,6 +159,9 @@ class AvoidancePolicy:
         curvatures = np.linspace(-a.max_curvature, a.max_curvature, a.n_arcs)
         look = perception.params.lookahead_m
         free = np.minimum(perception.path_clearance(curvatures), look)
+        # An arc is only as free as its neighbours in the fan (the VFH's valley smoothing):
+        # the motion lags the choice by the turn-rate slew, and obstacles fall between arcs.
+        free = np.minimum(free, np.minimum(np.r_[free[0], free[:-1]], np.r_[free[1:], free[-1]]))
 
         threshold = a.stop_distance_m + (a.resume_margin_m if self._spin_dir else 0.0)
         usable = free > threshold
