@@ -418,7 +418,34 @@ static void test_lidar_byte_loss(void)
     /* 3 bytes lost in every 600 (a command byte every ~50 ms on SoftwareSerial) */
     run_lidar(16 + 4000, 600, 3);
     slices = count(MSG_SCAN_SLICE);
-    CHECK(slices >= 25);
+    CHECK(slices >= 28);                              /* a slice every rotation */
+    {
+        /* slices hold only window samples, and the sweep skips no position */
+        static const int order[] = {0, 16, 8, 4, 20, 12, 2, 18, 10, 6, 14, 1, 17, 9, 5, 13, 3,
+                                    19, 11, 7, 15};
+        int i, k = 0, prev_rot = -1;
+        for (i = 0; i < n_msgs; i++) {
+            const rx_msg *m = &msgs[i];
+            int j, n = (m->len - 10) / 3;
+            int16_t start;
+            if (m->type != MSG_SCAN_SLICE)
+                continue;
+            start = wire_get_i16(m->payload + 8);
+            CHECK(start >= -1280 && start <= 1280);
+            CHECK(n <= 30);
+            for (j = 0; j < n; j++) {
+                const uint8_t *p = m->payload + 10 + 3 * j;
+                uint32_t w = p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16);
+                CHECK_EQ(w & 0x3FFF, 1500);
+                CHECK(start + (int)(w >> 14) * 8 <= 1284);
+            }
+            CHECK_EQ(m->payload[2], order[k % 21]);
+            if (prev_rot >= 0)
+                CHECK_EQ(wire_get_u16(m->payload), prev_rot + 1);
+            prev_rot = wire_get_u16(m->payload);
+            k++;
+        }
+    }
     CHECK(the_app.lidar.parser.lost > 0);
     CHECK(wire_get_u16(last(MSG_TELEMETRY)->payload + 10) > 0);     /* counted */
     CHECK_EQ(count_error(ERR_LIDAR_TIMEOUT), 0);                    /* not fatal */

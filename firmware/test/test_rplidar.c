@@ -171,10 +171,60 @@ static void test_driver(void)
     CHECK_EQ(got, 20);
 }
 
+static void test_angle_track(void)
+{
+    /* a misaligned sample can pass the check bits: its angle gives it away */
+    static const uint8_t descriptor[] = {0xA5, 0x5A, 0x05, 0x00, 0x00, 0x40, 0x81};
+    uint8_t s[5];
+    rplidar l;
+    rplidar_sample out;
+    int got = 0, i;
+    uint16_t lost0;
+    n_sent = 0;
+    rplidar_init(&l, record_send, 0);
+    rplidar_poll(&l, 20);
+    feed_all(&l, descriptor, 7, 20, &got);
+    for (i = 0; i < 10; i++) {                        /* 10 deg .. 22.6 deg */
+        make_sample(s, (uint16_t)(640 + 86 * i), 4000, 0);
+        feed_all(&l, s, 5, 21, &got);
+    }
+    CHECK_EQ(got, 10);
+    lost0 = l.parser.lost;
+    make_sample(s, 200 * 64, 1234, 0);                /* garbage that looks like a sample */
+    CHECK_EQ(rplidar_feed(&l, s[0], 22, &out) + rplidar_feed(&l, s[1], 22, &out) +
+             rplidar_feed(&l, s[2], 22, &out) + rplidar_feed(&l, s[3], 22, &out) +
+             rplidar_feed(&l, s[4], 22, &out), 0);
+    CHECK_EQ(l.parser.lost, lost0 + 5);               /* dropped and counted */
+    make_sample(s, (uint16_t)(640 + 86 * 10), 4000, 0);
+    got = 0;
+    feed_all(&l, s, 5, 23, &got);
+    CHECK_EQ(got, 1);                                 /* the track goes on */
+    /* scattered jumps are all dropped */
+    {
+        static const uint16_t jumps[] = {23000, 5000, 15000, 8000};
+        for (i = 0; i < 4; i++) {
+            make_sample(s, jumps[i], 4000, 0);
+            feed_all(&l, s, 5, 24, &got);
+        }
+        CHECK_EQ(got, 1);
+    }
+    /* a run of three that follow each other: the A1 really is there now (third taken) */
+    got = 0;
+    for (i = 0; i < 3; i++) {
+        make_sample(s, (uint16_t)(22900 + 56 * i), 4000, 0);
+        feed_all(&l, s, 5, 25, &got);
+    }
+    CHECK_EQ(got, 1);
+    make_sample(s, 40, 4000, 1);                      /* 359.x -> 0.6 deg follows */
+    feed_all(&l, s, 5, 26, &got);
+    CHECK_EQ(got, 2);
+}
+
 void test_rplidar(void)
 {
     test_clean_stream();
     test_garbage_then_samples();
     test_lost_bytes_resync();
     test_driver();
+    test_angle_track();
 }

@@ -60,6 +60,44 @@ static void enter(rplidar *l, uint8_t state, uint32_t now_ms)
     l->since_ms = now_ms;
     l->desc_n = 0;
     l->parser.n = 0;
+    l->have_angle = 0;        /* a new scan may start anywhere */
+    l->cand_n = 0;
+}
+
+#define FOLLOW_MIN_Q6 (-64)   /* -1 deg: the A1's own jitter              */
+#define FOLLOW_MAX_Q6 768     /* +12 deg: a few samples lost in a row     */
+#define CANDIDATE_RUN 3
+
+/* Does `angle` follow `prev` (mod 360 deg)? */
+static uint8_t follows(uint16_t prev, uint16_t angle)
+{
+    int32_t d = (int32_t)angle - prev;
+    if (d <= -(int32_t)(RPLIDAR_ANGLE_Q6_FULL / 2)) d += RPLIDAR_ANGLE_Q6_FULL;
+    if (d > (int32_t)(RPLIDAR_ANGLE_Q6_FULL / 2)) d -= RPLIDAR_ANGLE_Q6_FULL;
+    return d >= FOLLOW_MIN_Q6 && d <= FOLLOW_MAX_Q6;
+}
+
+/* 1 if the sample belongs to the A1's angle track (see rplidar.h). */
+static uint8_t plausible(rplidar *l, uint16_t angle)
+{
+    if (!l->have_angle || follows(l->last_angle_q6, angle)) {
+        l->have_angle = 1;
+        l->last_angle_q6 = angle;
+        l->cand_n = 0;
+        return 1;
+    }
+    if (l->cand_n && follows(l->cand_angle_q6, angle))
+        l->cand_n++;
+    else
+        l->cand_n = 1;
+    l->cand_angle_q6 = angle;
+    if (l->cand_n == CANDIDATE_RUN) {   /* the track moved: follow it */
+        l->last_angle_q6 = angle;
+        l->cand_n = 0;
+        return 1;
+    }
+    l->parser.lost = (uint16_t)(l->parser.lost + 5);
+    return 0;
 }
 
 void rplidar_init(rplidar *l, rplidar_send_fn send, uint32_t now_ms)
@@ -87,7 +125,7 @@ uint8_t rplidar_feed(rplidar *l, uint8_t byte, uint32_t now_ms, rplidar_sample *
         }
         return 0;
     case RPLIDAR_SCANNING:
-        if (rplidar_parser_feed(&l->parser, byte, out)) {
+        if (rplidar_parser_feed(&l->parser, byte, out) && plausible(l, out->angle_q6)) {
             l->last_sample_ms = now_ms;
             return 1;
         }

@@ -6,8 +6,12 @@
  *   byte1-2: u16 LE, bit0 check bit C (= 1), angle_q6 = value >> 1
  *   byte3-4: u16 LE distance_q2 (mm * 4, 0 = no return)
  * The parser resynchronises on ((b0 ^ (b0 >> 1)) & 1) == 1, C == 1 and angle < 360 deg,
- * and counts every byte it has to drop (lost bytes: e.g. while SoftwareSerial blocked
- * interrupts). The driver restarts a stalled scan and RESETs an A1 that stays silent.
+ * and counts every byte it has to drop (lost bytes: e.g. while the soft UART blocked
+ * interrupts). The check bits cannot catch every misaligned sample, so the driver also
+ * drops a sample whose angle does not follow the previous one (-1 .. +12 deg); three
+ * samples in a row that follow each other but not the old angle are taken as the A1's
+ * real position (after a gap) and the stream goes on from there. Dropped samples count
+ * as 5 lost bytes each. The driver restarts a stalled scan and RESETs a silent A1.
  */
 #ifndef MIRRORSCAN_RPLIDAR_H
 #define MIRRORSCAN_RPLIDAR_H
@@ -66,6 +70,11 @@ typedef struct {
     uint8_t state;
     uint8_t desc_n;           /* descriptor bytes matched so far */
     uint16_t restarts;        /* stalls + resets (mod 65536)     */
+    /* angle plausibility */
+    uint8_t have_angle;
+    uint16_t last_angle_q6;   /* of the last sample handed out   */
+    uint16_t cand_angle_q6;   /* a run of samples off the track  */
+    uint8_t cand_n;
 } rplidar;
 
 void rplidar_init(rplidar *l, rplidar_send_fn send, uint32_t now_ms);
