@@ -65,7 +65,7 @@ static void enter(rplidar *l, uint8_t state, uint32_t now_ms)
 }
 
 #define FOLLOW_MIN_Q6 (-64)   /* -1 deg: the A1's own jitter              */
-#define FOLLOW_MAX_Q6 768     /* +12 deg: a few samples lost in a row     */
+#define FOLLOW_MAX_Q6 384     /* +6 deg: a few samples lost in a row      */
 #define CANDIDATE_RUN 3
 
 /* Does `angle` follow `prev` (mod 360 deg)? */

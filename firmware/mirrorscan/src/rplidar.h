@@ -8,7 +8,7 @@
  * The parser resynchronises on ((b0 ^ (b0 >> 1)) & 1) == 1, C == 1 and angle < 360 deg,
  * and counts every byte it has to drop (lost bytes: e.g. while the soft UART blocked
  * interrupts). The check bits cannot catch every misaligned sample, so the driver also
- * drops a sample whose angle does not follow the previous one (-1 .. +12 deg); three
+ * drops a sample whose angle does not follow the previous one (-1 .. +6 deg); three
  * samples in a row that follow each other but not the old angle are taken as the A1's
  * real position (after a gap) and the stream goes on from there. Dropped samples count
  * as 5 lost bytes each. The driver restarts a stalled scan and RESETs a silent A1.
