@@ -58,6 +58,22 @@ def test_harness_carries_every_channel_of_the_sketch(sketch_elf):
     assert done.d2_sent == 14 and done.rx_handed == 64 and done.rx_overrun == 0
 
 
+def test_d2_is_driven_against_port_writes_and_the_pull_up(sketch_elf):
+    # SoftwareSerial enables D2's pull-up; the sketch now writes PORTD on every loop pass. The
+    # level the harness drives must win, as the HC-05's driver does on a real pin.
+    with AvrHarness(sketch_elf, watchdog_s=60) as h:
+        h.run_for(0.05)
+        h.soft_rx(b"t\x01")
+        h.run_for(0.01)
+        echoed = b""
+        for x in range(0, 256, 8):
+            h.soft_rx(bytes([ord("e"), x]))
+            echoed += b"".join(e.data for e in h.run_for(0.003) if isinstance(e, UartTx))
+        toggles = [e for e in h.run_for(0.01) if isinstance(e, PinLevels)]
+    assert len(toggles) > 20                        # D4 really is being written all the time
+    assert echoed == bytes(range(0, 256, 8))
+
+
 def test_harness_watchdog_ends_a_stuck_run(sketch_elf):
     h = AvrHarness(sketch_elf, speed=1.0, watchdog_s=1)   # real time: 30 s cannot finish in 1 s
     try:

@@ -313,6 +313,13 @@ static struct {
 
 static double soft_bit_cycles(void) { return (double)F_CPU_HZ / opt.soft_baud; }
 
+/* Drive D2 like the HC-05's TX does (simavr keeps an externally raised input level across
+ * writes to PORTD, pull-up or not: test_d2_is_driven_against_port_writes_and_the_pull_up). */
+static void d2_drive(int level)
+{
+    avr_raise_irq(portd_irq + PIN_SOFT_RX, level);
+}
+
 static avr_cycle_count_t d2_edge(avr_t *a, avr_cycle_count_t when, void *param)
 {
     (void)a; (void)param;
@@ -324,7 +331,7 @@ static avr_cycle_count_t d2_edge(avr_t *a, avr_cycle_count_t when, void *param)
         d2.bit = 0;
     }
     int level = d2.bit == 0 ? 0 : d2.bit == 9 ? 1 : (d2.cur >> (d2.bit - 1)) & 1;
-    avr_raise_irq(portd_irq + PIN_SOFT_RX, level);
+    d2_drive(level);
     d2.bit++;
     if (d2.bit == 10) { /* stop bit is on the line; the next start bit follows it */
         d2.bit = -1;
@@ -802,7 +809,7 @@ int main(int argc, char **argv)
     connect_pin(portd_irq, PIN_DIR_L, gpio_hook, ('D' << 8) | PIN_DIR_L);
     connect_pin(portb_irq, PIN_DIR_R, gpio_hook, ('B' << 8) | PIN_DIR_R);
     connect_pin(portb_irq, PIN_LED, gpio_hook, ('B' << 8) | PIN_LED);
-    avr_raise_irq(portd_irq + PIN_SOFT_RX, 1); /* the HC-05's TX idles high */
+    d2_drive(1); /* the HC-05's TX idles high */
     avr_cycle_timer_register(avr, opt.pwm_window, pwm_window, NULL);
 
     clock_gettime(CLOCK_MONOTONIC, &wall0);

@@ -4,11 +4,13 @@
 //   'e' x  write x on the UART (D1)          'l' x  analogWrite(5, x)    'r' x  analogWrite(6, x)
 //   'd' x  D7 = bit0, D8 = bit1, D4 = bit2, D13 = bit3                    's' x  servo pulse 1000 + 4x us
 //   'a' _  print analogRead(A0) in decimal and '\n' on the UART
+//   't' x  x != 0: toggle D4 on every loop pass (PORTD writes while bytes arrive on D2)
 // Every byte received on the UART (D0) is sent back out on D3 (SoftwareSerial TX).
 #include <Arduino.h>
 #include <SoftwareSerial.h>
 
 static SoftwareSerial link(2, 3);
+static bool toggle_d4;
 
 static void servo_us(unsigned us) { OCR1A = us * 2; }  // Timer1 ticks at 2 MHz
 
@@ -30,6 +32,8 @@ void setup()
 
 void loop()
 {
+    if (toggle_d4)
+        PORTD ^= _BV(PORTD4);
     while (Serial.available())
         link.write((uint8_t)Serial.read());
     if (link.available() >= 2) {
@@ -44,6 +48,7 @@ void loop()
             break;
         case 's': servo_us(1000 + 4 * (unsigned)arg); break;
         case 'a': Serial.println(analogRead(A0)); break;
+        case 't': toggle_d4 = arg != 0; break;
         }
     }
 }
