@@ -1,6 +1,6 @@
 /* app.h — the robot: wires the modules together and runs one main-loop pass.
  *
- * Data flows one way per pass: UART bytes -> rplidar -> scanner blocks; SoftwareSerial
+ * Data flows one way per pass: UART bytes -> rplidar -> scanner blocks; soft UART
  * bytes -> wire decoder -> commands -> config / motors; then the periodic messages and
  * the blocks go out through one streaming encoder, never more bytes than the UART's TX
  * ring takes right now (the loop never blocks on the link, so the A1's bytes keep

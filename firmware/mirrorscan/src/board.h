@@ -16,8 +16,8 @@
 /* ---- pins (Arduino numbering) ------------------------------------------- */
 #define PIN_LIDAR_RX      0   /* UART RX  <- RPLIDAR A1 TX                    */
 #define PIN_GATEWAY_TX    1   /* UART TX  -> HC-05 RXD                        */
-#define PIN_GATEWAY_RX    2   /* SoftwareSerial RX <- HC-05 TXD (commands)    */
-#define PIN_LIDAR_TX      3   /* SoftwareSerial TX -> A1 RX (requests)        */
+#define PIN_GATEWAY_RX    2   /* soft UART RX (INT0) <- HC-05 TXD (commands)  */
+#define PIN_LIDAR_TX      3   /* soft UART TX -> A1 RX (requests)             */
 #define PIN_LIDAR_MOTOR   4   /* A1 MOTOCTL, HIGH = motor spins               */
 #define PIN_MOTOR_L_PWM   5   /* analogWrite 0..255 (Timer0, OC0B)            */
 #define PIN_MOTOR_R_PWM   6   /* analogWrite 0..255 (Timer0, OC0A)            */

@@ -1,6 +1,6 @@
 /* hal.h — the few hardware operations the portable logic needs.
  *
- * hal_avr.cpp implements them on the Uno (own USART0 driver, SoftwareSerial on D2/D3,
+ * hal_avr.cpp implements them on the Uno (own USART0 driver, own soft UART on D2/D3,
  * Timer1 servo, analogWrite motors, ADC); the host unit tests link a fake
  * (firmware/test/fake_hal.c). Nothing else in src/ touches a register.
  */
@@ -23,7 +23,7 @@ uint16_t hal_lidar_overruns(void);       /* bytes the UART/ring lost (total) */
 uint8_t hal_link_tx_free(void);          /* bytes hal_link_put() takes now   */
 void hal_link_put(uint8_t byte);
 
-/* SoftwareSerial: RX <- HC-05 (commands), TX -> A1 (requests) */
+/* soft UART: RX <- HC-05 (commands), TX -> A1 (requests) */
 int16_t hal_gateway_read(void);          /* next byte, or -1                 */
 void hal_lidar_send(const uint8_t *bytes, uint8_t n);
 void hal_lidar_motor(uint8_t on);

@@ -25,10 +25,10 @@ void uart_init(uint32_t baud)
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
 }
 
-/* SoftwareSerial samples the gateway's bits from its pin-change ISR, timed from the
- * moment that ISR starts: every microsecond another ISR holds interrupts off shifts its
- * samples (a bit is 8.7 us at 115200). So this ISR takes the byte and lets interrupts in
- * again at once, with its own interrupt masked so it cannot nest. */
+/* The soft UART samples the gateway's bits from its INT0 ISR, timed from the moment that
+ * ISR starts: every microsecond another ISR holds interrupts off shifts its samples (a bit
+ * is 8.7 us at 115200). So this ISR takes the byte and lets interrupts in again at once,
+ * with its own interrupt masked so it cannot nest. */
 ISR(USART_RX_vect)
 {
     uint8_t overrun = UCSR0A & _BV(DOR0);          /* read before UDR0 */

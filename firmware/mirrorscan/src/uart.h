@@ -2,7 +2,7 @@
  *
  * Our own driver instead of HardwareSerial: the RX ring is twice the core's 64 bytes
  * (12 ms of A1 data at 115200) and a receiver overrun is counted, so a byte lost while
- * SoftwareSerial had interrupts off shows up in TELEMETRY.lidar_bytes_lost.
+ * the soft UART had interrupts off shows up in TELEMETRY.lidar_bytes_lost.
  * RX carries the A1's bytes, TX the frames for the HC-05.
  */
 #ifndef MIRRORSCAN_UART_H
