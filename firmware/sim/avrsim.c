@@ -313,10 +313,14 @@ static struct {
 
 static double soft_bit_cycles(void) { return (double)F_CPU_HZ / opt.soft_baud; }
 
-/* Drive D2 like the HC-05's TX does (simavr keeps an externally raised input level across
- * writes to PORTD, pull-up or not: test_d2_is_driven_against_port_writes_and_the_pull_up). */
+/* Drive D2 like the HC-05's TX does. simavr re-raises an input pin from its PORT bit (the
+ * pull-up SoftwareSerial turns on) when the firmware configures the port, which would pull
+ * a start bit up mid-byte; declaring the level as the pin's external drive makes simavr
+ * repeat it instead, as the stronger driver wins on a real pin. */
 static void d2_drive(int level)
 {
+    avr_ioport_external_t ext = {.name = 'D', .mask = 1 << PIN_SOFT_RX, .value = (unsigned)level << PIN_SOFT_RX};
+    avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('D'), &ext);
     avr_raise_irq(portd_irq + PIN_SOFT_RX, level);
 }
 
