@@ -92,6 +92,8 @@ class AutoParams:
     robot stops and turns on the spot (``spin_turn_mrad_s``) toward the freer side — the side
     with less obstacle density within ``side_density_radius_m``, each occupied column weighted
     by (radius − its distance) — until an arc is free for ``stop_distance_m + resume_margin_m``.
+    Too close to turn on the spot, it backs out straight at ``reverse_speed_mm_s`` while the way
+    behind is free for ``reverse_free_m``; otherwise it holds still.
     Arcs: ``n_arcs`` curvatures in ±``max_curvature`` (rad/m; 2.5 = 0.4 m radius), each as
     free as the least free of it and its two neighbours in the fan, scored by
     ``w_free``·free/lookahead − ``w_goal``·|heading error after probe_m|/π −
@@ -118,6 +120,8 @@ class AutoParams:
     w_smooth: float = 0.15
     spin_to_goal_rad: float = 1.75
     side_density_radius_m: float = 1.5
+    reverse_speed_mm_s: float = 80.0
+    reverse_free_m: float = 0.25
     perception_timeout_s: float = 0.6
 
 
@@ -136,10 +140,12 @@ class AvoidancePolicy:
         self.params = params or AutoParams()
         self._curvature = 0.0
         self._spin_dir = 0  # 0: not blocked; ±1: turning on the spot that way
+        self._backed_out = False  # backed out of a tight spot since the last free arc
 
     def reset(self) -> None:
         self._curvature = 0.0
         self._spin_dir = 0
+        self._backed_out = False
 
     def goal_reached(self, pose) -> bool:
         goal = self.params.goal_xy
@@ -163,7 +169,10 @@ class AvoidancePolicy:
         # the motion lags the choice by the turn-rate slew, and obstacles fall between arcs.
         free = np.minimum(free, np.minimum(np.r_[free[0], free[:-1]], np.r_[free[1:], free[-1]]))
 
-        threshold = a.stop_distance_m + (a.resume_margin_m if self._spin_dir else 0.0)
+        # Hysteresis: once blocked, go on only along a clearly free arc; after backing out of a
+        # tight spot, only along an arc free for the whole slow-down zone (no shuttling).
+        threshold = (a.slow_distance_m if self._backed_out else
+                     a.stop_distance_m + (a.resume_margin_m if self._spin_dir else 0.0))
         usable = free > threshold
         if abs(bearing) > a.spin_to_goal_rad and perception.spin_clear():
             self._spin_dir = 0
@@ -171,6 +180,7 @@ class AvoidancePolicy:
         if not usable.any():
             return self._blocked(perception, bearing)
         self._spin_dir = 0
+        self._backed_out = False
 
         heading_error = np.abs(_wrap(curvatures * a.probe_m - bearing))
         score = (a.w_free * free / look - a.w_goal * heading_error / np.pi
@@ -199,7 +209,11 @@ class AvoidancePolicy:
             else:
                 self._spin_dir = 1 if left < right else -1
         if not perception.spin_clear():
-            return 0.0, 0.0, "blocked: no room to turn"
+            # Too close to turn: back out straight if the way behind is free, else hold.
+            if perception.reverse_clearance() > a.reverse_free_m:
+                self._backed_out = True
+                return -a.reverse_speed_mm_s, 0.0, "blocked: backing out"
+            return 0.0, 0.0, "blocked: no room to turn or back out"
         side = "left" if self._spin_dir > 0 else "right"
         return 0.0, self._spin_dir * a.spin_turn_mrad_s, f"blocked: turning {side}"
 

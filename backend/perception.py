@@ -237,6 +237,11 @@ class PerceptionResult:
         """True if the robot can turn on the spot without touching anything seen."""
         return spin_clear(self.blocking_xy, self.params)
 
+    def reverse_clearance(self) -> float:
+        """Free travel (m) straight backwards (inf if clear for the look-ahead)."""
+        behind = self.blocking_xy * np.array([-1.0, 1.0], np.float32)
+        return float(path_clearance(behind, [0.0], self.params)[0])
+
 
 # ---------------------------------------------------------------------------------------------
 # Connected components of voxels

@@ -316,3 +316,23 @@ def test_a_setpoint_that_is_not_a_number_is_ignored(arbiter, rec):
     assert not arbiter.manual_setpoint(100, float("inf"), 0.0)
     assert arbiter.mode is Mode.IDLE and arbiter.command(0.05).is_stop
     assert len([x for x in rec.texts("control") if "not a number" in x]) == 2
+
+
+def test_too_close_to_turn_it_backs_out_straight():
+    # Walls hugging the front and both sides of the body; nothing behind.
+    # Sides 0.26 m off the axis: inside the 0.33 m turning disc, outside the 0.225 m corridor.
+    sides = np.vstack([np.c_[np.arange(-0.2, 0.3, 0.025), np.full(20, y), np.full(20, 0.2)] for y in (-0.26, 0.26)])
+    points = np.vstack((wall(0.30, -0.4, 0.4), sides)).astype(np.float32)
+    arbiter = Arbiter()
+    arbiter.engage_auto(0.0)
+    t, cmd = 0.0, None
+    for _ in range(10):
+        t += PERIOD
+        cmd = arbiter.command(t, Perception().update(points, (0, 0, 0), now=t))
+    assert cmd.speed_mm_s < 0 and cmd.turn_mrad_s == 0 and cmd.note == "blocked: backing out"
+    # A wall right behind too: hold still.
+    boxed = np.vstack((points, wall(-0.30, -0.4, 0.4)))
+    for _ in range(10):
+        t += PERIOD
+        cmd = arbiter.command(t, Perception().update(boxed, (0, 0, 0), now=t))
+    assert cmd.is_stop and cmd.note == "blocked: no room to turn or back out"
