@@ -20,7 +20,9 @@ Criteria for N robots, over a run of a few seconds:
 * p99 latency ≤ 5 ms — from the write of a slice frame's last byte to its points stored,
   pooled over all robots (perf_counter is CLOCK_MONOTONIC in both processes).
 N is stepped up until a criterion fails; the largest N that met both is the figure.  The
-same steps are run with perception off (`--ingest-only`) to show where the ceiling is.
+same steps are run with perception off (`--ingest-only`) to show where the ceiling is, and
+both again with the alternative design the bench compares against: the same sessions driven
+by one `selectors` thread for all ports instead of one link thread each (`--selector`).
 This process's own writing costs CPU on the same 2 cores; it is part of the measurement.
 """
 from __future__ import annotations
@@ -139,10 +141,9 @@ class Fleet:
 
 
 def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = False,
-              switch_interval: float | None = None, rate: float = LINK_BYTES_PER_S) -> dict:
+              selector: bool = False, rate: float = LINK_BYTES_PER_S) -> dict:
     fleet = Fleet(n, frames, seconds, rate)
-    options = (["--ingest-only"] if ingest_only else []) + (
-        [f"--switch-interval={switch_interval}"] if switch_interval else [])
+    options = (["--ingest-only"] if ingest_only else []) + (["--selector"] if selector else [])
     argv = [sys.executable, "-m", "bench.gateway_worker", *options, *fleet.ports]
     child = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
@@ -251,13 +252,16 @@ def run(ctx: Context) -> None:
            f"{projected.median:.0f} robots at most")
 
     steps = ctx.pick([1, 5, 10], [1, 5, 10, 20, 30, 50, 75, 100, 150])
-    rows = []
-    best = {}
-    for mode, ingest_only in (("full", False), ("ingest_only", True)):
+    modes = {  # name: (ingest only, one selector thread instead of a thread per link)
+        "full": (False, False), "ingest_only": (True, False),
+        "selector_full": (False, True), "selector_ingest_only": (True, True),
+    }
+    rows, best = [], {}
+    for mode, (ingest_only, selector) in modes.items():
         best[mode] = 0
         for n in steps:
             ctx.log(f"{mode}: {n} robots for {seconds:g} s")
-            res = run_fleet(n, frames, seconds, ingest_only)
+            res = run_fleet(n, frames, seconds, ingest_only, selector)
             met = ok(res, p99_limit)
             rows.append({"mode": mode, **res, "meets both": met})
             if not met:

@@ -1,38 +1,107 @@
-"""Child process of the gateway-scale benchmark: one gateway process, N serial:// robots.
+"""Child process of the gateway-scale benchmark: one gateway process, N serial robots.
 
-    python -m bench.gateway_worker [--ingest-only] [--switch-interval=S] PTY …
+    python -m bench.gateway_worker [--ingest-only] [--selector] PTY …
 
-Opens one `serial://PTY` session per argument through `backend.gateway.Gateway` (each with
-its own link thread, decoder, store and 10 Hz perception, as the terminal runs them), prints
-``ready`` once all are connected, and waits for a line on stdin.  Then it prints one JSON
-line: per robot, the perf_counter stamp at which each slice had been stored (in order) and
-the decoder's loss counters; and the process's CPU time between ``ready`` and the stop line.  ``--ingest-only`` skips perception (decode, reconstruct, store
-only), to show where the ceiling comes from; ``--switch-interval`` sets
-`sys.setswitchinterval` (default 5 ms) to show what GIL hand-over costs the link threads.
+Default: one `serial://PTY` session per argument through `backend.gateway.Gateway` — each
+with its own link thread (pyserial, 5 ms reads, ticks every ≤ 10 ms), decoder, store and
+10 Hz perception, exactly as the terminal runs them.
+
+``--selector`` is the alternative design the bench compares it with: the *same*
+`RobotSession` objects, but no link threads — one thread waits on all ports with
+`selectors` (epoll), hands whatever arrives to `session.on_bytes` and ticks every session
+every 10 ms.  ``--ingest-only`` skips perception (decode, reconstruct, store only).
+
+Prints ``ready`` once all robots are open and waits for a line on stdin; then prints one
+JSON line: per robot, the perf_counter stamp at which each slice had been stored (in order)
+and the decoder's loss counters; and the process's CPU time between ``ready`` and the stop.
 """
 from __future__ import annotations
 
 import json
+import os
+import selectors
 import sys
+import threading
 import time
+
+TICK_S = 0.010
+
+
+class PortLink:
+    """Just enough of a Link for a session driven by the selector loop: writes and a clock."""
+
+    mount = None
+
+    def __init__(self, port: str):
+        self.uri = f"serial://{port}"
+        self.port = port
+        self.fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        self.running = True
+
+    def write(self, data: bytes) -> None:
+        try:
+            os.write(self.fd, data)
+        except BlockingIOError:
+            pass  # as a full UART buffer would: a heartbeat is dropped, never waited for
+
+    def clock(self) -> float:
+        return time.monotonic()
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def selector_loop(sessions, stop: threading.Event) -> None:
+    """One thread for every robot: read what is ready, tick everyone every 10 ms."""
+    selector = selectors.DefaultSelector()
+    for session in sessions:
+        selector.register(session.link.fd, selectors.EVENT_READ, session)
+    next_tick = time.monotonic()
+    while not stop.is_set():
+        for key, _ in selector.select(max(0.0, next_tick - time.monotonic())):
+            try:
+                data = os.read(key.fd, 65536)
+            except BlockingIOError:
+                continue
+            if data:
+                key.data.on_bytes(data, time.monotonic())
+        now = time.monotonic()
+        if now >= next_tick:
+            for session in sessions:
+                session.on_tick(now)
+            next_tick = max(next_tick + TICK_S, now)
+    selector.close()
 
 
 def main(argv=None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     ingest_only = "--ingest-only" in args
-    switch = next((float(a.split("=", 1)[1]) for a in args if a.startswith("--switch-interval=")), None)
-    if switch:
-        sys.setswitchinterval(switch)  # how long a thread may hold the GIL while others wait
+    use_selector = "--selector" in args
     ports = [a for a in args if not a.startswith("--")]
 
-    from bench.timed import TimedGateway
+    from backend.links import LinkState
+    from bench.timed import TimedGateway, instrument
 
     gateway = TimedGateway(perception=not ingest_only)
+    stop = threading.Event()
+    loop = None
     try:
-        sessions = [gateway.connect(f"serial://{port}") for port in ports]
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not all(s.link.state.value == "connected" for s in sessions):
-            time.sleep(0.01)
+        if use_selector:
+            from backend.session import RobotSession
+
+            sessions = []
+            for port in ports:
+                session = instrument(RobotSession(PortLink(port), name=port))
+                session.perception_enabled = not ingest_only
+                session.on_link_state(LinkState.CONNECTED, port)
+                sessions.append(session)
+            loop = threading.Thread(target=selector_loop, args=(sessions, stop), daemon=True)
+            loop.start()
+        else:
+            sessions = [gateway.connect(f"serial://{port}") for port in ports]
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline and not all(s.link.state is LinkState.CONNECTED for s in sessions):
+                time.sleep(0.01)
         print("ready", flush=True)
         cpu_start, wall_start = time.process_time(), time.perf_counter()
         sys.stdin.readline()
@@ -40,12 +109,16 @@ def main(argv=None) -> int:
         out = []
         for s in sessions:
             st = s.stats()
-            out.append({"port": s.link.port if hasattr(s.link, "port") else s.name,
-                        "stored_at": s.stored_at, "frames": st.frames, "frames_lost": st.frames_lost,
-                        "frames_corrupt": st.frames_corrupt, "discarded_bytes": st.discarded_bytes,
-                        "bytes": st.bytes_received})
+            out.append({"port": getattr(s.link, "port", s.name), "stored_at": s.stored_at, "frames": st.frames,
+                        "frames_lost": st.frames_lost, "frames_corrupt": st.frames_corrupt,
+                        "discarded_bytes": st.discarded_bytes, "bytes": st.bytes_received})
         print(json.dumps({"robots": out, "cpu_s": cpu_s, "wall_s": wall_s}), flush=True)
     finally:
+        stop.set()
+        if loop is not None:
+            loop.join(2)
+            for s in sessions:
+                s.link.close()
         gateway.close()
     return 0
 

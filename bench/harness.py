@@ -166,6 +166,8 @@ class Result:
     notes: list[str] = field(default_factory=list)
     tables: dict[str, list[dict]] = field(default_factory=dict)
     seconds: float = 0.0
+    load_before: float | None = None   # 1-minute load average when it started / ended
+    load_after: float | None = None
 
     def metric(self, key: str, samples, unit: str) -> Stat:
         stat = Stat.of(samples, unit)
@@ -191,7 +193,7 @@ class Result:
     def as_dict(self) -> dict:
         return {
             "name": self.name, "title": self.title, "status": self.status, "reason": self.reason,
-            "seconds": round(self.seconds, 3),
+            "seconds": round(self.seconds, 3), "load_before": self.load_before, "load_after": self.load_after,
             "metrics": {k: v.as_dict() for k, v in self.metrics.items()},
             "goals": [g.as_dict() for g in self.goals],
             "notes": list(self.notes),

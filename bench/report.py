@@ -25,7 +25,7 @@ def _goal_line(g) -> str:
 def text(results: list[Result], machine: dict, quick: bool) -> str:
     lines = [f"mirrorscan bench ({'quick' if quick else 'full'} run)", "machine: " + machine_line(machine), ""]
     for r in results:
-        lines.append(f"== {r.name}: {r.title} ({r.seconds:.1f} s)")
+        lines.append(f"== {r.name}: {r.title} ({r.seconds:.1f} s, load {r.load_before} → {r.load_after})")
         if r.status != "ok":
             lines.append(f"   {r.status}: {r.reason}")
         for key, stat in r.metrics.items():
@@ -71,7 +71,8 @@ def markdown(results: list[Result], machine: dict, quick: bool, when: str) -> st
             out.append(f"| {r.name} | {g.text} | {fmt(g.measured)}{unit} | {'yes' if g.met else '**no**'} |")
         out.append("")
     for r in results:
-        out += [f"### {r.name} — {r.title}", ""]
+        out += [f"### {r.name} — {r.title}", "",
+                f"{r.seconds:.0f} s; machine load (1-min average) {r.load_before} → {r.load_after}.", ""]
         if r.status != "ok":
             out += [f"*{r.status}: {r.reason}*", ""]
         if r.metrics:

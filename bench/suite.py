@@ -8,6 +8,7 @@ rest of the suite still runs.
 from __future__ import annotations
 
 import importlib
+import os
 import time
 import traceback
 
@@ -47,6 +48,7 @@ def run_one(name: str, quick: bool, log=lambda text: None) -> Result:
     result = Result(name, title)
     ctx = Context(result, quick=quick, log=log)
     start = time.perf_counter()
+    result.load_before = _load()
     try:
         module = importlib.import_module(module_name)
         module.run(ctx)
@@ -59,4 +61,13 @@ def run_one(name: str, quick: bool, log=lambda text: None) -> Result:
         result.reason = f"{type(exc).__name__}: {exc}"
         result.notes.append(traceback.format_exc(limit=6))
     result.seconds = time.perf_counter() - start
+    result.load_after = _load()
     return result
+
+
+def _load() -> float | None:
+    """The 1-minute load average: how busy the machine was (other processes included)."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return None
