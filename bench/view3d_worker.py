@@ -69,14 +69,14 @@ def main(argv=None) -> int:
     window.show()
     out: dict = {"points": args.points}
     try:
-        if args.budget is not None:
-            terminal.set_view_options(point_budget=args.budget if args.budget > 0 else 1 << 62)
         window.connect_robot("sim://demo")
         if not spin(15, lambda: terminal.current() is not None):
             raise RuntimeError("the terminal did not connect sim://demo")
         session = terminal.current().session
         xyz, _, sweep, kind = scene_cloud(args.points)
         session.points.append(xyz, session.link.clock(), sweep=0, kind=kind)
+        if args.budget is not None:  # after the window restored its own options
+            terminal.set_view_options(point_budget=args.budget if args.budget > 0 else 1 << 62)
 
         swaps = [0]
         window.view3d.gl.frameSwapped.connect(lambda: swaps.__setitem__(0, swaps[0] + 1))
