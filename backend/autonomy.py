@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from backend.geometry import odom_to_robot, to_odom
+from backend.geometry import odom_to_robot
 from backend.perception import PerceptionResult
 
 PERSISTENT_UPDATES = 10

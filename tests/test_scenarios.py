@@ -7,6 +7,7 @@ deterministic and runs as fast as the machine goes.
 """
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -15,8 +16,9 @@ import pytest
 
 from backend import protocol as p
 from backend.autonomy import RunMonitor
-from backend.control import AutoParams, AvoidancePolicy, Mode
+from backend.control import Mode
 from backend.links.base import Link, LinkState
+from backend.perception import Perception
 from backend.session import RobotSession
 from backend.sim import VirtualRobot, load_scene
 
@@ -71,7 +73,7 @@ class Run:
         if config is not None:
             self.session.set_config(config)
         if goal is not None:
-            self.session.arbiter.policy = AvoidancePolicy(AutoParams(goal_xy=goal))
+            self.session.arbiter.set_auto(goal_xy=goal)
         self.track: list[tuple[float, float, float, float]] = []  # t, world x, y, heading
 
     @property
@@ -175,8 +177,6 @@ def test_a_box_appearing_in_the_path_is_detected_and_avoided():
 
 
 def test_detection_needs_points_in_the_box_not_a_big_bounding_box():
-    from backend.perception import Perception
-
     run = Run(str(SCENES / "box_appears.json"))
     (watched,) = run.monitor.watched  # the dropped box: odometry (2.2, 0), 0.4 m square
     ys = np.linspace(-1.5, 1.5, 61)
@@ -304,8 +304,6 @@ def test_headless_autonomous_report(tmp_path):
     code = main(["--headless", "--link", "sim://", "--scene", str(scene), "--speed", "max",
                  "--duration", "8", "--autonomous", "--goal", "4.5,0", "--report", str(out)])
     assert code == 0
-    import json
-
     auto = json.loads(out.read_text())["autonomy"]
     assert auto["collisions"] == [] and auto["collision_count"] == 0
     assert auto["transitions"][0]["to"] == "AUTO" and auto["transitions"][0]["reason"] == "autonomous run"
