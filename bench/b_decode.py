@@ -21,8 +21,9 @@ READ_SIZE = 4096
 LINK_BYTES_PER_S = 11_520
 
 
-def feed_all(decoder_cls, stream: bytes) -> list:
-    decoder = decoder_cls()
+def feed_all(make_decoder, stream: bytes) -> list:
+    """Every message of `stream`, fed in READ_SIZE reads to `make_decoder()`."""
+    decoder = make_decoder()
     out = []
     for i in range(0, len(stream), READ_SIZE):
         out += decoder.feed(stream[i:i + READ_SIZE])
@@ -42,7 +43,7 @@ def run(ctx: Context) -> None:
     r.note(f"stream: {source}: {len(stream)} bytes, {len(messages)} frames, {samples} samples")
 
     clean_s = repeat(lambda: feed_all(p.Decoder, stream), repeats)
-    mb = r.metric("clean_MB_per_s", [len(stream) / s / 1e6 for s in clean_s], "MB/s")
+    r.metric("clean_MB_per_s", [len(stream) / s / 1e6 for s in clean_s], "MB/s")
     r.metric("clean_samples_per_s", [samples / s for s in clean_s], "samples/s")
     r.metric("clean_frames_per_s", [len(messages) / s for s in clean_s], "frames/s")
     links = r.metric("clean_vs_one_link", [len(stream) / s / LINK_BYTES_PER_S for s in clean_s], "× 11.52 kB/s")
@@ -58,11 +59,10 @@ def run(ctx: Context) -> None:
             hit.add(k)
     intact = [m for k, m in enumerate(messages) if k not in hit]
     decoder = p.Decoder()
-    got = []
-    for i in range(0, len(bad), READ_SIZE):
-        got += decoder.feed(bad[i:i + READ_SIZE])
-    recovered = sum(1 for m in intact if m in set(got))
-    made_up = len([m for m in got if m not in set(messages)])
+    got = feed_all(lambda: decoder, bad)
+    got_set, sent_set = set(got), set(messages)
+    recovered = sum(1 for m in intact if m in got_set)
+    made_up = sum(1 for m in got if m not in sent_set)
     bad_s = repeat(lambda: feed_all(p.Decoder, bad), repeats)
     r.metric("corrupt_MB_per_s", [len(bad) / s / 1e6 for s in bad_s], "MB/s")
     r.metric("corrupt_samples_per_s (recovered)",
@@ -79,4 +79,3 @@ def run(ctx: Context) -> None:
     r.goal("decodes ≥ 100 robots' links on one core", links.median, 100, True, "×")
     r.goal("recovers every intact frame of the 1 % corrupt stream", share.median, 100, True, "%")
     r.goal("no made-up frames", made_up, 0, False, "frames")
-    del mb
