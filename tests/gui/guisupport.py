@@ -133,3 +133,28 @@ class PtyRobot:
         for p in (self.path, self.path + ".tmp"):
             if os.path.lexists(p):
                 os.unlink(p)
+
+
+def drag_slider(slider, to_position: int, steps: int = 12, step_ms: int = 25) -> None:
+    """Drag ``slider``'s handle with the mouse to the pixel of ``to_position`` (in slider units),
+    in ``steps`` moves ``step_ms`` apart — a user's drag, including the in-between values."""
+    from PySide6 import QtCore, QtGui, QtWidgets
+    from PySide6.QtTest import QTest
+
+    opt = QtWidgets.QStyleOptionSlider()
+    slider.initStyleOption(opt)
+    style = slider.style()
+    handle = style.subControlRect(QtWidgets.QStyle.CC_Slider, opt, QtWidgets.QStyle.SC_SliderHandle, slider)
+    groove = style.subControlRect(QtWidgets.QStyle.CC_Slider, opt, QtWidgets.QStyle.SC_SliderGroove, slider)
+    span = groove.width() - handle.width()
+    target_x = groove.x() + handle.width() // 2 + QtWidgets.QStyle.sliderPositionFromValue(
+        slider.minimum(), slider.maximum(), to_position, span)
+    start = handle.center()
+    QTest.mousePress(slider, QtCore.Qt.LeftButton, QtCore.Qt.NoModifier, start)
+    for i in range(1, steps + 1):
+        pos = QtCore.QPointF(start.x() + (target_x - start.x()) * i / steps, start.y())
+        move = QtGui.QMouseEvent(QtCore.QEvent.MouseMove, pos, slider.mapToGlobal(pos),
+                                 QtCore.Qt.NoButton, QtCore.Qt.LeftButton, QtCore.Qt.NoModifier)
+        QtWidgets.QApplication.sendEvent(slider, move)  # QTest.mouseMove cannot hold a button
+        QTest.qWait(step_ms)
+    QTest.mouseRelease(slider, QtCore.Qt.LeftButton, QtCore.Qt.NoModifier, QtCore.QPoint(target_x, start.y()))

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 
+import time
+
 import numpy as np
 from PySide6 import QtCore
 from PySide6.QtTest import QTest
 
 from backend.points import KIND_MIRRORED
-from guisupport import connect_sim, robot_frame_points, snapshot
+from guisupport import connect_sim, drag_slider, robot_frame_points, snapshot
 
 
 def mirrored_beta_deg(xyz, mount):
@@ -21,35 +23,40 @@ def mirrored_beta_deg(xyz, mount):
 
 def test_dragging_beta_max_is_applied_and_new_slices_respect_it(qtbot, window):
     session = connect_sim(qtbot, window)
+
+    def editor_status():
+        return window.scan_panel.status["beta_max_cdeg"].text()
+
     qtbot.waitUntil(lambda: snapshot(window).config.applied is not None, timeout=10000)
     before = snapshot(window)
     assert before.config.applied.beta_max_cdeg == 2000  # the robot's boot window, ±20°
     old_beta = mirrored_beta_deg(robot_frame_points(before, KIND_MIRRORED), session.mount)
     assert old_beta.max() > 15.0  # the default window really reaches out to 20°
 
-    slider = window.scan_panel.editors["beta_max_cdeg"].slider
+    editor = window.scan_panel.editors["beta_max_cdeg"]
     sent = []
-    window.scan_panel.config_requested.connect(sent.append)
-    slider.setFocus()
-    for _ in range(2):  # two page steps of 12 × 0.5°: 20° → 8°, one event per key like a drag
-        QTest.keyClick(slider, QtCore.Qt.Key_PageDown)
-    QTest.keyClick(slider, QtCore.Qt.Key_Left)  # and a small step: 7.5°
-    assert window.scan_panel.editors["beta_max_cdeg"].spin.value() == 7.5  # spin box followed
-    qtbot.waitUntil(lambda: snapshot(window).config.applied.beta_max_cdeg == 750
+    window.scan_panel.config_requested.connect(lambda c: sent.append((time.monotonic(), c)))
+    drag_slider(editor.slider, editor.slider.maximum() * 38 // 60)  # the slider spans −30…30°: ≈ 8°
+    wanted = editor.value()
+    assert 4.0 <= wanted <= 12.0 and editor.spin.value() == wanted  # the spin box moved with it
+    # The changes went out while dragging, at most one per 100 ms (the release flushes the last).
+    assert len(sent) >= 2 and sent[-1][1].beta_max_cdeg == round(wanted * 100)
+    gaps = [b[0] - a[0] for a, b in zip(sent, sent[1:-1])]
+    assert all(gap >= 0.09 for gap in gaps), gaps
+    qtbot.waitUntil(lambda: snapshot(window).config.applied.beta_max_cdeg == round(wanted * 100)
                     and not snapshot(window).config.pending, timeout=10000)
-    # rate limit: three changes within 100 ms go out as at most two CONFIG_SETs, the last one exact
-    assert 1 <= len(sent) <= 2 and sent[-1].beta_max_cdeg == 750
-    qtbot.waitUntil(lambda: window.scan_panel.status["beta_max_cdeg"].text() == "applied 7.5°", timeout=2000)
+    qtbot.waitUntil(lambda: editor_status() == f"applied {wanted:.1f}°", timeout=2000)
 
-    applied_at = snapshot(window).t
-    qtbot.waitUntil(lambda: snapshot(window).stats.sweeps >= before.stats.sweeps + 3, timeout=20000)
+    at_apply = snapshot(window)
+    applied_at = at_apply.t
+    qtbot.waitUntil(lambda: snapshot(window).stats.sweeps >= at_apply.stats.sweeps + 2, timeout=20000)
     after = snapshot(window)
     new = robot_frame_points(after, KIND_MIRRORED, since=applied_at + 0.5)
     beta = mirrored_beta_deg(new, session.mount)
     assert len(beta) > 50
-    assert beta.max() <= 7.5 + 1.0  # nothing beyond the new window (a sample's β resolution)
+    assert beta.max() <= wanted + 1.0  # nothing beyond the new window (a sample's β resolution)
     assert beta.min() < -15.0  # β min untouched
-    assert (beta > 5.0).any()  # the window still reaches its new edge
+    assert (beta > wanted - 2.5).any()  # the window still reaches its new edge
 
 
 def test_clamped_value_is_shown_plainly(qtbot, window):
