@@ -71,6 +71,7 @@ class PtyRobot:
         self.speed = speed
         self._lock = threading.Lock()
         self._master = None
+        self._silent = False
         self._stop = threading.Event()
         self.open()
         self._thread = threading.Thread(target=self._run, name="pty robot", daemon=True)
@@ -84,6 +85,10 @@ class PtyRobot:
         self._point(name)
         with self._lock:
             self._master = master
+
+    def go_silent(self, silent: bool = True):
+        """Stop (or resume) the robot's output while the port stays open: radio silence."""
+        self._silent = silent
 
     def vanish(self):
         self._point(self.path + ".gone")  # never leave the path on a recycled /dev/pts number
@@ -105,7 +110,7 @@ class PtyRobot:
         deadline = next_t + 120.0  # bound the thread whatever happens to the test
         while not self._stop.is_set() and time.monotonic() < deadline:
             with self._lock:
-                master = self._master
+                master = None if self._silent else self._master
                 if master is not None:
                     try:
                         data = os.read(master, 4096)

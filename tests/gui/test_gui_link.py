@@ -32,6 +32,23 @@ def test_serial_link_loss_is_shown_and_recovered(qtbot, window, tmp_path):
         robot.close()
 
 
+def test_silent_robot_shows_seconds_since_the_last_frame(qtbot, window, tmp_path):
+    robot = PtyRobot(tmp_path / "robot")
+    try:
+        window.connect_robot(f"serial://{robot.path}")
+        qtbot.waitUntil(lambda: window.connection.state.text() == "connected", timeout=10000)
+        robot.go_silent()  # out of radio range: the port stays, the frames stop
+        qtbot.waitUntil(lambda: window.connection.state.text().startswith("link lost "), timeout=10000)
+        first = float(window.connection.state.text().split()[2])
+        assert first >= 1.5  # the session's silence threshold
+        qtbot.waitUntil(lambda: float(window.connection.state.text().split()[2]) >= first + 0.3, timeout=5000)
+        assert window.link_status.text().endswith(window.connection.state.text())
+        robot.go_silent(False)
+        qtbot.waitUntil(lambda: window.connection.state.text() == "connected", timeout=10000)
+    finally:
+        robot.close()
+
+
 def test_closed_sim_link_is_reopened_by_auto_reconnect(qtbot, window):
     session = connect_sim(qtbot, window)
     session.link.close()  # the link ends under the terminal (not a user disconnect)
