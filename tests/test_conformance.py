@@ -151,18 +151,15 @@ CONFIG_CASES = [
 def test_config_is_clamped_and_acknowledged(robot_uri, requested, applied, clamped):
     gw = ScriptedGateway(robot_uri)
     gw.heartbeats(0.2, 3.0)
-    send_config_until_acked(gw, 0.5, 42, requested)
+    send_config_until_acked(gw, 0.3, 42, requested)
+    # later, REQUEST CONFIG_APPLIED re-reports the applied block under the same id
+    gw.every(2.2, 2.8, 0.1, lambda t: wire.Request(wire.MsgType.CONFIG_APPLIED))
     gw.run(3.0)
-    got = acks(gw, 42)
+    got = [(t, m) for t, m in gw.timed(wire.ConfigApplied) if m.config_id == 42]
     assert got, "CONFIG_SET never acknowledged"
-    assert all(a.config == applied and a.clamped == clamped for a in got), got[0]
-    # REQUEST CONFIG_APPLIED re-reports the applied block under the same id
-    gw2 = ScriptedGateway(robot_uri)
-    send_config_until_acked(gw2, 0.3, 43, requested)
-    gw2.every(2.0, 2.6, 0.1, lambda t: wire.Request(wire.MsgType.CONFIG_APPLIED))
-    gw2.run(2.8)
-    again = [m for m in gw2.of(wire.ConfigApplied, 2.0) if m.config_id == 43]
-    assert again and all(a.config == applied and a.clamped == clamped for a in again)
+    assert got[0][0] < 2.2, "acknowledged only after the REQUESTs"
+    assert all(m.config == applied and m.clamped == clamped for _, m in got), got[0]
+    assert any(t >= 2.2 for t, _ in got), "REQUEST CONFIG_APPLIED not answered"
 
 
 # ------------------------------------------------------------------------------- sweep orders
