@@ -50,6 +50,9 @@ class Frame:
     total_points: int  # points in the decay window before decimation
     planar: np.ndarray | None  # (K, 3) latest 360° planar scan
     frustum: np.ndarray | None  # (S, 3) segment end points
+    boxes_lo: np.ndarray  # (M, 3) obstacle boxes' lower corners (robot frame of the perception)
+    boxes_hi: np.ndarray  # (M, 3) upper corners
+    boxes_blocking: np.ndarray  # (M,) bool: the obstacle is in the drive corridor
     snapshot: object = field(repr=False)  # the session snapshot this frame came from
 
 
@@ -122,6 +125,16 @@ def scan_frustum(config: ScanConfig, mount: Mount, reach_m: float = FRUSTUM_REAC
         arc = np.stack([mount.points_from_samples(np.radians(a), beta[[end]], reach_m)[0] for a in alphas])
         segments.append(np.stack([arc[:-1], arc[1:]], 1))
     return np.concatenate(segments).reshape(-1, 3).astype(_F32)
+
+
+def obstacle_boxes(obstacles) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, hi, in_corridor) arrays of perception obstacles, float32 / bool."""
+    if not obstacles:
+        empty = np.zeros((0, 3), _F32)
+        return empty, empty, np.zeros(0, bool)
+    lo = np.array([o.lo for o in obstacles], _F32)
+    hi = np.array([o.hi for o in obstacles], _F32)
+    return lo, hi, np.array([o.in_corridor for o in obstacles], bool)
 
 
 def build_points(points: PointSet, pose: tuple[float, float, float], now: float,
@@ -209,4 +222,4 @@ class FramePump:
 
 
 __all__ = ["Frame", "FrameSettings", "FramePump", "build_points", "colour_points", "decimate",
-           "scan_frustum", "DEFAULT_POINT_BUDGET"]
+           "obstacle_boxes", "scan_frustum", "DEFAULT_POINT_BUDGET"]

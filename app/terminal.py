@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from PySide6 import QtCore
 
 from app.bridge import Bridge
-from app.frames import Frame, FramePump, FrameSettings, build_points, scan_frustum
+from app.frames import Frame, FramePump, FrameSettings, build_points, obstacle_boxes, scan_frustum
 from backend.gateway import Gateway
 from backend.geometry import Mount, odom_to_robot
 from backend.links import LinkError, LinkState
@@ -54,7 +54,9 @@ def build_frame(robot: str, snapshot, settings: FrameSettings, mount: Mount) -> 
         planar = odom_to_robot(snapshot.planar.xyz, *snapshot.pose)
     config = snapshot.config.applied
     frustum = scan_frustum(config, mount) if config is not None else None
-    return Frame(robot, xyz, rgba, total, planar, frustum, snapshot)
+    perception = snapshot.perception
+    lo, hi, blocking = obstacle_boxes(perception.obstacles if perception is not None else ())
+    return Frame(robot, xyz, rgba, total, planar, frustum, lo, hi, blocking, snapshot)
 
 
 class Terminal(QtCore.QObject):

@@ -18,6 +18,8 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
+
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from app.settings import Settings
@@ -37,12 +39,10 @@ from widgets.view3d import View3D
 DEFAULT_SIZE = (1280, 800)
 TELEMETRY_PERIOD_S = 0.25  # the figures change slower than the points: 4 Hz is plenty
 LINK_CAPACITY_BYTES_S = 11_520  # 115200 baud 8N1, the robot's UART (REFERENCE.md §3)
+BOX_RGBA = (1.0, 0.7, 0.2, 1.0)  # obstacle outside the corridor: amber
+BOX_BLOCKING_RGBA = (1.0, 0.25, 0.15, 1.0)  # in the corridor: red
 _INPUT_WIDGETS = (QtWidgets.QLineEdit, QtWidgets.QAbstractSpinBox, QtWidgets.QAbstractSlider,
                   QtWidgets.QComboBox)
-
-
-def _mode_name(mode) -> str:
-    return getattr(mode, "name", str(mode or "IDLE")).upper()
 
 
 def link_text(state: LinkState, since_last_frame_s: float, detail: str) -> tuple[str, str]:
@@ -71,6 +71,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._last_telemetry_t = -math.inf
         self._last_bytes: tuple[float, int] | None = None
         self._loaded_config_for: str = ""
+        self._shown_robot: str = ""
 
         self.view3d = View3D()
         self.setCentralWidget(self.view3d)
@@ -200,6 +201,11 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _robots_changed(self, names: list, selected: str) -> None:
         self.connection.set_robots(names, selected)
+        if selected != self._shown_robot:  # figures and the plot belong to one robot
+            self._shown_robot = selected
+            self._last_telemetry_t = -math.inf
+            self._last_bytes = None
+            self.telemetry.clear()
         if not selected:
             self.connection.show_state("closed", "not connected")
             self.link_status.setText("not connected")
@@ -234,16 +240,14 @@ class MainWindow(QtWidgets.QMainWindow):
         self.view3d.set_frustum(frame.frustum)
         self.topview.set_scan(frame.planar)
         self.view3d.set_planar(frame.planar)
-        perception = getattr(snap, "perception", None)
+        blocking = frame.boxes_blocking
+        colours = np.where(blocking[:, None], BOX_BLOCKING_RGBA, BOX_RGBA).astype(np.float32)
+        self.view3d.set_boxes(frame.boxes_lo, frame.boxes_hi, colours)
+        self.topview.set_boxes(frame.boxes_lo, frame.boxes_hi, blocking)
+        perception = snap.perception
         if perception is not None:
-            obstacles = perception.obstacles
-            lo = [o.lo for o in obstacles]
-            hi = [o.hi for o in obstacles]
-            colours = [(1.0, 0.25, 0.15, 1.0) if o.in_corridor else (1.0, 0.7, 0.2, 1.0) for o in obstacles]
-            self.view3d.set_boxes(lo, hi, colours)
             corridor = perception.corridor
             self.view3d.set_corridor(corridor.polygon, corridor.z_min, corridor.z_max)
-            self.topview.set_boxes(lo, hi, [o.in_corridor for o in obstacles])
             self.topview.set_corridor(corridor.polygon)
             occ = perception.occupancy
             self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)
@@ -251,12 +255,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.connection.show_state(style, text)
         show_status(self.link_status, f"{snap.name}: {text}")
         self._show_config(frame.robot, snap)
-        mode = _mode_name(getattr(snap, "mode", None))
-        self._show_mode(mode)
-        drive = getattr(snap, "drive", None)
-        if drive is not None:
-            speed, turn = (drive.speed_mm_s, drive.turn_mrad_s) if hasattr(drive, "speed_mm_s") else drive[:2]
-            self.drive.show_command(int(speed), int(turn))
+        self._show_mode(snap.mode.value)
+        self.drive.show_command(int(snap.drive.speed_mm_s), int(snap.drive.turn_mrad_s))
         if snap.t - self._last_telemetry_t >= TELEMETRY_PERIOD_S or snap.t < self._last_telemetry_t:
             self._last_telemetry_t = snap.t
             self._show_telemetry(snap)
