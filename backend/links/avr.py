@@ -13,8 +13,9 @@ this module plays everything around the chip, in lockstep on simulated time
 * the battery — a voltage on A0 through the board's divider.
 
 Layers, each usable alone (the tests drive the first two directly):
-``AvrHarness`` (process + channel codec) → ``AvrBoard`` (pins → physical quantities) →
-``AvrLink`` (the world model and the Link contract).
+``AvrHarness`` (the process and its channel codec) → ``FirmwareRig`` (the world around the
+chip: ``A1Device``, the A1 model, servo, body, battery, stepped in lockstep) → ``AvrLink``
+(the Link contract: thread, pacing, clock).
 """
 from __future__ import annotations
 
@@ -142,6 +143,9 @@ def build_harness(timeout: float = 120.0) -> Path:
 
 class AvrHarness:
     """One avrsim process and its channel. Not thread-safe: one caller drives it.
+
+    `watchdog_s` bounds, in wall-clock seconds, both the wait for the next command and one
+    run: the process ends by itself if its driver vanishes or a run cannot finish.
 
     ``run_until(cycle)`` returns the events of that run in cycle order and leaves the
     counters of the last ``RunDone`` in ``self.done``.
@@ -384,7 +388,7 @@ class FirmwareRig:
     `downlink(data)` queues bytes the HC-05 delivers to D2. Single-threaded (the link's thread).
     """
 
-    def __init__(self, elf, scene, seed: int = 0, *, watchdog_s: float = 600.0):
+    def __init__(self, elf, scene, seed: int = 0, *, watchdog_s: float = 60.0):
         import numpy as np
         from backend.sim.body import Body
         from backend.sim.lidar import A1Model

@@ -25,7 +25,8 @@
  *   'E' text                             fatal: the MCU stopped / crashed, or the watchdog
  *
  * Options: -s SPEED (0 = as fast as possible, 1 = real time, 2 = twice real time …),
- *          -w SECONDS wall-clock limit (default 60; 0 = none), -b UART_BAUD (115200),
+ *          -w SECONDS wall-clock watchdog, re-armed by every command: the longest wait for a
+ *             command and the longest run (default 60; 0 = none), -b UART_BAUD (115200),
  *          -B SOFT_BAUD (115200, D2/D3), -W PWM_WINDOW cycles (16384 = one Timer0 PWM period),
  *          -v / -vv simavr's log on stderr.
  * Exit: 0 on 'Q', stdin EOF or SIGTERM; 2 when the MCU stops; 3 on the watchdog.
@@ -678,6 +679,8 @@ static int serve(void)
             if (!read_more())
                 return 0;
         }
+        if (opt.watchdog_s)
+            alarm(opt.watchdog_s); /* a driver that is alive gets a fresh allowance */
         char kind = (char)in_buf[0];
         size_t len = in_buf[1] | (in_buf[2] << 8);
         const uint8_t *p = in_buf + 3;
