@@ -27,7 +27,14 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .base import Link, LinkError, LinkState
+import numpy as np
+
+from backend import rplidar
+from backend.sim.body import Body
+from backend.sim.lidar import A1Model
+from backend.sim.servo import Servo
+
+from .base import Link, LinkError, LinkState, Pacer, WriteQueue
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SIM_DIR = REPO_ROOT / "firmware" / "sim"
@@ -40,6 +47,7 @@ SERVO_US_AT_ALPHA0 = 1000.0
 SERVO_US_PER_DEG = 10.0
 SERVO_US_VALID = (544.0, 2400.0)
 BATTERY_DIVIDER = 3.0
+LINK_BAUD = 115200
 MAX_SPEED_MM_S = 500
 PWM_MAX = 255
 
@@ -197,6 +205,18 @@ class AvrHarness:
         for i in range(0, len(data), 60000):
             self._send("U", struct.pack("<Q", start_cycle) + data[i:i + 60000])
 
+    def uart_rx_records(self, start_cycles: np.ndarray, records: np.ndarray) -> None:
+        """Many equal-sized records (rows of `records`, uint8), each on the line no earlier than
+        its own start cycle — e.g. A1 samples at their measurement times. One 'U' command per
+        record, built in one go."""
+        n, size = records.shape
+        cmd = np.zeros(n, dtype=[("kind", "u1"), ("len", "<u2"), ("start", "<u8"), ("data", "u1", size)])
+        cmd["kind"] = ord("U")
+        cmd["len"] = 8 + size
+        cmd["start"] = start_cycles
+        cmd["data"] = records
+        self._send_raw(cmd.tobytes())
+
     def soft_rx(self, data: bytes) -> None:
         """Bit-bang bytes into D2 (SoftwareSerial RX) as soon as the line is free."""
         for i in range(0, len(data), 60000):
@@ -306,14 +326,12 @@ class A1Device:
     """
 
     def __init__(self):
-        from backend import rplidar
-        self._rp = rplidar
         self._parser = rplidar.DeviceParser()
         self.scanning_since: float | None = None
         self.requests: list[tuple[float, int]] = []  # (t, command), for tests and telemetry
 
     def hear(self, data: bytes, t: float) -> list[tuple[float, bytes]]:
-        rp = self._rp
+        rp = rplidar
         out: list[tuple[float, bytes]] = []
         at = t + A1_RESPONSE_LATENCY_S
         for req in self._parser.feed(data):
@@ -321,7 +339,7 @@ class A1Device:
             if req.cmd in (rp.Command.SCAN, rp.Command.FORCE_SCAN, rp.Command.EXPRESS_SCAN):
                 # Express scan is answered as a standard scan: the firmware uses SCAN only.
                 out.append((at, rp.SCAN_DESCRIPTOR))
-                self.scanning_since = at + len(rp.SCAN_DESCRIPTOR) * 10 / 115200
+                self.scanning_since = at + len(rp.SCAN_DESCRIPTOR) * 10 / LINK_BAUD
             elif req.cmd == rp.Command.STOP:
                 self.scanning_since = None
             elif req.cmd == rp.Command.RESET:
@@ -389,12 +407,6 @@ class FirmwareRig:
     """
 
     def __init__(self, elf, scene, seed: int = 0, *, watchdog_s: float = 60.0):
-        import numpy as np
-        from backend.sim.body import Body
-        from backend.sim.lidar import A1Model
-        from backend.sim.servo import Servo
-        from backend import rplidar
-        self._np, self._rp = np, rplidar
         self.scene = scene.copy()
         self.mount = self.scene.mount
         self._events = sorted(self.scene.events, key=lambda e: e.t)
@@ -461,15 +473,9 @@ class FirmwareRig:
         if not keep.any():
             return
         s = s[keep]
-        raw = self._np.frombuffer(self._rp.encode_samples(s.start_flag, s.quality, s.angle_q6, s.distance_q2),
-                                  dtype=self._np.uint8).reshape(-1, 5)
-        # One 'U' command per sample: header (kind, len = 13), start cycle, 5 bytes.
-        cmd = self._np.zeros(len(s), dtype=[("kind", "u1"), ("len", "<u2"), ("start", "<u8"), ("data", "u1", 5)])
-        cmd["kind"] = ord("U")
-        cmd["len"] = 13
-        cmd["start"] = self._np.round(s.t * self.harness.frequency).astype(self._np.uint64)
-        cmd["data"] = raw
-        self.harness._send_raw(cmd.tobytes())
+        raw = np.frombuffer(rplidar.encode_samples(s.start_flag, s.quality, s.angle_q6, s.distance_q2),
+                            dtype=np.uint8).reshape(-1, rplidar.SAMPLE_LEN)
+        self.harness.uart_rx_records(np.round(s.t * self.harness.frequency).astype(np.uint64), raw)
 
     def _handle(self, ev, F: int) -> None:
         if isinstance(ev, UartTx):
@@ -520,7 +526,6 @@ class AvrLink(Link):
     scheme = "avr"
 
     def __init__(self, uri: str, elf: Path, scene, seed: int = 0, speed: float = 1.0, step_s: float = STEP_S):
-        from .base import Pacer, WriteQueue
         super().__init__(uri)
         self.elf = elf
         self.scene = scene
@@ -542,10 +547,7 @@ class AvrLink(Link):
         seed = parse_int("seed", options.get("seed", 0))
         speed = parse_speed(options.get("speed", 1))
         scene_ref = options.get("scene") or "demo"
-        try:
-            from backend.sim import SceneError, load_scene
-        except ImportError as exc:
-            raise LinkError(f"the simulator is not available: {exc}") from None
+        from backend.sim import SceneError, load_scene
         try:
             scene = load_scene(scene_ref)
         except SceneError as exc:
