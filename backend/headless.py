@@ -33,7 +33,7 @@ def link_options(args) -> dict:
     uri = args.link or DEFAULT_URI
     scheme = uri.split("://", 1)[0] if "://" in uri else "serial"
     options: dict = {}
-    if scheme == "sim":
+    if scheme in ("sim", "avr"):  # both simulate the robot in a scene
         options.update(scene=args.scene, seed=args.seed, speed=args.speed)
     elif scheme == "replay":
         options.update(speed=args.speed)
