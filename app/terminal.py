@@ -28,6 +28,7 @@ from backend.links import LinkError, LinkState
 from backend.protocol import ScanConfig
 
 RECONNECT_DELAYS_S = (1.0, 2.0, 4.0, 8.0)
+LINK_CHECK_MS = 500  # how often the terminal looks for links that ended
 
 
 @dataclass
@@ -39,7 +40,6 @@ class Robot:
     options: dict
     requested: ScanConfig | None = None  # the last config this terminal sent
     user_closed: bool = False
-    reconnect_attempt: int = 0
 
     @property
     def name(self) -> str:
@@ -78,6 +78,11 @@ class Terminal(QtCore.QObject):
         self._pump: FramePump | None = None
         self._settings = FrameSettings()
         self._connecting: set[str] = set()
+        self._reconnecting: dict[str, tuple[int, dict]] = {}  # uri → (attempt, link options)
+        self._link_watch = QtCore.QTimer(self)
+        self._link_watch.setInterval(LINK_CHECK_MS)
+        self._link_watch.timeout.connect(self._check_links)
+        self._link_watch.start()
         self.bridge.receive(self.bridge.event, self._on_event)
         self.bridge.receive(self.bridge.frame, self._on_frame)
         self.bridge.receive(self.bridge.connected, self._on_connected)
@@ -120,7 +125,7 @@ class Terminal(QtCore.QObject):
             self._stop_pump()
         threading.Thread(target=self.gateway.disconnect, args=(robot.session,), daemon=True).start()
         self.message.emit("link", f"disconnected {name}")
-        self._select(next(iter(self.robots), ""))
+        self._robots_after_removal()
 
     def select(self, name: str) -> None:
         if name in self.robots and name != self.selected:
@@ -130,6 +135,8 @@ class Terminal(QtCore.QObject):
         return self.robots.get(self.selected)
 
     def close(self) -> None:
+        self._link_watch.stop()
+        self._reconnecting.clear()
         self._stop_pump()
         for robot in self.robots.values():
             robot.user_closed = True
@@ -160,6 +167,7 @@ class Terminal(QtCore.QObject):
     def _on_connected(self, uri: str, result) -> None:
         session, options = result
         self._connecting.discard(uri)
+        self._reconnecting.pop(uri, None)
         robot = Robot(session, uri, options)
         self.robots[robot.name] = robot
         self.message.emit("link", f"connected {robot.name}")
@@ -168,6 +176,9 @@ class Terminal(QtCore.QObject):
     def _on_connect_failed(self, uri: str, reason: str) -> None:
         self._connecting.discard(uri)
         self.message.emit("error", f"cannot connect {uri}: {reason}")
+        if uri in self._reconnecting:  # a reconnect attempt failed: back off and try again
+            attempt, options = self._reconnecting[uri]
+            self._schedule_reconnect(uri, options, attempt + 1, uri)
 
     # -- display -----------------------------------------------------------------------------
     def set_view_options(self, **changes) -> None:
@@ -179,7 +190,6 @@ class Terminal(QtCore.QObject):
     def _on_frame(self, frame: Frame) -> None:
         pump = self._pump
         if frame.robot == self.selected:
-            self._watch_link(frame)
             self.frame_ready.emit(frame)
         if pump is not None:
             pump.consumed()
@@ -188,25 +198,48 @@ class Terminal(QtCore.QObject):
         self.event.emit(name, event)
 
     # -- auto-reconnect ----------------------------------------------------------------------
-    def _watch_link(self, frame: Frame) -> None:
-        robot = self.robots.get(frame.robot)
-        if robot is None or robot.user_closed or not self.auto_reconnect:
-            return
-        if frame.snapshot.link_state is LinkState.CLOSED and not robot.session.link.running:
-            robot.user_closed = True  # this session is finished; a new one replaces it
-            delay = RECONNECT_DELAYS_S[min(robot.reconnect_attempt, len(RECONNECT_DELAYS_S) - 1)]
-            self.message.emit("link", f"{robot.name}: link closed ({frame.snapshot.link_detail}); "
-                                      f"reconnecting in {delay:.0f} s")
-            QtCore.QTimer.singleShot(int(delay * 1000), lambda r=robot: self._reconnect(r))
+    def _check_links(self) -> None:
+        """Every robot whose link ended by itself (not by the user) is re-opened with back-off.
 
-    def _reconnect(self, robot: Robot) -> None:
-        if self.robots.get(robot.name) is not robot:
-            return  # disconnected meanwhile
-        del self.robots[robot.name]
-        if robot.name == self.selected:
-            self._stop_pump()
-        self.gateway.disconnect(robot.session)
-        self.connect_robot(robot.uri, **robot.options)
+        A vanished port is not this case: stream links retry by themselves (LOST →
+        RECONNECTING).  This is for links that end — a simulator stopped, a link thread that
+        failed.  A replay that reached its end has ended and is left alone.
+        """
+        if not self.auto_reconnect:
+            return
+        for robot in list(self.robots.values()):
+            if robot.user_closed or robot.uri.startswith("replay:"):
+                continue
+            if robot.session.link_state is LinkState.CLOSED and not robot.session.link.running:
+                detail = robot.session.snapshot(points=False).link_detail
+                del self.robots[robot.name]
+                if robot.name == self.selected:
+                    self._stop_pump()
+                self.gateway.disconnect(robot.session)
+                self._robots_after_removal()
+                self._schedule_reconnect(robot.uri, robot.options, 0, f"{robot.name}: link closed ({detail})")
+
+    def _schedule_reconnect(self, uri: str, options: dict, attempt: int, why: str) -> None:
+        delay = RECONNECT_DELAYS_S[min(attempt, len(RECONNECT_DELAYS_S) - 1)]
+        self._reconnecting[uri] = (attempt, options)
+        self.message.emit("link", f"{why}; reconnecting in {delay:.0f} s")
+        QtCore.QTimer.singleShot(int(delay * 1000), lambda: self._reconnect(uri))
+
+    def _reconnect(self, uri: str) -> None:
+        if uri not in self._reconnecting:
+            return
+        if not self.auto_reconnect:
+            del self._reconnecting[uri]
+            self.message.emit("link", f"{uri}: auto-reconnect is off; not trying again")
+            return
+        _, options = self._reconnecting[uri]
+        self.connect_robot(uri, **options)
+
+    def _robots_after_removal(self) -> None:
+        if self.selected not in self.robots:
+            self._select(next(iter(self.robots), ""))
+        else:
+            self.robots_changed.emit(list(self.robots), self.selected)
 
     # -- commands ----------------------------------------------------------------------------
     def set_config(self, config: ScanConfig) -> int | None:
