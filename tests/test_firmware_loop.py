@@ -107,10 +107,17 @@ def test_harness_exits_cleanly(sketch_elf, how):
                 pass
 
 
-def test_missing_elf_is_one_line_link_error(tmp_path):
+@pytest.mark.parametrize("name, content, what", [
+    ("nothing.elf", None, "not found"),
+    ("text.elf", b"not an elf at all\n", "not an AVR ELF"),
+    ("x86.elf", b"\x7fELF\x02\x01\x01" + bytes(11) + (62).to_bytes(2, "little") + bytes(40), "not an AVR ELF"),
+])
+def test_bad_elf_is_one_line_link_error(tmp_path, name, content, what):
+    if content is not None:
+        (tmp_path / name).write_bytes(content)
     with pytest.raises(LinkError) as exc:
-        open_link(f"avr://{tmp_path}/nothing.elf")
-    assert "not found" in str(exc.value) and "\n" not in str(exc.value)
+        open_link(f"avr://{tmp_path}/{name}")
+    assert what in str(exc.value) and "\n" not in str(exc.value)
 
 
 # ----------------------------------------------------------------------------- the firmware

@@ -130,6 +130,23 @@ def _parse_event(kind: int, p: bytes):
 
 # ----------------------------------------------------------------------------- harness process
 
+EM_AVR = 83  # ELF e_machine of Atmel AVR
+
+
+def check_elf(path: Path) -> Path:
+    """`path` if it is an AVR ELF file; LinkError (one line) otherwise."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(20)
+    except FileNotFoundError:
+        raise LinkError(f"firmware ELF not found: {path} (build it with: make -C firmware)") from None
+    except OSError as exc:
+        raise LinkError(f"cannot read firmware {path}: {exc.strerror or exc}") from None
+    if len(head) < 20 or head[:4] != b"\x7fELF" or int.from_bytes(head[18:20], "little") != EM_AVR:
+        raise LinkError(f"not an AVR ELF file: {path}")
+    return path
+
+
 def build_harness(timeout: float = 120.0) -> Path:
     """Build firmware/sim/build/avrsim if it is missing or older than its source."""
     src = SIM_DIR / "avrsim.c"
@@ -161,9 +178,7 @@ class AvrHarness:
 
     def __init__(self, elf: str | os.PathLike, *, speed: float = 0.0, watchdog_s: float = 120.0,
                  pwm_window: int = 16384):
-        elf = Path(elf)
-        if not elf.is_file():
-            raise LinkError(f"firmware ELF not found: {elf}")
+        elf = check_elf(Path(elf))
         exe = build_harness()
         self._stderr = tempfile.TemporaryFile()
         args = [str(exe), "-s", f"{speed:g}", "-w", str(max(0, int(watchdog_s))), "-W", str(pwm_window), str(elf)]
@@ -173,7 +188,11 @@ class AvrHarness:
         self._wbuf = bytearray()
         self.cycle = 0
         self.done: RunDone | None = None
-        kind, p = self._read_frame()
+        try:
+            kind, p = self._read_frame()
+        except HarnessError:
+            self.close()
+            raise
         if kind != ord("H") or len(p) != 5 or p[4] != CHANNEL_VERSION:
             self.close()
             raise HarnessError(f"avrsim did not start properly: {self._stderr_tail()}")
@@ -541,9 +560,7 @@ class AvrLink(Link):
     def from_uri(cls, uri, parts, options) -> "AvrLink":
         from .sim import parse_int, parse_speed
         path = (parts.netloc + parts.path) or "firmware/build/mirrorscan.elf"
-        elf = resolve_elf(path)
-        if not elf.is_file():
-            raise LinkError(f"firmware ELF not found: {elf} (build it with: make -C firmware)")
+        elf = check_elf(resolve_elf(path))
         seed = parse_int("seed", options.get("seed", 0))
         speed = parse_speed(options.get("speed", 1))
         scene_ref = options.get("scene") or "demo"
