@@ -74,3 +74,14 @@ def test_corrupt_settings_file_gives_defaults(qtbot, tmp_path):
         assert np.all([d.isVisibleTo(w) for d in w.docks.values()])
     finally:
         w.close()
+
+
+def test_widgets_import_neither_serial_nor_links():
+    code = ("import sys, pkgutil, importlib, widgets\n"
+            "for m in pkgutil.iter_modules(widgets.__path__): importlib.import_module('widgets.' + m.name)\n"
+            "bad = sorted(n for n in sys.modules if n == 'serial' or n.startswith(('serial.', 'backend.links')))\n"
+            "print(len([n for n in sys.modules if n.startswith('widgets.')]), bad)\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    count, bad = result.stdout.split(" ", 1)
+    assert int(count) >= 7 and bad.strip() == "[]"
