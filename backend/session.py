@@ -42,6 +42,8 @@ DRIVE_ZERO_TAIL_S = 0.5         # keep sending the stop this long after the setp
 PERCEPTION_PERIOD_S = 0.100     # perception updates at 10 Hz of link clock
 ESTOP_REPEAT_S = 0.5            # ESTOP is repeated this often until the robot reports it latched
 SILENCE_LOST_S = 1.5            # no good frame for this long (link clock) → the robot is lost
+CONFIG_RETRY_S = 0.5            # resend an unacknowledged CONFIG_SET after this long …
+CONFIG_TRIES = 4                # … this many times in all, then report it unacknowledged
 DEFAULT_CAPACITY = 300_000      # points kept (about 20 min of the default sweep)
 LATENCY_WINDOW = 1000           # batches kept for latency percentiles
 RATE_WINDOW_S = 2.0             # slices/s and samples/s over this much link clock
@@ -210,6 +212,9 @@ class RobotSession:
         self._config_clamped: tuple[str, ...] = ()
         self._config_pending: dict[int, p.ScanConfig] = {}
         self._next_config_id = 1
+        # The newest CONFIG_SET and its retransmissions: a frame lost on a noisy Bluetooth link
+        # must not leave the window "pending" forever. Older ones are superseded, not retried.
+        self._config_retry: tuple[int, p.ScanConfig, float, int] | None = None  # id, config, sent at, tries
         # perception and commands: one Perception and one Arbiter per robot
         self.perception = Perception()
         self.arbiter = Arbiter(listener=self._on_control_event)
@@ -294,6 +299,7 @@ class RobotSession:
             self._config_pending[config_id] = config
             while len(self._config_pending) > 16:     # a robot that never answers: stay bounded
                 self._config_pending.pop(next(iter(self._config_pending)))
+            self._config_retry = (config_id, config, self.link.clock(), 1)
         self._send(p.ConfigSet(config_id, config))
         self._event("config", f"config {config_id} sent", config_id=config_id)
         return config_id
@@ -393,12 +399,39 @@ class RobotSession:
             if command is not None:
                 self._send(p.Drive(*command))
                 self._next_drive_t = max(self._next_drive_t + DRIVE_PERIOD_S, t)
+        self._retry_config(t)
         last = self._last_frame_t
         if (not self._silent and self._link_state is LinkState.CONNECTED and last is not None
                 and t - last > SILENCE_LOST_S):
             self._silent = True
             self._event("link", f"no frame from the robot for {SILENCE_LOST_S:.1f} s", t=t)
             self.arbiter.link_lost(t, "robot silent")
+
+    def _retry_config(self, t: float) -> None:
+        with self._lock:
+            retry = self._config_retry
+            if retry is None:
+                return
+            config_id, config, sent_t, tries = retry
+            if config_id not in self._config_pending:   # echoed (or superseded): done
+                self._config_retry = None
+                return
+            if t - sent_t < CONFIG_RETRY_S:
+                return
+            if tries >= CONFIG_TRIES:
+                self._config_retry = None
+                self._config_pending.pop(config_id, None)
+                give_up = True
+            else:
+                self._config_retry = (config_id, config, t, tries + 1)
+                give_up = False
+        if give_up:
+            self._event("error", f"robot did not acknowledge config {config_id} "
+                                 f"({CONFIG_TRIES} tries, {CONFIG_RETRY_S:.1f} s apart)", t=t,
+                        config_id=config_id)
+        else:
+            self._send(p.ConfigSet(config_id, config))
+            self._event("config", f"config {config_id} resent (no answer yet)", t=t, config_id=config_id)
 
     def on_link_state(self, state: LinkState, detail: str) -> None:
         with self._lock:
@@ -477,7 +510,9 @@ class RobotSession:
         self._pose = (m.x_mm / 1000.0, m.y_mm / 1000.0, m.heading_mrad / 1000.0)
 
     def _on_error(self, m: p.Error, t: float) -> None:
-        if m.code != p.ErrorCode.RESET:  # a boot is news, not an error
+        if m.code == p.ErrorCode.RESET:
+            self._on_robot_boot(t)
+        else:  # a boot is news, not an error
             self._robot_errors += 1
         try:
             code = p.ErrorCode(m.code).name
@@ -489,6 +524,18 @@ class RobotSession:
         }.get(m.code, f"robot error {code} (detail {m.detail})")
         kind = "info" if m.code == p.ErrorCode.RESET else "error"
         self._event(kind, text, code=m.code, detail=m.detail)
+
+    def _on_robot_boot(self, t: float) -> None:
+        """The robot (re)booted: its odometry restarts at zero, so points and tracks kept in the
+        old odometry frame would land in the wrong place. Start the map afresh."""
+        had_points = len(self.points) > 0
+        self._pose = (0.0, 0.0, 0.0)
+        self.points.clear()
+        self.planar.clear()
+        self.perception.reset()
+        self._perception_result = None
+        if had_points:
+            self._event("info", "robot rebooted: odometry restarted, points cleared", t=t)
 
     def _set_robot_state(self, state: int, t: float) -> None:
         with self._lock:

@@ -300,3 +300,52 @@ def test_capture_failure_is_an_event_not_a_crash():
     errors = [e.text for e in events if e.kind == "error"]
     assert len(errors) == 1 and "capture /dev/full stopped" in errors[0]
     s.stop_capture()
+
+
+def test_unacknowledged_config_is_resent_then_reported():
+    """A CONFIG_SET lost on the link is retransmitted with the same id, then given up loudly."""
+    link, s = connected_session()
+    link.take_sent()
+    events = []
+    s.events.subscribe(events.append)
+    wanted = p.ScanConfig(-1500, 1500, 0, 1000, 100, 20, 0, 1)
+    cid = s.set_config(wanted)
+    assert link.take_sent() == [p.ConfigSet(cid, wanted)]
+    sent_at = []
+    for i in range(1, 400):                      # 4 s of ticks, the robot never answers
+        link.t = i / 100
+        s.on_tick(link.t)
+        sent_at += [link.t for m in link.take_sent() if isinstance(m, p.ConfigSet)]
+    # 3 retries about 0.5 s apart after the first send
+    assert len(sent_at) == 3 and sent_at[0] == pytest.approx(0.5, abs=0.011)
+    assert np.diff(sent_at) == pytest.approx([0.5, 0.5], abs=0.011)
+    assert s.config_state().pending == {}
+    given_up = [e for e in events if e.kind == "error" and "did not acknowledge" in e.text]
+    assert len(given_up) == 1 and given_up[0].data["config_id"] == cid
+
+
+def test_acknowledged_config_is_not_resent():
+    link, s = connected_session()
+    cid = s.set_config(p.ScanConfig.DEFAULT)
+    feed(s, link, robot_frames([p.ConfigApplied(cid, p.ScanConfig.DEFAULT, 0)]), t=0.1)
+    link.take_sent()
+    for i in range(11, 200):
+        link.t = i / 100
+        s.on_tick(link.t)
+    assert not any(isinstance(m, p.ConfigSet) for m in link.take_sent())
+
+
+def test_robot_reboot_clears_points_in_the_old_odometry_frame():
+    link, s = connected_session()
+    feed(s, link, robot_frames([p.Odometry(100, 2000, 500, 300), make_slice()]), t=1.0)
+    assert len(s.points) == 4
+    events = []
+    s.events.subscribe(events.append)
+    feed(s, link, robot_frames([p.Error(p.ErrorCode.RESET, 0x01), make_slice()], first_seq=2), t=2.0)
+    pts = s.points.snapshot()
+    # only the slice after the boot is kept, reconstructed at the restarted (zero) pose
+    assert len(pts) == 4 and np.all(pts.t == 2.0)
+    expected = s.mount.points_from_samples(math.radians(10.0), np.radians([-10, 0, 5, 10]),
+                                           np.array([1.0, 1.2, 1.5, 2.0]))
+    np.testing.assert_allclose(pts.xyz, expected, atol=1e-3)
+    assert any("rebooted" in e.text for e in events)
