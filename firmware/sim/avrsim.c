@@ -212,7 +212,9 @@ static avr_cycle_count_t uart_rx_next(avr_t *a, avr_cycle_count_t when, void *pa
         start = (double)when;
     rxq.line_free = start + uart_frame_cycles();
     int rx_enabled = a->data[uart0->rxen.reg] & (1 << uart0->rxen.bit);
-    if (rx_enabled && uart_unread() < UART_HW_DEPTH) {
+    if (!rx_enabled) {
+        /* the receiver is off (before the firmware's Serial setup): the byte passes unseen */
+    } else if (uart_unread() < UART_HW_DEPTH) {
         avr_raise_irq(uart_in_irq, rxq.byte[i]);
         stats.rx_handed++;
     } else {
@@ -232,7 +234,8 @@ static void uart_rx_queue(uint64_t start, const uint8_t *p, size_t n)
 {
     for (size_t k = 0; k < n; k++) {
         if (rxq.head - rxq.tail == RX_QUEUE) {
-            stats.rx_overrun++; /* Python sent more than the line can carry */
+            /* the driver queued far more than the line carries: a bug on its side */
+            fprintf(stderr, "avrsim: UART RX queue full (%d bytes), byte dropped\n", RX_QUEUE);
             continue;
         }
         unsigned i = rxq.head++ & (RX_QUEUE - 1);
