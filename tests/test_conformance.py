@@ -231,6 +231,8 @@ def test_heartbeat_telemetry_and_odometry_cadence(robot_uri):
         gaps = [b - a for a, b in zip(stamps, stamps[1:])]
         assert all(period - 25 <= g <= period + 25 for g in gaps), (cls.__name__, gaps)
         assert abs(sum(gaps) / len(gaps) - period) < 5, cls.__name__
+    # the battery through A0 (firmware) or the model (virtual robot): the same 8.1 V pack
+    assert all(7950 < m.battery_mv < 8150 for m in gw.of(wire.Telemetry))
     # robot clock stamps agree with the link clock (both are simulated time since boot)
     t, hb = gw.timed(wire.Heartbeat)[-1]
     assert abs(hb.time_ms / 1000 - t) < 0.05
@@ -257,6 +259,10 @@ def test_drive_moves_the_motors_by_the_documented_mapping(robot_uri):
     gw.run(2.0)
     moving = gw.of(wire.Telemetry, 1.0, 2.0)
     assert moving and all((m.motor_left, m.motor_right) == (PWM_LEFT, PWM_RIGHT) for m in moving), moving
+    # odometry turns at (300 − 100 mm/s) / 250 mm = 0.8 rad/s for the 1.5 s of driving
+    # (the virtual robot measures its body, the firmware dead-reckons its commands)
+    odo = gw.of(wire.Odometry)[-1]
+    assert 0.9 < odo.heading_mrad / 1000 < 1.3, odo
 
 
 def test_drive_watchdog_stops_motors_once_and_heartbeat_does_not_hold_them(robot_uri):
