@@ -129,6 +129,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self._wire()
         self._restore()
         self.refresh_ports()
+        # Start with the keys on the 3D view (not in the URI box), so the arrows drive at once.
+        self.view3d.gl.setFocusPolicy(QtCore.Qt.StrongFocus)
+        self.view3d.gl.setFocus()
         QtWidgets.QApplication.instance().installEventFilter(self)
 
     # -- layout and settings -----------------------------------------------------------------

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from PySide6 import QtCore
+from PySide6 import QtCore, QtWidgets
 from PySide6.QtTest import QTest
 
 from backend.control import Mode
@@ -95,3 +95,18 @@ def test_estop_button_stops_every_robot(qtbot, window):
     qtbot.mouseClick(window.drive.estop_button, QtCore.Qt.LeftButton)
     qtbot.waitUntil(lambda: first.snapshot().mode is Mode.ESTOP and second.snapshot().mode is Mode.ESTOP,
                     timeout=5000)
+
+
+def test_keys_drive_from_the_start_but_not_while_typing(qtbot, window):
+    connect_sim(qtbot, window, speed=4)
+    window.activateWindow()
+    qtbot.waitUntil(lambda: window.isActiveWindow(), timeout=5000)
+    focus = QtWidgets.QApplication.focusWidget()
+    assert focus is window.view3d.gl  # not the URI box: the arrows drive at once
+    uri_edit = window.connection.uri.lineEdit()
+    uri_edit.setFocus()
+    QTest.keyClick(uri_edit, QtCore.Qt.Key_W)  # typing a "w" into the link box …
+    assert uri_edit.text().endswith("w") and not window.drive.override_button.isChecked()
+    assert snapshot(window).mode is Mode.IDLE  # … does not take manual control
+    QTest.keyClick(uri_edit, QtCore.Qt.Key_Escape)  # but Esc is an e-stop even there
+    qtbot.waitUntil(lambda: snapshot(window).mode is Mode.ESTOP, timeout=5000)
