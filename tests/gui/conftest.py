@@ -5,7 +5,7 @@ Run with::
     xvfb-run -a -s "-screen 0 1280x1024x24" .venv/bin/python -m pytest tests/gui -q
 
 GL views cannot render on QT_QPA_PLATFORM=offscreen, and Qt aborts the whole process when
-it finds no display, so without DISPLAY these tests are skipped with that reason instead.
+it finds no display, so without DISPLAY these tests are reported as skipped with that reason.
 Helpers the tests share live in guisupport.py.
 """
 
@@ -13,14 +13,23 @@ from __future__ import annotations
 
 import os
 import sys
+from pathlib import Path
 
 import pytest
+from PySide6 import QtCore
 
-if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
-    collect_ignore_glob = ["test_*.py"]  # noqa: F841 — read by pytest
-    pytest.skip("GUI tests need an X server: run them under xvfb-run", allow_module_level=True)
+NO_DISPLAY = sys.platform.startswith("linux") and not os.environ.get("DISPLAY")
+_HERE = Path(__file__).parent
 
-from PySide6 import QtCore  # noqa: E402
+
+def pytest_collection_modifyitems(config, items):
+    if not NO_DISPLAY:
+        return
+    skip = pytest.mark.skip(reason="GUI tests need an X server: run them under xvfb-run")
+    for item in items:
+        if _HERE in Path(str(item.fspath)).parents:
+            item.add_marker(skip)
+
 
 # Must happen before pytest-qt creates the QApplication: pyqtgraph caches GL shader programs
 # per class, so without shared contexts a second GLViewWidget renders black.
