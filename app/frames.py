@@ -49,7 +49,8 @@ class Frame:
     rgba: np.ndarray  # (N, 4)
     total_points: int  # points in the decay window before decimation
     planar: np.ndarray | None  # (K, 3) latest 360° planar scan
-    frustum: np.ndarray | None  # (S, 3) segment end points
+    frustum: np.ndarray | None  # (S, 3) segment end points of the applied scan window
+    frustum_pending: np.ndarray | None  # the newest requested window, while the robot has not applied it
     boxes_lo: np.ndarray  # (M, 3) obstacle boxes' lower corners (robot frame of the perception)
     boxes_hi: np.ndarray  # (M, 3) upper corners
     boxes_blocking: np.ndarray  # (M,) bool: the obstacle is in the drive corridor

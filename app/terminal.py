@@ -52,11 +52,13 @@ def build_frame(robot: str, snapshot, settings: FrameSettings, mount: Mount) -> 
     planar = None
     if snapshot.planar is not None and len(snapshot.planar.xyz):
         planar = odom_to_robot(snapshot.planar.xyz, *snapshot.pose)
-    config = snapshot.config.applied
-    frustum = scan_frustum(config, mount) if config is not None else None
+    config = snapshot.config
+    frustum = scan_frustum(config.applied, mount) if config.applied is not None else None
+    pending = config.pending[max(config.pending)] if config.pending else None
+    frustum_pending = scan_frustum(pending, mount) if pending is not None else None
     perception = snapshot.perception
     lo, hi, blocking = obstacle_boxes(perception.obstacles if perception is not None else ())
-    return Frame(robot, xyz, rgba, total, planar, frustum, lo, hi, blocking, snapshot)
+    return Frame(robot, xyz, rgba, total, planar, frustum, frustum_pending, lo, hi, blocking, snapshot)
 
 
 class Terminal(QtCore.QObject):

@@ -240,7 +240,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def show_frame(self, frame) -> None:
         snap = frame.snapshot
         self.view3d.set_points(frame.xyz, frame.rgba, frame.total_points)
-        self.view3d.set_frustum(frame.frustum)
+        self.view3d.set_frustum(frame.frustum, frame.frustum_pending)
         self.topview.set_scan(frame.planar)
         self.view3d.set_planar(frame.planar)
         blocking = frame.boxes_blocking

@@ -90,8 +90,10 @@ class View3D(QtWidgets.QWidget):
                                            color=(0.2, 0.95, 0.45, 0.9), antialias=True)
         self._frustum = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=1.0,
                                           color=(1.0, 0.85, 0.2, 0.7), antialias=True)
+        self._frustum_pending = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=1.0,
+                                                  color=(0.75, 0.75, 0.8, 0.45), antialias=True)
         for item in (self._grid, self._axes, self._lidar, self._points, self._planar,
-                     self._boxes, self._corridor, self._frustum, self._robot):
+                     self._boxes, self._corridor, self._frustum, self._frustum_pending, self._robot):
             self.gl.addItem(item)
         self.point_count = 0
         self.box_count = 0
@@ -242,9 +244,12 @@ class View3D(QtWidgets.QWidget):
         segs[2 * k:, 1, 2] = z_max
         self._corridor.setData(pos=segs.reshape(-1, 3))
 
-    def set_frustum(self, segments: np.ndarray | None) -> None:
-        """The scan window's frustum as (S, 3) float32 segment end points (pairs)."""
-        self._frustum.setData(pos=np.zeros((0, 3), _F32) if segments is None else segments)
+    def set_frustum(self, segments: np.ndarray | None, pending: np.ndarray | None = None) -> None:
+        """The scan window's frustum as (S, 3) float32 segment end points (pairs), yellow; a
+        requested window the robot has not applied yet is drawn faint grey beside it."""
+        empty = np.zeros((0, 3), _F32)
+        self._frustum.setData(pos=empty if segments is None else segments)
+        self._frustum_pending.setData(pos=empty if pending is None else pending)
 
     def set_robot(self, length: float, width: float, height: float,
                   lidar_xyz: tuple[float, float, float] = (0.0, 0.0, 0.15)) -> None:
