@@ -176,8 +176,9 @@ SWEEP_PERIODS = {
 def test_sweep_follows_its_order_one_rotation_per_step(robot_uri, order):
     gw = ScriptedGateway(robot_uri)
     cfg = ScanConfig(-1000, 1000, 0, 300, 100, 20, order, 0)
-    # No other downlink traffic: this is the sweep logic. (How the firmware's sweep copes with
-    # the LIDAR bytes a busy downlink costs it is test_firmware_loop's business.)
+    # No other downlink traffic: this is the sweep logic itself. (With a live gateway the
+    # firmware loses LIDAR bytes for every frame it receives; how its sweep copes with that is
+    # test_firmware_loop's business.)
     send_config_until_acked(gw, 0.3, 7, cfg)
     gw.run(4.5)
     (t_ack, _), = [(t, m) for t, m in gw.timed(wire.ConfigApplied) if m.config_id == 7]
@@ -196,6 +197,26 @@ def test_sweep_follows_its_order_one_rotation_per_step(robot_uri, order):
     # consecutive rotations: no position is skipped or repeated with settle 20 ms at 7.5 Hz
     rotations = [s.rotation for s in slices]
     assert all((b - a) % 65536 in (0, 1) for a, b in zip(rotations, rotations[1:]))
+
+
+def test_sweep_order_holds_with_a_live_gateway(robot_uri, request):
+    """The same interlaced sweep while the gateway heartbeats at 5 Hz (on the firmware every
+    frame it receives costs LIDAR bytes: its UART overruns while the soft UART receives)."""
+    if robot_uri.startswith("avr"):
+        request.node.add_marker(pytest.mark.xfail(strict=False, reason=(
+            "firmware (1d939e2): rotation 32 sends no slice and its position is skipped — a "
+            "rotation whose window is lost to dropped samples still advances the sweep")))
+    gw = ScriptedGateway(robot_uri)
+    gw.heartbeats(0.2, 4.5)
+    send_config_until_acked(gw, 0.3, 7, ScanConfig(-1000, 1000, 0, 300, 100, 20, 2, 0))
+    gw.run(4.5)
+    t_ack = next(t for t, m in gw.timed(wire.ConfigApplied) if m.config_id == 7)
+    slices = [m for t, m in gw.timed(wire.ScanSlice) if t > t_ack]
+    steps = [s.step for s in slices]
+    assert len(steps) >= 24
+    assert steps == [(0, 2, 1, 3)[i % 4] for i in range(len(steps))]
+    rotations = [s.rotation for s in slices]
+    assert all((b - a) % 65536 == 1 for a, b in zip(rotations, rotations[1:]))
 
 
 def test_new_config_restarts_the_sweep(robot_uri):

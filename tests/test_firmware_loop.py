@@ -242,23 +242,21 @@ def test_frames_decode_and_reconstruct_the_demo_scene(bench):
     assert on_top.sum() > 10   # the low table's top, which the planar scan cannot see
 
 
-FIRMWARE_PHASE_BUG = (
-    "firmware scan.c: after a LIDAR resync (bytes lost while SoftwareSerial receives) one garbage "
-    "sample can set the window phase: beta in the window while AHEAD → every later sample of the "
-    "rotation goes into the slice (betas from -140 deg, wrong 3D points); beta past the window → an "
-    "empty window is 'used', the sweep advances and the position is skipped. A plausibility check "
-    "on beta (close to the previous sample's) before the phase logic would fix both")
+# Sample betas come back as beta_start + an offset in 1/8°: up to 1/16° off, plus q6 rounding.
+BETA_TOL_DEG = 1 / 16 + 1 / 64
 
 
-@pytest.mark.xfail(strict=False, reason=FIRMWARE_PHASE_BUG)
 def test_slices_hold_only_window_samples_while_the_gateway_talks(bench):
+    """Regression (fixed in 92d4916): after a LIDAR resync one garbage sample could set the
+    window phase — β in the window while the rotation was before it put every later sample of
+    the rotation into the slice (βs from −140°, wrong 3D points)."""
     bench.run(6.0, every=bench.heartbeat_every(0.2))   # an ordinary 5 Hz gateway heartbeat
     assert bench.of(wire.Telemetry)[-1].lidar_bytes_lost > 0
     slices = bench.of(wire.ScanSlice)
     assert slices
     for s in slices:   # boot window: beta ±20°
         beta = s.beta_q6() / 64.0
-        assert beta.min() >= -20.0 - 1 / 64 and beta.max() <= 20.0 + 1 / 64, (s.rotation, beta.min(), beta.max())
+        assert beta.min() >= -20.0 - BETA_TOL_DEG and beta.max() <= 20.0 + BETA_TOL_DEG, (s.rotation, beta.min(), beta.max())
 
 
 def test_boot_talks_to_the_a1_and_reports_battery(bench):
@@ -283,7 +281,7 @@ def test_window_change_is_applied_acknowledged_clamped_and_obeyed(bench):
     assert len(slices) > 10
     for s in slices:
         beta = s.beta_q6() / 64.0
-        assert beta.min() >= -9.0 - 1 / 64 and beta.max() <= 9.0 + 1 / 64
+        assert beta.min() >= -9.0 - BETA_TOL_DEG and beta.max() <= 9.0 + BETA_TOL_DEG
         assert s.alpha_cmd_cdeg in (500, 1000, 1500, 2000, 2500, 3000)
     # the servo really goes there: D9 pulses of 1050 … 1300 µs only
     widths = {round(w) for t, w in bench.rig.record.servo_pulses if t > t_ack + 0.2}
@@ -394,8 +392,9 @@ def test_lidar_bytes_lost_while_softwareserial_receives_are_counted(bench):
     assert all(m.state & State.SWEEPING for m in bench.of(wire.Heartbeat, 3.5))
 
 
-@pytest.mark.xfail(strict=False, reason=FIRMWARE_PHASE_BUG)
 def test_sweep_skips_no_position_while_the_downlink_costs_lidar_bytes(bench):
+    """Regression (mostly fixed in 92d4916): a garbage sample with β past the window made the
+    firmware 'use' an empty window, advance the sweep and skip the position."""
     bench.run(6.0, every=bench.heartbeat_every(0.2))   # an ordinary 5 Hz gateway heartbeat
     assert bench.of(wire.Telemetry)[-1].lidar_bytes_lost > 0
     slices = bench.of(wire.ScanSlice)
