@@ -76,7 +76,7 @@ class Terminal(QtCore.QObject):
         self.robots: dict[str, Robot] = {}
         self.selected: str = ""
         self.auto_reconnect = True
-        self.mount = Mount()
+        self.mount: Mount | None = None  # None: the link's own rig (the simulator's) or the default
         self._pump: FramePump | None = None
         self._settings = FrameSettings()
         self._connecting: set[str] = set()
@@ -252,7 +252,7 @@ class Terminal(QtCore.QObject):
         return robot.session.set_config(config)
 
     def set_mount(self, upside_down: bool) -> None:
-        """Mounting used for robots connected from now on (the session's mount is fixed)."""
+        """Mounting used for robots connected from now on (a session's mount is fixed)."""
         self.mount = Mount(upside_down=upside_down)
 
     def _arbiter(self):

@@ -217,6 +217,7 @@ class MainWindow(QtWidgets.QMainWindow):
         else:
             self.terminal.set_speed_limit(self.drive.speed_limit.value())
             session = self.terminal.current().session
+            self.scan_panel.set_mount(session.mount.upside_down)  # what this robot really uses
             body = session.perception.params
             lidar = session.mount.translation
             self.view3d.set_robot(body.robot_length_m, body.robot_width_m, body.robot_height_m,

@@ -14,15 +14,18 @@ from guisupport import connect_sim, drag_slider, robot_frame_points, snapshot
 
 
 def mirrored_beta_deg(xyz, mount):
-    """β of mirrored robot-frame points (upright mount at the robot origin), by inverting
-    P = (|OH| + m·cos2α, −L·sinβ, h + m·sin2α) with m = L·cosβ − |OH|."""
-    oh, h = mount.mirror_offset, mount.height
-    m = np.hypot(xyz[:, 0] - oh, xyz[:, 2] - h)
-    return np.degrees(np.arctan2(-xyz[:, 1], m + oh))
+    """β of mirrored robot-frame points of an upright, unyawed mount, by inverting
+    P − (x, y, h) = (|OH| + m·cos2α, −L·sinβ, m·sin2α) with m = L·cosβ − |OH|."""
+    assert not mount.upside_down and mount.yaw == 0.0
+    p = xyz - np.array([mount.x, mount.y, mount.height], np.float32)
+    oh = mount.mirror_offset
+    m = np.hypot(p[:, 0] - oh, p[:, 2])
+    return np.degrees(np.arctan2(-p[:, 1], m + oh))
 
 
 def test_dragging_beta_max_is_applied_and_new_slices_respect_it(qtbot, window):
     session = connect_sim(qtbot, window)
+    assert session.mount == session.link.mount  # the simulated rig, not a default one
 
     def editor_status():
         return window.scan_panel.status["beta_max_cdeg"].text()
