@@ -55,34 +55,42 @@ def run(ctx: Context) -> None:
     seconds = ctx.pick(2.0, 4.0)
     repeats = ctx.pick(1, 3)
     variants = VARIANTS[:3] if ctx.quick else VARIANTS
-    rows, fps_of, gl_size = [], {}, "1000x700"
-    for key, n, budget in variants:
-        runs = []
-        for _ in range(repeats):
+    # Repeats are the outer loop, so every variant sees the same spread of machine load.
+    runs: dict[str, list[dict]] = {key: [] for key, _, _ in variants}
+    bare: dict[str, list[dict]] = {"10k": [], "100k": []}
+    gl_size = "1000x700"
+    for k in range(repeats):
+        for key, n, budget in variants:
             args = ["--points", str(n), "--seconds", str(seconds)]
             if budget is not None:
                 args += ["--budget", str(budget)]
-            ctx.log(f"terminal, {key}")
-            runs.append(child("bench.view3d_worker", args, timeout=120))
-        gl_size = runs[0].get("gl_size", gl_size)
-        fps = r.metric(f"fps_{key}", [o["fps"] for o in runs], "fps")
-        stall = r.metric(f"stall_max_ms_{key}", [o["stall_max_ms"] for o in runs], "ms")
-        r.metric(f"stall_p99_ms_{key}", [o["stall_p99_ms"] for o in runs], "ms")
+            ctx.log(f"terminal, {key}, repeat {k + 1}/{repeats}")
+            out = child("bench.view3d_worker", args, timeout=120)
+            gl_size = out.get("gl_size", gl_size)
+            runs[key].append(out)
+        for key in bare:
+            ctx.log(f"bare GLScatterPlotItem, {key}, repeat {k + 1}/{repeats}")
+            n = int(key[:-1]) * 1000
+            bare[key].append(child("bench.gl_baseline_worker",
+                                   ["--points", str(n), "--seconds", str(seconds), "--size", gl_size], timeout=90))
+    rows, fps_of = [], {}
+    for key, _, _ in variants:
+        fps = r.metric(f"fps_{key}", [o["fps"] for o in runs[key]], "fps")
+        stall = r.metric(f"stall_max_ms_{key}", [o["stall_max_ms"] for o in runs[key]], "ms")
+        r.metric(f"stall_p99_ms_{key}", [o["stall_p99_ms"] for o in runs[key]], "ms")
         fps_of[key] = fps.median
-        rows.append({"variant": key, "store": runs[0]["store_points"], "drawn": runs[0]["drawn_points"],
+        rows.append({"variant": key, "store": runs[key][0]["store_points"], "drawn": runs[key][0]["drawn_points"],
                      "fps": fps, "stall max (ms)": stall})
-    for n in (10_000, 100_000):
-        key = f"{n // 1000}k"
-        ctx.log(f"bare GLScatterPlotItem, {key}")
-        runs = [child("bench.gl_baseline_worker", ["--points", str(n), "--seconds", str(seconds),
-                                                   "--size", gl_size], timeout=90) for _ in range(repeats)]
-        fps = r.metric(f"bare_gl_fps_{key}", [o["fps"] for o in runs], "fps")
-        stall = r.metric(f"bare_gl_stall_max_ms_{key}", [o["stall_max_ms"] for o in runs], "ms")
-        rows.append({"variant": f"bare GL {key}", "store": n, "drawn": n, "fps": fps, "stall max (ms)": stall})
+    for key, outs in bare.items():
+        fps = r.metric(f"bare_gl_fps_{key}", [o["fps"] for o in outs], "fps")
+        stall = r.metric(f"bare_gl_stall_max_ms_{key}", [o["stall_max_ms"] for o in outs], "ms")
+        rows.append({"variant": f"bare GL {key}", "store": outs[0]["points"], "drawn": outs[0]["points"],
+                     "fps": fps, "stall max (ms)": stall})
         if key in fps_of and fps.median > 0:
             r.exact(f"terminal_over_bare_fps_{key}", fps_of[key] / fps.median, "×")
     r.table("frame rate and stall", rows)
-    r.note(f"GL area {gl_size} px in the {'1280×800'} window; frames are pushed at ≤ 30 Hz by the frame pump")
+    r.note(f"GL area {gl_size} px in the 1280×800 window; the frame pump builds ≤ 30 frames/s, other repaints "
+           f"(layout, option row) swap too, so fps can exceed 30")
     if "1M_no_lod" in fps_of and fps_of["1M_no_lod"] > 0:
         r.exact("lod_speedup_at_1M", fps_of["1M"] / fps_of["1M_no_lod"], "×")
 
