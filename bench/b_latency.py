@@ -61,10 +61,11 @@ def run(ctx: Context) -> None:
         variants.append(("gui_", True))
     except NotAvailable as exc:
         r.note(f"with GUI: not available: {exc}")
-    p99 = {}
-    for prefix, gui in variants:
-        per_run = {"points_ms": [], "verdict_on_arrival_ms": [], "verdict_scheduled_ms": []}
-        for k in range(runs):
+    keys = (("points_ms", "points"), ("verdict_on_arrival_ms", "verdict"), ("verdict_scheduled_ms", "verdict_scheduled"))
+    per_run = {prefix: {key: [] for key, _ in keys} for prefix, _ in variants}
+    store = {}
+    for k in range(runs):  # runs outer, variants inner: both see the same machine load
+        for prefix, gui in list(variants):
             ctx.log(f"{'with' if gui else 'without'} GUI, run {k + 1}/{runs}, {slices} slices")
             try:
                 out = run_worker(gui, slices, timeout=120)
@@ -72,23 +73,24 @@ def run(ctx: Context) -> None:
                 if not gui:
                     raise
                 r.note(f"with GUI: not available: {exc}")
-                break
-            for key in per_run:
-                per_run[key].append(np.asarray(out[key], float))
-            store = out.get("store_points")
-        if not per_run["points_ms"]:
-            continue
-        for key, label in (("points_ms", "points"), ("verdict_on_arrival_ms", "verdict"),
-                           ("verdict_scheduled_ms", "verdict_scheduled")):
-            runs_data = [v for v in per_run[key] if v.size]
+                variants.remove((prefix, gui))
+                continue
+            for key, _ in keys:
+                per_run[prefix][key].append(np.asarray(out[key], float))
+            store[prefix] = out.get("store_points")
+    p99 = {}
+    for prefix, gui in variants:
+        for key, label in keys:
+            runs_data = [v for v in per_run[prefix][key] if v.size]
             if not runs_data:
                 continue
             r.metric(f"{prefix}{label}_p50_ms", [np.percentile(v, 50) for v in runs_data], "ms")
             stat = r.metric(f"{prefix}{label}_p99_ms", [np.percentile(v, 99) for v in runs_data], "ms")
             p99[prefix + label] = stat.median
         r.note(f"{'with' if gui else 'without'} GUI: {runs} run(s) × {slices} slices, store of "
-               f"{store} points (two sweeps + planar) when perception runs")
+               f"{store.get(prefix)} points (two sweeps + planar) when perception runs")
 
+    r.goal("p99 slice → points stored ≤ 2 ms (no GUI)", p99["points"], 2.0, False, "ms")
     r.goal("p99 slice → points + verdict ≤ 2 ms (no GUI)", p99["verdict"], 2.0, False, "ms")
     if "gui_verdict" in p99:
         r.goal("p99 slice → points + verdict ≤ 2 ms (GUI running)", p99["gui_verdict"], 2.0, False, "ms")
