@@ -31,10 +31,13 @@ def test_dragging_beta_max_is_applied_and_new_slices_respect_it(qtbot, window):
         return window.scan_panel.status["beta_max_cdeg"].text()
 
     qtbot.waitUntil(lambda: snapshot(window).config.applied is not None, timeout=10000)
-    before = snapshot(window)
-    assert before.config.applied.beta_max_cdeg == 2000  # the robot's boot window, ±20°
-    old_beta = mirrored_beta_deg(robot_frame_points(before, KIND_MIRRORED), session.mount)
-    assert old_beta.max() > 15.0  # the default window really reaches out to 20°
+    assert snapshot(window).config.applied.beta_max_cdeg == 2000  # the robot's boot window, ±20°
+
+    def widest_beta():
+        beta = mirrored_beta_deg(robot_frame_points(snapshot(window), KIND_MIRRORED), session.mount)
+        return beta.max() if len(beta) else -90.0
+
+    qtbot.waitUntil(lambda: widest_beta() > 15.0, timeout=10000)  # the boot window reaches 20°
 
     editor = window.scan_panel.editors["beta_max_cdeg"]
     sent = []
