@@ -405,3 +405,19 @@ def test_sweep_skips_no_position_while_the_downlink_costs_lidar_bytes(bench):
     order = [i for i in (int(f"{k:05b}"[::-1], 2) for k in range(32)) if i < 21]
     steps = [s.step for s in slices]
     assert steps == [order[i % 21] for i in range(len(steps))]
+
+
+def test_a_vanished_harness_closes_the_link_with_one_line(firmware_elf):
+    from linksupport import CollectingSink, wait_for
+    link = open_link(f"avr://{firmware_elf}?speed=max")
+    sink = CollectingSink()
+    link.start(sink)
+    try:
+        wait_for(lambda: link.clock() > 0.5, timeout=60, what="the firmware to run")
+        link.rig.harness._proc.kill()           # the simulator dies under the link
+        assert link.wait(timeout=10)
+        state, detail = sink.states[-1]
+        assert state.value == "closed" and "avrsim exited" in detail and "\n" not in detail
+        assert sink.data.startswith(b"MS")       # it had been delivering frames
+    finally:
+        link.close()
