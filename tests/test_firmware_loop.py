@@ -421,3 +421,21 @@ def test_a_vanished_harness_closes_the_link_with_one_line(firmware_elf):
         assert sink.data.startswith(b"MS")       # it had been delivering frames
     finally:
         link.close()
+
+
+def test_same_seed_same_bytes(firmware_elf):
+    """Chip and world run on one simulated clock with seeded noise: a run is reproducible
+    byte for byte (what makes a failure found here debuggable)."""
+    def run(seed):
+        b = Bench(firmware_elf, seed=seed)
+        out = bytearray()
+        try:
+            for i in range(300):   # 1.5 s, with a heartbeat every 200 ms
+                if i % 40 == 0:
+                    b.send(wire.Heartbeat(i * 5, 0))
+                out += b.rig.step()
+        finally:
+            b.close()
+        return bytes(out)
+    first = run(4)
+    assert len(first) > 5000 and run(4) == first and run(5) != first
