@@ -83,6 +83,22 @@ def test_harness_watchdog_ends_a_stuck_run(sketch_elf):
         h.close()
 
 
+def test_a_stopped_mcu_is_a_one_line_harness_error(sketch_elf, tmp_path):
+    src = tmp_path / "stop.c"   # sleeps with interrupts off: nothing can ever wake it
+    src.write_text("#include <avr/interrupt.h>\n#include <avr/sleep.h>\n"
+                   "int main(void) { cli(); sleep_enable(); sleep_cpu(); for (;;) ; }\n")
+    elf = tmp_path / "stop.elf"
+    subprocess.run(["avr-gcc", "-mmcu=atmega328p", "-Os", "-o", str(elf), str(src)], check=True, timeout=60)
+    h = AvrHarness(elf, watchdog_s=30)
+    try:
+        with pytest.raises(HarnessError, match="MCU stopped") as exc:
+            h.run_for(0.1)
+        assert "\n" not in str(exc.value)
+    finally:
+        h.close()
+    assert h._proc.returncode == 2
+
+
 @pytest.mark.parametrize("how", ["eof", "sigterm"])
 def test_harness_exits_cleanly(sketch_elf, how):
     proc = subprocess.Popen([str(HARNESS), "-w", "30", str(sketch_elf)], stdin=subprocess.PIPE,

@@ -74,6 +74,7 @@
 static avr_t *avr;
 static int events_fd = 1;
 static volatile sig_atomic_t stop_requested;
+static int exit_code; /* 2 once the MCU has stopped or crashed */
 
 static struct {
     double speed;
@@ -651,6 +652,7 @@ static int run_until(uint64_t until)
                      state == cpu_Done ? "stopped (sleep with interrupts off)" : "crashed",
                      (unsigned long long)avr->cycle, avr->pc);
             fatal_event(msg);
+            exit_code = 2;
             return 0;
         }
         if (avr->cycle >= next_throttle) {
@@ -830,5 +832,5 @@ int main(int argc, char **argv)
     out_flush();
 
     serve();
-    return 0;
+    return exit_code;
 }
