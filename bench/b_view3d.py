@@ -1,7 +1,8 @@
 """3D view frame rate and GUI-thread stall while streaming, at 10 k / 100 k / 1 M points.
 
 The terminal's real window (bench/view3d_worker.py) runs on the live virtual robot with N
-extra scene-like points in the session's store, under Xvfb (Mesa llvmpipe: software GL on
+extra scene-like points in the session's store, fed by a `replay://` capture of the virtual
+robot at its real pace (the simulation does not run in the terminal's process), under Xvfb (Mesa llvmpipe: software GL on
 the CPU) or $DISPLAY.  Frame rate = frames the GL widget swapped per second; stall = how late
 a 5 ms timer on the GUI thread fired (max and p99) — the longest a click or key waited.
 
@@ -80,12 +81,14 @@ def run(ctx: Context) -> None:
         r.metric(f"stall_p99_ms_{key}", [o["stall_p99_ms"] for o in runs[key]], "ms")
         fps_of[key] = fps.median
         rows.append({"variant": key, "store": runs[key][0]["store_points"], "drawn": runs[key][0]["drawn_points"],
-                     "fps": fps, "stall max (ms)": stall})
+                     "fps": fps, "stall max (ms)": stall,
+                     "GUI thread CPU %": sorted(o["gui_thread_cpu_pct"] for o in runs[key])[len(runs[key]) // 2],
+                     "process CPU %": sorted(o["process_cpu_pct"] for o in runs[key])[len(runs[key]) // 2]})
     for key, outs in bare.items():
         fps = r.metric(f"bare_gl_fps_{key}", [o["fps"] for o in outs], "fps")
         stall = r.metric(f"bare_gl_stall_max_ms_{key}", [o["stall_max_ms"] for o in outs], "ms")
         rows.append({"variant": f"bare GL {key}", "store": outs[0]["points"], "drawn": outs[0]["points"],
-                     "fps": fps, "stall max (ms)": stall})
+                     "fps": fps, "stall max (ms)": stall, "GUI thread CPU %": "", "process CPU %": ""})
         if key in fps_of and fps.median > 0:
             r.exact(f"terminal_over_bare_fps_{key}", fps_of[key] / fps.median, "×")
     r.table("frame rate and stall", rows)

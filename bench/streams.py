@@ -26,6 +26,30 @@ def robot_stream(seconds: float, seed: int = 0) -> tuple[bytes, str]:
     return b"".join(parts), f"virtual robot, demo scene, seed {seed}, {seconds:g} s simulated"
 
 
+def write_capture(path, seconds: float, seed: int = 0) -> str:
+    """A `replay://` capture of the virtual robot's uplink (demo scene); returns a description.
+
+    Lets a GUI benchmark watch a live-paced robot without running the simulation in its own
+    process — as with a real robot, whose physics are not the terminal's CPU.
+    """
+    from dataclasses import fields
+
+    from backend.recording import RX, CaptureWriter
+    from backend.sim import VirtualRobot, load_scene
+
+    robot = VirtualRobot(load_scene("demo"), seed=seed)
+    mount = {f.name: getattr(robot.mount, f.name) for f in fields(robot.mount) if f.init}
+    writer = CaptureWriter(path, {"uri": "sim://demo", "name": "bench", "mount": mount})
+    try:
+        for _ in range(int(round(seconds / 0.01))):
+            data = robot.step(0.01)
+            if data:
+                writer.write(RX, robot.time, data)
+    finally:
+        writer.close()
+    return f"capture of the virtual robot, demo scene, seed {seed}, {seconds:g} s"
+
+
 def synthetic_slices(n_rotations: int, seed: int = 0, window_samples: int = WINDOW_SAMPLES):
     """ScanSlice messages of a default interlaced sweep with scene-like distances."""
     from backend import protocol as p

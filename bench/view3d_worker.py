@@ -2,14 +2,19 @@
 
     python -m bench.view3d_worker --points 100000 [--budget 100000] [--seconds 4]
 
-Runs the real terminal (app.window.MainWindow on app.terminal.Terminal) on the virtual robot
-(`sim://demo`, real time, so slices keep streaming), adds N scene-like points to the
+Runs the real terminal (app.window.MainWindow on app.terminal.Terminal) on a robot that keeps
+streaming at its real pace — a `replay://` capture of the virtual robot (so the simulation
+does not run in the terminal's process, as with a real robot; ``--sim`` runs `sim://demo`
+in-process instead) — adds N scene-like points to the
 session's store (bench.b_perception.scene_cloud, stamped now so the 20 s display decay keeps
 them), warms up for a second, then measures for ``--seconds``:
 
 * ``fps`` — frames the GL widget actually swapped per second (QOpenGLWidget.frameSwapped);
 * ``stall_max_ms`` / ``stall_p99_ms`` — how late a 5 ms precise timer on the GUI thread
-  fires: the longest the event loop was blocked (input would have waited that long).
+  fires: the longest the event loop was blocked (input would have waited that long);
+* ``gui_thread_cpu_pct`` / ``process_cpu_pct`` — CPU used by the GUI thread and by the whole
+  process (software GL rasterises on in-process threads) as a share of one core: a GUI
+  thread that stalls while mostly idle is waiting (for the rasteriser or the GIL), not working.
 
 ``--budget`` sets the level-of-detail point budget (FrameSettings.point_budget; 0 = draw
 everything: the no-LOD baseline).  Prints one JSON line.
@@ -46,6 +51,7 @@ def main(argv=None) -> int:
     ap.add_argument("--points", type=int, required=True)
     ap.add_argument("--budget", type=int, default=None)
     ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--sim", action="store_true", help="run the virtual robot in this process")
     args = ap.parse_args(argv)
 
     from PySide6 import QtCore
@@ -55,6 +61,7 @@ def main(argv=None) -> int:
     from app.window import DEFAULT_SIZE, MainWindow, make_application
     from backend.session import DEFAULT_CAPACITY
     from bench.b_perception import scene_cloud
+    from bench.streams import write_capture
     from bench.timed import TimedGateway
 
     capacity = max(DEFAULT_CAPACITY, args.points + 200_000)
@@ -62,6 +69,12 @@ def main(argv=None) -> int:
     app = make_application()
     settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
     settings_file.close()
+    capture_file = tempfile.NamedTemporaryFile(suffix=".mscap", delete=False)
+    capture_file.close()
+    uri = "sim://demo"
+    if not args.sim:
+        write_capture(capture_file.name, args.seconds + 20.0)
+        uri = f"replay://{capture_file.name}?speed=1"
     terminal = Terminal(gateway=TimedGateway(capacity=capacity))  # a store big enough for N + live
     window = MainWindow(terminal=terminal, settings=Settings(settings_file.name))
     window.persist = False
@@ -69,9 +82,9 @@ def main(argv=None) -> int:
     window.show()
     out: dict = {"points": args.points}
     try:
-        window.connect_robot("sim://demo")
+        window.connect_robot(uri)
         if not spin(15, lambda: terminal.current() is not None):
-            raise RuntimeError("the terminal did not connect sim://demo")
+            raise RuntimeError(f"the terminal did not connect {uri}")
         session = terminal.current().session
         xyz, _, sweep, kind = scene_cloud(args.points)
         session.points.append(xyz, session.link.clock(), sweep=0, kind=kind)
@@ -95,9 +108,10 @@ def main(argv=None) -> int:
         spin(1.0)  # warm-up: first uploads, shader compiles
         swaps[0], gaps[:] = 0, []
         last[0] = time.perf_counter()
-        start = time.perf_counter()
+        start, thread_cpu, process_cpu = time.perf_counter(), time.thread_time(), time.process_time()
         spin(args.seconds)
         elapsed = time.perf_counter() - start
+        thread_cpu, process_cpu = time.thread_time() - thread_cpu, time.process_time() - process_cpu
         timer.stop()
         gaps.sort()
         out.update({
@@ -107,6 +121,10 @@ def main(argv=None) -> int:
             "drawn_points": getattr(window.view3d, "point_count", None),
             "store_points": len(session.points),
             "frames_delivered": window.frames_drawn,
+            # Busy share of one core: the GUI thread itself, and the whole process (link and
+            # frame threads, and Mesa's llvmpipe rasteriser threads, which run in-process).
+            "gui_thread_cpu_pct": 100 * thread_cpu / elapsed,
+            "process_cpu_pct": 100 * process_cpu / elapsed,
             "gl_size": f"{window.view3d.gl.width()}x{window.view3d.gl.height()}",
         })
     except Exception as exc:  # the parent reports it as "failed: …"
@@ -115,6 +133,7 @@ def main(argv=None) -> int:
         window.close()
         terminal.close()
         os.unlink(settings_file.name)
+        os.unlink(capture_file.name)
     print(json.dumps(out), flush=True)
     return 0 if "error" not in out else 1
 
