@@ -189,6 +189,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.scan_panel.config_requested.connect(self._send_config)
         self.scan_panel.mount_requested.connect(self._mount_requested)
         self.view3d.options_changed.connect(self._view_options)
+        self.view3d.freeze_toggled.connect(t.set_display_paused)
 
         d = self.drive
         d.manual_override.connect(t.take_manual)

@@ -59,6 +59,9 @@ def _box_mesh(size: tuple[float, float, float], centre: tuple[float, float, floa
 class View3D(QtWidgets.QWidget):
     """GL view plus its option row.  Feed it with the ``set_*`` methods (float32 arrays)."""
 
+    freeze_toggled = QtCore.Signal(bool)
+    """The user froze (True) or unfroze the display; the robot and its data keep running."""
+
     options_changed = QtCore.Signal(dict)
     """Emitted with :meth:`options` (colour mode, decay, point size, point budget …) on any change."""
 
@@ -129,31 +132,31 @@ class View3D(QtWidgets.QWidget):
         self.count_label = QtWidgets.QLabel("no points")
         self.count_label.setToolTip("Points drawn / points in the decay window (level of detail)")
 
-        row = QtWidgets.QHBoxLayout()
-        row.setContentsMargins(4, 2, 4, 2)
-        row.setSpacing(6)
-        # Prefixes instead of labels keep the row narrow enough for the default 1280 px window.
+        # A tool bar, not a plain row: on a narrow window its last items fold into a "»" menu
+        # instead of forcing the window wider.  Prefixes instead of labels keep it short.
+        row = QtWidgets.QToolBar("3D view options")
+        row.setIconSize(QtCore.QSize(16, 16))
         for prefix, w in (("decay ", self._decay), ("size ", self._size), ("max ", self._budget)):
             w.setPrefix(prefix)
-        for w in (self._color_by, self._decay, self._size, self._budget):
+        for w in (self._color_by, self._decay, self._size, self._budget, self._show_grid, self._show_axes):
             row.addWidget(w)
-        row.addWidget(self._show_grid)
-        row.addWidget(self._show_axes)
-        row.addSpacing(4)
+        row.addSeparator()
         self.preset_buttons = {}
         for name in CAMERA_PRESETS:
-            b = QtWidgets.QToolButton()
-            b.setText(name.capitalize())
-            b.setToolTip(f"Camera preset: {name}")
-            b.clicked.connect(lambda _=False, n=name: self.set_camera(n))
-            row.addWidget(b)
-            self.preset_buttons[name] = b
-        row.addStretch(1)
+            action = row.addAction(name.capitalize(), lambda n=name: self.set_camera(n))
+            action.setToolTip(f"Camera preset: {name}")
+            self.preset_buttons[name] = row.widgetForAction(action)
+        row.addSeparator()
+        self.freeze_action = row.addAction("Freeze")
+        self.freeze_action.setCheckable(True)
+        self.freeze_action.setToolTip("Hold the picture to look at it; the robot keeps scanning")
+        self.freeze_action.toggled.connect(self.freeze_toggled)
+        self.options_bar = row
 
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.setSpacing(0)
-        layout.addLayout(row)
+        layout.addWidget(row)
         layout.addWidget(self.gl, 1)
 
         self._color_by.currentIndexChanged.connect(self._emit_options)

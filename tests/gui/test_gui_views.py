@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from guisupport import connect_sim, non_background, qimage_array, snapshot
+from guisupport import connect_sim, non_background, qimage_array
 
 
 def _render(qtbot, window):
@@ -21,10 +21,13 @@ def _changed_pixels(a, b, tolerance=30) -> int:
 
 def test_framebuffer_shows_points_and_obstacle_boxes(qtbot, window):
     connect_sim(qtbot, window)
-    window.view3d.set_camera("top")
+    window.view3d.set_camera("iso")
     # The demo room has furniture in front of the robot: perception reports it as obstacles.
-    qtbot.waitUntil(lambda: window.view3d.box_count > 0, timeout=20000)
-    assert snapshot(window).perception.obstacles
+    qtbot.waitUntil(lambda: window.view3d.box_count > 0 and window.view3d.point_count > 1500, timeout=20000)
+    window.view3d.freeze_action.trigger()  # hold the picture: only what the test hides changes
+    drawn = window.frames_drawn
+    qtbot.wait(300)
+    assert window.frames_drawn <= drawn + 1  # at most one frame was already on its way
 
     full = _render(qtbot, window)
     assert full.width() > 300 and full.height() > 200
@@ -37,8 +40,12 @@ def test_framebuffer_shows_points_and_obstacle_boxes(qtbot, window):
     boxes_item.setVisible(False)
     without_boxes = _render(qtbot, window)
     boxes_item.setVisible(True)
-    assert _changed_pixels(full, without_points) > 1000  # the points are drawn …
-    assert _changed_pixels(full, without_boxes) > 200  # … and so are the obstacle boxes
+    points_px, boxes_px = _changed_pixels(full, without_points), _changed_pixels(full, without_boxes)
+    assert points_px > 2000  # the points are drawn (≈ 7000 px here) …
+    assert boxes_px > 1000  # … and so are the obstacle boxes (≈ 7000 px)
+
+    window.view3d.freeze_action.trigger()  # unfreeze: live frames again
+    qtbot.waitUntil(lambda: window.frames_drawn > drawn + 5, timeout=5000)
 
 
 def test_level_of_detail_caps_the_points_drawn(qtbot, window):
