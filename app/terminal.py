@@ -79,7 +79,6 @@ class Terminal(QtCore.QObject):
         self.mount: Mount | None = None  # None: the link's own rig (the simulator's) or the default
         self._pump: FramePump | None = None
         self._settings = FrameSettings()
-        self.display_paused = False
         self._connecting: set[str] = set()
         self._reconnecting: dict[str, tuple[int, dict]] = {}  # uri → (attempt, link options)
         self._link_watch = QtCore.QTimer(self)
@@ -150,7 +149,7 @@ class Terminal(QtCore.QObject):
         self._stop_pump()
         self.selected = name
         robot = self.robots.get(name)
-        if robot is not None and not self.display_paused:
+        if robot is not None:
             session = robot.session
             self._pump = FramePump(
                 lambda: session.snapshot(max_age=self._settings.decay_s),
@@ -189,14 +188,6 @@ class Terminal(QtCore.QObject):
         self._settings = FrameSettings(**{**self._settings.__dict__, **known})
         if self._pump is not None:
             self._pump.update_settings(**known)
-
-    def set_display_paused(self, paused: bool) -> None:
-        """Stop (or resume) building display frames; robots, perception and control go on."""
-        self.display_paused = bool(paused)
-        if paused:
-            self._stop_pump()
-        elif self._pump is None and self.selected:
-            self._select(self.selected)
 
     def _on_frame(self, frame: Frame) -> None:
         pump = self._pump

@@ -66,7 +66,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.setWindowTitle("mirrorscan terminal")
         self.terminal = terminal or Terminal(parent=self)
         self.settings = settings or Settings()
-        self.frames_drawn = 0
+        self.frames_drawn = 0  # frames shown (status always, scene unless frozen)
+        self.scenes_drawn = 0  # frames whose points and overlays were uploaded
+        self.frozen = False
         self.persist = True  # save layout and options on close
         self._last_telemetry_t = -math.inf
         self._last_bytes: tuple[float, int] | None = None
@@ -189,7 +191,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.scan_panel.config_requested.connect(self._send_config)
         self.scan_panel.mount_requested.connect(self._mount_requested)
         self.view3d.options_changed.connect(self._view_options)
-        self.view3d.freeze_toggled.connect(t.set_display_paused)
+        self.view3d.freeze_toggled.connect(lambda on: setattr(self, "frozen", bool(on)))
 
         d = self.drive
         d.manual_override.connect(t.take_manual)
@@ -240,6 +242,13 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # -- frames (GUI thread) -----------------------------------------------------------------
     def show_frame(self, frame) -> None:
+        if not self.frozen:  # Freeze holds the picture; link, mode and figures stay live
+            self._show_scene(frame)
+        self._show_status(frame)
+        self.frames_drawn += 1
+
+    def _show_scene(self, frame) -> None:
+        """Upload one frame's drawables to the 3D and top views."""
         snap = frame.snapshot
         self.view3d.set_points(frame.xyz, frame.rgba, frame.total_points)
         self.view3d.set_frustum(frame.frustum, frame.frustum_pending)
@@ -256,6 +265,10 @@ class MainWindow(QtWidgets.QMainWindow):
             self.topview.set_corridor(corridor.polygon)
             occ = perception.occupancy
             self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)
+        self.scenes_drawn += 1
+
+    def _show_status(self, frame) -> None:
+        snap = frame.snapshot
         style, text = link_text(snap.link_state, snap.since_last_frame_s, snap.link_detail)
         self.connection.show_state(style, text)
         show_status(self.link_status, f"{snap.name}: {text}")
@@ -265,7 +278,6 @@ class MainWindow(QtWidgets.QMainWindow):
         if snap.t - self._last_telemetry_t >= TELEMETRY_PERIOD_S or snap.t < self._last_telemetry_t:
             self._last_telemetry_t = snap.t
             self._show_telemetry(snap)
-        self.frames_drawn += 1
 
     def _show_mode(self, mode: str, reason: str = "") -> None:
         self.drive.show_mode(mode, reason)

@@ -25,9 +25,9 @@ def test_framebuffer_shows_points_and_obstacle_boxes(qtbot, window):
     # The demo room has furniture in front of the robot: perception reports it as obstacles.
     qtbot.waitUntil(lambda: window.view3d.box_count > 0 and window.view3d.point_count > 1500, timeout=20000)
     window.view3d.freeze_action.trigger()  # hold the picture: only what the test hides changes
-    drawn = window.frames_drawn
-    qtbot.wait(300)
-    assert window.frames_drawn <= drawn + 1  # at most one frame was already on its way
+    scenes, frames = window.scenes_drawn, window.frames_drawn
+    qtbot.waitUntil(lambda: window.frames_drawn > frames + 3, timeout=5000)  # status stays live …
+    assert window.scenes_drawn == scenes  # … the picture does not
 
     full = _render(qtbot, window)
     assert full.width() > 300 and full.height() > 200
@@ -44,8 +44,8 @@ def test_framebuffer_shows_points_and_obstacle_boxes(qtbot, window):
     assert points_px > 2000  # the points are drawn (≈ 7000 px here) …
     assert boxes_px > 1000  # … and so are the obstacle boxes (≈ 7000 px)
 
-    window.view3d.freeze_action.trigger()  # unfreeze: live frames again
-    qtbot.waitUntil(lambda: window.frames_drawn > drawn + 5, timeout=5000)
+    window.view3d.freeze_action.trigger()  # unfreeze: the picture is live again
+    qtbot.waitUntil(lambda: window.scenes_drawn > scenes + 3, timeout=5000)
 
 
 def test_level_of_detail_caps_the_points_drawn(qtbot, window):
