@@ -199,13 +199,10 @@ def test_sweep_follows_its_order_one_rotation_per_step(robot_uri, order):
     assert all((b - a) % 65536 in (0, 1) for a, b in zip(rotations, rotations[1:]))
 
 
-def test_sweep_order_holds_with_a_live_gateway(robot_uri, request):
+def test_sweep_order_holds_with_a_live_gateway(robot_uri):
     """The same interlaced sweep while the gateway heartbeats at 5 Hz (on the firmware every
-    frame it receives costs LIDAR bytes: its UART overruns while the soft UART receives)."""
-    if robot_uri.startswith("avr"):
-        request.node.add_marker(pytest.mark.xfail(strict=False, reason=(
-            "firmware (1d939e2): rotation 32 sends no slice and its position is skipped — a "
-            "rotation whose window is lost to dropped samples still advances the sweep")))
+    frame it receives costs LIDAR bytes: its UART overruns while the soft UART receives).
+    A rotation whose window lost all its samples is measured again, never skipped."""
     gw = ScriptedGateway(robot_uri)
     gw.heartbeats(0.2, 4.5)
     send_config_until_acked(gw, 0.3, 7, ScanConfig(-1000, 1000, 0, 300, 100, 20, 2, 0))
@@ -215,8 +212,10 @@ def test_sweep_order_holds_with_a_live_gateway(robot_uri, request):
     steps = [s.step for s in slices]
     assert len(steps) >= 24
     assert steps == [(0, 2, 1, 3)[i % 4] for i in range(len(steps))]
+    # a rotation may go by without a slice (its window lost), but rarely and never two in a row
     rotations = [s.rotation for s in slices]
-    assert all((b - a) % 65536 == 1 for a, b in zip(rotations, rotations[1:]))
+    gaps = [(b - a) % 65536 for a, b in zip(rotations, rotations[1:])]
+    assert set(gaps) <= {1, 2} and gaps.count(2) <= 2
 
 
 def test_new_config_restarts_the_sweep(robot_uri):

@@ -125,6 +125,24 @@ def test_window_over_81_samples_is_split_into_parts():
     assert all(s.beta_start_q6 == s.beta_q6()[0] for s in slices)
 
 
+def test_a_window_lost_to_dropped_samples_repeats_its_position():
+    """All window samples of one rotation lost (as on the Uno when UART bytes overrun): the
+    position is measured again in the next rotation, never skipped (same rule as scan.c)."""
+    mcu = FirmwareModel(Board(), Servo(0.0))
+    mcu.receive(wire.encode(wire.ConfigSet(1, ScanConfig(-2000, 2000, 0, 500, 100, 0, 0, 0))), 0.0)
+    a1 = synthetic_samples(0.0, 2.0, 2000, 7.5)
+    angle = a1.angle_q6 / 64.0
+    # beta rotations run from A1 angle 180° to 180°: rotation 3's window is near t = 3/7.5 s
+    lost = (np.abs(a1.t - 3 / 7.5) < 0.03) & ((angle < 25) | (angle > 335))
+    keep = ~lost
+    mcu.run(type(a1)(*(getattr(a1, f)[keep] for f in ("t", "start_flag", "quality", "angle_q6", "distance_q2"))), 2.0)
+    slices = [m for m in wire.decode(mcu.take_output()) if isinstance(m, wire.ScanSlice)]
+    rotations = [s.rotation for s in slices]
+    assert 3 not in rotations and {2, 4} <= set(rotations)
+    steps = [s.step for s in slices]
+    assert steps[:8] == [0, 1, 2, 3, 4, 5, 0, 1]   # linear over 6 positions, none skipped
+
+
 def drive(speed=300, turn=0):
     return wire.Drive(speed, turn, wire.DriveMode.MANUAL)
 

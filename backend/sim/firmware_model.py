@@ -165,6 +165,7 @@ class FirmwareModel:
         self._prev_beta: int | None = None
         self._phase = 0  # 0 before the window, 1 in it, 2 past it (this rotation)
         self._use_window = False
+        self._window_got = False  # a sample of this rotation's window was kept
         self._slice: list[np.ndarray] = []  # buffered window samples: [beta_q6, distance_mm, t]
         self._slice_parts = 0
         self._planar_rotation = False
@@ -425,6 +426,7 @@ class FirmwareModel:
     def _enter_window(self, t: float) -> None:
         settle = self.config.settle_ms / 1000
         self._use_window = t - self.mirror.command_time >= settle - 1e-9
+        self._window_got = False
         self._slice.clear()
         self._slice_parts = 0
         self._phase = 1
@@ -432,6 +434,7 @@ class FirmwareModel:
     def _add_window(self, beta, distance, t) -> None:
         if not self._use_window:
             return
+        self._window_got = self._window_got or len(beta) > 0
         self._slice.append(np.stack((beta.astype(np.float64), distance.astype(np.float64), t)))
         buf = np.concatenate(self._slice, axis=1)
         for _ in range(len(beta) + 1):
@@ -446,6 +449,8 @@ class FirmwareModel:
         self._phase = 2
         if not self._use_window:
             return  # not settled when the window began: measure this position once more
+        if not self._window_got:
+            return  # no sample arrived in the window (LIDAR data lost): once more, or the sweep skips it
         if self._slice:
             buf = np.concatenate(self._slice, axis=1)
             if buf.shape[1]:

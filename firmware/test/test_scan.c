@@ -221,6 +221,44 @@ static void test_slow_sender(void)
     CHECK(slices_after >= 4);
 }
 
+/* All window samples of rotation 3 lost (e.g. UART overruns while a command arrives): that
+ * position must be measured in the next rotation, not skipped. */
+static void test_lost_window_repeats_position(void)
+{
+    static const int order[] = {0, 16, 8, 4, 20, 12, 2};
+    const uint32_t spr = 267;
+    scan_config c;
+    int i, slices = 0, missing_rotation = 0;
+    config_defaults(&c);
+    start(&c);
+    while (a1_t_us < 10 * 133333u) {
+        rplidar_sample s;
+        uint16_t deg;
+        s.angle_q6 = (uint16_t)((uint32_t)a1_i * 23040u / spr % 23040u);
+        s.distance_q2 = (uint16_t)(4 * (s.angle_q6 / 2));
+        s.quality = 15;
+        s.start = (a1_i % spr) == 0;
+        deg = s.angle_q6 / 64;
+        /* beta rotations start at A1 angle 180: shift by half a turn to name them */
+        if (!((a1_i + spr / 2) / spr == 3 && (deg < 25 || deg >= 335)))
+            scan_feed(&sc, &s, a1_t_us / 1000);
+        drain();
+        a1_i++;
+        a1_t_us += 133333u / spr;
+    }
+    for (i = 0; i < n_recs; i++) {
+        if (recs[i].type != MSG_SCAN_SLICE)
+            continue;
+        if (slices < 7)
+            CHECK_EQ(recs[i].index, order[slices]);
+        if (recs[i].rotation == 3)
+            missing_rotation = -1;                   /* rotation 3 must have no slice */
+        slices++;
+    }
+    CHECK(missing_rotation == 0);
+    CHECK(slices >= 7);
+}
+
 static void test_reconfigure_mid_window(void)
 {
     scan_config c, c2;
@@ -258,4 +296,5 @@ void test_scan(void)
     test_planar_every();
     test_slow_sender();
     test_reconfigure_mid_window();
+    test_lost_window_repeats_position();
 }

@@ -118,6 +118,7 @@ static void add_sample(scanner *s, uint8_t fill, int16_t beta_q6, uint16_t dista
 static void enter_window(scanner *s, uint32_t now_ms)
 {
     s->use_window = now_ms - s->commanded_ms >= s->cfg.settle_ms;
+    s->window_got = 0;
     s->slice_part = 0;
     s->phase = PHASE_IN;
 }
@@ -128,6 +129,8 @@ static void leave_window(scanner *s, uint32_t now_ms)
     s->phase = PHASE_PAST;
     if (!s->use_window)
         return;                      /* not settled: measure this position once more */
+    if (!s->window_got)
+        return;                      /* no sample arrived (LIDAR bytes lost): once more, or the sweep skips it */
     seal(s, FILL_SLICE, 0);
     sweep_advance(&s->sw);
     command_position(s, now_ms);
@@ -207,8 +210,10 @@ void scan_feed(scanner *s, const rplidar_sample *sample, uint32_t now_ms)
             leave_window(s, now_ms);
     }
     if (s->phase == PHASE_IN) {
-        if (s->use_window)
+        if (s->use_window) {
             add_sample(s, FILL_SLICE, beta, mm);
+            s->window_got = 1;
+        }
         return;
     }
     if (s->planar_now && (beta > s->half_width_q6 || beta < -s->half_width_q6))

@@ -70,6 +70,7 @@ typedef struct {
     int16_t win_min_q6, win_max_q6, half_width_q6;
     uint8_t phase;            /* PHASE_* of the current rotation             */
     uint8_t use_window;       /* settled when the window began               */
+    uint8_t window_got;       /* a sample of this window was kept            */
     uint8_t slice_part;       /* parts of this rotation's window so far      */
     uint8_t planar_now;       /* this rotation is a planar one               */
     uint8_t chunk;
