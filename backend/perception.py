@@ -76,6 +76,10 @@ class PerceptionParams:
             2 (default) bridges gaps of one voxel (up to three), which the sparse 3D data of an
             A1 needs (1.35° between samples is 6 cm at 2.5 m) — and is 10× cheaper than a
             reach-2 neighbourhood on the voxels.
+        max_obstacle_extent_m: a cluster longer than this in x or y (a wall, or walls joined at
+            a corner) is reported as a chain of boxes on a grid of this size, so the boxes stay
+            tight around what they bound instead of one box the size of the room (0 = never
+            split).  Smaller clusters (a table, a box) are never cut.
     Robot and corridor:
         robot_length_m, robot_width_m, robot_height_m: the body, centred on the robot origin.
         side_margin_m: added to each side of the footprint in the corridor (m).
@@ -98,6 +102,7 @@ class PerceptionParams:
     min_voxel_points: int = 1
     min_obstacle_points: int = 3
     cluster_cell_voxels: int = 2
+    max_obstacle_extent_m: float = 1.0
     robot_length_m: float = 0.35
     robot_width_m: float = 0.30
     robot_height_m: float = 0.50
@@ -113,6 +118,8 @@ class PerceptionParams:
                      "robot_height_m", "lookahead_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"PerceptionParams.{name} must be > 0, got {getattr(self, name)}")
+        if self.max_obstacle_extent_m < 0:
+            raise ValueError(f"PerceptionParams.max_obstacle_extent_m must be >= 0, got {self.max_obstacle_extent_m}")
         if self.cluster_cell_voxels < 1:
             raise ValueError(f"PerceptionParams.cluster_cell_voxels must be >= 1, got {self.cluster_cell_voxels}")
         if self.keep_sweeps < 1:
@@ -302,6 +309,26 @@ def cluster_voxels(ijk: np.ndarray, cell_voxels: int = 1) -> np.ndarray:
     cell_keys, cell_of_voxel = np.unique(voxel_keys(cells), return_inverse=True)
     a, b = neighbour_pairs(cell_keys)
     return connected_components(len(cell_keys), a, b)[cell_of_voxel.reshape(-1)]
+
+
+def split_large_clusters(label: np.ndarray, ijk: np.ndarray, tile_voxels: int) -> np.ndarray:
+    """Relabel voxels so that no cluster spans more than ``tile_voxels`` in x or y: clusters
+    that do are cut along a grid of that pitch (others keep their label).  Labels come back
+    dense, 0 … K−1."""
+    if len(label) == 0 or tile_voxels < 1:
+        return label
+    n = int(label.max()) + 1
+    lo = np.full((n, 2), np.iinfo(np.int64).max)
+    hi = np.full((n, 2), np.iinfo(np.int64).min)
+    np.minimum.at(lo, label, ijk[:, :2])
+    np.maximum.at(hi, label, ijk[:, :2])
+    large = (hi - lo + 1 > tile_voxels).any(axis=1)[label]
+    tile = np.where(large[:, None], np.floor_divide(ijk[:, :2], tile_voxels), 0)
+    tile -= tile.min(axis=0)
+    span = tile.max(axis=0) + 1
+    key = (label.astype(np.int64) * span[0] + tile[:, 0]) * span[1] + tile[:, 1]
+    _, dense = np.unique(key, return_inverse=True)
+    return dense.reshape(-1)
 
 
 def connected_components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -602,6 +629,9 @@ class Perception:
             self._expire(now)
             return ()
         voxel_label = cluster_voxels(voxels.ijk, p.cluster_cell_voxels)
+        if p.max_obstacle_extent_m > 0:
+            voxel_label = split_large_clusters(voxel_label, voxels.ijk,
+                                               round(p.max_obstacle_extent_m / p.voxel_m))
         n_clusters = int(voxel_label.max()) + 1
         point_label = voxel_label[voxels.point_voxel]
 

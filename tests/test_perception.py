@@ -129,6 +129,31 @@ def test_two_boxes_are_two_obstacles_with_their_bounds():
     assert math.isinf(r.clearance_m)
 
 
+def test_a_room_outline_is_a_chain_of_tight_boxes_not_one_room_sized_box():
+    """Walls joined at corners are one connected cluster; reported as one box it would cover
+    the whole room (and the robot in it)."""
+    p = Perception(PerceptionParams(max_obstacle_extent_m=1.0))
+    wall_x = box_points((3.0, -2.0, 0.1), (3.05, 2.0, 0.3), 4000)      # ahead, 4 m long
+    wall_left = box_points((-1.0, 2.0, 0.1), (3.05, 2.05, 0.3), 4000)  # joined at the corner
+    r = p.update(np.vstack((wall_x, wall_left)), (0.0, 0.0, 0.0), now=1.0)
+    assert len(r.obstacles) >= 8
+    for o in r.obstacles:
+        assert o.hi[0] - o.lo[0] <= 1.0 + 1e-6 and o.hi[1] - o.lo[1] <= 1.0 + 1e-6
+        # every box hugs a wall: it is thin in one direction
+        assert min(o.hi[0] - o.lo[0], o.hi[1] - o.lo[1]) < 0.1
+    assert sum(o.count for o in r.obstacles) == 8000
+    unsplit = Perception(PerceptionParams(max_obstacle_extent_m=0)).update(
+        np.vstack((wall_x, wall_left)), (0.0, 0.0, 0.0), now=1.0)
+    assert len(unsplit.obstacles) == 1  # what the split prevents
+
+
+def test_an_obstacle_smaller_than_the_split_size_is_never_cut():
+    p = Perception(PerceptionParams(max_obstacle_extent_m=1.0))
+    parts = table(x0=0.95, depth=0.6, half_width=0.4)   # straddles the 1 m grid line
+    r = p.update(parts["top"], (0.0, 0.0, 0.0), now=1.0)
+    assert len(r.obstacles) == 1 and r.obstacles[0].count == 3000
+
+
 def test_floor_is_never_an_obstacle_but_is_drawn():
     p = Perception()
     floor = box_points((0.5, -1.0, -0.01), (2.0, 1.0, 0.03), 4000)
@@ -334,7 +359,11 @@ def test_planar_scan_and_mirrored_points_share_the_store():
     buf.append(wall, t=1.0, sweep=0, kind=KIND_PLANAR)
     buf.append(box_points((1.0, -0.1, 0.3), (1.2, 0.1, 0.4)), t=1.0, sweep=0, kind=KIND_MIRRORED)
     r = Perception().update(buf.snapshot(), (0, 0, 0), now=1.0)
-    assert len(r.obstacles) == 2
+    wall_parts = [o for o in r.obstacles if o.hi[0] < -0.9]     # 2 m of wall: split at 1 m
+    boxes = [o for o in r.obstacles if o.lo[0] > 0.9]
+    # (a lone edge point in a third piece falls under min_obstacle_points; it still blocks)
+    assert len(wall_parts) == 2 and sum(o.count for o in wall_parts) >= 198
+    assert len(boxes) == 1 and boxes[0].lo[2] >= 0.29
     assert r.occupancy.grid[r.occupancy.cell_of(-1.0, 0.5)] == CELL_OBSTACLE
 
 
@@ -347,8 +376,10 @@ def test_large_store_is_processed_whole():
     y = np.where(side == 2, 3.0, np.where(side == 3, -3.0, u))
     room = np.stack((x, y, z), axis=1).astype(np.float32)
     r = Perception().update(room, (0, 0, 0), now=0.0)
-    assert len(r.obstacles) == 1  # four walls meeting in the corners: one component
-    assert r.obstacles[0].count == int(np.count_nonzero(z >= 0.05))
+    # four walls meeting in the corners are one component, reported as ~1 m pieces
+    assert len(r.obstacles) >= 20
+    assert all(max(o.hi[0] - o.lo[0], o.hi[1] - o.lo[1]) <= 1.0 + 1e-6 for o in r.obstacles)
+    assert sum(o.count for o in r.obstacles) == int(np.count_nonzero(z >= 0.05))
     assert r.n_points == n
 
 

@@ -18,7 +18,7 @@ from backend import protocol as p
 from backend.autonomy import RunMonitor
 from backend.control import Mode
 from backend.links.base import Link, LinkState
-from backend.perception import Perception
+from backend.perception import Perception, PerceptionParams
 from backend.session import RobotSession
 from backend.sim import VirtualRobot, load_scene
 
@@ -183,7 +183,7 @@ def test_detection_needs_points_in_the_box_not_a_big_bounding_box():
     xs = np.linspace(-0.5, 5.5, 121)
     hall = np.vstack([np.c_[xs, np.full_like(xs, y), np.full_like(xs, 0.15)] for y in (-1.5, 1.5)]
                      + [np.c_[np.full_like(ys, x), ys, np.full_like(ys, 0.15)] for x in (-0.5, 5.5)])
-    perception = Perception()
+    perception = Perception(PerceptionParams(max_obstacle_extent_m=0))  # keep the hall whole
     empty = perception.update(hall.astype(np.float32), (0.0, 0.0, 0.0), now=3.1)
     assert len(empty.obstacles) == 1  # one cluster whose bounds span the whole hall …
     assert run.monitor._reported(watched, empty) is None  # … is not the box
