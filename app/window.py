@@ -203,6 +203,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def connect_robot(self, uri: str, **options) -> None:
         self.settings.remember_link(uri)
+        self.connection.uri.setEditText(uri)  # the box names what is being connected, not a stale recent link
         self.terminal.connect_robot(uri, **options)
 
     def _robots_changed(self, names: list, selected: str) -> None:

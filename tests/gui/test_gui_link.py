@@ -87,3 +87,18 @@ def test_bad_uri_is_one_clear_line_and_no_robot(qtbot, window):
     window.connection.connect_button.click()
     qtbot.waitUntil(lambda: sum("cannot connect" in line for line in window.log.lines()) == 2, timeout=5000)
     assert window.terminal.robots == {}
+
+
+def test_uri_box_names_the_link_being_connected_not_a_recent_one(qtbot, tmp_path):
+    from app.settings import Settings
+    from app.window import MainWindow
+
+    settings = Settings(str(tmp_path / "terminal.ini"))
+    settings.remember_link("serial:///dev/ttyUSB7")       # what an earlier run used
+    w = MainWindow(settings=settings)
+    qtbot.addWidget(w)
+    w.show()
+    assert w.connection.uri.currentText() == "serial:///dev/ttyUSB7"  # offered first …
+    connect_sim(qtbot, w, "sim://demo")
+    assert w.connection.uri.currentText() == "sim://demo"          # … but the box shows what runs
+    w.close()
