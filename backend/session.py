@@ -486,6 +486,7 @@ class RobotSession:
     def _on_config_applied(self, m: p.ConfigApplied, t: float) -> None:
         clamped = tuple(m.clamped_fields())
         with self._lock:
+            unchanged = (m.config_id, m.config) == (self._config_applied_id, self._config_applied)
             requested = self._config_pending.pop(m.config_id, None)
             self._config_applied = m.config
             self._config_applied_id = m.config_id
@@ -495,7 +496,7 @@ class RobotSession:
             self._event("config", f"config {m.config_id} applied; robot clamped {', '.join(clamped)}", **data)
         elif requested is not None:
             self._event("config", f"config {m.config_id} applied as sent", **data)
-        else:
+        elif not unchanged:  # a REQUEST answered with what we knew already is no news
             self._event("config", f"robot runs config {m.config_id}", **data)
 
     def _on_heartbeat(self, m: p.Heartbeat, t: float) -> None:

@@ -349,3 +349,13 @@ def test_robot_reboot_clears_points_in_the_old_odometry_frame():
                                            np.array([1.0, 1.2, 1.5, 2.0]))
     np.testing.assert_allclose(pts.xyz, expected, atol=1e-3)
     assert any("rebooted" in e.text for e in events)
+
+
+def test_config_report_that_changes_nothing_is_not_logged_twice():
+    link, s = connected_session()
+    events = []
+    s.events.subscribe(events.append)
+    boot = p.ConfigApplied(0, p.ScanConfig.DEFAULT, 0)
+    feed(s, link, robot_frames([boot]), t=0.1)
+    feed(s, link, robot_frames([boot], first_seq=1), t=0.2)   # the answer to REQUEST
+    assert [e.text for e in events if e.kind == "config"] == ["robot runs config 0"]
