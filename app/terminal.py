@@ -16,7 +16,7 @@ It sits between the backend and the window:
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from PySide6 import QtCore
 
@@ -252,8 +252,12 @@ class Terminal(QtCore.QObject):
         return robot.session.set_config(config)
 
     def set_mount(self, upside_down: bool) -> None:
-        """Mounting used for robots connected from now on (a session's mount is fixed)."""
+        """Mounting of the shown robot (its other rig values kept) and of robots connected
+        from now on."""
         self.mount = Mount(upside_down=upside_down)
+        robot = self.current()
+        if robot is not None and robot.session.mount.upside_down != upside_down:
+            robot.session.set_mount(replace(robot.session.mount, upside_down=upside_down))
 
     def _arbiter(self):
         robot = self.current()

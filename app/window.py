@@ -235,7 +235,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def _mount_requested(self, upside_down: bool) -> None:
         self.terminal.set_mount(upside_down)
         self.log.add(None, "info", "mounting " + ("upside down" if upside_down else "upright")
-                     + ": applies to robots connected from now on")
+                     + ": for the shown robot and robots connected from now on")
 
     def _view_options(self, options: dict) -> None:
         self.terminal.set_view_options(color_by=options["color_by"], decay_s=options["decay_s"],

@@ -191,6 +191,7 @@ class RobotSession:
         self.points = PointBuffer(capacity)
         self.planar = LatestScan()
 
+        self._new_mount: Mount | None = None   # set_mount() → switched on the link thread
         self._decoder = p.Decoder()
         self._encoder = p.Encoder()
         self._send_lock = threading.Lock()      # seq order == write order, from any thread
@@ -368,6 +369,7 @@ class RobotSession:
         if capture is not None and not capture.write(RX, t, data):
             self._capture_failed(capture)
         self._now = t
+        self._switch_mount()
         messages = self._decoder.feed(data)
         if not messages:
             return
@@ -387,6 +389,7 @@ class RobotSession:
 
     def on_tick(self, t: float) -> None:
         self._now = t
+        self._switch_mount()
         if t + _TIMER_SLACK_S >= self._next_perception_t:
             self.update_perception(t)
             self._next_perception_t = max(self._next_perception_t + PERCEPTION_PERIOD_S, t)
@@ -537,6 +540,24 @@ class RobotSession:
         self._perception_result = None
         if had_points:
             self._event("info", "robot rebooted: odometry restarted, points cleared", t=t)
+
+    def set_mount(self, mount: Mount) -> None:
+        """Use another rig geometry from now on (the user corrected the mounting). Points
+        reconstructed with the old one are dropped rather than mixed with the new. Any thread:
+        the link thread makes the switch between two batches, so no slice is half old, half new."""
+        self._new_mount = mount
+
+    def _switch_mount(self) -> None:
+        mount, self._new_mount = self._new_mount, None
+        if mount is None:
+            return
+        self.mount = mount
+        self.points.clear()
+        self.planar.clear()
+        self.perception.reset()
+        self._perception_result = None
+        self._event("info", "mounting changed to " + ("upside down" if mount.upside_down else "upright")
+                    + ": points cleared")
 
     def _set_robot_state(self, state: int, t: float) -> None:
         with self._lock:

@@ -359,3 +359,16 @@ def test_config_report_that_changes_nothing_is_not_logged_twice():
     feed(s, link, robot_frames([boot]), t=0.1)
     feed(s, link, robot_frames([boot], first_seq=1), t=0.2)   # the answer to REQUEST
     assert [e.text for e in events if e.kind == "config"] == ["robot runs config 0"]
+
+
+def test_set_mount_drops_old_points_and_places_new_ones_with_the_new_rig():
+    link, s = connected_session(mount=Mount())
+    feed(s, link, robot_frames([make_slice()]), t=1.0)
+    upright = s.points.snapshot().xyz.copy()
+    assert np.all(upright[:, 2] > Mount().height)           # fan up: above the LIDAR
+    s.set_mount(Mount(upside_down=True))
+    s.on_tick(1.05)                                          # the link thread switches
+    assert len(s.points) == 0 and s.mount.upside_down
+    feed(s, link, robot_frames([make_slice()], first_seq=1), t=1.1)
+    flipped = s.points.snapshot().xyz
+    assert len(flipped) == 4 and np.all(flipped[:, 2] < Mount().height)  # fan down

@@ -96,3 +96,16 @@ def test_refusal_stays_visible_until_the_next_request(qtbot):
     assert sent and sent[-1].settle_ms == ScanConfig.DEFAULT.settle_ms + 5
     panel.show_state(sent[-1], ScanConfig.DEFAULT, pending_id=1)
     assert panel.summary.text() == "config #1 sent, waiting for the robot"
+
+
+def test_choosing_upside_down_mounting_flips_the_shown_robots_points(qtbot, window):
+    session = connect_sim(qtbot, window)
+    height = session.mount.height
+    qtbot.waitUntil(lambda: (robot_frame_points(snapshot(window), KIND_MIRRORED)[:, 2] > height + 0.05).any(),
+                    timeout=10000)
+    window.scan_panel.mount.setCurrentIndex(1)     # what the user picks in the combo box
+    qtbot.waitUntil(lambda: session.mount.upside_down, timeout=5000)
+    assert session.mount.x == session.link.mount.x  # the rest of the rig is kept
+    qtbot.waitUntil(lambda: len(robot_frame_points(snapshot(window), KIND_MIRRORED)) > 50, timeout=10000)
+    z = robot_frame_points(snapshot(window), KIND_MIRRORED)[:, 2]
+    assert np.all(z <= height + 1e-3)              # every point now below the LIDAR: fan down
