@@ -558,19 +558,12 @@ class AvrLink(Link):
 
     @classmethod
     def from_uri(cls, uri, parts, options) -> "AvrLink":
-        from .sim import parse_int, parse_speed
+        from .sim import load_scene_option, parse_int, parse_speed
         path = (parts.netloc + parts.path) or "firmware/build/mirrorscan.elf"
         elf = check_elf(resolve_elf(path))
         seed = parse_int("seed", options.get("seed", 0))
         speed = parse_speed(options.get("speed", 1))
-        scene_ref = options.get("scene") or "demo"
-        from backend.sim import SceneError, load_scene
-        try:
-            scene = load_scene(scene_ref)
-        except SceneError as exc:
-            raise LinkError(f"bad scene {scene_ref!r}: {exc}") from None
-        except OSError as exc:
-            raise LinkError(f"cannot read scene {scene_ref!r}: {exc.strerror or exc}") from None
+        scene = load_scene_option(options.get("scene") or "demo")
         return cls(uri, elf, scene, seed=seed, speed=speed)
 
     @property

@@ -32,7 +32,7 @@ from backend.sim.lidar import A1Samples
 from backend.sim.servo import FixedMirror
 
 from .base import LinkError, StreamLink
-from .serial_link import DEFAULT_BAUD, port_from_uri
+from .serial_link import DEFAULT_BAUD, baud_from_options, port_from_uri
 
 READ_TIMEOUT_S = 0.005
 READ_MAX = 4096
@@ -78,12 +78,7 @@ class RplidarLink(StreamLink):
         port = port_from_uri(parts)
         if not port:
             raise LinkError(f"no serial port in {uri!r} (expected e.g. rplidar:///dev/ttyUSB0?alpha=10)")
-        try:
-            baud = int(options.get("baud", DEFAULT_BAUD))
-            if baud <= 0:
-                raise ValueError
-        except (TypeError, ValueError):
-            raise LinkError(f"bad baud rate {options.get('baud')!r} in {uri!r}") from None
+        baud = baud_from_options(uri, options)
         alpha = _angle_option(uri, options, "alpha", 0.0, 45.0)
         azimuth = _angle_option(uri, options, "azimuth", -180.0, 360.0)
         return cls(uri, port, baud, alpha_deg=alpha, azimuth_deg=azimuth or 0.0)

@@ -22,6 +22,18 @@ READ_TIMEOUT_S = 0.005
 READ_MAX = 4096
 
 
+def baud_from_options(uri: str, options: dict) -> int:
+    """The ``baud=`` option (default 115200) as a positive int, or a one-line LinkError."""
+    value = options.get("baud", DEFAULT_BAUD)
+    try:
+        baud = int(value)
+    except (TypeError, ValueError):
+        baud = 0
+    if baud <= 0:
+        raise LinkError(f"bad baud rate {value!r} in {uri!r}")
+    return baud
+
+
 def port_from_uri(parts) -> str:
     """The device path or name from a split serial:// URI."""
     # serial:///dev/ttyUSB0 → path; serial://COM5 → netloc; serial://dev/ttyUSB0 is forgiven.
@@ -45,12 +57,7 @@ class SerialLink(StreamLink):
         port = port_from_uri(parts)
         if not port:
             raise LinkError(f"no serial port in {uri!r} (expected e.g. serial:///dev/ttyUSB0 or serial://COM5)")
-        try:
-            baud = int(options.get("baud", DEFAULT_BAUD))
-        except (TypeError, ValueError):
-            raise LinkError(f"bad baud rate {options.get('baud')!r} in {uri!r}") from None
-        if baud <= 0:
-            raise LinkError(f"bad baud rate {baud} in {uri!r}")
+        baud = baud_from_options(uri, options)
         return cls(uri, port, baud)
 
     def describe(self) -> str:

@@ -48,6 +48,20 @@ def parse_bool(name: str, value) -> bool:
     raise LinkError(f"bad {name} {value!r}: expected 0 or 1")
 
 
+def load_scene_option(scene_ref: str):
+    """The scene a simulated link runs (a name like "demo" or a path), or a one-line LinkError."""
+    try:
+        from backend.sim import SceneError, load_scene
+    except ImportError as exc:
+        raise LinkError(f"the simulator is not available: {exc}") from None
+    try:
+        return load_scene(scene_ref)
+    except SceneError as exc:
+        raise LinkError(f"bad scene {scene_ref!r}: {exc}") from None
+    except OSError as exc:
+        raise LinkError(f"cannot read scene {scene_ref!r}: {exc.strerror or exc}") from None
+
+
 def parse_int(name: str, value) -> int:
     try:
         return int(value)
@@ -74,16 +88,8 @@ class SimLink(Link):
         seed = parse_int("seed", options.get("seed", 0))
         speed = parse_speed(options.get("speed", 1))
         autostart = parse_bool("autostart", options.get("autostart", 1))
-        try:
-            from backend.sim import SceneError, VirtualRobot, load_scene
-        except ImportError as exc:
-            raise LinkError(f"the simulator is not available: {exc}") from None
-        try:
-            scene = load_scene(scene_ref)
-        except SceneError as exc:
-            raise LinkError(f"bad scene {scene_ref!r}: {exc}") from None
-        except OSError as exc:
-            raise LinkError(f"cannot read scene {scene_ref!r}: {exc.strerror or exc}") from None
+        scene = load_scene_option(scene_ref)
+        from backend.sim import VirtualRobot
         robot = VirtualRobot(scene, seed=seed)
         name = Path(scene_ref).stem if scene_ref != "demo" else "demo"
         return cls(uri, robot, name, speed=speed, autostart=autostart)
