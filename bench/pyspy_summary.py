@@ -57,10 +57,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         with open(args.profile, encoding="utf-8", errors="replace") as f:
-            print(summarise(f, args.top, args.match))
+            text = summarise(f, args.top, args.match)
     except OSError as exc:
         print(f"pyspy_summary: cannot read {args.profile}: {exc.strerror or exc}", file=sys.stderr)
         return 1
+    print(text)
     return 0
 
 
