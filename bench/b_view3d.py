@@ -8,7 +8,7 @@ a 5 ms timer on the GUI thread fired (max and p99) — the longest a click or ke
 
 Level of detail: the frame builder decimates to `FrameSettings.point_budget` points
 (app/frames.py) off the GUI thread.  Variants: the default budget at each size, a 30 k
-budget at 100 k, and no LOD at 1 M (the baseline LOD is measured against).  A second
+budget at 100 k, and no LOD at 100 k and 1 M (the baselines LOD is measured against).  A second
 baseline is a bare GLScatterPlotItem of the same point count at the same widget size
 (bench/gl_baseline_worker.py): the toolkit's own cost, without the terminal around it.
 One child process per variant; the machine's load shows up in both alike.
@@ -26,6 +26,7 @@ VARIANTS = [  # (key, store points, point budget: None = the terminal's default,
     ("10k", 10_000, None),
     ("100k", 100_000, None),
     ("100k_budget30k", 100_000, 30_000),
+    ("100k_no_lod", 100_000, 0),
     ("1M", 1_000_000, None),
     ("1M_no_lod", 1_000_000, 0),
 ]
@@ -94,8 +95,9 @@ def run(ctx: Context) -> None:
     r.table("frame rate and stall", rows)
     r.note(f"GL area {gl_size} px in the 1280×800 window; the frame pump builds ≤ 30 frames/s, other repaints "
            f"(layout, option row) swap too, so fps can exceed 30")
-    if "1M_no_lod" in fps_of and fps_of["1M_no_lod"] > 0:
-        r.exact("lod_speedup_at_1M", fps_of["1M"] / fps_of["1M_no_lod"], "×")
+    for size in ("100k", "1M"):
+        if f"{size}_no_lod" in fps_of and fps_of[f"{size}_no_lod"] > 0:
+            r.exact(f"lod_speedup_at_{size}", fps_of[size] / fps_of[f"{size}_no_lod"], "×")
 
     best_100k = max(fps_of.get("100k", 0.0), fps_of.get("100k_budget30k", 0.0))
     r.goal("≥ 20 fps at 100 k points with LOD", best_100k, 20, True, "fps")
