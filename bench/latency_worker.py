@@ -1,6 +1,6 @@
 """Child process of the latency benchmark: a real serial:// session on a pty, timed per slice.
 
-    python -m bench.latency_worker --slices 200 [--gui] [--settings FILE]
+    python -m bench.latency_worker --slices 200 [--gui]
 
 Prints one JSON line: per-slice latencies in ms, measured from the moment `os.write` of a
 slice frame's last byte to the pty's master side returns, to
@@ -84,15 +84,17 @@ class Feeder:
         return written
 
 
-def latencies(session, written) -> dict:
-    points, scheduled = [], []
+def latencies(session, written) -> tuple[list[float], list[float]]:
+    """(ms to points stored, ms to the first perception update that includes the slice)."""
+    points, verdict = [], []
     updates = list(session.updates)
     for t_written, k in written:
-        points.append((session.stored_at[k - 1] - t_written) * 1000)
-        done = next((t for included, t in updates if included >= k and t >= session.stored_at[k - 1]), None)
+        stored = session.stored_at[k - 1]
+        points.append((stored - t_written) * 1000)
+        done = next((t for included, t in updates if included >= k and t >= stored), None)
         if done is not None:
-            scheduled.append((done - t_written) * 1000)
-    return {"points": points, "verdict": scheduled}
+            verdict.append((done - t_written) * 1000)
+    return points, verdict
 
 
 def drain(master: int, stop: threading.Event) -> None:
@@ -122,18 +124,12 @@ def measure(slices: int, gateway_connect) -> dict:
             time.sleep(0.01)
         feeder.prefill(int(len(feeder.frames) * PREFILL_S / (PREFILL_S + STREAM_S)))
         time.sleep(0.2)
-        scheduled = latencies(session, feeder.timed_slices(session, slices, on_arrival=False))
-        arrival_written = feeder.timed_slices(session, slices, on_arrival=True)
-        on_arrival = []
-        for t_written, k in arrival_written:
-            done = next((t for included, t in session.updates if included >= k), None)
-            if done is not None:
-                on_arrival.append((done - t_written) * 1000)
+        points, scheduled = latencies(session, feeder.timed_slices(session, slices, on_arrival=False))
+        _, on_arrival = latencies(session, feeder.timed_slices(session, slices, on_arrival=True))
         snap = session.snapshot(points=True)
         return {
             "source": source, "port": port,
-            "points_ms": scheduled["points"], "verdict_scheduled_ms": scheduled["verdict"],
-            "verdict_on_arrival_ms": on_arrival,
+            "points_ms": points, "verdict_scheduled_ms": scheduled, "verdict_on_arrival_ms": on_arrival,
             "store_points": len(snap.points) if snap.points is not None else 0,
             "frames_lost": snap.stats.frames_lost, "frames_corrupt": snap.stats.frames_corrupt,
         }
