@@ -186,7 +186,8 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
             "cpu_ms_per_robot_s": result["cpu_s"] * 1000 / max(1, n) / seconds}
 
 
-def ok(res: dict, p99_limit: float) -> bool:
+def meets_criteria(res: dict, p99_limit: float) -> bool:
+    """Zero loss (no gap, no corrupt frame, no missing slice, no overrun) and p99 within the limit."""
     return (res["frames_lost"] == 0 and res["slices_missing"] == 0 and res["robots_overrun"] == 0
             and res["p99_ms"] <= p99_limit)
 
@@ -262,7 +263,7 @@ def run(ctx: Context) -> None:
         for n in steps:
             ctx.log(f"{mode}: {n} robots for {seconds:g} s")
             res = run_fleet(n, frames, seconds, ingest_only, selector)
-            met = ok(res, p99_limit)
+            met = meets_criteria(res, p99_limit)
             rows.append({"mode": mode, **res, "meets both": met})
             if not met:
                 break
