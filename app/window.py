@@ -22,6 +22,7 @@ import numpy as np
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from app.gamepad import GamepadPoller, open_reader
 from app.settings import Settings
 from app.terminal import Terminal
 from backend.links import DEFAULT_URI, LinkState
@@ -38,6 +39,7 @@ from widgets.view3d import View3D
 
 DEFAULT_SIZE = (1280, 800)
 TELEMETRY_PERIOD_S = 0.25  # the figures change slower than the points: 4 Hz is plenty
+GAMEPAD_START_MS = 300  # open the gamepad after the window is up (importing pygame takes ≈ 0.3 s)
 LINK_CAPACITY_BYTES_S = 11_520  # 115200 baud 8N1, the robot's UART (REFERENCE.md §3)
 BOX_RGBA = (1.0, 0.7, 0.2, 1.0)  # obstacle outside the corridor: amber
 BOX_BLOCKING_RGBA = (1.0, 0.25, 0.15, 1.0)  # in the corridor: red
@@ -61,7 +63,8 @@ def link_text(state: LinkState, since_last_frame_s: float, detail: str) -> tuple
 
 
 class MainWindow(QtWidgets.QMainWindow):
-    def __init__(self, terminal: Terminal | None = None, settings: Settings | None = None):
+    def __init__(self, terminal: Terminal | None = None, settings: Settings | None = None,
+                 gamepad_reader=open_reader):
         super().__init__()
         self.setWindowTitle("mirrorscan terminal")
         self.terminal = terminal or Terminal(parent=self)
@@ -87,6 +90,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.scan_panel = ScanWindowPanel()
         self.telemetry = TelemetryPanel()
         self.drive = DrivePanel()
+        self.gamepad = GamepadPoller(self.drive.limits, reader_factory=gamepad_reader, parent=self)
         self.topview = TopView()
         self.log = EventLog()
         self.docks = {}
@@ -135,6 +139,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.view3d.gl.setFocusPolicy(QtCore.Qt.StrongFocus)
         self.view3d.gl.setFocus()
         QtWidgets.QApplication.instance().installEventFilter(self)
+        QtCore.QTimer.singleShot(GAMEPAD_START_MS, self.gamepad.start)
 
     # -- layout and settings -----------------------------------------------------------------
     def _default_layout(self) -> None:
@@ -200,6 +205,14 @@ class MainWindow(QtWidgets.QMainWindow):
         d.speed_limit_changed.connect(t.set_speed_limit)
         d.estop_requested.connect(t.estop)
         d.estop_reset_requested.connect(t.reset_estop)
+
+        g = self.gamepad  # the pad's intents go the keys' way, through the drive panel
+        g.setpoint.connect(d.set_stick)
+        g.estop_requested.connect(d.estop_requested)
+        g.manual_toggle_requested.connect(d.override_button.toggle)
+        g.estop_reset_requested.connect(d.estop_reset_requested)
+        g.device_changed.connect(d.show_gamepad)
+        g.device_changed.connect(lambda text: self.log.add(None, "info", f"gamepad: {text}"))
 
     def connect_robot(self, uri: str, **options) -> None:
         self.settings.remember_link(uri)
@@ -345,6 +358,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def closeEvent(self, event: QtGui.QCloseEvent) -> None:
         self.save_settings()
         QtWidgets.QApplication.instance().removeEventFilter(self)
+        self.gamepad.stop()
         self.terminal.close()
         super().closeEvent(event)
 

@@ -7,7 +7,8 @@ talks to a robot: the window connects its signals to the session's arbiter.
 
 Keys (handled by :meth:`DrivePanel.handle_key`, which the main window calls from an
 application-wide filter so they work whatever has focus, except text fields):
-arrows / WASD drive, Space or Esc = e-stop, M = toggle manual override.
+arrows / WASD drive, Space or Esc = e-stop, M = toggle manual override.  A gamepad's stick
+(app.gamepad) comes in through :meth:`DrivePanel.set_stick` and rides the same 25 Hz stream.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class DrivePanel(QtWidgets.QWidget):
     def __init__(self, parent=None):
         super().__init__(parent)
         self._held: set[str] = set()  # directions held by keys or buttons
+        self._stick: tuple[int, int] | None = None  # a gamepad stick's setpoint while deflected
         self._manual = False
         self._mode = "IDLE"
 
@@ -102,6 +104,9 @@ class DrivePanel(QtWidgets.QWidget):
         self.reset_button.setEnabled(False)
         self.reset_button.clicked.connect(self.estop_reset_requested)
         self.drive_label = QtWidgets.QLabel("command: —")
+        self.gamepad_label = QtWidgets.QLabel("Gamepad: none")
+        self.gamepad_label.setWordWrap(True)  # "no gamepad support (pip install …)" must not widen the dock
+        self.gamepad_label.setToolTip("Left stick drives; B = e-stop, A = manual override, Start = reset e-stop")
 
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(6, 6, 6, 6)
@@ -118,6 +123,7 @@ class DrivePanel(QtWidgets.QWidget):
         limit.addWidget(self.speed_label)
         layout.addLayout(limit)
         layout.addWidget(self.drive_label)
+        layout.addWidget(self.gamepad_label)
         layout.addWidget(self.estop_button)
         layout.addWidget(self.reset_button)
         layout.addStretch(1)
@@ -145,6 +151,10 @@ class DrivePanel(QtWidgets.QWidget):
     def show_command(self, speed_mm_s: int, turn_mrad_s: int) -> None:
         show_status(self.drive_label, f"command: {speed_mm_s:+d} mm/s, {turn_mrad_s:+d} mrad/s")
 
+    def show_gamepad(self, text: str) -> None:
+        """The gamepad's name, "none", or why there is no gamepad support."""
+        show_status(self.gamepad_label, f"Gamepad: {text}")
+
     # -- input ---------------------------------------------------------------------------
     def handle_key(self, key: int, pressed: bool, auto_repeat: bool = False) -> bool:
         """Process a key event; returns True if the key was ours."""
@@ -171,13 +181,32 @@ class DrivePanel(QtWidgets.QWidget):
 
     def _hold(self, direction: str, held: bool) -> None:
         if held:
-            if not self._manual and self._mode != "ESTOP":
-                self.override_button.setChecked(True)  # touching the controls takes over
+            self._take_over()
             self._held.add(direction)
         else:
             self._held.discard(direction)
         if self._manual:
             self._emit_setpoint()
+
+    def set_stick(self, speed_mm_s: int, turn_mrad_s: int) -> None:
+        """A gamepad setpoint (already limited); (0, 0) means the stick is back at rest.
+
+        Leaving the rest position takes over like pressing a key (so a stick still held
+        through an e-stop reset does not start the robot: it must come back to rest first),
+        and while deflected the stick wins over the keys.  The 25 Hz timer carries it on;
+        only the start and the release are sent at once.
+        """
+        stick = (int(speed_mm_s), int(turn_mrad_s)) if (speed_mm_s or turn_mrad_s) else None
+        changed = (stick is None) != (self._stick is None)
+        self._stick = stick
+        if changed and stick is not None:
+            self._take_over()
+        if self._manual and changed:
+            self._emit_setpoint()
+
+    def _take_over(self) -> None:
+        if not self._manual and self._mode != "ESTOP":
+            self.override_button.setChecked(True)  # touching the controls takes over
 
     def _override_toggled(self, on: bool) -> None:
         if not on:
@@ -196,12 +225,18 @@ class DrivePanel(QtWidgets.QWidget):
         self.speed_label.setText(f"{value} mm/s")
         self.speed_limit_changed.emit(int(value))
 
-    def current_setpoint(self) -> tuple[int, int]:
+    def limits(self) -> tuple[int, int]:
+        """(speed limit mm/s, turn rate at full input mrad/s) for keys and the gamepad."""
         limit = self.speed_limit.value()
+        return limit, max(300, TURN_MRAD_S_AT_FULL * limit // self.speed_limit.maximum())
+
+    def current_setpoint(self) -> tuple[int, int]:
+        if self._stick is not None:
+            return self._stick
+        limit, turn_rate = self.limits()
         forward = ("forward" in self._held) - ("back" in self._held)
         turn = ("left" in self._held) - ("right" in self._held)
-        turn_rate = TURN_MRAD_S_AT_FULL * limit // self.speed_limit.maximum()
-        return forward * limit, turn * max(300, turn_rate)
+        return forward * limit, turn * turn_rate
 
     def _emit_setpoint(self) -> None:
         speed, turn = self.current_setpoint()
