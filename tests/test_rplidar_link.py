@@ -114,17 +114,18 @@ def test_3d_slices_at_the_fixed_angle_match_the_demo_scene(emulator, links):
     slices = sink.of(wire.ScanSlice)
     assert all(s.alpha_cmd_cdeg == s.alpha_meas_cdeg == 400 and s.step == 0 for s in slices)
     mount = DEMO.mount
-    pts = []
+    pts, ranges = [], []
     for s in slices:
         d = s.distance_mm() / 1000.0
         ok = d > 0
         pts.append(mount.points_from_samples(math.radians(4.0), np.radians(s.beta_q6()[ok] / 64), d[ok]))
+        ranges.append(d[ok])
     p = to_world(np.concatenate(pts))
     assert len(p) > 150 and p[:, 2].max() > 0.4  # the fan rises 8°
-    near = scene_distance(p) < 0.03
-    # nearly every point on a surface of the scene (the noise is 0.5 %); 0.965 was seen once on
-    # a machine at load 6, so the bound leaves room for that
-    assert near.mean() > 0.95
+    # every point on a surface of the scene within 3 σ of the A1 model's range noise
+    # (σ = 0.5 % of range: 3 cm at the east wall, 6 m away)
+    near = scene_distance(p) < np.maximum(0.03, 0.015 * np.concatenate(ranges))
+    assert near.mean() > 0.98
     # And the planar rest of the rotation at z = 0.15.
     chunks = sink.of(wire.PlanarScan)
     q = np.concatenate([mount.planar_from_samples(np.radians(c.beta_q6() / 64), c.distance_mm() / 1000.0)[c.distance_mm() > 0]
