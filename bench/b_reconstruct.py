@@ -2,11 +2,11 @@
 
 Baselines, both pure Python with one loop iteration per sample (`math` only):
 
-* **paper** — a transcription of the paper's method with its errata corrected: the mirror
-  normal n(α), the reflection matrix (I₃ − 2nnᵀ) applied to the incident ray I(β), then
-  P = (|OH|/cos β)·I + (L − |OH|/cos β)·R (Eq. 2/4 and 5).  This is *the* baseline.
-* **closed form** — the same with R written out by hand, R = (−cos 2α·cos β, sin β,
-  sin 2α·cos β): the fastest per-point Python there is, a stricter comparison.
+* **paper** — the paper's method as it writes it, errata corrected: the mirror normal n(α),
+  the full 3 × 3 reflection matrix (I₃ − 2nnᵀ) times the incident ray I(β), then
+  P = (|OH|/cos β)·I + (L − |OH|/cos β)·R (Eq. 2/4 and 5), in plain scalars.  *The* baseline.
+* **closed form** — the same with R simplified by hand, R = (−cos 2α·cos β, sin β,
+  sin 2α·cos β): the fastest per-point Python there is, the strictest comparison.
 
 The input is a synthetic sweep laid out as the robot sends it: slices of 30 samples (the
 default 40° window at 7.5 Hz), one α per slice over 0…20°, β over ±20°, L over 0.3…6 m;
@@ -39,17 +39,26 @@ def sweep_samples(n_slices: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray,
 
 
 def paper_per_point(alpha, beta, distance, offset):
-    """The baseline: the paper's method per sample — normal, reflection matrix, Eq. 5."""
+    """The baseline: the paper's method per sample, as it writes it (Eq. 2/4 and 5).
+
+    The normal n(α), the full reflection matrix I₃ − 2nnᵀ, the full matrix-vector product
+    R = (I₃ − 2nnᵀ)·I(β), then P = (|OH|/cos β)·I + (L − |OH|/cos β)·R — with the errata
+    corrected, and with plain scalars (no lists, no comprehensions) so the loop is as fast as
+    a literal transcription gets.
+    """
     out = []
     for a, b, length in zip(alpha, beta, distance):
-        nx, nz = -math.sin(a), -math.cos(a)                  # n(α) = (−sin α, 0, −cos α)
-        # I₃ − 2nnᵀ; with ny = 0 and iz = 0 only its entries m00, m11, m20 meet the ray.
-        m00, m11, m20 = 1.0 - 2.0 * nx * nx, 1.0, -2.0 * nz * nx
-        ix, iy = -math.cos(b), math.sin(b)                  # I(β), iz = 0
-        rx, ry, rz = m00 * ix, m11 * iy, m20 * ix           # R = (I₃ − 2nnᵀ)·I
+        nx, ny, nz = -math.sin(a), 0.0, -math.cos(a)
+        m00, m01, m02 = 1.0 - 2.0 * nx * nx, -2.0 * nx * ny, -2.0 * nx * nz
+        m10, m11, m12 = -2.0 * ny * nx, 1.0 - 2.0 * ny * ny, -2.0 * ny * nz
+        m20, m21, m22 = -2.0 * nz * nx, -2.0 * nz * ny, 1.0 - 2.0 * nz * nz
+        ix, iy, iz = -math.cos(b), math.sin(b), 0.0
+        rx = m00 * ix + m01 * iy + m02 * iz
+        ry = m10 * ix + m11 * iy + m12 * iz
+        rz = m20 * ix + m21 * iy + m22 * iz
         to_mirror = offset / math.cos(b)
         rest = length - to_mirror
-        out.append((to_mirror * ix + rest * rx, to_mirror * iy + rest * ry, rest * rz))
+        out.append((to_mirror * ix + rest * rx, to_mirror * iy + rest * ry, to_mirror * iz + rest * rz))
     return out
 
 
