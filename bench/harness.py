@@ -256,4 +256,23 @@ def machine() -> dict:
         except Exception:  # an optional library missing is a fact, not an error
             info[module if module != "serial" else "pyserial"] = "not installed"
     info["executable"] = sys.executable
+    info["commit"] = source_commit()
     return info
+
+
+def source_commit() -> str:
+    """The git commit of the code measured ("abc1234", "+dirty" if changed), or "unknown"."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
+                              capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+    if head.returncode != 0:
+        return "unknown"
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")

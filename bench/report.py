@@ -14,7 +14,7 @@ def machine_line(machine: dict) -> str:
     return (f"{machine['cpu']}, {machine['cores']} cores ({machine['cores_usable']} usable), "
             f"load {load}; {machine['os']}; Python {machine['python']}, numpy {machine['numpy']}, "
             f"pyserial {machine.get('pyserial', '?')}, PySide6 {machine.get('PySide6', '?')}, "
-            f"pyqtgraph {machine.get('pyqtgraph', '?')}")
+            f"pyqtgraph {machine.get('pyqtgraph', '?')}; code at {machine.get('commit', '?')}")
 
 
 def _goal_line(g) -> str:
