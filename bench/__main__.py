@@ -12,6 +12,7 @@ docs/performance.md explains every figure, its baseline and its goal.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -69,5 +70,16 @@ def main(argv=None) -> int:
     return 1 if any(r.status == "failed" for r in results) else 0
 
 
+def run_cli() -> int:
+    try:
+        return main()
+    except BrokenPipeError:  # output piped into `head` and cut: not an error of the bench
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
+    except KeyboardInterrupt:
+        print("bench: interrupted", file=sys.stderr)
+        return 130
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli())
