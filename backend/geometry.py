@@ -80,7 +80,7 @@ def _write_affine(out: np.ndarray, const, terms) -> np.ndarray:
     """
     for j in range(3):
         column = out[..., j]
-        live = [(value, coef[j]) for value, coef in terms if np.any(coef[j] != 0)]
+        live = [(value, coef[j]) for value, coef in terms if _nonzero(coef[j])]
         if not live:
             column[...] = const[j]
             continue
@@ -88,9 +88,17 @@ def _write_affine(out: np.ndarray, const, terms) -> np.ndarray:
         np.multiply(value, coef, out=column)
         for value, coef in rest:
             column += value * coef
-        if np.any(const[j] != 0):
+        if _nonzero(const[j]):
             column += const[j]
     return out
+
+
+def _nonzero(c) -> bool:
+    """Any element non-zero. A scalar is tested directly: np.any on one is a whole ufunc
+    and reduction, and the session calls this a dozen times per 30-sample slice."""
+    if np.ndim(c) == 0:
+        return bool(c != 0)
+    return bool(np.any(c != 0))
 
 
 def _reflected_kernel(alpha, beta, distance, mirror_offset, out, rotation=None, translation=None):

@@ -32,6 +32,23 @@ def test_bytes_flow_both_ways(pty):
     assert link.state is LinkState.CLOSED
 
 
+def test_a_chunk_written_at_once_reaches_the_session_in_one_call(pty):
+    """The link waits for a byte, then takes what came with it: one frame, one on_bytes."""
+    link = open_link(f"serial://{pty.link_path}")
+    sink = CollectingSink()
+    link.start(sink)
+    try:
+        wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
+        for i in range(20):
+            wait_for(lambda: len(sink.ticks) > 2 * i + 2, what="the link idle again")
+            pty.write(bytes([i]) * 120)
+            wait_for(lambda: len(sink.data) == 120 * (i + 1), what="the chunk")
+        sizes = [len(c) for _, c in sink.chunks]
+        assert sizes.count(120) >= 18, sizes  # nearly every chunk whole (a rare split under load)
+    finally:
+        link.close()
+
+
 def test_port_vanishes_then_reconnects(pty):
     link = open_link(f"serial://{pty.link_path}")
     link.backoff = Backoff(first=0.02, cap=0.05)

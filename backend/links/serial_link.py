@@ -87,7 +87,13 @@ class SerialLink(StreamLink):
             raise LinkError(f"cannot open serial port {self.port}: {self.reason(exc)}") from None
 
     def _read(self, ser) -> bytes:
-        return ser.read(max(1, min(ser.in_waiting, READ_MAX)))
+        waiting = ser.in_waiting
+        if waiting:
+            return ser.read(min(waiting, READ_MAX))
+        first = ser.read(1)  # waits up to READ_TIMEOUT_S for the next byte
+        # … and whatever came with it: a chunk reaches the session in one call, not two
+        waiting = ser.in_waiting if first else 0
+        return first + ser.read(min(waiting, READ_MAX)) if waiting else first
 
     def _send(self, ser, data: bytes) -> None:
         ser.write(data)
