@@ -65,6 +65,7 @@ def report(session: RobotSession, wall_s: float, duration_s: float) -> dict:
         "bytes_received": s.bytes_received,
         "bytes_per_sample_wire": round(s.bytes_per_sample_wire, 4),
         "latency_ms": {"p50": round(s.latency_ms_p50, 4), "p99": round(s.latency_ms_p99, 4)},
+        "verdict_latency_ms": {"p50": round(s.verdict_ms_p50, 4), "p99": round(s.verdict_ms_p99, 4)},
         "sweep_time_s": round(s.sweep_time_s, 4),
         "slices_per_s": round(s.slices_per_s, 3),
         "samples_per_s": round(s.samples_per_s, 2),

@@ -39,7 +39,8 @@ from backend.recording import RX, TX, CaptureWriter
 HEARTBEAT_PERIOD_S = 0.200
 DRIVE_PERIOD_S = 0.050          # 20 Hz, inside the protocol's 10–25 Hz
 DRIVE_ZERO_TAIL_S = 0.5         # keep sending the stop this long after the setpoint returns to zero
-PERCEPTION_PERIOD_S = 0.100     # perception updates at 10 Hz of link clock
+PERCEPTION_PERIOD_S = 0.100     # perception runs at least this often (link clock) …
+PERCEPTION_MIN_GAP_S = 0.050    # … and on every slice batch, but not closer together than this
 ESTOP_REPEAT_S = 0.5            # ESTOP is repeated this often until the robot reports it latched
 SILENCE_LOST_S = 1.5            # no good frame for this long (link clock) → the robot is lost
 CONFIG_RETRY_S = 0.5            # resend an unacknowledged CONFIG_SET after this long …
@@ -134,6 +135,8 @@ class SessionStats:
     bytes_per_sample_wire: float = 0.0   # slice frame bytes / slice samples
     latency_ms_p50: float = 0.0      # on_bytes entry → points stored, per batch with slices
     latency_ms_p99: float = 0.0
+    verdict_ms_p50: float = 0.0      # on_bytes entry → obstacle verdict, per batch that ran perception
+    verdict_ms_p99: float = 0.0
     sweep_time_s: float = 0.0        # between the last two sweep starts, link clock
     slices_per_s: float = 0.0
     samples_per_s: float = 0.0
@@ -238,6 +241,8 @@ class RobotSession:
         self._planar_scans = 0
         self._robot_errors = 0
         self._latency_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
+        self._verdict_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
+        self._last_perception_t = -math.inf
         self._rate: collections.deque[tuple[float, int]] = collections.deque(maxlen=4096)
         self._handlers = {
             p.ScanSlice: self._on_slice,
@@ -321,6 +326,8 @@ class RobotSession:
         result = self.perception.update(store, self._pose, t,
                                         motion=(last.speed_mm_s / 1000.0, last.turn_mrad_s / 1000.0))
         self._perception_result = result
+        self._last_perception_t = t
+        self._next_perception_t = t + PERCEPTION_PERIOD_S
         return result
 
     def drive_setpoint(self, t: float) -> tuple[int, int, int] | None:
@@ -386,13 +393,18 @@ class RobotSession:
             latency_ms = (time.perf_counter() - entered) * 1000.0
             with self._lock:
                 self._latency_ms.append(latency_ms)
+            # New 3D data: the obstacle verdict follows at once, not at the next 10 Hz tick.
+            if t - self._last_perception_t >= PERCEPTION_MIN_GAP_S - _TIMER_SLACK_S:
+                self.update_perception(t)
+                verdict_ms = (time.perf_counter() - entered) * 1000.0
+                with self._lock:
+                    self._verdict_ms.append(verdict_ms)
 
     def on_tick(self, t: float) -> None:
         self._now = t
         self._switch_mount()
-        if t + _TIMER_SLACK_S >= self._next_perception_t:
+        if t + _TIMER_SLACK_S >= self._next_perception_t:  # the floor, when no slices come
             self.update_perception(t)
-            self._next_perception_t = max(self._next_perception_t + PERCEPTION_PERIOD_S, t)
         if t + _TIMER_SLACK_S >= self._next_heartbeat_t:
             self._send(p.Heartbeat(round(t * 1000) & 0xFFFFFFFF, 0))
             self._next_heartbeat_t = max(self._next_heartbeat_t + HEARTBEAT_PERIOD_S, t)
@@ -588,8 +600,10 @@ class RobotSession:
         d = self._decoder.stats
         with self._lock:  # the link thread appends to these deques
             latency = np.array(self._latency_ms, dtype=float)
+            verdict = np.array(self._verdict_ms, dtype=float)
             rate = list(self._rate)
         p50, p99 = np.percentile(latency, [50, 99]) if len(latency) else (0.0, 0.0)
+        v50, v99 = np.percentile(verdict, [50, 99]) if len(verdict) else (0.0, 0.0)
         now = self._now
         recent = [(t, n) for t, n in rate if t > now - RATE_WINDOW_S]
         span = min(RATE_WINDOW_S, max(now - recent[0][0], 1e-9)) if recent else 0.0
@@ -602,7 +616,8 @@ class RobotSession:
             sweeps=self._sweeps, planar_scans=self._planar_scans,
             planar_points=0 if latest is None else len(latest.xyz),
             bytes_per_sample_wire=self._slice_wire_bytes / self._samples if self._samples else 0.0,
-            latency_ms_p50=float(p50), latency_ms_p99=float(p99), sweep_time_s=self._sweep_time,
+            latency_ms_p50=float(p50), latency_ms_p99=float(p99),
+            verdict_ms_p50=float(v50), verdict_ms_p99=float(v99), sweep_time_s=self._sweep_time,
             slices_per_s=len(recent) / span if span else 0.0,
             samples_per_s=sum(n for _, n in recent) / span if span else 0.0,
             robot_errors=self._robot_errors,

@@ -372,3 +372,18 @@ def test_set_mount_drops_old_points_and_places_new_ones_with_the_new_rig():
     feed(s, link, robot_frames([make_slice()], first_seq=1), t=1.1)
     flipped = s.points.snapshot().xyz
     assert len(flipped) == 4 and np.all(flipped[:, 2] < Mount().height)  # fan down
+
+
+def test_obstacle_verdict_follows_a_slice_at_once_not_at_the_next_tick():
+    link, s = connected_session()
+    feed(s, link, robot_frames([make_slice(alpha_cdeg=500, dist_mm=(800, 800, 800, 800, 800))]), t=1.003)
+    result = s.snapshot(points=False).perception
+    assert result is not None and result.t == 1.003       # no on_tick has run
+    assert result.obstacles and s.stats().verdict_ms_p50 > 0
+    # rate-limited: a second slice 10 ms later does not run perception again …
+    feed(s, link, robot_frames([make_slice()], first_seq=1), t=1.013)
+    assert s.snapshot(points=False).perception.t == 1.003
+    # … but the next tick past the 50 ms gap or 100 ms floor does
+    link.t = 1.104
+    s.on_tick(1.104)
+    assert s.snapshot(points=False).perception.t == 1.104
