@@ -141,11 +141,11 @@ def obstacle_boxes(obstacles) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def build_points(points: PointSet, pose: tuple[float, float, float], now: float,
                  settings: FrameSettings) -> tuple[np.ndarray, np.ndarray, int]:
     """(xyz, rgba, total): decay-window points in the robot frame, decimated and coloured."""
-    if len(points):
+    if len(points) and points.strided_from is None:
         recent = points.select(points.t >= now - settings.decay_s)
-    else:
-        recent = points
-    total = len(recent)
+        total = len(recent)
+    else:  # already cut to the decay window and strided by the session's snapshot
+        recent, total = points, points.represented
     shown = decimate(recent, settings.point_budget)
     xyz = odom_to_robot(shown.xyz, *pose) if len(shown) else np.zeros((0, 3), _F32)
     rgba = colour_points(xyz, shown.t, now, settings) if len(shown) else np.zeros((0, 4), _F32)

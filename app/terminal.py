@@ -152,7 +152,8 @@ class Terminal(QtCore.QObject):
         if robot is not None:
             session = robot.session
             self._pump = FramePump(
-                lambda: session.snapshot(max_age=self._settings.decay_s),
+                lambda: session.snapshot(max_age=self._settings.decay_s,
+                                         max_points=self._settings.point_budget),
                 lambda snap, settings: build_frame(name, snap, settings, session.mount),
                 self.bridge.post_frame,
                 on_error=lambda text: self.bridge.message.emit("error", text),

@@ -27,9 +27,16 @@ class PointSet:
     t: np.ndarray  # (N,) float64, capture time on the link clock, seconds
     sweep: np.ndarray  # (N,) uint32, sweep counter
     kind: np.ndarray  # (N,) uint8, KIND_MIRRORED or KIND_PLANAR
+    #: how many points these were strided from (snapshot's max_points); None = not strided
+    strided_from: int | None = None
 
     def __len__(self) -> int:
         return len(self.t)
+
+    @property
+    def represented(self) -> int:
+        """Points this set stands for: its own length, or what it was strided from."""
+        return len(self) if self.strided_from is None else self.strided_from
 
     def select(self, mask: np.ndarray) -> PointSet:
         return PointSet(self.xyz[mask], self.t[mask], self.sweep[mask], self.kind[mask])
@@ -98,25 +105,61 @@ class PointBuffer:
         return np.concatenate((array[self._start:], array[:end - self.capacity]))
 
     def snapshot(self, max_age: float | None = None, now: float | None = None,
-                 kind: int | None = None) -> PointSet:
+                 kind: int | None = None, max_points: int | None = None) -> PointSet:
         """Copies of the stored points, oldest first.
 
         Args:
             max_age: keep only points with t ≥ now − max_age (seconds).
             now: the reference time for max_age; default the newest point's time.
             kind: keep only points of this kind.
+            max_points: copy at most about this many of the points in the age window, evenly
+                strided and always keeping the newest — a viewer's level of detail taken
+                under the lock, so a million-point store is never copied whole for a frame.
         """
         with self._lock:
-            points = PointSet(*(self._ordered(a) for a in (self._xyz, self._t, self._sweep, self._kind)))
-        if len(points) == 0:
-            return points
-        mask = None
-        if max_age is not None:
-            reference = points.t[-1] if now is None else now
-            mask = points.t >= reference - max_age
-        if kind is not None:
-            mask = (points.kind == kind) if mask is None else mask & (points.kind == kind)
-        return points if mask is None else points.select(mask)
+            n = self._len
+            first = 0
+            if max_age is not None and n:
+                reference = self._t[(self._start + n - 1) % self.capacity] if now is None else now
+                first = self._first_at_or_after(reference - max_age)
+            count = n - first
+            stride = 1
+            if max_points is not None and count > max(1, max_points):
+                stride = -(-count // max(1, max_points))
+            begin = first + (count - 1) % stride if count else n
+            points = PointSet(*(self._strided(a, begin, stride)
+                                for a in (self._xyz, self._t, self._sweep, self._kind)),
+                              strided_from=count if stride > 1 else None)
+        if kind is not None and len(points):
+            return points.select(points.kind == kind)
+        return points
+
+    def _strided(self, array: np.ndarray, begin: int, stride: int) -> np.ndarray:
+        """Copy of logical elements begin, begin+stride, … < len: basic slices of the (at most
+        two) ring segments, so no index array is built.  Caller holds the lock."""
+        head_len = min(self._len, self.capacity - self._start)   # logical [0, head_len) → head
+        parts = []
+        if begin < head_len:
+            parts.append(array[self._start + begin:self._start + head_len:stride])
+        if self._len > head_len:
+            # first logical index of the progression that falls in the wrapped part
+            tail_begin = begin if begin >= head_len else begin + -(-(head_len - begin) // stride) * stride
+            if tail_begin < self._len:
+                parts.append(array[tail_begin - head_len:self._len - head_len:stride])
+        if not parts:
+            return array[:0].copy()
+        return parts[0].copy() if len(parts) == 1 else np.concatenate(parts)
+
+    def _first_at_or_after(self, t0: float) -> int:
+        """Logical index of the oldest point with t ≥ t0 (times are stored in order).
+        Caller holds the lock."""
+        end = self._start + self._len
+        if end <= self.capacity:
+            return int(np.searchsorted(self._t[self._start:end], t0, side="left"))
+        head = self._t[self._start:]
+        if len(head) and head[-1] >= t0:
+            return int(np.searchsorted(head, t0, side="left"))
+        return len(head) + int(np.searchsorted(self._t[:end - self.capacity], t0, side="left"))
 
     def drop_older_than(self, t: float) -> int:
         """Forget the oldest points while their time is < t; returns how many were dropped."""

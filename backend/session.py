@@ -636,9 +636,11 @@ class RobotSession:
             return ConfigState(self._config_applied, self._config_applied_id, self._config_clamped,
                                dict(self._config_pending))
 
-    def snapshot(self, points: bool = True, max_age: float | None = None) -> SessionSnapshot:
+    def snapshot(self, points: bool = True, max_age: float | None = None,
+                 max_points: int | None = None) -> SessionSnapshot:
         """Copies for the GUI. `points=False` skips the point copy; `max_age` keeps only
-        points newer than that many seconds of link clock."""
+        points newer than that many seconds of link clock; `max_points` strides them down to
+        about that many (a view's level of detail, taken without copying the whole store)."""
         stats = self.stats()
         state = self.link_state
         with self._lock:
@@ -649,7 +651,7 @@ class RobotSession:
         return SessionSnapshot(
             name=self.name, uri=self.link.uri, t=self._now, link_state=state, link_detail=detail,
             since_last_frame_s=stats.since_last_frame_s,
-            points=self.points.snapshot(max_age=max_age, now=self._now) if points else None,
+            points=self.points.snapshot(max_age=max_age, now=self._now, max_points=max_points) if points else None,
             planar=self.planar.get(), pose=self._pose, config=self.config_state(),
             telemetry=telemetry, robot_state=robot_state, estop_engaged=estop, drive=drive,
             stats=stats, mode=self.arbiter.mode, perception=self._perception_result,

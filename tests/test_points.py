@@ -164,3 +164,20 @@ def test_latest_scan_collects_chunks_per_rotation():
     scan = scans.get()
     assert scan.rotation == 8
     np.testing.assert_array_equal(scan.xyz[:, 0], [4, 5])
+
+
+def test_snapshot_max_points_strides_the_age_window_under_the_lock():
+    buf = PointBuffer(1000)
+    t = np.arange(1500, dtype=float)                      # wraps: points 500 … 1499 kept
+    xyz = np.stack((t, np.zeros_like(t), np.zeros_like(t)), axis=1).astype(np.float32)
+    buf.append(xyz, t, sweep=0, kind=0)
+    full = buf.snapshot(max_age=399.5, now=1499.0)        # t ≥ 1099.5 → 400 points
+    assert len(full) == 400 and full.t[0] == 1100 and full.t[-1] == 1499
+    few = buf.snapshot(max_age=399.5, now=1499.0, max_points=100)
+    assert len(few) == 100 and few.t[-1] == 1499           # the newest is always kept
+    assert few.strided_from == 400 and few.represented == 400 and full.represented == 400
+    assert np.all(np.diff(few.t) == 4) and few.t[0] >= 1100  # evenly strided, inside the window
+    np.testing.assert_array_equal(few.xyz[:, 0], few.t)   # rows stay together
+    assert len(buf.snapshot(max_points=10_000)) == 1000   # under the budget: everything
+    ones = buf.snapshot(max_points=1)
+    assert len(ones) == 1 and ones.t[0] == 1499
