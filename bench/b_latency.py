@@ -2,13 +2,13 @@
 
 A real `serial://` link (pyserial on the slave side of a pseudo-terminal) feeds a
 `RobotSession`; the bench writes the virtual robot's uplink into the master side and times
-every slice (bench/latency_worker.py has the details).  Three figures per slice:
+every slice (bench/latency_worker.py has the details).  Two figures per slice:
 
 * ``points`` — decoded and its 3D points stored;
-* ``verdict`` (on arrival) — plus one perception update over the rolling store (two sweeps
-  and the planar scan), i.e. the obstacle verdict that includes the slice;
-* ``verdict_scheduled`` — as the session runs today: perception every 100 ms of link clock,
-  so the wait for the next update dominates.
+* ``verdict`` — the first perception update over the rolling store (two sweeps and the
+  planar scan) that includes the slice has finished: the obstacle verdict, with the session's
+  own schedule (since 00:07 UTC: right after a batch with slices, ≥ 50 ms apart; before, every
+  100 ms of link clock — docs/performance.md "Before / after" has both).
 
 Each variant runs without and with the GUI (the terminal's main window drawing the robot
 live, under Xvfb or $DISPLAY) in a child process.  p50 and p99 are taken per run; the figure
@@ -54,14 +54,14 @@ def run(ctx: Context) -> None:
         raise NotAvailable(f"serial link or session: {exc}") from None
     r = ctx.result
     runs = ctx.pick(1, 3)
-    slices = ctx.pick(60, 200)
+    slices = ctx.pick(40, 150)  # at 133 ms a slice: 5 s / 20 s a run
     variants = [("", False)]
     try:
         gui_command([])
         variants.append(("gui_", True))
     except NotAvailable as exc:
         r.note(f"with GUI: not available: {exc}")
-    keys = (("points_ms", "points"), ("verdict_on_arrival_ms", "verdict"), ("verdict_scheduled_ms", "verdict_scheduled"))
+    keys = (("points_ms", "points"), ("verdict_ms", "verdict"))
     per_run = {prefix: {key: [] for key, _ in keys} for prefix, _ in variants}
     store = {}
     for k in range(runs):  # runs outer, variants inner: both see the same machine load

@@ -5,18 +5,19 @@
 Prints one JSON line: per-slice latencies in ms, measured from the moment `os.write` of a
 slice frame's last byte to the pty's master side returns, to
 
-* ``points``: the session has decoded the frame and stored the slice's 3D points
-  (`RobotSession.on_bytes` returned, on the link's thread);
-* ``verdict_scheduled``: the first perception update that includes the slice has finished,
-  with the session's own schedule (perception every 100 ms of link clock, from `on_tick`);
-* ``verdict_on_arrival``: the same, with perception run right after the slice is stored
-  (a second pass; what an event-driven gateway would do).
+* ``points``: the session has decoded the frame and stored the slice's 3D points (on the
+  link's thread; bench/timed.py says how it is stamped);
+* ``verdict``: the first perception update that includes the slice has finished, with the
+  session's own schedule (today: right after a batch with slices, at most every 50 ms, and a
+  100 ms tick as a floor).
 
 With ``--gui`` the terminal's main window (app.window.MainWindow) shows the robot live on the
 GUI thread while this runs — the terminal embeds the backend in one process, so its drawing
 competes with the link thread for the interpreter.  The feeder writes the virtual robot's
 uplink frame by frame: other frames are written 3 ms ahead of each slice so that every timed
-write carries exactly one slice frame; 2–8 ms of random idle separate slices.
+write carries exactly one slice frame; slices come at the A1's real cadence, one per
+rotation (133 ms at 7.5 Hz, ± 5 ms), so the session's perception schedule meets the data
+rate it meets on a robot.
 """
 from __future__ import annotations
 
@@ -61,9 +62,8 @@ class Feeder:
             self.pos += 1
             time.sleep(0.0005)
 
-    def timed_slices(self, session, count: int, on_arrival: bool) -> list[tuple[float, int]]:
+    def timed_slices(self, session, count: int) -> list[tuple[float, int]]:
         """(write time, slice number) for `count` slices; waits for each to be stored."""
-        session.verdict_on_arrival = on_arrival
         written = []
         while len(written) < count:
             if self.pos >= len(self.frames):
@@ -79,7 +79,7 @@ class Feeder:
             t_written = self.write(frame)
             if session.slice_stored.wait(1.0):
                 written.append((t_written, expected))
-            time.sleep(self.rng.uniform(0.002, 0.008))
+            time.sleep(self.rng.uniform(0.125, 0.135))  # + the 3 ms above: one slice a rotation
         time.sleep(0.25)  # let the scheduled perception catch up with the last slices
         return written
 
@@ -124,12 +124,10 @@ def measure(slices: int, gateway_connect) -> dict:
             time.sleep(0.01)
         feeder.prefill(int(len(feeder.frames) * PREFILL_S / (PREFILL_S + STREAM_S)))
         time.sleep(0.2)
-        points, scheduled = latencies(session, feeder.timed_slices(session, slices, on_arrival=False))
-        _, on_arrival = latencies(session, feeder.timed_slices(session, slices, on_arrival=True))
+        points, verdict = latencies(session, feeder.timed_slices(session, slices))
         snap = session.snapshot(points=True)
         return {
-            "source": source, "port": port,
-            "points_ms": points, "verdict_scheduled_ms": scheduled, "verdict_on_arrival_ms": on_arrival,
+            "source": source, "port": port, "points_ms": points, "verdict_ms": verdict,
             "store_points": len(snap.points) if snap.points is not None else 0,
             "frames_lost": snap.stats.frames_lost, "frames_corrupt": snap.stats.frames_corrupt,
         }

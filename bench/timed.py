@@ -15,29 +15,43 @@ from backend.session import RobotSession
 
 
 class TimedSession(RobotSession):
-    """A RobotSession that stamps (time.perf_counter) each stored slice and perception run."""
+    """A RobotSession that stamps (time.perf_counter) each stored slice and perception run.
+
+    The session runs perception inside `on_bytes` right after a batch that brought slices,
+    so a slice is stamped *stored* when that update starts (its points are in the store by
+    then), or when `on_bytes` returns if no update ran.
+    """
 
     def _bench_init(self) -> None:
         self.slice_stored = threading.Event()
-        self.stored_at: list[float] = []            # when slice k (0-based) was stored
+        self.stored_at: list[float] = []            # when slice k (1-based: index k-1) was stored
         self.updates: list[tuple[int, float]] = []  # (slices included, end of the update)
-        self.verdict_on_arrival = False             # run perception right after each slice
         self.perception_enabled = True              # False: ingest only (no obstacle verdicts)
+        self._bench_in_bytes = False
 
     @property
     def slice_count(self) -> int:
         return self._slices
 
+    def _stamp_stored(self) -> None:
+        missing = self._slices - len(self.stored_at)
+        if missing > 0:
+            self.stored_at.extend([time.perf_counter()] * missing)
+
     def on_bytes(self, data, t):
         before = self._slices
-        super().on_bytes(data, t)
+        self._bench_in_bytes = True
+        try:
+            super().on_bytes(data, t)
+        finally:
+            self._bench_in_bytes = False
+        self._stamp_stored()
         if self._slices != before:
-            self.stored_at.extend([time.perf_counter()] * (self._slices - before))
-            if self.verdict_on_arrival:
-                self.update_perception(t)
             self.slice_stored.set()
 
     def update_perception(self, t):
+        if self._bench_in_bytes:
+            self._stamp_stored()
         if not self.perception_enabled:
             return self._perception_result
         included = self._slices
