@@ -3,6 +3,10 @@
 Sessions share nothing — each has its own link thread, decoder, buffers, counters and event
 bus — so the gateway is only bookkeeping: open by URI, list, close. The GUI and the headless
 run both go through it, so "one terminal, several robots" needs nothing extra.
+
+For a fleet, `Gateway(hub=LinkHub(tick_period_s=0.02), perception_period_s=1.0)` serves every
+serial:// and tcp:// robot from one I/O thread (backend/links/hub.py) and runs perception at
+1–2 Hz per robot; other links keep their own threads. The gateway closes its hub in `close()`.
 """
 from __future__ import annotations
 
@@ -10,21 +14,29 @@ import threading
 
 from backend.geometry import Mount
 from backend.links import open_link
-from backend.session import DEFAULT_CAPACITY, RobotSession
+from backend.links.hub import LinkHub
+from backend.session import DEFAULT_CAPACITY, PERCEPTION_PERIOD_S, RobotSession
 
 
 class Gateway:
-    def __init__(self):
+    def __init__(self, hub: LinkHub | None = None, perception_period_s: float = PERCEPTION_PERIOD_S):
+        """`hub`: run hub-capable links (serial://, tcp://) on this shared I/O thread (the
+        gateway owns it from now on); `perception_period_s`: each new session's default."""
         self._lock = threading.Lock()
         self._sessions: list[RobotSession] = []
+        self.hub = hub
+        self.perception_period_s = perception_period_s
 
     def connect(self, uri: str, *, name: str | None = None, mount: Mount | None = None,
-                capacity: int = DEFAULT_CAPACITY, start: bool = True, **link_options) -> RobotSession:
+                capacity: int = DEFAULT_CAPACITY, start: bool = True,
+                perception_period_s: float | None = None, **link_options) -> RobotSession:
         """Open the link for `uri` (LinkError, one line, on a bad URI or missing port) and
         return its session, started unless `start=False` (then call `session.start()` after
         setting up e.g. a capture or `session.link.stop_at`)."""
         link = open_link(uri, **link_options)
-        session = RobotSession(link, mount=mount, name=self._unique_name(name or uri), capacity=capacity)
+        session = RobotSession(link, mount=mount, name=self._unique_name(name or uri), capacity=capacity,
+                               hub=self.hub if link.hub_capable else None,
+                               perception_period_s=perception_period_s or self.perception_period_s)
         if start:
             session.start()  # raises LinkError before the session is registered
         with self._lock:
@@ -47,6 +59,8 @@ class Gateway:
     def close(self) -> None:
         for session in self.sessions:
             self.disconnect(session)
+        if self.hub is not None:
+            self.hub.close()
 
     def __enter__(self):
         return self

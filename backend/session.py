@@ -186,8 +186,17 @@ class RobotSession:
     """One robot: its link, decoder, points, state, counters, events and commands."""
 
     def __init__(self, link: Link, mount: Mount | None = None, name: str | None = None,
-                 capacity: int = DEFAULT_CAPACITY):
+                 capacity: int = DEFAULT_CAPACITY, *, hub=None,
+                 perception_period_s: float = PERCEPTION_PERIOD_S):
+        """`hub`: a `backend.links.hub.LinkHub` to start the link on instead of its own thread.
+        `perception_period_s`: perception runs at least this often, and on new slices at most
+        twice per period (default 0.1 s: 10–20 Hz); a fleet gateway may take e.g. 1 s."""
+        if not perception_period_s > 0:
+            raise ValueError("perception_period_s must be positive")
         self.link = link
+        self.hub = hub
+        self.perception_period_s = float(perception_period_s)
+        self._perception_gap_s = self.perception_period_s * (PERCEPTION_MIN_GAP_S / PERCEPTION_PERIOD_S)
         self.mount = mount or link.mount or Mount()
         self.name = name or link.uri
         self.events = EventBus()
@@ -256,8 +265,11 @@ class RobotSession:
 
     # -- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
-        """Open the link and start its thread (LinkError if it cannot be opened)."""
-        self.link.start(self)
+        """Open the link and start its thread, or put it on the hub (LinkError if it cannot be opened)."""
+        if self.hub is not None:
+            self.link.start(self, hub=self.hub)
+        else:
+            self.link.start(self)
 
     def stop(self) -> None:
         self.link.close()
@@ -327,7 +339,7 @@ class RobotSession:
                                         motion=(last.speed_mm_s / 1000.0, last.turn_mrad_s / 1000.0))
         self._perception_result = result
         self._last_perception_t = t
-        self._next_perception_t = t + PERCEPTION_PERIOD_S
+        self._next_perception_t = t + self.perception_period_s
         return result
 
     def drive_setpoint(self, t: float) -> tuple[int, int, int] | None:
@@ -394,7 +406,7 @@ class RobotSession:
             with self._lock:
                 self._latency_ms.append(latency_ms)
             # New 3D data: the obstacle verdict follows at once, not at the next 10 Hz tick.
-            if t - self._last_perception_t >= PERCEPTION_MIN_GAP_S - _TIMER_SLACK_S:
+            if t - self._last_perception_t >= self._perception_gap_s - _TIMER_SLACK_S:
                 self.update_perception(t)
                 verdict_ms = (time.perf_counter() - entered) * 1000.0
                 with self._lock:

@@ -9,6 +9,10 @@ Lifecycle: `start(sink)` first calls `_open()` on the caller's thread — so a m
 unreachable host raises `LinkError` right there, as one line — then starts the I/O thread.
 The thread runs until `close()`, or until the link clock reaches `stop_at` (used by the
 headless run: "run for exactly 20 link-clock seconds"), or until the source ends (a replay).
+
+A stream link (serial://, tcp://) can instead be started on a shared `LinkHub`
+(`start(sink, hub=hub)`, backend/links/hub.py): one thread then serves a whole fleet, with
+the same sink calls, states and loss/reconnect behaviour.
 """
 from __future__ import annotations
 
@@ -149,6 +153,8 @@ class Link:
     scheme: str = ""
     #: Rig geometry the link knows (a simulator knows its own rig); None = use the user's.
     mount = None
+    #: True if the link can run on a shared `LinkHub` instead of its own thread.
+    hub_capable = False
 
     def __init__(self, uri: str):
         self.uri = uri
@@ -161,12 +167,18 @@ class Link:
         self.stop_at: float | None = None
         #: Why the thread ended by itself, if it did (a replay sets "end of capture").
         self._end_detail = "ended"
+        #: The shared hub serving this link instead of its own thread (None = own thread).
+        self._hub = None
+        self._hub_done = threading.Event()  # set by the hub when it has let go of the link
 
     # -- public API -------------------------------------------------------------------
-    def start(self, sink: LinkSink) -> None:
-        """Open the transport (LinkError on failure, raised here) and start the I/O thread."""
-        if self._thread is not None:
+    def start(self, sink: LinkSink, hub=None) -> None:
+        """Open the transport (LinkError on failure, raised here) and start the I/O thread —
+        or, with `hub` (a `backend.links.hub.LinkHub`), hand the open link to the hub's thread."""
+        if self._thread is not None or self.running:
             raise RuntimeError("link already started")
+        if hub is not None and not self.hub_capable:
+            raise LinkError(f"{self.scheme}:// links run on their own thread, not on a shared hub")
         self._sink = sink
         self._stop.clear()
         self._set_state(LinkState.CONNECTING, f"opening {self.uri}")
@@ -175,6 +187,17 @@ class Link:
         except LinkError as exc:
             self._set_state(LinkState.CLOSED, str(exc))
             raise
+        if hub is not None:
+            self._hub = hub
+            self._hub_done.clear()
+            try:
+                hub.attach(self)
+            except LinkError as exc:
+                self._hub = None
+                self._close_transport()
+                self._set_state(LinkState.CLOSED, str(exc))
+                raise
+            return
         self._thread = threading.Thread(target=self._run_guarded, name=f"link {self.uri}", daemon=True)
         self._thread.start()
 
@@ -186,6 +209,9 @@ class Link:
 
     def close(self, timeout: float = 2.0) -> None:
         self._stop.set()
+        if self._hub is not None:
+            self._hub.detach(self, timeout)  # the hub thread lets go before the transport closes
+            self._hub = None
         t = self._thread
         if t is not None and t is not threading.current_thread():
             t.join(timeout)
@@ -196,6 +222,8 @@ class Link:
     def wait(self, timeout: float | None = None) -> bool:
         """Wait for the I/O thread to end by itself (stop_at reached, replay finished).
         Returns True if it has ended."""
+        if self._hub is not None:
+            return self._hub_done.wait(timeout)
         t = self._thread
         if t is None:
             return True
@@ -204,6 +232,8 @@ class Link:
 
     @property
     def running(self) -> bool:
+        if self._hub is not None:
+            return not self._hub_done.is_set()
         return self._thread is not None and self._thread.is_alive()
 
     # -- for subclasses ----------------------------------------------------------------
@@ -298,6 +328,32 @@ class StreamLink(Link):
     def _disconnect(self, handle) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    # -- on a shared hub (backend/links/hub.py): non-blocking, on the hub's thread ---------
+    # A hub-capable subclass sets `hub_capable = True` and implements `_hub_read` and
+    # `_hub_send`; the others have defaults that suit a handle with a real file descriptor.
+    def _hub_fileno(self, handle) -> int:
+        return handle.fileno()
+
+    def _hub_prepare(self, handle) -> None:
+        """Make a freshly opened handle non-blocking (the hub must never wait on one link)."""
+
+    def _hub_read(self, handle) -> bytes:  # pragma: no cover - abstract
+        """What is ready now (b"" if nothing); a stream error if the stream is gone."""
+        raise NotImplementedError
+
+    def _hub_send(self, handle, data: bytes) -> int:  # pragma: no cover - abstract
+        """Send what the OS takes now; returns the byte count (0 if it would block)."""
+        raise NotImplementedError
+
+    def _hub_connect(self):
+        """Start a (re)connection without blocking: (handle, in_progress). If in_progress, the
+        hub waits for the handle to be writable, then calls `_hub_connected` (LinkError = failed).
+        Default: `_connect()`, which must then be quick (opening a serial port is)."""
+        return self._connect(), False
+
+    def _hub_connected(self, handle) -> None:
+        """Finish a connection `_hub_connect` left in progress; LinkError (one line) if it failed."""
+
     @staticmethod
     def reason(exc: BaseException) -> str:
         """A one-line, human reason from an OS / pyserial / socket exception."""
@@ -310,6 +366,9 @@ class StreamLink(Link):
     def write(self, data: bytes) -> None:
         if self.state is LinkState.CONNECTED:
             self._out.put(data)
+            hub = self._hub
+            if hub is not None:
+                hub.flush_soon(self)
 
     @property
     def dropped_write_bytes(self) -> int:

@@ -7,6 +7,8 @@
 
 Reads use a 5 ms timeout so the session is ticked well inside every 10 ms. Loss and
 reconnect behaviour: `base.StreamLink` (a vanished port → LOST → RECONNECTING → CONNECTED).
+On POSIX the link can also run on a shared `LinkHub` (non-blocking reads and writes on the
+port's file descriptor, which pyserial opens with O_NONBLOCK).
 """
 from __future__ import annotations
 
@@ -46,6 +48,8 @@ class SerialLink(StreamLink):
     scheme = "serial"
     # pyserial raises SerialException for EIO on a vanished device, OSError from ioctls.
     stream_errors = (serial.SerialException, OSError)
+    # selectors can wait on a POSIX tty; not on a Windows COM handle
+    hub_capable = os.name == "posix"
 
     def __init__(self, uri: str, port: str, baud: int = DEFAULT_BAUD, **kwargs):
         super().__init__(uri, **kwargs)
@@ -100,3 +104,18 @@ class SerialLink(StreamLink):
 
     def _disconnect(self, ser) -> None:
         ser.close()
+
+    def _hub_read(self, ser) -> bytes:
+        try:
+            data = os.read(ser.fileno(), READ_MAX)
+        except BlockingIOError:
+            return b""
+        if not data:  # readable yet empty: the other end hung up (same wording as pyserial)
+            raise serial.SerialException("device reports readiness to read but returned no data")
+        return data
+
+    def _hub_send(self, ser, data: bytes) -> int:
+        try:
+            return os.write(ser.fileno(), data)
+        except BlockingIOError:
+            return 0

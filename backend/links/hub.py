@@ -1,0 +1,393 @@
+"""`LinkHub` — one I/O thread for many stream links (serial://, tcp://): a gateway for a fleet.
+
+By default every link owns a thread that polls its port every 5 ms and ticks its session
+every 10 ms; at a hundred robots that is a hundred threads waking 200 times a second, and
+the interpreter lock, not the bytes, becomes the ceiling. A hub serves them all from one
+thread with `selectors` (epoll on Linux):
+
+* a port that has bytes is read at once (non-blocking) and the bytes go to its sink's
+  `on_bytes`, on the hub thread — no queue between bytes and points, as before;
+* bytes a link's `write()` queued are sent when the port takes them (non-blocking; the rest
+  waits for the port to be writable);
+* every sink is ticked from a timer heap every `tick_period_s` (default 10 ms, the link
+  contract). A fleet gateway may take a coarser period, e.g. 0.02–0.05 s: that changes only
+  how punctually HEARTBEAT (200 ms) and DRIVE (50 ms) go out — each can leave up to one tick
+  period late — and how soon the "1.5 s without a frame" check notices; the robot's 500 ms
+  watchdog is far away from either.
+* loss and reconnect are those of `StreamLink` on its own thread: LOST with a one-line
+  detail, RECONNECTING with the link's back-off, CONNECTED again; bytes written while down
+  are dropped. Nothing on the hub thread blocks: a reconnect attempt is a timer on the heap,
+  opening a serial port is quick, and a TCP connect is non-blocking (the hub waits for the
+  socket to become writable, for at most `CONNECT_TIMEOUT_S`).
+
+    hub = LinkHub(tick_period_s=0.02)
+    link = open_link("serial:///dev/ttyUSB0")
+    link.start(session, hub=hub)        # opens on the caller's thread (LinkError), as ever
+    ...
+    link.close()                        # the hub lets go of it, then the port closes
+    hub.close()                         # closes every link still on it and ends the thread
+
+`Gateway(hub=LinkHub())` starts every hub-capable link on the hub; sim://, avr://, replay://
+and rplidar:// keep their own threads. A sink that raises takes only its own link down
+(CLOSED, "link thread failed: …", traceback on stderr), never the hub.
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import os
+import selectors
+import sys
+import threading
+import time
+import traceback
+
+from .base import TICK_S, LinkError, LinkState, StreamLink
+
+#: A non-blocking TCP connect that has not completed after this long counts as failed.
+CONNECT_TIMEOUT_S = 3.0
+#: The hub thread wakes at least this often even with nothing due (bounded waits only).
+MAX_WAIT_S = 0.5
+
+
+class _Slot:
+    """What the hub keeps for one link."""
+
+    __slots__ = ("link", "fd", "events", "pending", "connecting", "connect_deadline", "delays", "alive",
+                 "next_tick")
+
+    def __init__(self, link: StreamLink):
+        self.link = link
+        self.fd: int | None = None        # registered with the selector while not None
+        self.events = 0
+        self.pending = b""                # taken from the write queue, not yet taken by the OS
+        self.connecting = None            # a handle whose non-blocking connect is in progress
+        self.connect_deadline = 0.0       # … which counts as failed at this time
+        self.delays = None                # back-off iterator while the link is down
+        self.alive = True                 # False once detached: its timers are ignored
+        self.next_tick = 0.0
+
+
+class LinkHub:
+    """One thread serving many `StreamLink`s; see the module docstring."""
+
+    def __init__(self, tick_period_s: float = TICK_S, name: str = "link hub"):
+        if not tick_period_s > 0:
+            raise ValueError("tick_period_s must be positive")
+        self.tick_period_s = float(tick_period_s)
+        self._selector = selectors.DefaultSelector()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._selector.register(self._wake_r, selectors.EVENT_READ, None)
+        self._lock = threading.Lock()
+        self._requests: list[tuple[str, StreamLink, threading.Event | None]] = []
+        self._dirty: set[StreamLink] = set()
+        self._slots: dict[StreamLink, _Slot] = {}     # hub thread only
+        self._timers: list[tuple[float, int, object, _Slot]] = []
+        self._seq = itertools.count()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    # -- from any thread ---------------------------------------------------------------
+    def attach(self, link: StreamLink) -> None:
+        """Serve `link` (already opened by `Link.start`) from now on; LinkError if closed."""
+        with self._lock:
+            if self._closed:
+                raise LinkError("the link hub is closed")
+            self._requests.append(("attach", link, None))
+        self._wake()
+
+    def detach(self, link: StreamLink, timeout: float = 2.0) -> None:
+        """Stop serving `link`; returns once the hub thread has let go of it (or timeout)."""
+        if threading.current_thread() is self._thread:
+            self._drop(self._slots.get(link))
+            return
+        done = threading.Event()
+        with self._lock:
+            if self._closed:
+                return
+            self._requests.append(("detach", link, done))
+        self._wake()
+        done.wait(timeout)
+
+    def flush_soon(self, link: StreamLink) -> None:
+        """`link` has bytes queued: send them on the hub thread's next turn."""
+        with self._lock:
+            self._dirty.add(link)
+        if threading.current_thread() is not self._thread:
+            self._wake()
+
+    @property
+    def links(self) -> list[StreamLink]:
+        """The links the hub serves now (a copy)."""
+        return list(self._slots)
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Close every link still on the hub (CLOSED, "closed") and end the thread."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._wake()
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _wake(self) -> None:
+        try:
+            os.write(self._wake_w, b"\0")
+        except (BlockingIOError, OSError):
+            pass  # the pipe is full (a wake-up is pending anyway) or the hub has closed
+
+    # -- the hub thread ------------------------------------------------------------------
+    def _run(self) -> None:
+        try:
+            while True:
+                self._handle_requests()
+                if self._closed:
+                    break
+                wait = MAX_WAIT_S
+                if self._timers:
+                    wait = min(wait, max(0.0, self._timers[0][0] - time.monotonic()))
+                for key, mask in self._selector.select(wait):
+                    if key.data is None:
+                        self._drain_wake()
+                    else:
+                        self._on_ready(key.data, mask)
+                self._run_timers()
+                self._flush_dirty()
+        finally:
+            for slot in list(self._slots.values()):
+                self._drop(slot)
+                slot.link._close_transport()
+                slot.link._set_state(LinkState.CLOSED, "closed")
+            self._selector.close()
+            os.close(self._wake_r)
+            os.close(self._wake_w)
+
+    def _drain_wake(self) -> None:
+        try:
+            while os.read(self._wake_r, 4096):
+                pass
+        except BlockingIOError:
+            pass
+
+    def _handle_requests(self) -> None:
+        with self._lock:
+            requests, self._requests = self._requests, []
+        for what, link, done in requests:
+            if what == "attach":
+                self._add(link)
+            else:
+                self._drop(self._slots.get(link))
+                done.set()
+
+    def _add(self, link: StreamLink) -> None:
+        slot = _Slot(link)
+        self._slots[link] = slot
+        now = time.monotonic()
+        slot.next_tick = now
+        self._at(now, self._tick, slot)
+        self._guard(slot, self._connected, slot, link._handle, False)
+
+    def _drop(self, slot: _Slot | None) -> None:
+        """Forget a link (it stays open; its owner closes the transport)."""
+        if slot is None or not slot.alive:
+            return
+        slot.alive = False
+        self._unwatch(slot)
+        if slot.connecting is not None:
+            try:
+                slot.link._disconnect(slot.connecting)
+            except Exception:
+                pass
+            slot.connecting = None
+        self._slots.pop(slot.link, None)
+        with self._lock:
+            self._dirty.discard(slot.link)
+        slot.link._hub_done.set()
+
+    def _guard(self, slot: _Slot, fn, *args) -> bool:
+        """Run one link's step; a bug (a sink raising) closes that link only. False if it did."""
+        try:
+            fn(*args)
+            return True
+        except Exception as exc:
+            link = slot.link
+            print(f"link hub: {link.uri} failed:", file=sys.stderr)
+            traceback.print_exc()
+            self._drop(slot)
+            link._close_transport()
+            link._set_state(LinkState.CLOSED, f"link thread failed: {type(exc).__name__}: {exc}")
+            return False
+
+    # timers: (due, seq, callback, slot); a dropped slot's timers are skipped when they fire
+    def _at(self, due: float, callback, slot: _Slot) -> None:
+        heapq.heappush(self._timers, (due, next(self._seq), callback, slot))
+
+    def _run_timers(self) -> None:
+        now = time.monotonic()
+        while self._timers and self._timers[0][0] <= now:
+            _, _, callback, slot = heapq.heappop(self._timers)
+            if slot.alive:
+                self._guard(slot, callback, slot)
+
+    # selector interest: READ while connected, WRITE too while output waits or a connect runs
+    def _watch(self, slot: _Slot, fd: int, events: int) -> None:
+        if slot.fd == fd and slot.events == events:
+            return
+        if slot.fd is None:
+            self._selector.register(fd, events, slot)
+        elif slot.fd == fd:
+            self._selector.modify(fd, events, slot)
+        else:
+            self._unwatch(slot)
+            self._selector.register(fd, events, slot)
+        slot.fd, slot.events = fd, events
+
+    def _unwatch(self, slot: _Slot) -> None:
+        if slot.fd is not None:
+            try:
+                self._selector.unregister(slot.fd)
+            except (KeyError, ValueError, OSError):
+                pass
+            slot.fd, slot.events = None, 0
+
+    # -- per-link steps (on the hub thread, under _guard) -----------------------------------
+    def _on_ready(self, slot: _Slot, mask: int) -> None:
+        if not slot.alive:
+            return
+        if slot.connecting is not None:
+            if mask & selectors.EVENT_WRITE:
+                self._guard(slot, self._finish_connect, slot)
+            return
+        if mask & selectors.EVENT_READ:
+            if not self._guard(slot, self._read, slot):
+                return
+        if slot.alive and mask & selectors.EVENT_WRITE:
+            self._guard(slot, self._flush, slot)
+
+    def _read(self, slot: _Slot) -> None:
+        link = slot.link
+        try:
+            data = link._hub_read(link._handle)
+        except link.stream_errors as exc:
+            self._lost(slot, exc)
+            return
+        if data:
+            link._emit_bytes(data)
+
+    def _flush_dirty(self) -> None:
+        with self._lock:
+            if not self._dirty:
+                return
+            dirty, self._dirty = self._dirty, set()
+        for link in dirty:
+            slot = self._slots.get(link)
+            if slot is not None and slot.connecting is None and slot.delays is None:
+                self._guard(slot, self._flush, slot)
+
+    def _flush(self, slot: _Slot) -> None:
+        link = slot.link
+        if link._handle is None:
+            return
+        data = slot.pending + link._out.take()
+        if data:
+            try:
+                sent = link._hub_send(link._handle, data)
+            except link.stream_errors as exc:
+                self._lost(slot, exc)
+                return
+            slot.pending = data[sent:]
+        events = selectors.EVENT_READ | (selectors.EVENT_WRITE if slot.pending else 0)
+        self._watch(slot, link._hub_fileno(link._handle), events)
+
+    def _tick(self, slot: _Slot) -> None:
+        link = slot.link
+        if link.stop_at is not None and link.clock() >= link.stop_at:
+            self._drop(slot)  # ended by itself, as a link thread does at stop_at
+            link._close_transport()
+            link._set_state(LinkState.CLOSED, "end time reached")
+            return
+        link._tick()
+        now = time.monotonic()
+        slot.next_tick = max(slot.next_tick + self.tick_period_s, now)
+        self._at(slot.next_tick, self._tick, slot)
+
+    def _connected(self, slot: _Slot, handle, reconnected: bool) -> None:
+        link = slot.link
+        link._handle = handle
+        link._hub_prepare(handle)
+        slot.delays = None
+        slot.pending = b""
+        if reconnected:
+            link.reconnects += 1
+            link._set_state(LinkState.CONNECTED, f"{link.describe()} (reconnected)")
+        else:
+            link._set_state(LinkState.CONNECTED, link.describe())
+        self._watch(slot, link._hub_fileno(handle), selectors.EVENT_READ)
+        self._flush(slot)
+
+    def _lost(self, slot: _Slot, exc: BaseException) -> None:
+        link = slot.link
+        self._unwatch(slot)
+        link._close_transport()
+        link._out.discard()
+        slot.pending = b""
+        link._set_state(LinkState.LOST, f"lost {link.describe()}: {link.reason(exc)}")
+        slot.delays = link.backoff.delays()
+        self._at(time.monotonic() + next(slot.delays), self._try_connect, slot)
+
+    def _retry_later(self, slot: _Slot, detail: str) -> None:
+        slot.link.detail = detail
+        self._at(time.monotonic() + next(slot.delays), self._try_connect, slot)
+
+    def _try_connect(self, slot: _Slot) -> None:
+        link = slot.link
+        if link.state is not LinkState.RECONNECTING:
+            link._set_state(LinkState.RECONNECTING, f"trying {link.describe()} again")
+        try:
+            handle, in_progress = link._hub_connect()
+        except LinkError as exc:
+            self._retry_later(slot, str(exc))
+            return
+        if not in_progress:
+            self._connected(slot, handle, True)
+            return
+        slot.connecting = handle
+        slot.connect_deadline = time.monotonic() + CONNECT_TIMEOUT_S
+        self._watch(slot, link._hub_fileno(handle), selectors.EVENT_WRITE)
+        self._at(slot.connect_deadline, self._connect_timed_out, slot)
+
+    def _finish_connect(self, slot: _Slot) -> None:
+        handle, slot.connecting = slot.connecting, None
+        self._unwatch(slot)
+        try:
+            slot.link._hub_connected(handle)
+        except LinkError as exc:
+            self._retry_later(slot, str(exc))
+            return
+        self._connected(slot, handle, True)
+
+    def _connect_timed_out(self, slot: _Slot) -> None:
+        handle = slot.connecting
+        if handle is None or time.monotonic() < slot.connect_deadline:
+            return  # the attempt this timer was for has finished (a later one may be running)
+        slot.connecting = None
+        self._unwatch(slot)
+        try:
+            slot.link._disconnect(handle)
+        except Exception:
+            pass
+        self._retry_later(slot, f"cannot connect to {slot.link.describe()}: timed out")
