@@ -42,6 +42,7 @@ from .streams import capture, frame_spans
 LINK_BYTES_PER_S = 11_520
 TICK_S = 0.010
 BACKLOG_LIMIT = 4096
+HUB_OPTIONS = ("--hub", "--tick=0.02")  # one I/O thread, sessions ticked every 20 ms
 SLICE_TYPE = 0x10
 
 
@@ -141,9 +142,10 @@ class Fleet:
 
 
 def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = False,
-              selector: bool = False, rate: float = LINK_BYTES_PER_S) -> dict:
+              selector: bool = False, rate: float = LINK_BYTES_PER_S, worker_options=()) -> dict:
+    """One step; `worker_options` go to bench/gateway_worker.py as they are (e.g. --hub)."""
     fleet = Fleet(n, frames, seconds, rate)
-    options = (["--ingest-only"] if ingest_only else []) + (["--selector"] if selector else [])
+    options = (["--ingest-only"] if ingest_only else []) + (["--selector"] if selector else []) + list(worker_options)
     argv = [sys.executable, "-m", "bench.gateway_worker", *options, *fleet.ports]
     child = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
@@ -253,16 +255,20 @@ def run(ctx: Context) -> None:
            f"{projected.median:.0f} robots at most")
 
     steps = ctx.pick([1, 5, 10], [1, 5, 10, 20, 30, 50, 75, 100, 150])
-    modes = {  # name: (ingest only, one selector thread instead of a thread per link)
-        "full": (False, False), "ingest_only": (True, False),
-        "selector_full": (False, True), "selector_ingest_only": (True, True),
+    modes = {  # name: (ingest only, one selector thread instead of a thread per link, worker options)
+        "full": (False, False, ()), "ingest_only": (True, False, ()),
+        "selector_full": (False, True, ()), "selector_ingest_only": (True, True, ()),
+        # the shipped shared-I/O gateway: Gateway(hub=LinkHub(...)), backend/links/hub.py
+        "hub_ingest_only": (True, False, HUB_OPTIONS),
+        "hub_perception_1hz": (False, False, HUB_OPTIONS + ("--perception-period=1.0",)),
+        "hub_full": (False, False, HUB_OPTIONS),
     }
     rows, best = [], {}
-    for mode, (ingest_only, selector) in modes.items():
+    for mode, (ingest_only, selector, worker_options) in modes.items():
         best[mode] = 0
         for n in steps:
             ctx.log(f"{mode}: {n} robots for {seconds:g} s")
-            res = run_fleet(n, frames, seconds, ingest_only, selector)
+            res = run_fleet(n, frames, seconds, ingest_only, selector, worker_options=worker_options)
             met = meets_criteria(res, p99_limit)
             rows.append({"mode": mode, **res, "meets both": met})
             if not met:

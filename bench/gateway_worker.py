@@ -1,6 +1,7 @@
 """Child process of the gateway-scale benchmark: one gateway process, N serial robots.
 
-    python -m bench.gateway_worker [--ingest-only] [--selector] PTY …
+    python -m bench.gateway_worker [--ingest-only] [--selector] [--hub] [--tick=S]
+                                   [--perception-period=S] PTY …
 
 Default: one `serial://PTY` session per argument through `backend.gateway.Gateway` — each
 with its own link thread (pyserial, 5 ms reads, ticks every ≤ 10 ms), decoder, store and
@@ -10,6 +11,11 @@ with its own link thread (pyserial, 5 ms reads, ticks every ≤ 10 ms), decoder,
 `RobotSession` objects, but no link threads — one thread waits on all ports with
 `selectors` (epoll), hands whatever arrives to `session.on_bytes` and ticks every session
 every 10 ms.  ``--ingest-only`` skips perception (decode, reconstruct, store only).
+
+``--hub`` is that design as the backend ships it: `Gateway(hub=LinkHub(tick_period_s=S))`
+(backend/links/hub.py) — the real `serial://` links, all served by one selectors thread,
+ticked every ``--tick`` seconds (default 0.01).  ``--perception-period=S`` gives every
+session `perception_period_s=S` (default 0.1: perception at 10–20 Hz; 1.0 → 1–2 Hz).
 
 Prints ``ready`` once all robots are open and waits for a line on stdin; then prints one
 JSON line: per robot, the perf_counter stamp at which each slice had been stored (in order)
@@ -78,11 +84,19 @@ def main(argv=None) -> int:
     ingest_only = "--ingest-only" in args
     use_selector = "--selector" in args
     ports = [a for a in args if not a.startswith("--")]
+    values = dict(a[2:].split("=", 1) for a in args if a.startswith("--") and "=" in a)
 
     from backend.links import LinkState
     from bench.timed import TimedGateway, instrument
 
-    gateway = TimedGateway(perception=not ingest_only)
+    gateway_options = {}
+    if "--hub" in args:
+        from backend.links.hub import LinkHub
+
+        gateway_options["hub"] = LinkHub(tick_period_s=float(values.get("tick", TICK_S)))
+    if "perception-period" in values:
+        gateway_options["perception_period_s"] = float(values["perception-period"])
+    gateway = TimedGateway(perception=not ingest_only, **gateway_options)
     stop = threading.Event()
     loop = None
     try:

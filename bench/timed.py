@@ -71,8 +71,8 @@ def instrument(session: RobotSession) -> TimedSession:
 class TimedGateway(Gateway):
     """A Gateway whose sessions stamp; `capacity` overrides the store size of every session."""
 
-    def __init__(self, capacity: int | None = None, perception: bool = True):
-        super().__init__()
+    def __init__(self, capacity: int | None = None, perception: bool = True, **gateway_options):
+        super().__init__(**gateway_options)  # e.g. hub=LinkHub(), perception_period_s=1.0
         self._capacity = capacity
         self._perception = perception
 
