@@ -257,3 +257,31 @@ def test_gateway_runs_stream_links_on_its_hub_and_others_on_their_own(tmp_path):
         gateway.close()
         pty.close()
     assert set(threading.enumerate()) - before == set()
+
+
+class _HandLink:
+    """Just enough of a Link for a session driven by hand on a simulated clock."""
+
+    uri = "test://hand"
+    mount = None
+    hub_capable = False
+
+    def write(self, data):
+        pass
+
+    def clock(self):
+        return 0.0
+
+
+@pytest.mark.parametrize("period, expected", [(None, 30), (1.0, 3)])
+def test_perception_period_sets_the_floor_rate(period, expected):
+    from backend.session import RobotSession
+
+    options = {} if period is None else {"perception_period_s": period}
+    session = RobotSession(_HandLink(), **options)
+    runs = []
+    original = session.update_perception
+    session.update_perception = lambda t: runs.append(t) or original(t)
+    for k in range(1, 301):  # 3 s of link clock in 10 ms ticks, no data
+        session.on_tick(k * 0.01)
+    assert abs(len(runs) - expected) <= 1, runs

@@ -145,10 +145,13 @@ class LinkHub:
         self.close()
 
     def _wake(self) -> None:
-        try:
-            os.write(self._wake_w, b"\0")
-        except (BlockingIOError, OSError):
-            pass  # the pipe is full (a wake-up is pending anyway) or the hub has closed
+        with self._lock:  # never write to the pipe's fd number once it is closed (and reused)
+            if self._wake_w is None:
+                return
+            try:
+                os.write(self._wake_w, b"\0")
+            except BlockingIOError:
+                pass  # the pipe is full: a wake-up is pending anyway
 
     # -- the hub thread ------------------------------------------------------------------
     def _run(self) -> None:
@@ -173,8 +176,10 @@ class LinkHub:
                 slot.link._close_transport()
                 slot.link._set_state(LinkState.CLOSED, "closed")
             self._selector.close()
-            os.close(self._wake_r)
-            os.close(self._wake_w)
+            with self._lock:
+                os.close(self._wake_r)
+                os.close(self._wake_w)
+                self._wake_w = None
 
     def _drain_wake(self) -> None:
         try:
