@@ -425,7 +425,9 @@ class RobotSession:
             command = self.drive_setpoint(t)
             if command is not None:
                 self._send(p.Drive(*command))
-                self._next_drive_t = max(self._next_drive_t + DRIVE_PERIOD_S, t)
+            # asked once a period even when there is nothing to send (IDLE at rest); a mode
+            # change resets the timer, so a takeover still goes out on the next tick
+            self._next_drive_t = max(self._next_drive_t + DRIVE_PERIOD_S, t)
         self._retry_config(t)
         last = self._last_frame_t
         if (not self._silent and self._link_state is LinkState.CONNECTED and last is not None
