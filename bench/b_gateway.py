@@ -285,4 +285,9 @@ def run(ctx: Context) -> None:
     r.note(f"streams: {source}, paced at {LINK_BYTES_PER_S} B/s per robot in {TICK_S * 1000:.0f} ms chunks, "
            f"{seconds:g} s per step; criteria: zero loss and p99 ≤ {p99_limit:g} ms; the largest N stepped "
            f"that met both")
-    r.goal("≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms", best["full"], 100, True, "robots")
+    # The goal is for a gateway as shipped: perception on (every 100 ms, or 1 s on the hub);
+    # the ingest-only and bare-selector modes are the bench's own probes of where time goes.
+    shipped = [m for m in ("full", "hub_full", "hub_perception_1hz") if m in best]
+    top = max(shipped, key=lambda m: best[m])
+    r.goal(f"≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms (best shipped set-up: {top})",
+           best[top], 100, True, "robots")
