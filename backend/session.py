@@ -252,6 +252,7 @@ class RobotSession:
         self._latency_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
         self._verdict_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
         self._last_perception_t = -math.inf
+        self._last_batch_perception_t = -math.inf   # the last update a slice batch ran
         self._rate: collections.deque[tuple[float, int]] = collections.deque(maxlen=4096)
         self._handlers = {
             p.ScanSlice: self._on_slice,
@@ -406,7 +407,10 @@ class RobotSession:
             with self._lock:
                 self._latency_ms.append(latency_ms)
             # New 3D data: the obstacle verdict follows at once, not at the next 10 Hz tick.
-            if t - self._last_perception_t >= self._perception_gap_s - _TIMER_SLACK_S:
+            # The gap counts only slice-driven updates: a floor update just before a slice
+            # must not make the slice wait for the next floor (at 7.5 Hz it lands 33 ms ahead).
+            if t - self._last_batch_perception_t >= self._perception_gap_s - _TIMER_SLACK_S:
+                self._last_batch_perception_t = t
                 self.update_perception(t)
                 verdict_ms = (time.perf_counter() - entered) * 1000.0
                 with self._lock:
