@@ -32,7 +32,7 @@ from backend.sim.lidar import A1Samples
 from backend.sim.servo import FixedMirror
 
 from .base import LinkError, StreamLink
-from .serial_link import DEFAULT_BAUD, baud_from_options, port_from_uri
+from .serial_link import DEFAULT_BAUD, baud_from_options, port_from_uri, serial_port_reason
 
 READ_TIMEOUT_S = 0.005
 READ_MAX = 4096
@@ -89,10 +89,7 @@ class RplidarLink(StreamLink):
 
     @staticmethod
     def reason(exc: BaseException) -> str:
-        text = StreamLink.reason(exc)
-        if getattr(exc, "errno", None) == errno.EIO or "returned no data" in text:
-            return f"device disconnected ({text})"
-        return text
+        return serial_port_reason(exc)
 
     def clock(self) -> float:
         return time.monotonic() - self._t0

@@ -24,6 +24,18 @@ READ_TIMEOUT_S = 0.005
 READ_MAX = 4096
 
 
+def serial_port_reason(exc: BaseException) -> str:
+    """One line saying why a serial port failed, in the user's terms."""
+    text = StreamLink.reason(exc)
+    # EIO, or pyserial's wording for EOF on a tty: the other end is gone (USB unplugged,
+    # Bluetooth dropped, pty closed)
+    if getattr(exc, "errno", None) == errno.EIO or "returned no data" in text:
+        return f"device disconnected ({text})"
+    if "exclusively lock" in text:
+        return "the port is in use by another program"
+    return text
+
+
 def baud_from_options(uri: str, options: dict) -> int:
     """The ``baud=`` option (default 115200) as a positive int, or a one-line LinkError."""
     value = options.get("baud", DEFAULT_BAUD)
@@ -69,14 +81,7 @@ class SerialLink(StreamLink):
 
     @staticmethod
     def reason(exc: BaseException) -> str:
-        text = StreamLink.reason(exc)
-        # EIO, or pyserial's wording for EOF on a tty: the other end is gone (USB unplugged,
-        # Bluetooth dropped, pty closed)
-        if getattr(exc, "errno", None) == errno.EIO or "returned no data" in text:
-            return f"device disconnected ({text})"
-        if "exclusively lock" in text:
-            return "the port is in use by another program"
-        return text
+        return serial_port_reason(exc)
 
     def _connect(self):
         if self.port.startswith("/") and not os.path.exists(self.port):
