@@ -24,6 +24,7 @@ from backend.protocol import ErrorCode, ScanConfig, State
 from backend.sim import load_scene
 
 from avr_support import firmware_elf, sketch_elf  # noqa: F401  (fixtures)
+from scenesupport import distance_to_solids, to_world
 
 
 # ----------------------------------------------------------------------------- the harness on its sketch
@@ -195,21 +196,6 @@ def bench(firmware_elf):
     b.close()
 
 
-def _to_world(xyz, start):
-    x0, y0, h0 = start
-    c, s = math.cos(h0), math.sin(h0)
-    return np.c_[x0 + c * xyz[:, 0] - s * xyz[:, 1], y0 + s * xyz[:, 0] + c * xyz[:, 1], xyz[:, 2]]
-
-
-def _distance_to_solids(points, scene):
-    best = np.abs(points[:, 2]) if scene.floor else np.full(len(points), np.inf)
-    for b in scene.walls + scene.boxes:
-        c, s = math.cos(b.yaw), math.sin(b.yaw)
-        dx, dy = points[:, 0] - b.center[0], points[:, 1] - b.center[1]
-        local = np.c_[c * dx + s * dy, -s * dx + c * dy, points[:, 2] - (b.z[0] + b.z[1]) / 2]
-        q = np.abs(local) - np.array([b.size[0] / 2, b.size[1] / 2, (b.z[1] - b.z[0]) / 2])
-        best = np.minimum(best, np.abs(np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)))
-    return best
 
 
 def test_headless_run_on_the_avr_link(firmware_elf, tmp_path):
@@ -240,7 +226,7 @@ def _points(bench: Bench, t0: float = 0.0) -> np.ndarray:
         d = m.distance_mm()
         hit = d > 0
         parts.append(mount.planar_from_samples(m.beta_q6()[hit] * q6, d[hit] / 1000.0))
-    return _to_world(np.concatenate(parts), start)
+    return to_world(np.concatenate(parts), start)
 
 
 def test_frames_decode_and_reconstruct_the_demo_scene(bench):
@@ -251,7 +237,7 @@ def test_frames_decode_and_reconstruct_the_demo_scene(bench):
     scene = bench.rig.scene
     world = _points(bench)
     assert len(world) > 1000
-    assert np.percentile(_distance_to_solids(world, scene), 99) < 0.08
+    assert np.percentile(distance_to_solids(world, scene), 99) < 0.08
     top = next(b for b in scene.boxes if b.name == "table top")
     on_top = ((np.abs(world[:, 0] - top.center[0]) < top.size[0] / 2) & (np.abs(world[:, 1] - top.center[1]) < top.size[1] / 2)
               & (np.abs(world[:, 2] - top.z[0]) < 0.05))

@@ -1,7 +1,6 @@
 """The headless run on the virtual robot: geometry, loss, wire cost, report, capture/replay,
 errors, determinism, several sessions. Simulated time runs unpaced (--speed max)."""
 import json
-import math
 import subprocess
 import sys
 
@@ -16,6 +15,7 @@ from backend.recording import RX, read_capture
 from backend.session import RobotSession
 from backend.sim import load_scene
 from linksupport import CollectingSink
+from scenesupport import distance_to_solids, to_world
 
 
 @pytest.fixture(scope="module")
@@ -30,24 +30,9 @@ def demo_run(tmp_path_factory):
             "capture": files["capture"]}
 
 
-def to_world(points_odom, start):
-    x0, y0, h0 = start
-    c, s = math.cos(h0), math.sin(h0)
-    x, y = points_odom[:, 0], points_odom[:, 1]
-    return np.c_[x0 + c * x - s * y, y0 + s * x + c * y, points_odom[:, 2]]
 
 
-def distance_to_solids(points, scene):
-    """Distance of each point to the nearest surface: floor or any box of the scene."""
-    best = np.abs(points[:, 2]) if scene.floor else np.full(len(points), np.inf)
-    for b in scene.walls + scene.boxes:
-        c, s = math.cos(b.yaw), math.sin(b.yaw)
-        dx, dy = points[:, 0] - b.center[0], points[:, 1] - b.center[1]
-        local = np.c_[c * dx + s * dy, -s * dx + c * dy, points[:, 2] - (b.z[0] + b.z[1]) / 2]
-        q = np.abs(local) - np.array([b.size[0] / 2, b.size[1] / 2, (b.z[1] - b.z[0]) / 2])
-        signed = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
-        best = np.minimum(best, np.abs(signed))
-    return best
+
 
 
 def test_clean_link_loses_nothing_and_is_cheap_on_the_wire(demo_run):

@@ -1,7 +1,6 @@
 """The A1 emulator on a real pty, read with real pyserial (and an independent A1 library)."""
 import errno
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -15,30 +14,6 @@ from backend import rplidar
 from backend.rplidar import Command
 from backend.sim import load_scene
 from backend.sim.rplidar_emu import BOOT_BANNER, EmulatedA1
-
-
-@pytest.fixture
-def emulator():
-    """Start `python -m backend.sim.rplidar_emu`; yield (process, pty path); stop it."""
-    procs = []
-
-    def start(*args):
-        p = subprocess.Popen([sys.executable, "-m", "backend.sim.rplidar_emu", *args],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        procs.append(p)
-        line = p.stdout.readline().strip()
-        assert line.startswith("/dev/"), (line, p.stderr.read() if p.poll() is not None else "")
-        return p, line
-
-    yield start
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-            try:
-                p.wait(5)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(5)
 
 
 def read_for(port, seconds: float) -> bytes:

@@ -1,8 +1,6 @@
 """rplidar:// against the A1 emulator over real ptys: 3D and 2D, config, stall restart, loss."""
 import math
 import os
-import subprocess
-import sys
 import threading
 import time
 
@@ -46,25 +44,6 @@ class Sink:
                 return True
             time.sleep(0.02)
         return False
-
-
-@pytest.fixture
-def emulator():
-    procs = []
-
-    def start(*args):
-        p = subprocess.Popen([sys.executable, "-m", "backend.sim.rplidar_emu", *args],
-                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        procs.append(p)
-        path = p.stdout.readline().strip()
-        assert path.startswith("/dev/")
-        return p, path
-
-    yield start
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-            p.wait(5)
 
 
 @pytest.fixture

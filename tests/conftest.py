@@ -1,0 +1,29 @@
+"""Fixtures shared by the test modules."""
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.fixture
+def emulator():
+    """Start `python -m backend.sim.rplidar_emu`; yield (process, pty path); stop it."""
+    procs = []
+
+    def start(*args):
+        p = subprocess.Popen([sys.executable, "-m", "backend.sim.rplidar_emu", *args],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(p)
+        line = p.stdout.readline().strip()
+        assert line.startswith("/dev/"), (line, p.stderr.read() if p.poll() is not None else "")
+        return p, line
+
+    yield start
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
