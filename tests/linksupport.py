@@ -59,6 +59,15 @@ def read_available(fd, timeout=2.0, want=1) -> bytes:
     return bytes(out)
 
 
+def repoint_symlink(path, target):
+    """Make ``path`` a symlink to ``target`` atomically (a port that moves to a new pty)."""
+    tmp = str(path) + ".tmp"
+    if os.path.lexists(tmp):
+        os.unlink(tmp)
+    os.symlink(target, tmp)
+    os.replace(tmp, path)
+
+
 class Pty:
     """A pseudo-terminal whose slave is reached through a symlink the test controls, so the
     'port' can vanish (master closed) and come back (symlink repointed at a new pty)."""
@@ -76,11 +85,7 @@ class Pty:
         self._point(name)
 
     def _point(self, target):
-        tmp = self.link_path + ".tmp"
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-        os.symlink(target, tmp)
-        os.replace(tmp, self.link_path)
+        repoint_symlink(self.link_path, target)
 
     def vanish(self):
         """The port disappears: point the path nowhere first (so a recycled /dev/pts number

@@ -10,6 +10,7 @@ import time
 import numpy as np
 
 from backend.geometry import odom_to_robot
+from linksupport import repoint_symlink
 from widgets.view3d import BACKGROUND
 
 SIM_SPEED = 8  # simulated seconds per wall second: sweeps take ≈ 0.35 s of wall time
@@ -98,11 +99,7 @@ class PtyRobot:
             os.close(master)
 
     def _point(self, target):
-        tmp = self.path + ".tmp"
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-        os.symlink(target, tmp)
-        os.replace(tmp, self.path)
+        repoint_symlink(self.path, target)
 
     def _run(self):
         step = 0.010
