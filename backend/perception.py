@@ -269,8 +269,36 @@ _PAIR_BATCH = 2_000_000  # neighbour queries searched in one call (16 MB of keys
 
 def voxel_keys(ijk: np.ndarray) -> np.ndarray:
     """One int64 per voxel index triple (N, 3); sorting keys sorts by x, then y, then z."""
-    v = ijk.astype(np.int64) + _KEY_OFFSET
+    v = ijk.astype(np.int64, copy=False) + _KEY_OFFSET
     return (v[:, 0] << (2 * _KEY_BITS)) | (v[:, 1] << _KEY_BITS) | v[:, 2]
+
+
+_DELTAS: dict[int, np.ndarray] = {}
+
+
+def _neighbour_deltas(reach: int) -> np.ndarray:
+    """Key offsets of :func:`half_neighbourhood` (computed once per reach)."""
+    deltas = _DELTAS.get(reach)
+    if deltas is None:
+        deltas = voxel_keys(half_neighbourhood(reach)) - voxel_keys(np.zeros((1, 3), np.int64))
+        deltas.flags.writeable = False
+        _DELTAS[reach] = deltas
+    return deltas
+
+
+def _unique_inverse(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sorted distinct keys, index of each key's distinct value, one member of each): what
+    ``np.unique(keys, return_inverse=True)`` gives, from one argsort and a diff (fewer calls)."""
+    n = len(keys)
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    new = np.empty(n, bool)
+    new[:1] = True
+    np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=new[1:])
+    first = np.flatnonzero(new)
+    inverse = np.empty(n, np.intp)
+    inverse[order] = np.cumsum(new) - 1
+    return sorted_keys[first], inverse, order[first]
 
 
 def neighbour_pairs(sorted_keys: np.ndarray, reach: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -285,11 +313,12 @@ def neighbour_pairs(sorted_keys: np.ndarray, reach: int = 1) -> tuple[np.ndarray
         empty = np.empty(0, np.int64)
         return empty, empty
     # The key is linear in the indices, so a neighbour's key is key + a constant per offset.
-    deltas = voxel_keys(half_neighbourhood(reach)) - voxel_keys(np.zeros((1, 3), np.int64))
+    deltas = _neighbour_deltas(reach)
     if m * len(deltas) <= _PAIR_BATCH:
         # Small sets: every offset in one search (per-call overhead dominates there).
         wanted = (sorted_keys[None, :] + deltas[:, None]).ravel()
-        pos = np.minimum(np.searchsorted(sorted_keys, wanted), m - 1)
+        pos = np.searchsorted(sorted_keys, wanted)
+        np.minimum(pos, m - 1, out=pos)
         found = np.flatnonzero(sorted_keys[pos] == wanted)
         return found % m, pos[found]
     firsts, seconds = [], []
@@ -305,10 +334,16 @@ def neighbour_pairs(sorted_keys: np.ndarray, reach: int = 1) -> tuple[np.ndarray
 def cluster_voxels(ijk: np.ndarray, cell_voxels: int = 1) -> np.ndarray:
     """Obstacle label (0 … C−1) of each voxel (M, 3): voxels in touching cells of
     ``cell_voxels`` voxels on a side share a label."""
+    return _cluster_voxels(ijk, cell_voxels)[0]
+
+
+def _cluster_voxels(ijk: np.ndarray, cell_voxels: int) -> tuple[np.ndarray, int]:
+    """(:func:`cluster_voxels` labels, number of labels)."""
     cells = np.floor_divide(ijk, cell_voxels) if cell_voxels > 1 else ijk
-    cell_keys, cell_of_voxel = np.unique(voxel_keys(cells), return_inverse=True)
+    cell_keys, cell_of_voxel, _ = _unique_inverse(voxel_keys(cells))
     a, b = neighbour_pairs(cell_keys)
-    return connected_components(len(cell_keys), a, b)[cell_of_voxel.reshape(-1)]
+    labels, n = _connected_components(len(cell_keys), a, b)
+    return labels[cell_of_voxel], n
 
 
 def split_large_clusters(label: np.ndarray, ijk: np.ndarray, tile_voxels: int) -> np.ndarray:
@@ -317,18 +352,28 @@ def split_large_clusters(label: np.ndarray, ijk: np.ndarray, tile_voxels: int) -
     dense, 0 … K−1."""
     if len(label) == 0 or tile_voxels < 1:
         return label
-    n = int(label.max()) + 1
+    return _split_large_clusters(label, int(label.max()) + 1, ijk, tile_voxels)[0]
+
+
+def _split_large_clusters(label: np.ndarray, n: int, ijk: np.ndarray, tile_voxels: int
+                          ) -> tuple[np.ndarray, int]:
+    """:func:`split_large_clusters` of dense labels 0 … n−1 (all used): (labels, count)."""
+    ij = ijk[:, :2]
     lo = np.full((n, 2), np.iinfo(np.int64).max)
     hi = np.full((n, 2), np.iinfo(np.int64).min)
-    np.minimum.at(lo, label, ijk[:, :2])
-    np.maximum.at(hi, label, ijk[:, :2])
-    large = (hi - lo + 1 > tile_voxels).any(axis=1)[label]
-    tile = np.where(large[:, None], np.floor_divide(ijk[:, :2], tile_voxels), 0)
+    np.minimum.at(lo, label, ij)
+    np.maximum.at(hi, label, ij)
+    hi -= lo
+    large_cluster = (hi >= tile_voxels).any(axis=1)  # extent hi − lo + 1 > tile
+    if not large_cluster.any():
+        return label, n  # dense already: what the relabelling below would give back
+    large = large_cluster[label]
+    tile = np.where(large[:, None], np.floor_divide(ij, tile_voxels), 0)
     tile -= tile.min(axis=0)
     span = tile.max(axis=0) + 1
     key = (label.astype(np.int64) * span[0] + tile[:, 0]) * span[1] + tile[:, 1]
-    _, dense = np.unique(key, return_inverse=True)
-    return dense.reshape(-1)
+    distinct, dense, _ = _unique_inverse(key)
+    return dense, len(distinct)
 
 
 def connected_components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -339,24 +384,31 @@ def connected_components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     points at its root.  Rounds end when both ends of every edge share a root — typically
     a handful; bounded by ``n`` in the worst case.
     """
+    return _connected_components(n, a, b)[0]
+
+
+def _connected_components(n: int, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, int]:
+    """(:func:`connected_components` labels, number of components)."""
     parent = np.arange(n, dtype=np.int64)
     if n == 0 or len(a) == 0:
-        return parent
+        return parent, n
     for _ in range(n):
         ra, rb = parent[a], parent[b]
         differ = ra != rb
         if not differ.any():
             break
         ra, rb = ra[differ], rb[differ]
-        low, high = np.minimum(ra, rb), np.maximum(ra, rb)
-        np.minimum.at(parent, high, low)  # hook roots: the smaller index wins, so no cycles
+        np.minimum.at(parent, np.maximum(ra, rb), np.minimum(ra, rb))  # hook roots: the smaller index wins, so no cycles
         while True:  # compress: point every node at its root
             grand = parent[parent]
-            if np.array_equal(grand, parent):
+            if (grand == parent).all():
                 break
             parent = grand
-    _, labels = np.unique(parent, return_inverse=True)
-    return labels.reshape(-1)
+    # A node's parent is never above it, so each root is its component's smallest member and
+    # the roots' ranks number the components in that order (as np.unique(parent) would).
+    root = parent == np.arange(n)
+    rank = np.cumsum(root)
+    return rank[parent] - 1, int(rank[-1])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -467,6 +519,9 @@ def with_planar(points: PointSet, planar_xyz, planar_t: float, sweep: int = 0) -
 # Perception
 # ---------------------------------------------------------------------------------------------
 
+_TRACK_FIELDS = ("ids", "centroid", "lo", "hi", "first_seen", "last_update")
+
+
 @dataclass
 class _Tracks:
     """Obstacle tracks between updates, all arrays of the same length (odometry frame)."""
@@ -479,13 +534,24 @@ class _Tracks:
     last_update: np.ndarray = field(default_factory=lambda: np.empty(0, np.float64))
 
     def select(self, mask: np.ndarray) -> "_Tracks":
-        return _Tracks(*(getattr(self, f)[mask] for f in
-                         ("ids", "centroid", "lo", "hi", "first_seen", "last_update")))
+        return _Tracks(*(getattr(self, f)[mask] for f in _TRACK_FIELDS))
 
     @staticmethod
     def concatenate(a: "_Tracks", b: "_Tracks") -> "_Tracks":
-        return _Tracks(*(np.concatenate((getattr(a, f), getattr(b, f))) for f in
-                         ("ids", "centroid", "lo", "hi", "first_seen", "last_update")))
+        if len(b.ids) == 0:
+            return a
+        return _Tracks(*(np.concatenate((getattr(a, f), getattr(b, f))) for f in _TRACK_FIELDS))
+
+
+@dataclass(frozen=True)
+class _Split:
+    """The store of one update in the robot frame, split by height (see Perception._split)."""
+
+    floor_xyz: np.ndarray  # (F, 3) float32: floor points in the processing square
+    solid_xyz: np.ndarray  # (S, 3) float32: candidate obstacle points
+    solid_t: np.ndarray  # (S,) float64: their capture times
+    n_points: int  # points in the processing square
+    newest_t: float  # capture time of the newest point kept by decay (-inf: none)
 
 
 class Perception:
@@ -499,6 +565,8 @@ class Perception:
         self._lock = threading.Lock()
         self._listeners: list = []
         self.latest: PerceptionResult | None = None
+        self._planning: tuple[PerceptionParams, PerceptionParams] | None = None
+        self._last_corridor: tuple | None = None  # (params, motion key, Corridor)
 
     def subscribe(self, fn) -> None:
         """Call ``fn(result)`` after every update, on the updating thread (keep it quick)."""
@@ -524,170 +592,203 @@ class Perception:
         """
         p = self.params
         with self._lock:
-            points = self._decayed(points_odom, now)
             x0, y0, heading = (float(v) for v in pose)
-            xyz = odom_to_robot(points.xyz, x0, y0, heading)
-            t = points.t
-            near = (np.abs(xyz[:, 0]) <= p.range_m) & (np.abs(xyz[:, 1]) <= p.range_m)
-            if not near.all():
-                xyz, t = xyz[near], t[near]
-
-            floor = xyz[:, 2] < p.floor_z_m
-            solid = ~floor & (xyz[:, 2] <= p.max_z_m)
-            if p.ignore_own_footprint:
-                solid &= ~_inside_body(xyz[:, 0], xyz[:, 1], p)
-            solid_xyz, solid_t = xyz[solid], t[solid]
-
-            voxels, dense = _Voxels.build(solid_xyz, p)
-            if not dense.all():
-                solid_xyz, solid_t = solid_xyz[dense], solid_t[dense]
-            z_lo, z_hi = p.corridor_z
-            in_band = (voxels.hi_z > z_lo) & (voxels.lo_z < z_hi)
-            blocking_xy = _unique_columns(voxels.ijk[in_band], p.voxel_m)
+            split = self._split(points_odom, now, x0, y0, heading)
+            voxels = _Voxels.build(split.solid_xyz, p)
+            solid_xyz, solid_t = split.solid_xyz, split.solid_t
+            if voxels.kept is not None:
+                solid_xyz, solid_t = solid_xyz[voxels.kept], solid_t[voxels.kept]
+            columns = _Columns.of(voxels, p)
 
             corridor = self._corridor(motion)
             planning = self.planning_params
-            clearance = _corridor_clearance(blocking_xy, corridor, planning)
-            corridor_voxel = self._corridor_voxels(voxels, in_band, corridor, planning)
-            obstacles = self._obstacles(voxels, solid_xyz, solid_t, corridor_voxel, pose, now)
-            occupancy = _occupancy(xyz[floor], voxels, in_band, p)
+            clearance, hit = _corridor_hits(columns.xy, corridor, planning)
+            corridor_voxels = columns.band_idx[hit[columns.of_band]] if len(hit) else columns.band_idx[:0]
+            obstacles = self._obstacles(voxels, solid_xyz, solid_t, corridor_voxels, pose, now)
+            occupancy = _occupancy(split.floor_xyz, voxels, columns.band, p)
 
             result = PerceptionResult(
                 obstacles=obstacles, corridor=corridor, clearance_m=clearance, occupancy=occupancy,
-                t=float(now), pose=(x0, y0, heading), blocking_xy=blocking_xy, params=planning,
-                newest_t=float(points.t.max()) if len(points) else -math.inf,
-                n_points=len(xyz), n_voxels=len(voxels.keys),
+                t=float(now), pose=(x0, y0, heading), blocking_xy=columns.xy, params=planning,
+                newest_t=split.newest_t, n_points=split.n_points, n_voxels=len(voxels.keys),
             )
             self.latest = result
         for fn in list(self._listeners):
             fn(result)
         return result
 
-    def _decayed(self, points, now: float) -> PointSet:
-        """The rolling store: drop points by age, mirrored points by sweep, and any
-        non-finite point."""
+    def _split(self, points, now: float, x0: float, y0: float, heading: float) -> _Split:
+        """Decay (points older than ``max_age_s``, mirrored points of old sweeps, non-finite
+        points), the current robot frame, the processing square, and floor / solid / ceiling
+        — as masks over the whole store, so each array is selected once."""
+        p = self.params
         if not isinstance(points, PointSet):
             xyz = np.asarray(points, dtype=np.float32).reshape(-1, 3)
-            xyz = xyz[np.isfinite(xyz).all(axis=1)]
-            n = len(xyz)
-            return PointSet(xyz, np.full(n, now), np.zeros(n, np.uint32), np.zeros(n, np.uint8))
-        if len(points) == 0:
-            return points
-        keep = (points.t >= now - self.params.max_age_s) & np.isfinite(points.xyz).all(axis=1)
-        mirrored = points.kind == KIND_MIRRORED
-        if mirrored.any():
-            newest = int(points.sweep[mirrored].max())
-            oldest_kept = newest - (self.params.keep_sweeps - 1)
-            keep &= ~mirrored | (points.sweep.astype(np.int64) >= oldest_kept)
-        return points if keep.all() else points.select(keep)
+            finite = np.isfinite(xyz).all(axis=1)
+            if not finite.all():
+                xyz = xyz[finite]
+            t = np.full(len(xyz), now, np.float64)
+            keep = None
+            newest_t = float(now) if len(xyz) else -math.inf
+        else:
+            xyz, t = points.xyz, points.t
+            if len(t) == 0:
+                empty = np.empty((0, 3), np.float32)
+                return _Split(empty, empty, np.empty(0, np.float64), 0, -math.inf)
+            keep = t >= now - p.max_age_s
+            finite = np.isfinite(xyz).all(axis=1)
+            keep &= finite
+            mirrored = points.kind == KIND_MIRRORED
+            if mirrored.any():
+                newest = int(points.sweep.max(where=mirrored, initial=0))
+                oldest_kept = newest - (p.keep_sweeps - 1)
+                if oldest_kept > 0:
+                    keep &= ~mirrored | (points.sweep >= oldest_kept)
+            if keep.all():
+                keep = None
+                newest_t = float(t.max())
+            else:
+                newest_t = float(t.max(where=keep, initial=-math.inf))
+                if not finite.all():
+                    # select first, so the frame change below meets no inf or nan
+                    xyz, t, keep = xyz[keep], t[keep], None
+        xyz = odom_to_robot(xyz, x0, y0, heading)
+        x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+        ax, ay = np.abs(x), np.abs(y)
+        near = (ax <= p.range_m) & (ay <= p.range_m)
+        if keep is not None:
+            near &= keep
+        floor = z < p.floor_z_m
+        solid = z >= p.floor_z_m
+        solid &= z <= p.max_z_m
+        solid &= near
+        floor &= near
+        if p.ignore_own_footprint:
+            solid &= ~((ax <= p.robot_length_m / 2) & (ay <= p.robot_width_m / 2))  # _inside_body
+        return _Split(xyz[floor], xyz[solid], t[solid], int(np.count_nonzero(near)), newest_t)
 
     @property
     def planning_params(self) -> PerceptionParams:
         """The parameters with the body grown by half a voxel on every side, so distances
         computed from voxel *centres* are distances to the voxels' near faces."""
-        p, half = self.params, self.params.voxel_m / 2
-        return replace(p, robot_length_m=p.robot_length_m + 2 * half,
-                       side_margin_m=p.side_margin_m + half)
+        p, cached = self.params, self._planning
+        if cached is None or cached[0] is not p:
+            half = p.voxel_m / 2
+            cached = (p, replace(p, robot_length_m=p.robot_length_m + 2 * half,
+                                 side_margin_m=p.side_margin_m + half))
+            self._planning = cached
+        return cached[1]
 
     def _corridor(self, motion) -> Corridor:
         speed, turn = float(motion[0]), float(motion[1])
         p = self.params
-        z_lo, z_hi = p.corridor_z
         in_place = abs(speed) < 1e-3 and abs(turn) > 1e-3
         reverse = speed < -1e-3
         curvature = 0.0 if abs(speed) < 1e-3 else turn / speed
+        key = (curvature, in_place, reverse)
+        cached = self._last_corridor
+        if cached is not None and cached[0] is p and cached[1] == key:
+            return cached[2]  # same motion as last time: the same (immutable) corridor
+        z_lo, z_hi = p.corridor_z
         # Reversing is driving forward in the frame mirrored in x; the signed curvature
         # turn/speed already describes the path there (the turn centre stays at y = 1/κ).
         poly = corridor_polygon(curvature, p, in_place, reverse)
-        return Corridor(poly, z_lo, z_hi, 0.0 if in_place else p.lookahead_m,
-                        curvature, in_place, reverse)
+        poly.flags.writeable = False  # shared by the results of updates with this motion
+        corridor = Corridor(poly, z_lo, z_hi, 0.0 if in_place else p.lookahead_m,
+                            curvature, in_place, reverse)
+        self._last_corridor = (p, key, corridor)
+        return corridor
 
-    def _corridor_voxels(self, voxels: "_Voxels", in_band: np.ndarray, corridor: Corridor,
-                         planning: PerceptionParams) -> np.ndarray:
-        """Mask of the voxels inside the corridor (band voxels the current path would meet)."""
-        inside = np.zeros(len(voxels.keys), bool)
-        band_idx = np.flatnonzero(in_band)
-        if len(band_idx) == 0:
-            return inside
-        xy = voxels.centre_xy()[band_idx].astype(np.float64)
-        if corridor.in_place:
-            hit = np.einsum("ij,ij->i", xy, xy) <= planning.turn_radius_m ** 2
-            if planning.ignore_own_footprint:
-                hit &= ~_inside_body(xy[:, 0], xy[:, 1], planning)
-        else:
-            if corridor.reverse:
-                xy[:, 0] *= -1
-            hit = np.isfinite(path_travel(xy, [corridor.turn_rad_per_m], planning)[0])
-        inside[band_idx[hit]] = True
-        return inside
-
-    def _obstacles(self, voxels: "_Voxels", xyz: np.ndarray, t: np.ndarray, corridor_voxel,
-                   pose, now: float) -> tuple[Obstacle, ...]:
+    def _obstacles(self, voxels: "_Voxels", xyz: np.ndarray, t: np.ndarray,
+                   corridor_voxels: np.ndarray, pose, now: float) -> tuple[Obstacle, ...]:
         p = self.params
         m = len(voxels.keys)
         if m == 0:
             self._expire(now)
             return ()
-        voxel_label = cluster_voxels(voxels.ijk, p.cluster_cell_voxels)
-        if p.max_obstacle_extent_m > 0:
-            voxel_label = split_large_clusters(voxel_label, voxels.ijk,
-                                               round(p.max_obstacle_extent_m / p.voxel_m))
-        n_clusters = int(voxel_label.max()) + 1
+        voxel_label, n_clusters = _cluster_voxels(voxels.ijk, p.cluster_cell_voxels)
+        tile = round(p.max_obstacle_extent_m / p.voxel_m)
+        if p.max_obstacle_extent_m > 0 and tile >= 1:
+            voxel_label, n_clusters = _split_large_clusters(voxel_label, n_clusters, voxels.ijk, tile)
         point_label = voxel_label[voxels.point_voxel]
 
         count = np.bincount(point_label, minlength=n_clusters)
-        order = np.argsort(point_label, kind="stable")
-        starts = np.concatenate(([0], np.cumsum(count)[:-1]))
+        # A stable sort keeps each cluster's points in store order (so the sums below are
+        # the same whatever the label's integer type); 16-bit labels sort by radix, O(N).
+        order = np.argsort(point_label.astype(np.int16) if n_clusters <= 1 << 15 else point_label,
+                           kind="stable")
+        starts = np.zeros(n_clusters, np.int64)
+        np.cumsum(count[:-1], out=starts[1:])
         sorted_xyz = xyz[order]
         lo = np.minimum.reduceat(sorted_xyz, starts, axis=0)
         hi = np.maximum.reduceat(sorted_xyz, starts, axis=0)
         centroid = np.add.reduceat(sorted_xyz.astype(np.float64), starts, axis=0) / count[:, None]
         last_t = np.maximum.reduceat(t[order], starts)
-        in_corridor = np.bincount(voxel_label, weights=corridor_voxel, minlength=n_clusters) > 0
+        in_corridor = np.zeros(n_clusters, bool)
+        in_corridor[voxel_label[corridor_voxels]] = True
 
         keep = count >= p.min_obstacle_points
-        lo, hi, centroid, count, last_t, in_corridor = (
-            v[keep] for v in (lo, hi, centroid, count, last_t, in_corridor))
+        if not keep.all():
+            keep = np.flatnonzero(keep)
+            lo, hi, centroid, count, last_t, in_corridor = (
+                v[keep] for v in (lo, hi, centroid, count, last_t, in_corridor))
         ids, first_seen = self._match(centroid, lo, hi, pose, now)
-        return tuple(
-            Obstacle(int(i), tuple(map(float, l)), tuple(map(float, h)), tuple(map(float, c)),
-                     int(n), float(f), float(lt), bool(ic))
-            for i, l, h, c, n, f, lt, ic in zip(ids, lo, hi, centroid, count, first_seen, last_t,
-                                                 in_corridor)
-        )
+        if last_t.dtype != np.float64:
+            last_t = last_t.astype(np.float64)
+        # One pass, Python scalars from tolist (the same values float()/int() give).
+        return tuple(map(Obstacle, ids.tolist(), map(tuple, lo.tolist()), map(tuple, hi.tolist()),
+                         map(tuple, centroid.tolist()), count.tolist(), first_seen.tolist(),
+                         last_t.tolist(), in_corridor.tolist()))
 
     def _match(self, centroid_robot: np.ndarray, lo_robot: np.ndarray, hi_robot: np.ndarray,
                pose, now: float) -> tuple[np.ndarray, np.ndarray]:
         """Ids for this update's clusters: each takes the unclaimed track whose footprint box
         (odometry frame) is nearest to its own — 0 when they overlap, so a wall keeps its id
         while more of it comes into view — if that is within ``match_distance_m``; centroid
-        distance breaks ties.  Greedy over the sorted pairs (clusters × tracks: tens, not points).
+        distance breaks ties.  Greedy over the pairs within that distance, nearest first
+        (equal costs: cluster order, then track order).
         """
         self._expire(now)
         centroid, lo, hi = _footprints_to_odom(centroid_robot, lo_robot, hi_robot, pose)
         tracks = self._tracks
-        n_new = len(centroid)
+        n_new, n_tracks = len(centroid), len(tracks.ids)
         ids = np.zeros(n_new, np.int64)
         first_seen = np.full(n_new, float(now))
-        claimed = np.zeros(len(tracks.ids), bool)
-        if n_new and len(tracks.ids):
-            gap = np.maximum(np.maximum(lo[:, None, :] - tracks.hi[None], tracks.lo[None] - hi[:, None, :]), 0.0)
-            gap = np.linalg.norm(gap, axis=2)
-            spread = np.linalg.norm(centroid[:, None, :] - tracks.centroid[None], axis=2)
-            cost = gap + 1e-3 * spread
-            rows, cols = np.unravel_index(np.argsort(cost, axis=None), cost.shape)
-            close = gap[rows, cols] <= self.params.match_distance_m
-            for r, k in zip(rows[close], cols[close]):
-                if ids[r] == 0 and not claimed[k]:
-                    ids[r] = tracks.ids[k]
-                    first_seen[r] = tracks.first_seen[k]
-                    claimed[k] = True
-        fresh = ids == 0
-        ids[fresh] = np.arange(self._next_id, self._next_id + int(fresh.sum()))
-        self._next_id += int(fresh.sum())
+        claimed = None
+        if n_new and n_tracks:
+            # Gap between the boxes per axis (0 where they overlap), cluster × track.
+            gx = np.maximum(lo[:, None, 0] - tracks.hi[None, :, 0], tracks.lo[None, :, 0] - hi[:, None, 0])
+            gy = np.maximum(lo[:, None, 1] - tracks.hi[None, :, 1], tracks.lo[None, :, 1] - hi[:, None, 1])
+            np.maximum(gx, 0.0, out=gx)
+            np.maximum(gy, 0.0, out=gy)
+            gx *= gx
+            gy *= gy
+            gx += gy
+            gap = np.sqrt(gx, out=gx)
+            rows, cols = np.nonzero(gap <= self.params.match_distance_m)
+            if len(rows):
+                dx = centroid[rows, 0] - tracks.centroid[cols, 0]
+                dy = centroid[rows, 1] - tracks.centroid[cols, 1]
+                cost = gap[rows, cols] + 1e-3 * np.sqrt(dx * dx + dy * dy)
+                by_cost = np.argsort(cost, kind="stable")
+                track_ids, track_first = tracks.ids.tolist(), tracks.first_seen.tolist()
+                new_ids, new_first = ids.tolist(), first_seen.tolist()
+                taken = [False] * n_tracks
+                for r, k in zip(rows[by_cost].tolist(), cols[by_cost].tolist()):
+                    if new_ids[r] == 0 and not taken[k]:
+                        new_ids[r] = track_ids[k]
+                        new_first[r] = track_first[k]
+                        taken[k] = True
+                ids = np.array(new_ids, np.int64)
+                first_seen = np.array(new_first, np.float64)
+                claimed = np.array(taken, bool)
+        fresh = np.flatnonzero(ids == 0)
+        if len(fresh):
+            ids[fresh] = np.arange(self._next_id, self._next_id + len(fresh))
+            self._next_id += len(fresh)
         # Tracks now: this update's clusters, plus unclaimed old tracks not yet expired.
         current = _Tracks(ids, centroid, lo, hi, first_seen, np.full(n_new, float(now)))
-        self._tracks = _Tracks.concatenate(current, tracks.select(~claimed))
+        self._tracks = _Tracks.concatenate(current, tracks if claimed is None else tracks.select(~claimed))
         return ids, first_seen
 
     def _expire(self, now: float) -> None:
@@ -696,11 +797,13 @@ class Perception:
             self._tracks = self._tracks.select(alive)
 
 
-
-
 # ---------------------------------------------------------------------------------------------
 # Helpers of the pipeline
 # ---------------------------------------------------------------------------------------------
+
+_DENSE_MIN_POINTS = 20_000  # from this many points, voxels are counted on a dense grid …
+_DENSE_MAX_CELLS = 4  # … if it has at most this many cells a point (else: one sort)
+
 
 @dataclass(frozen=True)
 class _Voxels:
@@ -710,26 +813,34 @@ class _Voxels:
     ijk: np.ndarray  # (M, 3) int64
     point_voxel: np.ndarray  # (N,) index into keys for every point kept
     voxel_m: float
+    kept: np.ndarray | None = None  # mask of the points kept (None: all)
 
     @classmethod
-    def build(cls, xyz: np.ndarray, params: PerceptionParams) -> tuple["_Voxels", np.ndarray]:
-        """Bin points into voxels.  Returns the voxels and the mask of the points kept: voxels
-        under ``min_voxel_points`` drop out with their points (``point_voxel`` indexes the
-        kept points only)."""
+    def build(cls, xyz: np.ndarray, params: PerceptionParams) -> "_Voxels":
+        """Bin points into voxels.  Voxels under ``min_voxel_points`` drop out with their
+        points (``point_voxel`` indexes the kept points only; ``kept`` says which)."""
         ijk = np.floor(xyz / np.float32(params.voxel_m)).astype(np.int64)
-        keys, inverse, counts = np.unique(voxel_keys(ijk), return_inverse=True, return_counts=True)
-        inverse = inverse.reshape(-1)
-        kept = np.ones(len(xyz), bool)
+        n = len(ijk)
+        if n == 0:
+            return cls(np.empty(0, np.int64), np.empty((0, 3), np.int64), np.empty(0, np.intp),
+                       params.voxel_m)
+        dense = _dense_voxels(ijk) if n >= _DENSE_MIN_POINTS else None
+        if dense is not None:
+            keys, inverse, ijk_voxel, counts = dense
+        else:
+            keys, inverse, first = _unique_inverse(voxel_keys(ijk))
+            ijk_voxel = ijk[first]
+            counts = None
+        kept = None
         if params.min_voxel_points > 1:
-            dense = counts >= params.min_voxel_points
-            if not dense.all():
-                kept = dense[inverse]
-                inverse = (np.cumsum(dense) - 1)[inverse[kept]]
-                keys = keys[dense]
-        mask = (1 << _KEY_BITS) - 1
-        ijk_voxel = np.stack(((keys >> (2 * _KEY_BITS)) & mask, (keys >> _KEY_BITS) & mask, keys & mask),
-                             axis=1) - _KEY_OFFSET
-        return cls(keys, ijk_voxel, inverse, params.voxel_m), kept
+            if counts is None:
+                counts = np.bincount(inverse, minlength=len(keys))
+            enough = counts >= params.min_voxel_points
+            if not enough.all():
+                kept = enough[inverse]
+                inverse = (np.cumsum(enough) - 1)[inverse[kept]]
+                keys, ijk_voxel = keys[enough], ijk_voxel[enough]
+        return cls(keys, ijk_voxel, inverse, params.voxel_m, kept)
 
     @property
     def lo_z(self) -> np.ndarray:
@@ -743,56 +854,143 @@ class _Voxels:
         return ((self.ijk[:, :2] + 0.5) * self.voxel_m).astype(np.float32)
 
 
+def _dense_voxels(ijk: np.ndarray):
+    """(keys, inverse, ijk, counts) of the distinct voxels, counted on the dense grid of the
+    points' bounding box instead of sorted — O(N) for large stores; None if that grid would
+    have more than ``_DENSE_MAX_CELLS`` cells a point.  Grid order is key order."""
+    lo = ijk.min(axis=0)
+    dims = ijk.max(axis=0) - lo + 1
+    cells = int(dims[0]) * int(dims[1]) * int(dims[2])
+    if cells > _DENSE_MAX_CELLS * len(ijk):
+        return None
+    rel = ijk - lo
+    lin = rel[:, 0] * int(dims[1] * dims[2])
+    lin += rel[:, 1] * int(dims[2])
+    lin += rel[:, 2]
+    counts = np.bincount(lin, minlength=cells)
+    occupied = np.flatnonzero(counts)
+    lut = np.empty(cells, np.intp)
+    lut[occupied] = np.arange(len(occupied))
+    inverse = lut[lin]
+    plane = int(dims[1] * dims[2])
+    ijk_voxel = np.empty((len(occupied), 3), np.int64)
+    np.floor_divide(occupied, plane, out=ijk_voxel[:, 0])
+    rest = occupied - ijk_voxel[:, 0] * plane
+    np.floor_divide(rest, int(dims[2]), out=ijk_voxel[:, 1])
+    np.subtract(rest, ijk_voxel[:, 1] * int(dims[2]), out=ijk_voxel[:, 2])
+    ijk_voxel += lo
+    return voxel_keys(ijk_voxel), inverse, ijk_voxel, counts[occupied]
+
+
+@dataclass(frozen=True)
+class _Columns:
+    """The floor-plan columns of the voxels in the corridor's height band."""
+
+    band: np.ndarray  # (M,) bool: voxel in the height band
+    band_idx: np.ndarray  # (B,) indices of those voxels
+    xy: np.ndarray  # (K, 2) float32 centres of their distinct columns, in (x, y) order
+    of_band: np.ndarray  # (B,) column of each band voxel
+
+    @classmethod
+    def of(cls, voxels: _Voxels, params: PerceptionParams) -> "_Columns":
+        z_lo, z_hi = params.corridor_z
+        band = voxels.hi_z > z_lo
+        band &= voxels.lo_z < z_hi
+        band_idx = np.flatnonzero(band)
+        b = len(band_idx)
+        if b == 0:
+            return cls(band, band_idx, np.empty((0, 2), np.float32), band_idx)
+        # Keys sort by x, then y, then z: a column's voxels are neighbours in key order.
+        column_key = voxels.keys[band_idx] >> _KEY_BITS
+        new = np.empty(b, bool)
+        new[0] = True
+        np.not_equal(column_key[1:], column_key[:-1], out=new[1:])
+        xy = ((voxels.ijk[band_idx[new], :2] + 0.5) * voxels.voxel_m).astype(np.float32)
+        of_band = np.cumsum(new)
+        of_band -= 1
+        return cls(band, band_idx, xy, of_band)
+
+
+def _travel(xy: np.ndarray, curvature: float, params: PerceptionParams) -> np.ndarray:
+    """:func:`path_travel` for one arc, (M,): the same arithmetic on scalars instead of
+    (1, M) broadcasts."""
+    hw, front, look = params.half_width_m, params.front_m, params.lookahead_m
+    x, y = xy[:, 0], xy[:, 1]
+    if abs(curvature) < 1e-6:
+        s = x - front
+        band = np.abs(y) <= hw
+    else:
+        radius = 1.0 / curvature  # centre at (0, R)
+        dist = np.hypot(x, y - radius)
+        phi = np.mod(np.arctan2(x, radius - y if radius > 0 else y - radius), 2 * np.pi)
+        s = abs(radius) * phi - front
+        band = np.abs(dist - abs(radius)) <= hw
+    band &= s >= 0
+    band &= s <= look
+    travel = np.where(band, s, np.inf)
+    if not params.ignore_own_footprint:
+        travel[_inside_body(x, y, params)] = 0.0
+    return travel
+
+
+def _corridor_hits(blocking_xy: np.ndarray, corridor: Corridor, planning: PerceptionParams
+                   ) -> tuple[float, np.ndarray]:
+    """(clearance along the corridor's path — 0 when turning on the spot is blocked —, mask
+    of the columns inside the corridor)."""
+    if len(blocking_xy) == 0:
+        return math.inf, np.empty(0, bool)
+    xy = blocking_xy.astype(np.float64)
+    if corridor.in_place:
+        hit = np.einsum("ij,ij->i", xy, xy) <= planning.turn_radius_m ** 2
+        if planning.ignore_own_footprint:
+            hit &= ~_inside_body(xy[:, 0], xy[:, 1], planning)
+        return (0.0 if hit.any() else math.inf), hit
+    if corridor.reverse:
+        xy[:, 0] *= -1
+    travel = _travel(xy, corridor.turn_rad_per_m, planning)
+    return float(travel.min()), np.isfinite(travel)
+
+
 def _footprints_to_odom(centroid, lo, hi, pose):
     """Robot-frame centroids and boxes → odometry-frame xy centroids (K, 2) and the xy boxes
     (K, 2) each bounding the turned boxes' corners."""
     x0, y0, heading = pose
     c, s = math.cos(heading), math.sin(heading)
-    rot = np.array([[c, -s], [s, c]])
-    shift = np.array([x0, y0])
-    centroid_odom = np.asarray(centroid, np.float64).reshape(-1, 3)[:, :2] @ rot.T + shift
+    rot_t = np.array([[c, s], [-s, c]])  # the rotation, transposed
+    shift = np.array([x0, y0], np.float64)
+    centroid_odom = np.asarray(centroid, np.float64).reshape(-1, 3)[:, :2] @ rot_t + shift
     lo2, hi2 = np.asarray(lo, np.float64).reshape(-1, 3)[:, :2], np.asarray(hi, np.float64).reshape(-1, 3)[:, :2]
-    corners = np.stack((lo2, np.c_[hi2[:, 0], lo2[:, 1]], hi2, np.c_[lo2[:, 0], hi2[:, 1]]), axis=1)  # (K, 4, 2)
-    corners = corners @ rot.T + shift
+    corners = np.empty((len(lo2), 4, 2))  # (K, 4, 2): lo, (hi x, lo y), hi, (lo x, hi y)
+    corners[:, 0] = lo2
+    corners[:, 1, 0], corners[:, 1, 1] = hi2[:, 0], lo2[:, 1]
+    corners[:, 2] = hi2
+    corners[:, 3, 0], corners[:, 3, 1] = lo2[:, 0], hi2[:, 1]
+    corners = corners @ rot_t + shift
     return centroid_odom, corners.min(axis=1), corners.max(axis=1)
 
 
-def _unique_columns(ijk: np.ndarray, voxel_m: float) -> np.ndarray:
-    """Centres (M, 2) float32 of the distinct floor-plan columns of some voxels."""
-    if len(ijk) == 0:
-        return np.empty((0, 2), np.float32)
-    columns = np.unique(ijk[:, :2], axis=0)
-    return ((columns + 0.5) * voxel_m).astype(np.float32)
-
-
-def _corridor_clearance(blocking_xy: np.ndarray, corridor: Corridor, planning: PerceptionParams
-                        ) -> float:
-    """Clearance along the corridor's path (0 when turning on the spot is blocked)."""
-    if len(blocking_xy) == 0:
-        return math.inf
-    if corridor.in_place:
-        return math.inf if spin_clear(blocking_xy, planning) else 0.0
-    xy = blocking_xy * np.array([-1.0, 1.0], np.float32) if corridor.reverse else blocking_xy
-    return float(path_clearance(xy, [corridor.turn_rad_per_m], planning)[0])
+_GRIDS: dict[tuple[float, float], tuple[int, int]] = {}
 
 
 def _occupancy(floor_xyz: np.ndarray, voxels: _Voxels, in_band: np.ndarray,
                params: PerceptionParams) -> Occupancy:
     """Top view: floor, overhead-only and blocking columns (blocking wins)."""
     res = params.voxel_m
-    first = int(math.floor(-params.range_m / res))
-    n = int(math.ceil(params.range_m / res)) - first + 1
+    first, n = _GRIDS.get((params.range_m, res)) or _GRIDS.setdefault(
+        (params.range_m, res), (int(math.floor(-params.range_m / res)),
+                                int(math.ceil(params.range_m / res)) - int(math.floor(-params.range_m / res)) + 1))
     grid = np.zeros((n, n), np.uint8)
-
-    def paint(ix, iy, value):
-        ix, iy = ix - first, iy - first
-        ok = (ix >= 0) & (ix < n) & (iy >= 0) & (iy < n)
-        grid[iy[ok], ix[ok]] = value
-
+    flat = grid.reshape(-1)
     if len(floor_xyz):
         f = np.floor(floor_xyz[:, :2] / np.float32(res)).astype(np.int64)
-        paint(f[:, 0], f[:, 1], CELL_FLOOR)
-    over = ~in_band
-    paint(voxels.ijk[over, 0], voxels.ijk[over, 1], CELL_OVERHEAD)
-    paint(voxels.ijk[in_band, 0], voxels.ijk[in_band, 1], CELL_OBSTACLE)
+        f -= first
+        ok = ((f >= 0) & (f < n)).all(axis=1)
+        cell = f[:, 1] * n + f[:, 0]
+        flat[cell if ok.all() else cell[ok]] = CELL_FLOOR
+    if len(voxels.keys):
+        ij = voxels.ijk[:, :2] - first
+        ok = ((ij >= 0) & (ij < n)).all(axis=1)
+        cell = ij[:, 1] * n + ij[:, 0]
+        flat[cell[ok & ~in_band]] = CELL_OVERHEAD
+        flat[cell[ok & in_band]] = CELL_OBSTACLE
     return Occupancy(grid, (first * res, first * res), res)
