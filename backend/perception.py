@@ -340,10 +340,50 @@ def cluster_voxels(ijk: np.ndarray, cell_voxels: int = 1) -> np.ndarray:
 def _cluster_voxels(ijk: np.ndarray, cell_voxels: int) -> tuple[np.ndarray, int]:
     """(:func:`cluster_voxels` labels, number of labels)."""
     cells = np.floor_divide(ijk, cell_voxels) if cell_voxels > 1 else ijk
-    cell_keys, cell_of_voxel, _ = _unique_inverse(voxel_keys(cells))
-    a, b = neighbour_pairs(cell_keys)
-    labels, n = _connected_components(len(cell_keys), a, b)
+    grid = _dense_cells(cells)
+    if grid is None:
+        cell_keys, cell_of_voxel, _ = _unique_inverse(voxel_keys(cells))
+        n_cells = len(cell_keys)
+        a, b = neighbour_pairs(cell_keys)
+    else:
+        n_cells, cell_of_voxel, a, b = grid
+    labels, n = _connected_components(n_cells, a, b)
     return labels[cell_of_voxel], n
+
+
+_HALF_26 = half_neighbourhood(1)
+_DENSE_CELLS_PER_CELL = 64  # a grid look-up table instead of sorting + searching, up to this size
+
+
+def _dense_cells(cells: np.ndarray):
+    """(number of distinct cells, cell of each row, neighbour pairs a, b) of cell triples (M, 3),
+    cells numbered in key order, found in a look-up table over the cells' bounding box (one
+    empty layer around it, so a neighbour never wraps to another row) — or None when that
+    box has more than ``_DENSE_CELLS_PER_CELL`` entries a row."""
+    m = len(cells)
+    if m < 2:
+        return None
+    lo, hi = _column_bounds(cells)
+    lo -= 1
+    dims = hi - lo + 2
+    ny, nz = int(dims[1]), int(dims[2])
+    box = int(dims[0]) * ny * nz
+    if box > _DENSE_CELLS_PER_CELL * m:
+        return None
+    rel = cells - lo
+    lin = rel[:, 0] * (ny * nz)
+    lin += rel[:, 1] * nz
+    lin += rel[:, 2]
+    mark = np.zeros(box, bool)
+    mark[lin] = True
+    occupied = np.flatnonzero(mark)  # ascending: the cells in key order
+    n = len(occupied)
+    lut = np.full(box, -1, np.int64)
+    lut[occupied] = np.arange(n)
+    offsets = _HALF_26 @ np.array([ny * nz, nz, 1])
+    neighbour = lut[occupied[None, :] + offsets[:, None]].ravel()
+    found = np.flatnonzero(neighbour >= 0)
+    return n, lut[lin], found % n, neighbour[found]
 
 
 def split_large_clusters(label: np.ndarray, ijk: np.ndarray, tile_voxels: int) -> np.ndarray:
@@ -359,21 +399,39 @@ def _split_large_clusters(label: np.ndarray, n: int, ijk: np.ndarray, tile_voxel
                           ) -> tuple[np.ndarray, int]:
     """:func:`split_large_clusters` of dense labels 0 … n−1 (all used): (labels, count)."""
     ij = ijk[:, :2]
-    lo = np.full((n, 2), np.iinfo(np.int64).max)
-    hi = np.full((n, 2), np.iinfo(np.int64).min)
-    np.minimum.at(lo, label, ij)
-    np.maximum.at(hi, label, ij)
-    hi -= lo
-    large_cluster = (hi >= tile_voxels).any(axis=1)  # extent hi − lo + 1 > tile
+    large_cluster = np.zeros(n, bool)
+    for axis in (0, 1):  # 1-D ufunc.at: several times faster than on (M, 2) rows
+        lo = np.full(n, np.iinfo(np.int64).max)
+        hi = np.full(n, np.iinfo(np.int64).min)
+        np.minimum.at(lo, label, ij[:, axis])
+        np.maximum.at(hi, label, ij[:, axis])
+        hi -= lo
+        large_cluster |= hi >= tile_voxels  # extent hi − lo + 1 > tile
     if not large_cluster.any():
         return label, n  # dense already: what the relabelling below would give back
     large = large_cluster[label]
     tile = np.where(large[:, None], np.floor_divide(ij, tile_voxels), 0)
-    tile -= tile.min(axis=0)
-    span = tile.max(axis=0) + 1
+    tile_lo, tile_hi = _column_bounds(tile)
+    tile -= tile_lo
+    span = tile_hi - tile_lo + 1
     key = (label.astype(np.int64) * span[0] + tile[:, 0]) * span[1] + tile[:, 1]
     distinct, dense, _ = _unique_inverse(key)
     return dense, len(distinct)
+
+
+def _column_bounds(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) of each column of a 2-D array: one 1-D reduction a column, which is many
+    times faster than ``a.min(axis=0)`` over rows of 2 or 3."""
+    return (np.array([a[:, k].min() for k in range(a.shape[1])]),
+            np.array([a[:, k].max() for k in range(a.shape[1])]))
+
+
+def _rows_finite(xyz: np.ndarray) -> np.ndarray:
+    """Mask of the rows of an (N, 3) array that are finite (columns, not ``all(axis=1)``)."""
+    finite = np.isfinite(xyz[:, 0])
+    finite &= np.isfinite(xyz[:, 1])
+    finite &= np.isfinite(xyz[:, 2])
+    return finite
 
 
 def connected_components(n: int, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -597,7 +655,7 @@ class Perception:
             voxels = _Voxels.build(split.solid_xyz, p)
             solid_xyz, solid_t = split.solid_xyz, split.solid_t
             if voxels.kept is not None:
-                solid_xyz, solid_t = solid_xyz[voxels.kept], solid_t[voxels.kept]
+                solid_xyz, solid_t = np.compress(voxels.kept, solid_xyz, axis=0), solid_t[voxels.kept]
             columns = _Columns.of(voxels, p)
 
             corridor = self._corridor(motion)
@@ -624,9 +682,8 @@ class Perception:
         p = self.params
         if not isinstance(points, PointSet):
             xyz = np.asarray(points, dtype=np.float32).reshape(-1, 3)
-            finite = np.isfinite(xyz).all(axis=1)
-            if not finite.all():
-                xyz = xyz[finite]
+            if not np.isfinite(xyz).all():
+                xyz = np.compress(_rows_finite(xyz), xyz, axis=0)
             t = np.full(len(xyz), now, np.float64)
             keep = None
             newest_t = float(now) if len(xyz) else -math.inf
@@ -636,8 +693,9 @@ class Perception:
                 empty = np.empty((0, 3), np.float32)
                 return _Split(empty, empty, np.empty(0, np.float64), 0, -math.inf)
             keep = t >= now - p.max_age_s
-            finite = np.isfinite(xyz).all(axis=1)
-            keep &= finite
+            all_finite = bool(np.isfinite(xyz).all())
+            if not all_finite:
+                keep &= _rows_finite(xyz)
             mirrored = points.kind == KIND_MIRRORED
             if mirrored.any():
                 newest = int(points.sweep.max(where=mirrored, initial=0))
@@ -649,9 +707,9 @@ class Perception:
                 newest_t = float(t.max())
             else:
                 newest_t = float(t.max(where=keep, initial=-math.inf))
-                if not finite.all():
+                if not all_finite:
                     # select first, so the frame change below meets no inf or nan
-                    xyz, t, keep = xyz[keep], t[keep], None
+                    xyz, t, keep = np.compress(keep, xyz, axis=0), t[keep], None
         xyz = odom_to_robot(xyz, x0, y0, heading)
         x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
         ax, ay = np.abs(x), np.abs(y)
@@ -665,7 +723,9 @@ class Perception:
         floor &= near
         if p.ignore_own_footprint:
             solid &= ~((ax <= p.robot_length_m / 2) & (ay <= p.robot_width_m / 2))  # _inside_body
-        return _Split(xyz[floor], xyz[solid], t[solid], int(np.count_nonzero(near)), newest_t)
+        # (np.compress / np.take along axis 0: several times faster than xyz[mask] here)
+        return _Split(np.compress(floor, xyz, axis=0), np.compress(solid, xyz, axis=0), t[solid],
+                      int(np.count_nonzero(near)), newest_t)
 
     @property
     def planning_params(self) -> PerceptionParams:
@@ -719,11 +779,11 @@ class Perception:
                            kind="stable")
         starts = np.zeros(n_clusters, np.int64)
         np.cumsum(count[:-1], out=starts[1:])
-        sorted_xyz = xyz[order]
+        sorted_xyz = np.take(xyz, order, axis=0)
         lo = np.minimum.reduceat(sorted_xyz, starts, axis=0)
         hi = np.maximum.reduceat(sorted_xyz, starts, axis=0)
         centroid = np.add.reduceat(sorted_xyz.astype(np.float64), starts, axis=0) / count[:, None]
-        last_t = np.maximum.reduceat(t[order], starts)
+        last_t = np.maximum.reduceat(np.take(t, order), starts)
         in_corridor = np.zeros(n_clusters, bool)
         in_corridor[voxel_label[corridor_voxels]] = True
 
@@ -801,8 +861,9 @@ class Perception:
 # Helpers of the pipeline
 # ---------------------------------------------------------------------------------------------
 
-_DENSE_MIN_POINTS = 20_000  # from this many points, voxels are counted on a dense grid …
-_DENSE_MAX_CELLS = 4  # … if it has at most this many cells a point (else: one sort)
+_RADIX_MIN_POINTS = 1_500  # from this many points, voxels are sorted by radix on a compact index …
+_DENSE_MIN_POINTS = 20_000  # … and from this many counted on a dense grid, no sort at all …
+_DENSE_MAX_CELLS = 4  # … if that grid has at most this many cells a point
 
 
 @dataclass(frozen=True)
@@ -824,13 +885,33 @@ class _Voxels:
         if n == 0:
             return cls(np.empty(0, np.int64), np.empty((0, 3), np.int64), np.empty(0, np.intp),
                        params.voxel_m)
-        dense = _dense_voxels(ijk) if n >= _DENSE_MIN_POINTS else None
-        if dense is not None:
-            keys, inverse, ijk_voxel, counts = dense
-        else:
+        grid = _compact_index(ijk) if n >= _RADIX_MIN_POINTS else None
+        counts = None
+        if grid is None:
             keys, inverse, first = _unique_inverse(voxel_keys(ijk))
-            ijk_voxel = ijk[first]
-            counts = None
+            ijk_voxel = np.take(ijk, first, axis=0)
+        else:
+            lin, lo, dims = grid
+            box = int(dims[0]) * int(dims[1]) * int(dims[2])
+            if n >= _DENSE_MIN_POINTS and box <= _DENSE_MAX_CELLS * n:
+                # Count on the dense grid: O(N), no sort.  Grid order is key order.
+                counts = np.bincount(lin, minlength=box)
+                occupied = np.flatnonzero(counts)
+                counts = counts[occupied]
+                lut = np.empty(box, np.intp)
+                lut[occupied] = np.arange(len(occupied))
+                inverse = lut[lin]
+                ijk_voxel = _unravel(occupied, lo, dims)
+            else:
+                order = _radix_argsort(lin, box)
+                sorted_lin = lin[order]
+                new = np.empty(n, bool)
+                new[0] = True
+                np.not_equal(sorted_lin[1:], sorted_lin[:-1], out=new[1:])
+                inverse = np.empty(n, np.intp)
+                inverse[order] = np.cumsum(new) - 1
+                ijk_voxel = np.take(ijk, order[new], axis=0)
+            keys = voxel_keys(ijk_voxel)
         kept = None
         if params.min_voxel_points > 1:
             if counts is None:
@@ -839,7 +920,7 @@ class _Voxels:
             if not enough.all():
                 kept = enough[inverse]
                 inverse = (np.cumsum(enough) - 1)[inverse[kept]]
-                keys, ijk_voxel = keys[enough], ijk_voxel[enough]
+                keys, ijk_voxel = keys[enough], np.compress(enough, ijk_voxel, axis=0)
         return cls(keys, ijk_voxel, inverse, params.voxel_m, kept)
 
     @property
@@ -854,32 +935,42 @@ class _Voxels:
         return ((self.ijk[:, :2] + 0.5) * self.voxel_m).astype(np.float32)
 
 
-def _dense_voxels(ijk: np.ndarray):
-    """(keys, inverse, ijk, counts) of the distinct voxels, counted on the dense grid of the
-    points' bounding box instead of sorted — O(N) for large stores; None if that grid would
-    have more than ``_DENSE_MAX_CELLS`` cells a point.  Grid order is key order."""
-    lo = ijk.min(axis=0)
-    dims = ijk.max(axis=0) - lo + 1
-    cells = int(dims[0]) * int(dims[1]) * int(dims[2])
-    if cells > _DENSE_MAX_CELLS * len(ijk):
+def _compact_index(ijk: np.ndarray):
+    """(index of each voxel triple on the grid of their bounding box, the box's low corner,
+    its dims), or None if the box has more than 2^32 cells.  Index order is key order."""
+    lo, hi = _column_bounds(ijk)
+    dims = hi - lo + 1
+    ny, nz = int(dims[1]), int(dims[2])
+    if int(dims[0]) * ny * nz > 1 << 32:
         return None
-    rel = ijk - lo
-    lin = rel[:, 0] * int(dims[1] * dims[2])
-    lin += rel[:, 1] * int(dims[2])
-    lin += rel[:, 2]
-    counts = np.bincount(lin, minlength=cells)
-    occupied = np.flatnonzero(counts)
-    lut = np.empty(cells, np.intp)
-    lut[occupied] = np.arange(len(occupied))
-    inverse = lut[lin]
-    plane = int(dims[1] * dims[2])
-    ijk_voxel = np.empty((len(occupied), 3), np.int64)
-    np.floor_divide(occupied, plane, out=ijk_voxel[:, 0])
-    rest = occupied - ijk_voxel[:, 0] * plane
-    np.floor_divide(rest, int(dims[2]), out=ijk_voxel[:, 1])
-    np.subtract(rest, ijk_voxel[:, 1] * int(dims[2]), out=ijk_voxel[:, 2])
-    ijk_voxel += lo
-    return voxel_keys(ijk_voxel), inverse, ijk_voxel, counts[occupied]
+    lin = ijk[:, 0] - lo[0]
+    lin *= ny * nz
+    lin += (ijk[:, 1] - lo[1]) * nz
+    lin += ijk[:, 2] - lo[2]
+    return lin, lo, dims
+
+
+def _unravel(index: np.ndarray, lo: np.ndarray, dims: np.ndarray) -> np.ndarray:
+    """Voxel triples (M, 3) of :func:`_compact_index` indices."""
+    plane, nz = int(dims[1] * dims[2]), int(dims[2])
+    ijk = np.empty((len(index), 3), np.int64)
+    np.floor_divide(index, plane, out=ijk[:, 0])
+    rest = index - ijk[:, 0] * plane
+    np.floor_divide(rest, nz, out=ijk[:, 1])
+    np.subtract(rest, ijk[:, 1] * nz, out=ijk[:, 2])
+    ijk += lo
+    return ijk
+
+
+def _radix_argsort(values: np.ndarray, bound: int) -> np.ndarray:
+    """``np.argsort(values, kind="stable")`` of non-negative ints below ``bound`` ≤ 2^32, by
+    16-bit digits: NumPy radix-sorts 16-bit keys (O(N)), several times faster here than its
+    comparison sort of 64-bit keys."""
+    order = np.argsort((values & 0xFFFF).astype(np.uint16), kind="stable")
+    if bound > 1 << 16:
+        high = (values >> 16).astype(np.uint16)
+        order = order[np.argsort(high[order], kind="stable")]
+    return order
 
 
 @dataclass(frozen=True)
@@ -905,7 +996,7 @@ class _Columns:
         new = np.empty(b, bool)
         new[0] = True
         np.not_equal(column_key[1:], column_key[:-1], out=new[1:])
-        xy = ((voxels.ijk[band_idx[new], :2] + 0.5) * voxels.voxel_m).astype(np.float32)
+        xy = ((np.take(voxels.ijk[:, :2], band_idx[new], axis=0) + 0.5) * voxels.voxel_m).astype(np.float32)
         of_band = np.cumsum(new)
         of_band -= 1
         return cls(band, band_idx, xy, of_band)
@@ -984,12 +1075,12 @@ def _occupancy(floor_xyz: np.ndarray, voxels: _Voxels, in_band: np.ndarray,
     if len(floor_xyz):
         f = np.floor(floor_xyz[:, :2] / np.float32(res)).astype(np.int64)
         f -= first
-        ok = ((f >= 0) & (f < n)).all(axis=1)
+        ok = (f[:, 0] >= 0) & (f[:, 0] < n) & (f[:, 1] >= 0) & (f[:, 1] < n)
         cell = f[:, 1] * n + f[:, 0]
         flat[cell if ok.all() else cell[ok]] = CELL_FLOOR
     if len(voxels.keys):
         ij = voxels.ijk[:, :2] - first
-        ok = ((ij >= 0) & (ij < n)).all(axis=1)
+        ok = (ij[:, 0] >= 0) & (ij[:, 0] < n) & (ij[:, 1] >= 0) & (ij[:, 1] < n)
         cell = ij[:, 1] * n + ij[:, 0]
         flat[cell[ok & ~in_band]] = CELL_OVERHEAD
         flat[cell[ok & in_band]] = CELL_OBSTACLE
