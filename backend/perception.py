@@ -378,12 +378,12 @@ def _dense_cells(cells: np.ndarray):
     mark[lin] = True
     occupied = np.flatnonzero(mark)  # ascending: the cells in key order
     n = len(occupied)
-    lut = np.full(box, -1, np.int64)
+    lut = np.full(box, -1, np.int32 if n < 1 << 31 else np.int64)
     lut[occupied] = np.arange(n)
     offsets = _HALF_26 @ np.array([ny * nz, nz, 1])
     neighbour = lut[occupied[None, :] + offsets[:, None]].ravel()
     found = np.flatnonzero(neighbour >= 0)
-    return n, lut[lin], found % n, neighbour[found]
+    return n, lut[lin].astype(np.intp), found % n, neighbour[found].astype(np.intp)
 
 
 def split_large_clusters(label: np.ndarray, ijk: np.ndarray, tile_voxels: int) -> np.ndarray:
@@ -410,11 +410,23 @@ def _split_large_clusters(label: np.ndarray, n: int, ijk: np.ndarray, tile_voxel
     if not large_cluster.any():
         return label, n  # dense already: what the relabelling below would give back
     large = large_cluster[label]
-    tile = np.where(large[:, None], np.floor_divide(ij, tile_voxels), 0)
-    tile_lo, tile_hi = _column_bounds(tile)
-    tile -= tile_lo
-    span = tile_hi - tile_lo + 1
-    key = (label.astype(np.int64) * span[0] + tile[:, 0]) * span[1] + tile[:, 1]
+    # Voxels of large clusters take their tile (x, y) on the grid; the others (0, 0).  The
+    # new labels are the ranks of (label, tile x, tile y).
+    key = label.astype(np.int64, copy=True)
+    for axis in (0, 1):
+        tile = np.floor_divide(ij[:, axis], tile_voxels)
+        tile *= large
+        tile_lo = int(tile.min())
+        span = int(tile.max()) - tile_lo + 1
+        tile -= tile_lo
+        key *= span
+        key += tile
+    bound = int(key.max()) + 1
+    if bound <= 4 * len(key) + 1024:  # small key space: ranks by marking, no sort
+        rank = np.zeros(bound, np.int64)
+        rank[key] = 1
+        np.cumsum(rank, out=rank)
+        return rank[key] - 1, int(rank[-1])
     distinct, dense, _ = _unique_inverse(key)
     return dense, len(distinct)
 
@@ -816,20 +828,26 @@ class Perception:
         first_seen = np.full(n_new, float(now))
         claimed = None
         if n_new and n_tracks:
-            # Gap between the boxes per axis (0 where they overlap), cluster × track.
+            # Gap between the boxes per axis (0 where they overlap), cluster × track; the gap
+            # in x alone rules out most pairs (with a little slack for rounding: the exact
+            # test on the full gap follows).
+            md = self.params.match_distance_m
             gx = np.maximum(lo[:, None, 0] - tracks.hi[None, :, 0], tracks.lo[None, :, 0] - hi[:, None, 0])
-            gy = np.maximum(lo[:, None, 1] - tracks.hi[None, :, 1], tracks.lo[None, :, 1] - hi[:, None, 1])
+            rows, cols = np.nonzero(gx <= md * (1 + 1e-9) + 1e-12)
+            gx = gx[rows, cols]
+            gy = np.maximum(lo[rows, 1] - tracks.hi[cols, 1], tracks.lo[cols, 1] - hi[rows, 1])
             np.maximum(gx, 0.0, out=gx)
             np.maximum(gy, 0.0, out=gy)
             gx *= gx
             gy *= gy
             gx += gy
             gap = np.sqrt(gx, out=gx)
-            rows, cols = np.nonzero(gap <= self.params.match_distance_m)
+            close = np.flatnonzero(gap <= md)
+            rows, cols, gap = rows[close], cols[close], gap[close]
             if len(rows):
                 dx = centroid[rows, 0] - tracks.centroid[cols, 0]
                 dy = centroid[rows, 1] - tracks.centroid[cols, 1]
-                cost = gap[rows, cols] + 1e-3 * np.sqrt(dx * dx + dy * dy)
+                cost = gap + 1e-3 * np.sqrt(dx * dx + dy * dy)
                 by_cost = np.argsort(cost, kind="stable")
                 track_ids, track_first = tracks.ids.tolist(), tracks.first_seen.tolist()
                 new_ids, new_first = ids.tolist(), first_seen.tolist()
