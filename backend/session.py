@@ -55,6 +55,9 @@ _Q6 = math.pi / (180.0 * 64.0)  # 1/64 degree → radians
 _TIMER_SLACK_S = 1e-6           # link clocks advance in float steps of 0.01: 0.6 may be 0.59999…
 # Bytes a plain SCAN_SLICE frame costs besides its samples: framing (8) + slice header (10).
 _SLICE_FRAME_OVERHEAD = p.PLAIN_OVERHEAD + p.ScanSlice._HEADER.size
+# Flag bits as plain ints: `int & IntFlag` goes through enum's Python-level __and__.
+_FIRST_OF_SWEEP = int(p.SliceFlag.FIRST_OF_SWEEP)
+_LAST_CHUNK = int(p.PlanarFlag.LAST_CHUNK)
 
 EVENT_KINDS = ("link", "config", "mode", "control", "error", "info")
 
@@ -248,6 +251,9 @@ class RobotSession:
         self._last_sweep_t: float | None = None
         self._sweep_time = 0.0
         self._planar_scans = 0
+        self._planar_chunks: list[tuple[bytes, int, tuple[float, float, float]]] = []  # the rotation being collected
+        self._planar_rotation: int | None = None
+        self._planar_t = 0.0
         self._robot_errors = 0
         self._latency_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
         self._verdict_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
@@ -482,39 +488,81 @@ class RobotSession:
 
     # -- message handlers (link thread) -------------------------------------------------------
     def _on_slice(self, m: p.ScanSlice, t: float) -> None:
-        n = m.n_samples
+        samples = m.samples
+        n = len(samples) // p.SAMPLE_LEN
         self._slices += 1
         self._samples += n
-        self._slice_wire_bytes += _SLICE_FRAME_OVERHEAD + len(m.samples)
+        self._slice_wire_bytes += _SLICE_FRAME_OVERHEAD + len(samples)
         with self._lock:
             self._rate.append((t, n))
-        if m.flags & p.SliceFlag.FIRST_OF_SWEEP:
+        if m.flags & _FIRST_OF_SWEEP:
             self._sweeps += 1
             if self._last_sweep_t is not None:
                 self._sweep_time = t - self._last_sweep_t
             self._last_sweep_t = t
         if n == 0:
             return
-        distance_mm = m.distance_mm()
+        # one unpack for both columns (ScanSlice.distance_mm() and .beta_q6() unpack each)
+        distance_mm, offset = p.unpack_samples(samples)
         hit = distance_mm > 0
-        if not hit.any():
+        kept = int(np.count_nonzero(hit))
+        if not kept:
             return
-        beta = m.beta_q6()[hit].astype(np.float32) * np.float32(_Q6)
+        beta_q6 = m.beta_start_q6 + p.Q6_PER_Q3 * offset.astype(np.int32)
+        beta = beta_q6[hit].astype(np.float32) * np.float32(_Q6)
         distance = distance_mm[hit].astype(np.float32) * np.float32(0.001)
         robot_xyz = self.mount.points_from_samples(m.alpha_meas_cdeg * _CDEG, beta, distance)
         self.points.append(to_odom(robot_xyz, *self._pose), t, sweep=self._sweeps, kind=KIND_MIRRORED)
-        self._points_stored += len(beta)
+        self._points_stored += kept
 
     def _on_planar(self, m: p.PlanarScan, t: float) -> None:
-        distance_mm = m.distance_mm()
-        hit = distance_mm > 0
-        beta = m.beta_q6()[hit].astype(np.float32) * np.float32(_Q6)
-        distance = distance_mm[hit].astype(np.float32) * np.float32(0.001)
-        xyz = to_odom(self.mount.planar_from_samples(beta, distance), *self._pose)
-        last = bool(m.flags & p.PlanarFlag.LAST_CHUNK)
-        self.planar.add(xyz, t, m.rotation, last=last)
-        if last:
+        # A rotation comes in chunks (four at the default config) but only the whole rotation
+        # is ever published: keep each chunk's samples and the pose it arrived with, and turn
+        # them into points once, when the rotation is complete — one unpack and one
+        # reconstruction per rotation instead of per chunk, the same points (each chunk still
+        # goes to the odometry frame with its own pose).
+        rotation = m.rotation
+        if self._planar_rotation is not None and rotation != self._planar_rotation:
+            self._publish_planar()
+        if self._planar_rotation is None:
+            self._planar_rotation, self._planar_t = rotation, t
+        self._planar_chunks.append((m.samples, m.beta_start_q6, self._pose))
+        if m.flags & _LAST_CHUNK:
+            self._publish_planar()
             self._planar_scans += 1
+
+    def _publish_planar(self) -> None:
+        """Points of the collected rotation → `self.planar` (the latest complete scan)."""
+        chunks, self._planar_chunks = self._planar_chunks, []
+        rotation, self._planar_rotation = self._planar_rotation, None
+        samples = chunks[0][0] if len(chunks) == 1 else b"".join([c[0] for c in chunks])
+        distance_mm, offset = p.unpack_samples(samples)
+        counts = [len(c[0]) // p.SAMPLE_LEN for c in chunks]
+        starts = np.repeat(np.array([c[1] for c in chunks], np.int32), counts)
+        beta_q6 = starts + p.Q6_PER_Q3 * offset.astype(np.int32)
+        hit = distance_mm > 0
+        beta = beta_q6[hit].astype(np.float32) * np.float32(_Q6)
+        distance = distance_mm[hit].astype(np.float32) * np.float32(0.001)
+        robot_xyz = self.mount.planar_from_samples(beta, distance)
+        pose = chunks[0][2]
+        if all(c[2] == pose for c in chunks):
+            xyz = to_odom(robot_xyz, *pose)
+        else:  # the pose changed during the rotation: each run of chunks with its own
+            kept = np.cumsum([0] + [int(np.count_nonzero(d > 0)) for d in np.split(distance_mm, np.cumsum(counts)[:-1])])
+            parts, k = [], 0
+            while k < len(chunks):
+                j = k
+                while j < len(chunks) and chunks[j][2] == chunks[k][2]:
+                    j += 1
+                parts.append(to_odom(robot_xyz[kept[k]:kept[j]], *chunks[k][2]))
+                k = j
+            xyz = np.concatenate(parts)
+        self.planar.replace(xyz, self._planar_t, rotation)
+
+    def _clear_planar(self) -> None:
+        self.planar.clear()
+        self._planar_chunks = []
+        self._planar_rotation = None
 
     def _on_config_applied(self, m: p.ConfigApplied, t: float) -> None:
         clamped = tuple(m.clamped_fields())
@@ -565,7 +613,7 @@ class RobotSession:
         had_points = len(self.points) > 0
         self._pose = (0.0, 0.0, 0.0)
         self.points.clear()
-        self.planar.clear()
+        self._clear_planar()
         self.perception.reset()
         self._perception_result = None
         if had_points:
@@ -583,7 +631,7 @@ class RobotSession:
             return
         self.mount = mount
         self.points.clear()
-        self.planar.clear()
+        self._clear_planar()
         self.perception.reset()
         self._perception_result = None
         self._event("info", "mounting changed to " + ("upside down" if mount.upside_down else "upright")

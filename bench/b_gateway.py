@@ -142,11 +142,12 @@ class Fleet:
 
 
 def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = False,
-              selector: bool = False, rate: float = LINK_BYTES_PER_S, worker_options=()) -> dict:
-    """One step; `worker_options` go to bench/gateway_worker.py as they are (e.g. --hub)."""
+              selector: bool = False, rate: float = LINK_BYTES_PER_S, worker_options=(), prefix=()) -> dict:
+    """One step; `worker_options` go to bench/gateway_worker.py as they are (e.g. --hub);
+    `prefix` goes before the worker's command line (e.g. a profiler: py-spy record … --)."""
     fleet = Fleet(n, frames, seconds, rate)
     options = (["--ingest-only"] if ingest_only else []) + (["--selector"] if selector else []) + list(worker_options)
-    argv = [sys.executable, "-m", "bench.gateway_worker", *options, *fleet.ports]
+    argv = [*prefix, sys.executable, "-m", "bench.gateway_worker", *options, *fleet.ports]
     child = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
     try:
