@@ -290,14 +290,14 @@ def _unique_inverse(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
     """(sorted distinct keys, index of each key's distinct value, one member of each): what
     ``np.unique(keys, return_inverse=True)`` gives, from one argsort and a diff (fewer calls)."""
     n = len(keys)
-    order = np.argsort(keys)
+    order = keys.argsort()
     sorted_keys = keys[order]
     new = np.empty(n, bool)
     new[:1] = True
     np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=new[1:])
-    first = np.flatnonzero(new)
+    first = new.nonzero()[0]
     inverse = np.empty(n, np.intp)
-    inverse[order] = np.cumsum(new) - 1
+    inverse[order] = new.cumsum() - 1
     return sorted_keys[first], inverse, order[first]
 
 
@@ -319,7 +319,7 @@ def neighbour_pairs(sorted_keys: np.ndarray, reach: int = 1) -> tuple[np.ndarray
         wanted = (sorted_keys[None, :] + deltas[:, None]).ravel()
         pos = np.searchsorted(sorted_keys, wanted)
         np.minimum(pos, m - 1, out=pos)
-        found = np.flatnonzero(sorted_keys[pos] == wanted)
+        found = (sorted_keys[pos] == wanted).nonzero()[0]
         return found % m, pos[found]
     firsts, seconds = [], []
     for delta in deltas:  # large sets: one search per offset keeps memory flat
@@ -352,6 +352,7 @@ def _cluster_voxels(ijk: np.ndarray, cell_voxels: int) -> tuple[np.ndarray, int]
 
 
 _HALF_26 = half_neighbourhood(1)
+_INT64_MAX, _INT64_MIN = int(np.iinfo(np.int64).max), int(np.iinfo(np.int64).min)
 _DENSE_CELLS_PER_CELL = 64  # a grid look-up table instead of sorting + searching, up to this size
 
 
@@ -376,13 +377,13 @@ def _dense_cells(cells: np.ndarray):
     lin += rel[:, 2]
     mark = np.zeros(box, bool)
     mark[lin] = True
-    occupied = np.flatnonzero(mark)  # ascending: the cells in key order
+    occupied = mark.nonzero()[0]  # ascending: the cells in key order
     n = len(occupied)
     lut = np.full(box, -1, np.int32 if n < 1 << 31 else np.int64)
     lut[occupied] = np.arange(n)
     offsets = _HALF_26 @ np.array([ny * nz, nz, 1])
     neighbour = lut[occupied[None, :] + offsets[:, None]].ravel()
-    found = np.flatnonzero(neighbour >= 0)
+    found = (neighbour >= 0).nonzero()[0]
     return n, lut[lin].astype(np.intp), found % n, neighbour[found].astype(np.intp)
 
 
@@ -401,8 +402,8 @@ def _split_large_clusters(label: np.ndarray, n: int, ijk: np.ndarray, tile_voxel
     ij = ijk[:, :2]
     large_cluster = np.zeros(n, bool)
     for axis in (0, 1):  # 1-D ufunc.at: several times faster than on (M, 2) rows
-        lo = np.full(n, np.iinfo(np.int64).max)
-        hi = np.full(n, np.iinfo(np.int64).min)
+        lo = np.full(n, _INT64_MAX)
+        hi = np.full(n, _INT64_MIN)
         np.minimum.at(lo, label, ij[:, axis])
         np.maximum.at(hi, label, ij[:, axis])
         hi -= lo
@@ -477,7 +478,7 @@ def _connected_components(n: int, a: np.ndarray, b: np.ndarray) -> tuple[np.ndar
     # A node's parent is never above it, so each root is its component's smallest member and
     # the roots' ranks number the components in that order (as np.unique(parent) would).
     root = parent == np.arange(n)
-    rank = np.cumsum(root)
+    rank = root.cumsum()
     return rank[parent] - 1, int(rank[-1])
 
 
@@ -787,8 +788,8 @@ class Perception:
         count = np.bincount(point_label, minlength=n_clusters)
         # A stable sort keeps each cluster's points in store order (so the sums below are
         # the same whatever the label's integer type); 16-bit labels sort by radix, O(N).
-        order = np.argsort(point_label.astype(np.int16) if n_clusters <= 1 << 15 else point_label,
-                           kind="stable")
+        order = (point_label.astype(np.int16) if n_clusters <= 1 << 15 else point_label
+                 ).argsort(kind="stable")
         starts = np.zeros(n_clusters, np.int64)
         np.cumsum(count[:-1], out=starts[1:])
         sorted_xyz = np.take(xyz, order, axis=0)
@@ -801,7 +802,7 @@ class Perception:
 
         keep = count >= p.min_obstacle_points
         if not keep.all():
-            keep = np.flatnonzero(keep)
+            keep = keep.nonzero()[0]
             lo, hi, centroid, count, last_t, in_corridor = (
                 v[keep] for v in (lo, hi, centroid, count, last_t, in_corridor))
         ids, first_seen = self._match(centroid, lo, hi, pose, now)
@@ -842,13 +843,13 @@ class Perception:
             gy *= gy
             gx += gy
             gap = np.sqrt(gx, out=gx)
-            close = np.flatnonzero(gap <= md)
+            close = (gap <= md).nonzero()[0]
             rows, cols, gap = rows[close], cols[close], gap[close]
             if len(rows):
                 dx = centroid[rows, 0] - tracks.centroid[cols, 0]
                 dy = centroid[rows, 1] - tracks.centroid[cols, 1]
                 cost = gap + 1e-3 * np.sqrt(dx * dx + dy * dy)
-                by_cost = np.argsort(cost, kind="stable")
+                by_cost = cost.argsort(kind="stable")
                 track_ids, track_first = tracks.ids.tolist(), tracks.first_seen.tolist()
                 new_ids, new_first = ids.tolist(), first_seen.tolist()
                 taken = [False] * n_tracks
@@ -860,7 +861,7 @@ class Perception:
                 ids = np.array(new_ids, np.int64)
                 first_seen = np.array(new_first, np.float64)
                 claimed = np.array(taken, bool)
-        fresh = np.flatnonzero(ids == 0)
+        fresh = (ids == 0).nonzero()[0]
         if len(fresh):
             ids[fresh] = np.arange(self._next_id, self._next_id + len(fresh))
             self._next_id += len(fresh)
@@ -914,7 +915,7 @@ class _Voxels:
             if n >= _DENSE_MIN_POINTS and box <= _DENSE_MAX_CELLS * n:
                 # Count on the dense grid: O(N), no sort.  Grid order is key order.
                 counts = np.bincount(lin, minlength=box)
-                occupied = np.flatnonzero(counts)
+                occupied = counts.nonzero()[0]
                 counts = counts[occupied]
                 lut = np.empty(box, np.intp)
                 lut[occupied] = np.arange(len(occupied))
@@ -927,7 +928,7 @@ class _Voxels:
                 new[0] = True
                 np.not_equal(sorted_lin[1:], sorted_lin[:-1], out=new[1:])
                 inverse = np.empty(n, np.intp)
-                inverse[order] = np.cumsum(new) - 1
+                inverse[order] = new.cumsum() - 1
                 ijk_voxel = np.take(ijk, order[new], axis=0)
             keys = voxel_keys(ijk_voxel)
         kept = None
@@ -1005,7 +1006,7 @@ class _Columns:
         z_lo, z_hi = params.corridor_z
         band = voxels.hi_z > z_lo
         band &= voxels.lo_z < z_hi
-        band_idx = np.flatnonzero(band)
+        band_idx = band.nonzero()[0]
         b = len(band_idx)
         if b == 0:
             return cls(band, band_idx, np.empty((0, 2), np.float32), band_idx)
@@ -1015,7 +1016,7 @@ class _Columns:
         new[0] = True
         np.not_equal(column_key[1:], column_key[:-1], out=new[1:])
         xy = ((np.take(voxels.ijk[:, :2], band_idx[new], axis=0) + 0.5) * voxels.voxel_m).astype(np.float32)
-        of_band = np.cumsum(new)
+        of_band = new.cumsum()
         of_band -= 1
         return cls(band, band_idx, xy, of_band)
 
