@@ -33,7 +33,7 @@ from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
 from backend.geometry import Mount, to_odom
 from backend.perception import Perception, PerceptionResult, with_planar
 from backend.links import Link, LinkState
-from backend.points import KIND_MIRRORED, LatestScan, PointBuffer, PointSet, Scan
+from backend.points import KIND_MIRRORED, PointBuffer, PointSet, Scan
 from backend.recording import RX, TX, CaptureWriter
 
 HEARTBEAT_PERIOD_S = 0.200
@@ -181,6 +181,70 @@ class SessionSnapshot:
     perception: PerceptionResult | None = None  # the latest perception update
 
 
+class PlanarRotations:
+    """The latest complete 360° planar rotation, kept as the robot sent it; points on demand.
+
+    The same reading interface as `backend.points.LatestScan` (`get()` → `Scan` or None,
+    `clear()`), but the link thread only files the rotation's raw chunks (`publish`): the
+    points — one unpack, one `Mount.planar_from_samples`, `to_odom` per run of chunks that
+    arrived with the same pose — are built by the first `get()` after a new rotation, on the
+    reader's thread. A rotation nobody reads (a fleet robot between two perception updates,
+    the 6–12 rotations a second no view draws) costs no reconstruction at all. The points are
+    bit for bit those that building each chunk as it came would give.
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._latest: Scan | None = None
+        self._raw: tuple | None = None      # (chunks, mount, t, rotation) not built yet
+
+    def publish(self, chunks: list, mount: Mount, t: float, rotation: int) -> None:
+        """A complete rotation: [(samples, beta_start_q6, pose at arrival), …] (link thread)."""
+        with self._lock:
+            self._raw = (chunks, mount, float(t), int(rotation))
+
+    def get(self) -> Scan | None:
+        with self._lock:
+            raw, self._raw = self._raw, None
+            if raw is not None:
+                self._latest = Scan(_rotation_points(raw[0], raw[1]), raw[2], raw[3])
+            return self._latest
+
+    def clear(self) -> None:
+        with self._lock:
+            self._raw = None
+            self._latest = None
+
+
+def _rotation_points(chunks: list, mount: Mount) -> np.ndarray:
+    """Odometry-frame points (read-only float32 (N, 3)) of a rotation's planar chunks."""
+    samples = chunks[0][0] if len(chunks) == 1 else b"".join([c[0] for c in chunks])
+    distance_mm, offset = p.unpack_samples(samples)
+    counts = [len(c[0]) // p.SAMPLE_LEN for c in chunks]
+    starts = np.repeat(np.array([c[1] for c in chunks], np.int32), counts)
+    beta_q6 = starts + p.Q6_PER_Q3 * offset.astype(np.int32)
+    hit = distance_mm > 0
+    beta = beta_q6[hit].astype(np.float32) * np.float32(_Q6)
+    distance = distance_mm[hit].astype(np.float32) * np.float32(0.001)
+    robot_xyz = mount.planar_from_samples(beta, distance)
+    pose = chunks[0][2]
+    if all(c[2] == pose for c in chunks):
+        xyz = to_odom(robot_xyz, *pose)
+    else:  # the pose changed during the rotation: each run of chunks with its own
+        kept = np.cumsum([0] + [int(np.count_nonzero(d)) for d in np.split(distance_mm, np.cumsum(counts)[:-1])])
+        parts, k = [], 0
+        while k < len(chunks):
+            j = k
+            while j < len(chunks) and chunks[j][2] == chunks[k][2]:
+                j += 1
+            parts.append(to_odom(robot_xyz[kept[k]:kept[j]], *chunks[k][2]))
+            k = j
+        xyz = np.concatenate(parts)
+    xyz = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
+    xyz.flags.writeable = False
+    return xyz
+
+
 # ---------------------------------------------------------------------------------------------
 # The session
 # ---------------------------------------------------------------------------------------------
@@ -204,7 +268,7 @@ class RobotSession:
         self.name = name or link.uri
         self.events = EventBus()
         self.points = PointBuffer(capacity)
-        self.planar = LatestScan()
+        self.planar = PlanarRotations()
 
         self._new_mount: Mount | None = None   # set_mount() → switched on the link thread
         self._decoder = p.Decoder()
@@ -532,32 +596,10 @@ class RobotSession:
             self._planar_scans += 1
 
     def _publish_planar(self) -> None:
-        """Points of the collected rotation → `self.planar` (the latest complete scan)."""
+        """The collected rotation becomes the latest scan; its points are built when read."""
         chunks, self._planar_chunks = self._planar_chunks, []
         rotation, self._planar_rotation = self._planar_rotation, None
-        samples = chunks[0][0] if len(chunks) == 1 else b"".join([c[0] for c in chunks])
-        distance_mm, offset = p.unpack_samples(samples)
-        counts = [len(c[0]) // p.SAMPLE_LEN for c in chunks]
-        starts = np.repeat(np.array([c[1] for c in chunks], np.int32), counts)
-        beta_q6 = starts + p.Q6_PER_Q3 * offset.astype(np.int32)
-        hit = distance_mm > 0
-        beta = beta_q6[hit].astype(np.float32) * np.float32(_Q6)
-        distance = distance_mm[hit].astype(np.float32) * np.float32(0.001)
-        robot_xyz = self.mount.planar_from_samples(beta, distance)
-        pose = chunks[0][2]
-        if all(c[2] == pose for c in chunks):
-            xyz = to_odom(robot_xyz, *pose)
-        else:  # the pose changed during the rotation: each run of chunks with its own
-            kept = np.cumsum([0] + [int(np.count_nonzero(d > 0)) for d in np.split(distance_mm, np.cumsum(counts)[:-1])])
-            parts, k = [], 0
-            while k < len(chunks):
-                j = k
-                while j < len(chunks) and chunks[j][2] == chunks[k][2]:
-                    j += 1
-                parts.append(to_odom(robot_xyz[kept[k]:kept[j]], *chunks[k][2]))
-                k = j
-            xyz = np.concatenate(parts)
-        self.planar.replace(xyz, self._planar_t, rotation)
+        self.planar.publish(chunks, self.mount, self._planar_t, rotation)
 
     def _clear_planar(self) -> None:
         self.planar.clear()
