@@ -450,6 +450,7 @@ class RobotSession:
                     self._estop = False
                 self._send(p.EStop(0))
             self._next_drive_t = 0.0  # a new mode goes out on the next tick
+            self._tick_soon()
         self.events.publish(Event(t, kind, text, dict(data)))
 
     # -- LinkSink (link thread) ------------------------------------------------------------
@@ -486,7 +487,9 @@ class RobotSession:
                 with self._lock:
                     self._verdict_ms.append(verdict_ms)
 
-    def on_tick(self, t: float) -> None:
+    def on_tick(self, t: float) -> float:
+        """Periodic work at link time t; returns the link time at which something is next due
+        (a `LinkHub` ticks the session then instead of every period; a link thread ignores it)."""
         self._now = t
         self._switch_mount()
         if t + _TIMER_SLACK_S >= self._next_perception_t:  # the floor, when no slices come
@@ -509,6 +512,20 @@ class RobotSession:
             self._silent = True
             self._event("link", f"no frame from the robot for {SILENCE_LOST_S:.1f} s", t=t)
             self.arbiter.link_lost(t, "robot silent")
+        due = min(self._next_heartbeat_t, self._next_drive_t, self._next_perception_t)
+        retry = self._config_retry
+        if retry is not None:
+            due = min(due, retry[2] + CONFIG_RETRY_S)
+        if not self._silent and last is not None:
+            due = min(due, last + SILENCE_LOST_S + 2 * _TIMER_SLACK_S)
+        return due
+
+    def _tick_soon(self) -> None:
+        """Something due changed from another thread (a mode change): on a hub, which ticks
+        the session only when it said something is due, ask for a tick now."""
+        hub = self.hub
+        if hub is not None:
+            hub.request_tick(self.link)
 
     def _retry_config(self, t: float) -> None:
         with self._lock:

@@ -48,13 +48,14 @@ from .base import TICK_S, LinkError, LinkState, StreamLink
 CONNECT_TIMEOUT_S = 3.0
 #: The hub thread wakes at least this often even with nothing due (bounded waits only).
 MAX_WAIT_S = 0.5
+_READ = selectors.EVENT_READ
 
 
 class _Slot:
     """What the hub keeps for one link."""
 
     __slots__ = ("link", "fd", "events", "pending", "connecting", "connect_deadline", "delays", "alive",
-                 "next_tick")
+                 "next_tick", "read", "sink")
 
     def __init__(self, link: StreamLink):
         self.link = link
@@ -65,7 +66,9 @@ class _Slot:
         self.connect_deadline = 0.0       # … which counts as failed at this time
         self.delays = None                # back-off iterator while the link is down
         self.alive = True                 # False once detached: its timers are ignored
-        self.next_tick = 0.0
+        self.next_tick = 0.0              # when the live tick timer is due (older entries are stale)
+        self.read = None                  # link._hub_read bound to the open handle, while connected
+        self.sink = link._sink
 
 
 class LinkHub:
@@ -83,6 +86,7 @@ class LinkHub:
         self._lock = threading.Lock()
         self._requests: list[tuple[str, StreamLink, threading.Event | None]] = []
         self._dirty: set[StreamLink] = set()
+        self._tick_requests: set[StreamLink] = set()
         self._slots: dict[StreamLink, _Slot] = {}     # hub thread only
         self._timers: list[tuple[float, int, object, _Slot]] = []
         self._seq = itertools.count()
@@ -116,6 +120,14 @@ class LinkHub:
         """`link` has bytes queued: send them on the hub thread's next turn."""
         with self._lock:
             self._dirty.add(link)
+        if threading.current_thread() is not self._thread:
+            self._wake()
+
+    def request_tick(self, link: StreamLink) -> None:
+        """Tick `link`'s sink on the hub thread's next turn (e.g. a mode change from the GUI that
+        should go out now rather than at the time the sink's last on_tick asked for)."""
+        with self._lock:
+            self._tick_requests.add(link)
         if threading.current_thread() is not self._thread:
             self._wake()
 
@@ -164,10 +176,13 @@ class LinkHub:
                 if self._timers:
                     wait = min(wait, max(0.0, self._timers[0][0] - time.monotonic()))
                 for key, mask in self._selector.select(wait):
-                    if key.data is None:
+                    slot = key.data
+                    if slot is None:
                         self._drain_wake()
+                    elif mask == _READ and slot.read is not None:
+                        self._read_ready(slot)  # the common case, kept short
                     else:
-                        self._on_ready(key.data, mask)
+                        self._on_ready(slot, mask)
                 self._run_timers()
                 self._flush_dirty()
         finally:
@@ -180,6 +195,22 @@ class LinkHub:
                 os.close(self._wake_r)
                 os.close(self._wake_w)
                 self._wake_w = None
+
+    def _read_ready(self, slot: _Slot) -> None:
+        """A connected port has bytes: read them and hand them to the sink, now."""
+        try:
+            data = slot.read()
+        except slot.link.stream_errors as exc:
+            self._guard(slot, self._lost, slot, exc)
+            return
+        except Exception as exc:  # not a stream error: a bug, reported as a sink's would be
+            self._fail(slot, exc)
+            return
+        if data:
+            try:
+                slot.sink.on_bytes(data, slot.link.clock())
+            except Exception as exc:
+                self._fail(slot, exc)
 
     def _drain_wake(self) -> None:
         try:
@@ -211,6 +242,7 @@ class LinkHub:
         if slot is None or not slot.alive:
             return
         slot.alive = False
+        slot.read = None
         self._unwatch(slot)
         if slot.connecting is not None:
             try:
@@ -229,13 +261,16 @@ class LinkHub:
             fn(*args)
             return True
         except Exception as exc:
-            link = slot.link
-            print(f"link hub: {link.uri} failed:", file=sys.stderr)
-            traceback.print_exc()
-            self._drop(slot)
-            link._close_transport()
-            link._set_state(LinkState.CLOSED, f"link thread failed: {type(exc).__name__}: {exc}")
+            self._fail(slot, exc)
             return False
+
+    def _fail(self, slot: _Slot, exc: Exception) -> None:
+        link = slot.link
+        print(f"link hub: {link.uri} failed:", file=sys.stderr)
+        traceback.print_exc()
+        self._drop(slot)
+        link._close_transport()
+        link._set_state(LinkState.CLOSED, f"link thread failed: {type(exc).__name__}: {exc}")
 
     # timers: (due, seq, callback, slot); a dropped slot's timers are skipped when they fire
     def _at(self, due: float, callback, slot: _Slot) -> None:
@@ -243,9 +278,10 @@ class LinkHub:
 
     def _run_timers(self) -> None:
         now = time.monotonic()
-        while self._timers and self._timers[0][0] <= now:
-            _, _, callback, slot = heapq.heappop(self._timers)
-            if slot.alive:
+        timers = self._timers
+        while timers and timers[0][0] <= now:
+            due, _, callback, slot = heapq.heappop(timers)
+            if slot.alive and (callback != self._tick or due == slot.next_tick):  # a stale tick: skip
                 self._guard(slot, callback, slot)
 
     # selector interest: READ while connected, WRITE too while output waits or a connect runs
@@ -295,9 +331,14 @@ class LinkHub:
 
     def _flush_dirty(self) -> None:
         with self._lock:
-            if not self._dirty:
+            if not self._dirty and not self._tick_requests:
                 return
             dirty, self._dirty = self._dirty, set()
+            ticks, self._tick_requests = self._tick_requests, set()
+        for link in ticks:
+            slot = self._slots.get(link)
+            if slot is not None:
+                self._tick_now(slot)
         for link in dirty:
             slot = self._slots.get(link)
             if slot is not None and slot.connecting is None and slot.delays is None:
@@ -319,16 +360,33 @@ class LinkHub:
         self._watch(slot, link._hub_fileno(link._handle), events)
 
     def _tick(self, slot: _Slot) -> None:
+        """Tick the sink; the next tick is when the sink says it next has something due (the
+        time its on_tick returned, on the link clock = monotonic), else one period on."""
         link = slot.link
-        if link.stop_at is not None and link.clock() >= link.stop_at:
+        t = link.clock()
+        if link.stop_at is not None and t >= link.stop_at:
             self._drop(slot)  # ended by itself, as a link thread does at stop_at
             link._close_transport()
             link._set_state(LinkState.CLOSED, "end time reached")
             return
-        link._tick()
+        due = slot.sink.on_tick(t) if slot.sink is not None else None
         now = time.monotonic()
-        slot.next_tick = max(slot.next_tick + self.tick_period_s, now)
+        period = self.tick_period_s
+        if due is None:
+            due = slot.next_tick + period
+        else:  # never sooner than one period (a sink asking for "now" must not spin the hub)
+            due = min(max(due, slot.next_tick + period), now + MAX_WAIT_S)
+            if link.stop_at is not None:
+                due = min(due, max(link.stop_at, now))
+        slot.next_tick = max(due, now)
         self._at(slot.next_tick, self._tick, slot)
+
+    def _tick_now(self, slot: _Slot) -> None:
+        """Bring the slot's next tick forward to now (request_tick)."""
+        now = time.monotonic()
+        if slot.next_tick > now:
+            slot.next_tick = now
+            self._at(now, self._tick, slot)
 
     def _connected(self, slot: _Slot, handle, reconnected: bool) -> None:
         link = slot.link
@@ -342,10 +400,13 @@ class LinkHub:
         else:
             link._set_state(LinkState.CONNECTED, link.describe())
         self._watch(slot, link._hub_fileno(handle), selectors.EVENT_READ)
+        read, h = link._hub_read, handle
+        slot.read = lambda: read(h)
         self._flush(slot)
 
     def _lost(self, slot: _Slot, exc: BaseException) -> None:
         link = slot.link
+        slot.read = None
         self._unwatch(slot)
         link._close_transport()
         link._out.discard()
