@@ -7,7 +7,10 @@ few boxes and the planar ring at LIDAR height, all inside the 4 m processing squ
 decay keeps them all).  The tracker is kept between repeats, as in a session.
 
 The session's own store is small — two sweeps of the default config plus one planar
-rotation, ≈ 2.6 k points — so 10 k is already a long or dense history; 1 M is stress.
+rotation: after 8 s of the demo robot ≈ 950 points, ≈ 380 of them in the processing square
+(the latency benchmark's pty session holds ≈ 1.3–3 k) — so 10 k is already a long or dense
+history; 1 M is stress.  At that size an update is a few hundred NumPy calls on small arrays:
+their fixed cost, not the point count, is what the session-store figure measures.
 Baseline: the per-point cost at 10 k, so the table shows whether the cost grows linearly;
 the exponent is the slope of log(time) over log(points).
 """
