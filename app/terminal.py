@@ -85,6 +85,17 @@ class Terminal(QtCore.QObject):
         self._link_watch.setInterval(LINK_CHECK_MS)
         self._link_watch.timeout.connect(self._check_links)
         self._link_watch.start()
+        # Frames are drawn from a zero-delay timer, not from the queued signal that brings them:
+        # the event loop runs timers only when it has no posted events left, so drawing from a
+        # timer puts an idle point (input, other timers) between one frame's repaint and the
+        # next frame; drawn straight from the signal, a frame that arrived during a repaint is
+        # uploaded and repainted in the same pass, and two repaints (≈ 2 × 40 ms on software
+        # GL) block the loop back to back.
+        self._pending_frame: Frame | None = None
+        self._draw_timer = QtCore.QTimer(self)
+        self._draw_timer.setSingleShot(True)
+        self._draw_timer.setInterval(0)
+        self._draw_timer.timeout.connect(self._draw_pending)
         self.bridge.receive(self.bridge.event, self._on_event)
         self.bridge.receive(self.bridge.frame, self._on_frame)
         self.bridge.receive(self.bridge.connected, self._on_connected)
@@ -138,6 +149,8 @@ class Terminal(QtCore.QObject):
 
     def close(self) -> None:
         self._link_watch.stop()
+        self._draw_timer.stop()
+        self._pending_frame = None
         self._reconnecting.clear()
         self._stop_pump()
         for robot in self.robots.values():
@@ -191,6 +204,14 @@ class Terminal(QtCore.QObject):
             self._pump.update_settings(**known)
 
     def _on_frame(self, frame: Frame) -> None:
+        self._pending_frame = frame
+        if not self._draw_timer.isActive():
+            self._draw_timer.start()
+
+    def _draw_pending(self) -> None:
+        frame, self._pending_frame = self._pending_frame, None
+        if frame is None:
+            return
         pump = self._pump
         if frame.robot == self.selected:
             self.frame_ready.emit(frame)

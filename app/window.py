@@ -15,8 +15,10 @@ and are uploaded to the widgets; user actions become terminal calls.
 
 from __future__ import annotations
 
+import gc
 import math
 import sys
+import time
 
 import numpy as np
 
@@ -39,6 +41,8 @@ from widgets.view3d import View3D
 
 DEFAULT_SIZE = (1280, 800)
 TELEMETRY_PERIOD_S = 0.25  # the figures change slower than the points: 4 Hz is plenty
+TOPVIEW_PERIOD_S = 0.1  # the plan view is redrawn at ≤ 10 Hz: on software GL every repaint of
+# any widget re-composes the whole window, and the occupancy image changes at perception's rate
 GAMEPAD_START_MS = 300  # open the gamepad after the window is up (importing pygame takes ≈ 0.3 s)
 LINK_CAPACITY_BYTES_S = 11_520  # 115200 baud 8N1, the robot's UART (REFERENCE.md §3)
 BOX_RGBA = (1.0, 0.7, 0.2, 1.0)  # obstacle outside the corridor: amber
@@ -74,6 +78,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.frozen = False
         self.persist = True  # save layout and options on close
         self._last_telemetry_t = -math.inf
+        self._last_topview = -math.inf  # time.monotonic() of the last top view upload
         self._last_bytes: tuple[float, int] | None = None
         self._loaded_config_for: str = ""
         self._shown_robot: str = ""
@@ -262,23 +267,30 @@ class MainWindow(QtWidgets.QMainWindow):
         self.frames_drawn += 1
 
     def _show_scene(self, frame) -> None:
-        """Upload one frame's drawables to the 3D and top views."""
+        """Upload one frame's drawables to the 3D view, and to the top view at ≤ 10 Hz.
+
+        The top view goes first: its scene's repaint is then processed before the window's
+        update request, so both views reach the screen in one composition, not two."""
         snap = frame.snapshot
+        perception = snap.perception
+        blocking = frame.boxes_blocking
+        now = time.monotonic()
+        if now - self._last_topview >= TOPVIEW_PERIOD_S or now < self._last_topview:
+            self._last_topview = now
+            self.topview.set_scan(frame.planar)
+            self.topview.set_boxes(frame.boxes_lo, frame.boxes_hi, blocking)
+            if perception is not None:
+                self.topview.set_corridor(perception.corridor.polygon)
+                occ = perception.occupancy
+                self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)
         self.view3d.set_points(frame.xyz, frame.rgba, frame.total_points)
         self.view3d.set_frustum(frame.frustum, frame.frustum_pending)
-        self.topview.set_scan(frame.planar)
         self.view3d.set_planar(frame.planar)
-        blocking = frame.boxes_blocking
         colours = np.where(blocking[:, None], BOX_BLOCKING_RGBA, BOX_RGBA).astype(np.float32)
         self.view3d.set_boxes(frame.boxes_lo, frame.boxes_hi, colours)
-        self.topview.set_boxes(frame.boxes_lo, frame.boxes_hi, blocking)
-        perception = snap.perception
         if perception is not None:
             corridor = perception.corridor
             self.view3d.set_corridor(corridor.polygon, corridor.z_min, corridor.z_max)
-            self.topview.set_corridor(corridor.polygon)
-            occ = perception.occupancy
-            self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)
         self.scenes_drawn += 1
 
     def _show_status(self, frame) -> None:
@@ -363,6 +375,16 @@ class MainWindow(QtWidgets.QMainWindow):
         super().closeEvent(event)
 
 
+def freeze_startup_heap() -> None:
+    """Collect once, then move every object alive now (modules, Qt wrappers, the window) out of
+    the cyclic collector's reach (``gc.freeze``).  Start-up leaves ≈ 10⁵–10⁶ long-lived objects;
+    without this every full collection walks them all — measured 44–55 ms, on whichever thread
+    allocated last, holding the GIL, so the GUI thread stalls that long.  Objects created later
+    are collected as usual.  Called once by :func:`run_terminal` after the window is built."""
+    gc.collect()
+    gc.freeze()
+
+
 def make_application(argv: list[str] | None = None) -> QtWidgets.QApplication:
     """The QApplication, with GL contexts shared (a second GL view renders black otherwise)."""
     app = QtWidgets.QApplication.instance()
@@ -386,6 +408,7 @@ def run_terminal(args) -> int:
         window._default_layout()
         window.persist = False  # and a docs run must not overwrite the user's layout
     window.show()
+    freeze_startup_heap()
     options = {k: getattr(args, k) for k in ("seed", "speed", "scene") if getattr(args, k, None) is not None}
     window.connect_robot(getattr(args, "link", None) or DEFAULT_URI, **options)
     status = {"code": 0}

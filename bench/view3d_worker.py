@@ -7,7 +7,11 @@ streaming at its real pace — a `replay://` capture of the virtual robot (so th
 does not run in the terminal's process, as with a real robot; ``--sim`` runs `sim://demo`
 in-process instead) — adds N scene-like points to the
 session's store (bench.b_perception.scene_cloud, stamped now so the 20 s display decay keeps
-them), warms up for a second, then measures for ``--seconds``:
+them), waits until they are older than the perception window (``max_age_s``, 6 s: perception
+looks only at the last seconds of data, which a robot fills with ≤ 2000 points/s, so the
+N points stand for a long-running store the view draws but perception no longer reads;
+``--fresh`` measures right after the injection instead, with perception chewing all N points
+on the link thread at 10–20 Hz), warms up for a second, then measures for ``--seconds``:
 
 * ``fps`` — frames the GL widget actually swapped per second (QOpenGLWidget.frameSwapped);
 * ``stall_max_ms`` / ``stall_p99_ms`` — how late a 5 ms precise timer on the GUI thread
@@ -52,13 +56,15 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=int, default=None)
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--sim", action="store_true", help="run the virtual robot in this process")
+    ap.add_argument("--fresh", action="store_true",
+                    help="measure while the N points are still in perception's window (the pre-02:00 set-up)")
     args = ap.parse_args(argv)
 
     from PySide6 import QtCore
 
     from app.settings import Settings
     from app.terminal import Terminal
-    from app.window import DEFAULT_SIZE, MainWindow, make_application
+    from app.window import DEFAULT_SIZE, MainWindow, freeze_startup_heap, make_application
     from backend.session import DEFAULT_CAPACITY
     from bench.b_perception import scene_cloud
     from bench.streams import write_capture
@@ -80,6 +86,7 @@ def main(argv=None) -> int:
     window.persist = False
     window.resize(*DEFAULT_SIZE)
     window.show()
+    freeze_startup_heap()  # as app.window.run_terminal does
     out: dict = {"points": args.points}
     try:
         window.connect_robot(uri)
@@ -105,6 +112,8 @@ def main(argv=None) -> int:
         timer.setTimerType(QtCore.Qt.PreciseTimer)
         timer.timeout.connect(tick)
         timer.start(TICK_MS)
+        if not args.fresh:  # let the N points age out of perception's window (not the view's)
+            spin(session.perception.params.max_age_s + 0.5)
         spin(1.0)  # warm-up: first uploads, shader compiles
         swaps[0], gaps[:] = 0, []
         last[0] = time.perf_counter()

@@ -21,6 +21,9 @@ ROWS = (
     ("points", "Points stored"),
 )
 HISTORY_S = 60.0
+PLOT_PERIOD_S = 1.0
+"""The last-minute plot is redrawn at most once a second (of ``t``): on software GL every
+repaint re-composes the whole window, and a minute-long trend does not need more."""
 
 
 class TelemetryPanel(QtWidgets.QWidget):
@@ -47,6 +50,11 @@ class TelemetryPanel(QtWidgets.QWidget):
         self.plot.setLabel("bottom", "s")
         self.plot.addLegend(offset=(4, 4), labelTextSize="7pt")
         self.plot.setXRange(-HISTORY_S, 0, padding=0)
+        # The y range is set here, not auto-ranged while painting: a range found during the paint
+        # changes the axis and asks for a second repaint (a second composition of the window).
+        self.plot.getPlotItem().getViewBox().disableAutoRange()
+        self._y_top = 0.0
+        self._plotted_t = -float("inf")
         self._samples_curve = self.plot.plot(name="samples/s ÷ 100", pen=pg.mkPen((120, 220, 255), width=1.5))
         self._slices_curve = self.plot.plot(name="slices/s", pen=pg.mkPen((255, 190, 60), width=1.5))
         self._history: deque[tuple[float, float, float]] = deque(maxlen=int(HISTORY_S * 10))
@@ -63,19 +71,30 @@ class TelemetryPanel(QtWidgets.QWidget):
                 label.setText(text)
 
     def add_rates(self, t: float, samples_per_s: float, slices_per_s: float) -> None:
-        """Append one point to the last-minute plot (``t`` in seconds, any clock)."""
+        """Append one point to the last-minute plot (``t`` in seconds, any clock); the curves
+        are redrawn at most every :data:`PLOT_PERIOD_S`."""
         if self._history and t <= self._history[-1][0]:
             return
         self._history.append((t, samples_per_s, slices_per_s))
         while self._history and self._history[0][0] < t - HISTORY_S:
             self._history.popleft()
+        if t - self._plotted_t < PLOT_PERIOD_S:
+            return
+        self._plotted_t = t
         data = np.array(self._history, dtype=np.float32)
         age = data[:, 0] - np.float32(t)
-        self._samples_curve.setData(age, data[:, 1] / 100.0)
-        self._slices_curve.setData(age, data[:, 2])
+        samples, slices = data[:, 1] / 100.0, data[:, 2]
+        self._samples_curve.setData(age, samples)
+        self._slices_curve.setData(age, slices)
+        top = float(max(samples.max(), slices.max(), 1.0))
+        if top > self._y_top or top < 0.5 * self._y_top:  # grow at once, shrink with hysteresis
+            self._y_top = top * 1.15
+            self.plot.setYRange(0.0, self._y_top, padding=0)
 
     def clear(self) -> None:
         self._history.clear()
+        self._plotted_t = -float("inf")
+        self._y_top = 0.0
         self._samples_curve.setData([], [])
         self._slices_curve.setData([], [])
         for label in self.values.values():
