@@ -19,13 +19,17 @@ from backend.session import DEFAULT_CAPACITY, PERCEPTION_PERIOD_S, RobotSession
 
 
 class Gateway:
-    def __init__(self, hub: LinkHub | None = None, perception_period_s: float = PERCEPTION_PERIOD_S):
+    def __init__(self, hub: LinkHub | None = None, perception_period_s: float = PERCEPTION_PERIOD_S,
+                 perception_idle_period_s: float | None = None):
         """`hub`: run hub-capable links (serial://, tcp://) on this shared I/O thread (the
-        gateway owns it from now on); `perception_period_s`: each new session's default."""
+        gateway owns it from now on); `perception_period_s`, `perception_idle_period_s`: each
+        new session's defaults (RobotSession: None = perception always at the full rate; a
+        number = on demand, that floor otherwise)."""
         self._lock = threading.Lock()
         self._sessions: list[RobotSession] = []
         self.hub = hub
         self.perception_period_s = perception_period_s
+        self.perception_idle_period_s = perception_idle_period_s
 
     def connect(self, uri: str, *, name: str | None = None, mount: Mount | None = None,
                 capacity: int = DEFAULT_CAPACITY, start: bool = True,
@@ -36,7 +40,8 @@ class Gateway:
         link = open_link(uri, **link_options)
         session = RobotSession(link, mount=mount, name=self._unique_name(name or uri), capacity=capacity,
                                hub=self.hub if link.hub_capable else None,
-                               perception_period_s=perception_period_s or self.perception_period_s)
+                               perception_period_s=perception_period_s or self.perception_period_s,
+                               perception_idle_period_s=self.perception_idle_period_s)
         if start:
             session.start()  # raises LinkError before the session is registered
         with self._lock:

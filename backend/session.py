@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import collections
 import math
+import random
 import threading
 import time
 from dataclasses import asdict, dataclass, field, fields
@@ -254,12 +255,24 @@ class RobotSession:
 
     def __init__(self, link: Link, mount: Mount | None = None, name: str | None = None,
                  capacity: int = DEFAULT_CAPACITY, *, hub=None,
-                 perception_period_s: float = PERCEPTION_PERIOD_S):
+                 perception_period_s: float = PERCEPTION_PERIOD_S,
+                 perception_idle_period_s: float | None = None):
         """`hub`: a `backend.links.hub.LinkHub` to start the link on instead of its own thread.
         `perception_period_s`: perception runs at least this often, and on new slices at most
-        twice per period (default 0.1 s: 10–20 Hz); a fleet gateway may take e.g. 1 s."""
+        twice per period (default 0.1 s: 10–20 Hz); a fleet gateway may take e.g. 1 s.
+        `perception_idle_period_s`: None (default) = perception always at that rate; a number
+        = perception on demand: at `perception_period_s` (and after slice batches) only while
+        a verdict is needed — the arbiter in AUTO, or a viewer holding `want_perception()` —
+        otherwise only a floor update every `perception_idle_period_s` (e.g. 1 s for a fleet).
+        On a hub, perception updates wait until the hub's I/O is caught up (`LinkHub.when_idle`),
+        so they never sit in front of another robot's bytes."""
         if not perception_period_s > 0:
             raise ValueError("perception_period_s must be positive")
+        if perception_idle_period_s is not None and not perception_idle_period_s > 0:
+            raise ValueError("perception_idle_period_s must be positive (or None)")
+        self.perception_idle_period_s = None if perception_idle_period_s is None else float(perception_idle_period_s)
+        self._perception_viewers = 0
+        self._perception_deferred: float | None = None   # perf_counter of the batch waiting for a deferred update
         self.link = link
         self.hub = hub
         self.perception_period_s = float(perception_period_s)
@@ -306,6 +319,10 @@ class RobotSession:
         self._next_heartbeat_t = 0.0
         self._next_drive_t = 0.0
         self._next_perception_t = 0.0
+        # On demand, the first floor period is a fraction of one (by name, reproducibly), so a
+        # fleet's floor updates spread over the period instead of coming all in one instant.
+        self._perception_phase = (random.Random(self.name).random()
+                                  if self.perception_idle_period_s is not None else 1.0)
         # counters
         self._slices = 0
         self._samples = 0
@@ -410,7 +427,12 @@ class RobotSession:
                                         motion=(last.speed_mm_s / 1000.0, last.turn_mrad_s / 1000.0))
         self._perception_result = result
         self._last_perception_t = t
-        self._next_perception_t = t + self.perception_period_s
+        idle = self.perception_idle_period_s
+        if idle is None or self.perception_needed:
+            self._next_perception_t = t + self.perception_period_s
+        else:
+            self._next_perception_t = t + idle * self._perception_phase
+            self._perception_phase = 1.0
         return result
 
     def drive_setpoint(self, t: float) -> tuple[int, int, int] | None:
@@ -450,6 +472,8 @@ class RobotSession:
                     self._estop = False
                 self._send(p.EStop(0))
             self._next_drive_t = 0.0  # a new mode goes out on the next tick
+            if data.get("to") == Mode.AUTO.value and self.perception_idle_period_s is not None:
+                self._next_perception_t = 0.0  # AUTO needs a fresh verdict now, not at the floor
             self._tick_soon()
         self.events.publish(Event(t, kind, text, dict(data)))
 
@@ -480,12 +504,53 @@ class RobotSession:
             # New 3D data: the obstacle verdict follows at once, not at the next 10 Hz tick.
             # The gap counts only slice-driven updates: a floor update just before a slice
             # must not make the slice wait for the next floor (at 7.5 Hz it lands 33 ms ahead).
-            if t - self._last_batch_perception_t >= self._perception_gap_s - _TIMER_SLACK_S:
+            if (t - self._last_batch_perception_t >= self._perception_gap_s - _TIMER_SLACK_S
+                    and self.perception_needed):
                 self._last_batch_perception_t = t
+                if self.hub is not None:
+                    self._defer_perception(entered)
+                    return
                 self.update_perception(t)
                 verdict_ms = (time.perf_counter() - entered) * 1000.0
                 with self._lock:
                     self._verdict_ms.append(verdict_ms)
+
+    @property
+    def perception_needed(self) -> bool:
+        """True while perception runs at its full rate: always unless on demand
+        (`perception_idle_period_s`), then in AUTO mode or while a viewer wants it."""
+        return (self.perception_idle_period_s is None or self._perception_viewers > 0
+                or self.arbiter.mode is Mode.AUTO)
+
+    def want_perception(self) -> Callable[[], None]:
+        """A viewer (a panel showing obstacles, a monitor) wants verdicts at the full rate from
+        now on; returns the function that says it no longer does. Any thread."""
+        with self._lock:
+            self._perception_viewers += 1
+        self._next_perception_t = 0.0   # the first verdict comes on the next tick
+        self._tick_soon()
+        released = []
+
+        def release():
+            with self._lock:
+                if not released:
+                    released.append(True)
+                    self._perception_viewers -= 1
+        return release
+
+    def _defer_perception(self, entered: float) -> None:
+        """On a hub: run the update when the hub's I/O is caught up (at most one waiting)."""
+        if self._perception_deferred is None:
+            self._perception_deferred = entered
+            self.hub.when_idle(self.link, self._run_deferred_perception)
+
+    def _run_deferred_perception(self) -> None:
+        entered, self._perception_deferred = self._perception_deferred, None
+        self.update_perception(self.link.clock())
+        if entered is not None:
+            verdict_ms = (time.perf_counter() - entered) * 1000.0
+            with self._lock:
+                self._verdict_ms.append(verdict_ms)
 
     def on_tick(self, t: float) -> float:
         """Periodic work at link time t; returns the link time at which something is next due
@@ -493,7 +558,11 @@ class RobotSession:
         self._now = t
         self._switch_mount()
         if t + _TIMER_SLACK_S >= self._next_perception_t:  # the floor, when no slices come
-            self.update_perception(t)
+            if self.hub is not None:
+                self._next_perception_t = math.inf  # until the deferred update has run
+                self._defer_perception(None)
+            else:
+                self.update_perception(t)
         if t + _TIMER_SLACK_S >= self._next_heartbeat_t:
             self._send(p.Heartbeat(round(t * 1000) & 0xFFFFFFFF, 0))
             self._next_heartbeat_t = max(self._next_heartbeat_t + HEARTBEAT_PERIOD_S, t)
@@ -536,7 +605,7 @@ class RobotSession:
             if config_id not in self._config_pending:   # echoed (or superseded): done
                 self._config_retry = None
                 return
-            if t - sent_t < CONFIG_RETRY_S:
+            if t - sent_t < CONFIG_RETRY_S - _TIMER_SLACK_S:
                 return
             if tries >= CONFIG_TRIES:
                 self._config_retry = None

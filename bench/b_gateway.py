@@ -23,7 +23,11 @@ N is stepped up until a criterion fails; the largest N that met both is the figu
 same steps are run with perception off (`--ingest-only`) to show where the ceiling is, and
 both again with the alternative design the bench compares against: the same sessions driven
 by one `selectors` thread for all ports instead of one link thread each (`--selector`).
-This process's own writing costs CPU on the same 2 cores; it is part of the measurement.
+This process's own writing costs CPU on the same 2 cores; it is part of the measurement: the
+feeder (one process, all N ptys) and the gateway are not pinned, the kernel places both on
+the 2 cores.  Modes ``hub_*`` run the shipped `Gateway(hub=LinkHub(tick_period_s=0.02))`:
+ingest only, perception at 1–2 Hz, at 10–20 Hz, and on demand (full rate for 5 watched
+robots, a 1 s floor for the others).
 """
 from __future__ import annotations
 
@@ -255,7 +259,7 @@ def run(ctx: Context) -> None:
            f"{costs['full'] - costs['ingest_only']:.1f}; one interpreter lock ≈ one core → ≈ "
            f"{projected.median:.0f} robots at most")
 
-    steps = ctx.pick([1, 5, 10], [1, 5, 10, 20, 30, 50, 75, 100, 150])
+    steps = ctx.pick([1, 5, 10], [1, 5, 10, 20, 30, 50, 75, 100, 125, 150])
     modes = {  # name: (ingest only, one selector thread instead of a thread per link, worker options)
         "full": (False, False, ()), "ingest_only": (True, False, ()),
         "selector_full": (False, True, ()), "selector_ingest_only": (True, True, ()),
@@ -263,6 +267,8 @@ def run(ctx: Context) -> None:
         "hub_ingest_only": (True, False, HUB_OPTIONS),
         "hub_perception_1hz": (False, False, HUB_OPTIONS + ("--perception-period=1.0",)),
         "hub_full": (False, False, HUB_OPTIONS),
+        # perception on demand: full rate for the 5 robots a viewer watches, a 1 s floor for the rest
+        "hub_on_demand": (False, False, HUB_OPTIONS + ("--perception-idle-period=1.0", "--watch=5")),
     }
     rows, best = [], {}
     for mode, (ingest_only, selector, worker_options) in modes.items():
@@ -286,9 +292,10 @@ def run(ctx: Context) -> None:
     r.note(f"streams: {source}, paced at {LINK_BYTES_PER_S} B/s per robot in {TICK_S * 1000:.0f} ms chunks, "
            f"{seconds:g} s per step; criteria: zero loss and p99 ≤ {p99_limit:g} ms; the largest N stepped "
            f"that met both")
-    # The goal is for a gateway as shipped: perception on (every 100 ms, or 1 s on the hub);
+    # The goal is for a gateway as shipped: perception on (every 100 ms, 1 s on the hub, or on
+    # demand with a 1 s floor);
     # the ingest-only and bare-selector modes are the bench's own probes of where time goes.
-    shipped = [m for m in ("full", "hub_full", "hub_perception_1hz") if m in best]
+    shipped = [m for m in ("full", "hub_full", "hub_perception_1hz", "hub_on_demand") if m in best]
     top = max(shipped, key=lambda m: best[m])
     r.goal(f"≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms (best shipped set-up: {top})",
            best[top], 100, True, "robots")

@@ -1,7 +1,8 @@
 """Child process of the gateway-scale benchmark: one gateway process, N serial robots.
 
     python -m bench.gateway_worker [--ingest-only] [--selector] [--hub] [--tick=S]
-                                   [--perception-period=S] PTY …
+                                   [--perception-period=S] [--perception-idle-period=S]
+                                   [--watch=K] PTY …
 
 Default: one `serial://PTY` session per argument through `backend.gateway.Gateway` — each
 with its own link thread (pyserial, 5 ms reads, ticks every ≤ 10 ms), decoder, store and
@@ -16,6 +17,9 @@ every 10 ms.  ``--ingest-only`` skips perception (decode, reconstruct, store onl
 (backend/links/hub.py) — the real `serial://` links, all served by one selectors thread,
 ticked every ``--tick`` seconds (default 0.01).  ``--perception-period=S`` gives every
 session `perception_period_s=S` (default 0.1: perception at 10–20 Hz; 1.0 → 1–2 Hz).
+``--perception-idle-period=S`` makes perception on demand (`perception_idle_period_s=S`: the
+full rate only in AUTO or while watched, a floor every S seconds otherwise) and
+``--watch=K`` has the first K robots watched (`session.want_perception()`), as a viewer would.
 
 Prints ``ready`` once all robots are open and waits for a line on stdin; then prints one
 JSON line: per robot, the perf_counter stamp at which each slice had been stored (in order)
@@ -96,6 +100,8 @@ def main(argv=None) -> int:
         gateway_options["hub"] = LinkHub(tick_period_s=float(values.get("tick", TICK_S)))
     if "perception-period" in values:
         gateway_options["perception_period_s"] = float(values["perception-period"])
+    if "perception-idle-period" in values:  # perception on demand, this floor otherwise
+        gateway_options["perception_idle_period_s"] = float(values["perception-idle-period"])
     gateway = TimedGateway(perception=not ingest_only, **gateway_options)
     stop = threading.Event()
     loop = None
@@ -113,6 +119,8 @@ def main(argv=None) -> int:
             loop.start()
         else:
             sessions = [gateway.connect(f"serial://{port}") for port in ports]
+            for s in sessions[:int(values.get("watch", 0))]:
+                s.want_perception()  # as a viewer showing these robots' obstacles would
             deadline = time.monotonic() + 30
             while time.monotonic() < deadline and not all(s.link.state is LinkState.CONNECTED for s in sessions):
                 time.sleep(0.01)

@@ -3,6 +3,7 @@ import socket
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from backend.gateway import Gateway
@@ -285,3 +286,66 @@ def test_perception_period_sets_the_floor_rate(period, expected):
     for k in range(1, 301):  # 3 s of link clock in 10 ms ticks, no data
         session.on_tick(k * 0.01)
     assert abs(len(runs) - expected) <= 1, runs
+
+
+class DueSink(CollectingSink):
+    """A sink whose on_tick says when it next has something due (as RobotSession's does)."""
+
+    def __init__(self, period):
+        super().__init__()
+        self.period = period
+        self.threads = set()
+
+    def on_tick(self, t):
+        super().on_tick(t)
+        self.threads.add(threading.current_thread().name)
+        return t + self.period
+
+
+def test_hub_ticks_a_sink_when_it_says_and_request_tick_brings_it_forward(tmp_path):
+    hub = LinkHub(tick_period_s=0.01)
+    ptys = [Pty(tmp_path / f"r{i}") for i in range(3)]
+    try:
+        sinks = [DueSink(0.08), DueSink(0.03), DueSink(30.0)]
+        links = [_serial_on_hub(pty, hub, sink)[0] for pty, sink in zip(ptys, sinks)]
+        wait_for(lambda: len(sinks[0].ticks) >= 6, what="six ticks of the 80 ms sink")
+        for sink in sinks[:2]:
+            gaps = np.diff(sink.ticks)
+            assert gaps.min() >= sink.period - 1e-6   # never before the time the sink asked for
+        assert len(sinks[1].ticks) > len(sinks[0].ticks)  # the 30 ms sink more often, in order
+        assert sinks[0].threads == {"link hub"}
+        far = len(sinks[2].ticks)
+        assert far <= 2                                  # asked for 30 s: not ticked every period
+        hub.request_tick(links[2])
+        wait_for(lambda: len(sinks[2].ticks) > far, what="the requested tick")
+    finally:
+        hub.close()
+        for pty in ptys:
+            pty.close()
+
+
+def test_when_idle_jobs_run_on_the_hub_thread_after_the_bytes_that_are_ready(tmp_path):
+    hub = LinkHub()
+    pty = Pty(tmp_path / "r")
+    try:
+        link, sink = _serial_on_hub(pty, hub)
+        wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
+        ran = []
+
+        def job():
+            ran.append((threading.current_thread().name, bytes(sink.data)))
+
+        def on_bytes(data, t, inner=sink.on_bytes):
+            inner(data, t)
+            if len(sink.data) == len(data):      # the first chunk queues a job …
+                hub.when_idle(link, job)
+        sink.on_bytes = on_bytes
+        pty.write(b"first")
+        wait_for(lambda: ran, what="the idle job")
+        assert ran == [("link hub", b"first")]
+        hub.when_idle(link, lambda: 1 / 0)       # a job that raises closes its link only
+        wait_for(lambda: link.state is LinkState.CLOSED, what="closed")
+        assert hub.running
+    finally:
+        hub.close()
+        pty.close()

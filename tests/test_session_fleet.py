@@ -1,6 +1,7 @@
 """RobotSession for a fleet: the ingest path's shortcuts give the same points as the plain path,
 and perception runs where a verdict is needed. Driven by hand with a set clock: nothing sleeps."""
 import numpy as np
+import pytest
 
 from backend import protocol as p
 from backend.geometry import Mount, to_odom
@@ -64,3 +65,71 @@ def test_an_unfinished_rotation_is_published_when_the_next_begins_and_dropped_on
     feed(s, link, robot_frames([p.PlanarScan.from_samples(2, 1, p.PlanarFlag.LAST_CHUNK, betas[:10], dist[:10])],
                                first_seq=3), t=0.4)
     assert len(s.planar.get().xyz) == 10
+
+
+# -- ticks on demand: on_tick says when it next has something due -----------------------------
+
+def test_on_tick_returns_the_next_deadline_of_its_timers():
+    link, s = connected_session()
+    assert s.on_tick(0.0) == pytest.approx(0.05)                # drive (50 ms) before perception (100 ms), heartbeat (200 ms)
+    assert s.on_tick(0.05) == pytest.approx(0.1)                # drive and perception floor both at 0.1
+    link.t = 0.07
+    s.set_config(p.ScanConfig(-3000, 3000, 0, 2000, 100, 20, 2, 1))   # the retry is due at 0.57
+    assert s.on_tick(0.1) == pytest.approx(0.15)
+    for t in (0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5):
+        assert s.on_tick(t) == pytest.approx(t + 0.05)
+    assert [type(m).__name__ for m in link.take_sent()].count("ConfigSet") == 1
+    assert s.on_tick(0.55) == pytest.approx(0.57)                 # the retry comes before the next drive
+    s.on_tick(0.57)
+    assert [type(m).__name__ for m in link.take_sent()].count("ConfigSet") == 1  # resent
+
+
+class CountingSession(RobotSession):
+    def _bench_init(self):
+        self.update_times = []
+
+    def update_perception(self, t):
+        self.update_times.append(t)
+        return super().update_perception(t)
+
+
+def _slice_every(s, link, times, seq0=0):
+    for k, t in enumerate(times):
+        feed(s, link, robot_frames([p.ScanSlice.from_samples(k & 0xFFFF, 0, 0, 1000, 1000, np.array([0, 64]),
+                                                              np.array([1500, 1600]))], first_seq=seq0 + k), t=t)
+        s.on_tick(t)
+
+
+def test_perception_on_demand_follows_auto_mode_and_viewers():
+    link = HandLink()
+    s = CountingSession(link, perception_idle_period_s=1.0, name="robot-a")
+    s._bench_init()
+    s.on_link_state(LinkState.CONNECTED, "by hand")
+    assert not s.perception_needed
+    times = [round(0.1 * k, 3) for k in range(1, 31)]          # a slice batch every 100 ms for 3 s
+    _slice_every(s, link, times)
+    idle_updates = len(s.update_times)
+    assert 2 <= idle_updates <= 4                               # the 1 s floor only, not 30 batches
+    s.arbiter.engage_auto(3.0)
+    assert s.perception_needed
+    s.on_tick(3.0)
+    assert s.update_times[-1] == 3.0                            # AUTO gets a verdict at once
+    before = len(s.update_times)
+    _slice_every(s, link, [round(3.0 + 0.1 * k, 3) for k in range(1, 11)], seq0=30)
+    assert len(s.update_times) - before >= 10                   # every batch (≥ 50 ms apart) in AUTO
+    s.arbiter.stop(4.0)
+    assert not s.perception_needed
+    release = s.want_perception()                               # a viewer opens the obstacles panel
+    assert s.perception_needed
+    release()
+    release()                                                   # releasing twice counts once
+    assert not s.perception_needed and s._perception_viewers == 0
+
+
+def test_without_an_idle_period_perception_is_always_at_full_rate():
+    link = HandLink()
+    s = CountingSession(link)
+    s._bench_init()
+    s.on_link_state(LinkState.CONNECTED, "by hand")
+    _slice_every(s, link, [round(0.1 * k, 3) for k in range(1, 21)])
+    assert s.perception_needed and len(s.update_times) >= 20    # the terminal's behaviour, unchanged

@@ -33,6 +33,7 @@ and rplidar:// keep their own threads. A sink that raises takes only its own lin
 """
 from __future__ import annotations
 
+import collections
 import heapq
 import itertools
 import os
@@ -48,6 +49,8 @@ from .base import TICK_S, LinkError, LinkState, StreamLink
 CONNECT_TIMEOUT_S = 3.0
 #: The hub thread wakes at least this often even with nothing due (bounded waits only).
 MAX_WAIT_S = 0.5
+#: A `when_idle` job runs after this long even if the ports never all fall quiet.
+IDLE_JOB_MAX_WAIT_S = 0.25
 _READ = selectors.EVENT_READ
 
 
@@ -87,6 +90,7 @@ class LinkHub:
         self._requests: list[tuple[str, StreamLink, threading.Event | None]] = []
         self._dirty: set[StreamLink] = set()
         self._tick_requests: set[StreamLink] = set()
+        self._idle_jobs: collections.deque = collections.deque()   # (link, fn, queued at)
         self._slots: dict[StreamLink, _Slot] = {}     # hub thread only
         self._timers: list[tuple[float, int, object, _Slot]] = []
         self._seq = itertools.count()
@@ -128,6 +132,16 @@ class LinkHub:
         should go out now rather than at the time the sink's last on_tick asked for)."""
         with self._lock:
             self._tick_requests.add(link)
+        if threading.current_thread() is not self._thread:
+            self._wake()
+
+    def when_idle(self, link: StreamLink, fn) -> None:
+        """Run `fn()` on the hub thread once no port has bytes waiting — the I/O is caught up —
+        (or after `IDLE_JOB_MAX_WAIT_S` at the latest, so a saturated hub still runs it): work
+        that may take milliseconds (a perception update) never sits in front of another
+        link's bytes. Jobs run one per turn, oldest first; a job raising closes `link` only."""
+        with self._lock:
+            self._idle_jobs.append((link, fn, time.monotonic()))
         if threading.current_thread() is not self._thread:
             self._wake()
 
@@ -173,9 +187,12 @@ class LinkHub:
                 if self._closed:
                     break
                 wait = MAX_WAIT_S
-                if self._timers:
+                if self._idle_jobs:
+                    wait = 0.0  # only look whether bytes wait; if none, run a job below
+                elif self._timers:
                     wait = min(wait, max(0.0, self._timers[0][0] - time.monotonic()))
-                for key, mask in self._selector.select(wait):
+                events = self._selector.select(wait)
+                for key, mask in events:
                     slot = key.data
                     if slot is None:
                         self._drain_wake()
@@ -185,6 +202,9 @@ class LinkHub:
                         self._on_ready(slot, mask)
                 self._run_timers()
                 self._flush_dirty()
+                if self._idle_jobs and (not events or self._idle_jobs[0][2] + IDLE_JOB_MAX_WAIT_S
+                                        <= time.monotonic()):
+                    self._run_idle_job()
         finally:
             for slot in list(self._slots.values()):
                 self._drop(slot)
@@ -212,6 +232,13 @@ class LinkHub:
             except Exception as exc:
                 self._fail(slot, exc)
 
+    def _run_idle_job(self) -> None:
+        with self._lock:
+            link, fn, _ = self._idle_jobs.popleft()
+        slot = self._slots.get(link)
+        if slot is not None and slot.alive:
+            self._guard(slot, fn)
+
     def _drain_wake(self) -> None:
         try:
             while os.read(self._wake_r, 4096):
@@ -237,8 +264,9 @@ class LinkHub:
         self._at(now, self._tick, slot)
         self._guard(slot, self._connected, slot, link._handle, False)
 
-    def _drop(self, slot: _Slot | None) -> None:
-        """Forget a link (it stays open; its owner closes the transport)."""
+    def _drop(self, slot: _Slot | None, done: bool = True) -> None:
+        """Forget a link (it stays open; its owner closes the transport). `done=False`: the
+        caller sets `link._hub_done` itself, once it has closed the link (wait() returns then)."""
         if slot is None or not slot.alive:
             return
         slot.alive = False
@@ -253,7 +281,8 @@ class LinkHub:
         self._slots.pop(slot.link, None)
         with self._lock:
             self._dirty.discard(slot.link)
-        slot.link._hub_done.set()
+        if done:
+            slot.link._hub_done.set()
 
     def _guard(self, slot: _Slot, fn, *args) -> bool:
         """Run one link's step; a bug (a sink raising) closes that link only. False if it did."""
@@ -268,9 +297,10 @@ class LinkHub:
         link = slot.link
         print(f"link hub: {link.uri} failed:", file=sys.stderr)
         traceback.print_exc()
-        self._drop(slot)
+        self._drop(slot, done=False)
         link._close_transport()
         link._set_state(LinkState.CLOSED, f"link thread failed: {type(exc).__name__}: {exc}")
+        link._hub_done.set()
 
     # timers: (due, seq, callback, slot); a dropped slot's timers are skipped when they fire
     def _at(self, due: float, callback, slot: _Slot) -> None:
@@ -365,9 +395,10 @@ class LinkHub:
         link = slot.link
         t = link.clock()
         if link.stop_at is not None and t >= link.stop_at:
-            self._drop(slot)  # ended by itself, as a link thread does at stop_at
+            self._drop(slot, done=False)  # ended by itself, as a link thread does at stop_at
             link._close_transport()
             link._set_state(LinkState.CLOSED, "end time reached")
+            link._hub_done.set()
             return
         due = slot.sink.on_tick(t) if slot.sink is not None else None
         now = time.monotonic()
