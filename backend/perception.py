@@ -352,6 +352,7 @@ def _cluster_voxels(ijk: np.ndarray, cell_voxels: int) -> tuple[np.ndarray, int]
 
 
 _HALF_26 = half_neighbourhood(1)
+_ALL, _ANY = np.logical_and.reduce, np.logical_or.reduce  # 1-D: no Python-level wrapper
 _INT64_MAX, _INT64_MIN = int(np.iinfo(np.int64).max), int(np.iinfo(np.int64).min)
 _DENSE_CELLS_PER_CELL = 64  # a grid look-up table instead of sorting + searching, up to this size
 
@@ -408,7 +409,7 @@ def _split_large_clusters(label: np.ndarray, n: int, ijk: np.ndarray, tile_voxel
         np.maximum.at(hi, label, ij[:, axis])
         hi -= lo
         large_cluster |= hi >= tile_voxels  # extent hi − lo + 1 > tile
-    if not large_cluster.any():
+    if not _ANY(large_cluster):
         return label, n  # dense already: what the relabelling below would give back
     large = large_cluster[label]
     # Voxels of large clusters take their tile (x, y) on the grid; the others (0, 0).  The
@@ -466,13 +467,13 @@ def _connected_components(n: int, a: np.ndarray, b: np.ndarray) -> tuple[np.ndar
     for _ in range(n):
         ra, rb = parent[a], parent[b]
         differ = ra != rb
-        if not differ.any():
+        if not _ANY(differ):
             break
         ra, rb = ra[differ], rb[differ]
         np.minimum.at(parent, np.maximum(ra, rb), np.minimum(ra, rb))  # hook roots: the smaller index wins, so no cycles
         while True:  # compress: point every node at its root
             grand = parent[parent]
-            if (grand == parent).all():
+            if _ALL(grand == parent):
                 break
             parent = grand
     # A node's parent is never above it, so each root is its component's smallest member and
@@ -541,7 +542,7 @@ def spin_clear(xy: np.ndarray, params: PerceptionParams) -> bool:
     inside = r2 <= params.turn_radius_m ** 2
     if params.ignore_own_footprint:
         inside &= ~_inside_body(xy[:, 0], xy[:, 1], params)
-    return not inside.any()
+    return not _ANY(inside)
 
 
 def corridor_polygon(curvature: float, params: PerceptionParams, in_place: bool = False,
@@ -668,7 +669,7 @@ class Perception:
             voxels = _Voxels.build(split.solid_xyz, p)
             solid_xyz, solid_t = split.solid_xyz, split.solid_t
             if voxels.kept is not None:
-                solid_xyz, solid_t = np.compress(voxels.kept, solid_xyz, axis=0), solid_t[voxels.kept]
+                solid_xyz, solid_t = solid_xyz.compress(voxels.kept, axis=0), solid_t[voxels.kept]
             columns = _Columns.of(voxels, p)
 
             corridor = self._corridor(motion)
@@ -696,7 +697,7 @@ class Perception:
         if not isinstance(points, PointSet):
             xyz = np.asarray(points, dtype=np.float32).reshape(-1, 3)
             if not np.isfinite(xyz).all():
-                xyz = np.compress(_rows_finite(xyz), xyz, axis=0)
+                xyz = xyz.compress(_rows_finite(xyz), axis=0)
             t = np.full(len(xyz), now, np.float64)
             keep = None
             newest_t = float(now) if len(xyz) else -math.inf
@@ -710,19 +711,19 @@ class Perception:
             if not all_finite:
                 keep &= _rows_finite(xyz)
             mirrored = points.kind == KIND_MIRRORED
-            if mirrored.any():
+            if _ANY(mirrored):
                 newest = int(points.sweep.max(where=mirrored, initial=0))
                 oldest_kept = newest - (p.keep_sweeps - 1)
                 if oldest_kept > 0:
                     keep &= ~mirrored | (points.sweep >= oldest_kept)
-            if keep.all():
+            if _ALL(keep):
                 keep = None
                 newest_t = float(t.max())
             else:
                 newest_t = float(t.max(where=keep, initial=-math.inf))
                 if not all_finite:
                     # select first, so the frame change below meets no inf or nan
-                    xyz, t, keep = np.compress(keep, xyz, axis=0), t[keep], None
+                    xyz, t, keep = xyz.compress(keep, axis=0), t[keep], None
         xyz = odom_to_robot(xyz, x0, y0, heading)
         x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
         ax, ay = np.abs(x), np.abs(y)
@@ -737,7 +738,7 @@ class Perception:
         if p.ignore_own_footprint:
             solid &= ~((ax <= p.robot_length_m / 2) & (ay <= p.robot_width_m / 2))  # _inside_body
         # (np.compress / np.take along axis 0: several times faster than xyz[mask] here)
-        return _Split(np.compress(floor, xyz, axis=0), np.compress(solid, xyz, axis=0), t[solid],
+        return _Split(xyz.compress(floor, axis=0), xyz.compress(solid, axis=0), t[solid],
                       int(np.count_nonzero(near)), newest_t)
 
     @property
@@ -792,16 +793,16 @@ class Perception:
                  ).argsort(kind="stable")
         starts = np.zeros(n_clusters, np.int64)
         np.cumsum(count[:-1], out=starts[1:])
-        sorted_xyz = np.take(xyz, order, axis=0)
+        sorted_xyz = xyz.take(order, axis=0)
         lo = np.minimum.reduceat(sorted_xyz, starts, axis=0)
         hi = np.maximum.reduceat(sorted_xyz, starts, axis=0)
         centroid = np.add.reduceat(sorted_xyz.astype(np.float64), starts, axis=0) / count[:, None]
-        last_t = np.maximum.reduceat(np.take(t, order), starts)
+        last_t = np.maximum.reduceat(t.take(order), starts)
         in_corridor = np.zeros(n_clusters, bool)
         in_corridor[voxel_label[corridor_voxels]] = True
 
         keep = count >= p.min_obstacle_points
-        if not keep.all():
+        if not _ALL(keep):
             keep = keep.nonzero()[0]
             lo, hi, centroid, count, last_t, in_corridor = (
                 v[keep] for v in (lo, hi, centroid, count, last_t, in_corridor))
@@ -872,7 +873,7 @@ class Perception:
 
     def _expire(self, now: float) -> None:
         alive = self._tracks.last_update >= now - self.params.forget_after_s
-        if not alive.all():
+        if not _ALL(alive):
             self._tracks = self._tracks.select(alive)
 
 
@@ -908,7 +909,7 @@ class _Voxels:
         counts = None
         if grid is None:
             keys, inverse, first = _unique_inverse(voxel_keys(ijk))
-            ijk_voxel = np.take(ijk, first, axis=0)
+            ijk_voxel = ijk.take(first, axis=0)
         else:
             lin, lo, dims = grid
             box = int(dims[0]) * int(dims[1]) * int(dims[2])
@@ -929,17 +930,17 @@ class _Voxels:
                 np.not_equal(sorted_lin[1:], sorted_lin[:-1], out=new[1:])
                 inverse = np.empty(n, np.intp)
                 inverse[order] = new.cumsum() - 1
-                ijk_voxel = np.take(ijk, order[new], axis=0)
+                ijk_voxel = ijk.take(order[new], axis=0)
             keys = voxel_keys(ijk_voxel)
         kept = None
         if params.min_voxel_points > 1:
             if counts is None:
                 counts = np.bincount(inverse, minlength=len(keys))
             enough = counts >= params.min_voxel_points
-            if not enough.all():
+            if not _ALL(enough):
                 kept = enough[inverse]
                 inverse = (np.cumsum(enough) - 1)[inverse[kept]]
-                keys, ijk_voxel = keys[enough], np.compress(enough, ijk_voxel, axis=0)
+                keys, ijk_voxel = keys[enough], ijk_voxel.compress(enough, axis=0)
         return cls(keys, ijk_voxel, inverse, params.voxel_m, kept)
 
     @property
@@ -1015,7 +1016,7 @@ class _Columns:
         new = np.empty(b, bool)
         new[0] = True
         np.not_equal(column_key[1:], column_key[:-1], out=new[1:])
-        xy = ((np.take(voxels.ijk[:, :2], band_idx[new], axis=0) + 0.5) * voxels.voxel_m).astype(np.float32)
+        xy = ((voxels.ijk[:, :2].take(band_idx[new], axis=0) + 0.5) * voxels.voxel_m).astype(np.float32)
         of_band = new.cumsum()
         of_band -= 1
         return cls(band, band_idx, xy, of_band)
@@ -1054,7 +1055,7 @@ def _corridor_hits(blocking_xy: np.ndarray, corridor: Corridor, planning: Percep
         hit = np.einsum("ij,ij->i", xy, xy) <= planning.turn_radius_m ** 2
         if planning.ignore_own_footprint:
             hit &= ~_inside_body(xy[:, 0], xy[:, 1], planning)
-        return (0.0 if hit.any() else math.inf), hit
+        return (0.0 if _ANY(hit) else math.inf), hit
     if corridor.reverse:
         xy[:, 0] *= -1
     travel = _travel(xy, corridor.turn_rad_per_m, planning)
@@ -1096,7 +1097,7 @@ def _occupancy(floor_xyz: np.ndarray, voxels: _Voxels, in_band: np.ndarray,
         f -= first
         ok = (f[:, 0] >= 0) & (f[:, 0] < n) & (f[:, 1] >= 0) & (f[:, 1] < n)
         cell = f[:, 1] * n + f[:, 0]
-        flat[cell if ok.all() else cell[ok]] = CELL_FLOOR
+        flat[cell if _ALL(ok) else cell[ok]] = CELL_FLOOR
     if len(voxels.keys):
         ij = voxels.ijk[:, :2] - first
         ok = (ij[:, 0] >= 0) & (ij[:, 0] < n) & (ij[:, 1] >= 0) & (ij[:, 1] < n)
