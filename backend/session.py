@@ -505,7 +505,7 @@ class RobotSession:
             # The gap counts only slice-driven updates: a floor update just before a slice
             # must not make the slice wait for the next floor (at 7.5 Hz it lands 33 ms ahead).
             if (t - self._last_batch_perception_t >= self._perception_gap_s - _TIMER_SLACK_S
-                    and self.perception_needed):
+                    and (self.perception_idle_period_s is None or self.perception_needed)):
                 self._last_batch_perception_t = t
                 if self.hub is not None:
                     self._defer_perception(entered)
@@ -686,6 +686,10 @@ class RobotSession:
         chunks, self._planar_chunks = self._planar_chunks, []
         rotation, self._planar_rotation = self._planar_rotation, None
         self.planar.publish(chunks, self.mount, self._planar_t, rotation)
+        if self.hub is None and self.perception_idle_period_s is None:
+            # the terminal's set-up: perception reads every rotation anyway, so build it now,
+            # between frames, rather than inside the next slice's perception update (verdict)
+            self.planar.get()
 
     def _clear_planar(self) -> None:
         self.planar.clear()
