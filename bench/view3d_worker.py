@@ -94,7 +94,8 @@ def main(argv=None) -> int:
             raise RuntimeError(f"the terminal did not connect {uri}")
         session = terminal.current().session
         xyz, _, sweep, kind = scene_cloud(args.points)
-        session.points.append(xyz, session.link.clock(), sweep=0, kind=kind)
+        injected_t = session.link.clock()
+        session.points.append(xyz, injected_t, sweep=0, kind=kind)
         if args.budget is not None:  # after the window restored its own options
             terminal.set_view_options(point_budget=args.budget if args.budget > 0 else 1 << 62)
 
@@ -112,8 +113,11 @@ def main(argv=None) -> int:
         timer.setTimerType(QtCore.Qt.PreciseTimer)
         timer.timeout.connect(tick)
         timer.start(TICK_MS)
-        if not args.fresh:  # let the N points age out of perception's window (not the view's)
-            spin(session.perception.params.max_age_s + 0.5)
+        if not args.fresh:  # let the N points age out of perception's window (not the view's):
+            # on the link clock, which lags the wall clock while perception chews a big window
+            aged = injected_t + session.perception.params.max_age_s + 0.5
+            if not spin(60, lambda: session.link.clock() >= aged):
+                raise RuntimeError("the injected points did not age out of perception's window in 60 s")
         spin(1.0)  # warm-up: first uploads, shader compiles
         swaps[0], gaps[:] = 0, []
         last[0] = time.perf_counter()

@@ -70,6 +70,11 @@ class View3D(QtWidgets.QWidget):
         self.gl = gl.GLViewWidget()
         self.gl.setBackgroundColor(QtGui.QColor(*BACKGROUND))
         self.gl.setMinimumSize(320, 240)
+        # The GL texture covers the whole widget: without these, every GL frame also repaints the
+        # raster area beneath it (this widget and the main window, ≈ 500 × 570 px) and uploads it
+        # again for the window's composition — measured 106 raster repaints in 4 s at 30 fps.
+        self.gl.setAttribute(QtCore.Qt.WA_OpaquePaintEvent)
+        self.gl.setAttribute(QtCore.Qt.WA_NoSystemBackground)
 
         self._grid = gl.GLGridItem()
         self._grid.setSize(12, 12)
