@@ -5,7 +5,7 @@ I/O thread (`on_bytes`, `on_tick`, `on_link_state`); commands (`drive`, `estop`,
 `set_config`, `request`) may be called from any thread; `snapshot()` hands copies to the GUI.
 
     bytes ─► protocol.Decoder ─► ScanSlice   ─► Mount.points_from_samples ─► to_odom ─► PointBuffer
-                                 PlanarScan  ─► Mount.planar_from_samples ─► to_odom ─► LatestScan
+                                 PlanarScan  ─► (per rotation, on first read) planar_from_samples ─► to_odom ─► PlanarRotations
                                  ConfigApplied / Heartbeat / Telemetry / Odometry / Error ─► state, events
 
 Periodic output comes from `on_tick`, on the link's clock (so a simulation at 20× real time
@@ -14,6 +14,11 @@ gets its heartbeats at the right simulated times): HEARTBEAT every 200 ms; perce
 20 Hz from the session's `arbiter` (`backend.control`, the one place of takeover arbitration)
 in every mode but IDLE, zero speed included, and for 0.5 s after an IDLE stop — so the robot's
 own 500 ms watchdog stops it when the gateway or the link dies.
+
+On a `LinkHub` (one I/O thread for a fleet) the session is ticked only when `on_tick` said
+something is due, and its perception updates wait for `hub.when_idle` (no port with bytes
+waiting). `perception_idle_period_s` makes perception on demand: the full rate in AUTO or
+while a viewer holds `want_perception()`, a floor otherwise.
 
 Nothing here is global: several sessions (one per robot) run side by side independently.
 """

@@ -9,11 +9,17 @@ thread with `selectors` (epoll on Linux):
   `on_bytes`, on the hub thread — no queue between bytes and points, as before;
 * bytes a link's `write()` queued are sent when the port takes them (non-blocking; the rest
   waits for the port to be writable);
-* every sink is ticked from a timer heap every `tick_period_s` (default 10 ms, the link
-  contract). A fleet gateway may take a coarser period, e.g. 0.02–0.05 s: that changes only
-  how punctually HEARTBEAT (200 ms) and DRIVE (50 ms) go out — each can leave up to one tick
-  period late — and how soon the "1.5 s without a frame" check notices; the robot's 500 ms
-  watchdog is far away from either.
+* every sink is ticked from a timer heap: when its previous `on_tick` said it next has
+  something due (a `RobotSession` returns its next DRIVE / HEARTBEAT / perception / retry /
+  silence deadline: ≈ 25 ticks a second instead of 100), or every `tick_period_s` for a
+  sink that returns None; never sooner than one period after its previous tick, so a
+  deadline is met at most one period late. `request_tick(link)` brings a tick forward (a
+  mode change on another thread). A fleet gateway may take a coarser period, e.g.
+  0.02–0.05 s: that changes only how punctually HEARTBEAT (200 ms) and DRIVE (50 ms) go
+  out and how soon the "1.5 s without a frame" check notices; the robot's 500 ms watchdog
+  is far away from either;
+* `when_idle(link, fn)` runs work that may take milliseconds (a session's perception
+  update) once no port has bytes waiting, so it never sits in front of bytes already there.
 * loss and reconnect are those of `StreamLink` on its own thread: LOST with a one-line
   detail, RECONNECTING with the link's back-off, CONNECTED again; bytes written while down
   are dropped. Nothing on the hub thread blocks: a reconnect attempt is a timer on the heap,
@@ -49,6 +55,8 @@ from .base import TICK_S, LinkError, LinkState, StreamLink
 CONNECT_TIMEOUT_S = 3.0
 #: The hub thread wakes at least this often even with nothing due (bounded waits only).
 MAX_WAIT_S = 0.5
+#: Due timers run for at most this long before the ports are looked at again.
+TIMER_SLICE_S = 0.0005
 #: A `when_idle` job runs after this long even if the ports never all fall quiet.
 IDLE_JOB_MAX_WAIT_S = 0.25
 _READ = selectors.EVENT_READ
@@ -307,12 +315,18 @@ class LinkHub:
         heapq.heappush(self._timers, (due, next(self._seq), callback, slot))
 
     def _run_timers(self) -> None:
+        """Run the timers that are due — for at most TIMER_SLICE_S, then the loop looks at the
+        ports again (select without waiting, since timers are due) before it runs the rest: a
+        fleet's ticks falling due together must not hold back bytes that are waiting."""
         now = time.monotonic()
+        stop = now + TIMER_SLICE_S
         timers = self._timers
         while timers and timers[0][0] <= now:
             due, _, callback, slot = heapq.heappop(timers)
             if slot.alive and (callback != self._tick or due == slot.next_tick):  # a stale tick: skip
                 self._guard(slot, callback, slot)
+                if time.monotonic() > stop:
+                    return
 
     # selector interest: READ while connected, WRITE too while output waits or a connect runs
     def _watch(self, slot: _Slot, fd: int, events: int) -> None:
