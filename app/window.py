@@ -269,8 +269,9 @@ class MainWindow(QtWidgets.QMainWindow):
     def _show_scene(self, frame) -> None:
         """Upload one frame's drawables to the 3D view, and to the top view at ≤ 10 Hz.
 
-        The top view goes first: its scene's repaint is then processed before the window's
-        update request, so both views reach the screen in one composition, not two."""
+        The top view goes first: its scene's queued repaint is then processed before the
+        window's (low-priority) update request, so both views usually reach the screen in one
+        composition of the window (measured: about 1 in 3 top-view frames still takes two)."""
         snap = frame.snapshot
         perception = snap.perception
         blocking = frame.boxes_blocking
@@ -378,7 +379,7 @@ class MainWindow(QtWidgets.QMainWindow):
 def freeze_startup_heap() -> None:
     """Collect once, then move every object alive now (modules, Qt wrappers, the window) out of
     the cyclic collector's reach (``gc.freeze``).  Start-up leaves ≈ 10⁵–10⁶ long-lived objects;
-    without this every full collection walks them all — measured 44–55 ms, on whichever thread
+    without this every full collection walks them all — measured 44–62 ms, on whichever thread
     allocated last, holding the GIL, so the GUI thread stalls that long.  Objects created later
     are collected as usual.  Called once by :func:`run_terminal` after the window is built."""
     gc.collect()

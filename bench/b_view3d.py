@@ -1,7 +1,9 @@
 """3D view frame rate and GUI-thread stall while streaming, at 10 k / 100 k / 1 M points.
 
 The terminal's real window (bench/view3d_worker.py) runs on the live virtual robot with N
-extra scene-like points in the session's store, fed by a `replay://` capture of the virtual
+extra scene-like points in the session's store (measured once they have aged out of
+perception's 6 s window, as a long-running store's points have; view3d_worker --fresh for the
+old set-up where perception also chewed all N), fed by a `replay://` capture of the virtual
 robot at its real pace (the simulation does not run in the terminal's process), under Xvfb (Mesa llvmpipe: software GL on
 the CPU) or $DISPLAY.  Frame rate = frames the GL widget swapped per second; stall = how late
 a 5 ms timer on the GUI thread fired (max and p99) — the longest a click or key waited.
@@ -92,6 +94,8 @@ def run(ctx: Context) -> None:
                      "fps": fps, "stall max (ms)": stall, "GUI thread CPU %": "", "process CPU %": ""})
         if key in fps_of and fps.median > 0:
             r.exact(f"terminal_over_bare_fps_{key}", fps_of[key] / fps.median, "×")
+        if f"stall_max_ms_{key}" in r.metrics and stall.median > 0:  # same run, same load
+            r.exact(f"terminal_over_bare_stall_{key}", r.metrics[f"stall_max_ms_{key}"].median / stall.median, "×")
     r.table("frame rate and stall", rows)
     r.note(f"GL area {gl_size} px in the 1280×800 window; the frame pump builds ≤ 30 frames/s, other repaints "
            f"(layout, option row) swap too, so fps can exceed 30")
@@ -101,5 +105,7 @@ def run(ctx: Context) -> None:
 
     best_100k = max(fps_of.get("100k", 0.0), fps_of.get("100k_budget30k", 0.0))
     r.goal("≥ 20 fps at 100 k points with LOD", best_100k, 20, True, "fps")
-    worst_stall = max(r.metrics[f"stall_max_ms_{k}"].median for k, _, _ in variants)
-    r.goal("GUI-thread stall ≤ 50 ms (worst variant)", worst_stall, 50, False, "ms")
+    # The stall goal is for the view as shipped (level of detail on); the no-LOD variants are
+    # baselines, like the bare GLScatterPlotItem, and are reported but not held to it.
+    worst_stall = max(r.metrics[f"stall_max_ms_{k}"].median for k, _, budget in variants if budget != 0)
+    r.goal("GUI-thread stall ≤ 50 ms (worst variant with LOD)", worst_stall, 50, False, "ms")
