@@ -296,6 +296,13 @@ def run(ctx: Context) -> None:
     # demand with a 1 s floor);
     # the ingest-only and bare-selector modes are the bench's own probes of where time goes.
     shipped = [m for m in ("full", "hub_full", "hub_perception_1hz", "hub_on_demand") if m in best]
-    top = max(shipped, key=lambda m: best[m])
-    r.goal(f"≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms (best shipped set-up: {top})",
+    top = max(shipped, key=lambda m: best[m])  # ties: the first listed (the most perception)
+    described = {
+        "full": "Gateway(), a thread per link, perception 10–20 Hz",
+        "hub_full": "Gateway(hub=LinkHub(tick_period_s=0.02)), perception 10–20 Hz",
+        "hub_perception_1hz": "Gateway(hub=LinkHub(tick_period_s=0.02), perception_period_s=1.0)",
+        "hub_on_demand": "Gateway(hub=LinkHub(tick_period_s=0.02), perception_idle_period_s=1.0), 5 watched",
+    }
+    r.goal(f"≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms (best shipped set-up: {top}: "
+           f"{described[top]})",
            best[top], 100, True, "robots")
