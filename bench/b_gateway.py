@@ -159,7 +159,9 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
         if line.strip() != "ready":
             raise RuntimeError(f"gateway worker did not start: {child.stderr.read()[-300:]}")
         time.sleep(0.3)
+        feeder_cpu = time.process_time()
         fleet.play()
+        feeder_cpu = time.process_time() - feeder_cpu
         end = time.perf_counter() + 1.0
         while time.perf_counter() < end:  # let the sessions finish what was written
             fleet.drain()
@@ -190,7 +192,9 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
             "slices": len(latencies),
             # CPU of the gateway process per robot per streamed second (its idle second of
             # draining is included, so this slightly overstates the streaming cost).
-            "cpu_ms_per_robot_s": result["cpu_s"] * 1000 / max(1, n) / seconds}
+            "cpu_ms_per_robot_s": result["cpu_s"] * 1000 / max(1, n) / seconds,
+            # this process (the feeder writing all N ptys) shares the 2 cores with the gateway
+            "feeder_cpu_ms_per_robot_s": feeder_cpu * 1000 / max(1, n) / seconds}
 
 
 def meets_criteria(res: dict, p99_limit: float) -> bool:
