@@ -15,3 +15,51 @@ def show_status(label: QtWidgets.QLabel, text: str, style: str = "") -> None:
         label.setText(text)
     if label.styleSheet() != style:
         label.setStyleSheet(style)
+
+
+class ElidedLabel(QtWidgets.QLabel):
+    """A one-line label that never widens its layout: text wider than the label is elided in
+    the middle ("replay:///tmp/…/run.mscap — connected") and shown whole in the tooltip.
+
+    A plain QLabel asks for its text's full width as its minimum, so a long value — a robot
+    named by a long URI — widens the dock holding it and shrinks the 3D view beside it.
+    :meth:`text` returns the full text.
+    """
+
+    def __init__(self, text: str = "", parent=None):
+        super().__init__(parent)
+        self._full = ""
+        self.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Preferred)
+        self.setText(text)
+
+    def text(self) -> str:  # noqa: D102 - the full text, not the elided one shown
+        return self._full
+
+    def setText(self, text: str) -> None:  # noqa: N802 - Qt's name
+        self._full = text
+        self._elide()
+
+    def minimumSizeHint(self):  # noqa: N802
+        hint = super().minimumSizeHint()
+        hint.setWidth(self.fontMetrics().horizontalAdvance("…") + 2 * self.margin())
+        return hint
+
+    def sizeHint(self):  # noqa: N802
+        hint = super().sizeHint()
+        hint.setWidth(min(hint.width(), self.fontMetrics().horizontalAdvance(self._full) + 2 * self.margin() + 2))
+        return hint
+
+    def resizeEvent(self, event) -> None:  # noqa: N802
+        super().resizeEvent(event)
+        self._elide()
+
+    def _elide(self) -> None:
+        from PySide6 import QtCore
+
+        room = max(0, self.contentsRect().width() - 2 * self.margin())
+        shown = self.fontMetrics().elidedText(self._full, QtCore.Qt.ElideMiddle, room) if room else self._full
+        if shown != super().text():
+            super().setText(shown)
+        tip = self._full if shown != self._full else ""
+        if self.toolTip() != tip:
+            self.setToolTip(tip)

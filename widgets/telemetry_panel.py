@@ -8,6 +8,8 @@ import numpy as np
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
+from widgets.status import ElidedLabel
+
 ROWS = (
     ("link", "Link"),
     ("samples", "Samples/s"),
@@ -36,7 +38,7 @@ class TelemetryPanel(QtWidgets.QWidget):
         grid.setVerticalSpacing(1)
         self.values: dict[str, QtWidgets.QLabel] = {}
         for row, (key, title) in enumerate(ROWS):
-            value = QtWidgets.QLabel("—")
+            value = ElidedLabel("—")  # a long robot name must not widen the dock
             value.setTextInteractionFlags(QtCore.Qt.TextSelectableByMouse)
             grid.addWidget(QtWidgets.QLabel(title), row, 0)
             grid.addWidget(value, row, 1)
