@@ -9,7 +9,9 @@ with pyserial, this process writes the master side.
 Streams: the virtual robot's uplink (demo scene, default config), re-stamped per robot with
 its own continuous frame counter and started at a different frame so robots are not in
 lock-step.  Each is paced at the full link rate, 11 520 B/s (115 200 baud), in 10 ms
-chunks — a USB-serial adapter delivers in chunks like that (its latency timer).  At that
+chunks — a USB-serial adapter delivers in chunks like that (its latency timer) — and the
+robots' timers are spread over 10 phases 1 ms apart, as independent adapters are (`Fleet`);
+one lock-step run (all chunks in the same instant) at the hub's best N is reported too.  At that
 rate the default stream (58 % of the link) plays 1.7× faster than real time: more slices
 per second than a real robot sends, so this is a worst case per robot.
 
@@ -48,6 +50,7 @@ TICK_S = 0.010
 BACKLOG_LIMIT = 4096
 HUB_OPTIONS = ("--hub", "--tick=0.02")  # one I/O thread, sessions ticked every 20 ms
 SLICE_TYPE = 0x10
+PHASES = 10  # robots' 10 ms chunk timers spread over 10 phases, 1 ms apart (see Fleet)
 
 
 def restamped(frames: list[bytes], start: int, total_bytes: int) -> tuple[bytes, np.ndarray]:
@@ -72,13 +75,22 @@ def restamped(frames: list[bytes], start: int, total_bytes: int) -> tuple[bytes,
 
 
 class Fleet:
-    """N pty robots, paced at the link rate; keeps what was written when."""
+    """N pty robots, paced at the link rate; keeps what was written when.
 
-    def __init__(self, n: int, frames: list[bytes], seconds: float, rate: float = LINK_BYTES_PER_S):
+    Each robot delivers a chunk every 10 ms, as a USB-serial adapter's latency timer does, but
+    the robots' timers are not synchronised: robot i writes at phase (i mod PHASES) / PHASES of
+    the 10 ms period, so a gateway sees N/PHASES chunks every millisecond rather than all N at
+    once.  `phases=1` is the lock-step worst case (every robot's chunk in the same instant).
+    """
+
+    def __init__(self, n: int, frames: list[bytes], seconds: float, rate: float = LINK_BYTES_PER_S,
+                 phases: int = PHASES):
         self.n = n
         self.rate = rate
         self.seconds = seconds
-        self.ticks = int(seconds / TICK_S)
+        self.phases = max(1, int(phases))
+        self.step_s = TICK_S / self.phases
+        self.steps = int(seconds / TICK_S) * self.phases
         total = int(LINK_BYTES_PER_S * seconds) + 512
         self.masters, self.slaves, self.ports = [], [], []
         for _ in range(n):
@@ -90,34 +102,34 @@ class Fleet:
             self.ports.append(os.ttyname(slave))
         step = max(1, len(frames) // max(1, n))
         self.streams = [restamped(frames, i * step + i, total) for i in range(n)]
-        self.sent_at = np.zeros((self.ticks, n), np.int64)   # bytes sent by the end of each tick
-        self.tick_time = np.zeros(self.ticks)
+        self.groups = [list(range(g, n, self.phases)) for g in range(self.phases)]
+        self.sent_at = np.zeros((self.steps, n), np.int64)   # bytes sent by the end of each step
+        self.step_time = np.zeros(self.steps)
         self.max_backlog = np.zeros(n, np.int64)
 
     def play(self) -> None:
         sent = [0] * self.n
         views = [memoryview(s) for s, _ in self.streams]
         start = time.perf_counter()
-        drain_every = 10
-        for tick in range(self.ticks):
-            due_t = start + (tick + 1) * TICK_S
-            delay = due_t - time.perf_counter()
+        drain_every = 10 * self.phases   # every 100 ms
+        for k in range(self.steps):
+            delay = start + (k + 1) * self.step_s - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-            due = int((tick + 1) * TICK_S * self.rate)
-            for i, fd in enumerate(self.masters):
+            # the robots of this phase deliver what their link carried since their last chunk
+            due = int(((k // self.phases) + 1) * TICK_S * self.rate)
+            for i in self.groups[k % self.phases]:
                 if sent[i] < due:
                     try:
-                        sent[i] += os.write(fd, views[i][sent[i]:due])
+                        sent[i] += os.write(self.masters[i], views[i][sent[i]:due])
                     except BlockingIOError:
                         pass
                     backlog = due - sent[i]
                     if backlog > self.max_backlog[i]:
                         self.max_backlog[i] = backlog
-            now = time.perf_counter()
-            self.tick_time[tick] = now
-            self.sent_at[tick] = sent
-            if tick % drain_every == 0:
+            self.step_time[k] = time.perf_counter()
+            self.sent_at[k] = sent
+            if k % drain_every == 0:
                 self.drain()
         self.final_sent = list(sent)
 
@@ -134,8 +146,8 @@ class Fleet:
         """perf_counter at which each slice frame of robot i had its last byte written."""
         _, ends = self.streams[i]
         ends = ends[ends <= self.final_sent[i]]
-        tick = np.searchsorted(self.sent_at[:, i], ends, side="left")
-        return self.tick_time[np.minimum(tick, self.ticks - 1)]
+        step = np.searchsorted(self.sent_at[:, i], ends, side="left")
+        return self.step_time[np.minimum(step, self.steps - 1)]
 
     def close(self) -> None:
         for fd in self.masters + self.slaves:
@@ -146,10 +158,11 @@ class Fleet:
 
 
 def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = False,
-              selector: bool = False, rate: float = LINK_BYTES_PER_S, worker_options=(), prefix=()) -> dict:
+              selector: bool = False, rate: float = LINK_BYTES_PER_S, worker_options=(), prefix=(),
+              phases: int = PHASES) -> dict:
     """One step; `worker_options` go to bench/gateway_worker.py as they are (e.g. --hub);
     `prefix` goes before the worker's command line (e.g. a profiler: py-spy record … --)."""
-    fleet = Fleet(n, frames, seconds, rate)
+    fleet = Fleet(n, frames, seconds, rate, phases)
     options = (["--ingest-only"] if ingest_only else []) + (["--selector"] if selector else []) + list(worker_options)
     argv = [*prefix, sys.executable, "-m", "bench.gateway_worker", *options, *fleet.ports]
     child = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -286,6 +299,14 @@ def run(ctx: Context) -> None:
                 break
             best[mode] = n
     r.table("robots stepped", rows)
+    # The same step with every robot's chunk in the same instant: how much the spread matters.
+    lockstep_n = best.get("hub_ingest_only", 0)
+    if lockstep_n:
+        ctx.log(f"hub_ingest_only in lock-step: {lockstep_n} robots")
+        res = run_fleet(lockstep_n, frames, seconds, True, worker_options=HUB_OPTIONS, phases=1)
+        r.exact("hub_ingest_only_lockstep_p99_ms", res["p99_ms"], "ms")
+        r.note(f"lock-step (all {lockstep_n} robots' chunks written in the same instant, hub, ingest only): "
+               f"p99 {res['p99_ms']:.2f} ms, {'meets' if meets_criteria(res, p99_limit) else 'misses'} the criteria")
     for mode in best:
         r.exact(f"max_robots_{mode}", best[mode], "robots")
     full_rows = [row for row in rows if row["mode"] == "full"]
@@ -294,7 +315,7 @@ def run(ctx: Context) -> None:
         r.exact("p99_ms_at_max", at_best["p99_ms"], "ms")
         r.exact("p50_ms_at_max", at_best["p50_ms"], "ms")
     r.note(f"streams: {source}, paced at {LINK_BYTES_PER_S} B/s per robot in {TICK_S * 1000:.0f} ms chunks, "
-           f"{seconds:g} s per step; criteria: zero loss and p99 ≤ {p99_limit:g} ms; the largest N stepped "
+           f"{PHASES} chunk phases 1 ms apart, {seconds:g} s per step; criteria: zero loss and p99 ≤ {p99_limit:g} ms; the largest N stepped "
            f"that met both")
     # The goal is for a gateway as shipped: perception on (every 100 ms, 1 s on the hub, or on
     # demand with a 1 s floor);
