@@ -362,6 +362,44 @@ class Mount:
             alpha_rad, beta_rad, distance_m, self.mirror_offset, out, self._rotation, self.translation
         )
 
+    def odom_points_from_samples(self, alpha_rad: float, beta_rad, distance_m,
+                                 pose: tuple[float, float, float]) -> np.ndarray:
+        """One slice's mirrored samples straight to odometry-frame points (N × 3 float32).
+
+        The session's hot path: the same points as ``to_odom(points_from_samples(...), *pose)``
+        within float32 rounding (tests/test_geometry.py pins the bound), in one kernel.  The
+        pose is folded into the mount's affine map once per slice, in float64 (α is one value
+        per slice): with m = L·cos β − |OH| and q = L·sin β every point is
+        P = c + m·u + q·v, so P = (c − |OH|·u) + (L·cos β)·u + (L·sin β)·v — one (N, 2) × (2, 3)
+        product plus a constant row.  ``beta_rad``, ``distance_m``: 1-D float32 arrays.
+        """
+        x, y, heading = pose
+        ch, sh = math.cos(heading), math.sin(heading)
+        r = self._rotation
+        # odometry ← robot ← LIDAR: A = Rz(heading)·R, t = Rz(heading)·t_mount + (x, y, 0)
+        a0 = [ch * r[0, k] - sh * r[1, k] for k in range(3)]
+        a1 = [sh * r[0, k] + ch * r[1, k] for k in range(3)]
+        a = (a0, a1, [r[2, 0], r[2, 1], r[2, 2]])
+        tx, ty = self.x, self.y
+        t = (ch * tx - sh * ty + x, sh * tx + ch * ty + y, self.height)
+        c2, s2 = math.cos(2.0 * alpha_rad), math.sin(2.0 * alpha_rad)
+        offset = self.mirror_offset
+        coef = np.empty((3, 3), np.float64)
+        for j in range(3):
+            along_m = a[j][2] * s2 - a[j][0] * c2
+            coef[0, j] = along_m
+            coef[1, j] = a[j][1]
+            coef[2, j] = t[j] - a[j][0] * offset - offset * along_m
+        coef = coef.astype(_F32)
+        n = len(beta_rad)
+        terms = np.empty((n, 2), _F32)
+        np.cos(beta_rad, out=terms[:, 0])
+        np.sin(beta_rad, out=terms[:, 1])
+        terms *= distance_m.reshape(n, 1)
+        out = terms @ coef[:2]
+        out += coef[2]
+        return out
+
     def planar_from_samples(self, beta_rad, distance_m, *, out=None) -> np.ndarray:
         """Samples outside the mirror straight to robot-frame points (float32, z = height)."""
         return _planar_kernel(beta_rad, distance_m, out, self._rotation, self.translation)

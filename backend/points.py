@@ -80,19 +80,30 @@ class PointBuffer:
         n = len(xyz)
         if n == 0:
             return
-        # Conversions and broadcasting outside the lock: the critical section is copies only.
-        t = np.broadcast_to(np.asarray(t, dtype=np.float64), (n,))
-        sweep = np.broadcast_to(np.asarray(sweep, dtype=np.uint32), (n,))
-        kind = np.broadcast_to(np.asarray(kind, dtype=np.uint8), (n,))
+        # Conversions outside the lock: the critical section is copies only.  Scalars (the
+        # session's case: one t, sweep and kind per slice) become NumPy scalars of the
+        # column's dtype and are written as fills, not broadcast to views first.
+        t = np.float64(t) if isinstance(t, (int, float)) else np.broadcast_to(np.asarray(t, dtype=np.float64), (n,))
+        sweep = (np.uint32(sweep) if isinstance(sweep, int)
+                 else np.broadcast_to(np.asarray(sweep, dtype=np.uint32), (n,)))
+        kind = (np.uint8(kind) if isinstance(kind, int)
+                else np.broadcast_to(np.asarray(kind, dtype=np.uint8), (n,)))
         if n > self.capacity:
-            xyz, t, sweep, kind = (a[n - self.capacity:] for a in (xyz, t, sweep, kind))
+            xyz = xyz[n - self.capacity:]
+            t, sweep, kind = (a if a.ndim == 0 else a[n - self.capacity:] for a in (t, sweep, kind))
             n = self.capacity
         with self._lock:
             end = (self._start + self._len) % self.capacity
             first = min(n, self.capacity - end)  # up to the end of the arrays, then wrap to 0
             for dst, src in ((self._xyz, xyz), (self._t, t), (self._sweep, sweep), (self._kind, kind)):
+                if src.ndim == 0:
+                    dst[end:end + first] = src
+                    if first < n:
+                        dst[:n - first] = src
+                    continue
                 dst[end:end + first] = src[:first]
-                dst[:n - first] = src[first:]
+                if first < n:
+                    dst[:n - first] = src[first:]
             overflow = max(0, self._len + n - self.capacity)
             self._start = (self._start + overflow) % self.capacity
             self._len = min(self._len + n, self.capacity)

@@ -133,6 +133,9 @@ def _reverse16(x: int) -> int:
     return (_REVERSE8[x & 0xFF] << 8) | _REVERSE8[x >> 8]
 
 
+_crc_hqx = binascii.crc_hqx
+
+
 def crc16_mcrf4xx(data: bytes, crc: int = 0xFFFF) -> int:
     """CRC-16/MCRF4XX of ``data``, continuing from ``crc`` (0xFFFF to start).
 
@@ -731,8 +734,10 @@ class Decoder:
             frame_end = pos + length + (SECURE_OVERHEAD if secure else PLAIN_OVERHEAD)
             if frame_end > end_of_data:
                 break
-            crc = buf[frame_end - 2] | buf[frame_end - 1] << 8
-            if crc16_mcrf4xx(bytes(buf[pos + 2 : frame_end - 2])) != crc:
+            # crc16_mcrf4xx inlined (one call, no extra copy): the register from 0xFFFF
+            # (its own reflection) compared with the reflected CRC field
+            crc = _REVERSE8[buf[frame_end - 2]] << 8 | _REVERSE8[buf[frame_end - 1]]
+            if _crc_hqx(buf[pos + 2 : frame_end - 2].translate(_REVERSE8), 0xFFFF) != crc:
                 stats.bad_frames += 1
                 pos += 1  # a real frame may start inside this one
                 continue

@@ -4,7 +4,7 @@
 I/O thread (`on_bytes`, `on_tick`, `on_link_state`); commands (`drive`, `estop`,
 `set_config`, `request`) may be called from any thread; `snapshot()` hands copies to the GUI.
 
-    bytes ─► protocol.Decoder ─► ScanSlice   ─► Mount.points_from_samples ─► to_odom ─► PointBuffer
+    bytes ─► protocol.Decoder ─► ScanSlice   ─► Mount.odom_points_from_samples (pose folded in) ─► PointBuffer
                                  PlanarScan  ─► (per rotation, on first read) planar_from_samples ─► to_odom ─► PlanarRotations
                                  ConfigApplied / Heartbeat / Telemetry / Odometry / Error ─► state, events
 
@@ -58,6 +58,9 @@ EVENTS_KEPT = 500
 
 _CDEG = math.pi / 18000.0       # centidegrees → radians
 _Q6 = math.pi / (180.0 * 64.0)  # 1/64 degree → radians
+_Q6_F32 = np.float32(_Q6)
+_MM_F32 = np.float32(0.001)
+_U32_LE = np.dtype("<u4")
 _TIMER_SLACK_S = 1e-6           # link clocks advance in float steps of 0.01: 0.6 may be 0.59999…
 # Bytes a plain SCAN_SLICE frame costs besides its samples: framing (8) + slice header (10).
 _SLICE_FRAME_OVERHEAD = p.PLAIN_OVERHEAD + p.ScanSlice._HEADER.size
@@ -657,17 +660,30 @@ class RobotSession:
             self._last_sweep_t = t
         if n == 0:
             return
-        # one unpack for both columns (ScanSlice.distance_mm() and .beta_q6() unpack each)
-        distance_mm, offset = p.unpack_samples(samples)
+        # One unpack for both columns (as p.unpack_samples, with fewer NumPy calls): the 3-byte
+        # samples spread into little-endian 32-bit words by three byte-slice copies.
+        words = bytearray(4 * n)
+        words[0::4] = samples[0::3]
+        words[1::4] = samples[1::3]
+        words[2::4] = samples[2::3]
+        word = np.frombuffer(words, _U32_LE)
+        distance_mm = word & p.DISTANCE_MAX_MM
         hit = distance_mm > 0
         kept = int(np.count_nonzero(hit))
         if not kept:
             return
-        beta_q6 = m.beta_start_q6 + p.Q6_PER_Q3 * offset.astype(np.int32)
-        beta = beta_q6[hit].astype(np.float32) * np.float32(_Q6)
-        distance = distance_mm[hit].astype(np.float32) * np.float32(0.001)
-        robot_xyz = self.mount.points_from_samples(m.alpha_meas_cdeg * _CDEG, beta, distance)
-        self.points.append(to_odom(robot_xyz, *self._pose), t, sweep=self._sweeps, kind=KIND_MIRRORED)
+        if kept < n:
+            word = word[hit]
+            distance_mm = distance_mm[hit]
+        beta_q6 = (word >> 14).view(np.int32)       # < 2**18: the same value as int32
+        beta_q6 *= p.Q6_PER_Q3
+        beta_q6 += m.beta_start_q6
+        # the int → float32 cast then the float32 product, as .astype(float32) * float32(…)
+        beta = np.multiply(beta_q6, _Q6_F32, dtype=np.float32, casting="unsafe")
+        distance = np.multiply(distance_mm, _MM_F32, dtype=np.float32, casting="unsafe")
+        # straight to the odometry frame: the pose folded into the mount's map (one kernel)
+        xyz = self.mount.odom_points_from_samples(m.alpha_meas_cdeg * _CDEG, beta, distance, self._pose)
+        self.points.append(xyz, t, sweep=self._sweeps, kind=KIND_MIRRORED)
         self._points_stored += kept
 
     def _on_planar(self, m: p.PlanarScan, t: float) -> None:

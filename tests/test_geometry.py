@@ -327,3 +327,51 @@ def test_meet_gives_the_contact_path_and_a_unit_reflection_for_ray_casters():
 def test_mount_rejects_impossible_values_with_a_clear_message(kwargs):
     with pytest.raises(ValueError, match="must be"):
         Mount(**kwargs)
+
+
+def _f32_ulps_apart(a, b, scale):
+    """|a − b| in units of float32's spacing at ``scale`` (the coordinates' magnitude)."""
+    return np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64)) / np.spacing(np.float32(scale))
+
+
+def _odom_points_float64(mount, alpha, beta, distance, pose):
+    """The closed form in float64: LIDAR frame, then the mount, then the pose."""
+    beta, distance = np.asarray(beta, np.float64), np.asarray(distance, np.float64)
+    m = distance * np.cos(beta) - mount.mirror_offset
+    lidar = np.stack([-mount.mirror_offset - m * math.cos(2 * alpha), distance * np.sin(beta),
+                      m * math.sin(2 * alpha)], axis=1)
+    robot = lidar @ mount.rotation.T + mount.translation
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.stack([c * robot[:, 0] - s * robot[:, 1] + pose[0], s * robot[:, 0] + c * robot[:, 1] + pose[1],
+                     robot[:, 2]], axis=1)
+
+
+def test_odom_points_from_samples_equal_the_two_step_path_within_float32_rounding():
+    # The session's one-kernel path (pose folded into the mount's map) against
+    # to_odom(points_from_samples(...)) and against a float64 reference: both float32 paths
+    # stay within a few float32 steps of the exact value, the fused one no worse than the old.
+    rng = np.random.default_rng(11)
+    mounts = (Mount(), Mount(yaw=0.7, x=0.1, y=-0.05, height=0.3), Mount(upside_down=True, yaw=-2.0),
+              Mount(mirror_offset=0.06, height=0.2, yaw=0.1, x=0.05))
+    for mount in mounts:
+        for _ in range(40):
+            alpha = float(rng.uniform(0.0, math.radians(30)))
+            beta = rng.uniform(-0.44, 0.44, 30).astype(np.float32)
+            distance = rng.uniform(0.08, 12.0, 30).astype(np.float32)
+            pose = (float(rng.uniform(-50, 50)), float(rng.uniform(-50, 50)), float(rng.uniform(-7, 7)))
+            fused = mount.odom_points_from_samples(alpha, beta, distance, pose)
+            two_step = to_odom(mount.points_from_samples(alpha, beta, distance), *pose)
+            exact = _odom_points_float64(mount, alpha, beta, distance, pose)
+            assert fused.dtype == np.float32 and fused.shape == (30, 3)
+            scale = max(float(np.abs(two_step).max()), 1.0)
+            assert _f32_ulps_apart(fused, two_step, scale).max() <= 4
+            assert _f32_ulps_apart(fused, exact, scale).max() <= 3
+
+
+def test_odom_points_from_samples_at_the_origin_pose_are_the_robot_points():
+    alpha, beta, length = random_samples(3000, seed=9)
+    mount = Mount(yaw=0.3, x=0.02, y=0.01, height=0.25)
+    for a in (0.0, 0.2, 0.5):
+        fused = mount.odom_points_from_samples(a, beta.astype(np.float32), length.astype(np.float32), (0.0, 0.0, 0.0))
+        robot = mount.points_from_samples(a, beta.astype(np.float32), length.astype(np.float32))
+        assert _f32_ulps_apart(fused, robot, max(float(np.abs(robot).max()), 1.0)).max() <= 4

@@ -181,3 +181,21 @@ def test_snapshot_max_points_strides_the_age_window_under_the_lock():
     assert len(buf.snapshot(max_points=10_000)) == 1000   # under the budget: everything
     ones = buf.snapshot(max_points=1)
     assert len(ones) == 1 and ones.t[0] == 1499
+
+
+def test_scalar_and_array_columns_store_the_same_across_wraps_and_overflow():
+    # append() writes scalar t / sweep / kind as fills: the same store as the broadcast arrays,
+    # through the ring's wrap and a batch larger than the capacity
+    rng = np.random.default_rng(3)
+    scalar, arrays = PointBuffer(50), PointBuffer(50)
+    for k, n in enumerate((7, 30, 20, 1, 64, 13, 49, 50, 3)):
+        xyz = rng.normal(size=(n, 3)).astype(np.float32)
+        t, sweep, kind = 0.5 * k, k + 1, k % 2
+        scalar.append(xyz, t, sweep=sweep, kind=kind)
+        arrays.append(xyz, np.full(n, t), sweep=np.full(n, sweep, np.uint32), kind=np.full(n, kind, np.uint8))
+        a, b = scalar.snapshot(), arrays.snapshot()
+        assert len(a) == len(b) == min(50, len(a))
+        for name in ("xyz", "t", "sweep", "kind"):
+            x, y = getattr(a, name), getattr(b, name)
+            assert x.dtype == y.dtype and np.array_equal(x, y), (k, name)
+        assert a.t[-1] == t and a.sweep[-1] == sweep and a.kind[-1] == kind
