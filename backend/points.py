@@ -116,7 +116,8 @@ class PointBuffer:
         return np.concatenate((array[self._start:], array[:end - self.capacity]))
 
     def snapshot(self, max_age: float | None = None, now: float | None = None,
-                 kind: int | None = None, max_points: int | None = None) -> PointSet:
+                 kind: int | None = None, max_points: int | None = None,
+                 then: PointSet | None = None) -> PointSet:
         """Copies of the stored points, oldest first.
 
         Args:
@@ -126,6 +127,9 @@ class PointBuffer:
             max_points: copy at most about this many of the points in the age window, evenly
                 strided and always keeping the newest — a viewer's level of detail taken
                 under the lock, so a million-point store is never copied whole for a frame.
+            then: points to append after the stored ones (e.g. perception's planar rotation),
+                in the same copy — as concatenating the two sets, with one copy of the store
+                fewer.  ``kind`` filters them too.
         """
         with self._lock:
             n = self._len
@@ -138,16 +142,22 @@ class PointBuffer:
             if max_points is not None and count > max(1, max_points):
                 stride = -(-count // max(1, max_points))
             begin = first + (count - 1) % stride if count else n
-            points = PointSet(*(self._strided(a, begin, stride)
-                                for a in (self._xyz, self._t, self._sweep, self._kind)),
-                              strided_from=count if stride > 1 else None)
+            if then is None or not len(then):
+                points = PointSet(*(self._strided(a, begin, stride)
+                                    for a in (self._xyz, self._t, self._sweep, self._kind)),
+                                  strided_from=count if stride > 1 else None)
+            else:
+                points = PointSet(*(self._strided(a, begin, stride, tail)
+                                    for a, tail in ((self._xyz, then.xyz), (self._t, then.t),
+                                                    (self._sweep, then.sweep), (self._kind, then.kind))),
+                                  strided_from=count + len(then) if stride > 1 else None)
         if kind is not None and len(points):
             return points.select(points.kind == kind)
         return points
 
-    def _strided(self, array: np.ndarray, begin: int, stride: int) -> np.ndarray:
+    def _strided(self, array: np.ndarray, begin: int, stride: int, tail: np.ndarray | None = None) -> np.ndarray:
         """Copy of logical elements begin, begin+stride, … < len: basic slices of the (at most
-        two) ring segments, so no index array is built.  Caller holds the lock."""
+        two) ring segments, so no index array is built; ``tail`` appended.  Caller holds the lock."""
         head_len = min(self._len, self.capacity - self._start)   # logical [0, head_len) → head
         parts = []
         if begin < head_len:
@@ -157,6 +167,8 @@ class PointBuffer:
             tail_begin = begin if begin >= head_len else begin + -(-(head_len - begin) // stride) * stride
             if tail_begin < self._len:
                 parts.append(array[tail_begin - head_len:self._len - head_len:stride])
+        if tail is not None:
+            parts.append(tail)
         if not parts:
             return array[:0].copy()
         return parts[0].copy() if len(parts) == 1 else np.concatenate(parts)

@@ -320,6 +320,7 @@ class RobotSession:
         self.perception = Perception()
         self.arbiter = Arbiter(listener=self._on_control_event)
         self._perception_result: PerceptionResult | None = None
+        self._planar_set: tuple | None = None   # (Scan, sweeps, PointSet): perception's planar part
         self._drive = DriveCommand(0, 0, Mode.IDLE)
         self._last_active_drive_t: float | None = None    # last DRIVE sent outside IDLE-at-rest
         self._estop = False
@@ -426,10 +427,18 @@ class RobotSession:
     def update_perception(self, t: float) -> PerceptionResult:
         """One perception update at link time t: the rolling store plus the latest planar
         rotation, in the robot frame of the latest pose, the corridor along the last command."""
-        store = self.points.snapshot(max_age=self.perception.params.max_age_s, now=t)
+        max_age = self.perception.params.max_age_s
         planar = self.planar.get()
-        if planar is not None and t - planar.t <= self.perception.params.max_age_s:
-            store = with_planar(store, planar.xyz, planar.t, sweep=self._sweeps)
+        extra = None
+        if planar is not None and t - planar.t <= max_age:
+            # with_planar(store, …) in the snapshot's own copy; the planar columns are built
+            # once per rotation and sweep count, not on every update
+            cached = self._planar_set
+            if cached is None or cached[0] is not planar or cached[1] != self._sweeps:
+                cached = self._planar_set = (planar, self._sweeps,
+                                             with_planar(PointSet.empty(), planar.xyz, planar.t, sweep=self._sweeps))
+            extra = cached[2]
+        store = self.points.snapshot(max_age=max_age, now=t, then=extra)
         last = self.arbiter.last_command
         result = self.perception.update(store, self._pose, t,
                                         motion=(last.speed_mm_s / 1000.0, last.turn_mrad_s / 1000.0))

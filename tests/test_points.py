@@ -199,3 +199,25 @@ def test_scalar_and_array_columns_store_the_same_across_wraps_and_overflow():
             x, y = getattr(a, name), getattr(b, name)
             assert x.dtype == y.dtype and np.array_equal(x, y), (k, name)
         assert a.t[-1] == t and a.sweep[-1] == sweep and a.kind[-1] == kind
+
+
+def test_snapshot_then_equals_concatenating_the_two_sets():
+    # snapshot(then=extra) is snapshot() followed by appending extra, column by column and
+    # dtype for dtype, through the ring's wrap, with an age window and a kind filter
+    from backend.points import PointSet
+    rng = np.random.default_rng(8)
+    buf = PointBuffer(40)
+    extra = PointSet(rng.normal(size=(6, 3)).astype(np.float32), np.full(6, 2.5),
+                     np.full(6, 9, np.uint32), np.full(6, KIND_PLANAR, np.uint8))
+    for k in range(9):
+        buf.append(rng.normal(size=(11, 3)).astype(np.float32), 0.5 * k, sweep=k, kind=KIND_MIRRORED)
+        for kwargs in ({}, {"max_age": 1.2, "now": 0.5 * k}, {"kind": KIND_PLANAR}, {"max_age": 0.0, "now": 99.0}):
+            got = buf.snapshot(then=extra, **kwargs)
+            plain = buf.snapshot(**{a: v for a, v in kwargs.items() if a != "kind"})
+            want = PointSet(*(np.concatenate((getattr(plain, f), getattr(extra, f))) for f in ("xyz", "t", "sweep", "kind")))
+            if "kind" in kwargs:
+                want = want.select(want.kind == kwargs["kind"])
+            for f in ("xyz", "t", "sweep", "kind"):
+                assert getattr(got, f).dtype == getattr(want, f).dtype
+                assert np.array_equal(getattr(got, f), getattr(want, f)), (k, kwargs, f)
+        assert not np.shares_memory(buf.snapshot(max_age=0.0, now=99.0, then=extra).xyz, extra.xyz)
