@@ -803,6 +803,8 @@ class RobotSession:
         with self._lock:
             old, self._robot_state = self._robot_state, state
         changed = old ^ state
+        if not changed:   # the usual case: no IntFlag arithmetic per heartbeat / telemetry
+            return
         if changed & p.State.ESTOP_LATCHED:
             self._event("mode", "robot e-stop latched" if state & p.State.ESTOP_LATCHED else "robot e-stop released")
             if state & p.State.ESTOP_LATCHED and self.arbiter.mode is not Mode.ESTOP:
