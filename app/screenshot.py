@@ -1,8 +1,8 @@
 """A screenshot of a whole window, GL views included.
 
 ``QWidget.grab()`` paints GL areas black (their pixels live in a GL framebuffer, not in the
-widget backing store), so each visible QOpenGLWidget's framebuffer is grabbed and painted
-over its place in the window grab.
+widget backing store, or in a native window of their own), so each visible GL view's
+framebuffer is grabbed and painted over its place in the window grab.
 """
 
 from __future__ import annotations
@@ -14,12 +14,18 @@ def grab_window(window: QtWidgets.QWidget) -> QtGui.QImage:
     image = window.grab().toImage().convertToFormat(QtGui.QImage.Format_RGB32)
     painter = QtGui.QPainter(image)
     try:
-        for view in window.findChildren(QtOpenGLWidgets.QOpenGLWidget):
-            if not view.isVisible() or view.width() == 0 or view.height() == 0:
+        views = [(w, w.grabFramebuffer) for w in window.findChildren(QtOpenGLWidgets.QOpenGLWidget)]
+        # A GL view in its own native window (a QOpenGLWindow in a window container): the
+        # container is where it sits, the view's grab_image() has its pixels.
+        views += [(v.gl_widget, v.grab_image) for v in window.findChildren(QtWidgets.QWidget)
+                  if hasattr(v, "grab_image") and not isinstance(getattr(v, "gl_widget", None),
+                                                                   (type(None), QtOpenGLWidgets.QOpenGLWidget))]
+        for area, grab in views:
+            if not area.isVisible() or area.width() == 0 or area.height() == 0:
                 continue
-            frame = view.grabFramebuffer()
-            top_left = view.mapTo(window, QtCore.QPoint(0, 0))
-            painter.drawImage(QtCore.QRect(top_left, view.size()), frame)
+            frame = grab()
+            top_left = area.mapTo(window, QtCore.QPoint(0, 0))
+            painter.drawImage(QtCore.QRect(top_left, area.size()), frame)
     finally:
         painter.end()
     return image

@@ -99,6 +99,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.topview = TopView()
         self.log = EventLog()
         self.docks = {}
+        self._dock_areas = {}
         for key, title, widget, area in (
             ("scan", "Scan window", self.scan_panel, QtCore.Qt.LeftDockWidgetArea),
             ("telemetry", "Telemetry", self.telemetry, QtCore.Qt.LeftDockWidgetArea),
@@ -119,6 +120,7 @@ class MainWindow(QtWidgets.QMainWindow):
                 dock.setWidget(widget)
             self.addDockWidget(area, dock)
             self.docks[key] = dock
+            self._dock_areas[key] = area
         self.setCorner(QtCore.Qt.BottomLeftCorner, QtCore.Qt.LeftDockWidgetArea)
         self.setCorner(QtCore.Qt.BottomRightCorner, QtCore.Qt.RightDockWidgetArea)
         self._default_layout()
@@ -141,15 +143,17 @@ class MainWindow(QtWidgets.QMainWindow):
         self._restore()
         self.refresh_ports()
         # Start with the keys on the 3D view (not in the URI box), so the arrows drive at once.
-        self.view3d.gl.setFocusPolicy(QtCore.Qt.StrongFocus)
-        self.view3d.gl.setFocus()
+        self.view3d.gl_widget.setFocusPolicy(QtCore.Qt.StrongFocus)
+        self.view3d.gl_widget.setFocus()
         QtWidgets.QApplication.instance().installEventFilter(self)
         QtCore.QTimer.singleShot(GAMEPAD_START_MS, self.gamepad.start)
 
     # -- layout and settings -----------------------------------------------------------------
     def _default_layout(self) -> None:
-        for dock in self.docks.values():
+        for key, dock in self.docks.items():
             dock.setFloating(False)
+            if self.dockWidgetArea(dock) != self._dock_areas[key]:  # moved to another side
+                self.addDockWidget(self._dock_areas[key], dock)
             dock.show()
         self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Horizontal)
         self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [420, 330], QtCore.Qt.Vertical)
@@ -358,9 +362,10 @@ class MainWindow(QtWidgets.QMainWindow):
     def eventFilter(self, obj, event) -> bool:
         etype = event.type()
         # Keys reach the QWindow first, then the focus widget: decide at the widget, where we
-        # know whether the user is typing into a field (then only Esc is ours).
+        # know whether the user is typing into a field (then only Esc is ours).  The 3D view
+        # is a native window of its own (no widget behind it): its keys are decided there.
         if (etype in (QtCore.QEvent.KeyPress, QtCore.QEvent.KeyRelease)
-                and isinstance(obj, QtWidgets.QWidget) and obj.window() is self):
+                and (obj is self.view3d.gl or isinstance(obj, QtWidgets.QWidget) and obj.window() is self)):
             key = event.key()
             if key == QtCore.Qt.Key_Escape or not isinstance(obj, _INPUT_WIDGETS):
                 return self.drive.handle_key(key, etype == QtCore.QEvent.KeyPress, event.isAutoRepeat())

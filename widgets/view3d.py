@@ -12,9 +12,52 @@ frame builder can recolour and re-decimate.
 
 from __future__ import annotations
 
+import atexit
+import os
+
 import numpy as np
 import pyqtgraph.opengl as gl
-from PySide6 import QtCore, QtGui, QtWidgets
+import shiboken6
+from pyqtgraph.opengl.GLViewWidget import GLViewMixin
+from PySide6 import QtCore, QtGui, QtOpenGL, QtWidgets
+
+NATIVE_GL_WINDOW = os.environ.get("MIRRORSCAN_GL_WIDGET") != "1"
+"""Draw the 3D view in a native window of its own (:class:`GLViewWindow` in a window
+container) — the default.  ``MIRRORSCAN_GL_WIDGET=1`` in the environment selects pyqtgraph's
+QOpenGLWidget instead (e.g. where native child windows misbehave)."""
+
+
+class GLViewWindow(GLViewMixin, QtOpenGL.QOpenGLWindow):
+    """pyqtgraph's GL view (items, camera, mouse orbit / pan / zoom) as a QOpenGLWindow.
+
+    A QOpenGLWidget's frame is a texture the whole top-level window is re-composed with, through
+    GL, on every frame — on a software renderer (Mesa llvmpipe) that composition of 1280 × 800
+    is a large share of a frame.  A native window swaps only its own surface, and the rest of
+    the window is repainted only when it changes.
+    """
+
+    def devicePixelRatioF(self) -> float:  # noqa: N802 - what GLViewMixin asks of a widget
+        return float(self.devicePixelRatio())
+
+    def rect(self) -> QtCore.QRect:  # what pyqtgraph's text items ask of a widget
+        return QtCore.QRect(0, 0, self.width(), self.height())
+
+
+_CONTAINERS: list = []
+
+
+@atexit.register
+def _delete_containers() -> None:
+    # A window container still alive when PySide destroys the QApplication at exit (e.g. a
+    # closed window waiting for deleteLater, as in the GUI tests) segfaults there (PySide6
+    # 6.12.1, gdb: QWindowContainer::toplevelAboutToBeDestroyed from ~QApplication). Deleting
+    # the containers (and with them their GL windows) first avoids it.  Registered after
+    # PySide's own exit handler, so it runs before it (atexit is last in, first out).
+    for container in _CONTAINERS:
+        if shiboken6.Shiboken.isValid(container):
+            shiboken6.Shiboken.delete(container)
+    _CONTAINERS.clear()
+
 
 BACKGROUND = (22, 26, 34)
 """Background colour (RGB 0–255): not black, so a view that failed to render cannot pass for one."""
@@ -67,14 +110,21 @@ class View3D(QtWidgets.QWidget):
 
     def __init__(self, parent=None):
         super().__init__(parent)
-        self.gl = gl.GLViewWidget()
+        # self.gl: the GL view (items, camera, grabFramebuffer, frameSwapped); self.gl_widget:
+        # the widget it sits in, in the layout (the same object for the QOpenGLWidget).
+        if NATIVE_GL_WINDOW:
+            self.gl = GLViewWindow()
+            self.gl_widget = QtWidgets.QWidget.createWindowContainer(self.gl, self)
+            _CONTAINERS[:] = [c for c in _CONTAINERS if shiboken6.Shiboken.isValid(c)] + [self.gl_widget]
+        else:
+            self.gl = self.gl_widget = gl.GLViewWidget()
         self.gl.setBackgroundColor(QtGui.QColor(*BACKGROUND))
-        self.gl.setMinimumSize(320, 240)
-        # The GL texture covers the whole widget: without these, every GL frame also repaints the
+        self.gl_widget.setMinimumSize(320, 240)
+        # The GL area covers the whole widget: without these, every GL frame also repaints the
         # raster area beneath it (this widget and the main window, ≈ 500 × 570 px) and uploads it
         # again for the window's composition — measured 106 raster repaints in 4 s at 30 fps.
-        self.gl.setAttribute(QtCore.Qt.WA_OpaquePaintEvent)
-        self.gl.setAttribute(QtCore.Qt.WA_NoSystemBackground)
+        self.gl_widget.setAttribute(QtCore.Qt.WA_OpaquePaintEvent)
+        self.gl_widget.setAttribute(QtCore.Qt.WA_NoSystemBackground)
 
         self._grid = gl.GLGridItem()
         self._grid.setSize(12, 12)
@@ -162,7 +212,7 @@ class View3D(QtWidgets.QWidget):
         layout.setContentsMargins(0, 0, 0, 0)
         layout.setSpacing(0)
         layout.addWidget(row)
-        layout.addWidget(self.gl, 1)
+        layout.addWidget(self.gl_widget, 1)
 
         self._color_by.currentIndexChanged.connect(self._emit_options)
         self._decay.valueChanged.connect(self._emit_options)

@@ -102,7 +102,7 @@ def test_keys_drive_from_the_start_but_not_while_typing(qtbot, window):
     window.activateWindow()
     qtbot.waitUntil(lambda: window.isActiveWindow(), timeout=5000)
     focus = QtWidgets.QApplication.focusWidget()
-    assert focus is window.view3d.gl  # not the URI box: the arrows drive at once
+    assert focus is window.view3d.gl_widget  # not the URI box: the arrows drive at once
     uri_edit = window.connection.uri.lineEdit()
     uri_edit.setFocus()
     QTest.keyClick(uri_edit, QtCore.Qt.Key_W)  # typing a "w" into the link box …
