@@ -41,8 +41,8 @@ from widgets.view3d import View3D
 
 DEFAULT_SIZE = (1280, 800)
 TELEMETRY_PERIOD_S = 0.25  # the figures change slower than the points: 4 Hz is plenty
-TOPVIEW_PERIOD_S = 0.1  # the plan view is redrawn at ≤ 10 Hz: on software GL every repaint of
-# any widget re-composes the whole window, and the occupancy image changes at perception's rate
+TOPVIEW_PERIOD_S = 0.1  # the plan view is redrawn at ≤ 10 Hz: on a software renderer each repaint
+# costs the GUI thread, and the occupancy image changes at perception's rate anyway
 GAMEPAD_START_MS = 300  # open the gamepad after the window is up (importing pygame takes ≈ 0.3 s)
 LINK_CAPACITY_BYTES_S = 11_520  # 115200 baud 8N1, the robot's UART (REFERENCE.md §3)
 BOX_RGBA = (1.0, 0.7, 0.2, 1.0)  # obstacle outside the corridor: amber

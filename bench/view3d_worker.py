@@ -13,7 +13,9 @@ N points stand for a long-running store the view draws but perception no longer 
 ``--fresh`` measures right after the injection instead, with perception chewing all N points
 on the link thread at 10–20 Hz), warms up for a second, then measures for ``--seconds``:
 
-* ``fps`` — frames the GL widget actually swapped per second (QOpenGLWidget.frameSwapped);
+* ``fps`` — frames the GL view actually swapped per second (``View3D.gl.frameSwapped``: of the
+  QOpenGLWindow since 4995652; a QOpenGLWidget's signal also fired for every re-composition of
+  the window by another panel's repaint, so before that the figure could exceed the 30 Hz pump);
 * ``stall_max_ms`` / ``stall_p99_ms`` — how late a 5 ms precise timer on the GUI thread
   fires: the longest the event loop was blocked (input would have waited that long);
 * ``gui_thread_cpu_pct`` / ``process_cpu_pct`` — CPU used by the GUI thread and by the whole
