@@ -155,7 +155,7 @@ def main(argv=None) -> int:
 
     from app.settings import Settings
     from app.terminal import Terminal
-    from app.window import MainWindow, make_application
+    from app.window import MainWindow, freeze_startup_heap, make_application
 
     app = make_application()
     settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
@@ -164,6 +164,7 @@ def main(argv=None) -> int:
     window = MainWindow(terminal=terminal, settings=Settings(settings_file.name))
     window.persist = False
     window.show()
+    freeze_startup_heap()  # as app.window.run_terminal does
     out: dict = {}
 
     def connect(uri):
