@@ -144,6 +144,7 @@ class SessionStats:
     sweeps: int = 0                  # first-of-sweep flags seen
     planar_scans: int = 0            # complete planar rotations
     planar_points: int = 0           # points in the latest planar rotation
+    perception_updates: int = 0      # perception updates run (verdicts produced)
     bytes_per_sample_wire: float = 0.0   # slice frame bytes / slice samples
     latency_ms_p50: float = 0.0      # on_bytes entry → points stored, per batch with slices
     latency_ms_p99: float = 0.0
@@ -341,6 +342,7 @@ class RobotSession:
         self._last_sweep_t: float | None = None
         self._sweep_time = 0.0
         self._planar_scans = 0
+        self._perception_updates = 0
         self._planar_chunks: list[tuple[bytes, int, tuple[float, float, float]]] = []  # the rotation being collected
         self._planar_rotation: int | None = None
         self._planar_t = 0.0
@@ -443,6 +445,7 @@ class RobotSession:
         result = self.perception.update(store, self._pose, t,
                                         motion=(last.speed_mm_s / 1000.0, last.turn_mrad_s / 1000.0))
         self._perception_result = result
+        self._perception_updates += 1
         self._last_perception_t = t
         idle = self.perception_idle_period_s
         if idle is None or self.perception_needed:
@@ -845,6 +848,7 @@ class RobotSession:
             slices=self._slices, samples=self._samples, points=self._points_stored,
             sweeps=self._sweeps, planar_scans=self._planar_scans,
             planar_points=0 if latest is None else len(latest.xyz),
+            perception_updates=self._perception_updates,
             bytes_per_sample_wire=self._slice_wire_bytes / self._samples if self._samples else 0.0,
             latency_ms_p50=float(p50), latency_ms_p99=float(p99),
             verdict_ms_p50=float(v50), verdict_ms_p99=float(v99), sweep_time_s=self._sweep_time,

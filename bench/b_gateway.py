@@ -20,8 +20,11 @@ Criteria for N robots, over a run of a few seconds:
   no robot's unread backlog ever exceeded 4096 bytes (a real UART driver's receive buffer
   would have overrun; a pty only blocks the writer, so this is checked here);
 * p99 latency ≤ 5 ms — from the write of a slice frame's last byte to its points stored,
-  pooled over all robots (perf_counter is CLOCK_MONOTONIC in both processes).
-N is stepped up until a criterion fails; the largest N that met both is the figure.  The
+  pooled over all robots (perf_counter is CLOCK_MONOTONIC in both processes);
+* perception kept — every robot got at least 80 % of the verdicts per second its set-up
+  promises (10 Hz at the full rate, 1 Hz for a 1 s floor; the watched robots of the
+  on-demand mode the full rate): a gateway that stays in time by starving perception fails.
+N is stepped up until a criterion fails; the largest N that met all three is the figure.  The
 same steps are run with perception off (`--ingest-only`) to show where the ceiling is, and
 both again with the alternative design the bench compares against: the same sessions driven
 by one `selectors` thread for all ports instead of one link thread each (`--selector`).
@@ -50,6 +53,7 @@ TICK_S = 0.010
 BACKLOG_LIMIT = 4096
 HUB_OPTIONS = ("--hub", "--tick=0.02")  # one I/O thread, sessions ticked every 20 ms
 SLICE_TYPE = 0x10
+PERCEPTION_KEPT = 0.8  # share of the promised perception rate each robot must get (meets_criteria)
 PHASES = 10  # robots' 10 ms chunk timers spread over 10 phases, 1 ms apart (see Fleet)
 
 
@@ -191,6 +195,10 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
             child.wait(10)
         fleet.close()
     latencies, lost, missing = [], 0, 0
+    # verdicts a robot got per second of the run: a set-up that keeps ingest in time by
+    # starving perception must not pass for one that runs it (see meets_criteria)
+    rates = np.array([robot.get("perception_updates", 0) / result["wall_s"] for robot in robots])
+    watched = _watch_count(worker_options)
     for i, robot in enumerate(robots):
         written = fleet.slice_write_times(i)
         stored = np.asarray(robot["stored_at"])
@@ -203,6 +211,8 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
     return {"robots": n, "p50_ms": p50, "p99_ms": p99, "frames_lost": lost, "slices_missing": missing,
             "robots_overrun": overrun, "max_backlog": int(fleet.max_backlog.max()) if n else 0,
             "slices": len(latencies),
+            "perception_hz_min": float(rates[watched:].min()) if n > watched else float("nan"),
+            "perception_hz_watched_min": float(rates[:watched].min()) if watched else float("nan"),
             # CPU of the gateway process per robot per streamed second (its idle second of
             # draining is included, so this slightly overstates the streaming cost).
             "cpu_ms_per_robot_s": result["cpu_s"] * 1000 / max(1, n) / seconds,
@@ -210,10 +220,20 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
             "feeder_cpu_ms_per_robot_s": feeder_cpu * 1000 / max(1, n) / seconds}
 
 
-def meets_criteria(res: dict, p99_limit: float) -> bool:
-    """Zero loss (no gap, no corrupt frame, no missing slice, no overrun) and p99 within the limit."""
+def _watch_count(worker_options) -> int:
+    """How many robots the worker has a viewer watch (--watch=K): the first K."""
+    return next((int(o.split("=", 1)[1]) for o in worker_options if o.startswith("--watch=")), 0)
+
+
+def meets_criteria(res: dict, p99_limit: float, perception_hz: tuple[float, float] = (0.0, 0.0)) -> bool:
+    """Zero loss (no gap, no corrupt frame, no missing slice, no overrun), p99 within the limit,
+    and every robot got at least the perception rate its set-up promises: `perception_hz` =
+    (for every robot not watched, for the watched ones)."""
+    kept = all(not hz or not (got < hz)
+               for got, hz in ((res.get("perception_hz_min", float("nan")), perception_hz[0]),
+                               (res.get("perception_hz_watched_min", float("nan")), perception_hz[1])))
     return (res["frames_lost"] == 0 and res["slices_missing"] == 0 and res["robots_overrun"] == 0
-            and res["p99_ms"] <= p99_limit)
+            and res["p99_ms"] <= p99_limit and kept)
 
 
 class _NullLink:
@@ -277,24 +297,29 @@ def run(ctx: Context) -> None:
            f"{projected.median:.0f} robots at most")
 
     steps = ctx.pick([1, 5, 10], [1, 5, 10, 20, 30, 50, 75, 100, 125, 150])
-    modes = {  # name: (ingest only, one selector thread instead of a thread per link, worker options)
-        "full": (False, False, ()), "ingest_only": (True, False, ()),
-        "selector_full": (False, True, ()), "selector_ingest_only": (True, True, ()),
+    # name: (ingest only, one selector thread instead of a thread per link, worker options,
+    #        perception Hz every robot must get — (not watched, watched); PERCEPTION_KEPT of
+    #        the promised 1 / period, which covers a run's first and last partial periods)
+    full_rate, floor_1hz = PERCEPTION_KEPT / 0.1, PERCEPTION_KEPT / 1.0
+    modes = {
+        "full": (False, False, (), (full_rate, 0)), "ingest_only": (True, False, (), (0, 0)),
+        "selector_full": (False, True, (), (full_rate, 0)), "selector_ingest_only": (True, True, (), (0, 0)),
         # the shipped shared-I/O gateway: Gateway(hub=LinkHub(...)), backend/links/hub.py
-        "hub_ingest_only": (True, False, HUB_OPTIONS),
-        "hub_perception_1hz": (False, False, HUB_OPTIONS + ("--perception-period=1.0",)),
-        "hub_full": (False, False, HUB_OPTIONS),
+        "hub_ingest_only": (True, False, HUB_OPTIONS, (0, 0)),
+        "hub_perception_1hz": (False, False, HUB_OPTIONS + ("--perception-period=1.0",), (floor_1hz, 0)),
+        "hub_full": (False, False, HUB_OPTIONS, (full_rate, 0)),
         # perception on demand: full rate for the 5 robots a viewer watches, a 1 s floor for the rest
-        "hub_on_demand": (False, False, HUB_OPTIONS + ("--perception-idle-period=1.0", "--watch=5")),
+        "hub_on_demand": (False, False, HUB_OPTIONS + ("--perception-idle-period=1.0", "--watch=5"),
+                          (floor_1hz, full_rate)),
     }
     rows, best = [], {}
-    for mode, (ingest_only, selector, worker_options) in modes.items():
+    for mode, (ingest_only, selector, worker_options, perception_hz) in modes.items():
         best[mode] = 0
         for n in steps:
             ctx.log(f"{mode}: {n} robots for {seconds:g} s")
             res = run_fleet(n, frames, seconds, ingest_only, selector, worker_options=worker_options)
-            met = meets_criteria(res, p99_limit)
-            rows.append({"mode": mode, **res, "meets both": met})
+            met = meets_criteria(res, p99_limit, perception_hz)
+            rows.append({"mode": mode, **res, "meets all": met})
             if not met:
                 break
             best[mode] = n
@@ -315,8 +340,9 @@ def run(ctx: Context) -> None:
         r.exact("p99_ms_at_max", at_best["p99_ms"], "ms")
         r.exact("p50_ms_at_max", at_best["p50_ms"], "ms")
     r.note(f"streams: {source}, paced at {LINK_BYTES_PER_S} B/s per robot in {TICK_S * 1000:.0f} ms chunks, "
-           f"{PHASES} chunk phases 1 ms apart, {seconds:g} s per step; criteria: zero loss and p99 ≤ {p99_limit:g} ms; the largest N stepped "
-           f"that met both")
+           f"{PHASES} chunk phases 1 ms apart, {seconds:g} s per step; criteria: zero loss, p99 ≤ {p99_limit:g} ms "
+           f"and every robot's perception at ≥ {PERCEPTION_KEPT:.0%} of its set-up's rate (10 Hz full, 1 Hz "
+           f"floor; perception_hz_* columns: the slowest robot); the largest N stepped that met all")
     # The goal is for a gateway as shipped: perception on (every 100 ms, 1 s on the hub, or on
     # demand with a 1 s floor);
     # the ingest-only and bare-selector modes are the bench's own probes of where time goes.
@@ -328,6 +354,6 @@ def run(ctx: Context) -> None:
         "hub_perception_1hz": "Gateway(hub=LinkHub(tick_period_s=0.02), perception_period_s=1.0)",
         "hub_on_demand": "Gateway(hub=LinkHub(tick_period_s=0.02), perception_idle_period_s=1.0), 5 watched",
     }
-    r.goal(f"≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms (best shipped set-up: {top}: "
+    r.goal(f"≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms, perception kept (best shipped set-up: {top}: "
            f"{described[top]})",
            best[top], 100, True, "robots")

@@ -133,7 +133,8 @@ def main(argv=None) -> int:
             st = s.stats()
             out.append({"port": getattr(s.link, "port", s.name), "stored_at": s.stored_at, "frames": st.frames,
                         "frames_lost": st.frames_lost, "frames_corrupt": st.frames_corrupt,
-                        "discarded_bytes": st.discarded_bytes, "bytes": st.bytes_received})
+                        "discarded_bytes": st.discarded_bytes, "bytes": st.bytes_received,
+                        "perception_updates": st.perception_updates})
         print(json.dumps({"robots": out, "cpu_s": cpu_s, "wall_s": wall_s}), flush=True)
     finally:
         stop.set()

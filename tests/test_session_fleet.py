@@ -110,6 +110,7 @@ def test_perception_on_demand_follows_auto_mode_and_viewers():
     _slice_every(s, link, times)
     idle_updates = len(s.update_times)
     assert 2 <= idle_updates <= 4                               # the 1 s floor only, not 30 batches
+    assert s.stats().perception_updates == idle_updates         # what a fleet monitor counts
     s.arbiter.engage_auto(3.0)
     assert s.perception_needed
     s.on_tick(3.0)
@@ -133,3 +134,4 @@ def test_without_an_idle_period_perception_is_always_at_full_rate():
     s.on_link_state(LinkState.CONNECTED, "by hand")
     _slice_every(s, link, [round(0.1 * k, 3) for k in range(1, 21)])
     assert s.perception_needed and len(s.update_times) >= 20    # the terminal's behaviour, unchanged
+    assert s.stats().perception_updates == len(s.update_times)
