@@ -50,8 +50,11 @@ def test_forty_robots_on_one_hub_lose_nothing_and_the_watched_one_gets_verdicts(
             for pty, (data, _, _) in zip(ptys, streams):
                 if offset < len(data):
                     pty.write(data[offset:offset + 115])
-        wait_for(lambda: all(s.stats().slices == n for s, (_, n, _) in zip(sessions, streams)),
-                 timeout=20, what="every slice of every robot")
+        # every byte, not only every slice: the planar chunks and odometry after a robot's
+        # last slice may still be on their way when its slices are all in
+        wait_for(lambda: all(s.stats().bytes_received >= len(data) and s.stats().slices == n
+                             for s, (data, n, _) in zip(sessions, streams)),
+                 timeout=20, what="every byte and slice of every robot")
         for session, (data, slices, kept) in zip(sessions, streams):
             st = session.stats()
             assert st.frames_lost == st.frames_corrupt == st.discarded_bytes == 0
