@@ -97,8 +97,9 @@ def run(ctx: Context) -> None:
         if f"stall_max_ms_{key}" in r.metrics and stall.median > 0:  # same run, same load
             r.exact(f"terminal_over_bare_stall_{key}", r.metrics[f"stall_max_ms_{key}"].median / stall.median, "×")
     r.table("frame rate and stall", rows)
-    r.note(f"GL area {gl_size} px in the 1280×800 window; the frame pump builds ≤ 30 frames/s, other repaints "
-           f"(layout, option row) swap too, so fps can exceed 30")
+    r.note(f"GL area {gl_size} px in the 1280×800 window; the frame pump builds ≤ 30 frames/s and fps counts the "
+           f"GL window's own swaps, so 30 is the ceiling (the bare QOpenGLWidget baseline also swaps on window "
+           f"re-compositions)")
     for size in ("100k", "1M"):
         if f"{size}_no_lod" in fps_of and fps_of[f"{size}_no_lod"] > 0:
             r.exact(f"lod_speedup_at_{size}", fps_of[size] / fps_of[f"{size}_no_lod"], "×")
