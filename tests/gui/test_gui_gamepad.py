@@ -58,6 +58,13 @@ def pad_window(qtbot, tmp_path, pad):
     w.close()
 
 
+def _polled(qtbot, pad, polls: int = 2) -> None:
+    """Wait until the poller has read the pad's current state (a fixed sleep can miss a
+    release entirely on a loaded machine, and then the next press is no new edge)."""
+    seen = pad.reads
+    qtbot.waitUntil(lambda: pad.reads >= seen + polls, timeout=5000)
+
+
 def _moved(a, b) -> float:
     return math.hypot(b.pose[0] - a.pose[0], b.pose[1] - a.pose[1])
 
@@ -96,7 +103,7 @@ def test_stick_drives_the_robot_and_b_latches_the_estop(qtbot, pad_window, pad):
     qtbot.wait(300)
     assert snapshot(window).mode is Mode.IDLE
     pad.hold()
-    qtbot.wait(100)
+    _polled(qtbot, pad)
     pad.hold(0.0, 1.0)  # from rest, backwards: takes over again
     qtbot.waitUntil(lambda: snapshot(window).drive.speed_mm_s < -50, timeout=5000)
 
@@ -115,7 +122,7 @@ def test_a_toggles_manual_override(qtbot, pad_window, pad):
     qtbot.wait(200)  # held: one toggle per press, not one per poll
     assert snapshot(window).mode is Mode.MANUAL
     pad.hold()
-    qtbot.wait(100)
+    _polled(qtbot, pad)  # the release is seen, so the next press is a new edge
     pad.hold(0, 0, "a")
     qtbot.waitUntil(lambda: snapshot(window).mode is Mode.IDLE, timeout=5000)
 
