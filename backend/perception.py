@@ -210,6 +210,58 @@ class Occupancy:
         return (iy, ix) if 0 <= ix < nx and 0 <= iy < ny else None
 
 
+class _Deferred:
+    """A value computed on first use (then kept): what :class:`_LazyField` stores until then.
+
+    Two threads forcing it at once may both compute it; the first stored wins and both get
+    that one object (the computation is pure, so the values are the same anyway)."""
+
+    __slots__ = ("_build", "_value")
+    _UNSET = object()
+
+    def __init__(self, build):
+        self._build = build
+        self._value = _Deferred._UNSET
+
+    def value(self):
+        value = self._value
+        if value is _Deferred._UNSET:
+            value = self._build()
+            if self._value is _Deferred._UNSET:
+                self._value = value
+                self._build = None  # drop the inputs it kept alive
+            value = self._value
+        return value
+
+    def __reduce__(self):  # pickled / deep-copied as the value itself
+        return _forced, (self.value(),)
+
+
+def _forced(value):
+    return value
+
+
+class _LazyField:
+    """A dataclass field (no default) whose stored value may be a :class:`_Deferred`: reading
+    the attribute forces it once and replaces it by the value, so readers only ever see the
+    value (type, equality, repr, ``dataclasses.replace`` as before)."""
+
+    def __set_name__(self, owner, name):
+        self._name = name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            raise AttributeError(self._name)  # dataclass: the field has no default
+        value = obj.__dict__[self._name]
+        if type(value) is _Deferred:
+            value = value.value()
+            obj.__dict__[self._name] = value
+        return value
+
+    def __set__(self, obj, value):  # only via the dataclass __init__ (object.__setattr__)
+        obj.__dict__[self._name] = value
+
+
 @dataclass(frozen=True)
 class PerceptionResult:
     """What one update saw.  Everything is in the robot frame at ``pose`` (odometry frame).
@@ -220,10 +272,10 @@ class PerceptionResult:
     :attr:`Perception.planning_params`).  ``newest_t`` tells how fresh the data behind it is.
     """
 
-    obstacles: tuple[Obstacle, ...]
+    obstacles: tuple[Obstacle, ...] = _LazyField()
     corridor: Corridor
     clearance_m: float
-    occupancy: Occupancy
+    occupancy: Occupancy = _LazyField()
     t: float
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
     blocking_xy: np.ndarray = field(default_factory=lambda: np.empty((0, 2), np.float32))
@@ -677,7 +729,8 @@ class Perception:
             clearance, hit = _corridor_hits(columns.xy, corridor, planning)
             corridor_voxels = columns.band_idx[hit[columns.of_band]] if len(hit) else columns.band_idx[:0]
             obstacles = self._obstacles(voxels, solid_xyz, solid_t, corridor_voxels, pose, now)
-            occupancy = _occupancy(split.floor_xyz, voxels, columns.band, p)
+            # The top view only feeds the display: built when first read (often never).
+            occupancy = _Deferred(lambda: _occupancy(split.floor_xyz, voxels, columns.band, p))
 
             result = PerceptionResult(
                 obstacles=obstacles, corridor=corridor, clearance_m=clearance, occupancy=occupancy,
@@ -809,10 +862,13 @@ class Perception:
         ids, first_seen = self._match(centroid, lo, hi, pose, now)
         if last_t.dtype != np.float64:
             last_t = last_t.astype(np.float64)
-        # One pass, Python scalars from tolist (the same values float()/int() give).
-        return tuple(map(Obstacle, ids.tolist(), map(tuple, lo.tolist()), map(tuple, hi.tolist()),
-                         map(tuple, centroid.tolist()), count.tolist(), first_seen.tolist(),
-                         last_t.tolist(), in_corridor.tolist()))
+        # The tracks (ids) are settled above; the Obstacle objects are built when the result's
+        # obstacles are first read: one pass, Python scalars from tolist (the same values
+        # float()/int() give).
+        return _Deferred(lambda: tuple(map(
+            Obstacle, ids.tolist(), map(tuple, lo.tolist()), map(tuple, hi.tolist()),
+            map(tuple, centroid.tolist()), count.tolist(), first_seen.tolist(),
+            last_t.tolist(), in_corridor.tolist())))
 
     def _match(self, centroid_robot: np.ndarray, lo_robot: np.ndarray, hi_robot: np.ndarray,
                pose, now: float) -> tuple[np.ndarray, np.ndarray]:
