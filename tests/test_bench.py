@@ -112,3 +112,16 @@ def test_stat_is_a_median_with_its_spread():
 def _machine():
     from bench.harness import machine
     return machine()
+
+
+def test_gateway_step_fails_when_perception_is_starved():
+    """A step that keeps ingest in time by starving perception must not count as met."""
+    from bench.b_gateway import meets_criteria
+    step = {"frames_lost": 0, "slices_missing": 0, "robots_overrun": 0, "p99_ms": 1.0,
+            "perception_hz_min": 6.2, "perception_hz_watched_min": float("nan")}
+    assert meets_criteria(step, 5.0)                       # ingest only: no rate promised
+    assert not meets_criteria(step, 5.0, (8.0, 0))         # promised 10 Hz, slowest got 6.2
+    assert meets_criteria(dict(step, perception_hz_min=8.4), 5.0, (8.0, 0))
+    watched = dict(step, perception_hz_min=1.1, perception_hz_watched_min=3.0)
+    assert not meets_criteria(watched, 5.0, (0.8, 8.0))    # a watched robot below the full rate
+    assert not meets_criteria(dict(step, p99_ms=5.2), 5.0)

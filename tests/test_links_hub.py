@@ -88,31 +88,24 @@ def test_twenty_robots_in_order_downlink_and_one_lost_port(tmp_path, hub):
     assert hub.links == []
 
 
-def test_ticks_come_at_the_configured_period(tmp_path):
+@pytest.mark.parametrize("period, typical_gap", [
+    (0.04, (0.036, 0.06)),
+    (None, (0.009, 0.02)),   # the default keeps the link contract's 10 ms ticks
+])
+def test_ticks_come_at_the_configured_period(tmp_path, period, typical_gap):
     pty = Pty(tmp_path / "robot")
-    hub = LinkHub(tick_period_s=0.04)
-    try:
-        link, sink = _serial_on_hub(pty, hub)
-        wait_for(lambda: len(sink.ticks) >= 8, what="ticks")
-        gaps = sorted(b - a for a, b in zip(sink.ticks, sink.ticks[1:]))
-        # on a fixed schedule: the typical gap is the period (a late tick is followed by a
-        # shorter gap that catches up, never by a burst)
-        assert 0.036 < gaps[len(gaps) // 2] < 0.06, gaps
-        link.close()
-    finally:
-        hub.close()
-        pty.close()
-
-
-def test_default_period_keeps_the_10ms_contract(tmp_path, hub):
-    pty = Pty(tmp_path / "robot")
+    hub = LinkHub() if period is None else LinkHub(tick_period_s=period)
     try:
         link, sink = _serial_on_hub(pty, hub)
         wait_for(lambda: len(sink.ticks) >= 20, what="ticks")
         gaps = sorted(b - a for a, b in zip(sink.ticks, sink.ticks[1:]))
-        assert 0.009 < gaps[len(gaps) // 2] < 0.02, gaps
+        # on a fixed schedule: the typical gap is the period (a late tick is followed by a
+        # shorter gap that catches up, never by a burst)
+        lo, hi = typical_gap
+        assert lo < gaps[len(gaps) // 2] < hi, gaps
         link.close()
     finally:
+        hub.close()
         pty.close()
 
 

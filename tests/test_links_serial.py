@@ -14,10 +14,18 @@ def pty(tmp_path):
     p.close()
 
 
-def test_bytes_flow_both_ways(pty):
-    link = open_link(f"serial://{pty.link_path}?baud=115200")
+def _started(pty, query: str = "", backoff: Backoff | None = None):
+    """A serial:// link on the pty, started with a collecting sink and connected."""
+    link = open_link(f"serial://{pty.link_path}{query}")
+    if backoff is not None:
+        link.backoff = backoff
     sink = CollectingSink()
     link.start(sink)
+    return link, sink
+
+
+def test_bytes_flow_both_ways(pty):
+    link, sink = _started(pty, "?baud=115200")
     try:
         wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
         payload = bytes(range(256)) * 4  # binary-clean: raw mode, no echo, no CR/LF mangling
@@ -34,9 +42,7 @@ def test_bytes_flow_both_ways(pty):
 
 def test_a_chunk_written_at_once_reaches_the_session_in_one_call(pty):
     """The link waits for a byte, then takes what came with it: one frame, one on_bytes."""
-    link = open_link(f"serial://{pty.link_path}")
-    sink = CollectingSink()
-    link.start(sink)
+    link, sink = _started(pty)
     try:
         wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
         for i in range(20):
@@ -50,10 +56,7 @@ def test_a_chunk_written_at_once_reaches_the_session_in_one_call(pty):
 
 
 def test_port_vanishes_then_reconnects(pty):
-    link = open_link(f"serial://{pty.link_path}")
-    link.backoff = Backoff(first=0.02, cap=0.05)
-    sink = CollectingSink()
-    link.start(sink)
+    link, sink = _started(pty, backoff=Backoff(first=0.02, cap=0.05))
     try:
         wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
         pty.write(b"before")
