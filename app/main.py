@@ -2,6 +2,7 @@
 
     mirrorscan                                   the terminal (GUI) on the built-in virtual robot
     mirrorscan --link serial:///dev/rfcomm0      the terminal on a real robot
+    mirrorscan --backend-process --rt-priority 20   links, perception, control in their own process
     mirrorscan --headless --link sim://demo --duration 20 --speed max --report out.json
 
 All arguments are defined in `build_parser()` (one place: add new flags there). The GUI is
@@ -35,6 +36,16 @@ def _goal_xy(text: str) -> tuple[float, float]:
     return x, y
 
 
+def _rt_priority(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if not 1 <= value <= 99:
+        raise argparse.ArgumentTypeError(f"real-time priority must be 1-99, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mirrorscan",
@@ -60,6 +71,12 @@ def build_parser() -> argparse.ArgumentParser:
     gui.add_argument("--screenshot", metavar="PNG", help="save a screenshot of the window (GL view included) and exit")
     gui.add_argument("--quit-after", type=_positive_seconds, metavar="S",
                      help="close the terminal after S wall-clock seconds (with --screenshot: when to take it; default 5)")
+    gui.add_argument("--backend-process", action="store_true",
+                     help="run links, perception and control in a process of their own (backend/process.py): "
+                          "drawing then cannot delay an obstacle verdict")
+    gui.add_argument("--rt-priority", type=_rt_priority, metavar="N",
+                     help="with --backend-process: run each link's I/O thread at real-time priority N "
+                          "(SCHED_FIFO 1-99; needs root, CAP_SYS_NICE or ulimit -r N)")
     auto = parser.add_argument_group("autonomous driving (backend.control)")
     auto.add_argument("--autonomous", action="store_true",
                       help="headless: drive in AUTO from the start (reactive avoidance); the report gains "
@@ -77,6 +94,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error("--headless needs --duration S")
     if args.goal is not None and not args.autonomous:
         parser.error("--goal only applies with --autonomous")
+    if args.rt_priority is not None and not args.backend_process:
+        parser.error("--rt-priority only applies with --backend-process")
+    if args.headless and args.backend_process:
+        parser.error("--backend-process is for the terminal; the headless run is a backend process already")
     if not args.headless:
         stray = [f"--{name}" for name in ("duration", "report", "capture", "points", "autonomous", "goal")
                  if getattr(args, name)]

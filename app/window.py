@@ -406,7 +406,11 @@ def make_application(argv: list[str] | None = None) -> QtWidgets.QApplication:
 def run_terminal(args) -> int:
     """Run the window: connect ``args.link``; ``--screenshot PATH --quit-after S`` for docs/tests."""
     app = make_application()
-    window = MainWindow(settings=Settings(getattr(args, "settings", None)))
+    terminal = None
+    if getattr(args, "backend_process", False):
+        from backend.process import BackendProcess
+        terminal = Terminal(gateway=BackendProcess(rt_priority=getattr(args, "rt_priority", None)))
+    window = MainWindow(terminal=terminal, settings=Settings(getattr(args, "settings", None)))
     screenshot = getattr(args, "screenshot", None)
     quit_after = getattr(args, "quit_after", None)
     if screenshot:

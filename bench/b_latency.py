@@ -10,8 +10,10 @@ every slice (bench/latency_worker.py has the details).  Two figures per slice:
   own schedule (since 00:07 UTC: right after a batch with slices, ≥ 50 ms apart; before, every
   100 ms of link clock — docs/performance.md "Before / after" has both).
 
-Each variant runs without and with the GUI (the terminal's main window drawing the robot
-live, under Xvfb or $DISPLAY) in a child process.  p50 and p99 are taken per run; the figure
+Each variant runs in a child process: without the GUI, and with the terminal's main window
+drawing the robot live (under Xvfb or $DISPLAY) in three set-ups — one process (`mirrorscan`),
+the backend in a process of its own (`--backend-process`), and that with the link thread at
+real-time priority (`--rt-priority 20`; run only where the OS allows it, else a note says why).  p50 and p99 are taken per run; the figure
 is the median over runs with its spread.  Reference: the paper's edge gateway needed
 7.42 ms of processing per scan (Table I), a figure from its machine, not this run.
 """
@@ -29,11 +31,25 @@ from .harness import Context, NotAvailable
 PAPER_PROCESSING_MS = 7.42
 
 
-def run_worker(gui: bool, slices: int, timeout: float) -> dict:
+RT_PRIORITY = 20  # SCHED_FIFO priority of the link thread in the "process_rt" variant
+
+# (prefix, description, worker flags); None = no GUI.  The GUI variants are the terminal as a
+# user runs it: `mirrorscan` (one process), `--backend-process`, and with `--rt-priority`.
+VARIANTS = (
+    ("", "without GUI", None),
+    ("gui_", "with GUI, one process", ["--gui"]),
+    ("gui_process_", "with GUI, backend in its own process", ["--gui", "--backend-process"]),
+    ("gui_process_rt_", f"with GUI, backend process, link thread at RT priority {RT_PRIORITY}",
+     ["--gui", "--backend-process", "--rt-priority", str(RT_PRIORITY)]),
+)
+
+
+def run_worker(flags: list[str] | None, slices: int, timeout: float) -> dict:
     argv = [sys.executable, "-m", "bench.latency_worker", "--slices", str(slices)]
     env = None
+    gui = flags is not None
     if gui:
-        argv, _ = gui_command(argv + ["--gui"])
+        argv, _ = gui_command(argv + flags)
         env = gui_env()
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, env=env)
     lines = [line for line in proc.stdout.splitlines() if line.startswith("{")]
@@ -55,31 +71,38 @@ def run(ctx: Context) -> None:
     r = ctx.result
     runs = ctx.pick(1, 3)
     slices = ctx.pick(40, 150)  # at 133 ms a slice: 5 s / 20 s a run
-    variants = [("", False)]
+    variants = [VARIANTS[0]]
     try:
         gui_command([])
-        variants.append(("gui_", True))
+        variants += VARIANTS[1:3]
+        from backend.realtime import realtime_refusal
+        refusal = realtime_refusal(RT_PRIORITY)
+        if refusal is None:
+            variants.append(VARIANTS[3])
+        else:
+            r.note(f"{VARIANTS[3][1]}: not run: {refusal}")
     except NotAvailable as exc:
         r.note(f"with GUI: not available: {exc}")
     keys = (("points_ms", "points"), ("verdict_ms", "verdict"))
-    per_run = {prefix: {key: [] for key, _ in keys} for prefix, _ in variants}
+    per_run = {prefix: {key: [] for key, _ in keys} for prefix, _, _ in variants}
     store = {}
-    for k in range(runs):  # runs outer, variants inner: both see the same machine load
-        for prefix, gui in list(variants):
-            ctx.log(f"{'with' if gui else 'without'} GUI, run {k + 1}/{runs}, {slices} slices")
+    for k in range(runs):  # runs outer, variants inner: all see the same machine load
+        for variant in list(variants):
+            prefix, what, flags = variant
+            ctx.log(f"{what}, run {k + 1}/{runs}, {slices} slices")
             try:
-                out = run_worker(gui, slices, timeout=120)
+                out = run_worker(flags, slices, timeout=120)
             except (RuntimeError, subprocess.TimeoutExpired, NotAvailable) as exc:
-                if not gui:
+                if flags is None:
                     raise
-                r.note(f"with GUI: not available: {exc}")
-                variants.remove((prefix, gui))
+                r.note(f"{what}: not available: {exc}")
+                variants.remove(variant)
                 continue
             for key, _ in keys:
                 per_run[prefix][key].append(np.asarray(out[key], float))
             store[prefix] = out.get("store_points")
     p99 = {}
-    for prefix, gui in variants:
+    for prefix, what, _ in variants:
         for key, label in keys:
             runs_data = [v for v in per_run[prefix][key] if v.size]
             if not runs_data:
@@ -87,13 +110,20 @@ def run(ctx: Context) -> None:
             r.metric(f"{prefix}{label}_p50_ms", [np.percentile(v, 50) for v in runs_data], "ms")
             stat = r.metric(f"{prefix}{label}_p99_ms", [np.percentile(v, 99) for v in runs_data], "ms")
             p99[prefix + label] = stat.median
-        r.note(f"{'with' if gui else 'without'} GUI: {runs} run(s) × {slices} slices, store of "
+        r.note(f"{what}: {runs} run(s) × {slices} slices, store of "
                f"{store.get(prefix)} points (two sweeps + planar) when perception runs")
 
     r.goal("p99 slice → points stored ≤ 2 ms (no GUI)", p99["points"], 2.0, False, "ms")
     r.goal("p99 slice → points + verdict ≤ 2 ms (no GUI)", p99["verdict"], 2.0, False, "ms")
     if "gui_verdict" in p99:
-        r.goal("p99 slice → points + verdict ≤ 2 ms (GUI running)", p99["gui_verdict"], 2.0, False, "ms")
+        r.goal("p99 slice → points + verdict ≤ 2 ms (GUI running, one process: `mirrorscan`)",
+               p99["gui_verdict"], 2.0, False, "ms")
         r.exact("gui_over_no_gui_p99", p99["gui_verdict"] / p99["verdict"], "×")
+    if "gui_process_verdict" in p99:
+        r.exact("gui_process_over_gui_p99", p99["gui_process_verdict"] / p99["gui_verdict"], "×")
+    if "gui_process_rt_verdict" in p99:
+        r.goal(f"p99 slice → points + verdict ≤ 2 ms (GUI running: `mirrorscan --backend-process "
+               f"--rt-priority {RT_PRIORITY}`)", p99["gui_process_rt_verdict"], 2.0, False, "ms")
+        r.exact("gui_process_rt_over_gui_p99", p99["gui_process_rt_verdict"] / p99["gui_verdict"], "×")
     r.exact("paper_processing_over_our_p99", PAPER_PROCESSING_MS / p99["verdict"], "×")
     r.note(f"paper: {PAPER_PROCESSING_MS} ms processing per scan on its gateway (its machine, not this run)")

@@ -12,8 +12,10 @@ slice frame's last byte to the pty's master side returns, to
   100 ms tick as a floor).
 
 With ``--gui`` the terminal's main window (app.window.MainWindow) shows the robot live on the
-GUI thread while this runs — the terminal embeds the backend in one process, so its drawing
-competes with the link thread for the interpreter.  The feeder writes the virtual robot's
+GUI thread while this runs — by default the terminal embeds the backend in one process, so
+its drawing competes with the link thread for the interpreter; with ``--backend-process``
+(and ``--rt-priority N``) the backend runs in a child process, as ``mirrorscan
+--backend-process`` runs it, and the stamps are fetched from there at the end.  The feeder writes the virtual robot's
 uplink frame by frame: other frames are written 3 ms ahead of each slice so that every timed
 write carries exactly one slice frame; slices come at the A1's real cadence, one per
 rotation (133 ms at 7.5 Hz, ± 5 ms), so the session's perception schedule meets the data
@@ -63,7 +65,12 @@ class Feeder:
             time.sleep(0.0005)
 
     def timed_slices(self, session, count: int) -> list[tuple[float, int]]:
-        """(write time, slice number) for `count` slices; waits for each to be stored."""
+        """(write time, slice number) for `count` slices.  In this process each slice is
+        waited for until stored; in a backend process (a RemoteSession) asking would load
+        the process being timed, so slices are numbered on from the count before the first,
+        and `latencies` checks that none was lost."""
+        remote = hasattr(session, "fetch")
+        number = session.fetch("slice_count") if remote else None
         written = []
         while len(written) < count:
             if self.pos >= len(self.frames):
@@ -74,22 +81,36 @@ class Feeder:
                 self.write(frame)
                 continue
             time.sleep(0.003)
-            session.slice_stored.clear()
-            expected = session.slice_count + 1
-            t_written = self.write(frame)
-            if session.slice_stored.wait(1.0):
-                written.append((t_written, expected))
+            if remote:
+                number += 1
+                written.append((self.write(frame), number))
+            else:
+                session.slice_stored.clear()
+                expected = session.slice_count + 1
+                t_written = self.write(frame)
+                if session.slice_stored.wait(1.0):
+                    written.append((t_written, expected))
             time.sleep(self.rng.uniform(0.125, 0.135))  # + the 3 ms above: one slice a rotation
         time.sleep(0.25)  # let the scheduled perception catch up with the last slices
         return written
 
 
+def stamps(session) -> tuple[list[float], list[tuple[int, float]]]:
+    """The TimedSession's (stored_at, updates) — here, or fetched from the backend process
+    (time.perf_counter is the system-wide monotonic clock, so the stamps compare)."""
+    if hasattr(session, "fetch"):
+        return session.fetch("stored_at"), session.fetch("updates")
+    return list(session.stored_at), list(session.updates)
+
+
 def latencies(session, written) -> tuple[list[float], list[float]]:
     """(ms to points stored, ms to the first perception update that includes the slice)."""
     points, verdict = [], []
-    updates = list(session.updates)
+    stored_at, updates = stamps(session)
+    if written and len(stored_at) < written[-1][1]:
+        raise RuntimeError(f"{written[-1][1]} slices written, {len(stored_at)} stored")
     for t_written, k in written:
-        stored = session.stored_at[k - 1]
+        stored = stored_at[k - 1]
         points.append((stored - t_written) * 1000)
         done = next((t for included, t in updates if included >= k and t >= stored), None)
         if done is not None:
@@ -142,6 +163,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--slices", type=int, default=200)
     ap.add_argument("--gui", action="store_true")
+    ap.add_argument("--backend-process", action="store_true",
+                    help="with --gui: the terminal's backend in its own process (mirrorscan --backend-process)")
+    ap.add_argument("--rt-priority", type=int, help="with --backend-process: as mirrorscan --rt-priority")
     args = ap.parse_args(argv)
     from bench.timed import TimedGateway
 
@@ -160,7 +184,12 @@ def main(argv=None) -> int:
     app = make_application()
     settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
     settings_file.close()
-    terminal = Terminal(gateway=TimedGateway())
+    if args.backend_process:
+        from backend.process import BackendProcess
+        gateway = BackendProcess(gateway_factory="bench.timed:TimedGateway", rt_priority=args.rt_priority)
+    else:
+        gateway = TimedGateway()
+    terminal = Terminal(gateway=gateway)
     window = MainWindow(terminal=terminal, settings=Settings(settings_file.name))
     window.persist = False
     window.show()

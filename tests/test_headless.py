@@ -172,3 +172,15 @@ def test_headless_needs_a_duration(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["--headless"])
     assert exit_.value.code == 2 and "--duration" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv,what", [
+    (["--rt-priority", "20"], "only applies with --backend-process"),
+    (["--backend-process", "--rt-priority", "0"], "must be 1-99"),
+    (["--backend-process", "--rt-priority", "high"], "not a whole number"),
+    (["--headless", "--duration", "1", "--backend-process"], "is for the terminal"),
+])
+def test_backend_process_options_are_checked(argv, what, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    assert exit_.value.code == 2 and what in capsys.readouterr().err

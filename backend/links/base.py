@@ -231,6 +231,13 @@ class Link:
         return not t.is_alive()
 
     @property
+    def io_thread_id(self) -> int | None:
+        """The OS id (`native_id`) of the thread doing this link's I/O — its own or the hub's;
+        None before start or after it ended."""
+        thread = self._hub.thread if self._hub is not None else self._thread
+        return thread.native_id if thread is not None and thread.is_alive() else None
+
+    @property
     def running(self) -> bool:
         if self._hub is not None:
             return not self._hub_done.is_set()

@@ -106,6 +106,11 @@ class LinkHub:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
+    @property
+    def thread(self) -> threading.Thread:
+        """The hub's I/O thread (e.g. to give it real-time priority: backend/realtime.py)."""
+        return self._thread
+
     # -- from any thread ---------------------------------------------------------------
     def attach(self, link: StreamLink) -> None:
         """Serve `link` (already opened by `Link.start`) from now on; LinkError if closed."""
