@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from .harness import Result, Stat, fmt
+from .harness import Goal, Result, Stat, fmt
 
 BEGIN_MARK = "<!-- bench:begin -->"
 END_MARK = "<!-- bench:end -->"
@@ -110,3 +110,48 @@ def splice(document: str, generated: str) -> str:
     if start < 0 or end < start:
         return document.rstrip() + f"\n\n{BEGIN_MARK}\n{generated}\n{END_MARK}\n"
     return document[: start + len(BEGIN_MARK)] + "\n" + generated + "\n" + document[end:]
+
+
+def _stat_or_value(v):
+    if isinstance(v, dict) and {"median", "q1", "q3", "min", "max", "n", "unit"} <= set(v):
+        return Stat(v["median"], v["q1"], v["q3"], v["min"], v["max"], v["n"], v["unit"])
+    return v
+
+
+def from_json(doc: dict) -> tuple[list[Result], dict, bool, str]:
+    """A saved run (`--json`) back as (results, machine, quick, when) for `markdown`/`text`."""
+    results = []
+    for d in doc["benchmarks"].values():
+        results.append(Result(
+            d["name"], d["title"], d["status"], d["reason"],
+            metrics={k: _stat_or_value(v) for k, v in d["metrics"].items()},
+            goals=[Goal(g["text"], g["measured"], g["target"], g["higher_is_better"], g["unit"]) for g in d["goals"]],
+            notes=list(d["notes"]),
+            tables={k: [{c: _stat_or_value(v) for c, v in row.items()} for row in rows] for k, rows in d["tables"].items()},
+            seconds=d["seconds"], load_before=d["load_before"], load_after=d["load_after"]))
+    return results, doc["machine"], doc["quick"], doc["when"]
+
+
+def main(argv=None) -> int:
+    """`python -m bench.report RUN.json --markdown FILE`: a saved run into FILE's bench markers."""
+    import argparse
+    import sys
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(prog="python -m bench.report", description=main.__doc__)
+    ap.add_argument("run", help="results written by python -m bench --json")
+    ap.add_argument("--markdown", metavar="FILE", required=True)
+    args = ap.parse_args(argv)
+    try:
+        generated = markdown(*from_json(json.loads(Path(args.run).read_text(encoding="utf-8"))))
+        path = Path(args.markdown)
+        old = path.read_text(encoding="utf-8") if path.exists() else ""
+        path.write_text(splice(old, generated) if old else generated + "\n", encoding="utf-8")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        print(f"bench.report: cannot use {args.run}: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

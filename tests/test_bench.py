@@ -125,3 +125,17 @@ def test_gateway_step_fails_when_perception_is_starved():
     watched = dict(step, perception_hz_min=1.1, perception_hz_watched_min=3.0)
     assert not meets_criteria(watched, 5.0, (0.8, 8.0))    # a watched robot below the full rate
     assert not meets_criteria(dict(step, p99_ms=5.2), 5.0)
+
+
+def test_a_saved_run_renders_the_same_markdown(quick_run, tmp_path):
+    _, doc, md = quick_run
+    target = tmp_path / "perf.md"
+    target.write_text(f"intro\n\n{report.BEGIN_MARK}\nstale\n{report.END_MARK}\n")
+    saved = tmp_path / "run.json"
+    saved.write_text(json.dumps(doc))
+    assert report.main([str(saved), "--markdown", str(target)]) == 0
+    inside = lambda text: text[text.index(report.BEGIN_MARK):text.index(report.END_MARK)]  # noqa: E731
+    assert inside(target.read_text()) == inside(md)  # tables, spreads and goals survive the JSON
+    assert "stale" not in target.read_text() and "| coverage |" in target.read_text()
+    saved.write_text("{not json")
+    assert report.main([str(saved), "--markdown", str(target)]) == 1
