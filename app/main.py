@@ -14,6 +14,7 @@ import argparse
 import sys
 
 from backend.links import DEFAULT_URI
+from backend.realtime import check_priority
 
 
 def _positive_seconds(text: str) -> float:
@@ -38,12 +39,10 @@ def _goal_xy(text: str) -> tuple[float, float]:
 
 def _rt_priority(text: str) -> int:
     try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if not 1 <= value <= 99:
-        raise argparse.ArgumentTypeError(f"real-time priority must be 1-99, got {value}")
-    return value
+        return check_priority(int(text))
+    except ValueError as exc:  # not a number, or outside SCHED_FIFO's range
+        raise argparse.ArgumentTypeError(str(exc) if text.strip().lstrip("-").isdigit()
+                                         else f"not a whole number: {text!r}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -72,8 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     gui.add_argument("--quit-after", type=_positive_seconds, metavar="S",
                      help="close the terminal after S wall-clock seconds (with --screenshot: when to take it; default 5)")
     gui.add_argument("--backend-process", action="store_true",
-                     help="run links, perception and control in a process of their own (backend/process.py): "
-                          "drawing then cannot delay an obstacle verdict")
+                     help="run links, perception and control in a process of their own (backend/process.py), "
+                          "so the window's drawing does not share their interpreter (POSIX)")
     gui.add_argument("--rt-priority", type=_rt_priority, metavar="N",
                      help="with --backend-process: run each link's I/O thread at real-time priority N "
                           "(SCHED_FIFO 1-99; needs root, CAP_SYS_NICE or ulimit -r N)")

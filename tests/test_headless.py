@@ -176,7 +176,7 @@ def test_headless_needs_a_duration(capsys):
 
 @pytest.mark.parametrize("argv,what", [
     (["--rt-priority", "20"], "only applies with --backend-process"),
-    (["--backend-process", "--rt-priority", "0"], "must be 1-99"),
+    (["--backend-process", "--rt-priority", "0"], "must be 1…99, got 0"),
     (["--backend-process", "--rt-priority", "high"], "not a whole number"),
     (["--headless", "--duration", "1", "--backend-process"], "is for the terminal"),
 ])

@@ -39,13 +39,30 @@ from app.settings import Settings  # noqa: E402
 from app.window import DEFAULT_SIZE, MainWindow  # noqa: E402
 
 
-@pytest.fixture
-def window(qtbot, tmp_path):
-    """The main window at the default size with its own settings file; closed afterwards."""
-    w = MainWindow(settings=Settings(str(tmp_path / "terminal.ini")))
+def open_window(qtbot, tmp_path, terminal=None):
+    """The main window at the default size with its own settings file, shown."""
+    w = MainWindow(terminal=terminal, settings=Settings(str(tmp_path / "terminal.ini")))
     qtbot.addWidget(w)
     w.resize(*DEFAULT_SIZE)
     w.show()
     qtbot.waitExposed(w)
+    return w
+
+
+@pytest.fixture
+def window(qtbot, tmp_path):
+    """The main window (backend in this process); closed afterwards."""
+    w = open_window(qtbot, tmp_path)
+    yield w
+    w.close()
+
+
+@pytest.fixture
+def remote_window(qtbot, tmp_path):
+    """The main window with its backend in a child process (`mirrorscan --backend-process`)."""
+    from app.terminal import Terminal
+    from backend.process import BackendProcess
+
+    w = open_window(qtbot, tmp_path, Terminal(gateway=BackendProcess()))
     yield w
     w.close()

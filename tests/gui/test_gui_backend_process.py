@@ -6,26 +6,11 @@ from __future__ import annotations
 import os
 import signal
 
-import pytest
 from PySide6 import QtCore
 
-from app.settings import Settings
-from app.terminal import Terminal
-from app.window import DEFAULT_SIZE, MainWindow
 from backend.control import Mode
-from backend.process import BackendProcess, RemoteSession
+from backend.process import RemoteSession
 from guisupport import connect_sim, non_background, snapshot
-
-
-@pytest.fixture
-def remote_window(qtbot, tmp_path):
-    w = MainWindow(terminal=Terminal(gateway=BackendProcess()), settings=Settings(str(tmp_path / "t.ini")))
-    qtbot.addWidget(w)
-    w.resize(*DEFAULT_SIZE)
-    w.show()
-    qtbot.waitExposed(w)
-    yield w
-    w.close()
 
 
 def test_points_takeover_and_estop_through_the_backend_process(qtbot, remote_window):
