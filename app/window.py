@@ -411,6 +411,8 @@ def run_terminal(args) -> int:
         from backend.process import BackendProcess
         terminal = Terminal(gateway=BackendProcess(rt_priority=getattr(args, "rt_priority", None)))
     window = MainWindow(terminal=terminal, settings=Settings(getattr(args, "settings", None)))
+    if terminal is not None:
+        window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid})")
     screenshot = getattr(args, "screenshot", None)
     quit_after = getattr(args, "quit_after", None)
     if screenshot:

@@ -88,6 +88,8 @@ class BackendProcess:
 
     # -- the child's life ----------------------------------------------------------------
     def _start_child(self) -> None:
+        if os.name != "posix":  # socket descriptors cannot be passed to a child on Windows
+            raise LinkError("the backend process needs Linux or macOS; run the terminal without --backend-process")
         # A plain `python -m backend.process` with two socket pairs, not multiprocessing's
         # spawn: spawn re-imports the parent's __main__ (a Qt program, pytest, a bench worker).
         requests, child_requests = socket.socketpair()

@@ -154,3 +154,9 @@ def test_make_realtime_reports_refusal_and_rejects_bad_priorities(monkeypatch):
     text = realtime.make_realtime(os.getpid(), 20)
     assert "refused" in text and "CAP_SYS_NICE" in text and "normal priority" in text
     assert realtime.realtime_refusal(20) == text
+
+
+def test_without_posix_it_says_so_instead_of_failing_later(monkeypatch):
+    monkeypatch.setattr(os, "name", "nt")
+    with pytest.raises(LinkError, match="needs Linux or macOS"):
+        BackendProcess()
