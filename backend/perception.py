@@ -241,6 +241,31 @@ def _forced(value):
     return value
 
 
+def _value_of(obstacles):
+    """`_obstacles` returns () or a _Deferred of the Obstacle tuple."""
+    return obstacles.value() if type(obstacles) is _Deferred else obstacles
+
+
+class _Once:
+    """A computation with side effects (the track update) that runs exactly once, by
+    whichever thread asks first; others wait for it and get the same value."""
+
+    __slots__ = ("_build", "_value", "_lock")
+
+    def __init__(self, build):
+        self._build = build
+        self._value = _Deferred._UNSET
+        self._lock = threading.Lock()
+
+    def value(self):
+        if self._value is _Deferred._UNSET:
+            with self._lock:
+                if self._value is _Deferred._UNSET:
+                    self._value = self._build()
+                    self._build = None
+        return self._value
+
+
 class _LazyField:
     """A dataclass field (no default) whose stored value may be a :class:`_Deferred`: reading
     the attribute forces it once and replaces it by the value, so readers only ever see the
@@ -703,8 +728,8 @@ class Perception:
             self.latest = None
 
     # -- the pipeline ------------------------------------------------------------------------
-    def update(self, points_odom, pose, now: float, motion: tuple[float, float] = (0.0, 0.0)
-               ) -> PerceptionResult:
+    def update(self, points_odom, pose, now: float, motion: tuple[float, float] = (0.0, 0.0),
+               verdict=None) -> PerceptionResult:
         """Process the store once.
 
         Args:
@@ -713,7 +738,22 @@ class Perception:
             pose: the robot's current (x, y, heading) in the odometry frame (m, m, rad).
             now: link-clock time of this update (s).
             motion: current (speed m/s, turn rate rad/s) — decides the corridor's shape.
+            verdict: called with the result as soon as its corridor part (clearance,
+                ``blocking_xy`` — all the arbiter reads) is known, before the clustering and
+                tracking behind ``obstacles`` (≈ 70 % of an update) run; a thread reading
+                ``obstacles`` meanwhile waits for them. They run before this returns, once
+                per update, in order.
         """
+        result, clustering = self._verdict(points_odom, pose, now, motion)
+        if verdict is not None:
+            verdict(result)
+        clustering.value()  # the tracks are settled before the next update can start
+        for fn in list(self._listeners):
+            fn(result)
+        return result
+
+    def _verdict(self, points_odom, pose, now: float, motion) -> tuple[PerceptionResult, _Once]:
+        """The result with its corridor verdict, and the pending clustering behind its obstacles."""
         p = self.params
         with self._lock:
             x0, y0, heading = (float(v) for v in pose)
@@ -728,19 +768,22 @@ class Perception:
             planning = self.planning_params
             clearance, hit = _corridor_hits(columns.xy, corridor, planning)
             corridor_voxels = columns.band_idx[hit[columns.of_band]] if len(hit) else columns.band_idx[:0]
-            obstacles = self._obstacles(voxels, solid_xyz, solid_t, corridor_voxels, pose, now)
+
+            def cluster():
+                with self._lock:  # the tracks: one update's clustering at a time
+                    return self._obstacles(voxels, solid_xyz, solid_t, corridor_voxels, pose, now)
+            clustering = _Once(cluster)
             # The top view only feeds the display: built when first read (often never).
             occupancy = _Deferred(lambda: _occupancy(split.floor_xyz, voxels, columns.band, p))
 
             result = PerceptionResult(
-                obstacles=obstacles, corridor=corridor, clearance_m=clearance, occupancy=occupancy,
+                obstacles=_Deferred(lambda: _value_of(clustering.value())), corridor=corridor,
+                clearance_m=clearance, occupancy=occupancy,
                 t=float(now), pose=(x0, y0, heading), blocking_xy=columns.xy, params=planning,
                 newest_t=split.newest_t, n_points=split.n_points, n_voxels=len(voxels.keys),
             )
             self.latest = result
-        for fn in list(self._listeners):
-            fn(result)
-        return result
+        return result, clustering
 
     def _split(self, points, now: float, x0: float, y0: float, heading: float) -> _Split:
         """Decay (points older than ``max_age_s``, mirrored points of old sweeps, non-finite

@@ -148,7 +148,7 @@ class SessionStats:
     bytes_per_sample_wire: float = 0.0   # slice frame bytes / slice samples
     latency_ms_p50: float = 0.0      # on_bytes entry → points stored, per batch with slices
     latency_ms_p99: float = 0.0
-    verdict_ms_p50: float = 0.0      # on_bytes entry → obstacle verdict, per batch that ran perception
+    verdict_ms_p50: float = 0.0      # on_bytes entry → obstacle verdict published, per batch that ran perception
     verdict_ms_p99: float = 0.0
     sweep_time_s: float = 0.0        # between the last two sweep starts, link clock
     slices_per_s: float = 0.0
@@ -349,6 +349,7 @@ class RobotSession:
         self._robot_errors = 0
         self._latency_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
         self._verdict_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
+        self._verdict_published = 0.0   # perf_counter when the last verdict was published
         self._last_perception_t = -math.inf
         self._last_batch_perception_t = -math.inf   # the last update a slice batch ran
         self._rate: collections.deque[tuple[float, int]] = collections.deque(maxlen=4096)
@@ -443,8 +444,8 @@ class RobotSession:
         store = self.points.snapshot(max_age=max_age, now=t, then=extra)
         last = self.arbiter.last_command
         result = self.perception.update(store, self._pose, t,
-                                        motion=(last.speed_mm_s / 1000.0, last.turn_mrad_s / 1000.0))
-        self._perception_result = result
+                                        motion=(last.speed_mm_s / 1000.0, last.turn_mrad_s / 1000.0),
+                                        verdict=self._publish_verdict)
         self._perception_updates += 1
         self._last_perception_t = t
         idle = self.perception_idle_period_s
@@ -454,6 +455,12 @@ class RobotSession:
             self._next_perception_t = t + idle * self._perception_phase
             self._perception_phase = 1.0
         return result
+
+    def _publish_verdict(self, result: PerceptionResult) -> None:
+        """The arbiter's input is ready (the corridor part of the update); the clustering
+        behind `result.obstacles` follows on this thread (Perception.update)."""
+        self._perception_result = result
+        self._verdict_published = time.perf_counter()
 
     def drive_setpoint(self, t: float) -> tuple[int, int, int] | None:
         """The (speed_mm_s, turn_mrad_s, mode) to send at link time t, or None to send nothing.
@@ -531,7 +538,7 @@ class RobotSession:
                     self._defer_perception(entered)
                     return
                 self.update_perception(t)
-                verdict_ms = (time.perf_counter() - entered) * 1000.0
+                verdict_ms = (self._verdict_published - entered) * 1000.0
                 with self._lock:
                     self._verdict_ms.append(verdict_ms)
 
@@ -568,7 +575,7 @@ class RobotSession:
         entered, self._perception_deferred = self._perception_deferred, None
         self.update_perception(self.link.clock())
         if entered is not None:
-            verdict_ms = (time.perf_counter() - entered) * 1000.0
+            verdict_ms = (self._verdict_published - entered) * 1000.0
             with self._lock:
                 self._verdict_ms.append(verdict_ms)
 

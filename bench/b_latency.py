@@ -2,13 +2,15 @@
 
 A real `serial://` link (pyserial on the slave side of a pseudo-terminal) feeds a
 `RobotSession`; the bench writes the virtual robot's uplink into the master side and times
-every slice (bench/latency_worker.py has the details).  Two figures per slice:
+every slice (bench/latency_worker.py has the details).  Three figures per slice:
 
 * ``points`` — decoded and its 3D points stored;
 * ``verdict`` — the first perception update over the rolling store (two sweeps and the
-  planar scan) that includes the slice has finished: the obstacle verdict, with the session's
-  own schedule (since 00:07 UTC: right after a batch with slices, ≥ 50 ms apart; before, every
-  100 ms of link clock — docs/performance.md "Before / after" has both).
+  planar scan) that includes the slice has published its verdict: the corridor part the
+  arbiter decides on (clearance, blocking columns), with the session's own schedule (right
+  after a batch with slices, ≥ 50 ms apart);
+* ``obstacles`` — that update has finished: clusters, boxes and tracks too.  Until
+  2026-12-13 05:00 UTC the verdict was published only here, and ``verdict`` timed this.
 
 Each variant runs in a child process: without the GUI, and with the terminal's main window
 drawing the robot live (under Xvfb or $DISPLAY) in three set-ups — one process (`mirrorscan`),
@@ -83,7 +85,7 @@ def run(ctx: Context) -> None:
             r.note(f"{VARIANTS[3][1]}: not run: {refusal}")
     except NotAvailable as exc:
         r.note(f"with GUI: not available: {exc}")
-    keys = (("points_ms", "points"), ("verdict_ms", "verdict"))
+    keys = (("points_ms", "points"), ("verdict_ms", "verdict"), ("obstacles_ms", "obstacles"))
     per_run = {prefix: {key: [] for key, _ in keys} for prefix, _, _ in variants}
     store = {}
     for k in range(runs):  # runs outer, variants inner: all see the same machine load
@@ -99,7 +101,7 @@ def run(ctx: Context) -> None:
                 variants.remove(variant)
                 continue
             for key, _ in keys:
-                per_run[prefix][key].append(np.asarray(out[key], float))
+                per_run[prefix][key].append(np.asarray(out.get(key, ()), float))
             store[prefix] = out.get("store_points")
     p99 = {}
     for prefix, what, _ in variants:
@@ -125,5 +127,5 @@ def run(ctx: Context) -> None:
         r.goal(f"p99 slice → points + verdict ≤ 2 ms (GUI running: `mirrorscan --backend-process "
                f"--rt-priority {RT_PRIORITY}`)", p99["gui_process_rt_verdict"], 2.0, False, "ms")
         r.exact("gui_process_rt_over_gui_p99", p99["gui_process_rt_verdict"] / p99["gui_verdict"], "×")
-    r.exact("paper_processing_over_our_p99", PAPER_PROCESSING_MS / p99["verdict"], "×")
+    r.exact("paper_processing_over_our_obstacles_p99", PAPER_PROCESSING_MS / p99["obstacles"], "×")
     r.note(f"paper: {PAPER_PROCESSING_MS} ms processing per scan on its gateway (its machine, not this run)")

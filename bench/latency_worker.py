@@ -7,7 +7,11 @@ slice frame's last byte to the pty's master side returns, to
 
 * ``points``: the session has decoded the frame and stored the slice's 3D points (on the
   link's thread; bench/timed.py says how it is stamped);
-* ``verdict``: the first perception update that includes the slice has finished, with the
+* ``verdict``: the first perception update that includes the slice has published its
+  verdict — the corridor part the arbiter reads (clearance, blocking columns) — with the
+  session's own schedule;
+* ``obstacles``: that update has finished (clusters, boxes, tracks: what ``verdict`` timed
+  before 2026-12-13 05:00 UTC, when the verdict was published at the end), with the
   session's own schedule (today: right after a batch with slices, at most every 50 ms, and a
   100 ms tick as a floor).
 
@@ -95,27 +99,29 @@ class Feeder:
         return written
 
 
-def stamps(session) -> tuple[list[float], list[tuple[int, float]]]:
-    """The TimedSession's (stored_at, updates) — here, or fetched from the backend process
-    (time.perf_counter is the system-wide monotonic clock, so the stamps compare)."""
+def stamps(session) -> tuple[list[float], list[tuple[int, float]], list[tuple[int, float]]]:
+    """The TimedSession's (stored_at, verdicts, updates) — here, or fetched from the backend
+    process (time.perf_counter is the system-wide monotonic clock, so the stamps compare)."""
     if hasattr(session, "fetch"):
-        return session.fetch("stored_at"), session.fetch("updates")
-    return list(session.stored_at), list(session.updates)
+        return session.fetch("stored_at"), session.fetch("verdicts"), session.fetch("updates")
+    return list(session.stored_at), list(session.verdicts), list(session.updates)
 
 
-def latencies(session, written) -> tuple[list[float], list[float]]:
-    """(ms to points stored, ms to the first perception update that includes the slice)."""
-    points, verdict = [], []
-    stored_at, updates = stamps(session)
+def latencies(session, written) -> tuple[list[float], list[float], list[float]]:
+    """ms from each slice's write to: its points stored; the verdict of the first perception
+    update that includes it; that update's end (obstacle boxes and tracks)."""
+    points, verdict, obstacles = [], [], []
+    stored_at, verdicts, updates = stamps(session)
     if written and len(stored_at) < written[-1][1]:
         raise RuntimeError(f"{written[-1][1]} slices written, {len(stored_at)} stored")
     for t_written, k in written:
         stored = stored_at[k - 1]
         points.append((stored - t_written) * 1000)
-        done = next((t for included, t in updates if included >= k and t >= stored), None)
-        if done is not None:
-            verdict.append((done - t_written) * 1000)
-    return points, verdict
+        for stamps_of, out in ((verdicts, verdict), (updates, obstacles)):
+            done = next((t for included, t in stamps_of if included >= k and t >= stored), None)
+            if done is not None:
+                out.append((done - t_written) * 1000)
+    return points, verdict, obstacles
 
 
 def drain(master: int, stop: threading.Event) -> None:
@@ -145,10 +151,10 @@ def measure(slices: int, gateway_connect) -> dict:
             time.sleep(0.01)
         feeder.prefill(int(len(feeder.frames) * PREFILL_S / (PREFILL_S + STREAM_S)))
         time.sleep(0.2)
-        points, verdict = latencies(session, feeder.timed_slices(session, slices))
+        points, verdict, obstacles = latencies(session, feeder.timed_slices(session, slices))
         snap = session.snapshot(points=True)
         return {
-            "source": source, "port": port, "points_ms": points, "verdict_ms": verdict,
+            "source": source, "port": port, "points_ms": points, "verdict_ms": verdict, "obstacles_ms": obstacles,
             "store_points": len(snap.points) if snap.points is not None else 0,
             "frames_lost": snap.stats.frames_lost, "frames_corrupt": snap.stats.frames_corrupt,
         }

@@ -19,12 +19,15 @@ class TimedSession(RobotSession):
 
     The session runs perception inside `on_bytes` right after a batch that brought slices,
     so a slice is stamped *stored* when that update starts (its points are in the store by
-    then), or when `on_bytes` returns if no update ran.
+    then), or when `on_bytes` returns if no update ran.  Each update is stamped twice: when
+    its verdict (the corridor part the arbiter reads) is published, and when it ends (the
+    clustering and tracking behind the obstacle boxes done).
     """
 
     def _bench_init(self) -> None:
         self.slice_stored = threading.Event()
         self.stored_at: list[float] = []            # when slice k (1-based: index k-1) was stored
+        self.verdicts: list[tuple[int, float]] = []  # (slices included, verdict published)
         self.updates: list[tuple[int, float]] = []  # (slices included, end of the update)
         self.perception_enabled = True              # False: ingest only (no obstacle verdicts)
         self._bench_in_bytes = False
@@ -54,10 +57,14 @@ class TimedSession(RobotSession):
             self._stamp_stored()
         if not self.perception_enabled:
             return self._perception_result
-        included = self._slices
+        self._bench_included = included = self._slices
         result = super().update_perception(t)
         self.updates.append((included, time.perf_counter()))
         return result
+
+    def _publish_verdict(self, result):
+        super()._publish_verdict(result)
+        self.verdicts.append((self._bench_included, time.perf_counter()))
 
 
 def instrument(session: RobotSession) -> TimedSession:

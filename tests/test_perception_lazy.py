@@ -64,3 +64,47 @@ def test_unread_results_copy_pickle_and_replace_as_values():
     a = Perception().update(scene(0.0), (0.0, 0.0, 0.0), 1.0)
     b = Perception().update(scene(0.0), (0.0, 0.0, 0.0), 1.0)
     assert a.obstacles == b.obstacles and snapshot(a) == snapshot(b)
+
+
+def test_the_verdict_comes_before_the_clustering_and_the_results_do_not_change():
+    plain, early = Perception(), Perception()
+    seen_at_verdict = []
+
+    def on_verdict(result):
+        # The corridor part is there; the clustering has not run (no track ids handed out yet
+        # for this update), so the arbiter gets its input ≈ 70 % of an update sooner.
+        seen_at_verdict.append((result.clearance_m, result.blocking_xy.copy(), early._next_id))
+
+    for i in range(10):
+        points = scene(0.05 * i)
+        pose, now, motion = (0.03 * i, 0.0, 0.01 * i), 1.0 + 0.1 * i, (0.2, 0.1 * (i % 3))
+        expected = snapshot(plain.update(points, pose, now, motion))
+        ids_before = early._next_id
+        got = early.update(points, pose, now, motion, verdict=on_verdict)
+        clearance, blocking, next_id = seen_at_verdict[-1]
+        assert next_id == ids_before and clearance == got.clearance_m
+        assert np.array_equal(blocking, got.blocking_xy)
+        assert snapshot(got) == expected  # obstacles and tracks exactly as without the callback
+    assert early._next_id > 2  # new tracks were made along the way
+
+
+def test_reading_obstacles_from_another_thread_during_the_verdict_runs_the_clustering_once():
+    import threading
+
+    plain, early = Perception(), Perception()
+    for i in range(6):
+        points = scene(0.05 * i)
+        pose, now = (0.03 * i, 0.0, 0.0), 1.0 + 0.1 * i
+        expected = snapshot(plain.update(points, pose, now))
+        read = {}
+
+        def on_verdict(result):
+            # A GUI thread reads the obstacles while the link thread is still in the update:
+            # it waits for (or does) the clustering; the link thread must not do it again.
+            reader = threading.Thread(target=lambda: read.update(obstacles=result.obstacles))
+            reader.start()
+            reader.join(5)
+
+        got = early.update(points, pose, now, verdict=on_verdict)
+        assert read["obstacles"] == got.obstacles
+        assert snapshot(got) == expected  # tracks updated once: ids as in the plain run

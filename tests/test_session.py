@@ -387,3 +387,18 @@ def test_obstacle_verdict_follows_a_slice_at_once_not_at_the_next_tick():
     link.t = 1.104
     s.on_tick(1.104)
     assert s.snapshot(points=False).perception.t == 1.104
+
+
+def test_the_arbiter_sees_the_verdict_before_the_clustering_runs():
+    link, s = connected_session()
+    seen = []
+    cluster = s.perception._obstacles
+
+    def spying(*args, **kwargs):  # when the clustering starts, what would the arbiter read?
+        seen.append(s.snapshot(points=False).perception)
+        return cluster(*args, **kwargs)
+    s.perception._obstacles = spying
+    feed(s, link, robot_frames([make_slice(alpha_cdeg=500, dist_mm=(800, 800, 800, 800, 800))]), t=1.003)
+    latest = s.snapshot(points=False).perception
+    assert len(seen) == 1 and seen[0] is latest and latest.t == 1.003  # published first …
+    assert latest.obstacles and s.stats().perception_updates == 1     # … boxes settled after
