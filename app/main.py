@@ -39,10 +39,13 @@ def _goal_xy(text: str) -> tuple[float, float]:
 
 def _rt_priority(text: str) -> int:
     try:
-        return check_priority(int(text))
-    except ValueError as exc:  # not a number, or outside SCHED_FIFO's range
-        raise argparse.ArgumentTypeError(str(exc) if text.strip().lstrip("-").isdigit()
-                                         else f"not a whole number: {text!r}") from None
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    try:
+        return check_priority(value)
+    except ValueError as exc:  # outside SCHED_FIFO's range
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def build_parser() -> argparse.ArgumentParser:

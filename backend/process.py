@@ -81,6 +81,7 @@ class BackendProcess:
         self.gateway_factory = gateway_factory
         self.gateway_options = gateway_options
         self._lock = threading.Lock()          # one request in flight; guards the fields below
+        self._start_lock = threading.Lock()    # one restart, however many connects find the child dead
         self._sessions: dict[str, RemoteSession] = {}
         self.generation = 0                    # children started so far (a session names its own)
         self._gone: str | None = None          # why the current child is gone, or None
@@ -163,8 +164,9 @@ class BackendProcess:
     # -- the Gateway interface -------------------------------------------------------------
     def connect(self, uri: str, *, name: str | None = None, mount=None, start: bool = True,
                 **options) -> RemoteSession:
-        if not self.alive:
-            self._start_child()  # the previous child died: this is the way back
+        with self._start_lock:  # the terminal connects from worker threads, robots at once
+            if not self.alive:
+                self._start_child()  # the previous child died: this is the way back
         info = self.call("connect", uri, name=name, mount=mount, **options)
         session = RemoteSession(self, info, self.generation)
         with self._lock:
@@ -231,14 +233,14 @@ class RemoteSession:
 
     def call(self, op: str, *args, **kwargs):
         if self.generation != self._backend.generation:
-            raise BackendGone("this robot's backend process has been replaced; connect it again")
+            raise BackendGone(self.gone)
         return self._backend.call(op, self.name, *args, **kwargs)
 
     @property
     def gone(self) -> str | None:
         """Why this session's backend is gone, or None while it runs."""
         if self.generation != self._backend.generation:
-            return "the backend process was restarted"
+            return "this robot's backend process has been replaced; connect it again"
         return self._backend._gone
 
     def start(self) -> None:
@@ -270,8 +272,6 @@ class RemoteSession:
 
     @property
     def link_state(self) -> LinkState:
-        if self.gone is not None:
-            return LinkState.CLOSED
         try:
             return self.call("link_state")
         except BackendGone:

@@ -30,6 +30,7 @@ class TimedSession(RobotSession):
         self.verdicts: list[tuple[int, float]] = []  # (slices included, verdict published)
         self.updates: list[tuple[int, float]] = []  # (slices included, end of the update)
         self.perception_enabled = True              # False: ingest only (no obstacle verdicts)
+        self._bench_included = 0                    # slices in the update being run
         self._bench_in_bytes = False
 
     @property

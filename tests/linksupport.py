@@ -39,11 +39,13 @@ class CollectingSink:
 
 
 def wait_for(predicate, timeout=5.0, what="condition"):
-    """Poll `predicate` (wall clock, bounded) — for real I/O that has no simulated clock."""
+    """Poll `predicate` (wall clock, bounded) — for real I/O that has no simulated clock.
+    Returns the predicate's first true value."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        if predicate():
-            return
+        value = predicate()
+        if value:
+            return value
         time.sleep(0.005)
     raise AssertionError(f"timed out waiting for {what}")
 

@@ -11,6 +11,8 @@ import time
 
 import pytest
 
+import linksupport
+
 from backend.control import Mode
 from backend.links import LinkError, LinkState
 from backend.process import BackendGone, BackendProcess
@@ -19,13 +21,7 @@ from backend import realtime
 
 
 def wait_for(predicate, timeout=15.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
+    return linksupport.wait_for(predicate, timeout, what)  # a child process starts and streams in seconds
 
 
 @pytest.fixture
@@ -160,3 +156,21 @@ def test_without_posix_it_says_so_instead_of_failing_later(monkeypatch):
     monkeypatch.setattr(os, "name", "nt")
     with pytest.raises(LinkError, match="needs Linux or macOS"):
         BackendProcess()
+
+
+def test_robots_reconnecting_at_once_after_a_crash_share_one_new_backend(backend):
+    import threading
+
+    backend.connect("sim://demo", speed=8)
+    os.kill(backend.pid, signal.SIGKILL)
+    wait_for(lambda: not backend.alive, what="the child to be seen dead")
+    sessions = []
+    workers = [threading.Thread(target=lambda n=n: sessions.append(backend.connect("sim://demo", name=f"r{n}", speed=8)))
+               for n in range(2)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(60)
+    assert backend.generation == 2 and sorted(s.name for s in backend.sessions) == ["r0", "r1"]
+    for session in sessions:
+        wait_for(lambda s=session: len(s.snapshot().points) > 0, what=f"points of {session.name}")
