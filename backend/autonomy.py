@@ -12,8 +12,14 @@ the box — and up to one perception period.
 The report's fields (docs/perception-control.md):
 
 * ``collisions``: contacts the simulated body recorded ([t, obstacle name]); None off the sim.
-* ``min_clearance_m``: smallest corridor clearance while driving forward (None: never blocked
-  within the look-ahead).
+* ``min_clearance_m``: the true minimum distance between the robot's footprint and any obstacle
+  reaching into its height over the run (the simulator's ground truth; None off the sim).
+* ``min_seen_clearance_m``: the same as perception saw it (footprint to the nearest occupied
+  column in the height band, any direction) while moving (None: nothing seen).
+* ``min_free_travel_m``: the shortest free travel ahead along the corridor while driving
+  forward (None: never blocked within the look-ahead).
+* ``stuck``: the reason AUTO gave up (mode STUCK), else None; ``blocked``: the notes of the
+  times AUTO found no path that keeps the minimum clearance.
 * ``distance_m``: travelled (the body's odometer in the sim, else summed odometry poses).
 * ``transitions``: the arbiter's mode transitions with their reasons.
 * ``obstacles_seen``: distinct obstacle ids reported; ``obstacles_persistent``: those reported
@@ -72,7 +78,9 @@ class RunMonitor:
         self.robot = robot if robot is not None else getattr(session.link, "robot", None)
         self.margin_m = margin_m
         self._lock = threading.Lock()
-        self.min_clearance_m = math.inf
+        self.min_free_travel_m = math.inf
+        self.min_seen_clearance_m = math.inf
+        self.blocked: list[tuple[float, str]] = []
         self.updates = 0
         self.obstacles_seen: collections.Counter[int] = collections.Counter()  # id → updates
         self.obstacles_in_corridor: set[int] = set()
@@ -101,7 +109,11 @@ class RunMonitor:
         with self._lock:
             self.updates += 1
             if command.speed_mm_s > 0 and not result.corridor.in_place:
-                self.min_clearance_m = min(self.min_clearance_m, result.clearance_m)
+                self.min_free_travel_m = min(self.min_free_travel_m, result.clearance_m)
+            if not command.is_stop:
+                self.min_seen_clearance_m = min(self.min_seen_clearance_m, result.nearest_m())
+            if command.note.startswith("blocked") and (not self.blocked or self.blocked[-1][1] != command.note):
+                self.blocked.append((result.t, command.note))
             for o in result.obstacles:
                 self.obstacles_seen[o.id] += 1
                 if o.in_corridor:
@@ -142,17 +154,26 @@ class RunMonitor:
         return None if self.robot is None else list(self.robot.body.collisions)
 
     @property
+    def true_min_clearance_m(self) -> float | None:
+        return None if self.robot is None else _finite(self.robot.body.min_clearance_m)
+
+    @property
     def distance_m(self) -> float:
         return self.robot.body.distance_travelled if self.robot is not None else self._odometry_distance
 
     def report(self) -> dict:
         """The autonomy part of the headless report (JSON-ready)."""
         collisions = self.collisions
+        stuck = [d for d in list(self.session.arbiter.transitions) if d["to"] == "STUCK"]
         with self._lock:
             return {
                 "collisions": None if collisions is None else [[round(t, 3), name] for t, name in collisions],
                 "collision_count": None if collisions is None else len(collisions),
-                "min_clearance_m": None if math.isinf(self.min_clearance_m) else round(self.min_clearance_m, 3),
+                "min_clearance_m": self.true_min_clearance_m,
+                "min_seen_clearance_m": _finite(self.min_seen_clearance_m),
+                "min_free_travel_m": _finite(self.min_free_travel_m),
+                "stuck": stuck[-1]["reason"] if stuck else None,
+                "blocked": [[round(t, 3), note] for t, note in self.blocked],
                 "distance_m": round(self.distance_m, 3),
                 "transitions": [{"t": round(d["t"], 3), "from": d["from"], "to": d["to"], "reason": d["reason"]}
                                 for d in list(self.session.arbiter.transitions)],
@@ -186,3 +207,7 @@ def _in_convex(xy: np.ndarray, corners: np.ndarray, margin: float) -> np.ndarray
     outward = np.sign(np.einsum("ij,ij->i", corners - centre, normals))[:, None] * normals
     depth = np.einsum("kj,nj->nk", outward, xy) - np.einsum("kj,kj->k", outward, corners)[None, :]
     return np.all(depth <= margin, axis=1)
+
+
+def _finite(value: float) -> float | None:
+    return None if math.isinf(value) else round(value, 3)

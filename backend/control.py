@@ -1,24 +1,27 @@
-"""Control: who drives the robot (modes and takeover arbitration) and the AUTO avoidance policy.
+"""Control: who drives the robot — the modes, their transitions as a table, and the Arbiter.
 
 :class:`Arbiter` is the one place that decides what the next DRIVE says.  Its rules
-(docs/perception-control.md):
+(docs/perception-control.md, "Modes and takeover"):
 
-* **E-stop wins over everything** and stays latched until :meth:`Arbiter.reset_estop`, which
-  leads to IDLE — never straight back into motion.  While latched the output is 0 at once
-  (no ramp) and every other request is refused.
-* **Manual input wins over AUTO the moment it arrives**: :meth:`Arbiter.manual_setpoint`
-  switches to MANUAL in the same call, so the very next command carries it.
-* **Leaving MANUAL needs an explicit action** (:meth:`~Arbiter.engage_auto`,
-  :meth:`~Arbiter.stop`, :meth:`~Arbiter.estop`).  Stale manual input — no setpoint for
-  ``manual_timeout_s`` (500 ms) — brings the robot to a stop and keeps it in MANUAL.
-* **Limits apply in every mode**: targets are clamped to the speed and turn limits, then
-  slewed by the acceleration limits (braking may be harder than speeding up).
-* **Every mode transition is an event** with a reason: ``listener(t, "mode", text, data)``.
-
-The AUTO policy (:class:`AvoidancePolicy`) is a reactive, arc-based cousin of the vector field
-histogram: it scores a fan of constant-curvature arcs by free travel (from the perception's
-occupied columns), agreement with the goal direction and smoothness, slows down as the free
-travel shrinks, stops at a safety distance and then turns on the spot toward the freer side.
+* **The modes and their transitions are data**: :data:`TRANSITIONS` maps (mode, trigger) to
+  the next mode, :data:`REFUSED` says which requests a mode refuses and why; a pair in
+  neither leaves the mode as it is.  Every transition is an event with a reason.
+* **E-stop wins over everything** and stays latched until the operator resets it, which leads
+  to IDLE — never straight back into motion.  While latched the output is 0 at once.
+* **Only an operator act takes over**: a key press, a button, a stick leaving its dead-zone
+  (:meth:`Arbiter.take_manual`).  A setpoint (:meth:`Arbiter.manual_setpoint`) — the drive
+  panel's keep-alive, one still in flight — only steers while in MANUAL and never changes the
+  mode, so a mode the operator asks for holds.
+* **Stale manual input** — no setpoint for ``manual_timeout_s`` — stops the robot in MANUAL.
+* **Limits apply in every mode** (the robot profile's): targets are clamped, then slewed by the
+  acceleration limits (braking may be harder than speeding up).
+* **No lurch after a gap**: when the commands stopped for a while (a stalled gateway, a
+  suspended process), the output restarts from what the robot reports it is doing — standstill
+  once its DRIVE watchdog has run out — never from the stale last command; a gap the robot's
+  watchdog noticed, and the robot's own watchdog and link-lost reports, put AUTO and MANUAL
+  back to IDLE: the operator has to ask again.
+* **AUTO that gets nowhere is STUCK** (:mod:`backend.progress`): the robot holds still and says
+  why until the operator acts.
 """
 from __future__ import annotations
 
@@ -29,9 +32,12 @@ import threading
 from dataclasses import dataclass
 from typing import Callable
 
-import numpy as np
-
+from backend.avoidance import AutoParams, AvoidancePolicy
 from backend.perception import PerceptionResult
+from backend.progress import ProgressWatch
+
+__all__ = ["Mode", "Trigger", "TRANSITIONS", "REFUSED", "WIRE_MODE", "DriveCommand", "Limits",
+           "Arbiter", "AutoParams", "AvoidancePolicy", "COMMAND_GAP_S", "ROBOT_DRIVE_TIMEOUT_S"]
 
 
 class Mode(enum.Enum):
@@ -40,11 +46,62 @@ class Mode(enum.Enum):
     IDLE = "IDLE"
     AUTO = "AUTO"
     MANUAL = "MANUAL"
+    STUCK = "STUCK"   # AUTO gave up (no progress, or stalled): holding still until the operator acts
     ESTOP = "ESTOP"
 
 
+class Trigger(enum.Enum):
+    """What can change the mode: the operator's requests, then what the system observes."""
+
+    TAKE_MANUAL = "take manual"       # button, M, a drive key pressed, a stick leaving rest
+    ENGAGE_AUTO = "engage AUTO"
+    STOP = "stop"
+    ESTOP = "e-stop"
+    RESET_ESTOP = "reset e-stop"
+    LINK_LOST = "link lost"           # the gateway lost the robot (or it went silent)
+    ROBOT_STOPPED = "robot stopped"   # the robot reports its DRIVE watchdog or gateway-link loss
+    COMMAND_GAP = "command gap"       # no command went out for longer than the robot's watchdog
+    GOAL_REACHED = "goal reached"
+    STUCK = "stuck"
+
+
+M, T = Mode, Trigger
+_DRIVING = (M.AUTO, M.MANUAL)
+_NOT_LATCHED = (M.IDLE, M.AUTO, M.MANUAL, M.STUCK)
+
+#: (mode, trigger) → next mode.  A pair not here and not in REFUSED changes nothing.
+TRANSITIONS: dict[tuple[Mode, Trigger], Mode] = {
+    **{(m, T.TAKE_MANUAL): M.MANUAL for m in _NOT_LATCHED},
+    **{(m, T.ENGAGE_AUTO): M.AUTO for m in _NOT_LATCHED},
+    **{(m, T.STOP): M.IDLE for m in _NOT_LATCHED},
+    **{(m, T.ESTOP): M.ESTOP for m in Mode},
+    (M.ESTOP, T.RESET_ESTOP): M.IDLE,
+    **{(m, T.LINK_LOST): M.IDLE for m in _DRIVING},
+    **{(m, T.ROBOT_STOPPED): M.IDLE for m in _DRIVING},
+    **{(m, T.COMMAND_GAP): M.IDLE for m in _DRIVING},
+    (M.AUTO, T.GOAL_REACHED): M.IDLE,
+    (M.AUTO, T.STUCK): M.STUCK,
+}
+
+#: (mode, trigger) → why the request is refused (an event says so; the request returns False).
+REFUSED: dict[tuple[Mode, Trigger], str] = {
+    (M.ESTOP, T.TAKE_MANUAL): "e-stop latched (reset it first)",
+    (M.ESTOP, T.ENGAGE_AUTO): "e-stop latched (reset it first)",
+    (M.ESTOP, T.STOP): "e-stop latched (reset it first)",
+}
+del M, T
+
 #: DRIVE's `mode` byte for each mode (docs/protocol.md 0x41: 0 idle, 1 auto, 2 manual).
-WIRE_MODE = {Mode.IDLE: 0, Mode.AUTO: 1, Mode.MANUAL: 2, Mode.ESTOP: 0}
+WIRE_MODE = {Mode.IDLE: 0, Mode.AUTO: 1, Mode.MANUAL: 2, Mode.STUCK: 0, Mode.ESTOP: 0}
+
+COMMAND_GAP_S = 0.15
+"""Commands further apart than this (three DRIVE periods) are a gap: the output restarts from
+the robot's reported motion instead of the last command."""
+ROBOT_DRIVE_TIMEOUT_S = 0.5
+"""The robot's DRIVE watchdog (docs/protocol.md): after this long without a DRIVE it has
+stopped its motors, so a gap this long restarts from standstill and ends AUTO / MANUAL."""
+ROBOT_MOTION_FRESH_S = 0.3
+"""The robot's reported motion (odometry) counts as its state for this long."""
 
 
 @dataclass(frozen=True)
@@ -77,145 +134,8 @@ class Limits:
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
-            if not value > 0:
-                raise ValueError(f"Limits.{name} must be > 0, got {value}")
-
-
-@dataclass(frozen=True)
-class AutoParams:
-    """The AUTO policy's parameters (defaults fit the demo robot and room).
-
-    Goal: follow ``goal_heading_rad`` (odometry frame; 0 = cross the room along +x), or reach
-    ``goal_xy`` (odometry frame) within ``goal_tolerance_m`` and then stop (→ IDLE).
-    Speed: ``cruise_speed_mm_s`` while the chosen arc is free for ``slow_distance_m``, scaled
-    down linearly to ``min_speed_mm_s`` at ``stop_distance_m``; below the stop distance the
-    robot stops and turns on the spot (``spin_turn_mrad_s``) toward the freer side — the side
-    with less obstacle density within ``side_density_radius_m``, each occupied column weighted
-    by (radius − its distance) — until an arc is free for ``stop_distance_m + resume_margin_m``.
-    Too close to turn on the spot, it backs out straight at ``reverse_speed_mm_s`` while the way
-    behind is free for ``reverse_free_m``; otherwise it holds still.
-    Arcs: ``n_arcs`` curvatures in ±``max_curvature`` (rad/m; 2.5 = 0.4 m radius), each as
-    free as the least free of it and its two neighbours in the fan, scored by
-    ``w_free``·free/lookahead − ``w_goal``·|heading error after probe_m|/π −
-    ``w_smooth``·|change of curvature|/(2·max).  A goal more than ``spin_to_goal_rad`` off
-    the nose is turned toward on the spot.
-    Safety: a perception update, or sensor data behind it, older than ``perception_timeout_s``
-    stops the robot (AUTO never drives blind on a store that stopped filling).
-    """
-
-    goal_heading_rad: float = 0.0
-    goal_xy: tuple[float, float] | None = None
-    goal_tolerance_m: float = 0.25
-    cruise_speed_mm_s: float = 250.0
-    min_speed_mm_s: float = 60.0
-    stop_distance_m: float = 0.20
-    slow_distance_m: float = 0.90
-    resume_margin_m: float = 0.15
-    spin_turn_mrad_s: float = 900.0
-    max_curvature: float = 2.5
-    n_arcs: int = 21
-    probe_m: float = 0.8
-    w_free: float = 1.0
-    w_goal: float = 0.8
-    w_smooth: float = 0.15
-    spin_to_goal_rad: float = 1.75
-    side_density_radius_m: float = 1.5
-    reverse_speed_mm_s: float = 80.0
-    reverse_free_m: float = 0.25
-    perception_timeout_s: float = 0.6
-
-
-def _wrap(angle):
-    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
-
-
-class AvoidancePolicy:
-    """Reactive avoidance (AUTO): one decision per command period from the latest perception.
-
-    Stateful only for smoothness and hysteresis: the previous curvature, and while blocked the
-    direction of the spin.
-    """
-
-    def __init__(self, params: AutoParams | None = None):
-        self.params = params or AutoParams()
-        self._curvature = 0.0
-        self._spin_dir = 0  # 0: not blocked; ±1: turning on the spot that way
-        self._backed_out = False  # backed out of a tight spot since the last free arc
-
-    def reset(self) -> None:
-        self._curvature = 0.0
-        self._spin_dir = 0
-        self._backed_out = False
-
-    def goal_reached(self, pose) -> bool:
-        goal = self.params.goal_xy
-        return goal is not None and math.hypot(goal[0] - pose[0], goal[1] - pose[1]) <= self.params.goal_tolerance_m
-
-    def goal_bearing(self, pose) -> float:
-        """Direction of the goal in the robot frame (rad, + left)."""
-        x, y, heading = pose
-        goal = self.params.goal_xy
-        absolute = self.params.goal_heading_rad if goal is None else math.atan2(goal[1] - y, goal[0] - x)
-        return float(_wrap(absolute - heading))
-
-    def decide(self, perception: PerceptionResult) -> tuple[float, float, str]:
-        """(speed mm/s, turn mrad/s, note) for the next period."""
-        a = self.params
-        bearing = self.goal_bearing(perception.pose)
-        curvatures = np.linspace(-a.max_curvature, a.max_curvature, a.n_arcs)
-        look = perception.params.lookahead_m
-        free = np.minimum(perception.path_clearance(curvatures), look)
-        # An arc is only as free as its neighbours in the fan (the VFH's valley smoothing):
-        # the motion lags the choice by the turn-rate slew, and obstacles fall between arcs.
-        free = np.minimum(free, np.minimum(np.r_[free[0], free[:-1]], np.r_[free[1:], free[-1]]))
-
-        # Hysteresis: once blocked, go on only along a clearly free arc; after backing out of a
-        # tight spot, only along an arc free for the whole slow-down zone (no shuttling).
-        threshold = (a.slow_distance_m if self._backed_out else
-                     a.stop_distance_m + (a.resume_margin_m if self._spin_dir else 0.0))
-        usable = free > threshold
-        if abs(bearing) > a.spin_to_goal_rad and perception.spin_clear():
-            self._spin_dir = 0
-            return 0.0, math.copysign(a.spin_turn_mrad_s, bearing), "turning toward the goal"
-        if not usable.any():
-            return self._blocked(perception, bearing)
-        self._spin_dir = 0
-        self._backed_out = False
-
-        heading_error = np.abs(_wrap(curvatures * a.probe_m - bearing))
-        score = (a.w_free * free / look - a.w_goal * heading_error / np.pi
-                 - a.w_smooth * np.abs(curvatures - self._curvature) / (2 * a.max_curvature))
-        score = np.where(usable, score, -np.inf)
-        best = int(np.argmax(score))
-        k, room = float(curvatures[best]), float(free[best])
-        self._curvature = k
-
-        ramp = (room - a.stop_distance_m) / max(a.slow_distance_m - a.stop_distance_m, 1e-6)
-        speed = a.min_speed_mm_s + (a.cruise_speed_mm_s - a.min_speed_mm_s) * min(max(ramp, 0.0), 1.0)
-        speed *= 1.0 - 0.4 * abs(k) / a.max_curvature  # slower in tight turns
-        note = "cruising" if ramp >= 1.0 else f"slowing: {room:.2f} m free"
-        return speed, speed * k, note  # mm/s × rad/m = mrad/s
-
-    def _blocked(self, perception, bearing) -> tuple[float, float, str]:
-        a = self.params
-        if not self._spin_dir:
-            # Vector-field-histogram style: obstacle density on each side, nearer counts more.
-            xy = perception.blocking_xy
-            reach = a.side_density_radius_m
-            weight = np.maximum(reach - np.hypot(xy[:, 0], xy[:, 1]), 0.0)
-            left, right = weight[xy[:, 1] > 0].sum(), weight[xy[:, 1] < 0].sum()
-            if math.isclose(left, right, rel_tol=0.05, abs_tol=1e-3):
-                self._spin_dir = 1 if bearing >= 0 else -1
-            else:
-                self._spin_dir = 1 if left < right else -1
-        if not perception.spin_clear():
-            # Too close to turn: back out straight if the way behind is free, else hold.
-            if perception.reverse_clearance() > a.reverse_free_m:
-                self._backed_out = True
-                return -a.reverse_speed_mm_s, 0.0, "blocked: backing out"
-            return 0.0, 0.0, "blocked: no room to turn or back out"
-        side = "left" if self._spin_dir > 0 else "right"
-        return 0.0, self._spin_dir * a.spin_turn_mrad_s, f"blocked: turning {side}"
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"Limits.{name} must be a number > 0, got {value!r}")
 
 
 Listener = Callable[[float, str, str, dict], None]
@@ -231,7 +151,8 @@ class Arbiter:
         manual_timeout_s: a MANUAL setpoint older than this is stale → stop.
         listener: called as ``listener(t, kind, text, data)`` for every event — kind "mode"
             for transitions (data: from, to, reason), "control" for notes (stale input,
-            refused requests).  Called with the arbiter's lock released.
+            refused requests, blocked), "error" for a gap the robot's watchdog noticed.
+            Called with the arbiter's lock released.
     """
 
     def __init__(self, limits: Limits | None = None, auto: AutoParams | None = None,
@@ -246,12 +167,19 @@ class Arbiter:
         self._setpoint_t = -math.inf
         self._stale_reported = False
         self._perception_stale_reported = False
+        self._last_note = ""
         self._speed = 0.0  # output after limits, mm/s
         self._turn = 0.0  # mrad/s
         self._last_t: float | None = None
+        self._robot_motion: tuple[float, float, float] | None = None  # t, mm/s, mrad/s (reported)
+        self._progress = self._new_progress_watch()
         self._pending: list[tuple[float, str, str, dict]] = []
         self.transitions: collections.deque[dict] = collections.deque(maxlen=1000)
         self.last_command = DriveCommand(0, 0, Mode.IDLE)
+
+    def _new_progress_watch(self) -> ProgressWatch:
+        a = self.policy.params
+        return ProgressWatch(a.stuck_after_s, a.stall_window_s)
 
     # -- events --------------------------------------------------------------------------------
     def subscribe(self, listener: Listener) -> None:
@@ -268,51 +196,69 @@ class Arbiter:
             for fn in list(self._listeners):
                 fn(*event)
 
-    def _transition(self, now: float, new: Mode, reason: str) -> None:
+    def _fire(self, now: float, trigger: Trigger, reason: str) -> bool:
+        """Look (mode, trigger) up in the tables and act: True if the trigger was taken (also
+        when it leaves the mode as it is), False if refused.  Call with the lock held."""
         old = self._mode
-        if old is new:
-            return
+        refusal = REFUSED.get((old, trigger))
+        if refusal is not None:
+            self._emit(now, "control", f"{trigger.value} refused: {refusal}",
+                       {"request": trigger.value, "mode": old.value})
+            return False
+        new = TRANSITIONS.get((old, trigger), old)
+        if new is old:
+            return (old, trigger) in TRANSITIONS
         self._mode = new
-        data = {"from": old.value, "to": new.value, "reason": reason, "t": float(now)}
+        self._entered(now, old, new)
+        data = {"from": old.value, "to": new.value, "reason": reason, "t": float(now),
+                "trigger": trigger.value}
         self.transitions.append(data)
         self._emit(now, "mode", f"{old.value} → {new.value}: {reason}", data)
+        return True
 
-    def _refuse(self, now: float, what: str) -> bool:
-        self._emit(now, "control", f"{what} refused: e-stop latched (reset it first)",
-                   {"request": what, "mode": self._mode.value})
-        return False
+    def _entered(self, now: float, old: Mode, new: Mode) -> None:
+        """What entering a mode resets."""
+        if new is Mode.MANUAL:
+            self._setpoint, self._setpoint_t = (0.0, 0.0), now  # hold still until the first setpoint
+            self._stale_reported = False
+        elif new is Mode.AUTO:
+            self.policy.reset()
+            self._progress.reset()
+            self._perception_stale_reported = False
+        elif new is Mode.ESTOP:
+            self._speed = self._turn = 0.0
+            self._setpoint = (0.0, 0.0)
+
+    def _request(self, now: float, trigger: Trigger, reason: str) -> bool:
+        with self._lock:
+            ok = self._fire(now, trigger, reason)
+        self._flush()
+        return ok
 
     # -- requests (any thread) -----------------------------------------------------------------
     @property
     def mode(self) -> Mode:
         return self._mode
 
-    def take_manual(self, now: float) -> bool:
-        """Switch to MANUAL holding still until the first setpoint.  Refused during e-stop."""
+    def take_manual(self, now: float, reason: str | None = None) -> bool:
+        """The operator takes over (button, M, a key press, a stick leaving rest): MANUAL,
+        holding still until the first setpoint.  Refused during e-stop."""
         with self._lock:
-            if self._mode is Mode.ESTOP:
-                ok = self._refuse(now, "manual takeover")
-            else:
-                if self._mode is not Mode.MANUAL:
-                    self._setpoint, self._setpoint_t = (0.0, 0.0), now
-                    self._stale_reported = False
-                self._transition(now, Mode.MANUAL, f"operator took over from {self._mode.value}")
-                ok = True
+            ok = self._fire(now, Trigger.TAKE_MANUAL, reason or f"operator took over from {self._mode.value}")
         self._flush()
         return ok
 
     def manual_setpoint(self, speed_mm_s: float, turn_mrad_s: float, now: float) -> bool:
-        """An operator setpoint; takes over from AUTO or IDLE at once.  Refused during e-stop."""
+        """The operator's current setpoint.  It steers only in MANUAL and never changes the
+        mode (taking over is :meth:`take_manual`'s); False where it was not used."""
         with self._lock:
-            if self._mode is Mode.ESTOP:
-                ok = self._refuse(now, "manual setpoint")
-            elif not (math.isfinite(speed_mm_s) and math.isfinite(turn_mrad_s)):
+            if not (math.isfinite(speed_mm_s) and math.isfinite(turn_mrad_s)):
                 self._emit(now, "control", f"manual setpoint ignored: not a number "
                            f"({speed_mm_s!r}, {turn_mrad_s!r})", {"request": "manual setpoint"})
                 ok = False
+            elif self._mode is not Mode.MANUAL:
+                ok = False
             else:
-                if self._mode is not Mode.MANUAL:
-                    self._transition(now, Mode.MANUAL, f"manual input overrides {self._mode.value}")
                 lim = self.limits
                 self._setpoint = (_clamp(speed_mm_s, lim.max_speed_mm_s), _clamp(turn_mrad_s, lim.max_turn_mrad_s))
                 self._setpoint_t = now
@@ -324,42 +270,21 @@ class Arbiter:
         return ok
 
     def engage_auto(self, now: float, reason: str = "operator engaged AUTO") -> bool:
-        """Switch to AUTO (from IDLE or MANUAL).  Refused during e-stop."""
-        with self._lock:
-            if self._mode is Mode.ESTOP:
-                ok = self._refuse(now, "AUTO")
-            else:
-                if self._mode is not Mode.AUTO:
-                    self.policy.reset()
-                    self._perception_stale_reported = False
-                self._transition(now, Mode.AUTO, reason)
-                ok = True
-        self._flush()
-        return ok
+        """Switch to AUTO (from IDLE, MANUAL or STUCK).  Refused during e-stop."""
+        return self._request(now, Trigger.ENGAGE_AUTO, reason)
 
     def stop(self, now: float, reason: str = "operator stop") -> bool:
         """Controlled stop → IDLE (braking within the limits).  Refused during e-stop."""
-        with self._lock:
-            ok = self._refuse(now, "stop") if self._mode is Mode.ESTOP else True
-            if ok:
-                self._transition(now, Mode.IDLE, reason)
-        self._flush()
-        return ok
+        return self._request(now, Trigger.STOP, reason)
 
     def estop(self, now: float, reason: str = "operator") -> None:
         """Latch the e-stop: output 0 at once, everything refused until :meth:`reset_estop`."""
-        with self._lock:
-            self._transition(now, Mode.ESTOP, f"e-stop: {reason}")
-            self._speed = self._turn = 0.0
-            self._setpoint = (0.0, 0.0)
-        self._flush()
+        self._request(now, Trigger.ESTOP, f"e-stop: {reason}")
 
     def reset_estop(self, now: float, reason: str = "operator reset the e-stop") -> bool:
         """Release a latched e-stop → IDLE.  False if it was not latched."""
         with self._lock:
-            ok = self._mode is Mode.ESTOP
-            if ok:
-                self._transition(now, Mode.IDLE, reason)
+            ok = self._mode is Mode.ESTOP and self._fire(now, Trigger.RESET_ESTOP, reason)
         self._flush()
         return ok
 
@@ -367,9 +292,23 @@ class Arbiter:
         """The robot's link is down or silent: AUTO and MANUAL fall back to IDLE, so nothing
         resumes motion by itself when it comes back.  A latched e-stop stays latched."""
         with self._lock:
-            if self._mode in (Mode.AUTO, Mode.MANUAL):
-                self._transition(now, Mode.IDLE, detail)
+            self._fire(now, Trigger.LINK_LOST, detail)
+            self._robot_motion = None
         self._flush()
+
+    def robot_stopped(self, now: float, detail: str) -> None:
+        """The robot says it stopped on its own (DRIVE watchdog, gateway link lost): its motors
+        are at rest, and AUTO / MANUAL end — the operator has to ask again."""
+        with self._lock:
+            self._fire(now, Trigger.ROBOT_STOPPED, detail)
+            self._robot_motion = (now, 0.0, 0.0)
+            self._speed = self._turn = 0.0
+        self._flush()
+
+    def robot_motion(self, now: float, speed_mm_s: float, turn_mrad_s: float) -> None:
+        """What the robot reports it is doing (from odometry): where a gap restarts from."""
+        if math.isfinite(speed_mm_s) and math.isfinite(turn_mrad_s):
+            self._robot_motion = (now, float(speed_mm_s), float(turn_mrad_s))
 
     def set_limits(self, max_speed_mm_s: float | None = None, max_accel_mm_s2: float | None = None,
                    **others: float) -> Limits:
@@ -388,14 +327,14 @@ class Arbiter:
         with self._lock:
             params = AutoParams(**{**self.policy.params.__dict__, **changes})
             self.policy = AvoidancePolicy(params)
+            self._progress = self._new_progress_watch()
             return params
 
     # -- the command (link thread, every period) ------------------------------------------------
     def command(self, now: float, perception: PerceptionResult | None = None) -> DriveCommand:
         """The DRIVE for this period, after arbitration and limits."""
         with self._lock:
-            dt = 0.05 if self._last_t is None else min(max(now - self._last_t, 0.0), 0.1)
-            self._last_t = now
+            dt = self._gap(now)
             target, note = self._target(now, perception)
             if self._mode is Mode.ESTOP:
                 self._speed = self._turn = 0.0
@@ -409,8 +348,30 @@ class Arbiter:
                 self._turn += _clamp(turn - self._turn, lim.max_turn_accel_mrad_s2 * dt)
             cmd = DriveCommand(int(round(self._speed)), int(round(self._turn)), self._mode, note)
             self.last_command = cmd
+            if note.startswith("blocked") and not self._last_note.startswith("blocked"):
+                self._emit(now, "control", f"AUTO {note}", {"note": note})
+            self._last_note = note
         self._flush()
         return cmd
+
+    def _gap(self, now: float) -> float:
+        """The slew step for this period; after a gap, restart from the robot's state."""
+        last, self._last_t = self._last_t, now
+        if last is None:
+            return 0.05
+        gap = now - last
+        if gap <= COMMAND_GAP_S:
+            return min(max(gap, 0.0), 0.1)
+        reported = self._robot_motion
+        if gap >= ROBOT_DRIVE_TIMEOUT_S or reported is None or now - reported[0] > ROBOT_MOTION_FRESH_S + gap:
+            self._speed = self._turn = 0.0   # the robot's watchdog has stopped it (or we do not know)
+        else:
+            self._speed, self._turn = reported[1], reported[2]
+        if gap >= ROBOT_DRIVE_TIMEOUT_S and self._mode in (Mode.AUTO, Mode.MANUAL):
+            self._emit(now, "error", f"no command for {gap:.1f} s (the gateway stalled): the robot's "
+                       f"watchdog stopped it; {self._mode.value} needs the operator again", {"gap_s": gap})
+            self._fire(now, Trigger.COMMAND_GAP, f"no command for {gap:.1f} s")
+        return 0.05
 
     def _target(self, now: float, perception: PerceptionResult | None) -> tuple[tuple[float, float], str]:
         mode = self._mode
@@ -418,6 +379,8 @@ class Arbiter:
             return (0.0, 0.0), "e-stop latched"
         if mode is Mode.IDLE:
             return (0.0, 0.0), "idle"
+        if mode is Mode.STUCK:
+            return (0.0, 0.0), "stuck: holding still"
         if mode is Mode.MANUAL:
             if now - self._setpoint_t > self.manual_timeout_s:
                 if not self._stale_reported:
@@ -435,10 +398,16 @@ class Arbiter:
                 self._emit(now, "control", "AUTO holding: no fresh perception or sensor data", {})
             return (0.0, 0.0), "waiting for perception"
         self._perception_stale_reported = False
-        if self.policy.goal_reached(perception.pose):
-            self._transition(now, Mode.IDLE, "goal reached")
+        policy = self.policy
+        if policy.goal_reached(perception.pose):
+            self._fire(now, Trigger.GOAL_REACHED, "goal reached")
             return (0.0, 0.0), "goal reached"
-        speed, turn, note = self.policy.decide(perception)
+        stuck = self._progress.update(now, perception.pose, self._speed, self._turn,
+                                      policy.goal_distance(perception.pose))
+        if stuck is not None:
+            self._fire(now, Trigger.STUCK, stuck)
+            return (0.0, 0.0), f"stuck: {stuck}"
+        speed, turn, note = policy.decide(perception)
         return (speed, turn), note
 
 

@@ -321,6 +321,11 @@ class PerceptionResult:
         """True if the robot can turn on the spot without touching anything seen."""
         return spin_clear(self.blocking_xy, self.params)
 
+    def nearest_m(self) -> float:
+        """Distance (m) from the robot's footprint to the nearest occupied column seen in its
+        height band, in any direction (inf: none) — the clearance a report states."""
+        return footprint_distance(self.blocking_xy, self.params)
+
     def reverse_clearance(self) -> float:
         """Free travel (m) straight backwards (inf if clear for the look-ahead)."""
         behind = self.blocking_xy * np.array([-1.0, 1.0], np.float32)
@@ -604,6 +609,23 @@ def path_clearance(xy: np.ndarray, curvature, params: PerceptionParams) -> np.nd
     if len(xy) == 0:
         return np.full(k.shape, np.inf)
     return path_travel(xy, k, params).min(axis=1)
+
+
+def footprint_distance(xy: np.ndarray, params: PerceptionParams) -> float:
+    """Smallest distance (m) from the footprint to the columns ``xy`` (M, 2), robot frame.
+    ``params`` are planning parameters (Perception.planning_params: the length already grown
+    by half a voxel), so the distance is to the voxels' near faces; columns inside the body
+    are its own rig where ``ignore_own_footprint`` says so."""
+    if len(xy) == 0:
+        return math.inf
+    half_length = params.robot_length_m / 2
+    half_width = params.robot_width_m / 2 + params.voxel_m / 2
+    dx = np.maximum(np.abs(xy[:, 0]) - half_length, 0.0)
+    dy = np.maximum(np.abs(xy[:, 1]) - half_width, 0.0)
+    d = np.hypot(dx, dy)
+    if params.ignore_own_footprint:
+        d = d[(dx > 0) | (dy > 0)]
+    return float(d.min()) if len(d) else math.inf
 
 
 def _inside_body(x, y, params: PerceptionParams) -> np.ndarray:

@@ -29,7 +29,7 @@ import math
 import random
 import threading
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Callable
 
 import numpy as np
@@ -40,6 +40,7 @@ from backend.geometry import Mount, to_odom
 from backend.perception import Perception, PerceptionResult, with_planar
 from backend.links import Link, LinkState
 from backend.points import KIND_MIRRORED, PointBuffer, PointSet, Scan
+from backend.profile import RobotProfile
 from backend.recording import RX, TX, CaptureWriter
 
 HEARTBEAT_PERIOD_S = 0.200
@@ -265,7 +266,7 @@ class RobotSession:
     def __init__(self, link: Link, mount: Mount | None = None, name: str | None = None,
                  capacity: int = DEFAULT_CAPACITY, *, hub=None,
                  perception_period_s: float = PERCEPTION_PERIOD_S,
-                 perception_idle_period_s: float | None = None):
+                 perception_idle_period_s: float | None = None, profile: RobotProfile | None = None):
         """`hub`: a `backend.links.hub.LinkHub` to start the link on instead of its own thread.
         `perception_period_s`: perception runs at least this often, and on new slices at most
         twice per period (default 0.1 s: 10–20 Hz); a fleet gateway may take e.g. 1 s.
@@ -274,7 +275,9 @@ class RobotSession:
         a verdict is needed — the arbiter in AUTO, or a viewer holding `want_perception()` —
         otherwise only a floor update every `perception_idle_period_s` (e.g. 1 s for a fleet).
         On a hub, perception updates wait until the hub's I/O is caught up (`LinkHub.when_idle`),
-        so they never sit in front of another robot's bytes."""
+        so they never sit in front of another robot's bytes.
+        `profile`: the robot's size, rig, limits and clearance (default: the link's own — the
+        simulator's scene — else the demo robot's); `mount` overrides its rig."""
         if not perception_period_s > 0:
             raise ValueError("perception_period_s must be positive")
         if perception_idle_period_s is not None and not perception_idle_period_s > 0:
@@ -286,13 +289,16 @@ class RobotSession:
         self.hub = hub
         self.perception_period_s = float(perception_period_s)
         self._perception_gap_s = self.perception_period_s * (PERCEPTION_MIN_GAP_S / PERCEPTION_PERIOD_S)
-        self.mount = mount or link.mount or Mount()
+        profile = profile or link.profile or RobotProfile()
+        self.mount = mount or link.mount or profile.mount
+        self.profile = replace(profile, mount=self.mount)
         self.name = name or link.uri
         self.events = EventBus()
         self.points = PointBuffer(capacity)
         self.planar = PlanarRotations()
 
         self._new_mount: Mount | None = None   # set_mount() → switched on the link thread
+        self._new_profile: RobotProfile | None = None   # set_profile() → likewise
         self._decoder = p.Decoder()
         self._encoder = p.Encoder()
         self._send_lock = threading.Lock()      # seq order == write order, from any thread
@@ -318,8 +324,10 @@ class RobotSession:
         # must not leave the window "pending" forever. Older ones are superseded, not retried.
         self._config_retry: tuple[int, p.ScanConfig, float, int] | None = None  # id, config, sent at, tries
         # perception and commands: one Perception and one Arbiter per robot
-        self.perception = Perception()
-        self.arbiter = Arbiter(listener=self._on_control_event)
+        self.perception = Perception(self.profile.perception_params())
+        self.arbiter = Arbiter(limits=self.profile.limits, auto=self.profile.auto_params(),
+                               listener=self._on_control_event)
+        self._odometry: p.Odometry | None = None   # the previous report: motion between two
         self._perception_result: PerceptionResult | None = None
         self._planar_set: tuple | None = None   # (Scan, sweeps, PointSet): perception's planar part
         self._drive = DriveCommand(0, 0, Mode.IDLE)
@@ -397,10 +405,13 @@ class RobotSession:
             self._event("error", writer.error or f"capture {writer.path} stopped")
 
     # -- commands (any thread) ----------------------------------------------------------------
-    def drive(self, speed_mm_s: int, turn_mrad_s: int, mode: int = p.DriveMode.MANUAL) -> None:
-        """A manual setpoint, through the arbiter (takes over from AUTO; refused during e-stop;
-        stale after 500 ms without a new one).  ``mode`` is kept for compatibility: manual."""
-        self.arbiter.manual_setpoint(speed_mm_s, turn_mrad_s, self.link.clock())
+    def drive(self, speed_mm_s: int, turn_mrad_s: int) -> bool:
+        """Drive by hand from a script: an explicit operator act, so it takes over (MANUAL)
+        and sets the setpoint (refused during e-stop; stale after 500 ms without a new one)."""
+        now = self.link.clock()
+        if self.arbiter.mode is not Mode.MANUAL and not self.arbiter.take_manual(now, "script drives by hand"):
+            return False
+        return self.arbiter.manual_setpoint(speed_mm_s, turn_mrad_s, now)
 
     def estop(self, engage: bool = True) -> None:
         """Latch (True) or release (False) the e-stop through the arbiter; ESTOP goes out at once."""
@@ -762,21 +773,34 @@ class RobotSession:
 
     def _on_odometry(self, m: p.Odometry, t: float) -> None:
         self._pose = (m.x_mm / 1000.0, m.y_mm / 1000.0, m.heading_mrad / 1000.0)
+        last, self._odometry = self._odometry, m
+        dt_ms = (m.time_ms - last.time_ms) & 0xFFFFFFFF if last is not None else 0
+        if 0 < dt_ms <= 1000:  # the robot's own motion: where the arbiter restarts after a gap
+            heading = last.heading_mrad / 1000.0
+            forward = (m.x_mm - last.x_mm) * math.cos(heading) + (m.y_mm - last.y_mm) * math.sin(heading)
+            turn = math.remainder((m.heading_mrad - last.heading_mrad) / 1000.0, math.tau) * 1000.0
+            self.arbiter.robot_motion(t, forward * 1000.0 / dt_ms, turn * 1000.0 / dt_ms)
 
     def _on_error(self, m: p.Error, t: float) -> None:
-        if m.code == p.ErrorCode.RESET:
-            self._on_robot_boot(t)
-        else:  # a boot is news, not an error
-            self._robot_errors += 1
         try:
             code = p.ErrorCode(m.code).name
         except ValueError:
             code = f"code {m.code}"
-        text = {
-            p.ErrorCode.DRIVE_TIMEOUT: "robot stopped its motors: no DRIVE for 500 ms",
-            p.ErrorCode.RESET: f"robot booted (MCUSR 0x{m.detail:02x})",
-        }.get(m.code, f"robot error {code} (detail {m.detail})")
-        kind = "info" if m.code == p.ErrorCode.RESET else "error"
+        kind, text = "error", f"robot error {code} (detail {m.detail})"
+        if m.code == p.ErrorCode.RESET:   # a boot is news, not an error
+            self._on_robot_boot(t)
+            kind, text = "info", f"robot booted (MCUSR 0x{m.detail:02x})"
+        elif m.code == p.ErrorCode.DRIVE_TIMEOUT:
+            # After a stop the terminal stops sending DRIVE and the robot's watchdog releases
+            # the motors: normal.  While AUTO or MANUAL was driving, it is a fault.
+            driving = self.arbiter.mode in (Mode.AUTO, Mode.MANUAL)
+            if driving:
+                text = "robot stopped its motors: no DRIVE for 500 ms while driving"
+            else:
+                kind, text = "info", "robot released its motors (no DRIVE while stopped)"
+            self.arbiter.robot_stopped(t, "robot's DRIVE watchdog stopped it")
+        if kind == "error":
+            self._robot_errors += 1
         self._event(kind, text, code=m.code, detail=m.detail)
 
     def _on_robot_boot(self, t: float) -> None:
@@ -797,11 +821,33 @@ class RobotSession:
         the link thread makes the switch between two batches, so no slice is half old, half new."""
         self._new_mount = mount
 
+    def set_profile(self, profile: RobotProfile) -> None:
+        """Use another robot profile from now on (size, limits, clearance; its rig if it differs:
+        see set_mount).  Any thread: the link thread makes the switch between two batches."""
+        self._new_profile = profile
+
+    def _switch_profile(self) -> None:
+        profile, self._new_profile = self._new_profile, None
+        if profile is None:
+            return
+        self.profile = profile
+        self.perception.params = profile.perception_params(self.perception.params)
+        self.arbiter.limits = profile.limits
+        self.arbiter.set_auto(**profile.auto_params(self.arbiter.policy.params).__dict__)
+        self._event("info", f"robot profile {profile.name!r}: {profile.length_m:.2f} × {profile.width_m:.2f} × "
+                            f"{profile.height_m:.2f} m, clearance {profile.min_clearance_m:.2f} m, "
+                            f"≤ {profile.limits.max_speed_mm_s:.0f} mm/s")
+        if profile.mount != self.mount:
+            self._new_mount = profile.mount
+
     def _switch_mount(self) -> None:
+        if self._new_profile is not None:
+            self._switch_profile()
         mount, self._new_mount = self._new_mount, None
         if mount is None:
             return
         self.mount = mount
+        self.profile = replace(self.profile, mount=mount)
         self.points.clear()
         self._clear_planar()
         self.perception.reset()
@@ -822,6 +868,8 @@ class RobotSession:
         if changed & p.State.LINK_LOST:
             self._event("link", "robot reports: gateway link lost" if state & p.State.LINK_LOST
                         else "robot reports: gateway link back")
+            if state & p.State.LINK_LOST:
+                self.arbiter.robot_stopped(t, "robot reports the gateway link lost")
 
     # -- output -----------------------------------------------------------------------------
     def _send(self, message) -> None:

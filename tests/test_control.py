@@ -59,13 +59,14 @@ def test_starts_idle_and_holds_still(arbiter):
     assert all(c == DriveCommand(0, 0, Mode.IDLE, "idle") for c in cmds)
 
 
-def test_manual_input_overrides_auto_within_one_period(arbiter, rec):
+def test_operator_takeover_overrides_auto_within_one_period(arbiter, rec):
     arbiter.engage_auto(0.0)
     t = 0.0
     for _ in range(20):  # cruising in AUTO
         t += PERIOD
         arbiter.command(t, free_space(t))
     assert arbiter.last_command.speed_mm_s > 100 and arbiter.mode is Mode.AUTO
+    arbiter.take_manual(t + 0.005)  # the operator presses a drive key
     arbiter.manual_setpoint(-100, 300, t + 0.01)
     assert arbiter.mode is Mode.MANUAL  # at once, not at the next command
     cmd = arbiter.command(t + PERIOD, free_space(t))
@@ -75,10 +76,11 @@ def test_manual_input_overrides_auto_within_one_period(arbiter, rec):
     assert cmd.speed_mm_s == pytest.approx(250 - 1200 * PERIOD, abs=2)
     assert cmd.turn_mrad_s == pytest.approx(300, abs=1)
     assert rec.modes() == [("IDLE", "AUTO"), ("AUTO", "MANUAL")]
-    assert "manual input overrides AUTO" in rec.texts("mode")[-1]
+    assert "operator took over from AUTO" in rec.texts("mode")[-1]
 
 
 def test_manual_setpoint_is_reached_within_the_limits(arbiter):
+    arbiter.take_manual(0.0)
     arbiter.manual_setpoint(200, 0, 0.0)
     times, cmds = run(arbiter, 0.0, 0.45)
     for t in times:
@@ -91,6 +93,7 @@ def test_manual_setpoint_is_reached_within_the_limits(arbiter):
 
 def test_stale_manual_input_stops_and_stays_manual(arbiter, rec):
     t = 0.0
+    arbiter.take_manual(t)
     for _ in range(12):  # 0.6 s of fresh setpoints: up to 300 mm/s
         arbiter.manual_setpoint(300, 0, t)
         t += PERIOD
@@ -124,6 +127,7 @@ def test_leaving_manual_needs_an_explicit_action(arbiter, rec):
 
 def test_estop_wins_and_stays_latched(arbiter, rec):
     t = 0.0
+    arbiter.take_manual(t)
     for _ in range(10):
         arbiter.manual_setpoint(300, 500, t)
         t += PERIOD
@@ -138,7 +142,7 @@ def test_estop_wins_and_stays_latched(arbiter, rec):
     assert not arbiter.stop(t + 0.1)
     _, cmds = run(arbiter, t + 0.1, 5.0, free_space(t))
     assert all(c.is_stop and c.mode is Mode.ESTOP for c in cmds)
-    assert len(rec.texts("control")) == 4  # each refusal is reported
+    assert len(rec.texts("control")) == 3  # each refused request is reported (a setpoint is no request)
     assert arbiter.reset_estop(t + 6.0)
     assert arbiter.mode is Mode.IDLE  # released into IDLE, not back into motion
     assert arbiter.command(t + 6.05).is_stop
@@ -169,6 +173,7 @@ def test_every_transition_is_recorded_with_a_reason(arbiter):
 
 def test_limits_apply_in_every_mode(arbiter):
     arbiter.set_limits(max_speed_mm_s=100, max_accel_mm_s2=200)
+    arbiter.take_manual(0.0)
     arbiter.manual_setpoint(500, 5000, 0.0)
     t = 0.0
     speeds = []
@@ -193,11 +198,13 @@ def test_wire_mode_bytes():
 # -- the AUTO policy --------------------------------------------------------------------------
 
 def test_auto_cruises_on_free_floor_and_holds_without_perception(arbiter, rec):
+    arbiter.set_auto(stall_window_s=60.0)  # the synthetic robot never moves: no stall check here
     arbiter.engage_auto(0.0)
     _, cmds = run(arbiter, 0.0, 2.0, free_space(1.9))
     assert cmds[-1].speed_mm_s == 250 and cmds[-1].turn_mrad_s == 0
     # Perception 0.6 s old or missing: stop.
-    assert arbiter.command(2.6, free_space(1.9)).speed_mm_s < 250
+    _, cmds = run(arbiter, 2.0, 0.6, free_space(1.9))
+    assert cmds[-1].speed_mm_s < 250 and cmds[-1].note == "waiting for perception"
     _, cmds = run(arbiter, 2.6, 1.0, None)
     assert cmds[-1].is_stop and cmds[-1].mode is Mode.AUTO
     assert any("no fresh perception" in x for x in rec.texts("control"))
@@ -335,4 +342,4 @@ def test_too_close_to_turn_it_backs_out_straight():
     for _ in range(10):
         t += PERIOD
         cmd = arbiter.command(t, Perception().update(boxed, (0, 0, 0), now=t))
-    assert cmd.is_stop and cmd.note == "blocked: no room to turn or back out"
+    assert cmd.is_stop and cmd.note == "blocked: no path keeps 0.10 m clearance"

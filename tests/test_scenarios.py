@@ -203,9 +203,12 @@ def cruising_in_auto(seconds=2.0) -> Run:
     return run
 
 
-def test_manual_input_overrides_auto_within_one_command_period():
+def test_manual_takeover_overrides_auto_within_one_command_period():
     run = cruising_in_auto()
     t0 = run.t
+    run.arbiter.manual_setpoint(0, 800, t0)  # a setpoint alone (a keep-alive in flight) …
+    assert run.arbiter.mode is Mode.AUTO      # … takes nothing over
+    run.arbiter.take_manual(t0)               # the operator's act does
     run.arbiter.manual_setpoint(0, 800, t0)  # turn on the spot, left
     run.advance(0.1)
     after = [(t, m) for t, m in run.link.drives if t > t0]
@@ -240,6 +243,7 @@ def test_estop_stops_the_robot_and_stays_latched():
 def test_stale_manual_input_stops_the_robot():
     run = Run("demo")
     run.advance(0.5)
+    run.arbiter.take_manual(run.t)
     run.advance(1.5, each=lambda r: r.arbiter.manual_setpoint(200, 0, r.t))
     last_setpoint = run.t
     assert run.robot.firmware.motor_left > 0

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from backend import protocol as p
+from backend.control import Mode
 from backend.geometry import Mount, to_odom
 from backend.links import Link, LinkState, open_link
 from backend.points import KIND_MIRRORED
@@ -223,14 +224,28 @@ def test_planar_chunks_make_one_latest_scan():
 
 def test_robot_errors_and_state_become_events():
     link, s = connected_session()
+    s.arbiter.take_manual(link.clock())   # driving: the robot's watchdog stopping it is a fault
     feed(s, link, robot_frames([p.Error(p.ErrorCode.DRIVE_TIMEOUT, 0), p.Error(p.ErrorCode.RESET, 4),
+                                p.Error(p.ErrorCode.LIDAR_TIMEOUT, 0),
                                 p.Heartbeat(5, p.State.ESTOP_LATCHED | p.State.LINK_LOST)]), t=1.0)
     texts = [(e.kind, e.text) for e in s.events.recent()]
-    assert ("error", "robot stopped its motors: no DRIVE for 500 ms") in texts
+    assert ("error", "robot stopped its motors: no DRIVE for 500 ms while driving") in texts
     assert ("info", "robot booted (MCUSR 0x04)") in texts
+    assert ("error", "robot error LIDAR_TIMEOUT (detail 0)") in texts
     assert ("mode", "robot e-stop latched") in texts
     assert ("link", "robot reports: gateway link lost") in texts
-    assert s.stats().robot_errors == 1  # the RESET is an info event, not an error
+    assert s.stats().robot_errors == 2  # the RESET is an info event, not an error
+    assert [t["to"] for t in s.arbiter.transitions] == ["MANUAL", "IDLE", "ESTOP"]
+
+
+def test_a_normal_stop_is_no_error():
+    """After MANUAL → IDLE the terminal stops sending DRIVE and the robot's watchdog releases
+    the motors: that is an info event and no robot error."""
+    link, s = connected_session()
+    feed(s, link, robot_frames([p.Error(p.ErrorCode.DRIVE_TIMEOUT, 0)]), t=1.0)
+    kinds = {e.text: e.kind for e in s.events.recent()}
+    assert kinds["robot released its motors (no DRIVE while stopped)"] == "info"
+    assert s.stats().robot_errors == 0 and s.arbiter.mode is Mode.IDLE
 
 
 def test_failing_subscriber_does_not_break_the_session():

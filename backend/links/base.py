@@ -153,6 +153,8 @@ class Link:
     scheme: str = ""
     #: Rig geometry the link knows (a simulator knows its own rig); None = use the user's.
     mount = None
+    #: The robot's profile where the link knows it (``sim://``: from the scene), else None.
+    profile = None
     #: True if the link can run on a shared `LinkHub` instead of its own thread.
     hub_capable = False
 

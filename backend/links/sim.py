@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from backend.profile import profile_from_scene
+
 from .base import Link, LinkError, LinkState, Pacer, WriteQueue
 
 STEP_S = 0.010
@@ -76,6 +78,7 @@ class SimLink(Link):
         super().__init__(uri)
         self.robot = robot
         self.mount = robot.mount
+        self.profile = profile_from_scene(robot.scene)
         self.scene_name = scene_name
         self._pacer = Pacer(speed)
         self._paused = not autostart

@@ -36,6 +36,8 @@ class Body:
         self.distance_travelled = 0.0
         self.blocked = False
         self._contacts: set[str] = set()
+        self.min_clearance_m = math.inf   # smallest footprint-to-obstacle distance since the start
+        self._moved = True                # since min_clearance_m was last updated
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -55,6 +57,7 @@ class Body:
             vr += (target_r - vr) * gain
             self.wheel_speeds = (vl, vr)
             self._move(t + (i + 1) * h, h, (vl + vr) / 2, (vr - vl) / self.wheel_track_m)
+        self._track_clearance()
 
     def _move(self, t: float, h: float, v: float, omega: float) -> None:
         if v == 0.0 and omega == 0.0:
@@ -80,6 +83,35 @@ class Body:
         self._contacts = set()
         self.distance_travelled += abs(v) * h
         self.x, self.y, self.heading = nx, ny, nheading
+        self._moved = True
+
+    def _track_clearance(self) -> None:
+        """After a step that moved: the ground-truth clearance."""
+        if self._moved:
+            self._moved = False
+            self.min_clearance_m = min(self.min_clearance_m, self.clearance(*self.pose))
+
+    def footprint(self, x: float, y: float, heading: float) -> np.ndarray:
+        """The footprint's corners (4, 2) at this pose, world frame."""
+        length, width = self.spec.footprint
+        c, s = math.cos(heading), math.sin(heading)
+        corners = np.array([[length / 2, width / 2], [-length / 2, width / 2],
+                            [-length / 2, -width / 2], [length / 2, -width / 2]])
+        return corners @ np.array([[c, s], [-s, c]]) + (x, y)
+
+    def clearance(self, x: float, y: float, heading: float) -> float:
+        """The true distance (m) from the footprint at this pose to the nearest obstacle that
+        reaches into the robot's height (0 when touching; inf when there is none)."""
+        boxes = [b for b in self.scene.obstacles if b.z[0] < self.spec.height and b.z[1] > 0.0]
+        if not boxes:
+            return math.inf
+        if self.overlapping(x, y, heading):
+            return 0.0
+        robot = self.footprint(x, y, heading)
+        others = np.stack([b.corners() for b in boxes])  # (M, 4, 2)
+        mine = np.broadcast_to(robot, others.shape)
+        # Two convex polygons apart: the nearest pair is a corner of one and an edge of the other.
+        return float(min(_corner_edge_distance(mine, others).min(), _corner_edge_distance(others, mine).min()))
 
     def overlapping(self, x: float, y: float, heading: float) -> list[str]:
         """Names of the obstacles the footprint at this pose overlaps (separating-axis test)."""
@@ -103,3 +135,13 @@ class Body:
         separated = (pr.max(-1) <= po.min(-1)) | (po.max(-1) <= pr.min(-1))
         overlap = ~separated.any(axis=1)
         return [b.name for b, hit in zip(boxes, overlap) if hit]
+
+
+def _corner_edge_distance(corners: np.ndarray, polygons: np.ndarray) -> np.ndarray:
+    """(M, 4, 4): distance of each corner of ``corners`` (M, 4, 2) to each edge of
+    ``polygons`` (M, 4, 2), the edges running from corner k to corner k + 1."""
+    a = polygons[:, None, :, :]                          # (M, 1, 4, 2) edge starts
+    d = np.roll(polygons, -1, axis=1)[:, None] - a       # edge vectors
+    p = corners[:, :, None, :] - a                       # (M, 4, 4, 2)
+    u = np.clip((p * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-18), 0.0, 1.0)
+    return np.hypot(*np.moveaxis(p - u[..., None] * d, -1, 0))
