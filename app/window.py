@@ -82,6 +82,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._last_bytes: tuple[float, int] | None = None
         self._loaded_config_for: str = ""
         self._shown_robot: str = ""
+        self._mode_event_t = -math.inf   # link time of the last mode transition shown
 
         self.view3d = View3D()
         self.setCentralWidget(self.view3d)
@@ -232,6 +233,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.connection.set_robots(names, selected)
         if selected != self._shown_robot:  # figures and the plot belong to one robot
             self._shown_robot = selected
+            self._mode_event_t = -math.inf
             self._last_telemetry_t = -math.inf
             self._last_bytes = None
             self.telemetry.clear()
@@ -304,7 +306,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.connection.show_state(style, text)
         show_status(self.link_status, f"{snap.name}: {text}")
         self._show_config(frame.robot, snap)
-        self._show_mode(snap.mode.value)
+        if snap.t >= self._mode_event_t:  # never an older mode over one a transition showed
+            self._show_mode(snap.mode.value)
         self.drive.show_command(int(snap.drive.speed_mm_s), int(snap.drive.turn_mrad_s))
         if snap.t - self._last_telemetry_t >= TELEMETRY_PERIOD_S or snap.t < self._last_telemetry_t:
             self._last_telemetry_t = snap.t
@@ -357,6 +360,11 @@ class MainWindow(QtWidgets.QMainWindow):
         self.log.add(event.t, kind, event.text, robot if len(self.terminal.robots) > 1 else "")
         if event.kind == "mode" and robot == self.terminal.selected:
             self.drive.reason_label.setText(event.text)
+            if "to" in event.data:
+                # Shown at once: a frame built before the transition (they lag under load)
+                # must not put the old mode back, nor the override button's old state.
+                self._mode_event_t = event.t
+                self._show_mode(event.data["to"])
 
     # -- keys --------------------------------------------------------------------------------
     def eventFilter(self, obj, event) -> bool:

@@ -23,6 +23,7 @@ TURN_MRAD_S_AT_FULL = 1200  # turn rate at full stick, scaled with the speed lim
 MODE_STYLES = {
     "AUTO": "background: #1f7a3a; color: white;",
     "MANUAL": "background: #c08a10; color: black;",
+    "STUCK": "background: #8a3ab9; color: white;",  # AUTO gave up: holding still, says why
     "ESTOP": "background: #d01818; color: white;",
     "IDLE": "background: #3a4250; color: white;",
 }

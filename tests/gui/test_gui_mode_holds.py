@@ -1,0 +1,84 @@
+"""A mode the operator asks for holds (issue: leaving MANUAL flipped back within ~50 ms).
+
+Real widgets, real clicks, the virtual robot streaming: each switch is tried 20 times, with and
+without a drive key held down before the click, and the mode must still be the one asked for
+well after every setpoint in flight has arrived (150 ms wall; the drive panel sends at 25 Hz).
+"""
+from __future__ import annotations
+
+import pytest
+from PySide6 import QtCore
+from PySide6.QtTest import QTest
+
+from backend.control import Mode
+from guisupport import connect_sim, snapshot
+
+TRIES = 20
+SETTLE_MS = 150   # ≈ 4 keep-alive periods (25 Hz): a setpoint in flight would have flipped it by then
+
+
+def _arbiter_mode(window) -> Mode:
+    return snapshot(window).mode
+
+
+def _click(qtbot, button):
+    qtbot.mouseClick(button, QtCore.Qt.LeftButton)
+
+
+def _wait_mode(qtbot, window, mode: Mode):
+    """Until the arbiter is in the mode; the next click comes at once (a quick operator)."""
+    qtbot.waitUntil(lambda: _arbiter_mode(window) is mode, timeout=5000)
+
+
+def _holds(qtbot, window, mode: Mode) -> bool:
+    """The window shows the mode asked for, and it is still the arbiter's and the window's
+    after SETTLE_MS more (the label follows the frames, which lag under load)."""
+    qtbot.waitUntil(lambda: window.drive.mode_label.text() == mode.value, timeout=5000)
+    qtbot.wait(SETTLE_MS)
+    return _arbiter_mode(window) is mode and window.drive.mode_label.text() == mode.value
+
+
+@pytest.mark.parametrize("key_held", [False, True], ids=["no-key", "key-held"])
+def test_switches_out_of_manual_hold(qtbot, window, key_held):
+    connect_sim(qtbot, window, speed=4)
+    drive, target = window.drive, window.view3d.gl
+    held = {"MANUAL→AUTO": 0, "MANUAL→IDLE": 0, "AUTO→MANUAL→AUTO": 0}
+    for _ in range(TRIES):
+        # MANUAL → AUTO
+        _click(qtbot, drive.override_button)
+        _wait_mode(qtbot, window, Mode.MANUAL)
+        if key_held:
+            QTest.keyPress(target, QtCore.Qt.Key_Up)
+            qtbot.wait(60)
+        _click(qtbot, drive.auto_button)
+        held["MANUAL→AUTO"] += _holds(qtbot, window, Mode.AUTO)
+        if key_held:
+            QTest.keyRelease(target, QtCore.Qt.Key_Up)
+
+        # AUTO → MANUAL → AUTO
+        _click(qtbot, drive.override_button)
+        _wait_mode(qtbot, window, Mode.MANUAL)
+        if key_held:
+            QTest.keyPress(target, QtCore.Qt.Key_Left)
+            qtbot.wait(60)
+        _click(qtbot, drive.auto_button)
+        held["AUTO→MANUAL→AUTO"] += _holds(qtbot, window, Mode.AUTO)
+        if key_held:
+            QTest.keyRelease(target, QtCore.Qt.Key_Left)
+
+        # MANUAL → IDLE (un-toggling Manual override)
+        _click(qtbot, drive.override_button)
+        _wait_mode(qtbot, window, Mode.MANUAL)
+        if key_held:
+            QTest.keyPress(target, QtCore.Qt.Key_Up)
+            qtbot.wait(60)
+        _click(qtbot, drive.override_button)
+        held["MANUAL→IDLE"] += _holds(qtbot, window, Mode.IDLE)
+        if key_held:
+            QTest.keyRelease(target, QtCore.Qt.Key_Up)
+    assert held == {k: TRIES for k in held}
+    # Nothing bounced: no transition back into MANUAL that the operator did not ask for.
+    # Nothing bounced: exactly the six transitions asked for per try, each by the operator.
+    transitions = list(window.terminal.current().session.arbiter.transitions)
+    assert [t["to"] for t in transitions] == ["MANUAL", "AUTO", "MANUAL", "AUTO", "MANUAL", "IDLE"] * TRIES
+    assert all(t["reason"].startswith("operator") for t in transitions)
