@@ -56,13 +56,12 @@ class ProgressWatch:
             s.popleft()
         if t - s[0][0] < self.stall_window_s:
             return None
-        travel = turn = 0.0
-        for (t0, _, v, w), (t1, _, _, _) in zip(s, list(s)[1:]):
-            travel += v * (t1 - t0)
+        travel = turn = moved = turned = 0.0
+        for (t0, (x0, y0, h0), v, w), (t1, (x1, y1, h1), _, _) in zip(s, list(s)[1:]):
+            travel += v * (t1 - t0)          # commanded
             turn += w * (t1 - t0)
-        (x0, y0, h0), (x1, y1, h1) = s[0][1], s[-1][1]
-        moved = math.hypot(x1 - x0, y1 - y0)
-        turned = abs(math.remainder(h1 - h0, math.tau))
+            moved += math.hypot(x1 - x0, y1 - y0)   # done: path length, so shuttling counts
+            turned += abs(math.remainder(h1 - h0, math.tau))
         if travel >= STALL_TRAVEL_M and moved < STALL_SHARE * travel:
             return (f"stalled: commanded {travel * 100:.0f} cm in {self.stall_window_s:.1f} s, "
                     f"moved {moved * 100:.0f} cm (pushing against something?)")

@@ -19,6 +19,7 @@ from backend.autonomy import RunMonitor
 from backend.control import Mode
 from backend.links.base import Link, LinkState
 from backend.perception import Perception, PerceptionParams
+from backend.profile import profile_from_scene
 from backend.session import RobotSession
 from backend.sim import VirtualRobot, load_scene
 
@@ -35,6 +36,7 @@ class LockstepLink(Link):
         super().__init__("lockstep://virtual")
         self.robot = robot
         self.mount = robot.mount
+        self.profile = profile_from_scene(robot.scene)  # as sim:// does: the scene's robot
         self.t = 0.0
         self.alive = True
         self.drop_estops = False  # lose ESTOP frames on the wire (DRIVE still gets through)
@@ -65,7 +67,7 @@ class Run:
     """A robot, its session and a monitor; `advance(seconds, until=…)` steps them."""
 
     def __init__(self, scene="demo", config=None, goal=None, seed=0):
-        self.robot = VirtualRobot(load_scene(scene), seed=seed)
+        self.robot = VirtualRobot(load_scene(scene) if isinstance(scene, str) else scene, seed=seed)
         self.link = LockstepLink(self.robot)
         self.session = RobotSession(self.link)
         self.monitor = RunMonitor(self.session)
