@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from backend.geometry import odom_to_robot
-from linksupport import repoint_symlink
+from linksupport import PtyRobot, repoint_symlink  # noqa: F401  (PtyRobot: GUI tests use it from here)
 from widgets.view3d import BACKGROUND
 
 SIM_SPEED = 8  # simulated seconds per wall second: sweeps take ≈ 0.35 s of wall time
@@ -54,87 +54,6 @@ def robot_frame_points(snap, kind=None, since=None):
     if since is not None:
         mask &= pts.t >= since
     return odom_to_robot(pts.xyz[mask], *snap.pose)
-
-
-class PtyRobot:
-    """A virtual robot behind a pseudo-terminal, reached by the terminal as serial://PATH.
-
-    The path is a symlink the test controls, so the "port" can vanish (master closed) and
-    come back (a new pty behind the same path), like an HC-05 that drops out of range.
-    The robot runs on a thread at ``speed`` × real time in 10 ms steps.
-    """
-
-    def __init__(self, path, speed=2.0, seed=0):
-        from backend.sim import VirtualRobot, load_scene
-
-        self.path = str(path)
-        self.robot = VirtualRobot(load_scene("demo"), seed=seed)
-        self.speed = speed
-        self._lock = threading.Lock()
-        self._master = None
-        self._silent = False
-        self._stop = threading.Event()
-        self.open()
-        self._thread = threading.Thread(target=self._run, name="pty robot", daemon=True)
-        self._thread.start()
-
-    def open(self):
-        master, slave = os.openpty()
-        name = os.ttyname(slave)
-        os.close(slave)  # the link opens it by name; the pty lives while the master is open
-        os.set_blocking(master, False)
-        self._point(name)
-        with self._lock:
-            self._master = master
-
-    def go_silent(self, silent: bool = True):
-        """Stop (or resume) the robot's output while the port stays open: radio silence."""
-        self._silent = silent
-
-    def vanish(self):
-        self._point(self.path + ".gone")  # never leave the path on a recycled /dev/pts number
-        with self._lock:
-            master, self._master = self._master, None
-        if master is not None:
-            os.close(master)
-
-    def _point(self, target):
-        repoint_symlink(self.path, target)
-
-    def _run(self):
-        step = 0.010
-        next_t = time.monotonic()
-        deadline = next_t + 120.0  # bound the thread whatever happens to the test
-        while not self._stop.is_set() and time.monotonic() < deadline:
-            with self._lock:
-                master = None if self._silent else self._master
-                if master is not None:
-                    try:
-                        data = os.read(master, 4096)
-                    except (BlockingIOError, OSError):
-                        data = b""
-                    if data:
-                        self.robot.receive(data)
-                    out = self.robot.step(step)
-                    try:
-                        if out:
-                            os.write(master, out)
-                    except (BlockingIOError, OSError):
-                        pass  # nobody reading (port closed): the bytes are lost, as on a radio
-            next_t += step / self.speed
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                self._stop.wait(delay)
-            else:
-                next_t = time.monotonic()
-
-    def close(self):
-        self._stop.set()
-        self._thread.join(5)
-        self.vanish()
-        for p in (self.path, self.path + ".tmp"):
-            if os.path.lexists(p):
-                os.unlink(p)
 
 
 def drag_slider(slider, to_position: int, steps: int = 12, step_ms: int = 25) -> None:
