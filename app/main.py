@@ -48,6 +48,15 @@ def _rt_priority(text: str) -> int:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _robot_profile(text: str):
+    from backend.profile import ProfileError, RobotProfile
+
+    try:
+        return RobotProfile.load(text)
+    except ProfileError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mirrorscan",
@@ -57,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--link", metavar="URI", help=f"robot link (default {DEFAULT_URI})")
     parser.add_argument("--headless", action="store_true", help="run the pipeline without the GUI")
+    parser.add_argument("--robot-profile", type=_robot_profile, metavar="FILE",
+                        help="the robot's size, rig, limits and minimum clearance (TOML; "
+                             "docs/perception-control.md); default: the scene's robot for sim://, "
+                             "else the profile last applied in the window, else the demo robot's")
     parser.add_argument("--duration", type=_positive_seconds, metavar="S",
                         help="headless: run this many link-clock seconds (simulated seconds for sim://)")
     sim = parser.add_argument_group("virtual robot (sim://) and replay")

@@ -1,5 +1,5 @@
 """What the terminal remembers between runs (QSettings): recent links, window and layout,
-view options, drive speed limit, auto-reconnect.
+view options, drive speed limit, auto-reconnect, the robot profile applied last.
 
 Values from the settings file are treated as untrusted: a corrupt or foreign file yields the
 defaults, never an exception.
@@ -7,7 +7,11 @@ defaults, never an exception.
 
 from __future__ import annotations
 
+import json
+
 from PySide6 import QtCore
+
+from backend.profile import RobotProfile
 
 MAX_RECENT_LINKS = 8
 
@@ -71,6 +75,20 @@ class Settings:
 
     def set_speed_limit(self, value: int) -> None:
         self._q.setValue("drive/speed_limit", int(value))
+
+    def robot_profile(self):
+        """The profile last applied in the window (for real robots), or None; a damaged entry
+        is None, never an exception."""
+        text = self._q.value("robot/profile", "")
+        if not text:
+            return None
+        try:
+            return RobotProfile.from_dict(json.loads(str(text)), "saved robot profile")
+        except (ValueError, TypeError):
+            return None
+
+    def set_robot_profile(self, profile) -> None:
+        self._q.setValue("robot/profile", json.dumps(profile.as_dict()))
 
     def sync(self) -> None:
         self._q.sync()

@@ -24,6 +24,7 @@ from app.bridge import Bridge
 from app.frames import Frame, FramePump, FrameSettings, build_points, obstacle_boxes, scan_frustum
 from backend.gateway import Gateway
 from backend.geometry import Mount, odom_to_robot
+from backend.profile import RobotProfile
 from backend.links import LinkError, LinkState
 from backend.protocol import ScanConfig
 
@@ -77,6 +78,10 @@ class Terminal(QtCore.QObject):
         self.selected: str = ""
         self.auto_reconnect = True
         self.mount: Mount | None = None  # None: the link's own rig (the simulator's) or the default
+        # The robot profile: `profile` (--robot-profile) for every robot; `default_profile`
+        # (the settings) for robots whose link does not know its robot (not sim://).
+        self.profile: RobotProfile | None = None
+        self.default_profile: RobotProfile | None = None
         self._pump: FramePump | None = None
         self._settings = FrameSettings()
         self._connecting: set[str] = set()
@@ -110,12 +115,13 @@ class Terminal(QtCore.QObject):
             return
         self._connecting.add(uri)
         self.message.emit("link", f"connecting {uri} …")
-        mount = self.mount
+        mount, profile, default_profile = self.mount, self.profile, self.default_profile
 
         def work():
             session = None
             try:
-                session = self.gateway.connect(uri, mount=mount, start=False, **options)
+                session = self.gateway.connect(uri, mount=mount, profile=profile, default_profile=default_profile,
+                                               start=False, **options)
                 # Subscribe before the link starts, so the log misses nothing (boot config …).
                 session.events.subscribe(lambda event, n=session.name: self.bridge.post_event(n, event))
                 session.start()
@@ -280,6 +286,12 @@ class Terminal(QtCore.QObject):
         robot = self.current()
         if robot is not None and robot.session.mount.upside_down != upside_down:
             robot.session.set_mount(replace(robot.session.mount, upside_down=upside_down))
+
+    def set_profile(self, profile: RobotProfile) -> None:
+        """The shown robot's profile from now on (size, limits, clearance, rig)."""
+        robot = self.current()
+        if robot is not None:
+            robot.session.set_profile(profile)
 
     def _arbiter(self):
         robot = self.current()

@@ -32,6 +32,7 @@ from backend.links.discovery import list_ports
 from backend.protocol import ErrorCode, ScanConfig
 from widgets.connection_bar import ConnectionBar
 from widgets.drive_panel import MODE_STYLES, DrivePanel
+from widgets.profile_panel import ProfilePanel
 from widgets.event_log import EventLog
 from widgets.scan_panel import ScanWindowPanel
 from widgets.status import show_status
@@ -95,6 +96,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
         self.scan_panel = ScanWindowPanel()
         self.telemetry = TelemetryPanel()
+        self.profile_panel = ProfilePanel()
         self.drive = DrivePanel()
         self.gamepad = GamepadPoller(self.drive.limits, reader_factory=gamepad_reader, parent=self)
         self.topview = TopView()
@@ -104,6 +106,7 @@ class MainWindow(QtWidgets.QMainWindow):
         for key, title, widget, area in (
             ("scan", "Scan window", self.scan_panel, QtCore.Qt.LeftDockWidgetArea),
             ("telemetry", "Telemetry", self.telemetry, QtCore.Qt.LeftDockWidgetArea),
+            ("profile", "Robot", self.profile_panel, QtCore.Qt.LeftDockWidgetArea),
             ("drive", "Drive", self.drive, QtCore.Qt.RightDockWidgetArea),
             ("topview", "Top view", self.topview, QtCore.Qt.RightDockWidgetArea),
             ("log", "Event log", self.log, QtCore.Qt.BottomDockWidgetArea),
@@ -156,6 +159,8 @@ class MainWindow(QtWidgets.QMainWindow):
             if self.dockWidgetArea(dock) != self._dock_areas[key]:  # moved to another side
                 self.addDockWidget(self._dock_areas[key], dock)
             dock.show()
+        self.tabifyDockWidget(self.docks["telemetry"], self.docks["profile"])
+        self.docks["telemetry"].raise_()
         self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Horizontal)
         self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [420, 330], QtCore.Qt.Vertical)
         self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Vertical)
@@ -172,6 +177,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.drive.speed_limit.setValue(self.settings.speed_limit(self.drive.speed_limit.value()))
         self.connection.auto_reconnect.setChecked(self.settings.auto_reconnect())
         self.terminal.auto_reconnect = self.connection.auto_reconnect.isChecked()
+        self.terminal.default_profile = self.settings.robot_profile()
         self._view_options(self.view3d.options())
 
     def save_settings(self) -> None:
@@ -203,6 +209,8 @@ class MainWindow(QtWidgets.QMainWindow):
         t.event.connect(self._on_event)
         t.message.connect(lambda kind, text: self.log.add(None, kind, text))
 
+        self.profile_panel.profile_applied.connect(self._profile_applied)
+        self.profile_panel.message.connect(lambda kind, text: self.log.add(None, kind, text))
         self.scan_panel.config_requested.connect(self._send_config)
         self.scan_panel.mount_requested.connect(self._mount_requested)
         self.view3d.options_changed.connect(self._view_options)
@@ -246,11 +254,25 @@ class MainWindow(QtWidgets.QMainWindow):
             self.terminal.set_speed_limit(self.drive.speed_limit.value())
             session = self.terminal.current().session
             self.scan_panel.set_mount(session.mount.upside_down)  # what this robot really uses
-            body = session.perception.params
-            lidar = session.mount.translation
-            self.view3d.set_robot(body.robot_length_m, body.robot_width_m, body.robot_height_m,
-                                  tuple(float(v) for v in lidar))
-            self.topview.set_robot_size(body.robot_length_m, body.robot_width_m)
+            self._show_profile(session.profile, session.mount)
+
+    def _show_profile(self, profile, mount) -> None:
+        """The robot's body in the views and its profile in the Robot panel."""
+        self.profile_panel.show_profile(profile)
+        self.view3d.set_robot(profile.length_m, profile.width_m, profile.height_m,
+                              tuple(float(v) for v in mount.translation))
+        self.topview.set_robot_size(profile.length_m, profile.width_m)
+
+    def _profile_applied(self, profile) -> None:
+        robot = self.terminal.current()
+        if robot is None:
+            self.log.add(None, "info", "no robot connected: the profile applies to robots connected from now on")
+        else:
+            self.terminal.set_profile(profile)
+            self._show_profile(profile, robot.session.mount)
+        self.terminal.default_profile = profile   # real robots connected later get it too
+        if self.persist:
+            self.settings.set_robot_profile(profile)
 
     def _send_config(self, config: ScanConfig) -> None:
         if self.terminal.set_config(config) is None:
@@ -419,6 +441,7 @@ def run_terminal(args) -> int:
         from backend.process import BackendProcess
         terminal = Terminal(gateway=BackendProcess(rt_priority=getattr(args, "rt_priority", None)))
     window = MainWindow(terminal=terminal, settings=Settings(getattr(args, "settings", None)))
+    window.terminal.profile = getattr(args, "robot_profile", None)
     if terminal is not None:
         window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid})")
     screenshot = getattr(args, "screenshot", None)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 
 from backend.geometry import Mount
+from backend.profile import RobotProfile
 from backend.links import open_link
 from backend.links.hub import LinkHub
 from backend.session import DEFAULT_CAPACITY, PERCEPTION_PERIOD_S, RobotSession
@@ -32,13 +33,15 @@ class Gateway:
         self.perception_idle_period_s = perception_idle_period_s
 
     def connect(self, uri: str, *, name: str | None = None, mount: Mount | None = None,
+                profile: RobotProfile | None = None, default_profile: RobotProfile | None = None,
                 capacity: int = DEFAULT_CAPACITY, start: bool = True,
                 perception_period_s: float | None = None, **link_options) -> RobotSession:
         """Open the link for `uri` (LinkError, one line, on a bad URI or missing port) and
         return its session, started unless `start=False` (then call `session.start()` after
-        setting up e.g. a capture or `session.link.stop_at`)."""
+        setting up e.g. a capture or `session.link.stop_at`). `profile`: the robot's
+        (None: the link's own — a simulator's scene —, else `default_profile`, else the demo's)."""
         link = open_link(uri, **link_options)
-        session = RobotSession(link, mount=mount, name=self._unique_name(name or uri), capacity=capacity,
+        session = RobotSession(link, mount=mount, profile=profile, default_profile=default_profile, name=self._unique_name(name or uri), capacity=capacity,
                                hub=self.hub if link.hub_capable else None,
                                perception_period_s=perception_period_s or self.perception_period_s,
                                perception_idle_period_s=self.perception_idle_period_s)

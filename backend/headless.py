@@ -95,7 +95,8 @@ def run(args, out=None) -> int:
     uri = args.link or DEFAULT_URI
     gateway = Gateway()
     try:
-        session = gateway.connect(uri, start=False, **link_options(args))
+        session = gateway.connect(uri, start=False, profile=getattr(args, "robot_profile", None),
+                                  **link_options(args))
         if args.capture:
             session.start_capture(args.capture, {"argv": sys.argv[1:]})
         link = session.link

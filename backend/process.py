@@ -64,6 +64,7 @@ class SessionInfo:
     uri: str
     mount: object               # backend.geometry.Mount
     perception_params: object   # backend.perception.PerceptionParams
+    profile: object             # backend.profile.RobotProfile
 
 
 # ---------------------------------------------------------------------------------------------
@@ -226,6 +227,7 @@ class RemoteSession:
         self.name = info.name
         self.mount = info.mount                 # refreshed by every snapshot
         self.perception = SimpleNamespace(params=info.perception_params)
+        self.profile = info.profile
         self.events = EventBus()                # fed by the backend's event reader
         self.link = RemoteLink(self, info.uri)
         self.arbiter = RemoteArbiter(self)
@@ -269,6 +271,11 @@ class RemoteSession:
     def set_mount(self, mount) -> None:
         self.call("set_mount", mount)
         self.mount = mount
+
+    def set_profile(self, profile) -> None:
+        self.call("set_profile", profile)
+        self.profile = profile
+        self.perception = SimpleNamespace(params=profile.perception_params(self.perception.params))
 
     @property
     def link_state(self) -> LinkState:
@@ -394,7 +401,7 @@ class _Backend:
         session = self.gateway.connect(uri, start=False, **kwargs)
         self.sessions[session.name] = session
         session.events.subscribe(lambda event, name=session.name: self.outbox.put(name, event))
-        return SessionInfo(session.name, session.link.uri, session.mount, session.perception.params)
+        return SessionInfo(session.name, session.link.uri, session.mount, session.perception.params, session.profile)
 
     def start(self, name: str) -> None:
         session = self.sessions[name]
@@ -422,6 +429,9 @@ class _Backend:
 
     def set_mount(self, name: str, mount) -> None:
         self.sessions[name].set_mount(mount)
+
+    def set_profile(self, name: str, profile) -> None:
+        self.sessions[name].set_profile(profile)
 
     def link_state(self, name: str) -> LinkState:
         return self.sessions[name].link_state

@@ -38,10 +38,10 @@ from backend.control import Limits
 from backend.geometry import Mount
 from backend.perception import PerceptionParams
 from backend.sim.board import MAX_SPEED_MM_S, MAX_TURN_MRAD_S
+from backend.sim.scene import SceneError, rig_from_dict
 
 MAX_CLEARANCE_M = 1.0   # a larger margin would leave AUTO nowhere to go indoors
 _TOP_KEYS = ("name", "length_m", "width_m", "height_m", "min_clearance_m", "limits", "rig")
-_RIG_KEYS = ("mirror_offset", "mirror_half_width_deg", "height", "upside_down", "yaw", "x", "y")
 
 
 class ProfileError(ValueError):
@@ -88,7 +88,10 @@ class RobotProfile:
 
     # -- files ----------------------------------------------------------------------------------
     def as_dict(self) -> dict:
-        mount = {k: getattr(self.mount, k) for k in _RIG_KEYS}
+        m = self.mount
+        mount = {"mirror_offset": m.mirror_offset, "mirror_half_width_deg": m.mirror_half_width_deg,
+                 "height": m.height, "upside_down": m.upside_down, "yaw_deg": math.degrees(m.yaw),
+                 "x": m.x, "y": m.y}
         return {"name": self.name, "length_m": self.length_m, "width_m": self.width_m,
                 "height_m": self.height_m, "min_clearance_m": self.min_clearance_m,
                 "limits": asdict(self.limits), "rig": mount}
@@ -106,15 +109,11 @@ class RobotProfile:
             if not isinstance(limits, dict):
                 raise ProfileError("[limits] must be a table")
             _no_unknown(limits, [f.name for f in fields(Limits)], f"{where} [limits]")
-            rig = data.get("rig", {})
-            if not isinstance(rig, dict):
-                raise ProfileError("[rig] must be a table")
-            _no_unknown(rig, _RIG_KEYS, f"{where} [rig]")
-            for key, value in {**limits, **{k: v for k, v in rig.items() if k != "upside_down"}}.items():
+            for key, value in limits.items():
                 if not _is_number(value):
                     raise ProfileError(f"{key} must be a finite number, got {value!r}")
-            if not isinstance(rig.get("upside_down", False), bool):
-                raise ProfileError("rig.upside_down must be true or false")
+            # the rig as a scene file has it, checked by the scene loader's own rules
+            mount = rig_from_dict(data.get("rig", {}), where)
             name = data.get("name", default.name)
             if not isinstance(name, str) or not name.strip():
                 raise ProfileError(f"name must be a non-empty string, got {name!r}")
@@ -124,9 +123,11 @@ class RobotProfile:
                        height_m=_number(data, "height_m", default.height_m),
                        min_clearance_m=_number(data, "min_clearance_m", default.min_clearance_m),
                        limits=Limits(**{**asdict(default.limits), **{k: float(v) for k, v in limits.items()}}),
-                       mount=Mount(**rig))
+                       mount=mount)
         except ProfileError as e:
             raise ProfileError(f"{where}: {e}") from None
+        except SceneError as e:   # already names where and what
+            raise ProfileError(str(e)) from None
         except ValueError as e:   # Limits / Mount say what is wrong
             raise ProfileError(f"{where}: {e}") from None
 

@@ -7,7 +7,9 @@ Two rules, each enough on its own (docs/perception-control.md, "Stuck"):
   against something, or its wheels slip.
 * **No progress** — for ``stuck_after_s`` the goal came no nearer by ``PROGRESS_M`` and the
   robot got no farther than ``WANDER_M`` from where it last made progress: it turns in a
-  corner, or shuttles back and forth, without getting anywhere.
+  corner, or shuttles back and forth, without getting anywhere.  Wandering farther buys time
+  for a detour, but twice ``stuck_after_s`` without the goal coming nearer is stuck anyway
+  (a gap too narrow to pass: the robot would search along the wall for ever).
 
 The watch only looks; the arbiter turns a finding into the STUCK mode.
 """
@@ -34,17 +36,19 @@ class ProgressWatch:
 
     def reset(self) -> None:
         self._best: float | None = None       # nearest goal distance so far
+        self._best_t = 0.0                    # when it was reached
         self._mark: tuple[float, float, float] | None = None  # t, x, y of the last progress
         self._samples: collections.deque = collections.deque()  # t, pose, speed, turn
 
     def update(self, t: float, pose, speed_mm_s: float, turn_mrad_s: float,
                goal_distance: float) -> str | None:
         x, y, _ = pose
-        if self._mark is None or self._best is None:
-            self._best, self._mark = goal_distance, (t, x, y)
-        elif (goal_distance < self._best - PROGRESS_M
-              or math.hypot(x - self._mark[1], y - self._mark[2]) > WANDER_M):
-            self._best, self._mark = min(self._best, goal_distance), (t, x, y)
+        if self._mark is None or self._best is None or goal_distance < self._best - PROGRESS_M:
+            self._best, self._best_t, self._mark = goal_distance, t, (t, x, y)
+        elif t - self._best_t > 2 * self.stuck_after_s:
+            return f"no progress toward the goal for {t - self._best_t:.0f} s"
+        elif math.hypot(x - self._mark[1], y - self._mark[2]) > WANDER_M:
+            self._mark = (t, x, y)
         elif t - self._mark[0] > self.stuck_after_s:
             return f"no progress toward the goal for {t - self._mark[0]:.0f} s"
         return self._stalled(t, pose, speed_mm_s, turn_mrad_s)

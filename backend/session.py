@@ -266,7 +266,8 @@ class RobotSession:
     def __init__(self, link: Link, mount: Mount | None = None, name: str | None = None,
                  capacity: int = DEFAULT_CAPACITY, *, hub=None,
                  perception_period_s: float = PERCEPTION_PERIOD_S,
-                 perception_idle_period_s: float | None = None, profile: RobotProfile | None = None):
+                 perception_idle_period_s: float | None = None, profile: RobotProfile | None = None,
+                 default_profile: RobotProfile | None = None):
         """`hub`: a `backend.links.hub.LinkHub` to start the link on instead of its own thread.
         `perception_period_s`: perception runs at least this often, and on new slices at most
         twice per period (default 0.1 s: 10–20 Hz); a fleet gateway may take e.g. 1 s.
@@ -276,8 +277,9 @@ class RobotSession:
         otherwise only a floor update every `perception_idle_period_s` (e.g. 1 s for a fleet).
         On a hub, perception updates wait until the hub's I/O is caught up (`LinkHub.when_idle`),
         so they never sit in front of another robot's bytes.
-        `profile`: the robot's size, rig, limits and clearance (default: the link's own — the
-        simulator's scene — else the demo robot's); `mount` overrides its rig."""
+        `profile`: the robot's size, rig, limits and clearance; else the link's own (the
+        simulator's scene), else `default_profile` (the terminal's settings), else the demo
+        robot's. `mount` overrides its rig."""
         if not perception_period_s > 0:
             raise ValueError("perception_period_s must be positive")
         if perception_idle_period_s is not None and not perception_idle_period_s > 0:
@@ -289,7 +291,7 @@ class RobotSession:
         self.hub = hub
         self.perception_period_s = float(perception_period_s)
         self._perception_gap_s = self.perception_period_s * (PERCEPTION_MIN_GAP_S / PERCEPTION_PERIOD_S)
-        profile = profile or link.profile or RobotProfile()
+        profile = profile or link.profile or default_profile or RobotProfile()
         self.mount = mount or link.mount or profile.mount
         self.profile = replace(profile, mount=self.mount)
         self.name = name or link.uri

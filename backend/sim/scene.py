@@ -386,5 +386,11 @@ class _Reader:
         )
 
 
+def rig_from_dict(data, label: str) -> Mount:
+    """A rig (``"rig"`` of a scene file, ``[rig]`` of a robot profile), checked by the scene
+    file's rules; SceneError names ``label`` and the field."""
+    return _Reader(label).rig(data, "rig")
+
+
 def _join(where: str, key: str) -> str:
     return f"{where}.{key}" if where else key
