@@ -70,10 +70,14 @@ def gap(rng: random.Random, *, passable: bool) -> tuple[dict, dict]:
 
 def table(rng: random.Random, *, fits_under: bool) -> tuple[dict, dict]:
     """A corridor blocked by a table that spans it, legs at the walls: the robot fits under the
-    top (with the corridor's 5 cm height margin and 5 cm more) or is taller than its underside."""
+    top (with the corridor's 5 cm height margin and 5 cm more) or is taller than its underside.
+    A table that blocks the robot has its top no higher than 0.55 m: what the default scan
+    window (mirror up to 20°, rays up to 40°) still sees from where the robot stops — a top
+    the window cannot see up close is forgotten with the sweeps that saw it
+    (docs/perception-control.md, "Limits")."""
     length, width = rng.uniform(4.5, 6.0), rng.uniform(1.3, 1.7)
-    underside = rng.uniform(0.35, 0.75)
-    height = (underside - rng.uniform(0.12, 0.2)) if fits_under else underside + rng.uniform(0.05, 0.3)
+    underside = rng.uniform(0.35, 0.75) if fits_under else rng.uniform(0.3, 0.55)
+    height = (underside - rng.uniform(0.12, 0.2)) if fits_under else underside + rng.uniform(0.05, 0.15)
     height = max(height, 0.2)
     x0, x1 = rng.uniform(1.8, 2.4), None
     x1 = x0 + rng.uniform(0.6, 1.0)
