@@ -694,6 +694,9 @@ class Decoder:
         #: (unknown type) or "length" (payload length not fitting the type): a robot answers
         #: them with ERROR UNKNOWN_TYPE / BAD_LENGTH naming the type.
         self.rejected: list[tuple[str, int]] = []
+        #: The seq gaps the last ``feed`` found, one entry per gap: how many frames went
+        #: missing there (``stats.lost_frames`` is their running sum).
+        self.gaps: list[int] = []
         self._buf = bytearray()
         self._last_seq: int | None = None
 
@@ -707,6 +710,8 @@ class Decoder:
         stats = self.stats
         stats.bytes += len(data)
         self.rejected = []
+        if self.gaps:
+            self.gaps = []
         buf = self._buf
         buf += data
         out: list[Message] = []
@@ -744,7 +749,10 @@ class Decoder:
             msg_type = buf[pos + 3]
             seq = buf[pos + 4]
             if self._last_seq is not None:
-                stats.lost_frames += (seq - self._last_seq - 1) & 0xFF
+                gap = (seq - self._last_seq - 1) & 0xFF
+                if gap:
+                    stats.lost_frames += gap
+                    self.gaps.append(gap)
             self._last_seq = seq
             if secure:
                 message = self._open(buf, pos, msg_type, seq, length)

@@ -39,6 +39,8 @@ from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
 from backend.geometry import Mount, to_odom
 from backend.perception import Perception, PerceptionResult, with_planar
 from backend.links import Link, LinkState
+from backend.links.base import StreamLink
+from backend.loss_bursts import LossBurstDetector
 from backend.points import KIND_MIRRORED, PointBuffer, PointSet, Scan
 from backend.recording import RX, TX, CaptureWriter
 
@@ -154,6 +156,7 @@ class SessionStats:
     slices_per_s: float = 0.0
     samples_per_s: float = 0.0
     robot_errors: int = 0            # ERROR messages from the robot
+    loss_bursts: int = 0             # seq gaps of >= 2 frames at once (a second reader on the port)
     since_last_frame_s: float = math.inf
 
     def as_dict(self) -> dict:
@@ -294,6 +297,8 @@ class RobotSession:
 
         self._new_mount: Mount | None = None   # set_mount() → switched on the link thread
         self._decoder = p.Decoder()
+        # a port another program also reads loses frames in bursts (serial, tcp bridges)
+        self._loss_bursts = LossBurstDetector() if isinstance(link, StreamLink) else None
         self._encoder = p.Encoder()
         self._send_lock = threading.Lock()      # seq order == write order, from any thread
         self._lock = threading.Lock()           # the state below, between link and GUI threads
@@ -513,6 +518,8 @@ class RobotSession:
         self._now = t
         self._switch_mount()
         messages = self._decoder.feed(data)
+        if self._decoder.gaps and self._loss_bursts is not None:
+            self._on_gaps(self._decoder.gaps, t)
         if not messages:
             return
         self._last_frame_t = t
@@ -541,6 +548,12 @@ class RobotSession:
                 verdict_ms = (self._verdict_published - entered) * 1000.0
                 with self._lock:
                     self._verdict_ms.append(verdict_ms)
+
+    def _on_gaps(self, gaps: list[int], t: float) -> None:
+        warning = self._loss_bursts.feed(gaps, t)
+        if warning is not None:
+            port = getattr(self.link, "port", None) or self.link.uri
+            self._event("error", warning.text(port), t=t, missing=warning.missing, bursts=warning.bursts)
 
     @property
     def perception_needed(self) -> bool:
@@ -862,6 +875,7 @@ class RobotSession:
             slices_per_s=len(recent) / span if span else 0.0,
             samples_per_s=sum(n for _, n in recent) / span if span else 0.0,
             robot_errors=self._robot_errors,
+            loss_bursts=0 if self._loss_bursts is None else self._loss_bursts.bursts,
             since_last_frame_s=math.inf if last is None else max(0.0, now - last),
         )
 

@@ -1,10 +1,31 @@
-"""serial:// on real pseudo-terminals with real pyserial: bytes both ways, loss, reconnect."""
+"""serial:// on real pseudo-terminals with real pyserial: bytes both ways, loss, reconnect,
+an exclusive port, and the warning when a second reader steals frames."""
+
+import array
+import errno
+import logging
+import os
+import random
+import select
+import shutil
+import subprocess
+import sys
+import threading
+import time
 
 import pytest
+import serial
 
+from backend import protocol as p
 from backend.links import Backoff, LinkError, LinkState, open_link
+from backend.session import RobotSession
 from backend.links.discovery import list_ports
+from backend.links.serial_link import serial_port_reason
 from linksupport import CollectingSink, Pty, read_available, wait_for
+
+if os.name == "posix":
+    import fcntl
+    import termios
 
 
 @pytest.fixture
@@ -146,3 +167,245 @@ def test_discovery_finds_rfcomm(monkeypatch):
                         lambda pattern: ["/dev/rfcomm0"] if "rfcomm" in pattern else real_glob(pattern))
     bt = [p for p in list_ports(include_sim=False) if p.device == "/dev/rfcomm0"]
     assert len(bt) == 1 and bt[0].kind == "bluetooth" and bt[0].uri == "serial:///dev/rfcomm0"
+
+
+# -- the port is really exclusive: TIOCEXCL besides the lock (POSIX) ----------------------------
+
+TIOCGEXCL = 0x80045440  # Linux: read the tty's exclusive flag (termios does not name it)
+linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="TIOCGEXCL is Linux's")
+
+
+def _exclusive_flag(fd) -> int:
+    value = array.array("i", [0])
+    fcntl.ioctl(fd, TIOCGEXCL, value, True)
+    return value[0]
+
+
+def _open_as_nobody(device) -> str:
+    """open() the device from a process with uid/gid 65534 and no groups: 'ok' or the errno.
+    Non-root, that process is bound by TIOCEXCL as any other program would be."""
+    code = (f"import os\ntry:\n    os.close(os.open({device!r}, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK))\n"
+            f"    print('ok')\nexcept OSError as e:\n    print(e.errno)")
+    if os.geteuid() != 0:  # we are not root: no need to drop anything
+        command = [sys.executable, "-I", "-c", code]
+    else:
+        setpriv = shutil.which("setpriv")
+        if setpriv is None:
+            pytest.skip("root, and no setpriv to open the port as a non-root user")
+        drop = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups"]
+        # our interpreter may sit where uid 65534 cannot reach (/root/…): any python will do
+        pythons = [p for p in (sys.executable, shutil.which("python3"), "/usr/bin/python3") if p]
+        runnable = [p for p in pythons if subprocess.run(drop + [p, "-I", "-c", "pass"],
+                                                         capture_output=True).returncode == 0]
+        if not runnable:
+            pytest.skip("no python interpreter a non-root user can run")
+        command = drop + [runnable[0], "-I", "-c", code]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=20)
+    assert result.returncode == 0, result.stderr
+    return result.stdout.strip()
+
+
+@linux_only
+def test_the_link_sets_tiocexcl_on_the_port_and_clears_it_on_close(pty):
+    link, sink = _started(pty)
+    wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
+    assert _exclusive_flag(link._handle.fileno()) == 1
+    link.close()
+    fd = os.open(pty.link_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)  # the flag is the tty's
+    try:
+        assert _exclusive_flag(fd) == 0
+    finally:
+        os.close(fd)
+
+
+@linux_only
+def test_a_non_root_program_cannot_open_the_port_the_link_holds(pty):
+    device = os.path.realpath(pty.link_path)
+    os.chmod(device, 0o666)  # so only TIOCEXCL can stand in the other user's way
+    assert _open_as_nobody(device) == "ok"
+    link, sink = _started(pty)
+    try:
+        wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
+        assert _open_as_nobody(device) == str(errno.EBUSY)
+    finally:
+        link.close()
+    # cleared on close: the pty outlives our fd, and the flag would outlive it too
+    assert _open_as_nobody(device) == "ok"
+
+
+def test_a_port_the_kernel_refuses_as_busy_is_reported_as_in_use(monkeypatch, tmp_path):
+    """What our second terminal sees without root: open() fails with EBUSY (TIOCEXCL)."""
+    port = tmp_path / "ttyBUSY"
+    port.write_bytes(b"")
+
+    def busy(name, *args, **kwargs):
+        raise serial.SerialException(errno.EBUSY, f"could not open port {name}: [Errno 16] Device or resource busy")
+
+    monkeypatch.setattr("backend.links.serial_link.serial.Serial", busy)
+    with pytest.raises(LinkError) as err:
+        open_link(f"serial://{port}").start(CollectingSink())
+    assert str(err.value) == f"cannot open serial port {port}: the port is in use by another program"
+
+
+@pytest.mark.parametrize("exc", [
+    serial.SerialException("Could not exclusively lock port /dev/ttyUSB0: [Errno 11] Resource temporarily unavailable"),
+    serial.SerialException(errno.EBUSY, "could not open port /dev/ttyUSB0: [Errno 16] Device or resource busy"),
+    serial.SerialException("could not open port 'COM5': PermissionError(13, 'Access is denied.', None, 5)"),
+])
+def test_every_way_of_saying_busy_reads_the_same(exc):
+    assert serial_port_reason(exc) == "the port is in use by another program"
+
+
+@pytest.mark.skipif(os.name != "posix", reason="TIOCEXCL is POSIX")
+def test_a_driver_refusing_tiocexcl_is_one_warning_and_the_port_still_works(pty, monkeypatch, caplog):
+    import backend.links.serial_link as serial_link
+
+    real_ioctl = fcntl.ioctl
+
+    def no_tiocexcl(fd, request, *args):
+        if request == termios.TIOCEXCL:
+            raise OSError(errno.ENOTTY, "Inappropriate ioctl for device")
+        return real_ioctl(fd, request, *args)
+
+    monkeypatch.setattr(serial_link.fcntl, "ioctl", no_tiocexcl)
+    link, sink = _started(pty, backoff=Backoff(first=0.02, cap=0.05))
+    try:
+        wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
+        pty.write(b"still flows")
+        wait_for(lambda: bytes(sink.data) == b"still flows", what="bytes")
+        pty.vanish()  # a reconnect does not repeat the warning
+        pty.open_new()
+        wait_for(lambda: link.reconnects == 1 and link.state is LinkState.CONNECTED, what="reconnected")
+    finally:
+        link.close()
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1
+    text = warnings[0].getMessage()
+    assert pty.link_path in text and "TIOCEXCL" in text and "\n" not in text
+
+
+# -- frames vanishing in bursts: a second reader on the port -------------------------------------
+
+def _uplink_chunks(n_frames: int, seed: int) -> list[bytes]:
+    """A robot's uplink as it leaves the UART: slices, odometry, heartbeats, in chunks of 1–3
+    frames (what one read by the gateway picks up)."""
+    rng = random.Random(seed)
+    enc = p.Encoder()
+    frames = []
+    for i in range(n_frames):
+        kind = i % 5
+        if kind == 4:
+            frames.append(enc.encode(p.Odometry(i, 10 * i, 0, 0)))
+        elif kind == 3 and i % 10 == 3:
+            frames.append(enc.encode(p.Heartbeat(i, 0)))
+        else:
+            samples = bytes(rng.randrange(256) for _ in range(3 * rng.randrange(10, 40)))
+            frames.append(enc.encode(p.ScanSlice(i // 40, i % 40, 0, 0, 0, 0, samples)))
+    chunks, k = [], 0
+    while k < len(frames):
+        take = rng.randrange(1, 4)
+        chunks.append(b"".join(frames[k:k + take]))
+        k += take
+    return chunks
+
+
+class _Feeder(threading.Thread):
+    """Writes the chunks into the pty's master every `period` s, and drains what the session
+    sends back."""
+
+    def __init__(self, master, chunks, period=0.002):
+        super().__init__(daemon=True)
+        self.master, self.chunks, self.period = master, chunks, period
+        self.done = threading.Event()
+
+    def run(self):
+        for chunk in self.chunks:
+            os.write(self.master, chunk)
+            ready, _, _ = select.select([self.master], [], [], self.period)
+            if ready:
+                os.read(self.master, 4096)
+        self.done.set()
+
+
+class _Thief(threading.Thread):
+    """A second program on the robot's port: every `every` s it reads whatever arrives for
+    `steal` s, then leaves the port alone. Its fd was opened before the terminal's."""
+
+    def __init__(self, fd, steal=0.05, every=0.2):
+        super().__init__(daemon=True)
+        self.fd, self.steal, self.every = fd, steal, every
+        self.stop = threading.Event()
+        self.stolen = 0
+
+    def run(self):
+        while not self.stop.is_set():
+            end = time.monotonic() + self.steal
+            while time.monotonic() < end:
+                ready, _, _ = select.select([self.fd], [], [], 0.001)
+                if ready:
+                    try:
+                        self.stolen += len(os.read(self.fd, 4096))
+                    except BlockingIOError:
+                        pass
+            self.stop.wait(self.every - self.steal)
+
+
+def _session_on(pty):
+    session = RobotSession(open_link(f"serial://{pty.link_path}"))
+    session.start()
+    wait_for(lambda: session.link_state is LinkState.CONNECTED, what="connected")
+    return session
+
+
+def _burst_warnings(session):
+    return [e for e in session.events.recent("error") if "vanishing in bursts" in e.text]
+
+
+def test_a_second_reader_stealing_bytes_in_bursts_raises_one_warning(pty):
+    thief_fd = os.open(pty.link_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)  # before ours
+    session = _session_on(pty)
+    thief = _Thief(thief_fd)
+    feeder = _Feeder(pty.master, _uplink_chunks(3000, seed=1))
+    try:
+        thief.start()
+        feeder.start()
+        wait_for(lambda: _burst_warnings(session), timeout=15.0, what="the burst warning")
+        feeder.join(20)
+    finally:
+        thief.stop.set()
+        thief.join(2)
+        session.stop()
+        os.close(thief_fd)
+    warnings = _burst_warnings(session)
+    assert thief.stolen > 0
+    assert len(warnings) == 1  # rate-limited: once per 30 s, though the thief kept stealing
+    text = warnings[0].text
+    assert text.startswith("frames are vanishing in bursts (") and text.endswith(
+        f"another program may be reading {pty.link_path}")
+    assert "\n" not in text and warnings[0].data["missing"] >= 6
+    stats = session.stats()
+    assert stats.loss_bursts >= 3 and stats.frames_lost > stats.loss_bursts
+
+
+@pytest.mark.parametrize("seed", [2, 3])
+def test_random_single_bit_noise_does_not_cry_wolf(pty, seed):
+    rng = random.Random(seed)
+    chunks = _uplink_chunks(2000, seed=seed)
+    noisy = []
+    for chunk in chunks:  # one flipped bit in ~6 % of the chunks, anywhere in them
+        if rng.random() < 0.06:
+            chunk = bytearray(chunk)
+            chunk[rng.randrange(len(chunk))] ^= 1 << rng.randrange(8)
+        noisy.append(bytes(chunk))
+    session = _session_on(pty)
+    feeder = _Feeder(pty.master, noisy)
+    try:
+        feeder.start()
+        feeder.join(30)
+        wait_for(lambda: session.stats().bytes_received == sum(map(len, noisy)), what="every byte")
+    finally:
+        session.stop()
+    stats = session.stats()
+    assert stats.frames_corrupt >= 50 and stats.frames_lost >= 50  # the noise was real
+    assert not _burst_warnings(session)
+    assert stats.loss_bursts <= 3

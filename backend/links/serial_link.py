@@ -7,21 +7,34 @@
 
 Reads use a 5 ms timeout so the session is ticked well inside every 10 ms. Loss and
 reconnect behaviour: `base.StreamLink` (a vanished port → LOST → RECONNECTING → CONNECTED).
+
+The port is held exclusively, as strongly as the OS allows: on POSIX pyserial's `flock` (which
+only programs that ask for it honour) and the tty's TIOCEXCL flag, with which the kernel
+refuses every further open() with EBUSY — except to root (CAP_SYS_ADMIN). Windows opens COM
+ports exclusively anyway. A program that opened the port *before* the terminal keeps it;
+`backend.loss_bursts` then warns when frames vanish in bursts.
 On POSIX the link can also run on a shared `LinkHub` (non-blocking reads and writes on the
 port's file descriptor, which pyserial opens with O_NONBLOCK).
 """
 from __future__ import annotations
 
 import errno
+import logging
 import os
 
 import serial
+
+if os.name == "posix":
+    import fcntl
+    import termios
 
 from .base import LinkError, StreamLink
 
 DEFAULT_BAUD = 115200
 READ_TIMEOUT_S = 0.005
 READ_MAX = 4096
+
+log = logging.getLogger(__name__)
 
 
 def serial_port_reason(exc: BaseException) -> str:
@@ -31,7 +44,10 @@ def serial_port_reason(exc: BaseException) -> str:
     # Bluetooth dropped, pty closed)
     if getattr(exc, "errno", None) == errno.EIO or "returned no data" in text:
         return f"device disconnected ({text})"
-    if "exclusively lock" in text:
+    busy = ("exclusively lock" in text                      # pyserial: the flock was refused
+            or getattr(exc, "errno", None) == errno.EBUSY   # the kernel: TIOCEXCL
+            or "Access is denied" in text)                  # Windows: another program has the COM port
+    if busy:
         return "the port is in use by another program"
     return text
 
@@ -67,6 +83,7 @@ class SerialLink(StreamLink):
         super().__init__(uri, **kwargs)
         self.port = port
         self.baud = baud
+        self._tiocexcl_warned = False
 
     @classmethod
     def from_uri(cls, uri, parts, options) -> "SerialLink":
@@ -91,9 +108,24 @@ class SerialLink(StreamLink):
         # exclusive anyway).
         exclusive = {"exclusive": True} if os.name == "posix" else {}
         try:
-            return serial.Serial(self.port, self.baud, timeout=READ_TIMEOUT_S, write_timeout=0.5, **exclusive)
+            ser = serial.Serial(self.port, self.baud, timeout=READ_TIMEOUT_S, write_timeout=0.5, **exclusive)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"cannot open serial port {self.port}: {self.reason(exc)}") from None
+        if os.name == "posix":
+            self._set_tiocexcl(ser)
+        return ser
+
+    def _set_tiocexcl(self, ser) -> None:
+        """TIOCEXCL on the open tty: the kernel itself refuses any further open() (EBUSY) while
+        we hold it — flock binds only programs that ask for it. If the driver refuses, say so
+        once and go on with the lock alone."""
+        try:
+            fcntl.ioctl(ser.fileno(), termios.TIOCEXCL)
+        except (OSError, AttributeError) as exc:  # AttributeError: no TIOCEXCL on this OS
+            if not self._tiocexcl_warned:
+                self._tiocexcl_warned = True
+                log.warning("serial port %s: cannot make it exclusive (TIOCEXCL: %s); "
+                            "only the advisory lock guards it", self.port, self.reason(exc))
 
     def _read(self, ser) -> bytes:
         waiting = ser.in_waiting
@@ -108,6 +140,11 @@ class SerialLink(StreamLink):
         ser.write(data)
 
     def _disconnect(self, ser) -> None:
+        if os.name == "posix":
+            try:  # TIOCEXCL belongs to the tty, not to our fd: clear it for the next opener
+                fcntl.ioctl(ser.fileno(), termios.TIOCNXCL)
+            except (OSError, AttributeError, ValueError):  # a vanished port: gone either way
+                pass
         ser.close()
 
     def _hub_read(self, ser) -> bytes:
