@@ -1,6 +1,10 @@
 """The headless run: the whole pipeline on one link with no GUI, for tests, benchmarks and
 servers. `mirrorscan --headless --link URI --duration S …` (arguments: app/main.py).
 
+Exit codes: 0 done; 2 bad input (one line on stderr: URI, port, scene, capture header or rig,
+an unwritable output); 3 a replay that ran to its end but had to skip damaged parts of the
+capture (stderr and the report's `capture_skipped_bytes` say how much).
+
 The duration is in *link-clock* seconds: simulated seconds for sim:// (so `--speed max` runs
 20 simulated seconds in a few real ones, byte-for-byte the same as at `--speed 1`), recorded
 seconds for replay://, wall seconds for serial:// and tcp://. The link ends its own thread
@@ -22,6 +26,7 @@ from backend.recording import CaptureError
 from backend.session import RobotSession
 
 PROGRESS_PERIOD_S = 1.0  # wall seconds between progress lines
+EXIT_DAMAGED = 3         # replayed to the end, but damaged parts of the capture were skipped
 
 
 class UsageError(Exception):
@@ -70,6 +75,8 @@ def report(session: RobotSession, wall_s: float, duration_s: float) -> dict:
         "slices_per_s": round(s.slices_per_s, 3),
         "samples_per_s": round(s.samples_per_s, 2),
         "robot_errors": s.robot_errors,
+        "loss_bursts": s.loss_bursts,
+        "capture_skipped_bytes": getattr(session.link, "skipped_bytes", 0),  # replay:// only
         "link_state": session.link_state.value,
         "link_events": [{"t": round(e.t, 3), "text": e.text} for e in session.events.recent("link")],
         "config_applied": None if config.applied is None else {
@@ -133,4 +140,8 @@ def run(args, out=None) -> int:
     except OSError as exc:
         print(f"mirrorscan: cannot write output: {exc.strerror or exc} ({exc.filename})", file=out)
         return 2
+    damaged = getattr(link, "damage_summary", lambda: "")()
+    if damaged:
+        print(f"mirrorscan: {damaged}", file=out)
+        return EXIT_DAMAGED
     return 0

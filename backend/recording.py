@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import struct
 import threading
 import zlib
@@ -34,6 +35,9 @@ TX = "T"  # gateway → robot
 _HEADER = struct.Struct("<8sHH")
 _CHUNK = struct.Struct("<cdH")
 _CRC = struct.Struct("<I")
+_HEAD, _TAIL = _CHUNK.size, _CRC.size
+_crc32, _isfinite = zlib.crc32, math.isfinite  # (the reader's inner loop)
+_CHUNK_START = re.compile(b"[RT]")  # a direction byte: where a chunk may begin
 MAX_CHUNK = 0xFFFF
 
 
@@ -120,14 +124,38 @@ class CaptureWriter:
         self.close()
 
 
+@dataclass(frozen=True)
+class Damage:
+    """A damaged stretch of a capture that the reader skipped."""
+
+    offset: int     # byte offset of the first byte skipped
+    length: int     # bytes skipped, up to the next good chunk (or the end of the file)
+    what: str       # why the chunk at `offset` was not good
+
+    def text(self, path) -> str:
+        return f"{path}: damaged at byte {self.offset}: {self.what} ({self.length} bytes skipped)"
+
+
 class CaptureReader:
     """Reads a capture lazily: `meta` after opening, then iterate for `Chunk`s.
 
-    Raises CaptureError (one line, with the byte offset) at the first damaged or truncated
-    chunk; every chunk before it has been yielded."""
+    A damaged chunk — truncated, a bad direction byte, an impossible header (length 0, a time
+    that is not finite or goes backwards), a CRC mismatch — is skipped: the reader looks for
+    the next good chunk byte by byte (a chunk counts as good only with its CRC right, so a
+    false start inside the damage is a 1 in 2**32 chance) and carries on from there. Each
+    skipped stretch is counted (`skipped_bytes`, `damaged_regions`) and the first
+    `MAX_DAMAGE_KEPT` are kept in `damage`. With `strict=True` the reader raises CaptureError
+    (one line, with the byte offset) at the first damage instead; every chunk before it has
+    been yielded. A damaged file header is always a CaptureError: without it there is no
+    capture to read.
+    """
 
-    def __init__(self, path: str | Path):
+    MAX_DAMAGE_KEPT = 100
+    _BLOCK = 1 << 16
+
+    def __init__(self, path: str | Path, strict: bool = False):
         self.path = Path(path)
+        self.strict = strict
         try:
             self._file: BinaryIO = open(self.path, "rb")
         except OSError as exc:
@@ -150,34 +178,104 @@ class CaptureReader:
         except (ValueError, UnicodeDecodeError) as exc:
             self._file.close()
             raise CaptureError(f"{self.path}: damaged header metadata at byte {_HEADER.size} ({exc})") from None
-        self._offset = _HEADER.size + meta_len
+        self._buf = b""                     # file bytes from offset _buf_at on
+        self._buf_at = _HEADER.size + meta_len
+        self._eof = False
+        self.skipped_bytes = 0
+        self.damaged_regions = 0
+        self.damage: list[Damage] = []
+
+    # -- the file, through a window ---------------------------------------------------------
+    def _have(self, end: int) -> int:
+        """Make the window reach file offset `end` if the file does; the offset it reaches."""
+        while self._buf_at + len(self._buf) < end and not self._eof:
+            block = self._file.read(max(self._BLOCK, end - self._buf_at - len(self._buf)))
+            if not block:
+                self._eof = True
+            self._buf += block
+        return self._buf_at + len(self._buf)
+
+    def _drop_before(self, offset: int) -> None:
+        """Forget the window's bytes before `offset` (once there are enough to bother)."""
+        if offset - self._buf_at >= self._BLOCK:
+            self._buf = self._buf[offset - self._buf_at:]
+            self._buf_at = offset
+
+    def _chunk_at(self, offset: int, last_t: float) -> Chunk | str | None:
+        """The good chunk at `offset`, or why there is none (a string), or None at the end."""
+        buf = self._buf
+        i = offset - self._buf_at
+        if len(buf) - i < _HEAD:  # (the usual case skips the call: the window has it)
+            reach = self._have(offset + _HEAD)
+            if reach <= offset:
+                return None
+            if reach < offset + _HEAD:
+                return "truncated chunk header"
+            buf, i = self._buf, offset - self._buf_at
+        direction, t, length = _CHUNK.unpack_from(buf, i)
+        if direction != b"R" and direction != b"T":
+            return f"bad direction byte 0x{direction[0]:02x}"
+        if length == 0 or not _isfinite(t) or t < last_t:
+            return "bad chunk header"
+        end = i + _HEAD + length
+        if len(buf) < end + _TAIL:
+            reach = self._have(offset + _HEAD + length + _TAIL)
+            if reach < offset + _HEAD + length + _TAIL:
+                return f"truncated chunk ({reach - offset - _HEAD} of {length + _TAIL} bytes)"
+            buf, i = self._buf, offset - self._buf_at
+            end = i + _HEAD + length
+        data = buf[i + _HEAD:end]
+        if _crc32(data, _crc32(buf[i:i + _HEAD])) != _CRC.unpack_from(buf, end)[0]:
+            return "checksum mismatch"
+        return Chunk(RX if direction == b"R" else TX, t, data, offset)
+
+    def _resync(self, offset: int, last_t: float) -> tuple[int, Chunk | None]:
+        """The next good chunk after damage at `offset`: (its offset, it), or (end, None)."""
+        at = offset + 1
+        while True:
+            self._drop_before(at)  # a long stretch of garbage must not pile up in memory
+            reach = self._have(at + _CHUNK.size)
+            if at >= reach:
+                return reach, None
+            hit = _CHUNK_START.search(self._buf, at - self._buf_at)
+            if hit is None:  # nothing that can start a chunk in the window: read on
+                at = self._buf_at + len(self._buf)
+                if self._eof:
+                    return at, None
+                continue
+            at = self._buf_at + hit.start()
+            found = self._chunk_at(at, last_t)
+            if isinstance(found, Chunk):
+                return at, found
+            if found is None:
+                return at, None
+            at += 1
 
     def __iter__(self) -> Iterator[Chunk]:
-        f, last_t = self._file, -math.inf
+        offset, last_t = self._buf_at, -math.inf
         while True:
-            offset = self._offset
-            head = f.read(_CHUNK.size)
-            if not head:
+            found = self._chunk_at(offset, last_t)
+            if found is None:
                 return
-            if len(head) < _CHUNK.size:
-                raise self._damage(offset, "truncated chunk header")
-            direction, t, length = _CHUNK.unpack(head)
-            if direction not in (b"R", b"T"):
-                raise self._damage(offset, f"bad direction byte 0x{direction[0]:02x}")
-            if length == 0 or not math.isfinite(t) or t < last_t:
-                raise self._damage(offset, "bad chunk header")
-            rest = f.read(length + _CRC.size)
-            if len(rest) < length + _CRC.size:
-                raise self._damage(offset, f"truncated chunk ({len(rest)} of {length + _CRC.size} bytes)")
-            data, (crc,) = rest[:length], _CRC.unpack(rest[length:])
-            if zlib.crc32(head + data) != crc:
-                raise self._damage(offset, "checksum mismatch")
-            self._offset = offset + _CHUNK.size + length + _CRC.size
-            last_t = t
-            yield Chunk(direction.decode(), t, data, offset)
+            if isinstance(found, str):
+                if self.strict:
+                    raise CaptureError(f"{self.path}: damaged at byte {offset}: {found}")
+                what = found
+                good_at, found = self._resync(offset, last_t)
+                self._skipped(Damage(offset, good_at - offset, what))
+                if found is None:
+                    return
+                offset = good_at
+            last_t = found.t
+            offset += _HEAD + len(found.data) + _TAIL
+            self._drop_before(offset)
+            yield found
 
-    def _damage(self, offset: int, what: str) -> CaptureError:
-        return CaptureError(f"{self.path}: damaged at byte {offset}: {what}")
+    def _skipped(self, damage: Damage) -> None:
+        self.skipped_bytes += damage.length
+        self.damaged_regions += 1
+        if len(self.damage) < self.MAX_DAMAGE_KEPT:
+            self.damage.append(damage)
 
     def close(self) -> None:
         self._file.close()
@@ -190,6 +288,6 @@ class CaptureReader:
 
 
 def read_capture(path: str | Path, direction: str | None = None) -> list[Chunk]:
-    """All chunks of a capture (optionally only RX or TX); CaptureError on damage."""
-    with CaptureReader(path) as reader:
+    """All chunks of a capture (optionally only RX or TX); CaptureError at the first damage."""
+    with CaptureReader(path, strict=True) as reader:
         return [c for c in reader if direction is None or c.direction == direction]

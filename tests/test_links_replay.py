@@ -6,6 +6,8 @@ from backend.links import LinkError, LinkState, open_link
 from backend.recording import RX, TX, CaptureError, CaptureReader, CaptureWriter, read_capture
 from linksupport import CollectingSink
 
+_CHUNK = 11 + 4  # a chunk's bytes besides its data
+
 
 def write_sample(path):
     chunks = [(RX, 0.01, b"\x4d\x53abc"), (TX, 0.012, b"cmd"), (RX, 0.05, bytes(range(200))),
@@ -35,12 +37,12 @@ def test_long_write_is_split_and_rejoined(tmp_path):
     assert len(parts) == 3 and b"".join(p.data for p in parts) == blob
 
 
-def test_truncated_file_reports_offset(tmp_path):
+def test_truncated_file_reports_offset_when_strict(tmp_path):
     path = tmp_path / "c.bin"
     write_sample(path)
     raw = path.read_bytes()
     path.write_bytes(raw[:-3])
-    reader = CaptureReader(path)
+    reader = CaptureReader(path, strict=True)
     seen = []
     with pytest.raises(CaptureError) as err:
         for c in reader:
@@ -48,6 +50,21 @@ def test_truncated_file_reports_offset(tmp_path):
     assert len(seen) == 4  # everything before the damage came out
     msg = str(err.value)
     assert "truncated" in msg and "damaged at byte" in msg and "\n" not in msg
+
+
+def test_a_truncated_last_chunk_is_skipped_and_counted(tmp_path):
+    path = tmp_path / "c.bin"
+    write_sample(path)
+    raw = path.read_bytes()
+    path.write_bytes(raw[:-3])
+    with CaptureReader(path) as reader:
+        got = [c.data for c in reader]
+    assert got == [c[2] for c in write_sample(tmp_path / "again.bin")][:4]
+    last = _CHUNK + len(b"late")
+    assert reader.skipped_bytes == last - 3 and reader.damaged_regions == 1
+    (damage,) = reader.damage
+    assert damage.offset == len(raw) - last and damage.length == last - 3
+    assert damage.what == f"truncated chunk ({len(b'late') + 4 - 3} of {len(b'late') + 4} bytes)"
 
 
 def test_bit_flip_is_found_by_checksum(tmp_path):
@@ -59,8 +76,15 @@ def test_bit_flip_is_found_by_checksum(tmp_path):
     raw[header + first_chunk + 11 + 1] ^= 0x10  # inside the second chunk's data
     path.write_bytes(bytes(raw))
     with pytest.raises(CaptureError) as err:
-        read_capture(path)
+        read_capture(path)  # strict: all or nothing
     assert f"damaged at byte {header + first_chunk}: checksum mismatch" in str(err.value)
+    with CaptureReader(path) as reader:  # by default: skip the chunk, go on with the next
+        got = [(c.direction, c.t, c.data) for c in reader]
+    chunks = write_sample(tmp_path / "again.bin")
+    assert got == chunks[:1] + chunks[2:]
+    assert reader.skipped_bytes == _CHUNK + len(b"cmd")
+    assert reader.damage[0].text(path) == (f"{path}: damaged at byte {header + first_chunk}: checksum mismatch "
+                                           f"({_CHUNK + 3} bytes skipped)")
 
 
 def test_not_a_capture(tmp_path):
@@ -89,18 +113,27 @@ def test_replay_link_delivers_received_bytes_at_recorded_times(tmp_path):
     assert sink.states[-1][1] == "end of capture"
 
 
-def test_replay_of_damaged_capture_reports_lost(tmp_path):
+def test_replay_of_damaged_capture_reports_lost_and_goes_on(tmp_path):
     path = tmp_path / "c.bin"
-    write_sample(path)
-    raw = path.read_bytes()
-    path.write_bytes(raw[:-2])
+    chunks = write_sample(path)
+    raw = bytearray(path.read_bytes())
+    at = raw.index(b"same time")
+    raw[at] ^= 0x01  # the fourth chunk is damaged; "late" after it is good
+    path.write_bytes(bytes(raw))
     link = open_link(f"replay://{path}?speed=0")
     sink = CollectingSink()
     link.start(sink)
     assert link.wait(5.0)
+    assert bytes(sink.data) == b"".join(d for direction, _, d in chunks if direction == RX and d != b"same time")
     lost = [d for s, d in sink.states if s is LinkState.LOST]
-    assert len(lost) == 1 and "truncated" in lost[0]
-    assert b"same time" in sink.data and b"late" not in sink.data
+    skipped = _CHUNK + len(b"same time")
+    assert len(lost) == 1 and "checksum mismatch" in lost[0] and f"({skipped} bytes skipped)" in lost[0]
+    assert [s for s, _ in sink.states] == [LinkState.CONNECTING, LinkState.CONNECTED, LinkState.LOST,
+                                           LinkState.CONNECTED, LinkState.CLOSED]
+    assert sink.states[-1][1] == f"end of capture ({skipped} damaged bytes skipped)"
+    assert link.skipped_bytes == skipped
+    assert link.damage_summary() == (f"{path} is damaged: skipped {skipped} bytes in 1 place (first at byte "
+                                     f"{at - 11}: checksum mismatch); the rest was replayed")
 
 
 def test_replay_stop_at(tmp_path):

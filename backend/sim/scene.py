@@ -264,6 +264,13 @@ def scene_from_dict(data, label: str = "scene") -> Scene:
     return scene
 
 
+def mount_from_fields(data, label: str, where: str = "mount") -> Mount:
+    """A Mount from its own field names (`yaw` in radians, as `RobotSession.start_capture`
+    writes them into a capture), checked exactly as a scene file's rig is. Raises SceneError,
+    one line: "LABEL: mount.mirror_offset: 1e+300 out of range (…)"."""
+    return _Reader(label).rig(data, where, yaw_key="yaw")
+
+
 class _Reader:
     """Typed accessors that raise SceneError("FILE: PATH: what was expected")."""
 
@@ -305,7 +312,7 @@ class _Reader:
             self.fail(where, "expected a number")
         if v < lo or v > hi or (lo_open and v == lo):
             bound = f"> {lo}" if lo_open else f">= {lo}"
-            rng = f"{bound}" if hi == math.inf else f"within {lo}…{hi}"
+            rng = bound if hi == math.inf else f"{bound} and <= {hi}" if lo_open else f"within {lo}…{hi}"
             self.fail(where, f"{v} out of range (expected {rng})")
         return float(v)
 
@@ -341,20 +348,25 @@ class _Reader:
             height=self.number(d.get("height", default.height), _join(where, "height"), lo=0.0, lo_open=True),
         )
 
-    def rig(self, v, where) -> Mount:
+    def rig(self, v, where, yaw_key: str = "yaw_deg") -> Mount:
+        """A rig within physical bounds (metres): |OH| ≤ 1, the LIDAR ≤ 5 above the floor and
+        ≤ 5 from the robot's origin, a yaw of at most one turn. `yaw_key` "yaw" takes radians
+        (a Mount's own field names, as a capture's header has them)."""
         d = self.obj(v, where, required=(), optional=("mirror_offset", "mirror_half_width_deg", "height",
-                                                       "upside_down", "yaw_deg", "x", "y"))
+                                                       "upside_down", yaw_key, "x", "y"))
         m = Mount()
+        turn = 360.0 if yaw_key == "yaw_deg" else 2 * math.pi
+        yaw = self.number(d.get(yaw_key, 0.0), _join(where, yaw_key), -turn, turn)
         return Mount(
             mirror_offset=self.number(d.get("mirror_offset", m.mirror_offset), _join(where, "mirror_offset"),
-                                      lo=0.0, lo_open=True),
+                                      lo=0.0, hi=1.0, lo_open=True),
             mirror_half_width_deg=self.number(d.get("mirror_half_width_deg", m.mirror_half_width_deg),
                                               _join(where, "mirror_half_width_deg"), lo=0.0, hi=80.0),
-            height=self.number(d.get("height", m.height), _join(where, "height"), lo=0.0, lo_open=True),
+            height=self.number(d.get("height", m.height), _join(where, "height"), lo=0.0, hi=5.0, lo_open=True),
             upside_down=self.boolean(d.get("upside_down", m.upside_down), _join(where, "upside_down")),
-            yaw=math.radians(self.number(d.get("yaw_deg", 0.0), _join(where, "yaw_deg"))),
-            x=self.number(d.get("x", m.x), _join(where, "x")),
-            y=self.number(d.get("y", m.y), _join(where, "y")),
+            yaw=math.radians(yaw) if yaw_key == "yaw_deg" else yaw,
+            x=self.number(d.get("x", m.x), _join(where, "x"), -5.0, 5.0),
+            y=self.number(d.get("y", m.y), _join(where, "y"), -5.0, 5.0),
         )
 
     def lidar(self, v, where) -> LidarSpec:
