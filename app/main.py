@@ -3,27 +3,59 @@
     mirrorscan                                   the terminal (GUI) on the built-in virtual robot
     mirrorscan --link serial:///dev/rfcomm0      the terminal on a real robot
     mirrorscan --backend-process --rt-priority 20   links, perception, control in their own process
-    mirrorscan --headless --link sim://demo --duration 20 --speed max --report out.json
+    mirrorscan --headless --link sim://demo --duration 20 --speed max --report /tmp/out.json
 
-All arguments are defined in `build_parser()` (one place: add new flags there). The GUI is
-imported only when it is wanted, so the headless run works without Qt or a display.
+All arguments are defined in `build_parser()` (one place: add new flags there). Everything
+the user typed is checked before anything starts — values, output paths, the link URI, the
+display — and a problem is one line on stderr with exit code 2. The GUI is imported only when
+it is wanted, so the headless run works without Qt or a display.
 """
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
+import tempfile
+from pathlib import Path
 
-from backend.links import DEFAULT_URI
+from backend.links import DEFAULT_URI, SCHEMES, scheme_of
 from backend.realtime import check_priority
 
+MAX_QUIT_AFTER_S = 2_000_000  # a Qt timer counts milliseconds in a C int (≈ 24 days)
+SPEED_SCHEMES = ("sim", "avr", "replay")  # the links with a clock of their own, which --speed paces
 
-def _positive_seconds(text: str) -> float:
+
+def _seconds(text: str, maximum: float = math.inf) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"duration must be > 0 seconds, got {text!r}")
+    if not math.isfinite(value):  # "1e400" parses as inf: no run lasts that long
+        raise argparse.ArgumentTypeError(f"not a finite number of seconds: {text!r}")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be more than 0 seconds, got {text!r}")
+    if value > maximum:
+        raise argparse.ArgumentTypeError(f"at most {maximum:,.0f} seconds, got {text!r}")
+    return value
+
+
+def _quit_after(text: str) -> float:
+    return _seconds(text, MAX_QUIT_AFTER_S)
+
+
+def _speed(text: str) -> float | str:
+    """'max' (unpaced) or a factor > 0. The links also take 0 for unpaced; on the command line
+    0 reads as "stopped", so it is refused rather than silently running flat out."""
+    if text.strip().lower() == "max":
+        return "max"
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(
+            f"expected a factor > 0 (1 = real time, 20 = 20× faster) or 'max' (as fast as possible), got {text!r}")
     return value
 
 
@@ -48,30 +80,47 @@ def _rt_priority(text: str) -> int:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):
+        """One line, exit 2 (argparse would print the whole usage block first)."""
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _links_epilog() -> str:
+    """The link types, from the link registry (backend.links.SCHEMES)."""
+    width = max(len(t.example) for t in SCHEMES.values())
+    lines = [f"  {t.example:<{width}}  {t.what}" for t in SCHEMES.values()]
+    return "\n".join(["link types (--link URI; options in the query, e.g. sim://demo?seed=2; docs/links.md):",
+                      *lines, "  a bare /dev/… or COMn is a serial port"])
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="mirrorscan",
         description="3D obstacle perception from a 2D LIDAR and a tilting mirror.",
-        epilog="Links: sim://demo, sim://PATH/scene.json, serial:///dev/ttyUSB0?baud=115200, "
-               "serial://COM5, /dev/rfcomm0, tcp://HOST:PORT, rplidar:///dev/ttyUSB0, replay://capture.bin",
+        epilog=_links_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--link", metavar="URI", help=f"robot link (default {DEFAULT_URI})")
     parser.add_argument("--headless", action="store_true", help="run the pipeline without the GUI")
-    parser.add_argument("--duration", type=_positive_seconds, metavar="S",
-                        help="headless: run this many link-clock seconds (simulated seconds for sim://)")
+    parser.add_argument("--duration", type=_seconds, metavar="S",
+                        help="headless: run this many link-clock seconds (simulated seconds for sim://); "
+                             "a replay:// runs to the end of its capture without it")
     sim = parser.add_argument_group("virtual robot (sim://) and replay")
     sim.add_argument("--scene", metavar="FILE", help="scene file for sim:// (default: the demo room)")
     sim.add_argument("--seed", type=int, metavar="N", help="random seed of the simulation (default 0)")
-    sim.add_argument("--speed", metavar="X",
+    sim.add_argument("--speed", type=_speed, metavar="X",
                      help="simulated/replayed seconds per wall second: 1 = real time (default), "
-                          "20, or max = as fast as possible")
+                          "20 = 20× faster, or max = as fast as possible")
     out = parser.add_argument_group("headless output")
     out.add_argument("--report", metavar="FILE", help="write a JSON summary of the run")
     out.add_argument("--capture", metavar="FILE", help="record the raw link bytes (replay with replay://FILE)")
     out.add_argument("--points", metavar="FILE", help="save the final 3D points (odometry frame) as .npy")
     gui = parser.add_argument_group("terminal (GUI)")
-    gui.add_argument("--screenshot", metavar="PNG", help="save a screenshot of the window (GL view included) and exit")
-    gui.add_argument("--quit-after", type=_positive_seconds, metavar="S",
+    gui.add_argument("--screenshot", metavar="FILE",
+                     help="save a screenshot of the window (GL view included) and exit; the suffix picks "
+                          "the image type (.png, .jpg, .webp, .bmp …)")
+    gui.add_argument("--quit-after", type=_quit_after, metavar="S",
                      help="close the terminal after S wall-clock seconds (with --screenshot: when to take it; default 5)")
     gui.add_argument("--backend-process", action="store_true",
                      help="run links, perception and control in a process of their own (backend/process.py), "
@@ -89,11 +138,51 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def output_problem(path: str) -> str | None:
+    """Why `path` cannot be written, or None. Checked before a run, so that a typo in an output
+    path costs a second, not the whole run. Nothing is left behind (a probe file is removed)."""
+    target = Path(path)
+    if target.is_dir():
+        return "is a directory"
+    parent = target.parent
+    if not parent.exists():
+        return f"no such directory {str(parent)!r}"
+    if not parent.is_dir():
+        return f"{str(parent)!r} is not a directory"
+    try:
+        if target.exists():
+            with open(target, "ab"):  # writable, and left as it is
+                pass
+        else:
+            fd, probe = tempfile.mkstemp(dir=parent, prefix=".mirrorscan-probe-")
+            os.close(fd)
+            os.unlink(probe)
+    except OSError as exc:
+        where = str(target) if target.exists() else f"in {str(parent)!r}"
+        return f"cannot write {where}: {exc.strerror or exc}"
+    return None
+
+
+def screenshot_problem(path: str) -> str | None:
+    """Why a screenshot cannot be saved as `path` (its suffix names the image type), or None."""
+    from PySide6.QtGui import QImageWriter  # only for a screenshot; no display needed
+
+    suffix = Path(path).suffix.lower().lstrip(".")
+    known = sorted(bytes(f).decode() for f in QImageWriter.supportedImageFormats())
+    if suffix not in known:
+        what = f"unknown image type {'.' + suffix!r}" if suffix else "no suffix to name the image type"
+        return f"{what} (Qt writes: {', '.join('.' + k for k in known)})"
+    return output_problem(path)
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.headless and args.duration is None:
-        parser.error("--headless needs --duration S")
+    scheme = scheme_of(args.link or DEFAULT_URI)
+    if args.headless and args.duration is None and scheme != "replay":
+        parser.error("--headless needs --duration S (only a replay:// ends by itself, at the end of its capture)")
+    if args.speed is not None and scheme not in SPEED_SCHEMES:
+        parser.error("--speed only applies to sim://, avr:// and replay:// links")
     if args.goal is not None and not args.autonomous:
         parser.error("--goal only applies with --autonomous")
     if args.rt_priority is not None and not args.backend_process:
@@ -104,18 +193,31 @@ def parse_args(argv=None) -> argparse.Namespace:
         stray = [f"--{name}" for name in ("duration", "report", "capture", "points", "autonomous", "goal")
                  if getattr(args, name)]
         if stray:
-            parser.error(f"{', '.join(stray)} only apply with --headless")
+            parser.error(f"{', '.join(stray)} only appl{'y' if len(stray) > 1 else 'ies'} with --headless")
+    for name in ("report", "capture", "points"):
+        path = getattr(args, name)
+        if path:
+            problem = output_problem(path if name != "points" or path.endswith(".npy") else path + ".npy")
+            if problem:
+                parser.error(f"--{name} {path}: {problem}")
+    if args.screenshot:
+        problem = screenshot_problem(args.screenshot)
+        if problem:
+            parser.error(f"--screenshot {args.screenshot}: {problem}")
     return args
 
 
-def display_problem() -> str | None:
-    """Why a window cannot open here, or None. Qt aborts the process (no exception) when it
-    finds no display, so this is checked first to give a one-line message instead."""
-    import os
+def link_problem(args) -> str | None:
+    """Why the terminal's --link (with --scene/--seed/--speed) cannot be opened, or None: the
+    link is created and closed again (no port is opened, no host contacted), so a typo fails
+    here in one line instead of in the window's event log."""
+    from backend.headless import UsageError, link_options
+    from backend.links import LinkError, open_link
 
-    if sys.platform.startswith("linux") and not (
-            os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or os.environ.get("QT_QPA_PLATFORM")):
-        return "no display (DISPLAY is not set); use --headless, or run under xvfb-run"
+    try:
+        open_link(args.link or DEFAULT_URI, **link_options(args)).close()
+    except (LinkError, UsageError) as exc:
+        return str(exc)
     return None
 
 
@@ -125,10 +227,25 @@ def main(argv=None) -> int:
         from backend.headless import run
 
         return run(args)
+    try:
+        return _terminal(args)
+    except KeyboardInterrupt:  # Ctrl+C while starting, before the window takes the signals over
+        print("mirrorscan: interrupted while starting", file=sys.stderr)
+        return 130
+
+
+def _terminal(args) -> int:
+    from app.display import display_problem
+
+    problem = link_problem(args)
+    if problem:
+        print(f"mirrorscan: {problem}", file=sys.stderr)
+        return 2
     problem = display_problem()
     if problem:
-        print(f"mirrorscan: the terminal cannot start: {problem}", file=sys.stderr)
-        return 1
+        print(f"mirrorscan: the terminal cannot start: {problem}; use --headless, or run under xvfb-run",
+              file=sys.stderr)
+        return 2
     try:
         from app.window import run_terminal
     except Exception as exc:  # Qt missing, or the GUI not installed
@@ -137,7 +254,7 @@ def main(argv=None) -> int:
         return 1
     try:
         return int(run_terminal(args) or 0)
-    except Exception as exc:  # e.g. no display
+    except Exception as exc:
         message = " ".join(str(exc).split()) or type(exc).__name__
         print(f"mirrorscan: the terminal failed: {message}", file=sys.stderr)
         return 1

@@ -32,8 +32,10 @@ def grab_window(window: QtWidgets.QWidget) -> QtGui.QImage:
 
 
 def save_screenshot(window: QtWidgets.QWidget, path: str) -> str:
-    """Save the window (with GL content) as PNG; returns '' or a one-line error."""
+    """Save the window (with GL content) in the image type its suffix names (Qt's image
+    writer: .png, .jpg, .webp …; app/main.py refuses an unknown suffix up front); returns
+    '' or a one-line error."""
     image = grab_window(window)
-    if not image.save(str(path), "PNG"):
+    if not image.save(str(path)):
         return f"cannot write screenshot {path!r}"
     return ""

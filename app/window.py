@@ -25,6 +25,7 @@ import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from app.gamepad import GamepadPoller, open_reader
+from app.quit_signals import QuitSignals
 from app.settings import Settings
 from app.terminal import Terminal
 from backend.links import DEFAULT_URI, LinkState
@@ -224,7 +225,6 @@ class MainWindow(QtWidgets.QMainWindow):
         g.device_changed.connect(lambda text: self.log.add(None, "info", f"gamepad: {text}"))
 
     def connect_robot(self, uri: str, **options) -> None:
-        self.settings.remember_link(uri)
         self.connection.uri.setEditText(uri)  # the box names what is being connected, not a stale recent link
         self.terminal.connect_robot(uri, **options)
 
@@ -235,6 +235,8 @@ class MainWindow(QtWidgets.QMainWindow):
             self._last_telemetry_t = -math.inf
             self._last_bytes = None
             self.telemetry.clear()
+            if selected:  # remembered once it connected: a mistyped or dead URI is not offered again
+                self.settings.remember_link(self.terminal.robots[selected].uri)
         if not selected:
             self.connection.show_state("closed", "not connected")
             self.link_status.setText("not connected")
@@ -406,6 +408,8 @@ def make_application(argv: list[str] | None = None) -> QtWidgets.QApplication:
 def run_terminal(args) -> int:
     """Run the window: connect ``args.link``; ``--screenshot PATH --quit-after S`` for docs/tests."""
     app = make_application()
+    status = {"code": 0}
+    signals = QuitSignals(lambda signum: on_quit_signal(signum))  # from here on; acted on once the loop runs
     terminal = None
     if getattr(args, "backend_process", False):
         from backend.process import BackendProcess
@@ -423,7 +427,6 @@ def run_terminal(args) -> int:
     freeze_startup_heap()
     options = {k: getattr(args, k) for k in ("seed", "speed", "scene") if getattr(args, k, None) is not None}
     window.connect_robot(getattr(args, "link", None) or DEFAULT_URI, **options)
-    status = {"code": 0}
 
     def finish():
         if screenshot:
@@ -435,7 +438,24 @@ def run_terminal(args) -> int:
         window.close()
         app.quit()
 
+    def on_quit_signal(signum) -> None:
+        """Ctrl+C / SIGTERM: stop every robot (ESTOP, sent before the links close), then close
+        as the close button does (layout and settings saved); exit 0."""
+        if status.get("signal"):
+            return  # already closing
+        status["signal"] = signum.name
+        for session in window.terminal.gateway.sessions:  # also one whose connect has not reached the window yet
+            session.arbiter.estop(session.link.clock(), reason=f"{signum.name}: the terminal is closing")
+        window.close()
+        app.quit()
+
     if quit_after is not None or screenshot:
         QtCore.QTimer.singleShot(int(1000 * float(quit_after if quit_after is not None else 5.0)), finish)
-    app.exec()
+    try:
+        app.exec()
+    finally:
+        signals.close()
+    if status.get("signal"):
+        saved = "settings saved" if window.persist else "settings left as they were"
+        print(f"mirrorscan: {status['signal']}: robots e-stopped, {saved}, closed", file=sys.stderr)
     return status["code"]

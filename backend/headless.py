@@ -4,7 +4,8 @@ servers. `mirrorscan --headless --link URI --duration S …` (arguments: app/mai
 The duration is in *link-clock* seconds: simulated seconds for sim:// (so `--speed max` runs
 20 simulated seconds in a few real ones, byte-for-byte the same as at `--speed 1`), recorded
 seconds for replay://, wall seconds for serial:// and tcp://. The link ends its own thread
-when its clock reaches the end (Link.stop_at), so nothing here races the simulation.
+when its clock reaches the end (Link.stop_at), so nothing here races the simulation. Without
+a duration (replay:// only; app/main.py enforces it) the replay runs to the end of its capture.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from backend.autonomy import engage_autonomy
 from backend.gateway import Gateway
-from backend.links import DEFAULT_URI, LinkError
+from backend.links import DEFAULT_URI, LinkError, scheme_of
 from backend.recording import CaptureError
 from backend.session import RobotSession
 
@@ -31,14 +32,16 @@ class UsageError(Exception):
 def link_options(args) -> dict:
     """The link options the command line sets, for the schemes that take them."""
     uri = args.link or DEFAULT_URI
-    scheme = uri.split("://", 1)[0] if "://" in uri else "serial"
+    scheme = scheme_of(uri)
     options: dict = {}
     if scheme in ("sim", "avr"):  # both simulate the robot in a scene
         options.update(scene=args.scene, seed=args.seed, speed=args.speed)
-    elif scheme == "replay":
-        options.update(speed=args.speed)
-    elif args.scene is not None:
-        raise UsageError(f"--scene only applies to sim:// links, not {uri}")
+    else:
+        for flag, value in (("--scene", args.scene), ("--seed", args.seed)):
+            if value is not None:
+                raise UsageError(f"{flag} only applies to sim:// and avr:// links, not {uri}")
+        if scheme == "replay":
+            options.update(speed=args.speed)
     return {k: v for k, v in options.items() if v is not None}
 
 
@@ -81,10 +84,11 @@ def report(session: RobotSession, wall_s: float, duration_s: float) -> dict:
     }
 
 
-def _progress(session: RobotSession, end_t: float, start_t: float) -> str:
+def _progress(session: RobotSession, end_t: float | None, start_t: float) -> str:
     s = session.stats()
     t = session.link.clock() - start_t
-    return (f"mirrorscan: {t:6.1f}/{end_t - start_t:.1f} s  frames {s.frames}  points {s.points}"
+    total = "" if end_t is None else f"/{end_t - start_t:.1f}"
+    return (f"mirrorscan: {t:6.1f}{total} s  frames {s.frames}  points {s.points}"
             f"  lost {s.frames_lost}  corrupt {s.frames_corrupt}  {session.link_state.value}")
 
 
@@ -100,7 +104,7 @@ def run(args, out=None) -> int:
             session.start_capture(args.capture, {"argv": sys.argv[1:]})
         link = session.link
         start_t = link.clock()
-        link.stop_at = start_t + args.duration
+        link.stop_at = None if args.duration is None else start_t + args.duration
         monitor = engage_autonomy(session, goal=args.goal) if getattr(args, "autonomous", False) else None
         started_wall = time.perf_counter()
         session.start()

@@ -6,22 +6,42 @@ not loaded for a serial robot. A class provides `from_uri(uri, parts, options) -
 from __future__ import annotations
 
 import importlib
+from typing import NamedTuple
 from urllib.parse import parse_qsl, urlsplit
 
 from .base import Backoff, Link, LinkError, LinkSink, LinkState
 
-SCHEMES: dict[str, str] = {
-    "sim": "backend.links.sim:SimLink",            # built-in virtual robot
-    "serial": "backend.links.serial_link:SerialLink",  # robot over USB serial / HC-05 rfcomm / COM
-    "tcp": "backend.links.tcp:TcpLink",            # robot (or bridge) over TCP
-    "rplidar": "backend.links.rplidar:RplidarLink",  # bare RPLIDAR A1 on USB, Slamtec protocol
-    "replay": "backend.links.replay:ReplayLink",   # a raw capture played back as a robot
-    "avr": "backend.links.avr:AvrLink",            # the real firmware on simavr
+class LinkType(NamedTuple):
+    target: str    # "module:Class", imported when a link of this type is opened
+    example: str   # a URI of this type, for --help and error messages
+    what: str      # one line
+
+
+# The one list of link types: open_link, `mirrorscan --help` and the docs' table follow it.
+SCHEMES: dict[str, LinkType] = {
+    "sim": LinkType("backend.links.sim:SimLink", "sim://demo", "the built-in virtual robot (or sim://scene.json)"),
+    "serial": LinkType("backend.links.serial_link:SerialLink", "serial:///dev/rfcomm0",
+                       "a robot over USB serial, an HC-05 (rfcomm) or serial://COM5"),
+    "tcp": LinkType("backend.links.tcp:TcpLink", "tcp://HOST:PORT", "a robot or a serial-to-TCP bridge"),
+    "rplidar": LinkType("backend.links.rplidar:RplidarLink", "rplidar:///dev/ttyUSB0",
+                        "a bare RPLIDAR A1 on USB (Slamtec protocol)"),
+    "replay": LinkType("backend.links.replay:ReplayLink", "replay://capture.bin", "a raw capture played back"),
+    "avr": LinkType("backend.links.avr:AvrLink", "avr://firmware/build/mirrorscan.elf",
+                    "the real firmware on simavr"),
 }
 
 DEFAULT_URI = "sim://demo"
 
-__all__ = ["open_link", "Link", "LinkError", "LinkSink", "LinkState", "Backoff", "SCHEMES", "DEFAULT_URI"]
+__all__ = ["open_link", "scheme_of", "Link", "LinkError", "LinkSink", "LinkState", "Backoff", "SCHEMES", "LinkType",
+           "DEFAULT_URI"]
+
+
+def scheme_of(uri: str) -> str:
+    """The link type of `uri` ("sim", "serial" …; bare device names are serial), or ""."""
+    uri = uri.strip()
+    if "://" in uri:
+        return uri.split("://", 1)[0]
+    return "serial" if uri.upper().startswith("COM") or uri.startswith("/dev/") else ""
 
 
 def open_link(uri: str, **options) -> Link:
@@ -30,7 +50,7 @@ def open_link(uri: str, **options) -> Link:
     uri = uri.strip()
     # Bare device names are accepted as serial ports: "COM5", "/dev/ttyUSB0".
     if "://" not in uri:
-        if uri.upper().startswith("COM") or uri.startswith("/dev/"):
+        if scheme_of(uri) == "serial":
             uri = "serial://" + uri
         else:
             raise LinkError(f"not a link URI: {uri!r} (expected e.g. sim://demo, serial:///dev/ttyUSB0, tcp://host:port)")
@@ -39,7 +59,7 @@ def open_link(uri: str, **options) -> Link:
     if target is None:
         known = ", ".join(f"{s}://" for s in SCHEMES)
         raise LinkError(f"unknown link type {parts.scheme!r} in {uri!r} (known: {known})")
-    module_name, class_name = target.split(":")
+    module_name, class_name = target.target.split(":")
     try:
         cls = getattr(importlib.import_module(module_name), class_name)
     except (ImportError, AttributeError) as exc:

@@ -402,6 +402,17 @@ class StreamLink(Link):
                 self._out.discard()
                 self._set_state(LinkState.LOST, f"lost {self.describe()}: {self.reason(exc)}")
                 self._reconnect()
+        self._send_last()
+
+    def _send_last(self) -> None:
+        """Send what was queued before the end: a terminal that closes queues a stop (ESTOP)
+        just before close(), and it must reach the robot rather than die with the link."""
+        out = self._out.take()
+        if out and self._handle is not None:
+            try:
+                self._send(self._handle, out)
+            except self.stream_errors:
+                pass  # the stream is gone: nothing more to do
 
     def _pump(self, handle) -> None:
         while not self._should_stop():
