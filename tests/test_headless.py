@@ -90,12 +90,15 @@ def test_capture_replays_to_the_same_frames_and_points(demo_run, tmp_path):
     link.start(sink)
     assert link.wait(10)
     assert p.decode(bytes(sink.data)) == live_messages
-    # … and a session on it reconstructs the same points as the live run
+    # … and a session on it reconstructs the same points as the live run; with no --duration
+    # the replay runs to the end of the capture (it knows its length)
     report_path = tmp_path / "replay.json"
     points_path = tmp_path / "replay.npy"
     assert main(["--headless", "--link", f"replay://{demo_run['capture']}", "--speed", "max",
-                 "--duration", "100", "--report", str(report_path), "--points", str(points_path)]) == 0
+                 "--report", str(report_path), "--points", str(points_path)]) == 0
     again = json.loads(report_path.read_text())
+    assert again["link_events"][-1]["text"] == "closed: end of capture"
+    assert again["duration_s"] == pytest.approx(demo_run["report"]["duration_s"], abs=0.05)
     for key in ("frames", "samples", "points", "slices", "frames_lost", "sweep_time_s"):
         assert again[key] == demo_run["report"][key], key
     np.testing.assert_array_equal(np.load(points_path), demo_run["points"])
@@ -149,7 +152,7 @@ def test_two_sessions_at_once_are_independent():
     (["--link", "sim:///no/such/scene.json"], "no such scene"),
     (["--link", "sim://demo?speed=warp"], "bad speed"),
     (["--link", "replay://{bad_scene}"], "not a mirrorscan capture"),
-    (["--capture", "/nonexistent-dir/c.bin"], "cannot write capture"),
+    (["--link", "replay://{bad_scene}", "--seed", "2"], "--seed only applies to sim:// and avr://"),
 ])
 def test_bad_input_exits_2_with_one_line(argv, what, tmp_path, capsys):
     bad_scene = tmp_path / "broken.json"

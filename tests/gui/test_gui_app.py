@@ -1,4 +1,5 @@
-"""The application as users start it: `mirrorscan --screenshot`, and settings that persist."""
+"""The application as users start it: `mirrorscan --screenshot` (any image type), a bad --link,
+and settings that persist (recent links: only those that connected)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import subprocess
 import sys
 
 import numpy as np
-from PySide6 import QtGui
+import pytest
+from PySide6 import QtGui, QtWidgets
 
 from app.settings import Settings
 from app.window import DEFAULT_SIZE, MainWindow
@@ -85,3 +87,55 @@ def test_widgets_import_neither_serial_nor_links():
     assert result.returncode == 0, result.stderr
     count, bad = result.stdout.split(" ", 1)
     assert int(count) >= 7 and bad.strip() == "[]"
+
+
+def test_bad_link_exits_2_before_the_window_opens(tmp_path):
+    """Before: the window opened, the error sat in the event log, exit 0, and the URI was
+    saved among the recent links."""
+    env = dict(os.environ, HOME=str(tmp_path), XDG_CONFIG_HOME=str(tmp_path))
+    for argv, what in ((["--link", "warp://nowhere"], "unknown link type 'warp'"),
+                       (["--link", "sim:///no/such/scene.json"], "no such scene"),
+                       (["--link", "tcp://127.0.0.1:1", "--seed", "3"], "--seed only applies")):
+        result = subprocess.run([sys.executable, "-m", "app.main", *argv, "--quit-after", "2"],
+                                capture_output=True, text=True, timeout=60, env=env)
+        assert result.returncode == 2, (argv, result.stderr)
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("mirrorscan: ") and what in lines[0], result.stderr
+    assert not list(tmp_path.rglob("*.conf"))  # no window, no settings touched
+
+
+def test_recent_links_keep_only_links_that_connected(qtbot, tmp_path):
+    from guisupport import connect_sim
+
+    w = MainWindow(settings=Settings(str(tmp_path / "terminal.ini")))
+    qtbot.addWidget(w)
+    w.show()
+    try:
+        w.connect_robot("warp://nowhere")
+        w.connect_robot(f"serial://{tmp_path}/no-such-port")
+        qtbot.waitUntil(lambda: sum("cannot connect" in line for line in w.log.lines()) == 2, timeout=10000)
+        assert w.settings.recent_links() == []
+        connect_sim(qtbot, w, "sim://demo")
+        assert w.settings.recent_links() == ["sim://demo"]
+    finally:
+        w.close()
+    assert Settings(str(tmp_path / "terminal.ini")).recent_links() == ["sim://demo"]
+
+
+@pytest.mark.parametrize("suffix,fmt,magic", [("jpg", b"jpeg", b"\xff\xd8\xff"), ("jpeg", b"jpeg", b"\xff\xd8\xff"),
+                                              ("png", b"png", b"\x89PNG"), ("bmp", b"bmp", b"BM"),
+                                              ("webp", b"webp", b"RIFF")])
+def test_screenshot_is_written_in_the_type_its_suffix_names(qtbot, tmp_path, suffix, fmt, magic):
+    from app.screenshot import save_screenshot
+
+    label = QtWidgets.QLabel("mirrorscan")
+    qtbot.addWidget(label)
+    label.resize(120, 40)
+    label.show()
+    qtbot.waitExposed(label)
+    path = tmp_path / f"shot.{suffix}"
+    assert save_screenshot(label, str(path)) == ""
+    assert path.read_bytes().startswith(magic)
+    reader = QtGui.QImageReader(str(path))
+    reader.setDecideFormatFromContent(True)
+    assert bytes(reader.format()) == fmt and reader.size().width() == 120
