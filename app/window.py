@@ -28,7 +28,7 @@ from app.gamepad import GamepadPoller, open_reader
 from app.quit_signals import QuitSignals
 from app.settings import Settings
 from app.terminal import Terminal
-from backend.links import DEFAULT_URI, LinkState
+from backend.links import DEFAULT_URI, LinkError, LinkState
 from backend.links.discovery import list_ports
 from backend.protocol import ErrorCode, ScanConfig
 from widgets.connection_bar import ConnectionBar
@@ -445,7 +445,10 @@ def run_terminal(args) -> int:
             return  # already closing
         status["signal"] = signum.name
         for session in window.terminal.gateway.sessions:  # also one whose connect has not reached the window yet
-            session.arbiter.estop(session.link.clock(), reason=f"{signum.name}: the terminal is closing")
+            try:
+                session.arbiter.estop(session.link.clock(), reason=f"{signum.name}: the terminal is closing")
+            except LinkError:  # a backend process that is gone: its links are closed already
+                pass
         window.close()
         app.quit()
 

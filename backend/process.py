@@ -501,6 +501,10 @@ def serve(requests: Connection, events: Connection) -> None:
 
 
 if __name__ == "__main__":
+    # Ctrl+C in a shell reaches the whole process group, this child too: the terminal decides
+    # (it e-stops the robots through us, then sends `close`), so the child does not die first.
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Through the imported module, so that what the child pickles is named backend.process.…
     # (the parent cannot unpickle __main__.SessionInfo).
     from backend.process import serve as serve_imported

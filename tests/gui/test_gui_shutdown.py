@@ -1,6 +1,7 @@
 """Ctrl+C and SIGTERM in the launching terminal: the real app (a subprocess on this X server)
 e-stops its robot — the ESTOP frame reaches a robot on TCP before the link closes —, saves
-its settings, prints one line and exits 0."""
+its settings, prints one line and exits 0. Ctrl+C reaches the whole foreground process group
+(with --backend-process, the backend child too), so it is sent to the group here."""
 
 from __future__ import annotations
 
@@ -56,21 +57,29 @@ def wait_for(predicate, timeout_s, proc):
     return False
 
 
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_signal_closes_the_terminal_cleanly(signum, tmp_path):
+@pytest.mark.parametrize("signum,to_group,extra", [
+    (signal.SIGINT, True, []),                       # Ctrl+C
+    (signal.SIGTERM, False, []),                     # kill PID
+    (signal.SIGINT, True, ["--backend-process"]),    # Ctrl+C reaches the backend child as well
+], ids=["ctrl-c", "sigterm", "ctrl-c-backend-process"])
+def test_signal_closes_the_terminal_cleanly(signum, to_group, extra, tmp_path):
     robot = FakeRobot()
     env = dict(os.environ, HOME=str(tmp_path), XDG_CONFIG_HOME=str(tmp_path))  # own QSettings
-    proc = subprocess.Popen([sys.executable, "-m", "app.main", "--link", f"tcp://127.0.0.1:{robot.port}"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen([sys.executable, "-m", "app.main", "--link", f"tcp://127.0.0.1:{robot.port}", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)  # a process group of its own, as in a shell
     try:
         # A heartbeat on the wire: the session has started (the gateway knows it).
         started = wait_for(lambda: any(isinstance(m, p.Heartbeat) for m in robot.messages()), 60, proc)
         assert started, proc.communicate(timeout=10)
-        proc.send_signal(signum)
+        if to_group:
+            os.killpg(proc.pid, signum)
+        else:
+            proc.send_signal(signum)
         out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)
             proc.communicate()
         robot.close()
     assert proc.returncode == 0, err
