@@ -157,7 +157,8 @@ class FramePump:
 
     ``snapshot_fn()`` returns the session snapshot; ``frame_fn(snapshot, settings)`` turns it
     into a :class:`Frame`; ``deliver(frame)`` hands it over (the bridge's queued signal);
-    ``on_error(text)`` is told once, in one line, when building frames starts failing.
+    ``on_error(text)`` is told once, in one line, when building frames starts failing;
+    a ``frame_fn`` that returns None has nothing to show this time (nothing is delivered).
     A frame is only built after the previous one was consumed (:meth:`consumed`), so a slow
     GUI gets fewer frames instead of a growing queue.
     """
@@ -218,6 +219,8 @@ class FramePump:
                         self._on_error(message)
                 continue
             self.error = ""
+            if frame is None:  # the frame function has nothing new to show this time
+                continue
             self._ready.clear()
             self._deliver(frame)
 

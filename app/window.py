@@ -55,11 +55,13 @@ def link_text(state: LinkState, since_last_frame_s: float, detail: str) -> tuple
     """(style key, text) for the link state shown in the bar and the status line."""
     if state is LinkState.CONNECTED:
         return "connected", "connected"
+    # Whole seconds: the label changes once a second, not on every frame (each change repaints
+    # two labels, ≈ 2 % of a core at 10 Hz on a silent link, measured with bench/idle_worker.py).
     if state is LinkState.LOST:
-        age = f" {since_last_frame_s:.1f} s" if math.isfinite(since_last_frame_s) else ""
+        age = f" {since_last_frame_s:.0f} s" if math.isfinite(since_last_frame_s) else ""
         return "lost", f"link lost{age}"
     if state is LinkState.RECONNECTING:
-        age = f" (lost {since_last_frame_s:.1f} s)" if math.isfinite(since_last_frame_s) else ""
+        age = f" (lost {since_last_frame_s:.0f} s)" if math.isfinite(since_last_frame_s) else ""
         return "reconnecting", f"reconnecting …{age}"
     if state is LinkState.CONNECTING:
         return "connecting", "connecting …"
@@ -79,6 +81,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.persist = True  # save layout and options on close
         self._last_telemetry_t = -math.inf
         self._last_topview = -math.inf  # time.monotonic() of the last top view upload
+        self._topview_stale = False  # a scene came while the top view waited for its period
+        self._scene_xyz = None  # the points array of the scene drawn last (a frame's identity)
         self._last_bytes: tuple[float, int] | None = None
         self._loaded_config_for: str = ""
         self._shown_robot: str = ""
@@ -276,18 +280,26 @@ class MainWindow(QtWidgets.QMainWindow):
         The top view goes first: its scene's queued repaint is then processed before the
         window's (low-priority) update request, so both views usually reach the screen in one
         composition of the window (measured: about 1 in 3 top-view frames still takes two)."""
+        new = frame.xyz is not self._scene_xyz  # the terminal's SceneGate hands on the same arrays
+        if not new and not self._topview_stale:  # when nothing changed: nothing to upload or repaint
+            return
         snap = frame.snapshot
         perception = snap.perception
         blocking = frame.boxes_blocking
         now = time.monotonic()
+        self._topview_stale = True
         if now - self._last_topview >= TOPVIEW_PERIOD_S or now < self._last_topview:
             self._last_topview = now
+            self._topview_stale = False
             self.topview.set_scan(frame.planar)
             self.topview.set_boxes(frame.boxes_lo, frame.boxes_hi, blocking)
             if perception is not None:
                 self.topview.set_corridor(perception.corridor.polygon)
                 occ = perception.occupancy
                 self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)
+        if not new:  # only the top view was behind
+            return
+        self._scene_xyz = frame.xyz
         self.view3d.set_points(frame.xyz, frame.rgba, frame.total_points)
         self.view3d.set_frustum(frame.frustum, frame.frustum_pending)
         self.view3d.set_planar(frame.planar)

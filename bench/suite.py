@@ -23,6 +23,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "perception": ("bench.b_perception", "Obstacle extraction time per sweep vs point count"),
     "coverage": ("bench.b_coverage", "Time until every vertical band is seen: linear vs interlaced"),
     "view3d": ("bench.b_view3d", "3D view frame rate and GUI-thread stall while streaming (Xvfb)"),
+    "cpu": ("bench.b_cpu", "Terminal CPU while streaming and while nothing changes (Xvfb)"),
     "startup": ("bench.b_startup", "Terminal start-up: launch → window shown → first live points"),
     "gateway": ("bench.b_gateway", "Gateway scale: robots at full link rate per gateway process"),
 }
