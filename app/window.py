@@ -47,8 +47,39 @@ GAMEPAD_START_MS = 300  # open the gamepad after the window is up (importing pyg
 LINK_CAPACITY_BYTES_S = 11_520  # 115200 baud 8N1, the robot's UART (REFERENCE.md §3)
 BOX_RGBA = (1.0, 0.7, 0.2, 1.0)  # obstacle outside the corridor: amber
 BOX_BLOCKING_RGBA = (1.0, 0.25, 0.15, 1.0)  # in the corridor: red
-_INPUT_WIDGETS = (QtWidgets.QLineEdit, QtWidgets.QAbstractSpinBox, QtWidgets.QAbstractSlider,
-                  QtWidgets.QComboBox)
+_KEY_USERS = (QtWidgets.QAbstractSlider, QtWidgets.QComboBox, QtWidgets.QAbstractItemView)
+"""Controls that use the arrow keys themselves: they keep them outside MANUAL."""
+
+
+def is_text_field(widget) -> bool:
+    """Where keys type text: line edits (an editable combo box's too), spin boxes, editable text."""
+    if isinstance(widget, (QtWidgets.QLineEdit, QtWidgets.QAbstractSpinBox)):
+        return True
+    if isinstance(widget, QtWidgets.QComboBox):
+        return widget.isEditable()
+    if isinstance(widget, (QtWidgets.QPlainTextEdit, QtWidgets.QTextEdit)):
+        return not widget.isReadOnly()
+    return False
+
+
+def keys_drive(widget, key: int, manual: bool) -> bool:
+    """The window's one key rule: does this key, pressed with the focus on ``widget``, go to the
+    drive panel (drive, M, e-stop) rather than to the widget?
+
+    * Space and Esc are the e-stop everywhere, except Space in a text field (it types a space)
+      and keys while a popup is open (its keys: Esc closes it) — popups are decided before this;
+    * in MANUAL the drive keys (arrows, WASD, M) drive wherever the focus is, except in a text
+      field; outside MANUAL they also stay with a control that uses them (slider, list, combo
+      box), and elsewhere they take over, as a drive key does.
+    """
+    text = is_text_field(widget)
+    if key == QtCore.Qt.Key_Escape:
+        return True
+    if key == QtCore.Qt.Key_Space:
+        return not text
+    if text:
+        return False
+    return manual or not isinstance(widget, _KEY_USERS)
 
 
 def link_text(state: LinkState, since_last_frame_s: float, detail: str) -> tuple[str, str]:
@@ -374,12 +405,15 @@ class MainWindow(QtWidgets.QMainWindow):
     def eventFilter(self, obj, event) -> bool:
         etype = event.type()
         # Keys reach the QWindow first, then the focus widget: decide at the widget, where we
-        # know whether the user is typing into a field (then only Esc is ours).  The 3D view
-        # is a native window of its own (no widget behind it): its keys are decided there.
+        # know whether the user is typing into a field (keys_drive).  The 3D view is a native
+        # window of its own (no widget behind it): its keys are decided there.  A popup (a
+        # completer's list, a combo box's list, a menu) is a window of its own too: its keys
+        # are its own, so Esc closes it and e-stops nothing.
         if (etype in (QtCore.QEvent.KeyPress, QtCore.QEvent.KeyRelease)
-                and (obj is self.view3d.gl or isinstance(obj, QtWidgets.QWidget) and obj.window() is self)):
+                and (obj is self.view3d.gl or isinstance(obj, QtWidgets.QWidget) and obj.window() is self)
+                and QtWidgets.QApplication.activePopupWidget() is None):
             key = event.key()
-            if key == QtCore.Qt.Key_Escape or not isinstance(obj, _INPUT_WIDGETS):
+            if obj is self.view3d.gl or keys_drive(obj, key, self.drive.override_button.isChecked()):
                 return self.drive.handle_key(key, etype == QtCore.QEvent.KeyPress, event.isAutoRepeat())
         elif etype == QtCore.QEvent.ApplicationDeactivate:
             self.drive.release_all()
