@@ -33,6 +33,7 @@ from backend.protocol import ErrorCode, ScanConfig
 from widgets.connection_bar import ConnectionBar
 from widgets.drive_panel import MODE_STYLES, DrivePanel
 from widgets.event_log import EventLog
+from widgets.event_words import describe
 from widgets.scan_panel import ScanWindowPanel
 from widgets.status import show_status
 from widgets.telemetry_panel import TelemetryPanel
@@ -392,12 +393,12 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # -- events (GUI thread) -----------------------------------------------------------------
     def _on_event(self, robot: str, event) -> None:
-        kind = event.kind
+        kind, text = event.kind, describe(event.kind, event.text, event.data)
         if kind == "error" and event.data.get("code") == ErrorCode.CONFIG_REJECTED:
             kind = "refused"
             if robot == self.terminal.selected:
-                self.scan_panel.show_refused(event.text)
-        self.log.add(event.t, kind, event.text, robot if len(self.terminal.robots) > 1 else "")
+                self.scan_panel.show_refused(text)
+        self.log.add(event.t, kind, text, robot if len(self.terminal.robots) > 1 else "")
         if event.kind == "mode" and robot == self.terminal.selected:
             self.drive.reason_label.setText(event.text)
 

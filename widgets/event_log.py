@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import html
 
-from PySide6 import QtGui, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
 MAX_LINES = 2000
 
@@ -25,7 +25,9 @@ class EventLog(QtWidgets.QPlainTextEdit):
         super().__init__(parent)
         self.setReadOnly(True)
         self.setMaximumBlockCount(MAX_LINES)
-        self.setLineWrapMode(QtWidgets.QPlainTextEdit.NoWrap)
+        # Long lines (an error with a long URI) wrap: cut off behind a scroll bar they went unread.
+        self.setLineWrapMode(QtWidgets.QPlainTextEdit.WidgetWidth)
+        self.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarAlwaysOff)
         font = QtGui.QFontDatabase.systemFont(QtGui.QFontDatabase.FixedFont)
         self.setFont(font)
         self._lines: list[str] = []
@@ -38,7 +40,7 @@ class EventLog(QtWidgets.QPlainTextEdit):
         if len(self._lines) > MAX_LINES:
             del self._lines[: len(self._lines) - MAX_LINES]
         colour = KIND_COLOURS.get(kind, "#c8ccd4")
-        self.appendHtml(f'<span style="color:{colour}; white-space:pre">{html.escape(line)}</span>')
+        self.appendHtml(f'<span style="color:{colour}; white-space:pre-wrap">{html.escape(line)}</span>')
 
     def lines(self) -> list[str]:
         return list(self._lines)

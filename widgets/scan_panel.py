@@ -1,11 +1,16 @@
 """The scan-window panel: what the mirror sweeps, sent to the robot while you drag.
 
-Each field is a slider and a spin box that move together.  Changes are collected and sent at
-most every :data:`SEND_INTERVAL_MS` while dragging (the robot's command channel is slow and
-half-duplex, docs/protocol.md), plus once more when the drag ends, so the last value always
-goes out.  Each field then shows the round trip: *pending* until the robot's CONFIG_APPLIED
-echo, then the value the robot applied — and, where the robot clamped or refused a value, the
-applied value in orange next to what was asked, never silently replacing it.
+Each field is a slider and a spin box that move together.  A change is sent when the drag
+ends or pauses for :data:`PAUSE_MS` (a typed or stepped value likewise once it rests), at
+most one config every :data:`SEND_INTERVAL_MS`, the last value winning: a short drag sends one
+config, not one per step (the robot's command channel is slow and half-duplex,
+docs/protocol.md, and every config restarts its sweep).  Each field then shows the round
+trip: *pending* until the robot's CONFIG_APPLIED echo, then the value the robot applied — and,
+where the robot clamped or refused a value, the applied value in orange next to what was
+asked, never silently replacing it.
+
+The ranges are the robot's own limits (backend.sim.board, the Uno firmware's board.h), so a
+slider never asks for what the robot would clamp.
 
 The panel speaks :class:`backend.protocol.ScanConfig` (centidegrees, ms); the user sees
 degrees.  The vertical window is shown as the elevation range of the reflected fan, 2α.
@@ -18,10 +23,13 @@ from dataclasses import dataclass, replace
 from PySide6 import QtCore, QtWidgets
 
 from backend.protocol import ScanConfig, ScanOrder
+from backend.sim import board
 from widgets.status import show_status
 
-SEND_INTERVAL_MS = 100
-"""Rate limit for config changes while dragging: at most 10 CONFIG_SET a second."""
+PAUSE_MS = 250
+"""A value held this long (a drag that pauses, a spin box left alone) is sent."""
+SEND_INTERVAL_MS = 250
+"""Rate limit: at most 4 CONFIG_SET a second; a change meanwhile waits, the last one wins."""
 
 PENDING_STYLE = "color: #d8b040;"
 APPLIED_STYLE = "color: #60c080;"
@@ -38,19 +46,46 @@ class _Field:
     scale: float  # config units per displayed unit (100 for degrees → cdeg)
     suffix: str
     decimals: int = 0
+    words: str = ""  # what it is, for a sentence: "robot clamped the window's top to 30°"
+
+    def text(self, value) -> str:
+        """A config value (config units) as the panel shows it: "12.5°", "20 ms"."""
+        return f"{value / self.scale:.{self.decimals}f}{self.suffix}"
 
 
+_BETA = board.MIRROR_HALF_WIDTH_CDEG / 100
+_ALPHA = (board.ALPHA_LIMIT_MIN_CDEG / 100, board.ALPHA_LIMIT_MAX_CDEG / 100)
 FIELDS = (
-    _Field("beta_min_cdeg", "β min", -30.0, 30.0, 0.5, 100, "°", 1),
-    _Field("beta_max_cdeg", "β max", -30.0, 30.0, 0.5, 100, "°", 1),
-    _Field("alpha_min_cdeg", "Tilt α min", 0.0, 35.0, 1.0, 100, "°"),
-    _Field("alpha_max_cdeg", "Tilt α max", 0.0, 35.0, 1.0, 100, "°"),
-    _Field("alpha_step_cdeg", "Tilt step", 1.0, 10.0, 1.0, 100, "°"),
-    _Field("settle_ms", "Settle", 0.0, 1000.0, 5.0, 1, " ms"),
-    _Field("planar_every", "Planar every", 0.0, 20.0, 1.0, 1, " rot"),
+    _Field("beta_min_cdeg", "β min", -_BETA, _BETA, 0.5, 100, "°", 1, "the window's β min edge"),
+    _Field("beta_max_cdeg", "β max", -_BETA, _BETA, 0.5, 100, "°", 1, "the window's β max edge"),
+    _Field("alpha_min_cdeg", "Tilt α min", *_ALPHA, 1.0, 100, "°", 0, "the window's bottom"),
+    _Field("alpha_max_cdeg", "Tilt α max", *_ALPHA, 1.0, 100, "°", 0, "the window's top"),
+    _Field("alpha_step_cdeg", "Tilt step", board.ALPHA_STEP_MIN_CDEG / 100, 10.0, 1.0, 100, "°", 0,
+           "the tilt step"),
+    _Field("settle_ms", "Settle", 0.0, float(board.SETTLE_MAX_MS), 5.0, 1, " ms", 0, "the settle time"),
+    _Field("planar_every", "Planar every", 0.0, 20.0, 1.0, 1, " rot", 0, "the planar scan interval"),
 )
-"""Displayed ranges are a little wider than the firmware's limits on purpose: the robot's
-clamping (reported back) is the authority, and the panel shows it."""
+"""The robot's limits (β within the mirror, α the servo's travel, whole-degree steps, settle);
+a robot with other limits (a fixed mirror) still clamps, and the panel shows that."""
+
+
+def field_text(name: str, value) -> str:
+    """A ScanConfig field's value as the user reads it ("30°", "interlaced")."""
+    if name == "order":
+        try:
+            return ScanOrder(value).name.lower().replace("_", " ")
+        except ValueError:
+            return f"order {value}"
+    field = next((f for f in FIELDS if f.name == name), None)
+    return field.text(value) if field is not None else str(value)
+
+
+def field_words(name: str) -> str:
+    """What a ScanConfig field is, in words ("the window's top")."""
+    if name == "order":
+        return "the sweep order"
+    field = next((f for f in FIELDS if f.name == name), None)
+    return field.words if field is not None else name
 
 
 class LinkedSlider(QtWidgets.QWidget):
@@ -132,8 +167,7 @@ class ScanWindowPanel(QtWidgets.QWidget):
         self._dirty = False
         self._send_timer = QtCore.QTimer(self)
         self._send_timer.setSingleShot(True)
-        self._send_timer.setInterval(SEND_INTERVAL_MS)
-        self._send_timer.timeout.connect(self._send)
+        self._send_timer.timeout.connect(self._flush)
         self._last_sent_ms = -10**9
         self._clock = QtCore.QElapsedTimer()
         self._clock.start()
@@ -198,15 +232,17 @@ class ScanWindowPanel(QtWidgets.QWidget):
         self._requested = replace(self._requested, **{name: raw})
         self._dirty = True
         self._update_vertical()
-        # Leading edge goes out at once, then at most one per interval while dragging.
-        wait = SEND_INTERVAL_MS - (self._clock.elapsed() - self._last_sent_ms)
-        if wait <= 0:
-            self._send()
-        elif not self._send_timer.isActive():
-            self._send_timer.start(int(wait))
+        self._send_timer.start(PAUSE_MS)  # each change restarts the wait: sent once it rests
 
     def _flush(self) -> None:
-        if self._dirty:
+        """The value rests (the drag ended or paused): send it, or when the last config went
+        out less than SEND_INTERVAL_MS ago, once that much time has passed."""
+        if not self._dirty:
+            return
+        wait = SEND_INTERVAL_MS - (self._clock.elapsed() - self._last_sent_ms)
+        if wait > 0:
+            self._send_timer.start(int(wait))
+        else:
             self._send_timer.stop()
             self._send()
 
@@ -256,9 +292,7 @@ class ScanWindowPanel(QtWidgets.QWidget):
             label = self.status.get(name)
             if label is None:
                 continue
-            field = next((f for f in FIELDS if f.name == name), None)
-            fmt = (lambda v: ScanOrder(v).name.lower().replace("_", " ")) if name == "order" else \
-                (lambda v, f=field: f"{v / f.scale:.{f.decimals}f}{f.suffix}")
+            fmt = (lambda v, n=name: field_text(n, v))
             if pending_id is not None:
                 show_status(label, f"pending (#{pending_id}) …", PENDING_STYLE)
             elif applied is None:
@@ -274,10 +308,10 @@ class ScanWindowPanel(QtWidgets.QWidget):
         elif pending_id is not None:
             show_status(self.summary, f"config #{pending_id} sent, waiting for the robot", PENDING_STYLE)
         elif applied is not None:
-            changed = [n for i, n in enumerate(names) if clamped >> i & 1]
+            changed = [field_words(n) for i, n in enumerate(names) if clamped >> i & 1]
             text = f"robot applied config #{applied_id}" if applied_id is not None else "robot config"
             if changed:
-                show_status(self.summary, text + " — clamped: " + ", ".join(changed), CLAMPED_STYLE)
+                show_status(self.summary, text + " — clamped " + ", ".join(changed), CLAMPED_STYLE)
             else:
                 show_status(self.summary, text, APPLIED_STYLE)
         else:

@@ -137,9 +137,11 @@ class PtyRobot:
                 os.unlink(p)
 
 
-def drag_slider(slider, to_position: int, steps: int = 12, step_ms: int = 25) -> None:
+def drag_slider(slider, to_position: int, steps: int = 12, step_ms: int = 25,
+                hold_after: int | None = None, hold_ms: int = 0) -> None:
     """Drag ``slider``'s handle with the mouse to the pixel of ``to_position`` (in slider units),
-    in ``steps`` moves ``step_ms`` apart — a user's drag, including the in-between values."""
+    in ``steps`` moves ``step_ms`` apart — a user's drag, including the in-between values;
+    after move ``hold_after`` the handle is held still (button down) for ``hold_ms``."""
     from PySide6 import QtCore, QtGui, QtWidgets
     from PySide6.QtTest import QTest
 
@@ -158,5 +160,5 @@ def drag_slider(slider, to_position: int, steps: int = 12, step_ms: int = 25) ->
         move = QtGui.QMouseEvent(QtCore.QEvent.MouseMove, pos, slider.mapToGlobal(pos),
                                  QtCore.Qt.NoButton, QtCore.Qt.LeftButton, QtCore.Qt.NoModifier)
         QtWidgets.QApplication.sendEvent(slider, move)  # QTest.mouseMove cannot hold a button
-        QTest.qWait(step_ms)
+        QTest.qWait(step_ms + (hold_ms if i == hold_after else 0))
     QTest.mouseRelease(slider, QtCore.Qt.LeftButton, QtCore.Qt.NoModifier, QtCore.QPoint(target_x, start.y()))

@@ -4,13 +4,17 @@ from __future__ import annotations
 
 
 import time
+from dataclasses import replace
 
 import numpy as np
+import pytest
 from PySide6 import QtCore
 from PySide6.QtTest import QTest
 
 from backend.points import KIND_MIRRORED
+from backend.protocol import ScanConfig
 from guisupport import connect_sim, drag_slider, robot_frame_points, snapshot
+from widgets.scan_panel import FIELDS
 
 
 def mirrored_beta_deg(xyz, mount):
@@ -42,13 +46,11 @@ def test_dragging_beta_max_is_applied_and_new_slices_respect_it(qtbot, window):
     editor = window.scan_panel.editors["beta_max_cdeg"]
     sent = []
     window.scan_panel.config_requested.connect(lambda c: sent.append((time.monotonic(), c)))
-    drag_slider(editor.slider, editor.slider.maximum() * 38 // 60)  # the slider spans −30…30°: ≈ 8°
+    drag_slider(editor.slider, editor.slider.maximum() * 33 // 50)  # the slider spans −25…25°: ≈ 8°
     wanted = editor.value()
     assert 4.0 <= wanted <= 12.0 and editor.spin.value() == wanted  # the spin box moved with it
-    # The changes went out while dragging, at most one per 100 ms (the release flushes the last).
-    assert len(sent) >= 2 and sent[-1][1].beta_max_cdeg == round(wanted * 100)
-    gaps = [b[0] - a[0] for a, b in zip(sent, sent[1:-1])]
-    assert all(gap >= 0.09 for gap in gaps), gaps
+    # A short drag without a pause: one config, the last value, when the drag ends.
+    assert [c.beta_max_cdeg for _, c in sent] == [round(wanted * 100)]
     qtbot.waitUntil(lambda: snapshot(window).config.applied.beta_max_cdeg == round(wanted * 100)
                     and not snapshot(window).config.pending, timeout=10000)
     qtbot.waitUntil(lambda: editor_status() == f"applied {wanted:.1f}°", timeout=2000)
@@ -70,19 +72,23 @@ def test_clamped_value_is_shown_plainly(qtbot, window):
     qtbot.waitUntil(lambda: snapshot(window).config.applied is not None, timeout=10000)
     editor = window.scan_panel.editors["beta_max_cdeg"]
     editor.slider.setFocus()
-    QTest.keyClick(editor.slider, QtCore.Qt.Key_End)  # 30°: wider than the mirror (±25°)
-    qtbot.waitUntil(lambda: "beta_max_cdeg" in snapshot(window).config.clamped, timeout=10000)
-    applied = snapshot(window).config.applied
-    assert applied.beta_max_cdeg < 3000
-    qtbot.waitUntil(lambda: "clamped" in window.scan_panel.status["beta_max_cdeg"].text(), timeout=2000)
-    text = window.scan_panel.status["beta_max_cdeg"].text()
-    assert f"{applied.beta_max_cdeg / 100:.1f}°" in text and "asked 30.0°" in text
-    assert editor.value() == 30.0  # the request is not silently replaced
-    assert any("clamped" in line for line in window.log.lines())
+    QTest.keyClick(editor.slider, QtCore.Qt.Key_End)  # the slider ends at the mirror's edge …
+    qtbot.waitUntil(lambda: snapshot(window).config.applied.beta_max_cdeg == 2500, timeout=10000)
+    assert "beta_max_cdeg" not in snapshot(window).config.clamped  # … so the robot takes it as is
+    # A request beyond the robot's limits (what a panel for another rig could ask) is clamped,
+    # and the answer is shown next to the request, in the field and in words in the log.
+    window.terminal.set_config(replace(snapshot(window).config.applied, alpha_max_cdeg=3400))
+    qtbot.waitUntil(lambda: "alpha_max_cdeg" in snapshot(window).config.clamped, timeout=10000)
+    assert snapshot(window).config.applied.alpha_max_cdeg == 3000
+    status = window.scan_panel.status["alpha_max_cdeg"]
+    qtbot.waitUntil(lambda: "clamped" in status.text(), timeout=2000)
+    assert "robot clamped to 30°" in status.text() and "asked 34°" in status.text()
+    assert editor.value() == 25.0  # the editor keeps the user's value
+    qtbot.waitUntil(lambda: any("robot clamped the window's top to 30°" in line for line in window.log.lines()),
+                    timeout=2000)
 
 
 def test_refusal_stays_visible_until_the_next_request(qtbot):
-    from backend.protocol import ScanConfig
     from widgets.scan_panel import ScanWindowPanel
 
     panel = ScanWindowPanel()
@@ -93,7 +99,8 @@ def test_refusal_stays_visible_until_the_next_request(qtbot):
     sent = []
     panel.config_requested.connect(sent.append)
     QTest.keyClick(panel.editors["settle_ms"].slider, QtCore.Qt.Key_Right)
-    assert sent and sent[-1].settle_ms == ScanConfig.DEFAULT.settle_ms + 5
+    qtbot.waitUntil(lambda: bool(sent), timeout=2000)  # once the value rests
+    assert sent[-1].settle_ms == ScanConfig.DEFAULT.settle_ms + 5
     panel.show_state(sent[-1], ScanConfig.DEFAULT, pending_id=1)
     assert panel.summary.text() == "config #1 sent, waiting for the robot"
 
@@ -109,3 +116,84 @@ def test_choosing_upside_down_mounting_flips_the_shown_robots_points(qtbot, wind
     qtbot.waitUntil(lambda: len(robot_frame_points(snapshot(window), KIND_MIRRORED)) > 50, timeout=10000)
     z = robot_frame_points(snapshot(window), KIND_MIRRORED)[:, 2]
     assert np.all(z <= height + 1e-3)              # every point now below the LIDAR: fan down
+
+
+def _panel(qtbot):
+    from widgets.scan_panel import ScanWindowPanel
+
+    panel = ScanWindowPanel()
+    qtbot.addWidget(panel)
+    panel.resize(320, 600)
+    panel.show()
+    qtbot.waitExposed(panel)
+    sent = []
+    panel.config_requested.connect(lambda c: sent.append((time.monotonic(), c)))
+    return panel, sent
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_short_drag_sends_one_config_the_last_value(qtbot, seed):
+    from widgets.scan_panel import SEND_INTERVAL_MS
+
+    rng = np.random.default_rng(seed)
+    panel, sent = _panel(qtbot)
+    name = ("beta_min_cdeg", "alpha_max_cdeg", "settle_ms")[seed]
+    editor = panel.editors[name]
+    target = int(rng.integers(0, editor.slider.maximum() + 1))
+    drag_slider(editor.slider, target, steps=int(rng.integers(6, 16)), step_ms=20)
+    assert editor.slider.value() != editor.slider.minimum() or target == 0
+    qtbot.wait(2 * SEND_INTERVAL_MS)  # nothing more follows
+    field = next(f for f in FIELDS if f.name == name)
+    assert [getattr(c, name) for _, c in sent] == [round(editor.value() * field.scale)]
+
+
+def test_a_drag_that_pauses_sends_the_held_value_then_the_last(qtbot):
+    from widgets.scan_panel import PAUSE_MS, SEND_INTERVAL_MS
+
+    panel, sent = _panel(qtbot)
+    editor = panel.editors["alpha_max_cdeg"]
+    held = []
+    editor.slider.sliderMoved.connect(lambda v: held.append(v))
+    drag_slider(editor.slider, editor.slider.maximum(), steps=10, step_ms=20,
+                hold_after=5, hold_ms=PAUSE_MS + 200)
+    qtbot.wait(2 * SEND_INTERVAL_MS)
+    values = [c.alpha_max_cdeg for _, c in sent]
+    assert len(values) == 2  # the paused value, then the final one: not one per step
+    assert values[-1] == round(editor.value() * 100) == 3000
+    assert values[0] < values[-1] and values[0] // 100 in held
+    assert sent[1][0] - sent[0][0] >= SEND_INTERVAL_MS / 1000 * 0.9
+
+
+def test_typed_values_go_out_once_they_rest(qtbot):
+    panel, sent = _panel(qtbot)
+    spin = panel.editors["settle_ms"].spin
+    for _ in range(6):  # stepping the spin box six times in a row
+        QTest.keyClick(spin, QtCore.Qt.Key_Up)
+    qtbot.waitUntil(lambda: bool(sent), timeout=2000)
+    qtbot.wait(400)
+    assert [c.settle_ms for _, c in sent] == [ScanConfig.DEFAULT.settle_ms + 30]
+
+
+def test_the_ranges_are_the_robots_limits(qtbot):
+    from backend.sim import board
+
+    panel, sent = _panel(qtbot)
+    limits = {"beta_min_cdeg": (-board.MIRROR_HALF_WIDTH_CDEG, board.MIRROR_HALF_WIDTH_CDEG),
+              "beta_max_cdeg": (-board.MIRROR_HALF_WIDTH_CDEG, board.MIRROR_HALF_WIDTH_CDEG),
+              "alpha_min_cdeg": (board.ALPHA_LIMIT_MIN_CDEG, board.ALPHA_LIMIT_MAX_CDEG),
+              "alpha_max_cdeg": (board.ALPHA_LIMIT_MIN_CDEG, board.ALPHA_LIMIT_MAX_CDEG),
+              "settle_ms": (0, board.SETTLE_MAX_MS)}
+    for name, (lo, hi) in limits.items():
+        field = next(f for f in FIELDS if f.name == name)
+        editor = panel.editors[name]
+        editor.slider.setValue(editor.slider.maximum())  # the slider's far end …
+        assert round(editor.value() * field.scale) == hi, name  # … is the robot's limit
+        editor.slider.setValue(editor.slider.minimum())
+        assert round(editor.value() * field.scale) == lo, name
+    step = next(f for f in FIELDS if f.name == "alpha_step_cdeg")
+    assert round(step.lo * step.scale) == board.ALPHA_STEP_MIN_CDEG
+    # Whatever the sliders ask, the robot's own rules leave it as it is.
+    from backend.sim.firmware_model import clamp_config
+
+    qtbot.waitUntil(lambda: bool(sent), timeout=2000)
+    assert clamp_config(sent[-1][1])[1] == 0
