@@ -1,8 +1,9 @@
 """The 2D top view: occupancy image, the 360° planar scan, obstacles, corridor and the robot.
 
-Robot frame (x forward drawn up, y left drawn left), metres.  The occupancy grid is an
-``ImageItem`` (one texture, cheap at any point count); only the planar scan (a few hundred
-points a rotation) is a scatter.  Like the 3D view it only draws float32 arrays it is given.
+Robot frame (x forward drawn up, y left drawn left), metres.  The plot's horizontal axis *is*
+robot y, inverted (+y on the left), so its ticks read y: a box at y = +1.2 sits over "1.2",
+left of the robot.  The occupancy grid is an ``ImageItem`` (one texture, cheap at any point
+count); only the planar scan (a few hundred points a rotation) is a scatter.  Like the 3D view it only draws float32 arrays it is given.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ _OCCUPANCY_LUT[3] = (130, 100, 200, 255)  # overhead only: passable
 
 
 def _rect_segments(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """x/y of axis-aligned rectangles as segment pairs in *view* coordinates (up = +x, left = +y)."""
+    """x/y of axis-aligned rectangles as segment pairs in *plot* coordinates (horizontal = robot
+    y, on an inverted axis; vertical = robot x)."""
     lo = np.asarray(lo, _F32).reshape(-1, 3)
     hi = np.asarray(hi, _F32).reshape(-1, 3)
     corners = np.stack([
@@ -31,7 +33,7 @@ def _rect_segments(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarr
         np.stack([hi[:, 0], hi[:, 1]], 1), np.stack([lo[:, 0], hi[:, 1]], 1),
     ], 1)  # (M, 4, 2) robot x, y
     pairs = np.stack([corners, np.roll(corners, -1, axis=1)], 2).reshape(-1, 2)
-    return -pairs[:, 1], pairs[:, 0]  # view x = −robot y, view y = robot x
+    return pairs[:, 1], pairs[:, 0]  # plot x = robot y, plot y = robot x
 
 
 class TopView(pg.PlotWidget):
@@ -42,6 +44,7 @@ class TopView(pg.PlotWidget):
         self.setAspectLocked(True)
         self.showGrid(x=True, y=True, alpha=0.25)
         self.setLabel("bottom", "← left   y (m)   right →")
+        self.getPlotItem().invertX(True)  # +y (the robot's left) on the left, and the ticks say so
         self.setLabel("left", "forward x (m)")
         self.getPlotItem().hideButtons()
         self._occupancy = pg.ImageItem(axisOrder="row-major")
@@ -72,7 +75,7 @@ class TopView(pg.PlotWidget):
             self._scan.setData(x=np.zeros(0, _F32), y=np.zeros(0, _F32))
             self.scan_count = 0
             return
-        self._scan.setData(x=-xy[:, 1], y=xy[:, 0])
+        self._scan.setData(x=xy[:, 1], y=xy[:, 0])
         self.scan_count = len(xy)
 
     def set_occupancy(self, grid: np.ndarray | None, origin_xy=(0.0, 0.0), resolution_m: float = 0.05) -> None:
@@ -83,12 +86,11 @@ class TopView(pg.PlotWidget):
         if grid is None or grid.size == 0:
             self._occupancy.clear()
             return
-        # Image rows go up the view (robot +x) and columns rightwards (robot −y).
-        self._occupancy.setImage(np.ascontiguousarray(grid.T[:, ::-1]), autoLevels=False, levels=(0, 255))
+        # Image rows go up the plot (robot +x), columns along the plot's x (robot y).
+        self._occupancy.setImage(np.ascontiguousarray(grid.T), autoLevels=False, levels=(0, 255))
         ny, nx = grid.shape
         x0, y0 = float(origin_xy[0]), float(origin_xy[1])
-        self._occupancy.setRect(QtCore.QRectF(-(y0 + ny * resolution_m), x0,
-                                              ny * resolution_m, nx * resolution_m))
+        self._occupancy.setRect(QtCore.QRectF(y0, x0, ny * resolution_m, nx * resolution_m))
 
     def set_boxes(self, lo: np.ndarray, hi: np.ndarray, in_corridor=None) -> None:
         """Obstacle outlines; those in the corridor (``in_corridor`` mask) are drawn red."""
@@ -108,4 +110,4 @@ class TopView(pg.PlotWidget):
             self._corridor.setData(x=np.zeros(0), y=np.zeros(0))
             return
         ring = np.vstack([polygon, polygon[:1]]).astype(_F32)
-        self._corridor.setData(x=-ring[:, 1], y=ring[:, 0])
+        self._corridor.setData(x=ring[:, 1], y=ring[:, 0])

@@ -4,6 +4,8 @@ view draws the planar scan and the occupancy image."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
+from PySide6 import QtCore
 
 from guisupport import connect_sim, non_background, qimage_array
 
@@ -75,3 +77,49 @@ def test_top_view_draws_planar_scan_and_occupancy(qtbot, window):
     grab = qimage_array(window.topview.grab().toImage())[..., :3].astype(np.int16)
     obstacle_colour = np.abs(grab - np.array((235, 80, 50), np.int16)).max(axis=2) < 25
     assert obstacle_colour.sum() >= min(cells, 50)  # the occupancy image is really drawn
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_top_view_draws_the_robots_left_on_the_left_under_its_own_y(qtbot, seed):
+    from widgets.topview import TopView
+
+    rng = np.random.default_rng(seed)
+    view = TopView()
+    qtbot.addWidget(view)
+    view.resize(300, 360)
+    view.show()
+    qtbot.waitExposed(view)
+    y = float(rng.uniform(0.6, 2.0)) * (1 if seed % 2 == 0 else -1)  # left of the robot for y > 0
+    x = float(rng.uniform(0.5, 3.0))
+    lo, hi = np.array([[x - 0.1, y - 0.1, 0.0]], np.float32), np.array([[x + 0.1, y + 0.1, 0.3]], np.float32)
+    view.set_boxes(lo, hi, np.array([True]))  # drawn red
+    grid = np.zeros((140, 140), np.uint8)  # 5 cm cells around the robot, origin at (−3.5, −3.5)
+    iy, ix = int((y + 3.5) / 0.05), int((x + 3.5) / 0.05)
+    grid[iy, ix] = 2  # an obstacle cell at (x, y)
+    view.set_occupancy(grid, (-3.5, -3.5), 0.05)
+    qtbot.wait(50)
+
+    vb = view.getPlotItem().getViewBox()
+    robot_px = vb.mapViewToScene(QtCore.QPointF(0.0, 0.0)).x()
+    box_px = vb.mapViewToScene(QtCore.QPointF(*_centre_of(view._blocking))).x()
+    assert (box_px < robot_px) == (y > 0)  # +y (the robot's left) is drawn left
+    # The axis reads robot y where the box is: the view coordinate under it is +y, not −y.
+    assert vb.mapSceneToView(QtCore.QPointF(box_px, 0.0)).x() == pytest.approx(y, abs=0.01)
+    ticks = list(view.getPlotItem().getAxis("bottom").tickValues(*vb.viewRange()[0], 300)[0][1])
+    left_tick = vb.mapViewToScene(QtCore.QPointF(max(ticks), 0.0)).x()
+    assert left_tick < robot_px  # the largest tick value is on the left
+
+    # Pixels: the red outline and the occupancy cell sit on the same side as the box.
+    image = qimage_array(view.grab().toImage())[..., :3].astype(np.int16)
+    red = np.abs(image - np.array((255, 60, 40), np.int16)).max(axis=2) < 40
+    cell = np.abs(image - np.array((235, 80, 50), np.int16)).max(axis=2) < 20
+    robot_col = view.mapFromScene(QtCore.QPointF(robot_px, 0.0)).x()
+    for mask in (red, cell):
+        cols = np.nonzero(mask.any(axis=0))[0]
+        assert len(cols), "drawn"
+        assert (cols.mean() < robot_col) == (y > 0)
+
+
+def _centre_of(item):
+    xs, ys = item.getData()
+    return float(np.mean(xs)), float(np.mean(ys))
