@@ -378,7 +378,7 @@ class MainWindow(QtWidgets.QMainWindow):
             "sweep": f"{s.sweep_time_s:.2f} s" if s.sweep_time_s else "—",
             "frames": f"{s.frames_lost} / {s.frames_corrupt}  (of {s.frames:,})",
             "latency": f"{s.latency_ms_p50:.2f} / {s.latency_ms_p99:.2f} ms",
-            "points": f"{s.points:,}",
+            "points": f"{s.points:,} since connecting",  # all of them; the status bar counts those shown
         }
         if self._last_bytes is not None and snap.t > self._last_bytes[0]:
             rate = (s.bytes_received - self._last_bytes[1]) / (snap.t - self._last_bytes[0])

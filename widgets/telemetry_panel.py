@@ -20,7 +20,7 @@ ROWS = (
     ("latency", "Latency p50 / p99"),
     ("battery", "Battery"),
     ("loop", "Robot loop time"),
-    ("points", "Points stored"),
+    ("points", "3D points received"),
 )
 HISTORY_S = 60.0
 PLOT_PERIOD_S = 1.0
@@ -37,10 +37,12 @@ class TelemetryPanel(QtWidgets.QWidget):
         grid.setContentsMargins(0, 0, 0, 0)
         grid.setVerticalSpacing(1)
         self.values: dict[str, QtWidgets.QLabel] = {}
+        self.titles: dict[str, QtWidgets.QLabel] = {}
         for row, (key, title) in enumerate(ROWS):
             value = ElidedLabel("—")  # a long robot name must not widen the dock
             value.setTextInteractionFlags(QtCore.Qt.TextSelectableByMouse)
-            grid.addWidget(QtWidgets.QLabel(title), row, 0)
+            self.titles[key] = QtWidgets.QLabel(title)
+            grid.addWidget(self.titles[key], row, 0)
             grid.addWidget(value, row, 1)
             self.values[key] = value
         grid.setColumnStretch(1, 1)

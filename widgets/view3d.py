@@ -184,8 +184,9 @@ class View3D(QtWidgets.QWidget):
         self._show_axes = QtWidgets.QCheckBox("Axes")
         self._show_axes.setChecked(True)
         # Not in the option row (no room at 1280 px): the window puts it in its status bar.
-        self.count_label = QtWidgets.QLabel("no points")
-        self.count_label.setToolTip("Points drawn / points in the decay window (level of detail)")
+        self.count_label = QtWidgets.QLabel("no points shown")
+        self.count_label.setToolTip("3D points drawn in the view: those of the decay window (\"last 20 s\"),\n"
+                                    "thinned to the level of detail (\"100,000 of 412,000\")")
 
         # A tool bar, not a plain row: on a narrow window its last items fold into a "»" menu
         # instead of forcing the window wider.  Prefixes instead of labels keep it short.
@@ -266,10 +267,11 @@ class View3D(QtWidgets.QWidget):
         """Draw these points ((N, 3) and (N, 4) float32); ``total`` = points before decimation."""
         self._points.setData(pos=xyz, color=rgba)
         self.point_count = len(xyz)
+        window = f"shown · last {self._decay.value():.0f} s"  # what the number counts
         if total is None or total == len(xyz):
-            self.count_label.setText(f"{len(xyz):,} points")
+            self.count_label.setText(f"{len(xyz):,} points {window}")
         else:
-            self.count_label.setText(f"{len(xyz):,} of {total:,} points")
+            self.count_label.setText(f"{len(xyz):,} of {total:,} points {window}")
 
     def set_planar(self, xyz: np.ndarray | None) -> None:
         """The latest 360° planar scan ((K, 3) float32, robot frame), drawn small and cyan."""

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from PySide6 import QtCore
 
-from guisupport import connect_sim, non_background, qimage_array
+from guisupport import connect_sim, non_background, qimage_array, snapshot
 
 
 def _render(qtbot, window):
@@ -123,3 +123,20 @@ def test_top_view_draws_the_robots_left_on_the_left_under_its_own_y(qtbot, seed)
 def _centre_of(item):
     xs, ys = item.getData()
     return float(np.mean(xs)), float(np.mean(ys))
+
+
+def test_the_two_point_counts_say_what_they_count(qtbot, window):
+    import re
+
+    connect_sim(qtbot, window)
+    qtbot.waitUntil(lambda: window.telemetry.values["points"].text() != "—", timeout=10000)
+    window.view3d.freeze_action.trigger()  # hold the drawn count still while reading both
+    qtbot.wait(100)
+    shown = re.fullmatch(r"([\d,]+) points shown · last 20 s", window.view3d.count_label.text())
+    assert shown, window.view3d.count_label.text()  # the status bar: what is drawn, of which window
+    assert int(shown[1].replace(",", "")) == window.view3d.point_count
+    assert window.telemetry.titles["points"].text() == "3D points received"
+    received = re.fullmatch(r"([\d,]+) since connecting", window.telemetry.values["points"].text())
+    assert received, window.telemetry.values["points"].text()  # the telemetry: every one so far
+    assert int(received[1].replace(",", "")) <= snapshot(window).stats.points
+    window.view3d.freeze_action.trigger()
