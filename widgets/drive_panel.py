@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtWidgets
 
-from widgets.status import show_status
+from widgets.status import LinesLabel, show_status
 
 SETPOINT_HZ = 25
 TURN_MRAD_S_AT_FULL = 1200  # turn rate at full stick, scaled with the speed limit's share
@@ -58,8 +58,9 @@ class DrivePanel(QtWidgets.QWidget):
         font.setPointSize(font.pointSize() + 5)
         font.setBold(True)
         self.mode_label.setFont(font)
-        self.reason_label = QtWidgets.QLabel("")
-        self.reason_label.setWordWrap(True)
+        # Fixed heights: the reason and gamepad texts change length with the mode and the pad;
+        # the buttons below them must not move (a click aimed at Reset must land on it).
+        self.reason_label = LinesLabel("", lines=2)
         self.reason_label.setAlignment(QtCore.Qt.AlignCenter)
 
         self.override_button = QtWidgets.QPushButton("Manual override")
@@ -104,8 +105,7 @@ class DrivePanel(QtWidgets.QWidget):
         self.reset_button.setEnabled(False)
         self.reset_button.clicked.connect(self.estop_reset_requested)
         self.drive_label = QtWidgets.QLabel("command: —")
-        self.gamepad_label = QtWidgets.QLabel("Gamepad: none")
-        self.gamepad_label.setWordWrap(True)  # "no gamepad support (pip install …)" must not widen the dock
+        self.gamepad_label = LinesLabel("Gamepad: none", lines=2)  # "no gamepad support (pip install …)"
         self.gamepad_label.setToolTip("Left stick drives; B = e-stop, A = manual override, Start = reset e-stop")
 
         layout = QtWidgets.QVBoxLayout(self)

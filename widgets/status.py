@@ -63,3 +63,47 @@ class ElidedLabel(QtWidgets.QLabel):
         tip = self._full if shown != self._full else ""
         if self.toolTip() != tip:
             self.setToolTip(tip)
+
+
+class LinesLabel(QtWidgets.QLabel):
+    """A word-wrapped label of a fixed number of lines: whatever its text, it is as tall, so
+    what is laid out below it never moves.  Text longer than the lines is cut with "…" and
+    shown whole in the tooltip; :meth:`text` returns the full text."""
+
+    def __init__(self, text: str = "", lines: int = 2, parent=None):
+        super().__init__(parent)
+        self._full = ""
+        self._lines = lines
+        self.setWordWrap(True)
+        self.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Fixed)
+        self.setFixedHeight(lines * self.fontMetrics().lineSpacing() + 2 * self.margin() + 2)
+        self.setText(text)
+
+    def text(self) -> str:  # noqa: D102 - the full text
+        return self._full
+
+    def setText(self, text: str) -> None:  # noqa: N802 - Qt's name
+        self._full = text
+        self._fit()
+
+    def resizeEvent(self, event) -> None:  # noqa: N802
+        super().resizeEvent(event)
+        self._fit()
+
+    def _fit(self) -> None:
+        from PySide6 import QtCore
+
+        width = max(1, self.contentsRect().width() - 2 * self.margin())
+        fm = self.fontMetrics()
+        shown = self._full
+        flags = int(QtCore.Qt.TextWordWrap | self.alignment())
+        room = QtCore.QRect(0, 0, width, 10 ** 6)
+        while shown and fm.boundingRect(room, flags, shown).height() > self._lines * fm.lineSpacing():
+            shown = shown[: max(0, len(shown) - max(1, len(shown) // 20) - 1)].rstrip() + "…"
+            if shown == "…":
+                break
+        if shown != super().text():
+            super().setText(shown)
+        tip = self._full if shown != self._full else ""
+        if self.toolTip() != tip:
+            self.setToolTip(tip)

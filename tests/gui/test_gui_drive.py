@@ -110,3 +110,36 @@ def test_keys_drive_from_the_start_but_not_while_typing(qtbot, window):
     assert snapshot(window).mode is Mode.IDLE  # … does not take manual control
     QTest.keyClick(uri_edit, QtCore.Qt.Key_Escape)  # but Esc is an e-stop even there
     qtbot.waitUntil(lambda: snapshot(window).mode is Mode.ESTOP, timeout=5000)
+
+
+def _button_geometry(drive):
+    buttons = [drive.override_button, drive.auto_button, drive.estop_button, drive.reset_button,
+               *drive.arrow_buttons.values()]
+    return [b.geometry().translated(b.parentWidget().mapTo(drive, QtCore.QPoint(0, 0))) for b in buttons]
+
+
+def test_the_drive_buttons_hold_still_across_modes_and_reasons(qtbot, window):
+    drive = window.drive
+    qtbot.wait(100)
+    start = _button_geometry(drive)
+    # What the arbiter says on its transitions (backend.control), short and long; and the
+    # gamepad line with and without support.
+    steps = [
+        ("AUTO", "IDLE → AUTO: operator (terminal)"),
+        ("MANUAL", "AUTO → MANUAL: operator took over from AUTO"),
+        ("MANUAL", "MANUAL → MANUAL: manual input overrides AUTO after the robot lost its link for a while"),
+        ("ESTOP", "MANUAL → ESTOP: e-stop: operator (terminal)"),
+        ("IDLE", "ESTOP → IDLE: e-stop reset"),
+        ("IDLE", ""),
+    ]
+    for k, (mode, reason) in enumerate(steps):
+        window._show_mode(mode, reason)  # as for the shown robot's mode and its last transition
+        drive.show_gamepad("no gamepad support (pip install mirrorscan[gamepad])" if k % 2 else "none")
+        qtbot.wait(30)
+        assert drive.mode_label.text() == mode
+        assert _button_geometry(drive) == start, (mode, reason)
+    assert drive.reason_label.toolTip() == ""  # the last reason fit (a cut one shows in full there)
+    window._show_mode("MANUAL", steps[2][1] * 3)
+    assert _button_geometry(drive) == start
+    assert drive.reason_label.text() == steps[2][1] * 3  # kept whole …
+    assert drive.reason_label.toolTip() == steps[2][1] * 3  # … and shown whole on hover
