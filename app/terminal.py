@@ -306,6 +306,11 @@ class Terminal(QtCore.QObject):
             self._schedule_reconnect(uri, options, attempt + 1, uri)
 
     # -- display -----------------------------------------------------------------------------
+    @property
+    def frame_settings(self) -> FrameSettings:
+        """How frames are built now (colour mode and ranges, decay, point budget)."""
+        return self._settings
+
     def set_view_options(self, **changes) -> None:
         known = {k: v for k, v in changes.items() if k in FrameSettings.__dataclass_fields__}
         self._settings = FrameSettings(**{**self._settings.__dict__, **known})

@@ -24,6 +24,7 @@ import numpy as np
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from app.frames import LUTS, FrameSettings
 from app.gamepad import GamepadPoller, open_reader
 from app.settings import Settings
 from app.terminal import Terminal
@@ -98,6 +99,18 @@ def link_text(state: LinkState, since_last_frame_s: float, detail: str) -> tuple
     if state is LinkState.CONNECTING:
         return "connecting", "connecting …"
     return "closed", f"closed: {detail}" if detail else "closed"
+
+
+def colour_legend(color_by: str, settings: FrameSettings) -> tuple[np.ndarray, str, str, str]:
+    """(lookup table, title, low end, high end) of the 3D view's colour legend: the table the
+    frame builder colours the points with (app.frames), over the range it maps onto it."""
+    lut = LUTS.get(color_by, LUTS["height"])
+    if color_by == "range":
+        return lut, "range", "0 m", f"{settings.range_max_m:g} m"
+    if color_by == "age":
+        return lut, "age", "new", f"{settings.decay_s:g} s"
+    lo, hi = settings.height_range
+    return lut, "height", f"{lo:g} m", f"{hi:g} m"
 
 
 class MainWindow(QtWidgets.QMainWindow):
@@ -192,7 +205,7 @@ class MainWindow(QtWidgets.QMainWindow):
                 self.addDockWidget(self._dock_areas[key], dock)
             dock.show()
         self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Horizontal)
-        self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [420, 330], QtCore.Qt.Vertical)
+        self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [430, 320], QtCore.Qt.Vertical)
         self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Vertical)
         self.resizeDocks([self.docks["log"]], [120], QtCore.Qt.Vertical)
 
@@ -298,6 +311,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def _view_options(self, options: dict) -> None:
         self.terminal.set_view_options(color_by=options["color_by"], decay_s=options["decay_s"],
                                        point_budget=options["point_budget"])
+        self.view3d.set_colour_scale(*colour_legend(options["color_by"], self.terminal.frame_settings))
 
     # -- frames (GUI thread) -----------------------------------------------------------------
     def show_frame(self, frame) -> None:

@@ -20,11 +20,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
 from backend.protocol import ScanConfig, ScanOrder
 from backend.sim import board
-from widgets.status import show_status
+from widgets.status import ElidedLabel, LinesLabel, show_status
 
 PAUSE_MS = 250
 """A value held this long (a drag that pauses, a spin box left alone) is sent."""
@@ -172,9 +172,21 @@ class ScanWindowPanel(QtWidgets.QWidget):
         self._clock = QtCore.QElapsedTimer()
         self._clock.start()
 
+        # Compact, so the whole panel fits its dock at the default 1280×800 without scrolling:
+        # each field's round-trip line is one small-print line under its editor (elided, whole
+        # in the tooltip), and the summary at most two lines.
         form = QtWidgets.QGridLayout(self)
-        form.setContentsMargins(6, 6, 6, 6)
-        form.setVerticalSpacing(2)
+        form.setContentsMargins(6, 4, 6, 4)
+        form.setVerticalSpacing(0)
+        small = self.font()
+        small.setPointSizeF(max(6.0, small.pointSizeF() - 1))
+
+        def status_label() -> QtWidgets.QLabel:
+            label = ElidedLabel("")
+            label.setFont(small)
+            label.setFixedHeight(QtGui.QFontMetrics(small).height() + 1)
+            return label
+
         self.editors: dict[str, LinkedSlider] = {}
         self.status: dict[str, QtWidgets.QLabel] = {}
         row = 0
@@ -183,9 +195,8 @@ class ScanWindowPanel(QtWidgets.QWidget):
             editor.set_value(getattr(ScanConfig.DEFAULT, f.name) / f.scale)
             editor.value_changed.connect(lambda v, name=f.name: self._edited(name, v))
             editor.released.connect(self._flush)
-            status = QtWidgets.QLabel("")
+            status = status_label()
             status.setStyleSheet(APPLIED_STYLE)
-            status.setWordWrap(True)
             form.addWidget(QtWidgets.QLabel(f.label), row, 0)
             form.addWidget(editor, row, 1)
             form.addWidget(status, row + 1, 1)
@@ -197,7 +208,7 @@ class ScanWindowPanel(QtWidgets.QWidget):
         self.order.addItems(["Linear", "Back and forth", "Interlaced"])
         self.order.setCurrentIndex(int(ScanConfig.DEFAULT.order))
         self.order.currentIndexChanged.connect(lambda i: self._edited("order", i))
-        self.status["order"] = QtWidgets.QLabel("")
+        self.status["order"] = status_label()
         form.addWidget(QtWidgets.QLabel("Sweep order"), row, 0)
         form.addWidget(self.order, row, 1)
         form.addWidget(self.status["order"], row + 1, 1)
@@ -216,8 +227,7 @@ class ScanWindowPanel(QtWidgets.QWidget):
         form.addWidget(QtWidgets.QLabel("Vertical window"), row, 0)
         form.addWidget(self.vertical_label, row, 1)
         row += 1
-        self.summary = QtWidgets.QLabel("not connected")
-        self.summary.setWordWrap(True)
+        self.summary = LinesLabel("not connected", lines=2)
         form.addWidget(self.summary, row, 0, 1, 2)
         form.setRowStretch(row + 1, 1)
         self._update_vertical()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 from collections import deque
 
 import numpy as np
@@ -22,6 +23,8 @@ ROWS = (
     ("loop", "Robot loop time"),
     ("points", "3D points received"),
 )
+SAMPLES_RGB = (120, 220, 255)
+SLICES_RGB = (255, 190, 60)
 HISTORY_S = 60.0
 PLOT_PERIOD_S = 1.0
 """The last-minute plot is redrawn at most once a second (of ``t``): on software GL every
@@ -52,20 +55,29 @@ class TelemetryPanel(QtWidgets.QWidget):
         self.plot.setMaximumHeight(150)
         self.plot.getPlotItem().hideButtons()
         self.plot.setLabel("bottom", "s")
-        self.plot.addLegend(offset=(4, 4), labelTextSize="7pt")
         self.plot.setXRange(-HISTORY_S, 0, padding=0)
         # The y range is set here, not auto-ranged while painting: a range found during the paint
         # changes the axis and asks for a second repaint (a second composition of the window).
         self.plot.getPlotItem().getViewBox().disableAutoRange()
         self._y_top = 0.0
         self._plotted_t = -float("inf")
-        self._samples_curve = self.plot.plot(name="samples/s ÷ 100", pen=pg.mkPen((120, 220, 255), width=1.5))
-        self._slices_curve = self.plot.plot(name="slices/s", pen=pg.mkPen((255, 190, 60), width=1.5))
+        self._samples_curve = self.plot.plot(name="samples/s ÷ 100", pen=pg.mkPen(SAMPLES_RGB, width=1.5))
+        self._slices_curve = self.plot.plot(name="slices/s", pen=pg.mkPen(SLICES_RGB, width=1.5))
+        # The legend is a line above the plot, not an overlay on it: drawn inside, it covered
+        # the curves it explains.
+        self.legend = QtWidgets.QLabel(
+            "&nbsp;&nbsp;&nbsp;".join(f'<span style="color: rgb{rgb}">━━</span> {html.escape(name)}'
+                                      for name, rgb in (("samples/s ÷ 100", SAMPLES_RGB), ("slices/s", SLICES_RGB))))
+        self.legend.setTextFormat(QtCore.Qt.RichText)
+        font = self.legend.font()
+        font.setPointSizeF(max(6.0, font.pointSizeF() - 1))
+        self.legend.setFont(font)
         self._history: deque[tuple[float, float, float]] = deque(maxlen=int(HISTORY_S * 10))
 
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(6, 6, 6, 6)
         layout.addLayout(grid)
+        layout.addWidget(self.legend)
         layout.addWidget(self.plot, 1)
 
     def show_values(self, values: dict[str, str]) -> None:

@@ -63,6 +63,7 @@ BACKGROUND = (22, 26, 34)
 """Background colour (RGB 0–255): not black, so a view that failed to render cannot pass for one."""
 
 COLOR_MODES = ("height", "range", "age")
+LEGEND_BAR_PX = 160
 
 CAMERA_PRESETS = {
     # name: (distance m, elevation deg, azimuth deg, centre in the robot frame)
@@ -209,11 +210,24 @@ class View3D(QtWidgets.QWidget):
         self.freeze_action.toggled.connect(self.freeze_toggled)
         self.options_bar = row
 
+        # The colour legend: a strip under the GL area (a widget over a native GL window would
+        # be hidden by it), filled by the window with the lookup table the points are coloured by.
+        self.legend = QtWidgets.QWidget()
+        strip = QtWidgets.QHBoxLayout(self.legend)
+        strip.setContentsMargins(6, 1, 6, 1)
+        self.legend_title, self.legend_lo, self.legend_hi = (QtWidgets.QLabel() for _ in range(3))
+        self.legend_bar = QtWidgets.QLabel()
+        self.legend_bar.setFixedSize(LEGEND_BAR_PX, 10)
+        for w in (self.legend_title, self.legend_lo, self.legend_bar, self.legend_hi):
+            strip.addWidget(w)
+        strip.addStretch(1)
+
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.setSpacing(0)
         layout.addWidget(row)
         layout.addWidget(self.gl_widget, 1)
+        layout.addWidget(self.legend)
 
         self._color_by.currentIndexChanged.connect(self._emit_options)
         self._decay.valueChanged.connect(self._emit_options)
@@ -256,6 +270,17 @@ class View3D(QtWidgets.QWidget):
 
     def _emit_options(self, *_):
         self.options_changed.emit(self.options())
+
+    def set_colour_scale(self, lut: np.ndarray, title: str, lo_text: str, hi_text: str) -> None:
+        """The legend: ``lut`` (256 × 4 float RGBA, 0–1) from ``lo_text`` (left) to ``hi_text``."""
+        colours = (np.clip(np.asarray(lut, np.float32)[:, :3], 0.0, 1.0) * 255).astype(np.uint8)
+        columns = colours[np.linspace(0, len(colours) - 1, LEGEND_BAR_PX).round().astype(np.intp)]
+        rgb = np.ascontiguousarray(np.broadcast_to(columns[None, :, :], (10, LEGEND_BAR_PX, 3)))
+        image = QtGui.QImage(rgb.data, LEGEND_BAR_PX, 10, 3 * LEGEND_BAR_PX, QtGui.QImage.Format_RGB888)
+        self.legend_bar.setPixmap(QtGui.QPixmap.fromImage(image.copy()))
+        self.legend_title.setText(title)
+        self.legend_lo.setText(lo_text)
+        self.legend_hi.setText(hi_text)
 
     def set_camera(self, preset: str) -> None:
         distance, elevation, azimuth, centre = CAMERA_PRESETS[preset]
