@@ -24,6 +24,7 @@ import numpy as np
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from app.frames import LUTS, FrameSettings
 from app.gamepad import GamepadPoller, open_reader
 from app.quit_signals import QuitSignals
 from app.settings import Settings
@@ -35,6 +36,7 @@ from widgets.connection_bar import ConnectionBar
 from widgets.drive_panel import MODE_STYLES, DrivePanel
 from widgets.profile_panel import ProfilePanel
 from widgets.event_log import EventLog
+from widgets.event_words import describe
 from widgets.scan_panel import ScanWindowPanel
 from widgets.status import show_status
 from widgets.telemetry_panel import TelemetryPanel
@@ -49,23 +51,68 @@ GAMEPAD_START_MS = 300  # open the gamepad after the window is up (importing pyg
 LINK_CAPACITY_BYTES_S = 11_520  # 115200 baud 8N1, the robot's UART (REFERENCE.md §3)
 BOX_RGBA = (1.0, 0.7, 0.2, 1.0)  # obstacle outside the corridor: amber
 BOX_BLOCKING_RGBA = (1.0, 0.25, 0.15, 1.0)  # in the corridor: red
-_INPUT_WIDGETS = (QtWidgets.QLineEdit, QtWidgets.QAbstractSpinBox, QtWidgets.QAbstractSlider,
-                  QtWidgets.QComboBox)
+_KEY_USERS = (QtWidgets.QAbstractSlider, QtWidgets.QComboBox, QtWidgets.QAbstractItemView)
+"""Controls that use the arrow keys themselves: they keep them outside MANUAL."""
+
+
+def is_text_field(widget) -> bool:
+    """Where keys type text: line edits (an editable combo box's too), spin boxes, editable text."""
+    if isinstance(widget, (QtWidgets.QLineEdit, QtWidgets.QAbstractSpinBox)):
+        return True
+    if isinstance(widget, QtWidgets.QComboBox):
+        return widget.isEditable()
+    if isinstance(widget, (QtWidgets.QPlainTextEdit, QtWidgets.QTextEdit)):
+        return not widget.isReadOnly()
+    return False
+
+
+def keys_drive(widget, key: int, manual: bool) -> bool:
+    """The window's one key rule: does this key, pressed with the focus on ``widget``, go to the
+    drive panel (drive, M, e-stop) rather than to the widget?
+
+    * Space and Esc are the e-stop everywhere, except Space in a text field (it types a space)
+      and keys while a popup is open (its keys: Esc closes it) — popups are decided before this;
+    * in MANUAL the drive keys (arrows, WASD, M) drive wherever the focus is, except in a text
+      field; outside MANUAL they also stay with a control that uses them (slider, list, combo
+      box), and elsewhere they take over, as a drive key does.
+    """
+    text = is_text_field(widget)
+    if key == QtCore.Qt.Key_Escape:
+        return True
+    if key == QtCore.Qt.Key_Space:
+        return not text
+    if text:
+        return False
+    return manual or not isinstance(widget, _KEY_USERS)
 
 
 def link_text(state: LinkState, since_last_frame_s: float, detail: str) -> tuple[str, str]:
     """(style key, text) for the link state shown in the bar and the status line."""
     if state is LinkState.CONNECTED:
         return "connected", "connected"
+    # Whole seconds: the label changes once a second, not on every frame (each change repaints
+    # two labels, ≈ 2 % of a core at 10 Hz on a silent link, measured with bench/idle_worker.py).
     if state is LinkState.LOST:
-        age = f" {since_last_frame_s:.1f} s" if math.isfinite(since_last_frame_s) else ""
+        age = f" {since_last_frame_s:.0f} s" if math.isfinite(since_last_frame_s) else ""
         return "lost", f"link lost{age}"
     if state is LinkState.RECONNECTING:
-        age = f" (lost {since_last_frame_s:.1f} s)" if math.isfinite(since_last_frame_s) else ""
+        age = f" (lost {since_last_frame_s:.0f} s)" if math.isfinite(since_last_frame_s) else ""
         return "reconnecting", f"reconnecting …{age}"
     if state is LinkState.CONNECTING:
         return "connecting", "connecting …"
     return "closed", f"closed: {detail}" if detail else "closed"
+
+
+def colour_legend(color_by: str, settings: FrameSettings) -> tuple[np.ndarray, str, str, str]:
+    """(lookup table, title, low end, high end) of the 3D view's colour legend: the table the
+    frame builder colours the points with (app.frames), over the range it maps onto it."""
+    lut = LUTS.get(color_by, LUTS["height"])
+    if color_by == "range":
+        return lut, "range", "0 m", f"{settings.range_max_m:g} m"
+    if color_by == "age":
+        return lut, "age", "new", f"{settings.decay_s:g} s"
+    lo, hi = settings.height_range
+    return lut, "height", f"{lo:g} m", f"{hi:g} m"
 
 
 class MainWindow(QtWidgets.QMainWindow):
@@ -81,6 +128,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.persist = True  # save layout and options on close
         self._last_telemetry_t = -math.inf
         self._last_topview = -math.inf  # time.monotonic() of the last top view upload
+        self._topview_stale = False  # a scene came while the top view waited for its period
+        self._scene_xyz = None  # the points array of the scene drawn last (a frame's identity)
         self._last_bytes: tuple[float, int] | None = None
         self._loaded_config_for: str = ""
         self._shown_robot: str = ""
@@ -163,7 +212,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.tabifyDockWidget(self.docks["telemetry"], self.docks["profile"])
         self.docks["telemetry"].raise_()
         self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Horizontal)
-        self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [420, 330], QtCore.Qt.Vertical)
+        self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [430, 320], QtCore.Qt.Vertical)
         self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Vertical)
         self.resizeDocks([self.docks["log"]], [120], QtCore.Qt.Vertical)
 
@@ -288,6 +337,7 @@ class MainWindow(QtWidgets.QMainWindow):
     def _view_options(self, options: dict) -> None:
         self.terminal.set_view_options(color_by=options["color_by"], decay_s=options["decay_s"],
                                        point_budget=options["point_budget"])
+        self.view3d.set_colour_scale(*colour_legend(options["color_by"], self.terminal.frame_settings))
 
     # -- frames (GUI thread) -----------------------------------------------------------------
     def show_frame(self, frame) -> None:
@@ -302,18 +352,26 @@ class MainWindow(QtWidgets.QMainWindow):
         The top view goes first: its scene's queued repaint is then processed before the
         window's (low-priority) update request, so both views usually reach the screen in one
         composition of the window (measured: about 1 in 3 top-view frames still takes two)."""
+        new = frame.xyz is not self._scene_xyz  # the terminal's SceneGate hands on the same arrays
+        if not new and not self._topview_stale:  # when nothing changed: nothing to upload or repaint
+            return
         snap = frame.snapshot
         perception = snap.perception
         blocking = frame.boxes_blocking
         now = time.monotonic()
+        self._topview_stale = True
         if now - self._last_topview >= TOPVIEW_PERIOD_S or now < self._last_topview:
             self._last_topview = now
+            self._topview_stale = False
             self.topview.set_scan(frame.planar)
             self.topview.set_boxes(frame.boxes_lo, frame.boxes_hi, blocking)
             if perception is not None:
                 self.topview.set_corridor(perception.corridor.polygon)
                 occ = perception.occupancy
                 self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)
+        if not new:  # only the top view was behind
+            return
+        self._scene_xyz = frame.xyz
         self.view3d.set_points(frame.xyz, frame.rgba, frame.total_points)
         self.view3d.set_frustum(frame.frustum, frame.frustum_pending)
         self.view3d.set_planar(frame.planar)
@@ -361,7 +419,7 @@ class MainWindow(QtWidgets.QMainWindow):
             "sweep": f"{s.sweep_time_s:.2f} s" if s.sweep_time_s else "—",
             "frames": f"{s.frames_lost} / {s.frames_corrupt}  (of {s.frames:,})",
             "latency": f"{s.latency_ms_p50:.2f} / {s.latency_ms_p99:.2f} ms",
-            "points": f"{s.points:,}",
+            "points": f"{s.points:,} since connecting",  # all of them; the status bar counts those shown
         }
         if self._last_bytes is not None and snap.t > self._last_bytes[0]:
             rate = (s.bytes_received - self._last_bytes[1]) / (snap.t - self._last_bytes[0])
@@ -376,12 +434,12 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # -- events (GUI thread) -----------------------------------------------------------------
     def _on_event(self, robot: str, event) -> None:
-        kind = event.kind
+        kind, text = event.kind, describe(event.kind, event.text, event.data)
         if kind == "error" and event.data.get("code") == ErrorCode.CONFIG_REJECTED:
             kind = "refused"
             if robot == self.terminal.selected:
-                self.scan_panel.show_refused(event.text)
-        self.log.add(event.t, kind, event.text, robot if len(self.terminal.robots) > 1 else "")
+                self.scan_panel.show_refused(text)
+        self.log.add(event.t, kind, text, robot if len(self.terminal.robots) > 1 else "")
         if event.kind == "mode" and robot == self.terminal.selected:
             self.drive.reason_label.setText(event.text)
             if "to" in event.data:
@@ -394,12 +452,15 @@ class MainWindow(QtWidgets.QMainWindow):
     def eventFilter(self, obj, event) -> bool:
         etype = event.type()
         # Keys reach the QWindow first, then the focus widget: decide at the widget, where we
-        # know whether the user is typing into a field (then only Esc is ours).  The 3D view
-        # is a native window of its own (no widget behind it): its keys are decided there.
+        # know whether the user is typing into a field (keys_drive).  The 3D view is a native
+        # window of its own (no widget behind it): its keys are decided there.  A popup (a
+        # completer's list, a combo box's list, a menu) is a window of its own too: its keys
+        # are its own, so Esc closes it and e-stops nothing.
         if (etype in (QtCore.QEvent.KeyPress, QtCore.QEvent.KeyRelease)
-                and (obj is self.view3d.gl or isinstance(obj, QtWidgets.QWidget) and obj.window() is self)):
+                and (obj is self.view3d.gl or isinstance(obj, QtWidgets.QWidget) and obj.window() is self)
+                and QtWidgets.QApplication.activePopupWidget() is None):
             key = event.key()
-            if key == QtCore.Qt.Key_Escape or not isinstance(obj, _INPUT_WIDGETS):
+            if obj is self.view3d.gl or keys_drive(obj, key, self.drive.override_button.isChecked()):
                 return self.drive.handle_key(key, etype == QtCore.QEvent.KeyPress, event.isAutoRepeat())
         elif etype == QtCore.QEvent.ApplicationDeactivate:
             self.drive.release_all()

@@ -63,6 +63,7 @@ BACKGROUND = (22, 26, 34)
 """Background colour (RGB 0–255): not black, so a view that failed to render cannot pass for one."""
 
 COLOR_MODES = ("height", "range", "age")
+LEGEND_BAR_PX = 160
 
 CAMERA_PRESETS = {
     # name: (distance m, elevation deg, azimuth deg, centre in the robot frame)
@@ -184,8 +185,9 @@ class View3D(QtWidgets.QWidget):
         self._show_axes = QtWidgets.QCheckBox("Axes")
         self._show_axes.setChecked(True)
         # Not in the option row (no room at 1280 px): the window puts it in its status bar.
-        self.count_label = QtWidgets.QLabel("no points")
-        self.count_label.setToolTip("Points drawn / points in the decay window (level of detail)")
+        self.count_label = QtWidgets.QLabel("no points shown")
+        self.count_label.setToolTip("3D points drawn in the view: those of the decay window (\"last 20 s\"),\n"
+                                    "thinned to the level of detail (\"100,000 of 412,000\")")
 
         # A tool bar, not a plain row: on a narrow window its last items fold into a "»" menu
         # instead of forcing the window wider.  Prefixes instead of labels keep it short.
@@ -208,11 +210,24 @@ class View3D(QtWidgets.QWidget):
         self.freeze_action.toggled.connect(self.freeze_toggled)
         self.options_bar = row
 
+        # The colour legend: a strip under the GL area (a widget over a native GL window would
+        # be hidden by it), filled by the window with the lookup table the points are coloured by.
+        self.legend = QtWidgets.QWidget()
+        strip = QtWidgets.QHBoxLayout(self.legend)
+        strip.setContentsMargins(6, 1, 6, 1)
+        self.legend_title, self.legend_lo, self.legend_hi = (QtWidgets.QLabel() for _ in range(3))
+        self.legend_bar = QtWidgets.QLabel()
+        self.legend_bar.setFixedSize(LEGEND_BAR_PX, 10)
+        for w in (self.legend_title, self.legend_lo, self.legend_bar, self.legend_hi):
+            strip.addWidget(w)
+        strip.addStretch(1)
+
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.setSpacing(0)
         layout.addWidget(row)
         layout.addWidget(self.gl_widget, 1)
+        layout.addWidget(self.legend)
 
         self._color_by.currentIndexChanged.connect(self._emit_options)
         self._decay.valueChanged.connect(self._emit_options)
@@ -256,6 +271,17 @@ class View3D(QtWidgets.QWidget):
     def _emit_options(self, *_):
         self.options_changed.emit(self.options())
 
+    def set_colour_scale(self, lut: np.ndarray, title: str, lo_text: str, hi_text: str) -> None:
+        """The legend: ``lut`` (256 × 4 float RGBA, 0–1) from ``lo_text`` (left) to ``hi_text``."""
+        colours = (np.clip(np.asarray(lut, np.float32)[:, :3], 0.0, 1.0) * 255).astype(np.uint8)
+        columns = colours[np.linspace(0, len(colours) - 1, LEGEND_BAR_PX).round().astype(np.intp)]
+        rgb = np.ascontiguousarray(np.broadcast_to(columns[None, :, :], (10, LEGEND_BAR_PX, 3)))
+        image = QtGui.QImage(rgb.data, LEGEND_BAR_PX, 10, 3 * LEGEND_BAR_PX, QtGui.QImage.Format_RGB888)
+        self.legend_bar.setPixmap(QtGui.QPixmap.fromImage(image.copy()))
+        self.legend_title.setText(title)
+        self.legend_lo.setText(lo_text)
+        self.legend_hi.setText(hi_text)
+
     def set_camera(self, preset: str) -> None:
         distance, elevation, azimuth, centre = CAMERA_PRESETS[preset]
         self.gl.setCameraPosition(pos=QtGui.QVector3D(*centre), distance=distance,
@@ -266,10 +292,11 @@ class View3D(QtWidgets.QWidget):
         """Draw these points ((N, 3) and (N, 4) float32); ``total`` = points before decimation."""
         self._points.setData(pos=xyz, color=rgba)
         self.point_count = len(xyz)
+        window = f"shown · last {self._decay.value():.0f} s"  # what the number counts
         if total is None or total == len(xyz):
-            self.count_label.setText(f"{len(xyz):,} points")
+            self.count_label.setText(f"{len(xyz):,} points {window}")
         else:
-            self.count_label.setText(f"{len(xyz):,} of {total:,} points")
+            self.count_label.setText(f"{len(xyz):,} of {total:,} points {window}")
 
     def set_planar(self, xyz: np.ndarray | None) -> None:
         """The latest 360° planar scan ((K, 3) float32, robot frame), drawn small and cyan."""
