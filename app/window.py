@@ -330,6 +330,7 @@ class MainWindow(QtWidgets.QMainWindow):
         values = {
             "link": f"{snap.name} — {snap.link_state.value}",
             "samples": f"{s.samples_per_s:,.0f}",
+            "lidar": f"{s.lidar_mode} · {s.lidar_samples_per_s:,.0f} samples/s" if s.lidar_mode else "—",
             "slices": f"{s.slices_per_s:.1f}",
             "sweep": f"{s.sweep_time_s:.2f} s" if s.sweep_time_s else "—",
             "frames": f"{s.frames_lost} / {s.frames_corrupt}  (of {s.frames:,})",

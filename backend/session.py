@@ -155,6 +155,8 @@ class SessionStats:
     samples_per_s: float = 0.0
     robot_errors: int = 0            # ERROR messages from the robot
     since_last_frame_s: float = math.inf
+    lidar_mode: str = ""             # the scan mode of a link that reads a LIDAR itself (rplidar://)
+    lidar_samples_per_s: float = 0.0  # the samples per second that link decodes
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -849,6 +851,7 @@ class RobotSession:
         span = min(RATE_WINDOW_S, max(now - recent[0][0], 1e-9)) if recent else 0.0
         latest = self.planar.get()
         last = self._last_frame_t
+        lidar = getattr(self.link, "lidar_stats", lambda: None)()
         return SessionStats(
             frames=d.frames, frames_lost=d.lost_frames, frames_corrupt=d.bad_frames,
             frames_unknown=d.unknown_frames, discarded_bytes=d.discarded_bytes, bytes_received=d.bytes,
@@ -863,6 +866,7 @@ class RobotSession:
             samples_per_s=sum(n for _, n in recent) / span if span else 0.0,
             robot_errors=self._robot_errors,
             since_last_frame_s=math.inf if last is None else max(0.0, now - last),
+            lidar_mode=lidar.mode if lidar else "", lidar_samples_per_s=lidar.samples_per_s if lidar else 0.0,
         )
 
     @property

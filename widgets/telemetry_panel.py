@@ -13,6 +13,7 @@ from widgets.status import ElidedLabel
 ROWS = (
     ("link", "Link"),
     ("samples", "Samples/s"),
+    ("lidar", "LIDAR scan"),  # a link that reads the LIDAR itself (rplidar://): mode, samples/s
     ("slices", "Slices/s"),
     ("sweep", "Sweep time"),
     ("frames", "Frames lost / corrupt"),

@@ -116,7 +116,9 @@ class A1Model:
         # the samples depend on simulated time only — not on how it is cut into steps.
         self._rng_period, self._rng_drop, self._rng_range, self._rng_angle = rng.spawn(4)
         self.rotations = 0  # completed rotations
-        self._k = 0  # index of the next sample (its time is k / sample_rate)
+        self._k = 0  # index of the next sample (its time is t0 + (k - k0) / sample_rate)
+        self.sample_rate_hz = spec.sample_rate_hz
+        self._k0, self._t0 = 0, 0.0
         self._rot_start = 0.0
         self._period = self._draw_period()
         self._first = True
@@ -130,11 +132,18 @@ class A1Model:
         jitter = self.spec.rotation_jitter * self._rng_period.standard_normal()
         return (1.0 / self.spec.rotation_hz) * (1.0 + max(-0.5, min(0.5, jitter)))
 
+    def set_sample_rate(self, rate_hz: float, t: float) -> None:
+        """Sample at `rate_hz` from time t on (an A1 switching scan mode); the samples before t
+        are skipped, as when a scan starts."""
+        self.timing(t)
+        self.sample_rate_hz = float(rate_hz)
+        self._k0, self._t0 = self._k, float(t)
+
     def timing(self, t_end: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Times, true A1 angles (degrees, 0…360) and start flags of the samples before t_end."""
-        rate = self.spec.sample_rate_hz
-        k_end = max(self._k, math.ceil(t_end * rate - 1e-9))
-        times = np.arange(self._k, k_end) / rate
+        rate = self.sample_rate_hz
+        k_end = max(self._k, self._k0 + math.ceil((t_end - self._t0) * rate - 1e-9))
+        times = self._t0 + (np.arange(self._k, k_end) - self._k0) / rate
         self._k = k_end
         angles = np.empty(times.size)
         start = np.zeros(times.size, dtype=bool)
@@ -154,32 +163,26 @@ class A1Model:
             i = j
         return times, angles, start
 
-    def advance(self, t_end: float, scene: Scene, mount: Mount, pose, alpha_deg_at) -> A1Samples:
+    def advance(self, t_end: float, scene: Scene, mount: Mount, pose, alpha_deg_at,
+                parallax_deg=None) -> A1Samples:
         """Samples measured up to `t_end` by an A1 on `mount` of a robot at `pose` (world).
 
         `alpha_deg_at(times)` gives the mirror tilt in degrees at each sample's time.
+        `parallax_deg(distance_m)`, if given, is the angle between the turret and the bearing
+        of a return at that distance (the A1's optics): each sample is then measured along
+        turret − parallax, found by casting twice, and its reported angle is that bearing.
         """
         times, angles, start = self.timing(t_end)
         n = times.size
         if n == 0:
             return A1Samples.empty()
         spec = self.spec
-        beta = np.radians(np.remainder(angles - spec.azimuth_deg + 180.0, 360.0) - 180.0)
         alpha = np.radians(alpha_deg_at(times))
+        path, cos_inc = self._cast(angles, alpha, scene, mount, pose)
+        if parallax_deg is not None:
+            angles = np.remainder(angles - parallax_deg(np.where(np.isfinite(path), path, 0.0)), 360.0)
+            path, cos_inc = self._cast(angles, alpha, scene, mount, pose)
 
-        mirror = mount.mirror
-        on_mirror, to_mirror, reflected = mirror_rays(mirror, alpha, beta)
-        incident = np.stack((-np.cos(beta), np.sin(beta), np.zeros(n)), axis=-1)
-        # Ray start and direction in the LIDAR frame: the mirror point for reflected rays.
-        origin_l = np.where(on_mirror[:, None], to_mirror[:, None] * incident, 0.0)
-        dir_l = np.where(on_mirror[:, None], reflected, incident)
-        rotation, translation = world_transform(mount, pose)
-        origins = origin_l @ rotation.T + translation
-        dirs = dir_l @ rotation.T
-        distance, hit_id, normal = scene.cast_with_normals(origins, dirs)
-        path = distance + np.where(on_mirror, to_mirror, 0.0)
-
-        cos_inc = np.abs(np.einsum("nk,nk->n", dirs, normal))
         grazing_cos = math.cos(math.radians(GRAZING_START_DEG))
         p_drop = spec.dropout_rate + np.clip((grazing_cos - cos_inc) / grazing_cos, 0.0, 1.0)
         dropped = (~np.isfinite(path)) | (path > RANGE_MAX_M) | (path < RANGE_MIN_M) | (self._rng_drop.random(n) < p_drop)
@@ -191,6 +194,28 @@ class A1Model:
         quality = np.where(dropped, 0, np.clip(np.round(10 + 37 * cos_inc * (1 - finite / RANGE_MAX_M)), 1, 47))
 
         reported = angles + spec.angle_jitter_deg * self._rng_angle.standard_normal(n)
-        # The jitter never moves a sample across the rotation's 0° (its start flag stays true).
-        angle_q6 = np.clip(np.round(reported * 64.0), 0, 360 * 64 - 1).astype(np.uint16)
+        if parallax_deg is None:
+            # The jitter never moves a sample across the rotation's 0° (its start flag stays true).
+            angle_q6 = np.clip(np.round(reported * 64.0), 0, 360 * 64 - 1).astype(np.uint16)
+        else:  # bearings wrap: the rotation's first samples lie just below 360°
+            angle_q6 = (np.round(reported * 64.0).astype(np.int64) % (360 * 64)).astype(np.uint16)
         return A1Samples(times, start, quality.astype(np.uint8), angle_q6, distance_q2)
+
+    def _cast(self, angles, alpha, scene: Scene, mount: Mount, pose):
+        """(path length, |cos incidence|) of rays at A1 angles `angles` (degrees), mirror tilt
+        `alpha` (radians)."""
+        n = angles.size
+        beta = np.radians(np.remainder(angles - self.spec.azimuth_deg + 180.0, 360.0) - 180.0)
+        mirror = mount.mirror
+        on_mirror, to_mirror, reflected = mirror_rays(mirror, alpha, beta)
+        incident = np.stack((-np.cos(beta), np.sin(beta), np.zeros(n)), axis=-1)
+        # Ray start and direction in the LIDAR frame: the mirror point for reflected rays.
+        origin_l = np.where(on_mirror[:, None], to_mirror[:, None] * incident, 0.0)
+        dir_l = np.where(on_mirror[:, None], reflected, incident)
+        rotation, translation = world_transform(mount, pose)
+        origins = origin_l @ rotation.T + translation
+        dirs = dir_l @ rotation.T
+        distance, hit_id, normal = scene.cast_with_normals(origins, dirs)
+        path = distance + np.where(on_mirror, to_mirror, 0.0)
+        cos_inc = np.abs(np.einsum("nk,nk->n", dirs, normal))
+        return path, cos_inc

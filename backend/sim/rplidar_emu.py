@@ -1,92 +1,222 @@
 """`mirrorscan-rplidar-emu`: an RPLIDAR A1 on a pseudo-terminal, measuring the demo scene.
 
     $ mirrorscan-rplidar-emu [--scene demo] [--seed 0] [--alpha DEG] [--rate-hz 7.5]
+                             [--firmware 1.29|1.24|1.15]
     /dev/pts/7                      ← first stdout line: open this as the A1's serial port
 
 The emulated A1 stands on the scene's rig at the robot's start pose, with the mirror fixed at
 --alpha degrees (0: the mirror passes rays on in the scan plane), and answers the Slamtec
-protocol (backend.rplidar): GET_INFO, GET_HEALTH, GET_SAMPLERATE, SCAN and FORCE_SCAN (samples
-streamed in real time, paced to the wall clock, from the A1 model of backend.sim.lidar), STOP,
-RESET (stops and prints the A1's boot banner).  Unknown commands, EXPRESS_SCAN and the A2's
-motor-PWM command `A5 F0 02 94 02 C1` are ignored, as an A1 does.  DTR (the motor line on USB
-adapters) cannot be set on a pty; host libraries that set it need the work-around in
+protocol (backend.rplidar, docs/rplidar.md) as an A1 with that firmware does:
+
+* every firmware: GET_INFO, GET_HEALTH, SCAN / FORCE_SCAN, STOP, RESET (the boot banner);
+* 1.24 and 1.29 add GET_SAMPLERATE, EXPRESS_SCAN and GET_LIDAR_CONF with the scan modes of
+  `FIRMWARES` (1.29: Standard and Sensitivity, the typical one, in ultra capsules at
+  ≈ 7 940 samples/s; 1.24: Standard, Express, Boost); EXPRESS_SCAN with working mode 0 gives
+  the legacy express capsules at 4 000 samples/s;
+* the accessory-board commands (motor PWM `A5 F0 …`, GET_ACC_BOARD_FLAG `A5 FF …`) and any
+  command the firmware lacks are ignored, as an A1 does: no answer.
+
+Samples are streamed in real time, paced to the wall clock, from the A1 model of
+backend.sim.lidar.  After STOP the A1 takes no request for 1 ms, after RESET for 2 ms (then it
+prints its banner); what it had measured but not yet sent is dropped.  DTR (the motor line on
+USB adapters) cannot be set on a pty; host libraries that set it need the work-around in
 docs/simulator.md.  SIGTERM / SIGINT end it cleanly.
 """
 from __future__ import annotations
 
 import argparse
 import hashlib
+import math
 import os
 import select
 import signal
+import struct
 import sys
 import time
 import tty
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from backend import rplidar
-from backend.rplidar import Command
+from backend.rplidar import Command, ConfType, DataType, ScanMode
 
 from .lidar import A1Model
 from .scene import Scene, SceneError, load_scene
 
 A1_INFO_MODEL = 0x18  # A1M8
-A1_FIRMWARE = (1, 29)  # major, minor
 A1_HARDWARE = 7
-BOOT_BANNER = b"RP LIDAR System.\r\nFirmware Ver 1.29 - rtm, HW Ver 7\r\nModel: 18\r\n"
 POLL_S = 0.005
 BACKLOG_MAX = 32 * 1024  # ≈ 3 s of samples held for a slow reader, then the oldest are lost
+STOP_SETTLE_S = 0.001  # after STOP the A1 takes the next request 1 ms later
+RESET_BOOT_S = 0.002  # after RESET it boots for 2 ms, then prints its banner
+MAX_DISTANCE_M = 12.0
+LEGACY_EXPRESS_US = 250  # EXPRESS_SCAN working mode 0 (and every mode before firmware 1.24)
+CAPSULE_BATCH_S = 0.02  # capsule scans are measured in 20 ms steps (a capsule is 8–12 ms)
+
+_BASE = frozenset({Command.STOP, Command.RESET, Command.SCAN, Command.FORCE_SCAN,
+                   Command.GET_INFO, Command.GET_HEALTH})
+_LATER = _BASE | {Command.GET_SAMPLERATE, Command.EXPRESS_SCAN, Command.GET_LIDAR_CONF}
+
+
+@dataclass(frozen=True)
+class A1Firmware:
+    """What one firmware version answers. `modes` are its GET_LIDAR_CONF scan modes (none
+    before 1.24); Standard's µs per sample is the scene's `sample_rate_hz`."""
+
+    version: tuple[int, int]
+    commands: frozenset
+    modes: tuple[ScanMode, ...] = ()
+    typical: int = 0
+
+
+def _mode(i, name, us, answer_type):
+    return ScanMode(i, name, us, MAX_DISTANCE_M, answer_type)
+
+
+FIRMWARES = {
+    "1.15": A1Firmware((1, 15), _BASE),
+    "1.24": A1Firmware((1, 24), _LATER, (_mode(0, "Standard", 500, DataType.SCAN),
+                                         _mode(1, "Express", 250, DataType.EXPRESS_SCAN),
+                                         _mode(2, "Boost", 125, DataType.ULTRA_SCAN)), typical=2),
+    "1.29": A1Firmware((1, 29), _LATER, (_mode(0, "Standard", 500, DataType.SCAN),
+                                         _mode(1, "Sensitivity", 126, DataType.ULTRA_SCAN)), typical=1),
+}
+LEGACY_EXPRESS = _mode(0, "Express (legacy)", LEGACY_EXPRESS_US, DataType.EXPRESS_SCAN)
+
+
+def boot_banner(version: tuple[int, int] = (1, 29)) -> bytes:
+    return f"RP LIDAR System.\r\nFirmware Ver {version[0]}.{version[1]:02d} - rtm, HW Ver {A1_HARDWARE}\r\nModel: 18\r\n".encode()
+
+
+BOOT_BANNER = boot_banner()
 
 
 class EmulatedA1:
-    """The device side of an A1, sans-I/O: `receive(data, t)` → reply bytes, `poll(t)` → the
-    scan samples measured up to time t (empty unless scanning)."""
+    """The device side of an A1, sans-I/O: `receive(data, t)` → reply bytes, `poll(t)` → what
+    it sends up to time t (scan data while scanning, a boot banner when due)."""
 
-    def __init__(self, scene: Scene, seed: int = 0, alpha_deg: float = 0.0, rotation_hz: float | None = None):
+    def __init__(self, scene: Scene, seed: int = 0, alpha_deg: float = 0.0, rotation_hz: float | None = None,
+                 firmware: str = "1.29"):
+        if firmware not in FIRMWARES:
+            raise ValueError(f"firmware {firmware!r}: expected one of {', '.join(FIRMWARES)}")
         spec = scene.lidar if rotation_hz is None else replace(scene.lidar, rotation_hz=rotation_hz)
         self.scene = scene
         self.alpha_deg = float(alpha_deg)
         self.model = A1Model(spec, np.random.default_rng(seed))
         self.parser = rplidar.DeviceParser()
-        self.scanning = False
+        self.firmware = FIRMWARES[firmware]
+        standard_us = 1e6 / spec.sample_rate_hz
+        self.modes = tuple(replace(m, us_per_sample=standard_us) if m.answer_type == DataType.SCAN else m
+                           for m in self.firmware.modes)
+        self.standard = _mode(0, "Standard", standard_us, DataType.SCAN)
+        self.scan: ScanMode | None = None  # the scan in progress
         self.samples_sent = 0
+        self.stops = 0  # STOPs and RESETs heard: what was not sent by then is dropped
+        self.lost_requests = 0  # heard while settling after STOP or booting after RESET
+        self.unsupported_requests = 0  # A1 commands this firmware does not have
         digest = hashlib.sha256(f"mirrorscan A1 emulator {seed}".encode()).digest()
-        self.info = rplidar.DeviceInfo(A1_INFO_MODEL, A1_FIRMWARE[1], A1_FIRMWARE[0], A1_HARDWARE, digest[:16])
+        major, minor = self.firmware.version
+        self.info = rplidar.DeviceInfo(A1_INFO_MODEL, minor, major, A1_HARDWARE, digest[:16])
         self._t = 0.0
+        self._writer: rplidar.CapsuleWriter | None = None
+        self._deaf_until = -math.inf
+        self._banner_at: float | None = None
+
+    @property
+    def scanning(self) -> bool:
+        return self.scan is not None
 
     def receive(self, data: bytes, t: float) -> bytes:
-        """Requests from the host at time t → the bytes the A1 answers (before any new samples)."""
+        """Requests from the host at time t → the bytes the A1 answers (after what it had
+        measured before they arrived)."""
         out = bytearray(self.poll(t))
         for req in self.parser.feed(data):
-            if req.cmd == Command.GET_INFO:
-                out += rplidar.INFO_DESCRIPTOR + rplidar.encode_info(self.info)
-            elif req.cmd == Command.GET_HEALTH:
-                out += rplidar.HEALTH_DESCRIPTOR + rplidar.encode_health(rplidar.DeviceHealth(rplidar.HealthStatus.GOOD, 0))
-            elif req.cmd == Command.GET_SAMPLERATE:
-                us = int(round(1e6 / self.model.spec.sample_rate_hz))
-                out += rplidar.SAMPLERATE_DESCRIPTOR + rplidar.encode_samplerate(rplidar.SampleRate(us, us // 2))
-            elif req.cmd in (Command.SCAN, Command.FORCE_SCAN):
-                self.model.timing(t)  # the motor kept turning: skip what was not measured
-                self._t = t
-                self.scanning = True
-                out += rplidar.SCAN_DESCRIPTOR
-            elif req.cmd == Command.STOP:
-                self.scanning = False
-            elif req.cmd == Command.RESET:
-                self.scanning = False
-                out += BOOT_BANNER
-            # EXPRESS_SCAN is not emulated: no answer, as for any command an A1 ignores.
+            if t < self._deaf_until:
+                self.lost_requests += 1
+            elif req.cmd not in self.firmware.commands:
+                self.unsupported_requests += 1
+            else:
+                out += self._answer(req, t)
         return bytes(out)
 
-    def poll(self, t: float) -> bytes:
-        if not self.scanning or t <= self._t:
+    def _answer(self, req: rplidar.Request, t: float) -> bytes:
+        cmd = req.cmd
+        if cmd == Command.GET_INFO:
+            return rplidar.INFO_DESCRIPTOR + rplidar.encode_info(self.info)
+        if cmd == Command.GET_HEALTH:
+            return rplidar.HEALTH_DESCRIPTOR + rplidar.encode_health(rplidar.DeviceHealth(rplidar.HealthStatus.GOOD, 0))
+        if cmd == Command.GET_SAMPLERATE:
+            rate = rplidar.SampleRate(round(self.standard.us_per_sample), LEGACY_EXPRESS_US)
+            return rplidar.SAMPLERATE_DESCRIPTOR + rplidar.encode_samplerate(rate)
+        if cmd in (Command.SCAN, Command.FORCE_SCAN):
+            return self._start(self.standard, t)
+        if cmd == Command.EXPRESS_SCAN:
+            mode = self._express_mode(req.payload[0] if req.payload else 0)
+            return b"" if mode is None else self._start(mode, t)
+        if cmd == Command.GET_LIDAR_CONF:
+            asked = rplidar.parse_lidar_conf_request(req.payload)
+            return b"" if asked is None else rplidar.encode_lidar_conf(asked[0], self._conf(*asked))
+        if cmd in (Command.STOP, Command.RESET):
+            self.scan, self._writer = None, None
+            self.stops += 1
+            self._deaf_until = t + (STOP_SETTLE_S if cmd == Command.STOP else RESET_BOOT_S)
+            if cmd == Command.RESET:
+                self._banner_at = self._deaf_until
+        return b""
+
+    def _express_mode(self, working_mode: int) -> ScanMode | None:
+        """The scan EXPRESS_SCAN starts: mode 0 (or any, before GET_LIDAR_CONF existed) is the
+        legacy express scan; another is that conf scan mode (None: no such mode, no answer)."""
+        if working_mode == 0 or not self.modes:
+            return LEGACY_EXPRESS
+        if working_mode < len(self.modes) and self.modes[working_mode].answer_type != DataType.SCAN:
+            return self.modes[working_mode]
+        return None
+
+    def _conf(self, conf_type: int, mode_id: int) -> bytes:
+        """GET_LIDAR_CONF data; empty for an entry this A1 does not have."""
+        if conf_type == ConfType.SCAN_MODE_COUNT:
+            return struct.pack("<H", len(self.modes))
+        if conf_type == ConfType.SCAN_MODE_TYPICAL:
+            return struct.pack("<H", self.firmware.typical)
+        if mode_id >= len(self.modes):
             return b""
+        mode = self.modes[mode_id]
+        if conf_type == ConfType.SCAN_MODE_US_PER_SAMPLE:
+            return struct.pack("<I", round(mode.us_per_sample * 256))
+        if conf_type == ConfType.SCAN_MODE_MAX_DISTANCE:
+            return struct.pack("<I", round(mode.max_distance_m * 256))
+        if conf_type == ConfType.SCAN_MODE_ANS_TYPE:
+            return bytes((mode.answer_type,))
+        if conf_type == ConfType.SCAN_MODE_NAME:
+            return mode.name.encode("ascii") + b"\0"
+        return b""
+
+    def _start(self, mode: ScanMode, t: float) -> bytes:
+        if self.model.sample_rate_hz != mode.samples_per_s:
+            self.model.set_sample_rate(mode.samples_per_s, t)
+        else:
+            self.model.timing(t)  # the motor kept turning: skip what was not measured
+        self._t = t
+        self.scan = mode
+        capsules = mode.answer_type != DataType.SCAN
+        self._writer = rplidar.CapsuleWriter(mode.answer_type) if capsules else None
+        return rplidar.SCAN_DESCRIPTORS[mode.answer_type]
+
+    def poll(self, t: float) -> bytes:
+        if self._banner_at is not None and t >= self._banner_at:
+            self._banner_at = None
+            return boot_banner(self.firmware.version)
+        if self.scan is None or t <= self._t or (self._writer is not None and t < self._t + CAPSULE_BATCH_S):
+            return b""
+        parallax = None if self._writer is None else rplidar.angle_offset_deg
         s = self.model.advance(t, self.scene, self.scene.mount, self.scene.robot.start,
-                               lambda times: np.full(np.shape(times), self.alpha_deg))
+                               lambda times: np.full(np.shape(times), self.alpha_deg), parallax_deg=parallax)
         self._t = t
         self.samples_sent += len(s)
+        if self._writer is not None:
+            return self._writer.add(s.angle_q6, s.distance_q2)
         return rplidar.encode_samples(s.start_flag, s.quality, s.angle_q6, s.distance_q2)
 
 
@@ -97,6 +227,8 @@ def _parse_args(argv):
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--alpha", type=float, default=0.0, help="fixed mirror tilt in degrees (default 0)")
     p.add_argument("--rate-hz", type=float, default=None, help="rotation rate, 5.5–10 Hz (default: the scene's, 7.5)")
+    p.add_argument("--firmware", default="1.29", choices=sorted(FIRMWARES),
+                   help="firmware to emulate: 1.29 (default), 1.24, or 1.15 (SCAN only)")
     args = p.parse_args(argv)
     if args.rate_hz is not None and not 5.5 <= args.rate_hz <= 10.0:
         p.error(f"--rate-hz {args.rate_hz}: the A1 turns at 5.5–10 Hz")
@@ -112,7 +244,8 @@ def main(argv=None) -> int:
     except SceneError as exc:
         print(f"mirrorscan-rplidar-emu: {exc}", file=sys.stderr)
         return 2
-    device = EmulatedA1(scene, seed=args.seed, alpha_deg=args.alpha, rotation_hz=args.rate_hz)
+    device = EmulatedA1(scene, seed=args.seed, alpha_deg=args.alpha, rotation_hz=args.rate_hz,
+                        firmware=args.firmware)
 
     master, slave = os.openpty()
     tty.setraw(master)
@@ -135,7 +268,11 @@ def main(argv=None) -> int:
                     data = os.read(master, 4096)
                 except OSError:  # EAGAIN, EINTR, or EIO while nobody has the slave open
                     data = b""
-                backlog += device.receive(data, now)
+                stops = device.stops
+                reply = device.receive(data, now)
+                if device.stops != stops:  # STOP / RESET: what the A1 had not sent is never sent
+                    backlog.clear()
+                backlog += reply
             backlog += device.poll(now)
             if backlog:
                 try:
@@ -148,7 +285,8 @@ def main(argv=None) -> int:
     finally:
         os.close(master)
         os.close(slave)
-    print(f"stopped: {device.samples_sent} samples measured, {dropped} bytes unread", file=sys.stderr)
+    print(f"stopped: {device.samples_sent} samples measured, {dropped} bytes unread, "
+          f"{device.lost_requests} requests too soon after STOP/RESET", file=sys.stderr)
     return 0
 
 
