@@ -494,12 +494,6 @@ def decode_ultra_capsules(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return angle.ravel(), dist_q2.ravel()
 
 
-def _pack_capsule(start_q6: int, first: bool, body: bytes) -> bytes:
-    tail = struct.pack("<H", (start_q6 % Q6_TURN) | (0x8000 if first else 0)) + body
-    cs = _xor(tail)
-    return bytes((0xA0 | (cs & 0xF), 0x50 | (cs >> 4))) + tail
-
-
 class CapsuleWriter:
     """Device side of EXPRESS_SCAN: sample bearings and distances in, capsules out.
 
@@ -523,41 +517,53 @@ class CapsuleWriter:
         """Samples (bearing q6, distance q2) in; the capsules they complete out."""
         self._bearing = np.concatenate((self._bearing, np.asarray(angle_q6, np.int64)))
         self._dist = np.concatenate((self._dist, np.asarray(distance_q2, np.int64)))
-        out = []
-        while len(self._bearing) > self.n:
-            out.append(self._capsule(self._bearing[: self.n + 1], self._dist[: self.n + 1]))
-            self._bearing, self._dist = self._bearing[self.n :], self._dist[self.n :]
-        return b"".join(out)
+        n = self.n
+        k = (len(self._bearing) - 1) // n  # capsules whose successor's first sample is known
+        if k <= 0:
+            return b""
+        take = np.arange(k)[:, None] * n + np.arange(n + 1)  # each with the next one's first
+        rows = self._capsules(self._bearing[take], self._dist[take])
+        self._bearing, self._dist = self._bearing[k * n :], self._dist[k * n :]
+        return rows.tobytes()
 
-    def _capsule(self, bearing: np.ndarray, dist_q2: np.ndarray) -> bytes:
-        """One capsule from n + 1 samples (the last is the next capsule's first)."""
+    def _capsules(self, bearing: np.ndarray, dist_q2: np.ndarray) -> np.ndarray:
+        """(k, size) capsule bytes from (k, n + 1) samples (the last of a row: the next one's first)."""
         mm = np.clip((dist_q2 + 2) >> 2, 0, 0x3FFF)
-        ends = mm[[0, -1]]
-        if self.data_type == DataType.ULTRA_SCAN:  # the host compensates with what it decodes
+        ends = mm[:, [0, -1]]
+        ultra = self.data_type == DataType.ULTRA_SCAN
+        if ultra:  # the host compensates with the distance it decodes
             ends = varbitscale_decode(varbitscale_encode(ends))[0]
-        raw_ends = (bearing[[0, -1]] << 10) + ultra_angle_offset_q16(ends << 2)
+        raw_ends = (bearing[:, [0, -1]] << 10) + ultra_angle_offset_q16(ends << 2)
         start = ((raw_ends + 512) >> 10) % Q6_TURN
-        first = self.capsules == 0
-        self.capsules += 1
-        if self.data_type == DataType.ULTRA_SCAN:
-            return _pack_capsule(int(start[0]), first, self._ultra_body(mm))
-        raw = _raw_angles_q16(start[:1], start[1:], self.n)[0]
-        return _pack_capsule(int(start[0]), first, self._legacy_body(raw, bearing[:-1], mm[:-1]))
+        if ultra:
+            body = self._ultra_body(mm).view(np.uint8).reshape(len(mm), -1)
+        else:
+            raw = _raw_angles_q16(start[:, 0], start[:, 1], self.n)
+            body = self._legacy_body(raw, bearing[:, :-1], mm[:, :-1])
+        word = start[:, 0].copy()
+        if self.capsules == 0:
+            word[0] |= 0x8000  # the first capsule of the scan
+        self.capsules += len(mm)
+        rows = np.empty((len(mm), 4 + body.shape[1]), np.uint8)
+        rows[:, 2], rows[:, 3], rows[:, 4:] = word & 0xFF, word >> 8, body
+        cs = _capsule_checksum(rows)
+        rows[:, 0], rows[:, 1] = 0xA0 | (cs & 0xF), 0x50 | (cs >> 4)
+        return rows
 
     @staticmethod
-    def _legacy_body(raw_q16: np.ndarray, bearing_q6: np.ndarray, mm: np.ndarray) -> bytes:
+    def _legacy_body(raw_q16: np.ndarray, bearing_q6: np.ndarray, mm: np.ndarray) -> np.ndarray:
         lag = (raw_q16 - (bearing_q6 << 10) + (180 << 16)) % (360 << 16) - (180 << 16)
         off = np.clip((lag + 4096) >> 13, 0, 63)  # dθ in q3, 0…7.875° as the SDK reads it
         word = (mm << 2) | (off >> 4)
-        d1, d2, o1, o2 = word[0::2], word[1::2], off[0::2], off[1::2]
-        cab = np.stack((d1 & 0xFF, d1 >> 8, d2 & 0xFF, d2 >> 8, (o1 & 0xF) | (o2 & 0xF) << 4), axis=1)
-        return cab.astype(np.uint8).tobytes()
+        d1, d2, o1, o2 = word[:, 0::2], word[:, 1::2], off[:, 0::2], off[:, 1::2]
+        cab = np.stack((d1 & 0xFF, d1 >> 8, d2 & 0xFF, d2 >> 8, (o1 & 0xF) | (o2 & 0xF) << 4), axis=2)
+        return cab.reshape(len(mm), -1).astype(np.uint8)
 
     @staticmethod
-    def _ultra_body(mm: np.ndarray) -> bytes:
-        code = varbitscale_encode(mm[0::3])  # 33: this capsule's cabins and the next one's first
+    def _ultra_body(mm: np.ndarray) -> np.ndarray:
+        code = varbitscale_encode(mm[:, 0::3])  # 33 a row: its cabins' and the next one's first
         m, s = varbitscale_decode(code)
-        m1, s1, m2, s2 = m[:-1], s[:-1], m[1:], s[1:]
+        m1, s1, m2, s2 = m[:, :-1], s[:, :-1], m[:, 1:], s[:, 1:]
         borrow = (m1 == 0) & (m2 != 0)
         base1, s1 = np.where(borrow, m2, m1), np.where(borrow, s2, s1)
 
@@ -567,10 +573,8 @@ class CapsuleWriter:
             ok = (target > 0) & (p >= -511) & (p <= 510) & (base + p * step > 0)
             return np.where(ok, p, -512) & 0x3FF
 
-        p1 = predict(mm[1:-1:3], base1, s1)
-        p2 = predict(mm[2::3], m2, s2)
-        word = code[:-1] | p1 << 12 | p2 << 22
-        return word.astype("<u4").tobytes()
+        word = code[:, :-1] | predict(mm[:, 1:-1:3], base1, s1) << 12 | predict(mm[:, 2::3], m2, s2) << 22
+        return np.ascontiguousarray(word.astype("<u4"))
 
 
 # --------------------------------------------------------------------------- host parser
@@ -619,15 +623,15 @@ def _parse_body(data_type: int, body: bytes):
 def _sample_starts(seg: np.ndarray) -> tuple[np.ndarray, int, int]:
     """Apply the resync rule to ``seg``: (sample start offsets, bytes used, bytes dropped).
 
-    A sample may start at offset i when ((b[i] ^ b[i] >> 1) & 1) == 1 and b[i+1] & 1 == 1;
-    an offset that fails drops one byte. Runs of good samples are taken in one step, so
-    the per-sample work is NumPy's.
+    A sample may start at offset i when ((b[i] ^ b[i] >> 1) & 1) == 1, b[i+1] & 1 == 1 and
+    its angle is below 360° (b[i+2] < 0xB4); an offset that fails drops one byte. Runs of
+    good samples are taken in one step, so the per-sample work is NumPy's.
     """
     n_full = len(seg) - (SAMPLE_LEN - 1)  # offsets with a whole sample behind them
     if n_full <= 0:
         return np.empty(0, dtype=np.intp), 0, 0
-    b0, b1 = seg[:n_full], seg[1 : n_full + 1]
-    valid = (((b0 ^ (b0 >> 1)) & 1) == 1) & ((b1 & 1) == 1)
+    b0, b1, b2 = seg[:n_full], seg[1 : n_full + 1], seg[2 : n_full + 2]
+    valid = (((b0 ^ (b0 >> 1)) & 1) == 1) & ((b1 & 1) == 1) & (b2 < (Q6_TURN << 1) >> 8)
     runs, i, dropped = [], 0, 0
     while i < n_full:
         aligned = valid[i:n_full:SAMPLE_LEN]

@@ -246,3 +246,198 @@ def test_device_parser_finds_requests_after_garbage(commands, garbage):
     )
     got = r.DeviceParser().feed(stream)
     assert [q.cmd for q in got] == commands
+
+
+# ----------------------------------------------------------------- GET_LIDAR_CONF, express
+
+
+def test_conf_and_express_request_layouts():
+    # What Slamtec's SDK 2.1.0 sends first to an A1 (the desired motor speed, type 0x01).
+    assert r.lidar_conf_request(r.ConfType.DESIRED_ROT_FREQ) == bytes.fromhex("a584040100000024")
+    assert r.lidar_conf_request(r.ConfType.SCAN_MODE_COUNT) == bytes.fromhex("a584047000000055")
+    assert r.lidar_conf_request(r.ConfType.SCAN_MODE_US_PER_SAMPLE, 1) == bytes.fromhex("a5840671000000010057")
+    padded = r.lidar_conf_request(r.ConfType.SCAN_MODE_TYPICAL, pad_to=36)
+    assert padded[:7] == bytes.fromhex("a584247c000000") and len(padded) == 3 + 36 + 1
+    assert r.express_scan_request(1) == bytes.fromhex("a58205010000000023")
+    assert r.parse_lidar_conf_request(bytes.fromhex("7100000001002233")) == (0x71, 1)
+    assert r.parse_lidar_conf_request(bytes.fromhex("7c000000")) == (0x7C, 0)
+    assert r.parse_lidar_conf_request(b"\x70\x00") is None
+
+
+def test_capsule_and_conf_descriptor_layouts():
+    assert r.EXPRESS_DESCRIPTOR == bytes.fromhex("a55a5400004082")
+    assert r.ULTRA_DESCRIPTOR == bytes.fromhex("a55a8400004084")
+    assert r.encode_lidar_conf(0x70, b"\x02\x00") == bytes.fromhex("a55a0600000020" "70000000" "0200")
+    with pytest.raises(ValueError):
+        r.encode_lidar_conf(0x7F, bytes(r.CONF_DATA_MAX + 1))
+
+
+def test_conf_answers_are_events():
+    stream = (
+        r.encode_lidar_conf(r.ConfType.SCAN_MODE_COUNT, b"\x02\x00")
+        + r.encode_lidar_conf(r.ConfType.SCAN_MODE_US_PER_SAMPLE, (126 << 8).to_bytes(4, "little"))
+        + r.encode_lidar_conf(r.ConfType.SCAN_MODE_NAME, b"Sensitivity\0")
+        + r.encode_lidar_conf(r.ConfType.DESIRED_ROT_FREQ)  # not supported: no data
+    )
+    parser = r.HostParser()
+    confs = [e for e in feed_all(parser, stream, 5) if isinstance(e, r.LidarConf)]
+    assert [c.conf_type for c in confs] == [0x70, 0x71, 0x7F, 0x01]
+    assert confs[0].integer() == 2 and confs[1].q8() == 126.0 and confs[2].text() == "Sensitivity"
+    assert confs[3].data == b"" and confs[3].integer() is None and confs[3].q8() is None
+    assert parser.dropped_bytes == 0 and not parser.scanning
+
+
+def test_varbitscale_code_steps():
+    mm, shift = r.varbitscale_decode([0, 511, 512, 513, 1280, 1792, 3328, 4095])
+    assert mm.tolist() == [0, 511, 512, 514, 2048, 4096, 16384, 16384 + 767 * 16]
+    assert shift.tolist() == [0, 0, 1, 1, 2, 3, 4, 4]
+
+
+@given(st.integers(0, 16000))
+def test_varbitscale_encodes_to_the_nearest_step(mm):
+    back, shift = r.varbitscale_decode(r.varbitscale_encode([mm]))
+    assert abs(int(back[0]) - mm) <= (1 << int(shift[0])) // 2
+
+
+def test_ultra_angle_compensation_grows_with_distance():
+    d_m = np.array([0.3, 0.72, 1.0, 2.0, 5.0, 12.0])
+    deg = r.angle_offset_deg(d_m)
+    assert np.all(np.diff(deg) > 0) and 1.0 < deg[0] and deg[-1] < 8.0
+    assert deg[2] == pytest.approx(6.657, abs=0.01)  # 1 m: 8° − 1.34° (k2 = 24 → 24 · 64 q16 rad)
+    assert r.angle_offset_deg([0.0])[0] == pytest.approx(7.5, abs=0.01)  # no return: the mean
+
+
+def _capsule(start_q6: int, body: bytes, first: bool = False) -> bytes:
+    """A capsule built by hand from the documented layout (not with the module's packer)."""
+    tail = ((start_q6 | (0x8000 if first else 0)).to_bytes(2, "little")) + body
+    cs = 0
+    for b in tail:
+        cs ^= b
+    return bytes((0xA0 | (cs & 0xF), 0x50 | (cs >> 4))) + tail
+
+
+def test_legacy_capsule_decodes_as_documented():
+    # Cabin 0: 1000 mm with dθ = 2° (q3 16: low nibble 0, high bits 1 in the distance word),
+    # then no return; the next capsule starts 1° later (1/32° a sample).
+    cabin = (1000 << 2 | 16 >> 4).to_bytes(2, "little") + (0).to_bytes(2, "little") + bytes((16 & 0xF,))
+    a = _capsule(640, cabin + bytes(5 * 15), first=True)
+    b = _capsule(704, bytes(80))
+    c = _capsule(768, bytes(80))
+    parser = r.HostParser()
+    batches = samples_of(parser.feed(r.EXPRESS_DESCRIPTOR + a + b + c))
+    got = joined(batches)
+    assert len(got["angle_q6"]) == 64  # a and b; c waits for its successor
+    assert got["angle_q6"][0] == 8 * 64  # 10° − 2°
+    assert got["distance_q2"][0] == 4000 and got["quality"][0] == r.CAPSULE_QUALITY
+    assert got["distance_q2"][1] == 0 and got["quality"][1] == 0
+    assert got["angle_q6"][1] == 640 + 2  # 10° + 1/32°, no compensation
+    assert got["angle_q6"][32] == 704  # b's first sample, 11°
+    assert parser.dropped_bytes == 0
+
+
+def test_ultra_capsule_decodes_as_documented():
+    def word(major, p1, p2):
+        return (major | (p1 & 0x3FF) << 12 | (p2 & 0x3FF) << 22).to_bytes(4, "little")
+
+    # Cabin 0: 1000 mm (code 756, 2 mm steps), +10 steps, then the next cabin's 2000 mm − 3 steps.
+    body = word(756, 10, -3) + word(1256, -512, -512) + bytes(4 * 30)
+    a = _capsule(640, body)
+    b = _capsule(640 + 3 * 64, bytes(128))  # 3° on: 1/32° a sample
+    got = joined(samples_of(r.HostParser().feed(r.ULTRA_DESCRIPTOR + a + b)))
+    assert (got["distance_q2"][:6] // 4).tolist() == [1000, 1020, 1994, 2000, 0, 0]
+    expected = (640 * 1024 + np.arange(3) * 2048 - r.ultra_angle_offset_q16(got["distance_q2"][:3])) >> 10
+    assert got["angle_q6"][:3].tolist() == expected.tolist()
+    assert got["angle_q6"][0] == 213  # ⌊(10° − 6.657° at 1 m) · 64⌋
+
+
+def _turret_scan(rng, n, step_deg):
+    """Bearings and distances as a spinning A1 measures them: the turret turns evenly, each
+    return seen at turret − its distance's compensation; distances smooth, with dropouts."""
+    turret = (rng.uniform(0, 360) + step_deg * np.arange(n)) % 360
+    walk = np.cumsum(rng.normal(0, 0.01, n))
+    dist_m = np.clip(2.0 + walk + 1.5 * np.sin(np.arange(n) / 40), 0.3, 11.0)
+    dist_m[rng.random(n) < 0.03] = 0.0
+    bearing = np.round((turret - r.angle_offset_deg(dist_m)) % 360 * 64).astype(np.int64) % r.Q6_TURN
+    return bearing, np.round(dist_m * 4000).astype(np.int64)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.sampled_from([r.DataType.EXPRESS_SCAN, r.DataType.ULTRA_SCAN]),
+       st.integers(0, 2**32 - 1), st.integers(7, 400))
+def test_capsule_round_trip_in_any_chunking(kind, seed, step):
+    rng = np.random.default_rng(seed)
+    n = 1200
+    bearing, dist_q2 = _turret_scan(rng, n, 360 * 7.5 / 7937)
+    writer = r.CapsuleWriter(kind)
+    data = writer.add(bearing[:500], dist_q2[:500]) + writer.add(bearing[500:], dist_q2[500:])
+    parser = r.HostParser()
+    got = joined(samples_of(feed_all(parser, r.SCAN_DESCRIPTORS[kind] + data, step)))
+    m = len(got["angle_q6"])
+    assert m == (n // writer.n - 1) * writer.n  # all but the last capsule (waits for its successor)
+    assert parser.dropped_bytes == 0 and parser.samples == m
+    err = (got["angle_q6"].astype(int) - bearing[:m] + 180 * 64) % r.Q6_TURN - 180 * 64
+    back = got["distance_q2"].astype(int)
+    both = (back > 0) & (dist_q2[:m] > 0)
+    assert np.abs(err[both]).max() <= 6  # within 0.1°
+    true = dist_q2[:m][both]
+    # legacy: 1 mm; ultra: half a step of the cabin's scale (1–8 mm, ≤ d / 512 + 1 mm)
+    tol_mm = 0.5 if kind == r.DataType.EXPRESS_SCAN else true / 4 / 512 + 1
+    assert np.all(np.abs(back[both] - true) <= 4 * tol_mm + 2)
+    assert np.all(back[dist_q2[:m] == 0] == 0)  # no return stays no return
+    assert both.sum() >= 0.95 * (dist_q2[:m] > 0).sum()  # few returns lost to the format
+
+
+def test_capsule_start_flags_and_first_capsule():
+    rng = np.random.default_rng(4)
+    bearing, dist_q2 = _turret_scan(rng, 4000, 360 * 7.5 / 4000)
+    writer = r.CapsuleWriter(r.DataType.EXPRESS_SCAN)
+    data = writer.add(bearing, dist_q2)
+    got = joined(samples_of(r.HostParser().feed(r.EXPRESS_DESCRIPTOR + data)))
+    a = got["angle_q6"].astype(int)
+    wraps = np.flatnonzero(np.diff(a) < -180 * 64) + 1
+    assert got["start_flag"].nonzero()[0].tolist() == wraps.tolist() and len(wraps) >= 6
+    # A capsule flagged as a scan's first ends what came before: its predecessor is dropped.
+    second = r.CapsuleWriter(r.DataType.EXPRESS_SCAN).add(bearing[:200], dist_q2[:200])
+    parser = r.HostParser()
+    n_before = len(joined(samples_of(parser.feed(r.EXPRESS_DESCRIPTOR + data[:84 * 10])))["angle_q6"])
+    n_after = len(joined(samples_of(parser.feed(second)))["angle_q6"])
+    assert n_before == 9 * 32 and n_after == 5 * 32  # 6 new capsules; the old 10th is lost
+
+
+@pytest.mark.parametrize("kind", [r.DataType.EXPRESS_SCAN, r.DataType.ULTRA_SCAN])
+def test_capsule_stream_resyncs_after_garbage_and_a_lost_byte(kind):
+    rng = np.random.default_rng(9)
+    bearing, dist_q2 = _turret_scan(rng, 3000, 0.5)
+    writer = r.CapsuleWriter(kind)
+    data = bytearray(writer.add(bearing, dist_q2))
+    size = len(data) // writer.capsules
+    clean = joined(samples_of(r.HostParser().feed(r.SCAN_DESCRIPTORS[kind] + bytes(data))))
+    garbage = bytes(17)  # 0x00 never passes the 0xA sync nibble
+    damaged = data[: 5 * size] + garbage + data[5 * size : 12 * size] + data[12 * size + 1 :]
+    parser = r.HostParser()
+    got = joined(samples_of(feed_all(parser, r.SCAN_DESCRIPTORS[kind] + bytes(damaged), 97)))
+    n = writer.n
+    # Capsule 4 (before the garbage) and 11, 12 (before and with the lost byte) are lost.
+    assert len(got["angle_q6"]) == len(clean["angle_q6"]) - 3 * n
+    assert got["angle_q6"][: 4 * n].tolist() == clean["angle_q6"][: 4 * n].tolist()
+    assert got["angle_q6"][-n:].tolist() == clean["angle_q6"][-n:].tolist()
+    assert parser.dropped_bytes == len(garbage) + size - 1
+
+
+def test_capsule_writer_rejects_other_types():
+    with pytest.raises(ValueError):
+        r.CapsuleWriter(r.DataType.SCAN)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.sampled_from(sorted(r.SCAN_DESCRIPTORS.values())), st.binary(max_size=2000),
+       st.integers(1, 300))
+def test_host_parser_never_raises_on_garbage_in_any_scan(descriptor, data, step):
+    parser = r.HostParser()
+    events = feed_all(parser, descriptor + data, step)
+    events += feed_all(parser, r.encode_lidar_conf(0x7F, b"Boost\0") + data[:50], step)
+    for batch in samples_of(events):
+        assert len(batch.start_flag) == len(batch.quality) == len(batch.distance_q2) == len(batch)
+        assert batch.angle_q6.max(initial=0) < r.Q6_TURN and batch.quality.max(initial=0) <= 63
+    assert 0 <= parser.dropped_bytes <= len(data) + 50
+    assert any(isinstance(e, r.LidarConf) and e.text() == "Boost" for e in events)

@@ -38,12 +38,16 @@ class Sink:
             return [m for m in self.messages if isinstance(m, cls)]
 
     def wait_for(self, predicate, timeout=5.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if predicate():
-                return True
-            time.sleep(0.02)
-        return False
+        return wait_for(predicate, timeout)
+
+
+def wait_for(predicate, timeout=5.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
 
 
 @pytest.fixture
@@ -114,14 +118,26 @@ def test_3d_slices_at_the_fixed_angle_match_the_demo_scene(emulator, links):
     assert sink.decoder.stats.bad_frames == 0 and sink.decoder.stats.lost_frames == 0
 
 
-def test_2d_mode_sends_only_planar_scans_and_answers_config(emulator, links):
+@pytest.mark.parametrize("mode, scan, per_turn", [
+    ("", "Sensitivity", (1000, 1070)),  # the default: the typical mode, 126 µs a sample
+    ("express", "Express", (500, 540)),
+    ("standard", "Standard", (240, 290)),
+])
+def test_2d_mode_sends_only_planar_scans_and_answers_config(emulator, links, mode, scan, per_turn):
     _, path = emulator()
-    link, sink = start_link(links, f"rplidar://{path}")
+    link, sink = start_link(links, f"rplidar://{path}" + (f"?mode={mode}" if mode else ""))
+    connected = link.clock()
+    assert link.scan_mode.name == scan and not link.fallback
     assert sink.wait_for(lambda: len({c.rotation for c in sink.of(wire.PlanarScan)}) >= 4)
     assert sink.of(wire.ScanSlice) == []
     rotation = sorted({c.rotation for c in sink.of(wire.PlanarScan)})[2]
     beta = np.concatenate([c.beta_q6() for c in sink.of(wire.PlanarScan) if c.rotation == rotation]) / 64
-    assert 240 <= beta.size <= 290 and np.abs(beta).min() < 1.5  # the whole turn, mirror side included
+    assert per_turn[0] <= beta.size <= per_turn[1] and np.abs(beta).min() < 1.5  # the whole turn
+    assert sink.wait_for(lambda: link.clock() > connected + 2.2)  # a whole rate window
+    stats = link.lidar_stats()
+    assert stats.mode == scan and stats.firmware == "1.29" and stats.dropped_bytes == 0
+    assert stats.samples_per_s == pytest.approx(stats.nominal_samples_per_s, rel=0.25)
+    assert f"{scan} scan" in sink.states[-1][1]  # the connected line names the scan
     link.write(wire.encode(wire.ConfigSet(9, wire.ScanConfig(-1000, 1000, 0, 2000, 100, 20, 2, 1))))
     assert sink.wait_for(lambda: any(m.config_id == 9 for m in sink.of(wire.ConfigApplied)))
     applied = [m for m in sink.of(wire.ConfigApplied) if m.config_id == 9][0]
@@ -129,6 +145,36 @@ def test_2d_mode_sends_only_planar_scans_and_answers_config(emulator, links):
     assert "alpha_max_cdeg" in applied.clamped_fields()
     assert sink.wait_for(lambda: sink.of(wire.Telemetry) and sink.of(wire.Telemetry)[-1].rotations >= 3)
     assert sink.of(wire.Heartbeat)
+
+
+@pytest.mark.parametrize("firmware, mode, scan, fallback", [
+    ("1.24", "", "Boost", ""),
+    ("1.24", "express", "Express", ""),
+    ("1.15", "", "Standard", "firmware 1.15 has no express scan"),
+    ("1.15", "boost", "Standard", "firmware 1.15 has no express scan"),
+])
+def test_older_firmware(emulator, links, firmware, mode, scan, fallback):
+    _, path = emulator("--firmware", firmware)
+    link, sink = start_link(links, f"rplidar://{path}" + (f"?mode={mode}" if mode else ""))
+    assert (link.scan_mode.name, link.fallback) == (scan, fallback)
+    assert link.device.firmware == firmware
+    assert sink.wait_for(lambda: len({c.rotation for c in sink.of(wire.PlanarScan)}) >= 3)
+    if fallback:
+        assert fallback in sink.states[-1][1]
+    assert link.scan_mode.samples_per_s == pytest.approx({"Boost": 8000, "Express": 4000, "Standard": 2000}[scan])
+
+
+def test_session_stats_carry_the_lidar_scan(emulator, links):
+    from backend.session import RobotSession
+
+    _, path = emulator()
+    session = RobotSession(open_link(f"rplidar://{path}"))
+    links.append(session.link)
+    session.start()
+    assert wait_for(lambda: session.stats().lidar_samples_per_s > 5000, timeout=6)
+    stats = session.stats()
+    assert stats.lidar_mode == "Sensitivity" and stats.lidar_samples_per_s < 9000
+    assert RobotSession(open_link("sim://demo")).stats().lidar_mode == ""  # a robot: none
 
 
 def test_stalled_scan_is_restarted(emulator, links):
@@ -169,6 +215,7 @@ def test_vanished_port_is_lost_then_reconnected(emulator, links, tmp_path):
     ("rplidar:///dev/ttyUSB0?alpha=abc", "bad alpha 'abc'"),
     ("rplidar:///dev/ttyUSB0?alpha=90", "bad alpha '90'"),
     ("rplidar:///dev/ttyUSB0?baud=fast", "bad baud rate"),
+    ("rplidar:///dev/ttyUSB0?mode=turbo", "bad mode 'turbo'"),
 ])
 def test_bad_uris(uri, message):
     with pytest.raises(LinkError, match=message):

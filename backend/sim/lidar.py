@@ -38,6 +38,7 @@ from .scene import LidarSpec, Scene
 RANGE_MIN_M = 0.15
 RANGE_MAX_M = 12.0
 GRAZING_START_DEG = 70.0
+PARALLAX_BINS = 720  # turret-angle bins of the parallax learnt from the previous rotation
 
 
 @dataclass
@@ -119,6 +120,7 @@ class A1Model:
         self._k = 0  # index of the next sample (its time is t0 + (k - k0) / sample_rate)
         self.sample_rate_hz = spec.sample_rate_hz
         self._k0, self._t0 = 0, 0.0
+        self._parallax: np.ndarray | None = None  # degrees, per turret-angle bin
         self._rot_start = 0.0
         self._period = self._draw_period()
         self._first = True
@@ -170,7 +172,9 @@ class A1Model:
         `alpha_deg_at(times)` gives the mirror tilt in degrees at each sample's time.
         `parallax_deg(distance_m)`, if given, is the angle between the turret and the bearing
         of a return at that distance (the A1's optics): each sample is then measured along
-        turret − parallax, found by casting twice, and its reported angle is that bearing.
+        turret − parallax and its reported angle is that bearing. The parallax is taken from
+        what the previous rotation saw at that turret angle (0.5° bins), so one cast a sample
+        does; the bearing and the distance always belong together.
         """
         times, angles, start = self.timing(t_end)
         n = times.size
@@ -178,10 +182,14 @@ class A1Model:
             return A1Samples.empty()
         spec = self.spec
         alpha = np.radians(alpha_deg_at(times))
+        if parallax_deg is not None:
+            if self._parallax is None:
+                self._parallax = np.full(PARALLAX_BINS, float(parallax_deg(np.array([2.0]))[0]))
+            bins = (angles * (PARALLAX_BINS / 360.0)).astype(np.int64) % PARALLAX_BINS
+            angles = np.remainder(angles - self._parallax[bins], 360.0)
         path, cos_inc = self._cast(angles, alpha, scene, mount, pose)
         if parallax_deg is not None:
-            angles = np.remainder(angles - parallax_deg(np.where(np.isfinite(path), path, 0.0)), 360.0)
-            path, cos_inc = self._cast(angles, alpha, scene, mount, pose)
+            self._parallax[bins] = parallax_deg(np.where(np.isfinite(path), path, 0.0))
 
         grazing_cos = math.cos(math.radians(GRAZING_START_DEG))
         p_drop = spec.dropout_rate + np.clip((grazing_cos - cos_inc) / grazing_cos, 0.0, 1.0)

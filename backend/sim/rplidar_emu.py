@@ -17,8 +17,9 @@ protocol (backend.rplidar, docs/rplidar.md) as an A1 with that firmware does:
   command the firmware lacks are ignored, as an A1 does: no answer.
 
 Samples are streamed in real time, paced to the wall clock, from the A1 model of
-backend.sim.lidar.  After STOP the A1 takes no request for 1 ms, after RESET for 2 ms (then it
-prints its banner); what it had measured but not yet sent is dropped.  DTR (the motor line on
+backend.sim.lidar.  After STOP the A1 takes the next request 1 ms later; after RESET it boots
+for 2 ms (requests meanwhile are lost), then prints its banner; what it had measured but not
+yet sent is dropped.  DTR (the motor line on
 USB adapters) cannot be set on a pty; host libraries that set it need the work-around in
 docs/simulator.md.  SIGTERM / SIGINT end it cleanly.
 """
@@ -52,7 +53,7 @@ STOP_SETTLE_S = 0.001  # after STOP the A1 takes the next request 1 ms later
 RESET_BOOT_S = 0.002  # after RESET it boots for 2 ms, then prints its banner
 MAX_DISTANCE_M = 12.0
 LEGACY_EXPRESS_US = 250  # EXPRESS_SCAN working mode 0 (and every mode before firmware 1.24)
-CAPSULE_BATCH_S = 0.02  # capsule scans are measured in 20 ms steps (a capsule is 8–12 ms)
+MEASURE_STEP_S = 0.02  # scans are measured in 20 ms steps (a capsule is 8–16 ms): less CPU
 
 _BASE = frozenset({Command.STOP, Command.RESET, Command.SCAN, Command.FORCE_SCAN,
                    Command.GET_INFO, Command.GET_HEALTH})
@@ -113,14 +114,16 @@ class EmulatedA1:
         self.scan: ScanMode | None = None  # the scan in progress
         self.samples_sent = 0
         self.stops = 0  # STOPs and RESETs heard: what was not sent by then is dropped
-        self.lost_requests = 0  # heard while settling after STOP or booting after RESET
+        self.lost_requests = 0  # heard while booting after RESET
         self.unsupported_requests = 0  # A1 commands this firmware does not have
         digest = hashlib.sha256(f"mirrorscan A1 emulator {seed}".encode()).digest()
         major, minor = self.firmware.version
         self.info = rplidar.DeviceInfo(A1_INFO_MODEL, minor, major, A1_HARDWARE, digest[:16])
         self._t = 0.0
         self._writer: rplidar.CapsuleWriter | None = None
-        self._deaf_until = -math.inf
+        self._settle_until = -math.inf  # after STOP: requests wait until then
+        self._boot_until = -math.inf  # after RESET: requests are lost until then
+        self._deferred: list[rplidar.Request] = []
         self._banner_at: float | None = None
 
     @property
@@ -132,12 +135,25 @@ class EmulatedA1:
         measured before they arrived)."""
         out = bytearray(self.poll(t))
         for req in self.parser.feed(data):
-            if t < self._deaf_until:
+            if t < self._boot_until:
                 self.lost_requests += 1
-            elif req.cmd not in self.firmware.commands:
-                self.unsupported_requests += 1
+            elif t < self._settle_until or self._deferred:
+                self._deferred.append(req)  # still stopping: taken when it is done
             else:
-                out += self._answer(req, t)
+                out += self._handle(req, t)
+        return bytes(out)
+
+    def _handle(self, req: rplidar.Request, t: float) -> bytes:
+        if req.cmd not in self.firmware.commands:
+            self.unsupported_requests += 1
+            return b""
+        return self._answer(req, t)
+
+    def _take_deferred(self, t: float) -> bytes:
+        out = bytearray()
+        while self._deferred and t >= self._settle_until:
+            at = max(self._settle_until, self._t)
+            out += self._handle(self._deferred.pop(0), at)
         return bytes(out)
 
     def _answer(self, req: rplidar.Request, t: float) -> bytes:
@@ -160,9 +176,11 @@ class EmulatedA1:
         if cmd in (Command.STOP, Command.RESET):
             self.scan, self._writer = None, None
             self.stops += 1
-            self._deaf_until = t + (STOP_SETTLE_S if cmd == Command.STOP else RESET_BOOT_S)
-            if cmd == Command.RESET:
-                self._banner_at = self._deaf_until
+            if cmd == Command.STOP:
+                self._settle_until = t + STOP_SETTLE_S
+            else:
+                self._boot_until = self._banner_at = t + RESET_BOOT_S
+                self._deferred.clear()
         return b""
 
     def _express_mode(self, working_mode: int) -> ScanMode | None:
@@ -208,7 +226,11 @@ class EmulatedA1:
         if self._banner_at is not None and t >= self._banner_at:
             self._banner_at = None
             return boot_banner(self.firmware.version)
-        if self.scan is None or t <= self._t or (self._writer is not None and t < self._t + CAPSULE_BATCH_S):
+        deferred = self._take_deferred(t)
+        return deferred + self._measure(t)
+
+    def _measure(self, t: float) -> bytes:
+        if self.scan is None or t < self._t + MEASURE_STEP_S:
             return b""
         parallax = None if self._writer is None else rplidar.angle_offset_deg
         s = self.model.advance(t, self.scene, self.scene.mount, self.scene.robot.start,
@@ -286,7 +308,7 @@ def main(argv=None) -> int:
         os.close(master)
         os.close(slave)
     print(f"stopped: {device.samples_sent} samples measured, {dropped} bytes unread, "
-          f"{device.lost_requests} requests too soon after STOP/RESET", file=sys.stderr)
+          f"{device.lost_requests} requests lost while booting after RESET", file=sys.stderr)
     return 0
 
 
