@@ -24,7 +24,7 @@ _F32 = np.float32
 
 DEFAULT_POINT_BUDGET = 100_000
 """At most this many points are drawn: GLScatterPlotItem costs per point on the GUI thread
-(≈ 20–28 fps at 100k on llvmpipe, REFERENCE.md §4), so more are decimated evenly."""
+(≈ 20–28 fps at 100k on llvmpipe, docs/terminal.md), so more are decimated evenly."""
 
 FRUSTUM_REACH_M = 2.5
 

@@ -35,7 +35,7 @@ from typing import Callable, Protocol
 
 from PySide6 import QtCore
 
-POLL_HZ = 25  # QGroundControl's joystick rate while moving (REFERENCE.md §5)
+POLL_HZ = 25  # QGroundControl's joystick rate while moving (docs/terminal.md, gamepad)
 DEADZONE = 0.15  # stick deflection (0…1) that counts as "not touched": pads drift by ≈ 0.05–0.1
 NO_SUPPORT = "no gamepad support (pip install mirrorscan[gamepad])"
 

@@ -48,7 +48,7 @@ TELEMETRY_PERIOD_S = 0.25  # the figures change slower than the points: 4 Hz is 
 TOPVIEW_PERIOD_S = 0.1  # the plan view is redrawn at ≤ 10 Hz: on a software renderer each repaint
 # costs the GUI thread, and the occupancy image changes at perception's rate anyway
 GAMEPAD_START_MS = 300  # open the gamepad after the window is up (importing pygame takes ≈ 0.3 s)
-LINK_CAPACITY_BYTES_S = 11_520  # 115200 baud 8N1, the robot's UART (REFERENCE.md §3)
+LINK_CAPACITY_BYTES_S = 11_520  # 115200 baud 8N1, the robot's UART (docs/protocol.md)
 BOX_RGBA = (1.0, 0.7, 0.2, 1.0)  # obstacle outside the corridor: amber
 BOX_BLOCKING_RGBA = (1.0, 0.25, 0.15, 1.0)  # in the corridor: red
 _KEY_USERS = (QtWidgets.QAbstractSlider, QtWidgets.QComboBox, QtWidgets.QAbstractItemView)

@@ -2,7 +2,7 @@
 
 Frames (docs/geometry.md has the derivation, the errata and the error bound):
 
-* **LIDAR frame** (the paper's Fig. 5, REFERENCE.md §1): origin O at the LIDAR's optical
+* **LIDAR frame** (the paper's Fig. 5, docs/geometry.md): origin O at the LIDAR's optical
   centre, scan plane z = 0, z up the rotation axis.  A sample at rotation angle β leaves along
   I(β) = (−cos β, sin β, 0).  The mirror turns about its *hinge line* x = −|OH|, z = 0 (along y);
   α is its tilt against the scan plane, its normal n = (−sin α, 0, −cos α).

@@ -42,7 +42,7 @@ HARNESS = SIM_DIR / "build" / "avrsim"
 F_CPU = 16_000_000
 CHANNEL_VERSION = 1
 
-# Board facts (firmware/src/board.h).
+# Board facts (firmware/mirrorscan/src/board.h).
 SERVO_US_AT_ALPHA0 = 1000.0
 SERVO_US_PER_DEG = 10.0
 SERVO_US_VALID = (544.0, 2400.0)

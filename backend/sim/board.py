@@ -1,4 +1,4 @@
-"""Board constants of the robot, mirrored from docs/protocol.md (and `firmware/src/board.h`).
+"""Board constants of the robot, mirrored from docs/protocol.md (and `firmware/mirrorscan/src/board.h`).
 
 The firmware model (`backend.sim.firmware_model`) applies exactly these rules, so the virtual
 robot clamps, times out and reports like the Uno will.  A :class:`Board` bundles them so a link
@@ -24,7 +24,7 @@ MAX_SPEED_MM_S = 500
 MAX_TURN_MRAD_S = 2000
 WHEEL_TRACK_M = 0.25
 WHEEL_TRACK_MM = 250
-# A wheel at PWM 255 runs at MAX_SPEED_MM_S (firmware/src/motors.h): a wheel's speed
+# A wheel at PWM 255 runs at MAX_SPEED_MM_S (firmware/mirrorscan/src/motors.h): a wheel's speed
 # v = speed ± turn·track/2 maps to pwm = round(v · 255 / MAX_SPEED_MM_S), clamped to ±255.
 PWM_MAX = 255
 

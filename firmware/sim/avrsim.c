@@ -54,7 +54,7 @@
 #define CHANNEL_VERSION 1
 #define F_CPU_HZ 16000000u
 
-/* Pins (firmware/src/board.h): port letter and bit of each Uno pin the world touches. */
+/* Pins (firmware/mirrorscan/src/board.h): port letter and bit of each Uno pin the world touches. */
 #define PIN_SOFT_RX 2  /* PD2 <- HC-05 TXD (we bit-bang) */
 #define PIN_SOFT_TX 3  /* PD3 -> A1 RX (we decode) */
 #define PIN_MOTOCTL 4  /* PD4 */
