@@ -47,7 +47,8 @@ def test_cluttered_room_no_contact_and_the_clearance_kept(seed):
 @pytest.mark.parametrize("seed", SEEDS)
 def test_a_gap_narrower_than_the_robot_is_a_stop_never_contact(seed):
     scene, facts = scenegen.gap(random.Random(seed), passable=False)
-    run, report = drive(scene, facts, seconds=40)
+    # searching along the wall for a way through ends 20 s after the goal last came nearer
+    run, report = drive(scene, facts, seconds=70)
     assert report["collision_count"] == 0, report["collisions"]
     track = run.world_track()
     assert track[:, 1].max() < facts["wall_x"]          # never through the wall
