@@ -432,7 +432,7 @@ class Terminal(QtCore.QObject):
 
     def set_speed_limit(self, max_speed_mm_s: int) -> None:
         for robot in self.robots.values():
-            robot.session.arbiter.set_limits(max_speed_mm_s=max_speed_mm_s)
+            robot.session.arbiter.set_speed_cap(max_speed_mm_s)
 
     def estop(self) -> None:
         """E-stop every connected robot, not only the selected one: the operator means all."""

@@ -158,6 +158,7 @@ class Arbiter:
     def __init__(self, limits: Limits | None = None, auto: AutoParams | None = None,
                  manual_timeout_s: float = 0.5, listener: Listener | None = None):
         self.limits = limits or Limits()
+        self.speed_cap_mm_s = math.inf   # the operator's speed limit, under the profile's
         self.policy = AvoidancePolicy(auto)
         self.manual_timeout_s = manual_timeout_s
         self._listeners: list[Listener] = [listener] if listener else []
@@ -260,7 +261,7 @@ class Arbiter:
                 ok = False
             else:
                 lim = self.limits
-                self._setpoint = (_clamp(speed_mm_s, lim.max_speed_mm_s), _clamp(turn_mrad_s, lim.max_turn_mrad_s))
+                self._setpoint = (_clamp(speed_mm_s, self._max_speed()), _clamp(turn_mrad_s, lim.max_turn_mrad_s))
                 self._setpoint_t = now
                 if self._stale_reported:
                     self._emit(now, "control", "manual input resumed", {})
@@ -322,6 +323,16 @@ class Arbiter:
             self.limits = Limits(**{**self.limits.__dict__, **{k: float(v) for k, v in changes.items()}})
             return self.limits
 
+    def set_speed_cap(self, max_speed_mm_s: float) -> None:
+        """The operator's speed limit (the drive panel's slider): it can lower the profile's
+        ``max_speed_mm_s``, never raise it (that stays the profile's)."""
+        if not (math.isfinite(max_speed_mm_s) and max_speed_mm_s > 0):
+            raise ValueError(f"speed cap must be a number > 0 mm/s, got {max_speed_mm_s!r}")
+        self.speed_cap_mm_s = float(max_speed_mm_s)
+
+    def _max_speed(self) -> float:
+        return min(self.limits.max_speed_mm_s, self.speed_cap_mm_s)
+
     def set_auto(self, **changes) -> AutoParams:
         """Change AUTO parameters by keyword (e.g. ``goal_xy=(4.0, 0.0)``); resets the policy."""
         with self._lock:
@@ -340,7 +351,7 @@ class Arbiter:
                 self._speed = self._turn = 0.0
             else:
                 lim = self.limits
-                speed = _clamp(target[0], lim.max_speed_mm_s)
+                speed = _clamp(target[0], self._max_speed())
                 turn = _clamp(target[1], lim.max_turn_mrad_s)
                 braking = speed * self._speed < 0 or abs(speed) < abs(self._speed)
                 rate = lim.max_decel_mm_s2 if braking else lim.max_accel_mm_s2

@@ -49,7 +49,7 @@ CALL_TIMEOUT_S = 30.0       # no request should take this long; if one does, the
 DEFAULT_GATEWAY = "backend.gateway:Gateway"
 _PACKAGE_ROOT = str(Path(__file__).resolve().parent.parent)  # so the child imports this backend
 ARBITER_COMMANDS = frozenset({"take_manual", "stop", "engage_auto", "manual_setpoint",
-                              "set_limits", "estop", "reset_estop"})
+                              "set_limits", "set_speed_cap", "estop", "reset_estop"})
 
 
 class BackendGone(LinkError):

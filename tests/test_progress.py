@@ -87,3 +87,24 @@ def test_a_gap_the_robots_watchdog_saw_restarts_from_standstill_and_ends_manual(
     arbiter.take_manual(t + 3.01)
     arbiter.manual_setpoint(300, 0, t + 3.01)
     assert arbiter.command(t + 3.0 + DT).speed_mm_s == pytest.approx(600 * DT, abs=1)  # from 0 again
+
+
+def test_the_operators_speed_limit_lowers_the_profiles_never_raises_it():
+    from backend.control import Limits
+    arbiter = Arbiter(limits=Limits(max_speed_mm_s=150))
+    arbiter.set_speed_cap(400)           # the slider above the profile: the profile holds
+    arbiter.take_manual(0.0)
+    t = 0.0
+    for _ in range(40):
+        t += DT
+        arbiter.manual_setpoint(500, 0, t)
+        arbiter.command(t)
+    assert arbiter.last_command.speed_mm_s == 150
+    arbiter.set_speed_cap(100)           # below it: the slider holds
+    for _ in range(20):
+        t += DT
+        arbiter.manual_setpoint(500, 0, t)
+        arbiter.command(t)
+    assert arbiter.last_command.speed_mm_s == 100
+    with pytest.raises(ValueError):
+        arbiter.set_speed_cap(float("nan"))

@@ -42,42 +42,24 @@ def _holds(qtbot, window, mode: Mode) -> bool:
 def test_switches_out_of_manual_hold(qtbot, window, key_held):
     connect_sim(qtbot, window, speed=4)
     drive, target = window.drive, window.view3d.gl
-    held = {"MANUAL→AUTO": 0, "MANUAL→IDLE": 0, "AUTO→MANUAL→AUTO": 0}
+    # (name, the key held in MANUAL, the button clicked, the mode that must hold); run in this
+    # order each try: MANUAL → AUTO, AUTO → MANUAL → AUTO, MANUAL → IDLE (un-toggling)
+    switches = [("MANUAL→AUTO", QtCore.Qt.Key_Up, drive.auto_button, Mode.AUTO),
+                ("AUTO→MANUAL→AUTO", QtCore.Qt.Key_Left, drive.auto_button, Mode.AUTO),
+                ("MANUAL→IDLE", QtCore.Qt.Key_Up, drive.override_button, Mode.IDLE)]
+    held = dict.fromkeys(name for name, *_ in switches, 0)
     for _ in range(TRIES):
-        # MANUAL → AUTO
-        _click(qtbot, drive.override_button)
-        _wait_mode(qtbot, window, Mode.MANUAL)
-        if key_held:
-            QTest.keyPress(target, QtCore.Qt.Key_Up)
-            qtbot.wait(60)
-        _click(qtbot, drive.auto_button)
-        held["MANUAL→AUTO"] += _holds(qtbot, window, Mode.AUTO)
-        if key_held:
-            QTest.keyRelease(target, QtCore.Qt.Key_Up)
-
-        # AUTO → MANUAL → AUTO
-        _click(qtbot, drive.override_button)
-        _wait_mode(qtbot, window, Mode.MANUAL)
-        if key_held:
-            QTest.keyPress(target, QtCore.Qt.Key_Left)
-            qtbot.wait(60)
-        _click(qtbot, drive.auto_button)
-        held["AUTO→MANUAL→AUTO"] += _holds(qtbot, window, Mode.AUTO)
-        if key_held:
-            QTest.keyRelease(target, QtCore.Qt.Key_Left)
-
-        # MANUAL → IDLE (un-toggling Manual override)
-        _click(qtbot, drive.override_button)
-        _wait_mode(qtbot, window, Mode.MANUAL)
-        if key_held:
-            QTest.keyPress(target, QtCore.Qt.Key_Up)
-            qtbot.wait(60)
-        _click(qtbot, drive.override_button)
-        held["MANUAL→IDLE"] += _holds(qtbot, window, Mode.IDLE)
-        if key_held:
-            QTest.keyRelease(target, QtCore.Qt.Key_Up)
-    assert held == {k: TRIES for k in held}
-    # Nothing bounced: no transition back into MANUAL that the operator did not ask for.
+        for name, key, button, mode in switches:
+            _click(qtbot, drive.override_button)
+            _wait_mode(qtbot, window, Mode.MANUAL)
+            if key_held:
+                QTest.keyPress(target, key)
+                qtbot.wait(60)
+            _click(qtbot, button)
+            held[name] += _holds(qtbot, window, mode)
+            if key_held:
+                QTest.keyRelease(target, key)
+    assert held == dict.fromkeys(held, TRIES)
     # Nothing bounced: exactly the six transitions asked for per try, each by the operator.
     transitions = list(window.terminal.current().session.arbiter.transitions)
     assert [t["to"] for t in transitions] == ["MANUAL", "AUTO", "MANUAL", "AUTO", "MANUAL", "IDLE"] * TRIES
