@@ -156,14 +156,14 @@ class MainWindow(QtWidgets.QMainWindow):
         for key, title, widget, area in (
             ("scan", "Scan window", self.scan_panel, QtCore.Qt.LeftDockWidgetArea),
             ("telemetry", "Telemetry", self.telemetry, QtCore.Qt.LeftDockWidgetArea),
-            ("profile", "Robot", self.profile_panel, QtCore.Qt.LeftDockWidgetArea),
+            ("profile", "Robot", self.profile_panel, QtCore.Qt.RightDockWidgetArea),
             ("drive", "Drive", self.drive, QtCore.Qt.RightDockWidgetArea),
             ("topview", "Top view", self.topview, QtCore.Qt.RightDockWidgetArea),
             ("log", "Event log", self.log, QtCore.Qt.BottomDockWidgetArea),
         ):
             dock = QtWidgets.QDockWidget(title, self)
             dock.setObjectName(f"dock_{key}")
-            if key == "scan":
+            if key in ("scan", "profile"):
                 scroll = QtWidgets.QScrollArea()
                 scroll.setWidgetResizable(True)
                 scroll.setWidget(widget)
@@ -209,8 +209,8 @@ class MainWindow(QtWidgets.QMainWindow):
             if self.dockWidgetArea(dock) != self._dock_areas[key]:  # moved to another side
                 self.addDockWidget(self._dock_areas[key], dock)
             dock.show()
-        self.tabifyDockWidget(self.docks["telemetry"], self.docks["profile"])
-        self.docks["telemetry"].raise_()
+        self.tabifyDockWidget(self.docks["topview"], self.docks["profile"])  # a tab behind the top view
+        self.docks["topview"].raise_()
         self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Horizontal)
         self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [430, 320], QtCore.Qt.Vertical)
         self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Vertical)
@@ -388,7 +388,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.connection.show_state(style, text)
         show_status(self.link_status, f"{snap.name}: {text}")
         self._show_config(frame.robot, snap)
-        if snap.t >= self._mode_event_t:  # never an older mode over one a transition showed
+        if snap.t > self._mode_event_t:  # never an older mode over one a transition showed (a
+            # snapshot of the same link instant may predate it: the clock steps in 10 ms)
             self._show_mode(snap.mode.value)
         self.drive.show_command(int(snap.drive.speed_mm_s), int(snap.drive.turn_mrad_s))
         if snap.t - self._last_telemetry_t >= TELEMETRY_PERIOD_S or snap.t < self._last_telemetry_t:

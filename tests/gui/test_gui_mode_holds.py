@@ -47,7 +47,7 @@ def test_switches_out_of_manual_hold(qtbot, window, key_held):
     switches = [("MANUAL→AUTO", QtCore.Qt.Key_Up, drive.auto_button, Mode.AUTO),
                 ("AUTO→MANUAL→AUTO", QtCore.Qt.Key_Left, drive.auto_button, Mode.AUTO),
                 ("MANUAL→IDLE", QtCore.Qt.Key_Up, drive.override_button, Mode.IDLE)]
-    held = dict.fromkeys(name for name, *_ in switches, 0)
+    held = dict.fromkeys([name for name, *_ in switches], 0)
     for _ in range(TRIES):
         for name, key, button, mode in switches:
             _click(qtbot, drive.override_button)
