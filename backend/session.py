@@ -296,7 +296,8 @@ class RobotSession:
         self.hub = hub
         self.perception_period_s = float(perception_period_s)
         self._perception_gap_s = self.perception_period_s * (PERCEPTION_MIN_GAP_S / PERCEPTION_PERIOD_S)
-        profile = profile or link.profile or default_profile or RobotProfile()
+        # getattr: a link object need not derive from Link (test doubles, tools)
+        profile = profile or getattr(link, "profile", None) or default_profile or RobotProfile()
         self.mount = mount or link.mount or profile.mount
         self.profile = replace(profile, mount=self.mount)
         self.name = name or link.uri

@@ -78,7 +78,8 @@ class SimLink(Link):
         super().__init__(uri)
         self.robot = robot
         self.mount = robot.mount
-        self.profile = profile_from_scene(robot.scene)
+        scene = getattr(robot, "scene", None)   # a stand-in robot (tests) may have none
+        self.profile = profile_from_scene(scene) if scene is not None else None
         self.scene_name = scene_name
         self._pacer = Pacer(speed)
         self._paused = not autostart
