@@ -55,6 +55,7 @@ class Frame:
     boxes_hi: np.ndarray  # (M, 3) upper corners
     boxes_blocking: np.ndarray  # (M,) bool: the obstacle is in the drive corridor
     snapshot: object = field(repr=False)  # the session snapshot this frame came from
+    boxes_near: np.ndarray | None = None  # (M,) bool: in or near the drive corridor (None: all)
 
 
 # -- colour maps (256 × 4 float32 lookup tables) ---------------------------------------------
@@ -136,6 +137,45 @@ def obstacle_boxes(obstacles) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     lo = np.array([o.lo for o in obstacles], _F32)
     hi = np.array([o.hi for o in obstacles], _F32)
     return lo, hi, np.array([o.in_corridor for o in obstacles], bool)
+
+
+NEAR_CORRIDOR_M = 0.5
+"""An obstacle matters to the drive (and gets a box in the views) when its footprint is in the
+corridor or within this of it; the rest — walls to the side, furniture across the room — is
+structure, shown by its points, the planar scan and the top view's occupancy."""
+
+
+def near_corridor(lo: np.ndarray, hi: np.ndarray, polygon: np.ndarray | None,
+                  margin_m: float = NEAR_CORRIDOR_M, spacing_m: float = 0.05) -> np.ndarray:
+    """(M,) bool: boxes whose footprint comes within ``margin_m`` of the corridor's outline or
+    lies inside it.  The outline is sampled every ``spacing_m`` (distances are good to half of
+    that); a footprint with the whole corridor inside it counts as near."""
+    lo = np.asarray(lo, _F32).reshape(-1, 3)
+    hi = np.asarray(hi, _F32).reshape(-1, 3)
+    if not len(lo) or polygon is None or len(polygon) < 2:
+        return np.zeros(len(lo), bool)
+    ring = np.asarray(polygon, np.float64).reshape(-1, 2)
+    edges = np.roll(ring, -1, axis=0) - ring
+    steps = np.maximum(1, np.ceil(np.hypot(edges[:, 0], edges[:, 1]) / spacing_m)).astype(np.intp)
+    k = np.repeat(np.arange(len(ring)), steps)
+    f = (np.arange(len(k)) - np.repeat(np.cumsum(steps) - steps, steps)) / np.repeat(steps, steps)
+    outline = ring[k] + edges[k] * f[:, None]  # (P, 2)
+    dx = np.maximum(np.maximum(lo[:, None, 0] - outline[None, :, 0], outline[None, :, 0] - hi[:, None, 0]), 0.0)
+    dy = np.maximum(np.maximum(lo[:, None, 1] - outline[None, :, 1], outline[None, :, 1] - hi[:, None, 1]), 0.0)
+    near = (dx * dx + dy * dy).min(axis=1) <= margin_m * margin_m
+    inside = _inside(ring, (lo[:, :2] + hi[:, :2]) / 2)  # a small box well inside the corridor
+    return near | inside
+
+
+def _inside(ring: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Points inside a polygon (even-odd rule), vectorised over points and edges."""
+    x, y = xy[:, None, 0], xy[:, None, 1]
+    x0, y0 = ring[None, :, 0], ring[None, :, 1]
+    x1, y1 = np.roll(ring, -1, axis=0)[None, :, 0], np.roll(ring, -1, axis=0)[None, :, 1]
+    crosses = (y0 > y) != (y1 > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        at = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+    return ((crosses & (x < at)).sum(axis=1) % 2) == 1
 
 
 def build_points(points: PointSet, pose: tuple[float, float, float], now: float,
@@ -226,4 +266,4 @@ class FramePump:
 
 
 __all__ = ["Frame", "FrameSettings", "FramePump", "build_points", "colour_points", "decimate",
-           "obstacle_boxes", "scan_frustum", "DEFAULT_POINT_BUDGET"]
+           "near_corridor", "obstacle_boxes", "scan_frustum", "DEFAULT_POINT_BUDGET", "NEAR_CORRIDOR_M"]

@@ -23,7 +23,8 @@ from dataclasses import dataclass, replace
 from PySide6 import QtCore
 
 from app.bridge import Bridge
-from app.frames import Frame, FramePump, FrameSettings, build_points, obstacle_boxes, scan_frustum
+from app.frames import (Frame, FramePump, FrameSettings, build_points, near_corridor, obstacle_boxes,
+                        scan_frustum)
 from backend.gateway import Gateway
 from backend.geometry import Mount, odom_to_robot
 from backend.links import LinkError, LinkState
@@ -63,7 +64,8 @@ def build_frame(robot: str, snapshot, settings: FrameSettings, mount: Mount,
     frustum_pending = scan_frustum(pending, mount) if pending is not None else None
     perception = snapshot.perception
     lo, hi, blocking = obstacle_boxes(perception.obstacles if perception is not None else ())
-    return Frame(robot, xyz, rgba, total, planar, frustum, frustum_pending, lo, hi, blocking, snapshot)
+    near = near_corridor(lo, hi, perception.corridor.polygon if perception is not None else None) | blocking
+    return Frame(robot, xyz, rgba, total, planar, frustum, frustum_pending, lo, hi, blocking, snapshot, near)
 
 
 AGEING_REDRAW_S = 1.0

@@ -128,6 +128,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._last_topview = -math.inf  # time.monotonic() of the last top view upload
         self._topview_stale = False  # a scene came while the top view waited for its period
         self._scene_xyz = None  # the points array of the scene drawn last (a frame's identity)
+        self._scene_frame = None  # and that frame
         self._last_bytes: tuple[float, int] | None = None
         self._loaded_config_for: str = ""
         self._shown_robot: str = ""
@@ -312,6 +313,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.terminal.set_view_options(color_by=options["color_by"], decay_s=options["decay_s"],
                                        point_budget=options["point_budget"])
         self.view3d.set_colour_scale(*colour_legend(options["color_by"], self.terminal.frame_settings))
+        frame = self._scene_frame
+        if frame is not None and not self.frozen:  # "All obstacle boxes" shows at once, new data or not
+            self._view3d_boxes(frame)
+            self._topview_boxes(frame)
 
     # -- frames (GUI thread) -----------------------------------------------------------------
     def show_frame(self, frame) -> None:
@@ -331,30 +336,46 @@ class MainWindow(QtWidgets.QMainWindow):
             return
         snap = frame.snapshot
         perception = snap.perception
-        blocking = frame.boxes_blocking
         now = time.monotonic()
         self._topview_stale = True
         if now - self._last_topview >= TOPVIEW_PERIOD_S or now < self._last_topview:
             self._last_topview = now
             self._topview_stale = False
             self.topview.set_scan(frame.planar)
-            self.topview.set_boxes(frame.boxes_lo, frame.boxes_hi, blocking)
+            self._topview_boxes(frame)
             if perception is not None:
                 self.topview.set_corridor(perception.corridor.polygon)
                 occ = perception.occupancy
                 self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)
         if not new:  # only the top view was behind
             return
-        self._scene_xyz = frame.xyz
+        self._scene_xyz, self._scene_frame = frame.xyz, frame
         self.view3d.set_points(frame.xyz, frame.rgba, frame.total_points)
         self.view3d.set_frustum(frame.frustum, frame.frustum_pending)
         self.view3d.set_planar(frame.planar)
-        colours = np.where(blocking[:, None], BOX_BLOCKING_RGBA, BOX_RGBA).astype(np.float32)
-        self.view3d.set_boxes(frame.boxes_lo, frame.boxes_hi, colours)
+        self._view3d_boxes(frame)
         if perception is not None:
             corridor = perception.corridor
             self.view3d.set_corridor(corridor.polygon, corridor.z_min, corridor.z_max)
         self.scenes_drawn += 1
+
+    def _boxes_shown(self, frame) -> np.ndarray:
+        """Which of a frame's obstacles get a box: those in or near the corridor (walls and
+        things away from the path are structure: their points, the planar scan and the top
+        view's occupancy show them), or all with the view's "All obstacle boxes"."""
+        near = frame.boxes_near
+        if near is None or self.view3d.options()["all_boxes"]:
+            return np.ones(len(frame.boxes_lo), bool)
+        return near
+
+    def _view3d_boxes(self, frame) -> None:
+        shown, blocking = self._boxes_shown(frame), frame.boxes_blocking
+        colours = np.where(blocking[shown, None], BOX_BLOCKING_RGBA, BOX_RGBA).astype(np.float32)
+        self.view3d.set_boxes(frame.boxes_lo[shown], frame.boxes_hi[shown], colours)
+
+    def _topview_boxes(self, frame) -> None:
+        shown = self._boxes_shown(frame)
+        self.topview.set_boxes(frame.boxes_lo[shown], frame.boxes_hi[shown], frame.boxes_blocking[shown])
 
     def _show_status(self, frame) -> None:
         snap = frame.snapshot

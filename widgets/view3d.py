@@ -221,6 +221,11 @@ class View3D(QtWidgets.QWidget):
         for w in (self.legend_title, self.legend_lo, self.legend_bar, self.legend_hi):
             strip.addWidget(w)
         strip.addStretch(1)
+        self._all_boxes = QtWidgets.QCheckBox("All obstacle boxes")
+        self._all_boxes.setToolTip("Off: boxes only for what is in or near the drive corridor (red: in it);\n"
+                                   "walls and things away from the path are shown by their points.\n"
+                                   "On: a box for every obstacle perception reports.")
+        strip.addWidget(self._all_boxes)
 
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -235,6 +240,7 @@ class View3D(QtWidgets.QWidget):
         self._size.valueChanged.connect(self._on_size)
         self._show_grid.toggled.connect(self._grid.setVisible)
         self._show_axes.toggled.connect(self._axes.setVisible)
+        self._all_boxes.toggled.connect(self._emit_options)
         self.set_camera("iso")
 
     # -- options ---------------------------------------------------------------------------
@@ -246,6 +252,7 @@ class View3D(QtWidgets.QWidget):
             "point_budget": int(self._budget.value()) * 1000,
             "grid": self._show_grid.isChecked(),
             "axes": self._show_axes.isChecked(),
+            "all_boxes": self._all_boxes.isChecked(),
         }
 
     def set_options(self, options: dict) -> None:
@@ -260,7 +267,7 @@ class View3D(QtWidgets.QWidget):
             except (KeyError, TypeError, ValueError):
                 continue
             box.setValue(int(value) if isinstance(box, QtWidgets.QSpinBox) else value)
-        for key, check in (("grid", self._show_grid), ("axes", self._show_axes)):
+        for key, check in (("grid", self._show_grid), ("axes", self._show_axes), ("all_boxes", self._all_boxes)):
             if key in options:
                 check.setChecked(str(options[key]).lower() in ("1", "true"))
 
@@ -303,7 +310,8 @@ class View3D(QtWidgets.QWidget):
         self._planar.setData(pos=np.zeros((0, 3), _F32) if xyz is None else xyz)
 
     def set_boxes(self, lo: np.ndarray, hi: np.ndarray, rgba: np.ndarray) -> None:
-        """Obstacle boxes: (M, 3) corners and one (M, 4) float32 colour per box."""
+        """Obstacle boxes: (M, 3) corners and one (M, 4) float32 colour per box (the window
+        passes those that matter to the drive, or all of them: :meth:`options` "all_boxes")."""
         segments = box_edge_segments(lo, hi)
         colors = np.repeat(np.asarray(rgba, _F32).reshape(-1, 4), 24, axis=0)
         self._boxes.setData(pos=segments, color=colors if len(colors) else (1.0, 0.3, 0.2, 1.0))
