@@ -24,6 +24,11 @@ on the link thread at 10–20 Hz), warms up for a second, then measures for ``--
 
 ``--budget`` sets the level-of-detail point budget (FrameSettings.point_budget; 0 = draw
 everything: the no-LOD baseline).  Prints one JSON line.
+
+The terminal draws a frame only when something new arrived (app.terminal.SceneGate); this
+benchmark measures what the view *can* draw, so every frame the pump builds is drawn (the
+gate's key is replaced by one that never repeats, as bench/idle_worker.py --always-draw).
+What it costs when nothing changes is bench/b_cpu.py's.
 """
 from __future__ import annotations
 
@@ -62,8 +67,11 @@ def main(argv=None) -> int:
                     help="measure while the N points are still in perception's window (the pre-02:00 set-up)")
     args = ap.parse_args(argv)
 
+    import itertools
+
     from PySide6 import QtCore
 
+    import app.terminal
     from app.settings import Settings
     from app.terminal import Terminal
     from app.window import DEFAULT_SIZE, MainWindow, freeze_startup_heap, make_application
@@ -73,6 +81,8 @@ def main(argv=None) -> int:
     from bench.timed import TimedGateway
 
     capacity = max(DEFAULT_CAPACITY, args.points + 200_000)
+    counter = itertools.count()
+    app.terminal.scene_key = lambda snapshot, settings: ((next(counter),), ())  # draw every frame
 
     app = make_application()
     settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
