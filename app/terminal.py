@@ -76,8 +76,11 @@ STATUS_PERIOD_S = 0.1
 """A frame whose picture is unchanged carries only the status (link age, mode, figures): at
 most 10 a second."""
 QUIET_AFTER_S = 0.5
-"""After this long (wall clock) without anything new, the robot is looked at only every
-STATUS_PERIOD_S instead of at the pump's rate: a session snapshot costs ≈ 1.5 ms."""
+QUIET_LOOK_S = 0.25
+"""After QUIET_AFTER_S (wall clock) without anything new, the robot is looked at (and its
+status shown) only every QUIET_LOOK_S instead of at the pump's rate: a session snapshot costs
+≈ 1.5 ms, a status refresh about as much on the GUI thread; new data is then drawn within
+QUIET_LOOK_S."""
 
 
 def scene_key(snapshot, settings: FrameSettings) -> tuple[tuple, tuple]:
@@ -105,7 +108,7 @@ class SceneGate:
     new arrived (:func:`scene_key`) and nothing has aged out since the last build, the last
     frame is handed on with the new snapshot (its status: link, mode, figures) and the very
     same arrays, which the window recognises and neither uploads nor repaints; at most every
-    STATUS_PERIOD_S, and after QUIET_AFTER_S the robot is only looked at that often.
+    STATUS_PERIOD_S, and after QUIET_AFTER_S the robot is only looked at every QUIET_LOOK_S.
     Otherwise the full snapshot is taken and the frame built.
 
     While the link is not connected (lost, reconnecting, closed) the picture holds: the decay
@@ -137,7 +140,7 @@ class SceneGate:
             light = session.snapshot(points=False)
             if not self._changed(light, settings):
                 if now - self._built >= QUIET_AFTER_S:
-                    self._next_look = now + STATUS_PERIOD_S
+                    self._next_look = now + QUIET_LOOK_S
                 if now - self._delivered < STATUS_PERIOD_S:
                     return None
                 self._delivered = now

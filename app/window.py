@@ -36,7 +36,7 @@ from widgets.drive_panel import MODE_STYLES, DrivePanel
 from widgets.event_log import EventLog
 from widgets.event_words import describe
 from widgets.scan_panel import ScanWindowPanel
-from widgets.status import show_status
+from widgets.status import ElidedLabel, fix_size, show_status
 from widgets.telemetry_panel import TelemetryPanel
 from widgets.topview import TopView
 from widgets.view3d import View3D
@@ -181,9 +181,10 @@ class MainWindow(QtWidgets.QMainWindow):
         view_menu.addAction("Reset layout", self._default_layout)
 
         self.mode_status = QtWidgets.QLabel("IDLE")
-        self.mode_status.setMinimumWidth(90)
+        fix_size(self.mode_status, "MANUAL", padding_px=8)
         self.mode_status.setAlignment(QtCore.Qt.AlignCenter)
-        self.link_status = QtWidgets.QLabel("not connected")
+        self.link_status = ElidedLabel("not connected")  # a long robot name is cut, whole on hover
+        fix_size(self.link_status, "a-robot-name-1: reconnecting … (lost 888 s)")
         self.statusBar().addPermanentWidget(self.view3d.count_label)
         self.statusBar().addPermanentWidget(self.link_status)
         self.statusBar().addPermanentWidget(self.mode_status)
@@ -424,7 +425,8 @@ class MainWindow(QtWidgets.QMainWindow):
             values["battery"] = f"{tm.battery_mv / 1000:.2f} V"
             values["loop"] = f"{tm.loop_us_max} µs max"
         self.telemetry.show_values(values)
-        self.telemetry.add_rates(snap.t, s.samples_per_s, s.slices_per_s)
+        if snap.link_state is LinkState.CONNECTED:  # while the link is down the plot holds still
+            self.telemetry.add_rates(snap.t, s.samples_per_s, s.slices_per_s)
 
     # -- events (GUI thread) -----------------------------------------------------------------
     def _on_event(self, robot: str, event) -> None:

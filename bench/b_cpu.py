@@ -46,6 +46,9 @@ def run(ctx: Context) -> None:
                          "busiest threads (median run)": ", ".join(
                              f"{name} {pct:g}" for name, pct in list(middle["threads_cpu_pct"].items())[:4])})
     r.table("terminal CPU", rows)
+    for part in ("display", "link"):
+        r.metric(f"idle_{part}_cpu_pct", [o["idle"][f"{part}_cpu_pct"] for o in runs["gated"]], "%")
+        r.metric(f"streaming_{part}_cpu_pct", [o["streaming"][f"{part}_cpu_pct"] for o in runs["gated"]], "%")
     idle, base = r.metrics["idle_cpu_pct"].median, r.metrics["idle_cpu_pct_always_draw"].median
     if idle > 0:
         r.exact("idle_cpu_baseline_over_terminal", base / idle, "×")
@@ -53,3 +56,7 @@ def run(ctx: Context) -> None:
            f"{runs['gated'][0].get('points_drawn')} points drawn (the demo room, 20 s decay); idle = connected, "
            f"nothing received for ≥ 2 s (link LOST)")
     r.goal(f"idle (nothing new) ≤ {IDLE_GOAL_PCT:g} % of a core", idle, IDLE_GOAL_PCT, False, "%")
+    r.goal(f"idle, drawing threads (GUI, frame pump, rasteriser) ≤ {IDLE_GOAL_PCT:g} % of a core",
+           r.metrics["idle_display_cpu_pct"].median, IDLE_GOAL_PCT, False, "%")
+    r.note("display = GUI thread + frame pump + llvmpipe threads; link = the link thread (decoding, "
+           "the session's timers and perception, which re-runs at 10 Hz on the unchanged store of a silent robot)")

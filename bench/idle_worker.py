@@ -13,7 +13,9 @@ so no simulation runs in the measured process, as with a real robot.  Two phases
 
 For each phase: ``terminal_cpu_pct`` — CPU time of the terminal in this process (GUI thread,
 link and frame-pump threads, Mesa llvmpipe's rasteriser threads, which run in-process; the
-robot's sending thread taken out) as a share of one core; ``process_cpu_pct`` with it;
+robot's sending thread taken out) as a share of one core; ``display_cpu_pct`` the part of it
+that draws (GUI thread, frame pump, llvmpipe), ``link_cpu_pct`` the link thread's (the
+session: decoding, perception, timers); ``process_cpu_pct`` with the robot's thread;
 ``gui_thread_cpu_pct``; ``threads_cpu_pct`` per thread (name: share, those ≥ 0.5 %);
 ``scenes_per_s`` (frames whose drawables were uploaded) and ``frames_per_s`` (frames shown,
 status included).
@@ -144,7 +146,11 @@ def main(argv=None) -> int:
         robot_pct = sum(thread_shares({k: v for k, v in threads.items() if k.startswith("paced")},
                                       {k: v for k, v in after.items() if k.startswith("paced")},
                                       elapsed, floor=0.0).values())
+        every = thread_shares(threads, after, elapsed, floor=0.0)
+        display = sum(pct for name, pct in every.items() if name in ("GUI", "frame") or name.startswith("llvmpipe"))
         return {"terminal_cpu_pct": process_pct - robot_pct,
+                "display_cpu_pct": display,
+                "link_cpu_pct": every.get("link", 0.0),
                 "process_cpu_pct": process_pct,
                 "gui_thread_cpu_pct": 100 * (time.thread_time() - thread_cpu) / elapsed,
                 "threads_cpu_pct": thread_shares(threads, after, elapsed),

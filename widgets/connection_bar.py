@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtWidgets
 
-from widgets.status import show_status
+from widgets.status import ElidedLabel, fix_size, show_status
 
 STATE_STYLES = {
     "connected": "color: #60d080; font-weight: bold;",
@@ -58,8 +58,8 @@ class ConnectionBar(QtWidgets.QWidget):
         self.robot.setMinimumWidth(120)
         self.robot.setToolTip("Connected robots: the one selected is shown and driven")
         self.robot.currentTextChanged.connect(self._robot_changed)
-        self.state = QtWidgets.QLabel("not connected")
-        self.state.setMinimumWidth(190)
+        self.state = ElidedLabel("not connected")
+        fix_size(self.state, "reconnecting … (lost 888 s)")  # a new text must not relayout the window
 
         layout = QtWidgets.QHBoxLayout(self)
         layout.setContentsMargins(4, 2, 4, 2)

@@ -107,3 +107,12 @@ class LinesLabel(QtWidgets.QLabel):
         tip = self._full if shown != self._full else ""
         if self.toolTip() != tip:
             self.setToolTip(tip)
+
+
+def fix_size(label: QtWidgets.QLabel, widest: str, padding_px: int = 0) -> None:
+    """Give a one-line label a fixed size, room for ``widest``: a label whose size can change
+    asks its layout to recompute on every new text, and in a tool bar or the status bar that
+    relays out the whole main window (its docks included) — measured once a second with the
+    link age ticking.  A fixed-size label's new text only repaints the label."""
+    fm = label.fontMetrics()
+    label.setFixedSize(fm.horizontalAdvance(widest) + 2 * padding_px + 4, fm.height() + 2 * padding_px + 2)

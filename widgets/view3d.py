@@ -21,6 +21,8 @@ import shiboken6
 from pyqtgraph.opengl.GLViewWidget import GLViewMixin
 from PySide6 import QtCore, QtGui, QtOpenGL, QtWidgets
 
+from widgets.status import ElidedLabel, fix_size
+
 NATIVE_GL_WINDOW = os.environ.get("MIRRORSCAN_GL_WIDGET") != "1"
 """Draw the 3D view in a native window of its own (:class:`GLViewWindow` in a window
 container) — the default.  ``MIRRORSCAN_GL_WIDGET=1`` in the environment selects pyqtgraph's
@@ -185,7 +187,8 @@ class View3D(QtWidgets.QWidget):
         self._show_axes = QtWidgets.QCheckBox("Axes")
         self._show_axes.setChecked(True)
         # Not in the option row (no room at 1280 px): the window puts it in its status bar.
-        self.count_label = QtWidgets.QLabel("no points shown")
+        self.count_label = ElidedLabel("no points shown")
+        fix_size(self.count_label, "100,000 of 1,000,000 points shown · last 600 s")
         self.count_label.setToolTip("3D points drawn in the view: those of the decay window (\"last 20 s\"),\n"
                                     "thinned to the level of detail (\"100,000 of 412,000\")")
 
