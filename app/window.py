@@ -181,7 +181,7 @@ class MainWindow(QtWidgets.QMainWindow):
         view_menu.addAction("Reset layout", self._default_layout)
 
         self.mode_status = QtWidgets.QLabel("IDLE")
-        fix_size(self.mode_status, "MANUAL", padding_px=8)
+        fix_size(self.mode_status, "MANUAL", pad_x=8, pad_y=2)  # its style: padding 2px 8px
         self.mode_status.setAlignment(QtCore.Qt.AlignCenter)
         self.link_status = ElidedLabel("not connected")  # a long robot name is cut, whole on hover
         fix_size(self.link_status, "a-robot-name-1: reconnecting … (lost 888 s)")

@@ -109,10 +109,13 @@ class LinesLabel(QtWidgets.QLabel):
             self.setToolTip(tip)
 
 
-def fix_size(label: QtWidgets.QLabel, widest: str, padding_px: int = 0) -> None:
+def fix_size(label: QtWidgets.QLabel, widest: str, pad_x: int = 0, pad_y: int = 0) -> None:
     """Give a one-line label a fixed size, room for ``widest``: a label whose size can change
     asks its layout to recompute on every new text, and in a tool bar or the status bar that
     relays out the whole main window (its docks included) — measured once a second with the
-    link age ticking.  A fixed-size label's new text only repaints the label."""
+    link age ticking.  A fixed-size label's new text only repaints the label.  ``pad_x`` /
+    ``pad_y``: the padding its style sheet adds on each side (px)."""
     fm = label.fontMetrics()
-    label.setFixedSize(fm.horizontalAdvance(widest) + 2 * padding_px + 4, fm.height() + 2 * padding_px + 2)
+    label.setSizePolicy(QtWidgets.QSizePolicy.Fixed, QtWidgets.QSizePolicy.Fixed)  # not Ignored: a
+    # layout takes an Ignored widget's size hint as 0 wide and lays the rest out over it
+    label.setFixedSize(fm.horizontalAdvance(widest) + 2 * pad_x + 4, fm.height() + 2 * pad_y + 2)

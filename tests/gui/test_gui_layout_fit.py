@@ -64,3 +64,42 @@ def test_the_3d_view_has_a_colour_legend(qtbot, window, mode, lo, hi):
     gl, strip = _rect_in(view.gl_widget, view), _rect_in(view.legend, view)
     assert strip.top() >= gl.bottom()  # under the GL area, not hidden by it
     assert FrameSettings().height_range == (0.0, 1.2)  # what the legend's "by height" numbers say
+
+
+def test_the_bars_hold_every_label_and_a_new_text_relays_out_nothing(qtbot, window):
+    from PySide6 import QtWidgets
+
+    from app.window import link_text
+    from backend.links import LinkState
+
+    for bar, parent in ((window.connection, window.connection), (window.statusBar(), window.statusBar())):
+        widgets = [w for w in bar.findChildren(QtWidgets.QWidget)
+                   if w.parentWidget() is parent and w.isVisible() and not isinstance(w, QtWidgets.QSizeGrip)]
+        boxes = [w.geometry() for w in widgets]
+        for w, box in zip(widgets, boxes):
+            assert parent.rect().contains(box), (type(w).__name__, box)  # nothing pushed off the bar
+        for i, a in enumerate(boxes):
+            assert not any(a.intersects(b) for b in boxes[i + 1:]), a  # nor laid over another
+
+    requests = []
+
+    class Watch(QtCore.QObject):
+        def eventFilter(self, obj, event):
+            if event.type() == QtCore.QEvent.LayoutRequest and obj is window:
+                requests.append(obj)
+            return False
+
+    watch = Watch()
+    window.installEventFilter(watch)
+    qtbot.wait(50)
+    requests.clear()
+    for age in range(2, 14):  # a silent robot: the link age ticks once a second
+        style, text = link_text(LinkState.LOST, float(age), "")
+        window.connection.show_state(style, text)
+        window.link_status.setText(f"sim://demo: {text}")
+        window.view3d.count_label.setText(f"{1000 + age:,} points shown · last 20 s")
+        qtbot.wait(5)
+    qtbot.wait(50)
+    window.removeEventFilter(watch)
+    assert requests == []  # labels repainted, the main window (and its docks) not laid out again
+    assert window.connection.state.text() == "link lost 13 s"
