@@ -332,7 +332,7 @@ class MainWindow(QtWidgets.QMainWindow):
         The top view goes first: its scene's queued repaint is then processed before the
         window's (low-priority) update request, so both views usually reach the screen in one
         composition of the window (measured: about 1 in 3 top-view frames still takes two)."""
-        new = frame.xyz is not self._scene_xyz  # the terminal's SceneGate hands on the same arrays
+        new = frame.xyz is not self._scene_xyz  # app.scene.SceneGate hands on the same arrays
         if not new and not self._topview_stale:  # when nothing changed: nothing to upload or repaint
             return
         snap = frame.snapshot

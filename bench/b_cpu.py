@@ -6,7 +6,7 @@ process — then silent but connected.  CPU is the terminal process's (all its t
 software rasteriser's included, the robot's sending thread taken out) as a share of one core.
 
 Baseline, same run: the same window drawing every frame the pump builds (``--always-draw``,
-as before the scene gate in app/terminal.py), which is what drew 30 frames a second on an
+as before the scene gate in app/scene.py), which is what drew 30 frames a second on an
 unchanged picture.  One child process per variant and repeat, repeats the outer loop.
 """
 from __future__ import annotations

@@ -20,7 +20,7 @@ session: decoding, perception, timers); ``process_cpu_pct`` with the robot's thr
 ``scenes_per_s`` (frames whose drawables were uploaded) and ``frames_per_s`` (frames shown,
 status included).
 
-``--always-draw`` is the baseline: the scene gate's key (app.terminal.scene_key) is replaced
+``--always-draw`` is the baseline: the scene gate's key (app.scene.scene_key) is replaced
 by one that never repeats, so every frame is built and drawn as before the gate — the cost
 of drawing at the pump's 30 Hz whether or not anything changed.  Prints one JSON line.
 """
@@ -114,14 +114,14 @@ def main(argv=None) -> int:
     ap.add_argument("--always-draw", action="store_true", help="baseline: draw every frame, as before the gate")
     args = ap.parse_args(argv)
 
-    import app.terminal
+    import app.scene
     from app.settings import Settings
     from app.window import DEFAULT_SIZE, MainWindow, freeze_startup_heap, make_application
     from bench.view3d_worker import spin
 
     if args.always_draw:
         counter = itertools.count()
-        app.terminal.scene_key = lambda snapshot, settings: ((next(counter),), ())
+        app.scene.scene_key = lambda snapshot, settings: ((next(counter),), ())
 
     warm_s = 3.0
     robot = PacedRobot(robot_chunks(warm_s + args.seconds + 0.5))

@@ -25,7 +25,7 @@ on the link thread at 10–20 Hz), warms up for a second, then measures for ``--
 ``--budget`` sets the level-of-detail point budget (FrameSettings.point_budget; 0 = draw
 everything: the no-LOD baseline).  Prints one JSON line.
 
-The terminal draws a frame only when something new arrived (app.terminal.SceneGate); this
+The terminal draws a frame only when something new arrived (app.scene.SceneGate); this
 benchmark measures what the view *can* draw, so every frame the pump builds is drawn (the
 gate's key is replaced by one that never repeats, as bench/idle_worker.py --always-draw).
 What it costs when nothing changes is bench/b_cpu.py's.
@@ -71,7 +71,7 @@ def main(argv=None) -> int:
 
     from PySide6 import QtCore
 
-    import app.terminal
+    import app.scene
     from app.settings import Settings
     from app.terminal import Terminal
     from app.window import DEFAULT_SIZE, MainWindow, freeze_startup_heap, make_application
@@ -82,7 +82,7 @@ def main(argv=None) -> int:
 
     capacity = max(DEFAULT_CAPACITY, args.points + 200_000)
     counter = itertools.count()
-    app.terminal.scene_key = lambda snapshot, settings: ((next(counter),), ())  # draw every frame
+    app.scene.scene_key = lambda snapshot, settings: ((next(counter),), ())  # draw every frame
 
     app = make_application()
     settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)

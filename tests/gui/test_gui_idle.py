@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from app.frames import FrameSettings
-from app.terminal import AGEING_REDRAW_S, QUIET_LOOK_S, STATUS_PERIOD_S, SceneGate
+from app.scene import AGEING_REDRAW_S, QUIET_LOOK_S, STATUS_PERIOD_S, SceneGate
 from backend.geometry import Mount
 from backend.links import LinkState
 from backend.points import PointSet

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app.frames import NEAR_CORRIDOR_M, FrameSettings, near_corridor
-from app.terminal import build_frame
+from app.scene import build_frame
 from backend.geometry import Mount
 from backend.perception import Perception, PerceptionParams, corridor_polygon
 from backend.points import KIND_PLANAR, PointSet
