@@ -21,6 +21,8 @@ import shiboken6
 from pyqtgraph.opengl.GLViewWidget import GLViewMixin
 from PySide6 import QtCore, QtGui, QtOpenGL, QtWidgets
 
+from widgets.status import ElidedLabel, fix_size
+
 NATIVE_GL_WINDOW = os.environ.get("MIRRORSCAN_GL_WIDGET") != "1"
 """Draw the 3D view in a native window of its own (:class:`GLViewWindow` in a window
 container) — the default.  ``MIRRORSCAN_GL_WIDGET=1`` in the environment selects pyqtgraph's
@@ -185,7 +187,8 @@ class View3D(QtWidgets.QWidget):
         self._show_axes = QtWidgets.QCheckBox("Axes")
         self._show_axes.setChecked(True)
         # Not in the option row (no room at 1280 px): the window puts it in its status bar.
-        self.count_label = QtWidgets.QLabel("no points shown")
+        self.count_label = ElidedLabel("no points shown")
+        fix_size(self.count_label, "100,000 of 1,000,000 points shown · last 600 s")
         self.count_label.setToolTip("3D points drawn in the view: those of the decay window (\"last 20 s\"),\n"
                                     "thinned to the level of detail (\"100,000 of 412,000\")")
 
@@ -221,6 +224,11 @@ class View3D(QtWidgets.QWidget):
         for w in (self.legend_title, self.legend_lo, self.legend_bar, self.legend_hi):
             strip.addWidget(w)
         strip.addStretch(1)
+        self._all_boxes = QtWidgets.QCheckBox("All obstacle boxes")
+        self._all_boxes.setToolTip("Off: boxes only for what is in or near the drive corridor (red: in it);\n"
+                                   "walls and things away from the path are shown by their points.\n"
+                                   "On: a box for every obstacle perception reports.")
+        strip.addWidget(self._all_boxes)
 
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -235,6 +243,7 @@ class View3D(QtWidgets.QWidget):
         self._size.valueChanged.connect(self._on_size)
         self._show_grid.toggled.connect(self._grid.setVisible)
         self._show_axes.toggled.connect(self._axes.setVisible)
+        self._all_boxes.toggled.connect(self._emit_options)
         self.set_camera("iso")
 
     # -- options ---------------------------------------------------------------------------
@@ -246,6 +255,7 @@ class View3D(QtWidgets.QWidget):
             "point_budget": int(self._budget.value()) * 1000,
             "grid": self._show_grid.isChecked(),
             "axes": self._show_axes.isChecked(),
+            "all_boxes": self._all_boxes.isChecked(),
         }
 
     def set_options(self, options: dict) -> None:
@@ -260,7 +270,7 @@ class View3D(QtWidgets.QWidget):
             except (KeyError, TypeError, ValueError):
                 continue
             box.setValue(int(value) if isinstance(box, QtWidgets.QSpinBox) else value)
-        for key, check in (("grid", self._show_grid), ("axes", self._show_axes)):
+        for key, check in (("grid", self._show_grid), ("axes", self._show_axes), ("all_boxes", self._all_boxes)):
             if key in options:
                 check.setChecked(str(options[key]).lower() in ("1", "true"))
 
@@ -303,7 +313,8 @@ class View3D(QtWidgets.QWidget):
         self._planar.setData(pos=np.zeros((0, 3), _F32) if xyz is None else xyz)
 
     def set_boxes(self, lo: np.ndarray, hi: np.ndarray, rgba: np.ndarray) -> None:
-        """Obstacle boxes: (M, 3) corners and one (M, 4) float32 colour per box."""
+        """Obstacle boxes: (M, 3) corners and one (M, 4) float32 colour per box (the window
+        passes those that matter to the drive, or all of them: :meth:`options` "all_boxes")."""
         segments = box_edge_segments(lo, hi)
         colors = np.repeat(np.asarray(rgba, _F32).reshape(-1, 4), 24, axis=0)
         self._boxes.setData(pos=segments, color=colors if len(colors) else (1.0, 0.3, 0.2, 1.0))
