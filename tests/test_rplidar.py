@@ -441,3 +441,18 @@ def test_host_parser_never_raises_on_garbage_in_any_scan(descriptor, data, step)
         assert batch.angle_q6.max(initial=0) < r.Q6_TURN and batch.quality.max(initial=0) <= 63
     assert 0 <= parser.dropped_bytes <= len(data) + 50
     assert any(isinstance(e, r.LidarConf) and e.text() == "Boost" for e in events)
+
+
+def test_a_capsule_lost_at_a_feed_boundary_takes_its_predecessor_along():
+    rng = np.random.default_rng(12)
+    bearing, dist_q2 = _turret_scan(rng, 32 * 12, 0.3)
+    data = r.CapsuleWriter(r.DataType.EXPRESS_SCAN).add(bearing, dist_q2)
+    caps = [data[i : i + 84] for i in range(0, len(data), 84)]
+    parser = r.HostParser()
+    first = joined(samples_of(parser.feed(r.EXPRESS_DESCRIPTOR + b"".join(caps[:5]) + bytes(100))))
+    rest = joined(samples_of(parser.feed(b"".join(caps[6:]))))  # capsule 5 never came
+    assert len(first["angle_q6"]) == 4 * 32  # capsule 4 waits for its successor…
+    assert len(rest["angle_q6"]) == (len(caps) - 7) * 32  # …which is lost: 4 is not decoded
+    err = (rest["angle_q6"].astype(int) - bearing[6 * 32 : 6 * 32 + len(rest["angle_q6"])] + 11520) % 23040 - 11520
+    assert np.abs(err[rest["distance_q2"] > 0]).max() <= 6
+    assert parser.dropped_bytes == 100

@@ -9,8 +9,10 @@ Model (parameters in :class:`backend.sim.scene.LidarSpec`, documented in docs/si
   with a relative standard deviation `rotation_jitter` (1 %), as the A1's motor is not
   regulated tightly.  The start flag marks the first sample of each rotation (A1 angle 0°).
 * **Samples** at a constant `sample_rate_hz` (≈ 2000/s in SCAN mode: ≈ 267 per rotation at
-  7.5 Hz).  The reported angle has Gaussian jitter `angle_jitter_deg`; A1 angles increase
-  clockwise seen from above.
+  7.5 Hz; `set_sample_rate` switches it, as the emulator's express scan modes do).  The
+  reported angle has Gaussian jitter `angle_jitter_deg`; A1 angles increase clockwise seen
+  from above.  With `advance(parallax_deg=…)` a sample looks along turret − parallax(range)
+  (the A1's optics, which its express capsules leave to the host to correct).
 * **Rays**: β = A1 angle − `azimuth_deg`; the ray I(β) = (−cos β, sin β, 0) of the LIDAR frame
   (backend.geometry).  Rays that meet the rig's mirror (:class:`backend.geometry.MirrorModel`
   of the scene's :class:`~backend.geometry.Mount`) are reflected there; the measured length is
