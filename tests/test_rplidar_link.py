@@ -171,9 +171,11 @@ def test_session_stats_carry_the_lidar_scan(emulator, links):
     session = RobotSession(open_link(f"rplidar://{path}"))
     links.append(session.link)
     session.start()
-    assert wait_for(lambda: session.stats().lidar_samples_per_s > 5000, timeout=6)
+    assert wait_for(lambda: session.stats().lidar_samples_per_s > 3000, timeout=8)
     stats = session.stats()
-    assert stats.lidar_mode == "Sensitivity" and stats.lidar_samples_per_s < 9000
+    # (the rate itself is checked in the 2D test above, over a whole window)
+    assert stats.lidar_mode == session.link.lidar_stats().mode == "Sensitivity"
+    assert stats.lidar_samples_per_s < 2 * session.link.scan_mode.samples_per_s
     assert RobotSession(open_link("sim://demo")).stats().lidar_mode == ""  # a robot: none
 
 
