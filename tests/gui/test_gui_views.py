@@ -44,7 +44,7 @@ def test_framebuffer_shows_points_and_obstacle_boxes(qtbot, window):
     boxes_item.setVisible(True)
     points_px, boxes_px = _changed_pixels(full, without_points), _changed_pixels(full, without_boxes)
     assert points_px > 2000  # the points are drawn (≈ 7000 px here) …
-    assert boxes_px > 1000  # … and so are the obstacle boxes (≈ 7000 px)
+    assert boxes_px > 1000  # … and so are the obstacle boxes near the path (≈ 2000 px, 6 boxes)
 
     window.view3d.freeze_action.trigger()  # unfreeze: the picture is live again
     qtbot.waitUntil(lambda: window.scenes_drawn > scenes + 3, timeout=5000)
