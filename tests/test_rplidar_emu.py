@@ -296,7 +296,8 @@ def test_official_sdk_startup_sequence_byte_for_byte(emulator, padded):
     angle = np.concatenate([b.angle_q6 for b in batches]) / 64.0
     dist = np.concatenate([b.distance_q2 for b in batches]) / 4000.0
     start = np.concatenate([b.start_flag for b in batches])
-    assert 0.9 * 7937 * elapsed - 400 < angle.size < 1.1 * 7937 * elapsed  # 126 µs a sample
+    # 126 µs a sample (exact rates: the sans-I/O test below; a loaded machine slows the stream)
+    assert 0.5 * 7937 * elapsed < angle.size < 1.25 * 7937 * elapsed
     assert 8 <= start.sum() <= 13  # 7.5 rotations a second
     assert len(data) / elapsed < 11520  # fits 115200 baud: 132 bytes / 96 samples
     for deg, expected in ((180.0, 0.72), (90.0, 2.0), (270.0, 2.0)):

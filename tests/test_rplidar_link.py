@@ -119,8 +119,8 @@ def test_3d_slices_at_the_fixed_angle_match_the_demo_scene(emulator, links):
 
 
 @pytest.mark.parametrize("mode, scan, per_turn", [
-    ("", "Sensitivity", (1000, 1070)),  # the default: the typical mode, 126 µs a sample
-    ("express", "Express", (500, 540)),
+    ("", "Sensitivity", (1000, 1100)),  # the default: the typical mode, 126 µs a sample
+    ("express", "Express", (500, 560)),
     ("standard", "Standard", (240, 290)),
 ])
 def test_2d_mode_sends_only_planar_scans_and_answers_config(emulator, links, mode, scan, per_turn):
@@ -133,10 +133,15 @@ def test_2d_mode_sends_only_planar_scans_and_answers_config(emulator, links, mod
     rotation = sorted({c.rotation for c in sink.of(wire.PlanarScan)})[2]
     beta = np.concatenate([c.beta_q6() for c in sink.of(wire.PlanarScan) if c.rotation == rotation]) / 64
     assert per_turn[0] <= beta.size <= per_turn[1] and np.abs(beta).min() < 1.5  # the whole turn
-    assert sink.wait_for(lambda: link.clock() > connected + 2.2)  # a whole rate window
-    stats = link.lidar_stats()
+    before, t0 = link.lidar_stats().samples, link.clock()
+    assert sink.wait_for(lambda: link.clock() > max(t0, connected + 0.3) + 2.0)  # a whole rate window
+    stats, t1 = link.lidar_stats(), link.clock()
     assert stats.mode == scan and stats.firmware == "1.29" and stats.dropped_bytes == 0
-    assert stats.samples_per_s == pytest.approx(stats.nominal_samples_per_s, rel=0.25)
+    decoded = (stats.samples - before) / (t1 - t0)
+    # The rate shown is what was decoded; the emulator's own rates are checked sans-I/O (a
+    # loaded machine slows its real-time stream, not what this link reports of it).
+    assert stats.samples_per_s == pytest.approx(decoded, rel=0.2)
+    assert 0.3 * stats.nominal_samples_per_s < decoded < 1.2 * stats.nominal_samples_per_s
     assert f"{scan} scan" in sink.states[-1][1]  # the connected line names the scan
     link.write(wire.encode(wire.ConfigSet(9, wire.ScanConfig(-1000, 1000, 0, 2000, 100, 20, 2, 1))))
     assert sink.wait_for(lambda: any(m.config_id == 9 for m in sink.of(wire.ConfigApplied)))

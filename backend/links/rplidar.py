@@ -66,6 +66,7 @@ class LidarStats:
     answer_type: int  # its DataType: 0x81 samples, 0x82 legacy capsules, 0x84 ultra capsules
     nominal_samples_per_s: float  # what the device says the mode gives
     samples_per_s: float  # decoded, over the last RATE_WINDOW_S
+    samples: int  # decoded since the link was made
     firmware: str  # e.g. "1.29" ("" if GET_INFO was not answered)
     dropped_bytes: int  # bytes the parser could not use
 
@@ -147,7 +148,7 @@ class RplidarLink(StreamLink):
         recent = [(t, n) for t, n in list(self._rate) if t > now - RATE_WINDOW_S]
         span = min(RATE_WINDOW_S, now - recent[0][0]) if recent else 0.0
         rate = sum(n for _, n in recent[1:]) / span if span > 0 else 0.0
-        return LidarStats(mode.name, mode.answer_type, mode.samples_per_s, rate,
+        return LidarStats(mode.name, mode.answer_type, mode.samples_per_s, rate, self._parser.samples,
                           self.device.firmware if self.device else "", self._parser.dropped_bytes)
 
     # -- StreamLink ---------------------------------------------------------------------

@@ -41,6 +41,7 @@ RANGE_MIN_M = 0.15
 RANGE_MAX_M = 12.0
 GRAZING_START_DEG = 70.0
 PARALLAX_BINS = 720  # turret-angle bins of the parallax learnt from the previous rotation
+PARALLAX_TOLERANCE_DEG = 0.05  # a guess off by more: that sample is cast again
 
 
 @dataclass
@@ -174,9 +175,10 @@ class A1Model:
         `alpha_deg_at(times)` gives the mirror tilt in degrees at each sample's time.
         `parallax_deg(distance_m)`, if given, is the angle between the turret and the bearing
         of a return at that distance (the A1's optics): each sample is then measured along
-        turret − parallax and its reported angle is that bearing. The parallax is taken from
-        what the previous rotation saw at that turret angle (0.5° bins), so one cast a sample
-        does; the bearing and the distance always belong together.
+        turret − parallax and its reported angle is that bearing. The parallax is guessed from
+        what the previous rotation saw at that turret angle (0.5° bins) and the samples whose
+        guess was off by more than PARALLAX_TOLERANCE_DEG are cast again, so a static scene
+        costs about one cast a sample; the bearing and the distance always belong together.
         """
         times, angles, start = self.timing(t_end)
         n = times.size
@@ -187,11 +189,19 @@ class A1Model:
         if parallax_deg is not None:
             if self._parallax is None:
                 self._parallax = np.full(PARALLAX_BINS, float(parallax_deg(np.array([2.0]))[0]))
-            bins = (angles * (PARALLAX_BINS / 360.0)).astype(np.int64) % PARALLAX_BINS
-            angles = np.remainder(angles - self._parallax[bins], 360.0)
+            turret = angles
+            bins = (turret * (PARALLAX_BINS / 360.0)).astype(np.int64) % PARALLAX_BINS
+            guess = self._parallax[bins]
+            angles = np.remainder(turret - guess, 360.0)
         path, cos_inc = self._cast(angles, alpha, scene, mount, pose)
         if parallax_deg is not None:
-            self._parallax[bins] = parallax_deg(np.where(np.isfinite(path), path, 0.0))
+            found = parallax_deg(np.where(np.isfinite(path), path, 0.0))
+            redo = np.abs(found - guess) > PARALLAX_TOLERANCE_DEG
+            if redo.any():
+                angles[redo] = np.remainder(turret[redo] - found[redo], 360.0)
+                path[redo], cos_inc[redo] = self._cast(angles[redo], alpha[redo], scene, mount, pose)
+                found[redo] = parallax_deg(np.where(np.isfinite(path[redo]), path[redo], 0.0))
+            self._parallax[bins] = found
 
         grazing_cos = math.cos(math.radians(GRAZING_START_DEG))
         p_drop = spec.dropout_rate + np.clip((grazing_cos - cos_inc) / grazing_cos, 0.0, 1.0)
