@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 ROTATION_HZ = 7.5
-SAMPLES_PER_ROTATION = 267          # A1 in SCAN mode at 7.5 Hz (REFERENCE §2)
+SAMPLES_PER_ROTATION = 267          # A1 in SCAN mode at 7.5 Hz (docs/rplidar.md)
 WINDOW_SAMPLES = 30                 # the default ±20° window
 
 

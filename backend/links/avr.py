@@ -338,7 +338,7 @@ A1_BANNER = b"RP LIDAR System.\r\nFirmware Ver 1.29 - rtm, HW Ver 7\r\nModel: 18
 
 
 class A1Device:
-    """What an RPLIDAR A1 does with the requests it hears (Slamtec protocol, REFERENCE §2).
+    """What an RPLIDAR A1 does with the requests it hears (Slamtec protocol, docs/rplidar.md).
 
     `hear(data, t)` feeds request bytes; it returns (t_start, bytes) responses to put on the
     A1's TX line. `scanning_since` is the time from which scan samples flow (None: idle).
