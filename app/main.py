@@ -89,6 +89,17 @@ def _robot_profile(text: str):
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _foxglove_address(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected [HOST:]PORT, got {text!r}") from None
+    if not 0 <= number <= 65535:
+        raise argparse.ArgumentTypeError(f"port out of range (0-65535): {text!r}")
+    return host.strip("[]") or "127.0.0.1", number
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):
         """One line, exit 2 (argparse would print the whole usage block first)."""
@@ -128,7 +139,16 @@ def build_parser() -> argparse.ArgumentParser:
     out = parser.add_argument_group("headless output")
     out.add_argument("--report", metavar="FILE", help="write a JSON summary of the run")
     out.add_argument("--capture", metavar="FILE", help="record the raw link bytes (replay with replay://FILE)")
-    out.add_argument("--points", metavar="FILE", help="save the final 3D points (odometry frame) as .npy")
+    out.add_argument("--points", metavar="FILE",
+                     help="save the final 3D points (odometry frame): FILE.ply (binary PLY: x y z t sweep) "
+                          "or FILE.npy (xyz array)")
+    live = parser.add_argument_group("recording and live view (docs/recording.md)")
+    live.add_argument("--record", metavar="FILE.mcap",
+                      help="record to MCAP: points, scan, frames, obstacles, telemetry, events and the raw "
+                           "link bytes (replay with replay://FILE.mcap, open in Foxglove)")
+    live.add_argument("--foxglove", type=_foxglove_address, metavar="[HOST:]PORT",
+                      help="serve the same channels live to Foxglove (WebSocket, read-only; host 127.0.0.1 "
+                           "unless given)")
     gui = parser.add_argument_group("terminal (GUI)")
     gui.add_argument("--screenshot", metavar="FILE",
                      help="save a screenshot of the window (GL view included) and exit; the suffix picks "
@@ -207,10 +227,15 @@ def parse_args(argv=None) -> argparse.Namespace:
                  if getattr(args, name)]
         if stray:
             parser.error(f"{', '.join(stray)} only appl{'y' if len(stray) > 1 else 'ies'} with --headless")
-    for name in ("report", "capture", "points"):
+    if args.capture and args.record:
+        parser.error("--capture and --record: choose one (the MCAP recording holds the raw link bytes too)")
+    if args.record and not args.record.lower().endswith(".mcap"):
+        parser.error(f"--record {args.record}: the file must end in .mcap")
+    for name in ("report", "capture", "points", "record"):
         path = getattr(args, name)
         if path:
-            problem = output_problem(path if name != "points" or path.endswith(".npy") else path + ".npy")
+            problem = output_problem(path if name != "points" or path.lower().endswith((".npy", ".ply"))
+                                     else path + ".npy")
             if problem:
                 parser.error(f"--{name} {path}: {problem}")
     if args.screenshot:

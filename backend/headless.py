@@ -23,6 +23,7 @@ import numpy as np
 from backend.autonomy import engage_autonomy
 from backend.gateway import Gateway
 from backend.links import DEFAULT_URI, LinkError, scheme_of
+from backend.points_export import save_points
 from backend.recording import CaptureError
 from backend.session import RobotSession
 
@@ -48,6 +49,22 @@ def link_options(args) -> dict:
         if scheme == "replay":
             options.update(speed=args.speed)
     return {k: v for k, v in options.items() if v is not None}
+
+
+def open_publisher(args, sessions):
+    """The --record FILE.mcap / --foxglove [HOST:]PORT output for these sessions, or None
+    (RecordingError, one line, if the file or the port cannot be opened)."""
+    record, serve = getattr(args, "record", None), getattr(args, "foxglove", None)
+    if not record and serve is None:
+        return None
+    try:
+        from backend.mcap_recorder import Publisher
+    except ImportError as exc:
+        raise UsageError(f"--record/--foxglove need the foxglove extra (pip install 'mirrorscan[foxglove]'): {exc}") from None
+    publisher = Publisher(record=record, serve=serve)
+    for session in sessions:
+        publisher.attach(session, {"argv": sys.argv[1:]})
+    return publisher
 
 
 def report(session: RobotSession, wall_s: float, duration_s: float) -> dict:
@@ -110,6 +127,7 @@ def run(args, out=None) -> int:
                                   **link_options(args))
         if args.capture:
             session.start_capture(args.capture, {"argv": sys.argv[1:]})
+        publisher = open_publisher(args, [session])
         link = session.link
         start_t = link.clock()
         link.stop_at = None if args.duration is None else start_t + args.duration
@@ -131,6 +149,8 @@ def run(args, out=None) -> int:
     wall_s = time.perf_counter() - started_wall
     duration_s = link.clock() - start_t
     gateway.close()  # stops the link thread and closes the capture
+    if publisher is not None:
+        publisher.close()
     print(("\r" if interactive else "") + _progress(session, link.stop_at, start_t) + f"  ({wall_s:.1f} s wall)",
           file=out)
 
@@ -141,7 +161,7 @@ def run(args, out=None) -> int:
                 summary["autonomy"] = monitor.report()
             Path(args.report).write_text(json.dumps(summary, indent=2) + "\n")
         if args.points:
-            np.save(args.points, session.points.snapshot().xyz)
+            save_points(args.points, session.points.snapshot())
     except OSError as exc:
         print(f"mirrorscan: cannot write output: {exc.strerror or exc} ({exc.filename})", file=out)
         return 2

@@ -108,6 +108,15 @@ class PointBuffer:
             self._start = (self._start + overflow) % self.capacity
             self._len = min(self._len + n, self.capacity)
 
+    def newest(self, n: int) -> PointSet:
+        """Copies of the newest `n` points (fewer if fewer are stored), oldest first: a
+        recorder's increment, without copying the whole store."""
+        with self._lock:
+            n = max(0, min(int(n), self._len))
+            end = self._start + self._len
+            idx = np.arange(end - n, end) % self.capacity
+            return PointSet(self._xyz[idx], self._t[idx], self._sweep[idx], self._kind[idx])
+
     def _ordered(self, array: np.ndarray) -> np.ndarray:
         """Copy of the stored part of ``array``, oldest first.  Caller holds the lock."""
         end = self._start + self._len

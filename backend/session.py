@@ -393,11 +393,19 @@ class RobotSession:
         self.stop_capture()
 
     def start_capture(self, path, meta: dict | None = None) -> None:
-        """Record every byte received and sent from now on (backend.recording format)."""
+        """Record every byte received and sent from now on (backend.recording format; a path
+        ending in .mcap, or a writer such as backend.mcap_recorder's, records to MCAP)."""
         # The rig goes into the header so a replay reconstructs with the geometry used live.
         rig = {f.name: getattr(self.mount, f.name) for f in fields(self.mount) if f.init}
-        writer = CaptureWriter(path, {"uri": self.link.uri, "name": self.name, "mount": rig,
-                                      "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **(meta or {})})
+        meta = {"uri": self.link.uri, "name": self.name, "mount": rig,
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **(meta or {})}
+        if hasattr(path, "write"):
+            writer = path
+        elif str(path).lower().endswith(".mcap"):
+            from backend.mcap_recorder import record_session
+            return record_session(self, path, meta)
+        else:
+            writer = CaptureWriter(path, meta)
         old, self._capture = self._capture, writer
         if old is not None:
             old.close()

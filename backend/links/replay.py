@@ -1,7 +1,9 @@
 """`replay://capture.bin` — a raw capture (backend.recording) played back as a robot.
 
     replay://capture.bin?speed=1     relative path; replay:///abs/path/capture.bin too
-    options: speed=X (1 = as recorded, "max" or 0 = as fast as possible)
+    replay://run.mcap?robot=NAME     the raw link bytes of an MCAP recording (backend.mcap_capture)
+    options: speed=X (1 = as recorded, "max" or 0 = as fast as possible);
+             robot=NAME (MCAP: which robot, needed only when the file holds several)
 
 The received ('R') chunks are handed to the session at their recorded link-clock times, the
 session is ticked every 10 ms of replay clock, and `clock()` is the recorded clock — so a
@@ -39,6 +41,24 @@ def _recorded_mount(meta: dict, path):
         raise LinkError(f"unusable rig in capture: {exc}") from None
 
 
+def _open_reader(path, robot=None):
+    """A capture reader for an MSCAP file, or for one robot's raw bytes in an MCAP recording."""
+    try:
+        with open(path, "rb") as f:
+            mcap = f.read(8) == b"\x89MCAP0\r\n"   # the MCAP magic
+    except OSError:
+        mcap = False   # CaptureReader says why, in its words
+    if mcap:
+        try:
+            from backend.mcap_capture import McapCaptureReader
+        except ImportError as exc:
+            raise CaptureError(f"replaying MCAP needs the foxglove extra (pip install 'mirrorscan[foxglove]'): {exc}") from None
+        return McapCaptureReader(path, robot)
+    if robot is not None:
+        raise CaptureError(f"robot={robot} only applies to MCAP recordings, not {path}")
+    return CaptureReader(path)
+
+
 class ReplayLink(Link):
     scheme = "replay"
 
@@ -62,7 +82,7 @@ class ReplayLink(Link):
             raise LinkError(f"no capture file in {uri!r} (expected replay://capture.bin)")
         speed = parse_speed(options.get("speed", 1))
         try:
-            reader = CaptureReader(path)
+            reader = _open_reader(path, options.get("robot"))
         except CaptureError as exc:
             raise LinkError(str(exc)) from None
         try:

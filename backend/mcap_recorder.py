@@ -1,0 +1,455 @@
+"""Sessions out to the robotics ecosystem: MCAP recordings and a live Foxglove WebSocket server.
+
+A `Publisher` is one foxglove-sdk `Context` with its sinks — an MCAP file (`record=`), a
+WebSocket server (`serve=`), or both. `Publisher.attach(session)` gives the robot its channels
+under its own prefix (`/<robot>/…`, frames `<robot>/odom` …) and becomes the session's capture
+writer (`RobotSession.start_capture`), so it sees every byte received and sent on the link
+thread, exactly where the MSCAP writer does. From those bytes and the session's state it logs:
+
+    /<r>/link/rx, /<r>/link/tx   the raw link bytes, link-clock log times (replay://run.mcap)
+    /<r>/points                  foxglove.PointCloud: the session's new 3D points (x y z time sweep)
+    /<r>/scan                    foxglove.LaserScan: each planar rotation, binned by bearing
+    /<r>/tf                      foxglove.FrameTransforms: odom → base → lidar → mirror (live α)
+    /<r>/obstacles               foxglove.SceneUpdate: obstacle boxes and the drive corridor
+    /<r>/telemetry, /<r>/mode, /<r>/config   JSON (with JSON schemas)
+    /<r>/log                     foxglove.Log: the session's event log
+
+All log times are the link clock in nanoseconds (simulated time for sim://), so a recording
+plays in step with the bytes it came from. docs/recording.md has the details.
+
+Crash safety: the MCAP writer is flushed (its open chunk finished and written) at least every
+`FLUSH_PERIOD_S` wall seconds while data comes in, so a process killed outright loses at most
+that much; the footer-less file still reads with the official reader (`backend.mcap_capture`).
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import threading
+import time
+from dataclasses import asdict, fields
+from pathlib import Path
+
+import numpy as np
+
+import foxglove
+from foxglove.channels import (FrameTransformsChannel, LaserScanChannel, LogChannel,
+                               PointCloudChannel, SceneUpdateChannel)
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+from foxglove.messages import (Color, CubePrimitive, FrameTransform, FrameTransforms, LaserScan,
+                               LinePrimitive, LinePrimitiveLineType, Log, LogLevel,
+                               PackedElementField, PackedElementFieldNumericType, Point3, PointCloud,
+                               Pose, Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3)
+
+from backend import protocol as p
+from backend.recording import RX, TX, CaptureError
+
+FLUSH_PERIOD_S = 0.5          # wall seconds: what a SIGKILL can cost at most
+STATE_PERIOD_S = 0.1          # link clock: points, obstacles, mode are sampled this often
+TF_PERIOD_S = 0.05            # link clock: frame tree at most this often
+SCAN_BIN_RAD = math.radians(0.5)   # LaserScan bearing bins (the planar samples are not evenly spaced)
+RAW_ENCODING = "mirrorscan.link-bytes"   # the message is the bytes as they crossed the link
+RAW_SCHEMA = "mirrorscan.LinkBytes"
+DEFAULT_FOXGLOVE_HOST = "127.0.0.1"
+METADATA_PREFIX = "mirrorscan.robot/"   # + prefix: one metadata record per robot (its capture header)
+
+# The window's colours (widgets/topview.py, widgets/view3d.py), RGBA 0–1.
+OBSTACLE_RGBA = (255 / 255, 180 / 255, 50 / 255, 0.35)
+BLOCKING_RGBA = (255 / 255, 60 / 255, 40 / 255, 0.5)
+CORRIDOR_RGBA = (60 / 255, 240 / 255, 115 / 255, 0.9)
+
+POINT_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("time", "<f8"), ("sweep", "<u4")])
+_F = PackedElementFieldNumericType
+POINT_FIELDS = [PackedElementField(name="x", offset=0, type=_F.Float32),
+                PackedElementField(name="y", offset=4, type=_F.Float32),
+                PackedElementField(name="z", offset=8, type=_F.Float32),
+                PackedElementField(name="time", offset=12, type=_F.Float64),
+                PackedElementField(name="sweep", offset=20, type=_F.Uint32)]
+
+_LOG_LEVEL = {"error": LogLevel.Error, "link": LogLevel.Warning, "mode": LogLevel.Info,
+              "control": LogLevel.Info, "config": LogLevel.Info, "info": LogLevel.Info}
+
+
+def _json_schema(title: str, props: dict) -> dict:
+    return {"title": title, "type": "object", "properties": props}
+
+
+TELEMETRY_SCHEMA = _json_schema("mirrorscan.Telemetry", {
+    f.name: {"type": "integer"} for f in fields(p.Telemetry)})
+MODE_SCHEMA = _json_schema("mirrorscan.Mode", {
+    "mode": {"type": "string"}, "robot_state": {"type": "integer"}, "estop_engaged": {"type": "boolean"},
+    "speed_mm_s": {"type": "integer"}, "turn_mrad_s": {"type": "integer"}, "reason": {"type": "string"},
+    "link_state": {"type": "string"}})
+CONFIG_SCHEMA = _json_schema("mirrorscan.ConfigApplied", {
+    "config_id": {"type": "integer"}, "clamped": {"type": "integer"},
+    "config": {"type": "object", "properties": {n: {"type": "integer"} for n in p.ScanConfig.FIELD_NAMES}}})
+
+
+def topic_prefix(name: str) -> str:
+    """A robot's name as a topic/frame prefix: 'sim://demo' → 'sim_demo'."""
+    return re.sub(r"[^A-Za-z0-9_-]+", "_", name).strip("_") or "robot"
+
+
+def ns(t: float) -> int:
+    """Link-clock seconds → MCAP nanoseconds (≥ 0)."""
+    return max(0, int(round(t * 1e9)))
+
+
+def _stamp(t: float) -> Timestamp:
+    n = ns(t)
+    return Timestamp(sec=n // 1_000_000_000, nsec=n % 1_000_000_000)
+
+
+def _yaw_quat(yaw: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+
+
+def _matrix_quat(m: np.ndarray) -> Quaternion:
+    """A rotation matrix as a unit quaternion (Shepperd's method, the largest-pivot branch)."""
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        w, x, y, z = s / 4, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
+    elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        w, x, y, z = (m[2, 1] - m[1, 2]) / s, s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
+    elif m[1, 1] >= m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        w, x, y, z = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        w, x, y, z = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4
+    return Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
+
+
+class Publisher:
+    """One foxglove Context with an MCAP file and/or a live WebSocket server for its robots."""
+
+    def __init__(self, record: str | Path | None = None, serve: tuple[str, int] | None = None,
+                 meta: dict | None = None):
+        self.context = foxglove.Context()
+        self.path = Path(record) if record is not None else None
+        self._writer = None
+        self.server = None
+        self._lock = threading.Lock()
+        self._last_flush = time.monotonic()
+        self._robots: list[RobotChannels] = []
+        self.error: str | None = None
+        if self.path is not None:
+            options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0,
+                                       profile="")
+            try:
+                self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self.context,
+                                                  writer_options=options)
+            except Exception as exc:  # the SDK raises its own FoxgloveError for I/O problems
+                raise CaptureError(f"cannot write recording {self.path}: {exc}") from None
+            if meta:
+                self._writer.write_metadata("mirrorscan", {k: str(v) for k, v in meta.items()})
+        if serve is not None:
+            host, port = serve
+            try:
+                self.server = foxglove.start_server(name="mirrorscan", host=host, port=port,
+                                                    context=self.context)
+            except Exception as exc:
+                self.close()
+                raise CaptureError(f"cannot start the Foxglove server on {host}:{port}: {exc}") from None
+        self.started_wall = time.monotonic()
+
+    @property
+    def port(self) -> int | None:
+        return None if self.server is None else self.server.port
+
+    def attach(self, session, meta: dict | None = None, owned: bool = False) -> "RobotChannels":
+        """Give `session` its channels and make them its capture writer. `meta` (the session's
+        capture header: uri, name, rig …) goes into the file as a metadata record, so a replay
+        reconstructs with the rig used live. `owned`: closing the robot closes the publisher."""
+        robot = RobotChannels(self, session, owned=owned)
+        with self._lock:
+            self._robots.append(robot)
+            if self._writer is not None:
+                header = {"uri": session.link.uri, "name": session.name,
+                          "mount": {f.name: getattr(session.mount, f.name) for f in fields(session.mount) if f.init},
+                          "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **(meta or {})}
+                self._writer.write_metadata(f"{METADATA_PREFIX}{robot.prefix}",
+                                            {"prefix": robot.prefix, "meta": json.dumps(header, sort_keys=True)})
+        session.start_capture(robot)
+        return robot
+
+    def size_bytes(self) -> int:
+        try:
+            return self.path.stat().st_size if self.path is not None else 0
+        except OSError:
+            return 0
+
+    def maybe_flush(self) -> None:
+        """Finish the open chunk if the last flush is FLUSH_PERIOD_S old (any thread)."""
+        if self._writer is None:
+            return
+        now = time.monotonic()
+        if now - self._last_flush < FLUSH_PERIOD_S:
+            return
+        with self._lock:
+            if self._writer is None or now - self._last_flush < FLUSH_PERIOD_S:
+                return
+            self._last_flush = now
+            try:
+                self._writer.flush()
+            except Exception as exc:  # disk full …: stop recording, keep running
+                self.error = f"recording {self.path} stopped: {exc}"
+                self._writer = None
+
+    def close(self) -> None:
+        """Publish what the robots still hold, then close the file (footer) and the server."""
+        with self._lock:
+            robots, self._robots = self._robots, []
+        for robot in robots:
+            robot.finish()
+        with self._lock:
+            writer, self._writer = self._writer, None
+            server, self.server = self.server, None
+        if writer is not None:
+            try:
+                writer.close()
+            except Exception as exc:
+                self.error = f"recording {self.path}: {exc}"
+        if server is not None:
+            server.stop()
+
+
+def record_session(session, path, meta: dict | None = None) -> "RobotChannels":
+    """`session.start_capture("run.mcap")`: a file of its own for one robot."""
+    publisher = Publisher(record=path)
+    return publisher.attach(session, meta, owned=True)
+
+
+class RobotChannels:
+    """One robot's channels; the session's capture writer (`write`, `close`, `error`, `path`)."""
+
+    def __init__(self, publisher: Publisher, session, owned: bool = False):
+        self.publisher = publisher
+        self._owned = owned
+        self.session = session
+        self.path = publisher.path
+        self.error: str | None = None
+        self.prefix = prefix = topic_prefix(session.name)
+        self.frames = {k: f"{prefix}/{k}" for k in ("odom", "base", "lidar", "mirror")}
+        ctx = publisher.context
+        raw_schema = foxglove.Schema(name=RAW_SCHEMA, encoding="", data=b"")
+        meta = {"robot": session.name, "uri": session.link.uri}
+        self.rx = foxglove.Channel(f"/{prefix}/link/rx", message_encoding=RAW_ENCODING, schema=raw_schema,
+                                   context=ctx, metadata={**meta, "direction": "rx"})
+        self.tx = foxglove.Channel(f"/{prefix}/link/tx", message_encoding=RAW_ENCODING, schema=raw_schema,
+                                   context=ctx, metadata={**meta, "direction": "tx"})
+        self.points = PointCloudChannel(f"/{prefix}/points", context=ctx)
+        self.scan = LaserScanChannel(f"/{prefix}/scan", context=ctx)
+        self.tf = FrameTransformsChannel(f"/{prefix}/tf", context=ctx)
+        self.scene = SceneUpdateChannel(f"/{prefix}/obstacles", context=ctx)
+        self.log = LogChannel(f"/{prefix}/log", context=ctx)
+        self.telemetry = foxglove.Channel(f"/{prefix}/telemetry", schema=TELEMETRY_SCHEMA, context=ctx)
+        self.mode = foxglove.Channel(f"/{prefix}/mode", schema=MODE_SCHEMA, context=ctx)
+        self.config = foxglove.Channel(f"/{prefix}/config", schema=CONFIG_SCHEMA, context=ctx)
+        self._decoder = p.Decoder()   # our own: the session's handlers stay untouched
+        self._derived = True          # False after a failure in the derived channels
+        self._write_lock = threading.Lock()
+        self._closed = False
+        self._last_t = 0.0
+        self._points_seen = 0         # session points published (stats().points)
+        self._next_state_t = -math.inf
+        self._next_tf_t = -math.inf
+        self._tf_dirty = True
+        self._pose = (0.0, 0.0, 0.0)
+        self._alpha = 0.0
+        self._planar: list[p.PlanarScan] = []
+        self._perception = None
+        self._mode_key = None
+        self.counts = {"points": 0, "point_messages": 0, "scans": 0, "log": 0}
+        self.bytes = {RX: 0, TX: 0}
+        self._unsubscribe = session.events.subscribe(self._on_event)
+
+    # -- the capture-writer interface (RobotSession.start_capture) -----------------------------
+    def write(self, direction: str, t: float, data: bytes) -> bool:
+        if self._closed:
+            return False
+        if not data:
+            return True
+        with self._write_lock:
+            t = max(float(t), self._last_t)   # two threads (link, GUI) may race by a hair
+            self._last_t = t
+            self.bytes[direction] += len(data)
+            (self.rx if direction == RX else self.tx).log(bytes(data), log_time=ns(t))
+            if direction == RX and self._derived:
+                try:
+                    self._on_rx(data, t)
+                except Exception as exc:  # a bug here must not stop the link: keep the raw bytes
+                    self._derived = False
+                    from backend.session import Event
+                    self.session.events.publish(Event(t, "error", f"recording {self.path or '(live)'}: only raw "
+                                                      f"bytes from now on ({type(exc).__name__}: {exc})"))
+        self.publisher.maybe_flush()
+        if self.publisher.error:
+            self.error = self.publisher.error
+            return False
+        return True
+
+    def close(self) -> None:
+        """The session stopped its capture: publish what is left, write no more."""
+        self.finish()
+        if self._owned:
+            self.publisher.close()
+
+    def flush(self) -> None:
+        self.publisher.maybe_flush()
+
+    # -- derived channels (link thread) -------------------------------------------------------
+    def _on_rx(self, data: bytes, t: float) -> None:
+        # State first: what the session did with the *previous* bytes is complete now.
+        if t >= self._next_state_t:
+            self._next_state_t = t + STATE_PERIOD_S
+            self._publish_state(t)
+        for m in self._decoder.feed(data):
+            kind = type(m)
+            if kind is p.ScanSlice:
+                self._alpha = m.alpha_meas_cdeg * math.pi / 18000.0
+                self._tf_dirty = True
+            elif kind is p.Odometry:
+                self._pose = (m.x_mm / 1000.0, m.y_mm / 1000.0, m.heading_mrad / 1000.0)
+                self._tf_dirty = True
+            elif kind is p.PlanarScan:
+                self._on_planar(m, t)
+            elif kind is p.Telemetry:
+                self.telemetry.log(asdict(m), log_time=ns(t))
+            elif kind is p.ConfigApplied:
+                self.config.log({"config_id": m.config_id, "clamped": m.clamped,
+                                 "config": {n: int(getattr(m.config, n)) for n in m.config.FIELD_NAMES}},
+                                log_time=ns(t))
+        if self._tf_dirty and t >= self._next_tf_t:
+            self._next_tf_t = t + TF_PERIOD_S
+            self._tf_dirty = False
+            self._publish_tf(t)
+
+    def _publish_state(self, t: float) -> None:
+        session = self.session
+        snap = session.snapshot(points=False)
+        self._publish_points(snap.stats.points, t)
+        key = (snap.mode.value, snap.robot_state, snap.estop_engaged, snap.drive.speed_mm_s,
+               snap.drive.turn_mrad_s, snap.drive.note, snap.link_state.value)
+        if key != self._mode_key:
+            self._mode_key = key
+            self.mode.log(dict(zip(("mode", "robot_state", "estop_engaged", "speed_mm_s", "turn_mrad_s",
+                                    "reason", "link_state"), key)), log_time=ns(t))
+        if snap.perception is not None and snap.perception is not self._perception:
+            self._perception = snap.perception
+            self._publish_scene(snap.perception)
+
+    def _publish_points(self, stored_total: int, t: float) -> None:
+        new = stored_total - self._points_seen
+        if new <= 0:
+            return
+        self._points_seen = stored_total
+        cloud = self.session.points.newest(new)
+        n = len(cloud)
+        if n == 0:
+            return
+        packed = np.empty(n, POINT_DTYPE)
+        packed["x"], packed["y"], packed["z"] = cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]
+        packed["time"], packed["sweep"] = cloud.t, cloud.sweep
+        self.points.log(PointCloud(timestamp=_stamp(float(cloud.t[-1])), frame_id=self.frames["odom"],
+                                   pose=Pose(position=Vector3(x=0, y=0, z=0), orientation=_yaw_quat(0.0)),
+                                   point_stride=POINT_DTYPE.itemsize, fields=POINT_FIELDS,
+                                   data=packed.tobytes()), log_time=ns(t))
+        self.counts["points"] += n
+        self.counts["point_messages"] += 1
+
+    def _on_planar(self, m: p.PlanarScan, t: float) -> None:
+        if self._planar and m.rotation != self._planar[0].rotation:
+            self._planar = []   # the rest of a rotation was lost: start over
+        self._planar.append(m)
+        if not m.flags & p.PlanarFlag.LAST_CHUNK:
+            return
+        chunks, self._planar = self._planar, []
+        samples = b"".join(c.samples for c in chunks)
+        distance_mm, offset = p.unpack_samples(samples)
+        counts = [len(c.samples) // p.SAMPLE_LEN for c in chunks]
+        starts = np.repeat(np.array([c.beta_start_q6 for c in chunks], np.int64), counts)
+        beta = (starts + p.Q6_PER_Q3 * offset.astype(np.int64)) * (math.pi / (180.0 * 64.0))
+        # The LIDAR's ray at β leaves along (−cos β, sin β, 0): bearing π − β in its frame.
+        bins = int(round(math.tau / SCAN_BIN_RAD))
+        bearing = np.mod(math.pi - beta, math.tau)
+        index = np.minimum((bearing / SCAN_BIN_RAD).astype(np.int64), bins - 1)
+        hit = distance_mm > 0
+        ranges = np.full(bins, np.inf)
+        np.minimum.at(ranges, index[hit], distance_mm[hit] / 1000.0)
+        self.scan.log(LaserScan(timestamp=_stamp(t), frame_id=self.frames["lidar"],
+                                pose=Pose(position=Vector3(x=0, y=0, z=0), orientation=_yaw_quat(0.0)),
+                                start_angle=0.0, end_angle=(bins - 1) * SCAN_BIN_RAD,
+                                ranges=ranges.tolist(), intensities=[]), log_time=ns(t))
+        self.counts["scans"] += 1
+
+    def _publish_tf(self, t: float) -> None:
+        mount = self.session.mount
+        x, y, heading = self._pose
+        stamp = _stamp(t)
+        f = self.frames
+        half = self._alpha / 2   # the mirror turns about its hinge (LIDAR y) by α
+        self.tf.log(FrameTransforms(transforms=[
+            FrameTransform(timestamp=stamp, parent_frame_id=f["odom"], child_frame_id=f["base"],
+                           translation=Vector3(x=x, y=y, z=0.0), rotation=_yaw_quat(heading)),
+            FrameTransform(timestamp=stamp, parent_frame_id=f["base"], child_frame_id=f["lidar"],
+                           translation=Vector3(x=mount.x, y=mount.y, z=mount.height),
+                           rotation=_matrix_quat(mount.rotation)),
+            FrameTransform(timestamp=stamp, parent_frame_id=f["lidar"], child_frame_id=f["mirror"],
+                           translation=Vector3(x=-mount.mirror_offset, y=0.0, z=0.0),
+                           rotation=Quaternion(x=0.0, y=math.sin(half), z=0.0, w=math.cos(half))),
+        ]), log_time=ns(t))
+
+    def _publish_scene(self, result) -> None:
+        """Obstacles (boxes) and the corridor (a loop) in the odometry frame: the result is in
+        the robot frame at its pose, so each is placed with that pose."""
+        x0, y0, heading = result.pose
+        c, s = math.cos(heading), math.sin(heading)
+        stamp = _stamp(result.t)
+
+        def odom(px, py):
+            return float(x0 + c * px - s * py), float(y0 + s * px + c * py)
+
+        cubes = []
+        for o in result.obstacles:
+            lo, hi = np.asarray(o.lo, float), np.asarray(o.hi, float)
+            mid, size = (lo + hi) / 2, hi - lo
+            rgba = BLOCKING_RGBA if o.in_corridor else OBSTACLE_RGBA
+            mx, my = odom(mid[0], mid[1])
+            cubes.append(CubePrimitive(pose=Pose(position=Vector3(x=mx, y=my, z=float(mid[2])),
+                                                 orientation=_yaw_quat(heading)),
+                                       size=Vector3(x=float(size[0]), y=float(size[1]), z=float(size[2])),
+                                       color=Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])))
+        polygon = np.asarray(result.corridor.polygon, float).reshape(-1, 2)
+        lines = []
+        if len(polygon):
+            lines.append(LinePrimitive(
+                type=LinePrimitiveLineType.LineLoop,
+                pose=Pose(position=Vector3(x=0, y=0, z=0), orientation=_yaw_quat(0.0)),
+                thickness=2.0, scale_invariant=True,
+                points=[Point3(x=vx, y=vy, z=0.0) for vx, vy in (odom(px, py) for px, py in polygon)],
+                color=Color(r=CORRIDOR_RGBA[0], g=CORRIDOR_RGBA[1], b=CORRIDOR_RGBA[2], a=CORRIDOR_RGBA[3])))
+        self.scene.log(SceneUpdate(entities=[
+            SceneEntity(timestamp=stamp, frame_id=self.frames["odom"], id="obstacles", cubes=cubes),
+            SceneEntity(timestamp=stamp, frame_id=self.frames["odom"], id="corridor", lines=lines),
+        ]), log_time=ns(result.t))
+
+    def _on_event(self, event) -> None:
+        if self._closed:
+            return
+        self.log.log(Log(timestamp=_stamp(event.t), level=_LOG_LEVEL.get(event.kind, LogLevel.Info),
+                         message=event.text, name=f"{self.prefix}/{event.kind}", file="", line=0),
+                     log_time=ns(event.t))
+        self.counts["log"] += 1
+
+    def finish(self) -> None:
+        """Publish the state the last bytes led to, then stop (idempotent)."""
+        with self._write_lock:
+            if self._closed:
+                return
+            self._publish_state(self._last_t)
+            self._closed = True
+        self._unsubscribe()
