@@ -196,6 +196,8 @@ class Terminal(QtCore.QObject):
         self._gate: SceneGate | None = None
         self._settings = FrameSettings()
         self._connecting: set[str] = set()
+        # Called with each new session before its link starts (a recorder attaches there).
+        self.session_hooks: list = []
         self._reconnecting: dict[str, tuple[int, dict]] = {}  # uri → (attempt, link options)
         self._link_watch = QtCore.QTimer(self)
         self._link_watch.setInterval(LINK_CHECK_MS)
@@ -235,6 +237,8 @@ class Terminal(QtCore.QObject):
                                                start=False, **options)
                 # Subscribe before the link starts, so the log misses nothing (boot config …).
                 session.events.subscribe(lambda event, n=session.name: self.bridge.post_event(n, event))
+                for hook in list(self.session_hooks):
+                    hook(session)
                 session.start()
             except Exception as exc:  # LinkError is one line; anything else must not be a traceback
                 if session is not None:

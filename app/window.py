@@ -27,6 +27,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from app.frames import LUTS, FrameSettings
 from app.gamepad import GamepadPoller, open_reader
 from app.quit_signals import QuitSignals
+from app.recording_control import RecordingControl
 from app.settings import Settings
 from app.terminal import Terminal
 from backend.links import DEFAULT_URI, LinkError, LinkState
@@ -178,6 +179,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.setCorner(QtCore.Qt.BottomLeftCorner, QtCore.Qt.LeftDockWidgetArea)
         self.setCorner(QtCore.Qt.BottomRightCorner, QtCore.Qt.RightDockWidgetArea)
         self._default_layout()
+        self.recording = RecordingControl(self.terminal, parent=self)
+        file_menu = self.menuBar().addMenu("&File")
+        file_menu.addAction(self.recording.action)
+        file_menu.addAction("Export points…", lambda: self.recording.ask_export_points(self))
         view_menu = self.menuBar().addMenu("&View")
         for dock in self.docks.values():
             view_menu.addAction(dock.toggleViewAction())
@@ -188,6 +193,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.mode_status.setMinimumWidth(90)
         self.mode_status.setAlignment(QtCore.Qt.AlignCenter)
         self.link_status = QtWidgets.QLabel("not connected")
+        self.statusBar().addPermanentWidget(self.recording.label)
         self.statusBar().addPermanentWidget(self.view3d.count_label)
         self.statusBar().addPermanentWidget(self.link_status)
         self.statusBar().addPermanentWidget(self.mode_status)
@@ -261,6 +267,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
         self.profile_panel.profile_applied.connect(self._profile_applied)
         self.profile_panel.message.connect(lambda kind, text: self.log.add(None, kind, text))
+        self.recording.message.connect(lambda kind, text: self.log.add(None, kind, text))
         self.scan_panel.config_requested.connect(self._send_config)
         self.scan_panel.mount_requested.connect(self._mount_requested)
         self.view3d.options_changed.connect(self._view_options)
@@ -471,6 +478,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.save_settings()
         QtWidgets.QApplication.instance().removeEventFilter(self)
         self.gamepad.stop()
+        self.recording.close()   # the file's summary and footer, before the links close
         self.terminal.close()
         super().closeEvent(event)
 
@@ -518,6 +526,10 @@ def run_terminal(args) -> int:
         window.persist = False  # and a docs run must not overwrite the user's layout
     window.show()
     freeze_startup_heap()
+    if getattr(args, "foxglove", None):
+        window.recording.serve(args.foxglove)
+    if getattr(args, "record", None):
+        window.recording.start(args.record)
     options = {k: getattr(args, k) for k in ("seed", "speed", "scene") if getattr(args, k, None) is not None}
     window.connect_robot(getattr(args, "link", None) or DEFAULT_URI, **options)
 

@@ -53,7 +53,7 @@ def link_options(args) -> dict:
 
 def open_publisher(args, sessions):
     """The --record FILE.mcap / --foxglove [HOST:]PORT output for these sessions, or None
-    (RecordingError, one line, if the file or the port cannot be opened)."""
+    (CaptureError, one line, if the file or the port cannot be opened)."""
     record, serve = getattr(args, "record", None), getattr(args, "foxglove", None)
     if not record and serve is None:
         return None

@@ -126,26 +126,18 @@ def _matrix_quat(m: np.ndarray) -> Quaternion:
 class Publisher:
     """One foxglove Context with an MCAP file and/or a live WebSocket server for its robots."""
 
-    def __init__(self, record: str | Path | None = None, serve: tuple[str, int] | None = None,
-                 meta: dict | None = None):
+    def __init__(self, record: str | Path | None = None, serve: tuple[str, int] | None = None):
         self.context = foxglove.Context()
-        self.path = Path(record) if record is not None else None
+        self.path: Path | None = None
         self._writer = None
         self.server = None
         self._lock = threading.Lock()
         self._last_flush = time.monotonic()
         self._robots: list[RobotChannels] = []
         self.error: str | None = None
-        if self.path is not None:
-            options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0,
-                                       profile="")
-            try:
-                self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self.context,
-                                                  writer_options=options)
-            except Exception as exc:  # the SDK raises its own FoxgloveError for I/O problems
-                raise CaptureError(f"cannot write recording {self.path}: {exc}") from None
-            if meta:
-                self._writer.write_metadata("mirrorscan", {k: str(v) for k, v in meta.items()})
+        self.recording_started: float | None = None   # time.monotonic() of start_recording
+        if record is not None:
+            self.start_recording(record)
         if serve is not None:
             host, port = serve
             try:
@@ -153,26 +145,68 @@ class Publisher:
                                                     context=self.context)
             except Exception as exc:
                 self.close()
-                raise CaptureError(f"cannot start the Foxglove server on {host}:{port}: {exc}") from None
-        self.started_wall = time.monotonic()
+                raise CaptureError(f"cannot start the Foxglove server on {host}:{port}: "
+                                   f"{' '.join(str(exc).split())}") from None
 
     @property
     def port(self) -> int | None:
         return None if self.server is None else self.server.port
 
+    @property
+    def recording(self) -> bool:
+        return self._writer is not None
+
+    @property
+    def robots(self) -> list["RobotChannels"]:
+        with self._lock:
+            return list(self._robots)
+
+    def start_recording(self, path: str | Path) -> None:
+        """Record every channel to a new MCAP file from now on (CaptureError, one line)."""
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0)
+        with self._lock:
+            if self._writer is not None:
+                raise CaptureError(f"already recording to {self.path}")
+            try:
+                writer = foxglove.open_mcap(path, allow_overwrite=True, context=self.context,
+                                            writer_options=options)
+            except Exception as exc:  # the SDK raises its own FoxgloveError for I/O problems
+                raise CaptureError(f"cannot write recording {path}: {' '.join(str(exc).split())}") from None
+            self._writer, self.path, self.error = writer, Path(path), None
+            self._last_flush = self.recording_started = time.monotonic()
+            for robot in self._robots:
+                self._write_header(robot)
+
+    def _write_header(self, robot: "RobotChannels") -> None:
+        """The robot's capture header (uri, name, rig …) as a metadata record: a replay
+        reconstructs with the rig used live. Caller holds the lock."""
+        self._writer.write_metadata(f"{METADATA_PREFIX}{robot.prefix}",
+                                    {"prefix": robot.prefix, "meta": json.dumps(robot.header, sort_keys=True)})
+
+    def stop_recording(self) -> None:
+        """Finish the file (summary and footer); the live server, if any, goes on."""
+        for robot in self.robots:
+            robot.publish_state()   # what the last bytes led to goes into the file
+        with self._lock:
+            writer, self._writer = self._writer, None
+            self.recording_started = None
+        if writer is not None:
+            try:
+                writer.close()
+            except Exception as exc:
+                self._failed(f"recording {self.path}: {' '.join(str(exc).split())}")
+
     def attach(self, session, meta: dict | None = None, owned: bool = False) -> "RobotChannels":
-        """Give `session` its channels and make them its capture writer. `meta` (the session's
-        capture header: uri, name, rig …) goes into the file as a metadata record, so a replay
-        reconstructs with the rig used live. `owned`: closing the robot closes the publisher."""
-        robot = RobotChannels(self, session, owned=owned)
+        """Give `session` its channels and make them its capture writer. `meta` is added to
+        its header. `owned`: the session's stop_capture closes the publisher too."""
+        header = {"uri": session.link.uri, "name": session.name,
+                  "mount": {f.name: getattr(session.mount, f.name) for f in fields(session.mount) if f.init},
+                  "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **(meta or {})}
+        robot = RobotChannels(self, session, header, owned=owned)
         with self._lock:
             self._robots.append(robot)
             if self._writer is not None:
-                header = {"uri": session.link.uri, "name": session.name,
-                          "mount": {f.name: getattr(session.mount, f.name) for f in fields(session.mount) if f.init},
-                          "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **(meta or {})}
-                self._writer.write_metadata(f"{METADATA_PREFIX}{robot.prefix}",
-                                            {"prefix": robot.prefix, "meta": json.dumps(header, sort_keys=True)})
+                self._write_header(robot)
         session.start_capture(robot)
         return robot
 
@@ -195,24 +229,25 @@ class Publisher:
             self._last_flush = now
             try:
                 self._writer.flush()
-            except Exception as exc:  # disk full …: stop recording, keep running
-                self.error = f"recording {self.path} stopped: {exc}"
+                return
+            except Exception as exc:  # disk full …: stop recording, keep the robots running
                 self._writer = None
+                error = f"recording {self.path} stopped: {' '.join(str(exc).split())}"
+        self._failed(error)
+
+    def _failed(self, error: str) -> None:
+        self.error = error
+        for robot in self.robots:
+            robot.report(error)
 
     def close(self) -> None:
-        """Publish what the robots still hold, then close the file (footer) and the server."""
+        """Publish what the robots still hold, detach them, close the file (footer) and the server."""
+        self.stop_recording()
         with self._lock:
             robots, self._robots = self._robots, []
-        for robot in robots:
-            robot.finish()
-        with self._lock:
-            writer, self._writer = self._writer, None
             server, self.server = self.server, None
-        if writer is not None:
-            try:
-                writer.close()
-            except Exception as exc:
-                self.error = f"recording {self.path}: {exc}"
+        for robot in robots:
+            robot.detach()
         if server is not None:
             server.stop()
 
@@ -226,12 +261,12 @@ def record_session(session, path, meta: dict | None = None) -> "RobotChannels":
 class RobotChannels:
     """One robot's channels; the session's capture writer (`write`, `close`, `error`, `path`)."""
 
-    def __init__(self, publisher: Publisher, session, owned: bool = False):
+    def __init__(self, publisher: Publisher, session, header: dict, owned: bool = False):
         self.publisher = publisher
         self._owned = owned
         self.session = session
-        self.path = publisher.path
-        self.error: str | None = None
+        self.header = header
+        self.error: str | None = None   # (the session reads it if write() says False)
         self.prefix = prefix = topic_prefix(session.name)
         self.frames = {k: f"{prefix}/{k}" for k in ("odom", "base", "lidar", "mirror")}
         ctx = publisher.context
@@ -283,20 +318,31 @@ class RobotChannels:
                     self._on_rx(data, t)
                 except Exception as exc:  # a bug here must not stop the link: keep the raw bytes
                     self._derived = False
-                    from backend.session import Event
-                    self.session.events.publish(Event(t, "error", f"recording {self.path or '(live)'}: only raw "
-                                                      f"bytes from now on ({type(exc).__name__}: {exc})"))
+                    self.report(f"recording {self.path or '(live)'}: only raw bytes from now on "
+                                f"({type(exc).__name__}: {exc})")
         self.publisher.maybe_flush()
-        if self.publisher.error:
-            self.error = self.publisher.error
-            return False
         return True
+
+    @property
+    def path(self) -> Path | None:
+        return self.publisher.path
 
     def close(self) -> None:
         """The session stopped its capture: publish what is left, write no more."""
         self.finish()
         if self._owned:
             self.publisher.close()
+
+    def detach(self) -> None:
+        """The publisher closes: leave the session (its capture slot) as if never attached."""
+        self.finish()
+        if getattr(self.session, "_capture", None) is self:   # not a newer capture
+            self.session.stop_capture()
+
+    def report(self, text: str) -> None:
+        """One line into the session's event log (any thread)."""
+        from backend.session import Event
+        self.session.events.publish(Event(self._last_t, "error", text))
 
     def flush(self) -> None:
         self.publisher.maybe_flush()
@@ -445,11 +491,17 @@ class RobotChannels:
                      log_time=ns(event.t))
         self.counts["log"] += 1
 
+    def publish_state(self) -> None:
+        """Publish the state the last bytes led to now (any thread)."""
+        with self._write_lock:
+            if not self._closed and self._derived:
+                self._publish_state(self._last_t)
+
     def finish(self) -> None:
         """Publish the state the last bytes led to, then stop (idempotent)."""
+        self.publish_state()
         with self._write_lock:
             if self._closed:
                 return
-            self._publish_state(self._last_t)
             self._closed = True
         self._unsubscribe()

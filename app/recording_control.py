@@ -1,0 +1,170 @@
+"""The window's recording: File ▸ Record (Ctrl+R) to MCAP, the live Foxglove server, File ▸
+Export points…. The backend does the work (backend.mcap_recorder, backend.points_export);
+this holds the action, the status-bar label (elapsed time and file size) and the choices."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from backend.gateway import Gateway
+
+UPDATE_MS = 500
+
+
+def human_size(n: int) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return ""
+
+
+class RecordingControl(QtCore.QObject):
+    """Records every robot of `terminal` to one MCAP file, and/or serves them to Foxglove."""
+
+    message = QtCore.Signal(str, str)   # kind, text (for the event log)
+
+    def __init__(self, terminal, parent=None, directory: str | Path | None = None):
+        super().__init__(parent)
+        self.terminal = terminal
+        self.directory = Path(directory) if directory else Path.home() / "mirrorscan-recordings"
+        self.publisher = None
+        self.action = QtGui.QAction("&Record", self)
+        self.action.setCheckable(True)
+        self.action.setShortcut(QtGui.QKeySequence("Ctrl+R"))
+        self.action.setShortcutContext(QtCore.Qt.ApplicationShortcut)
+        self.action.setToolTip("Record every robot to an MCAP file (Ctrl+R); open it in Foxglove "
+                               "or replay it with replay://FILE.mcap")
+        self.action.triggered.connect(self._toggled)
+        self.label = QtWidgets.QLabel("")
+        self._timer = QtCore.QTimer(self)
+        self._timer.setInterval(UPDATE_MS)
+        self._timer.timeout.connect(self.update_label)
+        self.local = isinstance(terminal.gateway, Gateway)
+        if not self.local:
+            self.action.setEnabled(False)
+            self.action.setToolTip("Recording needs the backend in this process (not --backend-process)")
+        terminal.session_hooks.append(self._new_session)
+
+    # -- the file ---------------------------------------------------------------------------
+    @property
+    def recording(self) -> bool:
+        return self.publisher is not None and self.publisher.recording
+
+    def default_path(self) -> Path:
+        return self.directory / time.strftime("run-%Y%m%d-%H%M%S.mcap")
+
+    def start(self, path: str | Path | None = None) -> bool:
+        """Record from now on to `path` (default: a new file in `directory`); False if it failed."""
+        if self.recording or not self.local:
+            return self.recording
+        from backend.recording import CaptureError
+        target = Path(path) if path else self.default_path()
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            self._publisher().start_recording(target)
+        except (OSError, CaptureError) as exc:
+            self.message.emit("error", f"cannot record: {exc}")
+            self._sync()
+            return False
+        self.message.emit("info", f"recording to {target}")
+        self._sync()
+        return True
+
+    def stop(self) -> None:
+        if not self.recording:
+            return
+        path = self.publisher.path
+        self.publisher.stop_recording()
+        self.message.emit("info", f"recording saved: {path} ({human_size(self.publisher.size_bytes())})")
+        if self.publisher.server is None:
+            self.publisher.close()
+            self.publisher = None
+        self._sync()
+
+    def serve(self, address: tuple[str, int]) -> bool:
+        """Start the live Foxglove server (read-only) for every robot."""
+        from backend.recording import CaptureError
+        if not self.local:
+            self.message.emit("error", "the Foxglove server needs the backend in this process")
+            return False
+        try:
+            publisher = self._publisher(serve=address)
+        except CaptureError as exc:
+            self.message.emit("error", str(exc))
+            return False
+        self.message.emit("info", f"Foxglove: ws://{address[0]}:{publisher.port} (read-only)")
+        return True
+
+    def _publisher(self, serve=None):
+        from backend.mcap_recorder import Publisher
+        from backend.recording import CaptureError
+        if self.publisher is None:
+            self.publisher = Publisher(serve=serve)
+            for session in self.terminal.gateway.sessions:
+                self.publisher.attach(session)
+        elif serve is not None and self.publisher.server is None:
+            raise CaptureError("start the Foxglove server before recording (--foxglove)")
+        return self.publisher
+
+    def _new_session(self, session) -> None:
+        """A robot is connecting (its link not started yet): give it channels if we publish."""
+        publisher = self.publisher
+        if publisher is not None:
+            publisher.attach(session)
+
+    def _toggled(self, checked: bool) -> None:
+        if checked:
+            self.start()
+        else:
+            self.stop()
+
+    def _sync(self) -> None:
+        self.action.setChecked(self.recording)
+        if self.recording:
+            self._timer.start()
+        else:
+            self._timer.stop()
+        self.update_label()
+
+    def update_label(self) -> None:
+        if not self.recording:
+            self.label.setText("")
+            self.label.setToolTip("")
+            return
+        elapsed = int(time.monotonic() - (self.publisher.recording_started or time.monotonic()))
+        self.label.setText(f"● REC {elapsed // 60}:{elapsed % 60:02d} · {human_size(self.publisher.size_bytes())}")
+        self.label.setStyleSheet("color: #e53935; font-weight: bold")
+        self.label.setToolTip(str(self.publisher.path))
+
+    # -- points -----------------------------------------------------------------------------
+    def export_points(self, path: str | Path) -> bool:
+        """The selected robot's accumulated points to PLY (or .npy by suffix)."""
+        from backend.points_export import save_points
+        robot = self.terminal.current()
+        if robot is None:
+            self.message.emit("error", "no robot to export points from")
+            return False
+        try:
+            points = robot.session.points.snapshot()
+            save_points(path, points)
+        except (OSError, AttributeError) as exc:
+            self.message.emit("error", f"cannot export points: {exc}")
+            return False
+        self.message.emit("info", f"{len(points)} points saved to {path}")
+        return True
+
+    def ask_export_points(self, parent) -> None:
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(parent, "Export points", str(self.directory / "points.ply"),
+                                                        "PLY point cloud (*.ply);;NumPy array (*.npy)")
+        if path:
+            self.export_points(path)
+
+    def close(self) -> None:
+        self.stop()
+        if self.publisher is not None:
+            self.publisher.close()
+            self.publisher = None
+        self._timer.stop()
