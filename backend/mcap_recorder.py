@@ -46,9 +46,11 @@ from backend import protocol as p
 from backend.recording import RX, TX, CaptureError
 
 FLUSH_PERIOD_S = 0.5          # wall seconds: what a SIGKILL can cost at most
-STATE_PERIOD_S = 0.1          # link clock: points, obstacles, mode are sampled this often
-TF_PERIOD_S = 0.05            # link clock: frame tree at most this often
-SCAN_BIN_RAD = math.radians(0.5)   # LaserScan bearing bins (the planar samples are not evenly spaced)
+POINTS_PERIOD_S = 0.1         # link clock: new points go out this often …
+STATE_PERIOD_S = 0.5          # … obstacles, corridor and mode this often (a snapshot and the
+                              # obstacle clustering each time: 2 Hz keeps recording cheap)
+TF_PERIOD_S = 0.1             # link clock: frame tree at most this often
+SCAN_BIN_RAD = math.radians(1.0)   # LaserScan bearing bins (the planar samples are not evenly spaced)
 RAW_ENCODING = "mirrorscan.link-bytes"   # the message is the bytes as they crossed the link
 RAW_SCHEMA = "mirrorscan.LinkBytes"
 DEFAULT_FOXGLOVE_HOST = "127.0.0.1"
@@ -58,6 +60,10 @@ METADATA_PREFIX = "mirrorscan.robot/"   # + prefix: one metadata record per robo
 OBSTACLE_RGBA = (255 / 255, 180 / 255, 50 / 255, 0.35)
 BLOCKING_RGBA = (255 / 255, 60 / 255, 40 / 255, 0.5)
 CORRIDOR_RGBA = (60 / 255, 240 / 255, 115 / 255, 0.9)
+
+_OBSTACLE, _BLOCKING, _CORRIDOR = (Color(r=c[0], g=c[1], b=c[2], a=c[3])
+                                   for c in (OBSTACLE_RGBA, BLOCKING_RGBA, CORRIDOR_RGBA))
+_IDENTITY = Pose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
 
 POINT_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("time", "<f8"), ("sweep", "<u4")])
 _F = PackedElementFieldNumericType
@@ -289,11 +295,13 @@ class RobotChannels:
         self._write_lock = threading.Lock()
         self._closed = False
         self._last_t = 0.0
-        self._points_seen = 0         # session points published (stats().points)
+        self._points_seen = session.points.appended   # points published (PointBuffer.appended)
         self._next_state_t = -math.inf
+        self._next_points_t = -math.inf
         self._next_tf_t = -math.inf
         self._tf_dirty = True
         self._pose = (0.0, 0.0, 0.0)
+        self._rig = None              # (mount, its base → lidar transform parts, the hinge)
         self._alpha = 0.0
         self._planar: list[p.PlanarScan] = []
         self._perception = None
@@ -350,6 +358,9 @@ class RobotChannels:
     # -- derived channels (link thread) -------------------------------------------------------
     def _on_rx(self, data: bytes, t: float) -> None:
         # State first: what the session did with the *previous* bytes is complete now.
+        if t >= self._next_points_t:
+            self._next_points_t = t + POINTS_PERIOD_S
+            self._publish_points(t)
         if t >= self._next_state_t:
             self._next_state_t = t + STATE_PERIOD_S
             self._publish_state(t)
@@ -375,24 +386,24 @@ class RobotChannels:
             self._publish_tf(t)
 
     def _publish_state(self, t: float) -> None:
-        session = self.session
-        snap = session.snapshot(points=False)
-        self._publish_points(snap.stats.points, t)
-        key = (snap.mode.value, snap.robot_state, snap.estop_engaged, snap.drive.speed_mm_s,
-               snap.drive.turn_mrad_s, snap.drive.note, snap.link_state.value)
+        mode, robot_state, estop, drive, perception = self.session.status()
+        self._publish_points(t)
+        key = (mode.value, robot_state, estop, drive.speed_mm_s, drive.turn_mrad_s, drive.note,
+               self.session.link_state.value)
         if key != self._mode_key:
             self._mode_key = key
             self.mode.log(dict(zip(("mode", "robot_state", "estop_engaged", "speed_mm_s", "turn_mrad_s",
                                     "reason", "link_state"), key)), log_time=ns(t))
-        if snap.perception is not None and snap.perception is not self._perception:
-            self._perception = snap.perception
-            self._publish_scene(snap.perception)
+        if perception is not None and perception is not self._perception:
+            self._perception = perception
+            self._publish_scene(perception)
 
-    def _publish_points(self, stored_total: int, t: float) -> None:
-        new = stored_total - self._points_seen
+    def _publish_points(self, t: float) -> None:
+        total = self.session.points.appended
+        new = total - self._points_seen
         if new <= 0:
             return
-        self._points_seen = stored_total
+        self._points_seen = total
         cloud = self.session.points.newest(new)
         n = len(cloud)
         if n == 0:
@@ -401,7 +412,7 @@ class RobotChannels:
         packed["x"], packed["y"], packed["z"] = cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]
         packed["time"], packed["sweep"] = cloud.t, cloud.sweep
         self.points.log(PointCloud(timestamp=_stamp(float(cloud.t[-1])), frame_id=self.frames["odom"],
-                                   pose=Pose(position=Vector3(x=0, y=0, z=0), orientation=_yaw_quat(0.0)),
+                                   pose=_IDENTITY,
                                    point_stride=POINT_DTYPE.itemsize, fields=POINT_FIELDS,
                                    data=packed.tobytes()), log_time=ns(t))
         self.counts["points"] += n
@@ -427,13 +438,17 @@ class RobotChannels:
         ranges = np.full(bins, np.inf)
         np.minimum.at(ranges, index[hit], distance_mm[hit] / 1000.0)
         self.scan.log(LaserScan(timestamp=_stamp(t), frame_id=self.frames["lidar"],
-                                pose=Pose(position=Vector3(x=0, y=0, z=0), orientation=_yaw_quat(0.0)),
+                                pose=_IDENTITY,
                                 start_angle=0.0, end_angle=(bins - 1) * SCAN_BIN_RAD,
                                 ranges=ranges.tolist(), intensities=[]), log_time=ns(t))
         self.counts["scans"] += 1
 
     def _publish_tf(self, t: float) -> None:
         mount = self.session.mount
+        if self._rig is None or self._rig[0] is not mount:   # base → lidar: fixed per rig
+            self._rig = (mount, Vector3(x=mount.x, y=mount.y, z=mount.height), _matrix_quat(mount.rotation),
+                         Vector3(x=-mount.mirror_offset, y=0.0, z=0.0))
+        _, lidar_at, lidar_rot, hinge = self._rig
         x, y, heading = self._pose
         stamp = _stamp(t)
         f = self.frames
@@ -442,11 +457,9 @@ class RobotChannels:
             FrameTransform(timestamp=stamp, parent_frame_id=f["odom"], child_frame_id=f["base"],
                            translation=Vector3(x=x, y=y, z=0.0), rotation=_yaw_quat(heading)),
             FrameTransform(timestamp=stamp, parent_frame_id=f["base"], child_frame_id=f["lidar"],
-                           translation=Vector3(x=mount.x, y=mount.y, z=mount.height),
-                           rotation=_matrix_quat(mount.rotation)),
+                           translation=lidar_at, rotation=lidar_rot),
             FrameTransform(timestamp=stamp, parent_frame_id=f["lidar"], child_frame_id=f["mirror"],
-                           translation=Vector3(x=-mount.mirror_offset, y=0.0, z=0.0),
-                           rotation=Quaternion(x=0.0, y=math.sin(half), z=0.0, w=math.cos(half))),
+                           translation=hinge, rotation=Quaternion(x=0.0, y=math.sin(half), z=0.0, w=math.cos(half))),
         ]), log_time=ns(t))
 
     def _publish_scene(self, result) -> None:
@@ -455,29 +468,29 @@ class RobotChannels:
         x0, y0, heading = result.pose
         c, s = math.cos(heading), math.sin(heading)
         stamp = _stamp(result.t)
-
-        def odom(px, py):
-            return float(x0 + c * px - s * py), float(y0 + s * px + c * py)
-
+        obstacles = result.obstacles
         cubes = []
-        for o in result.obstacles:
-            lo, hi = np.asarray(o.lo, float), np.asarray(o.hi, float)
+        if obstacles:
+            lo = np.array([o.lo for o in obstacles], float)
+            hi = np.array([o.hi for o in obstacles], float)
             mid, size = (lo + hi) / 2, hi - lo
-            rgba = BLOCKING_RGBA if o.in_corridor else OBSTACLE_RGBA
-            mx, my = odom(mid[0], mid[1])
-            cubes.append(CubePrimitive(pose=Pose(position=Vector3(x=mx, y=my, z=float(mid[2])),
-                                                 orientation=_yaw_quat(heading)),
-                                       size=Vector3(x=float(size[0]), y=float(size[1]), z=float(size[2])),
-                                       color=Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])))
+            ox = x0 + c * mid[:, 0] - s * mid[:, 1]
+            oy = y0 + s * mid[:, 0] + c * mid[:, 1]
+            turn = _yaw_quat(heading)
+            for o, px, py, pz, (sx, sy, sz) in zip(obstacles, ox.tolist(), oy.tolist(), mid[:, 2].tolist(),
+                                                   size.tolist()):
+                cubes.append(CubePrimitive(pose=Pose(position=Vector3(x=px, y=py, z=pz), orientation=turn),
+                                           size=Vector3(x=sx, y=sy, z=sz),
+                                           color=_BLOCKING if o.in_corridor else _OBSTACLE))
         polygon = np.asarray(result.corridor.polygon, float).reshape(-1, 2)
         lines = []
         if len(polygon):
-            lines.append(LinePrimitive(
-                type=LinePrimitiveLineType.LineLoop,
-                pose=Pose(position=Vector3(x=0, y=0, z=0), orientation=_yaw_quat(0.0)),
-                thickness=2.0, scale_invariant=True,
-                points=[Point3(x=vx, y=vy, z=0.0) for vx, vy in (odom(px, py) for px, py in polygon)],
-                color=Color(r=CORRIDOR_RGBA[0], g=CORRIDOR_RGBA[1], b=CORRIDOR_RGBA[2], a=CORRIDOR_RGBA[3])))
+            px = (x0 + c * polygon[:, 0] - s * polygon[:, 1]).tolist()
+            py = (y0 + s * polygon[:, 0] + c * polygon[:, 1]).tolist()
+            lines.append(LinePrimitive(type=LinePrimitiveLineType.LineLoop, pose=_IDENTITY,
+                                       thickness=2.0, scale_invariant=True,
+                                       points=[Point3(x=a, y=b, z=0.0) for a, b in zip(px, py)],
+                                       color=_CORRIDOR))
         self.scene.log(SceneUpdate(entities=[
             SceneEntity(timestamp=stamp, frame_id=self.frames["odom"], id="obstacles", cubes=cubes),
             SceneEntity(timestamp=stamp, frame_id=self.frames["odom"], id="corridor", lines=lines),

@@ -66,6 +66,7 @@ class PointBuffer:
         self._kind = np.zeros(self.capacity, np.uint8)
         self._start = 0  # index of the oldest point
         self._len = 0
+        self.appended = 0  # points ever stored (never reset: a recorder's increment, newest())
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
@@ -107,15 +108,18 @@ class PointBuffer:
             overflow = max(0, self._len + n - self.capacity)
             self._start = (self._start + overflow) % self.capacity
             self._len = min(self._len + n, self.capacity)
+            self.appended += n
 
     def newest(self, n: int) -> PointSet:
         """Copies of the newest `n` points (fewer if fewer are stored), oldest first: a
         recorder's increment, without copying the whole store."""
         with self._lock:
             n = max(0, min(int(n), self._len))
-            end = self._start + self._len
-            idx = np.arange(end - n, end) % self.capacity
-            return PointSet(self._xyz[idx], self._t[idx], self._sweep[idx], self._kind[idx])
+            end = (self._start + self._len) % self.capacity or self.capacity
+            begin = end - n
+            if begin >= 0:   # the usual case: one slice copy per column
+                return PointSet(*(a[begin:end].copy() for a in (self._xyz, self._t, self._sweep, self._kind)))
+            return PointSet(*(np.concatenate((a[begin:], a[:end])) for a in (self._xyz, self._t, self._sweep, self._kind)))
 
     def _ordered(self, array: np.ndarray) -> np.ndarray:
         """Copy of the stored part of ``array``, oldest first.  Caller holds the lock."""

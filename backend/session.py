@@ -948,6 +948,12 @@ class RobotSession:
             return LinkState.LOST
         return self._link_state
 
+    def status(self) -> tuple:
+        """(mode, robot_state, estop_engaged, drive, perception result): what a recorder samples,
+        without the copies and percentiles of snapshot(). Any thread."""
+        with self._lock:
+            return self.arbiter.mode, self._robot_state, self._estop, self._drive, self._perception_result
+
     def config_state(self) -> ConfigState:
         with self._lock:
             return ConfigState(self._config_applied, self._config_applied_id, self._config_clamped,

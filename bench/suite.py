@@ -26,6 +26,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "cpu": ("bench.b_cpu", "Terminal CPU while streaming and while nothing changes (Xvfb)"),
     "startup": ("bench.b_startup", "Terminal start-up: launch → window shown → first live points"),
     "gateway": ("bench.b_gateway", "Gateway scale: robots at full link rate per gateway process"),
+    "recording": ("bench.b_recording", "MCAP recording cost: CPU per robot at full link rate, with vs without"),
 }
 
 QUICK_DEFAULT = ("reconstruct", "decode", "wire", "latency", "perception", "coverage")

@@ -155,7 +155,7 @@ def test_laser_scan_bins_the_planar_rotation(recorded):
     scans = [d for _, _, d in recorded["topics"]["/sim_demo/scan"]]
     s = scans[-1]
     ranges = np.array(s.ranges)
-    assert s.frame_id == "sim_demo/lidar" and len(ranges) == 720
+    assert s.frame_id == "sim_demo/lidar" and len(ranges) == 360
     finite = ranges[np.isfinite(ranges)]
     assert len(finite) > 100 and (finite > 0).all() and (finite < 12).all()
 
