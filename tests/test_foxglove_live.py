@@ -25,6 +25,10 @@ async def first_points(port: int):
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS) as ws:
         assert ws.subprotocol == "foxglove.sdk.v1"
         channels = {}
+        info = json.loads(await asyncio.wait_for(ws.recv(), 10))
+        assert info["op"] == "serverInfo"
+        # read-only: nothing a viewer could send to a robot is offered
+        assert not {"clientPublish", "parameters", "parametersSubscribe", "services"} & set(info["capabilities"])
         while "/live/points" not in channels:
             message = json.loads(await asyncio.wait_for(ws.recv(), 10))
             if message["op"] == "advertise":
