@@ -302,6 +302,17 @@ class Mount:
         yaw: rig yaw on the robot, radians, counter-clockwise; 0 = the mirror looks forward
             (the β = 0 ray goes along robot +x).
         x, y: position of the LIDAR's optical centre on the robot, metres.
+
+    Calibrated rig parameters (``backend.calibration``; docs/geometry.md §7). All default to
+    the nominal rig, and then reconstruction is exactly the closed form above:
+
+        tilt_bias: radians added to the reported tilt (the horn's seat on the spline plus the
+            servo's zero offset: the data cannot tell the two apart).
+        servo_scale: true tilt per reported degree (the servo's gain error).
+        servo_hysteresis: half the servo's dead-band, radians: the horn stops this short of the
+            target on the side it came from (true α = bias + scale·α − direction·hysteresis).
+        mirror_yaw, mirror_roll: radians; the mirror (hinge line and normal) turned about the
+            vertical (z) and about the β = 0 ray (x) through the hinge's centre H.
     """
 
     mirror_offset: float = DEFAULT_MIRROR_OFFSET
@@ -311,16 +322,28 @@ class Mount:
     yaw: float = 0.0
     x: float = 0.0
     y: float = 0.0
+    tilt_bias: float = 0.0
+    servo_scale: float = 1.0
+    servo_hysteresis: float = 0.0
+    mirror_yaw: float = 0.0
+    mirror_roll: float = 0.0
     _rotation: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        values = (self.mirror_offset, self.mirror_half_width_deg, self.height, self.yaw, self.x, self.y)
+        values = (self.mirror_offset, self.mirror_half_width_deg, self.height, self.yaw, self.x, self.y,
+                  self.tilt_bias, self.servo_scale, self.servo_hysteresis, self.mirror_yaw, self.mirror_roll)
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"mount values must be finite numbers, got {values}")
         if self.mirror_offset <= 0:
             raise ValueError(f"mirror_offset must be > 0 m, got {self.mirror_offset}")
         if not 0 <= self.mirror_half_width_deg < 90:
             raise ValueError(f"mirror_half_width_deg must be in [0, 90), got {self.mirror_half_width_deg}")
+        if not 0.5 <= self.servo_scale <= 1.5:
+            raise ValueError(f"servo_scale must be in 0.5 … 1.5, got {self.servo_scale}")
+        limit = math.radians(10.0)
+        for name in ("tilt_bias", "servo_hysteresis", "mirror_yaw", "mirror_roll"):
+            if abs(getattr(self, name)) > limit:
+                raise ValueError(f"{name} must be within ±10° (in radians), got {getattr(self, name)}")
         # LIDAR → rig upright: the β = 0 ray (LIDAR −x) is robot +x, so turn 180° about z.
         # Upside down: additionally 180° about the look axis, (x, y, z) → (x, −y, −z).
         flip = np.diag([-1.0, 1.0, -1.0]) if self.upside_down else np.diag([-1.0, -1.0, 1.0])
@@ -329,6 +352,43 @@ class Mount:
         rotation = yaw @ flip
         rotation[np.abs(rotation) < 1e-15] = 0.0  # exact zeros for right angles: fewer terms
         object.__setattr__(self, "_rotation", rotation)
+
+    # -- calibrated rig ----------------------------------------------------------------------
+    @property
+    def mirror_is_nominal(self) -> bool:
+        """No mirror yaw or roll: the closed form (hinge along y in the scan plane) holds."""
+        return self.mirror_yaw == 0.0 and self.mirror_roll == 0.0
+
+    @property
+    def servo_is_nominal(self) -> bool:
+        return self.tilt_bias == 0.0 and self.servo_scale == 1.0 and self.servo_hysteresis == 0.0
+
+    def true_alpha(self, alpha_rad, direction: int = 0):
+        """The mirror's tilt from the reported one: bias + scale·α − direction·hysteresis.
+
+        `direction` is the sign of the servo's last move (+1 up, −1 down, 0 unknown); see
+        :class:`MoveDirection`."""
+        if self.servo_is_nominal:
+            return alpha_rad
+        return self.tilt_bias + self.servo_scale * alpha_rad - float(np.sign(direction)) * self.servo_hysteresis
+
+    def mirror_normal(self, alpha_true) -> tuple[np.ndarray, np.ndarray]:
+        """(hinge centre H, mirror normal n) in the LIDAR frame at true tilt α (one value)."""
+        n0 = np.array([-math.sin(alpha_true), 0.0, -math.cos(alpha_true)])
+        return np.array([-self.mirror_offset, 0.0, 0.0]), _mirror_turn(self.mirror_yaw, self.mirror_roll) @ n0
+
+    def reconstruct_general(self, alpha_true, beta_rad, distance_m) -> np.ndarray:
+        """LIDAR-frame points (float64) for a turned mirror: ray–plane hit, reflection, rest
+        of the path. One α per call (a slice). Equals :func:`reconstruct` for yaw = roll = 0."""
+        beta = np.asarray(beta_rad, dtype=np.float64)
+        length = np.asarray(distance_m, dtype=np.float64)
+        hinge, n = self.mirror_normal(float(alpha_true))
+        incident = np.stack((-np.cos(beta), np.sin(beta), np.zeros_like(beta)), axis=-1)
+        n_dot_i = incident @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            path = np.where(np.abs(n_dot_i) < 1e-12, self.mirror_offset / np.cos(beta), (n @ hinge) / n_dot_i)
+        reflected = incident - 2.0 * n_dot_i[..., None] * n
+        return path[..., None] * incident + (length - path)[..., None] * reflected
 
     @property
     def rotation(self) -> np.ndarray:
@@ -356,14 +416,33 @@ class Mount:
         out += self.translation.astype(_F32)
         return out.astype(_F32, copy=False)
 
-    def points_from_samples(self, alpha_rad, beta_rad, distance_m, *, out=None) -> np.ndarray:
-        """Mirrored samples straight to robot-frame points (float32), in one vectorised pass."""
+    def points_from_samples(self, alpha_rad, beta_rad, distance_m, *, out=None, direction: int = 0) -> np.ndarray:
+        """Mirrored samples straight to robot-frame points (float32), in one vectorised pass.
+
+        `alpha_rad` is the reported tilt; a calibrated servo model maps it to the true one
+        (`direction`: see :meth:`true_alpha`)."""
+        alpha = self.true_alpha(alpha_rad, direction)
+        if not self.mirror_is_nominal:
+            return self._general_points(alpha, beta_rad, distance_m, out)
         return _reflected_kernel(
-            alpha_rad, beta_rad, distance_m, self.mirror_offset, out, self._rotation, self.translation
+            alpha, beta_rad, distance_m, self.mirror_offset, out, self._rotation, self.translation
         )
 
+    def _general_points(self, alpha, beta_rad, distance_m, out) -> np.ndarray:
+        """Robot-frame points of a turned mirror, α per sample or one for all (float32)."""
+        alpha, beta, length = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64)
+                                                    for v in (alpha, beta_rad, distance_m)))
+        lidar = np.empty(alpha.shape + (3,))
+        for a in np.unique(alpha):  # one α per slice: usually a single pass
+            sel = alpha == a
+            lidar[sel] = self.reconstruct_general(a, beta[sel], length[sel])
+        points = lidar @ self._rotation.T + self.translation
+        result = _output(alpha.shape, out)
+        result[...] = points
+        return result
+
     def odom_points_from_samples(self, alpha_rad: float, beta_rad, distance_m,
-                                 pose: tuple[float, float, float]) -> np.ndarray:
+                                 pose: tuple[float, float, float], direction: int = 0) -> np.ndarray:
         """One slice's mirrored samples straight to odometry-frame points (N × 3 float32).
 
         The session's hot path: the same points as ``to_odom(points_from_samples(...), *pose)``
@@ -373,6 +452,9 @@ class Mount:
         P = c + m·u + q·v, so P = (c − |OH|·u) + (L·cos β)·u + (L·sin β)·v — one (N, 2) × (2, 3)
         product plus a constant row.  ``beta_rad``, ``distance_m``: 1-D float32 arrays.
         """
+        alpha_rad = self.true_alpha(alpha_rad, direction)
+        if not self.mirror_is_nominal:  # a calibrated, turned mirror: the general form
+            return to_odom(self._general_points(alpha_rad, beta_rad, distance_m, None), *pose)
         x, y, heading = pose
         ch, sh = math.cos(heading), math.sin(heading)
         r = self._rotation
@@ -420,6 +502,32 @@ class Mount:
                 alpha[on_mirror], beta[on_mirror], distance[on_mirror]
             )
         return points, np.where(on_mirror, 0, 1).astype(np.uint8)
+
+
+def _mirror_turn(yaw: float, roll: float) -> np.ndarray:
+    """Rz(yaw)·Rx(roll): how a turned mirror's hinge and normal sit against the nominal ones."""
+    cy, sy, cr, sr = math.cos(yaw), math.sin(yaw), math.cos(roll), math.sin(roll)
+    rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return rz @ rx
+
+
+class MoveDirection:
+    """The sign of the servo's last move, from the commanded tilt of successive slices.
+
+    A servo with a dead-band stops short of its target on the side it came from, so the
+    true tilt depends on the direction of the move that brought it there (+1 up, −1 down;
+    0 until the first move is seen)."""
+
+    def __init__(self):
+        self.direction = 0
+        self._last: int | None = None
+
+    def update(self, alpha_cmd_cdeg: int) -> int:
+        if self._last is not None and alpha_cmd_cdeg != self._last:
+            self.direction = 1 if alpha_cmd_cdeg > self._last else -1
+        self._last = alpha_cmd_cdeg
+        return self.direction
 
 
 def to_odom(points_robot, x: float, y: float, heading: float) -> np.ndarray:

@@ -91,7 +91,9 @@ class RobotProfile:
         m = self.mount
         mount = {"mirror_offset": m.mirror_offset, "mirror_half_width_deg": m.mirror_half_width_deg,
                  "height": m.height, "upside_down": m.upside_down, "yaw_deg": math.degrees(m.yaw),
-                 "x": m.x, "y": m.y}
+                 "x": m.x, "y": m.y, "servo_scale": m.servo_scale,
+                 **{f"{k}_deg": math.degrees(getattr(m, k))
+                    for k in ("tilt_bias", "servo_hysteresis", "mirror_yaw", "mirror_roll")}}
         return {"name": self.name, "length_m": self.length_m, "width_m": self.width_m,
                 "height_m": self.height_m, "min_clearance_m": self.min_clearance_m,
                 "limits": asdict(self.limits), "rig": mount}

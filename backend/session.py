@@ -36,7 +36,7 @@ import numpy as np
 
 from backend import protocol as p
 from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
-from backend.geometry import Mount, to_odom
+from backend.geometry import MoveDirection, Mount, to_odom
 from backend.perception import Perception, PerceptionResult, with_planar
 from backend.links import Link, LinkState
 from backend.links.base import StreamLink
@@ -322,6 +322,7 @@ class RobotSession:
         self._now = 0.0
         # robot state
         self._pose = (0.0, 0.0, 0.0)
+        self._alpha_move = MoveDirection()  # the servo's last move, for a calibrated dead-band
         self._telemetry: p.Telemetry | None = None
         self._robot_state = 0
         self._config_applied: p.ScanConfig | None = None
@@ -696,6 +697,7 @@ class RobotSession:
         samples = m.samples
         n = len(samples) // p.SAMPLE_LEN
         self._slices += 1
+        direction = self._alpha_move.update(m.alpha_cmd_cdeg)
         self._samples += n
         self._slice_wire_bytes += _SLICE_FRAME_OVERHEAD + len(samples)
         with self._lock:
@@ -729,7 +731,7 @@ class RobotSession:
         beta = np.multiply(beta_q6, _Q6_F32, dtype=np.float32, casting="unsafe")
         distance = np.multiply(distance_mm, _MM_F32, dtype=np.float32, casting="unsafe")
         # straight to the odometry frame: the pose folded into the mount's map (one kernel)
-        xyz = self.mount.odom_points_from_samples(m.alpha_meas_cdeg * _CDEG, beta, distance, self._pose)
+        xyz = self.mount.odom_points_from_samples(m.alpha_meas_cdeg * _CDEG, beta, distance, self._pose, direction)
         self.points.append(xyz, t, sweep=self._sweeps, kind=KIND_MIRRORED)
         self._points_stored += kept
 

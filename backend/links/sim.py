@@ -3,7 +3,8 @@
     sim://demo                      the demo room (default)
     sim:///path/to/scene.json       any scene file (sim://relative/scene.json works too)
     options: seed=N (default 0), speed=X (1 = real time, 20 = 20x, "max" or 0 = as fast as
-             the machine goes), autostart=0|1 (0: the simulated clock waits for `resume()`)
+             the machine goes), autostart=0|1 (0: the simulated clock waits for `resume()`),
+             rig_errors=typical|none (the rig's error preset, backend/sim/rig_errors.py)
 
 The robot runs on the link thread in fixed 10 ms simulated steps. Each step: bytes written by
 the session since the last step are handed to `robot.receive`, the robot advances 10 ms, its
@@ -64,6 +65,16 @@ def load_scene_option(scene_ref: str):
         raise LinkError(f"cannot read scene {scene_ref!r}: {exc.strerror or exc}") from None
 
 
+def with_rig_errors(scene, preset: str):
+    """The scene with a named rig-error preset turned on, or a one-line LinkError."""
+    from dataclasses import replace
+
+    from backend.sim.rig_errors import PRESETS
+    if preset not in PRESETS:
+        raise LinkError(f"bad rig_errors {preset!r}: expected one of {', '.join(PRESETS)}")
+    return replace(scene, rig_errors=None if preset == "none" else PRESETS[preset])
+
+
 def parse_int(name: str, value) -> int:
     try:
         return int(value)
@@ -92,6 +103,8 @@ class SimLink(Link):
         speed = parse_speed(options.get("speed", 1))
         autostart = parse_bool("autostart", options.get("autostart", 1))
         scene = load_scene_option(scene_ref)
+        if "rig_errors" in options:  # a real rig's errors on the virtual one (backend/sim/rig_errors.py)
+            scene = with_rig_errors(scene, options["rig_errors"])
         from backend.sim import VirtualRobot
         robot = VirtualRobot(scene, seed=seed)
         name = Path(scene_ref).stem if scene_ref != "demo" else "demo"

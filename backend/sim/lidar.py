@@ -111,8 +111,11 @@ def mirror_rays(mirror: MirrorModel, alpha_rad: np.ndarray, beta_rad: np.ndarray
 class A1Model:
     """One simulated A1.  `advance(t_end, …)` returns the samples measured up to t_end."""
 
-    def __init__(self, spec: LidarSpec, rng: np.random.Generator):
+    def __init__(self, spec: LidarSpec, rng: np.random.Generator, rig=None):
+        """`rig`: a :class:`backend.sim.rig_errors.PerturbedRig` whose mirror the rays meet
+        (None: the nominal mirror of the mount)."""
         self.spec = spec
+        self.rig = rig
         # One stream per random quantity, each drawn once per sample (or rotation) in order, so
         # the samples depend on simulated time only — not on how it is cut into steps.
         self._rng_period, self._rng_drop, self._rng_range, self._rng_angle = rng.spawn(4)
@@ -191,15 +194,7 @@ class A1Model:
         if parallax_deg is not None:
             self._parallax[bins] = parallax_deg(np.where(np.isfinite(path), path, 0.0))
 
-        grazing_cos = math.cos(math.radians(GRAZING_START_DEG))
-        p_drop = spec.dropout_rate + np.clip((grazing_cos - cos_inc) / grazing_cos, 0.0, 1.0)
-        dropped = (~np.isfinite(path)) | (path > RANGE_MAX_M) | (path < RANGE_MIN_M) | (self._rng_drop.random(n) < p_drop)
-
-        finite = np.where(dropped, 1.0, path)
-        sigma = spec.range_noise * np.where(finite <= 1.5, 0.0005, 0.005 * finite)
-        measured = finite + sigma * self._rng_range.standard_normal(n)
-        distance_q2 = np.where(dropped, 0, np.clip(np.round(measured * 4000.0), 1, 0xFFFF)).astype(np.uint16)
-        quality = np.where(dropped, 0, np.clip(np.round(10 + 37 * cos_inc * (1 - finite / RANGE_MAX_M)), 1, 47))
+        distance_q2, quality = self.measure(path, cos_inc)
 
         reported = angles + spec.angle_jitter_deg * self._rng_angle.standard_normal(n)
         if parallax_deg is None:
@@ -209,13 +204,34 @@ class A1Model:
             angle_q6 = (np.round(reported * 64.0).astype(np.int64) % (360 * 64)).astype(np.uint16)
         return A1Samples(times, start, quality.astype(np.uint8), angle_q6, distance_q2)
 
+    def measure(self, path: np.ndarray, cos_inc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What the A1 reports for true path lengths and incidences: (distance q2, quality),
+        with dropouts, range noise and the 0.25 mm quantisation."""
+        spec, n = self.spec, path.size
+        grazing_cos = math.cos(math.radians(GRAZING_START_DEG))
+        p_drop = spec.dropout_rate + np.clip((grazing_cos - cos_inc) / grazing_cos, 0.0, 1.0)
+        with np.errstate(invalid="ignore"):
+            dropped = (~np.isfinite(path)) | (path > RANGE_MAX_M) | (path < RANGE_MIN_M) | (self._rng_drop.random(n) < p_drop)
+        finite = np.where(dropped, 1.0, path)
+        sigma = spec.range_noise * np.where(finite <= 1.5, 0.0005, 0.005 * finite)
+        measured = finite + sigma * self._rng_range.standard_normal(n)
+        distance_q2 = np.where(dropped, 0, np.clip(np.round(measured * 4000.0), 1, 0xFFFF)).astype(np.uint16)
+        quality = np.where(dropped, 0, np.clip(np.round(10 + 37 * cos_inc * (1 - finite / RANGE_MAX_M)), 1, 47))
+        return distance_q2, quality
+
+    def cast(self, angles_deg, alpha_rad, scene: Scene, mount: Mount, pose=(0.0, 0.0, 0.0)):
+        """(path length, |cos incidence|) of rays at A1 angles (degrees) and true mirror tilt
+        α (radians), no noise: the truth a measurement is compared with."""
+        return self._cast(np.asarray(angles_deg, dtype=np.float64), alpha_rad, scene, mount, pose)
+
     def _cast(self, angles, alpha, scene: Scene, mount: Mount, pose):
         """(path length, |cos incidence|) of rays at A1 angles `angles` (degrees), mirror tilt
-        `alpha` (radians)."""
+        `alpha` (radians; the true tilt: rig errors are applied by the caller)."""
         n = angles.size
         beta = np.radians(np.remainder(angles - self.spec.azimuth_deg + 180.0, 360.0) - 180.0)
         mirror = mount.mirror
-        on_mirror, to_mirror, reflected = mirror_rays(mirror, alpha, beta)
+        rays = mirror_rays if self.rig is None else self.rig.mirror_rays
+        on_mirror, to_mirror, reflected = rays(mirror, alpha, beta)
         incident = np.stack((-np.cos(beta), np.sin(beta), np.zeros(n)), axis=-1)
         # Ray start and direction in the LIDAR frame: the mirror point for reflected rays.
         origin_l = np.where(on_mirror[:, None], to_mirror[:, None] * incident, 0.0)

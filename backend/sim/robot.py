@@ -25,6 +25,7 @@ from .board import Board
 from .body import Body
 from .firmware_model import FirmwareModel
 from .lidar import A1Model
+from .rig_errors import PerturbedRig
 from .scene import Scene
 from .servo import Servo
 
@@ -42,8 +43,10 @@ class VirtualRobot:
         self._events = sorted(self.scene.events, key=lambda e: e.t)
         rng_lidar, rng_servo, rng_mcu = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
         self._rng_mcu = rng_mcu
-        self.lidar = A1Model(self.scene.lidar, rng_lidar)
-        del rng_servo  # the servo model is deterministic; the stream is reserved so others stay put
+        errors = self.scene.rig_errors
+        # the rig's error table is drawn from the servo's stream (unused before: other streams stay put)
+        self.rig = None if errors is None else PerturbedRig(errors, rng_servo)
+        self.lidar = A1Model(self.scene.lidar, rng_lidar, self.rig)
         azimuth_q6 = int(round(self.scene.lidar.azimuth_deg * 64)) % (360 * 64)
         board = board or Board(mirror_azimuth_q6=azimuth_q6,
                                mirror_half_width_cdeg=int(round(self.mount.mirror_half_width_deg * 100)))
@@ -66,12 +69,19 @@ class VirtualRobot:
         while self._events and self._events[0].t <= t1:
             self.scene.apply_event(self._events.pop(0))
         self.body.step(t0, dt, self.firmware.motor_left, self.firmware.motor_right)
-        samples = self.lidar.advance(t1, self.scene, self.mount, self.body.pose, self.servo.angle_at)
+        samples = self.lidar.advance(t1, self.scene, self.mount, self.body.pose, self._mirror_tilt_at)
         self.firmware.run(samples, t1)
         self.time = t1
         out = bytes(self._pending) + self.firmware.take_output()
         self._pending.clear()
         return out
+
+    def _mirror_tilt_at(self, t) -> np.ndarray:
+        """The mirror's true tilt (degrees): the servo's, through the rig's errors if any."""
+        nominal = self.servo.angle_at(t)
+        if self.rig is None:
+            return nominal
+        return self.rig.true_alpha_deg(nominal, self.servo.target_at(t), self.servo.direction_at(t))
 
     # -- models the firmware reads ---------------------------------------------------------
     def _odometry(self) -> tuple[float, float, float]:

@@ -19,6 +19,8 @@ import numpy as np
 
 from backend.geometry import Mount
 
+from .rig_errors import RigErrors, rig_errors_from_dict
+
 SCENES_DIR = Path(__file__).with_name("scenes")
 
 NO_HIT = -1
@@ -93,6 +95,7 @@ class Scene:
     lidar: LidarSpec = field(default_factory=LidarSpec)
     events: list[Event] = field(default_factory=list)
     description: str = ""
+    rig_errors: RigErrors | None = None  # the real rig's deviations (backend/sim/rig_errors.py)
 
     def __post_init__(self):
         self._rebuild()
@@ -241,7 +244,7 @@ def scene_from_dict(data, label: str = "scene") -> Scene:
     """Validate a parsed scene file strictly (unknown keys are errors) and build the Scene."""
     r = _Reader(label)
     top = r.obj(data, "", required=(), optional=("name", "description", "floor", "walls", "boxes",
-                                                "robot", "rig", "lidar", "events"))
+                                                "robot", "rig", "rig_errors", "lidar", "events"))
     name = r.string(top.get("name", Path(label).stem), "name")
     walls = [r.box(b, f"walls[{i}]") for i, b in enumerate(r.array(top.get("walls", []), "walls"))]
     boxes = [r.box(b, f"boxes[{i}]") for i, b in enumerate(r.array(top.get("boxes", []), "boxes"))]
@@ -260,6 +263,7 @@ def scene_from_dict(data, label: str = "scene") -> Scene:
         mount=r.rig(top.get("rig", {}), "rig"),
         lidar=r.lidar(top.get("lidar", {}), "lidar"),
         events=[r.event(e, f"events[{i}]") for i, e in enumerate(r.array(top.get("events", []), "events"))],
+        rig_errors=r.rig_errors(top["rig_errors"], "rig_errors") if "rig_errors" in top else None,
     )
     return scene
 
@@ -352,12 +356,22 @@ class _Reader:
         """A rig within physical bounds (metres): |OH| ≤ 1, the LIDAR ≤ 5 above the floor and
         ≤ 5 from the robot's origin, a yaw of at most one turn. `yaw_key` "yaw" takes radians
         (a Mount's own field names, as a capture's header has them)."""
+        degrees = yaw_key == "yaw_deg"
+        angles = ("tilt_bias", "servo_hysteresis", "mirror_yaw", "mirror_roll")  # calibrated (docs/geometry.md §7)
+        angle_keys = [a + "_deg" if degrees else a for a in angles]
         d = self.obj(v, where, required=(), optional=("mirror_offset", "mirror_half_width_deg", "height",
-                                                       "upside_down", yaw_key, "x", "y"))
+                                                       "upside_down", yaw_key, "x", "y", "servo_scale",
+                                                       *angle_keys))
         m = Mount()
-        turn = 360.0 if yaw_key == "yaw_deg" else 2 * math.pi
+        turn = 360.0 if degrees else 2 * math.pi
         yaw = self.number(d.get(yaw_key, 0.0), _join(where, yaw_key), -turn, turn)
+        limit = 10.0 if degrees else math.radians(10.0)
+        calibrated = {a: self.number(d.get(k, 0.0), _join(where, k), -limit, limit) for a, k in zip(angles, angle_keys)}
+        if degrees:
+            calibrated = {a: math.radians(v) for a, v in calibrated.items()}
         return Mount(
+            servo_scale=self.number(d.get("servo_scale", 1.0), _join(where, "servo_scale"), 0.5, 1.5),
+            **calibrated,
             mirror_offset=self.number(d.get("mirror_offset", m.mirror_offset), _join(where, "mirror_offset"),
                                       lo=0.0, hi=1.0, lo_open=True),
             mirror_half_width_deg=self.number(d.get("mirror_half_width_deg", m.mirror_half_width_deg),
@@ -368,6 +382,9 @@ class _Reader:
             x=self.number(d.get("x", m.x), _join(where, "x"), -5.0, 5.0),
             y=self.number(d.get("y", m.y), _join(where, "y"), -5.0, 5.0),
         )
+
+    def rig_errors(self, v, where) -> RigErrors:
+        return rig_errors_from_dict(v, lambda key, what: self.fail(_join(where, key) if key else where, what))
 
     def lidar(self, v, where) -> LidarSpec:
         d = self.obj(v, where, required=(), optional=("rotation_hz", "sample_rate_hz", "rotation_jitter",

@@ -77,6 +77,24 @@ class Servo:
                 out = np.where(after, self._profile(move, t), out)
         return out
 
+    def direction_at(self, t) -> np.ndarray:
+        """Sign of the move in force at time(s) t: +1 up, −1 down, 0 before the first move.
+        A servo with a dead-band stops short of its target on this side (backend.sim.rig_errors)."""
+        t = np.asarray(t, dtype=np.float64)
+        out = np.zeros(t.shape)
+        for move in self._moves:
+            if math.isfinite(move.t):
+                out = np.where(t >= move.t, math.copysign(1.0, move.target_deg - move.start_deg), out)
+        return out
+
+    def target_at(self, t) -> np.ndarray:
+        """The target in force at time(s) t (whole degrees)."""
+        t = np.asarray(t, dtype=np.float64)
+        out = np.full(t.shape, self._moves[0].target_deg)
+        for move in self._moves:
+            out = np.where(t >= move.t, move.target_deg, out)
+        return out
+
     def _profile(self, move: _Move, t: np.ndarray) -> np.ndarray:
         if not math.isfinite(move.t):
             return np.full(t.shape, move.target_deg)
