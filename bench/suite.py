@@ -26,6 +26,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "cpu": ("bench.b_cpu", "Terminal CPU while streaming and while nothing changes (Xvfb)"),
     "startup": ("bench.b_startup", "Terminal start-up: launch → window shown → first live points"),
     "gateway": ("bench.b_gateway", "Gateway scale: robots at full link rate per gateway process"),
+    "accuracy": ("bench.b_accuracy", "Accuracy over the scan window vs the paper's 96–99.5 %, before/after calibration"),
 }
 
 QUICK_DEFAULT = ("reconstruct", "decode", "wire", "latency", "perception", "coverage")
