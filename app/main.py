@@ -4,6 +4,7 @@
     mirrorscan --link serial:///dev/rfcomm0      the terminal on a real robot
     mirrorscan --backend-process --rt-priority 20   links, perception, control in their own process
     mirrorscan --headless --link sim://demo --duration 20 --speed max --report /tmp/out.json
+    mirrorscan calibrate --link sim://wall-near --link sim://wall-far --out rig.json   (app/calibrate.py)
 
 All arguments are defined in `build_parser()` (one place: add new flags there). Everything
 the user typed is checked before anything starts — values, output paths, the link URI, the
@@ -235,6 +236,11 @@ def link_problem(args) -> str | None:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["calibrate"]:  # the rig's calibration: its own arguments (app/calibrate.py)
+        from app.calibrate import main as calibrate_main
+
+        return calibrate_main(argv[1:])
     args = parse_args(argv)
     if args.headless:
         from backend.headless import run

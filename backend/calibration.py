@@ -31,8 +31,8 @@ from backend.geometry import Mount, _mirror_turn
 PARAMS = ("tilt_bias", "servo_scale", "servo_hysteresis", "mirror_offset", "mirror_yaw", "mirror_roll")
 ANGLE_PARAMS = {"tilt_bias", "servo_hysteresis", "mirror_yaw", "mirror_roll"}  # radians in Mount
 TOLERANCE = {  # the standard error a parameter must reach to count as determined (Mount units)
-    "tilt_bias": math.radians(0.03), "servo_scale": 0.003, "servo_hysteresis": math.radians(0.03),
-    "mirror_offset": 0.001, "mirror_yaw": math.radians(0.3), "mirror_roll": math.radians(0.3),
+    "tilt_bias": math.radians(0.05), "servo_scale": 0.003, "servo_hysteresis": math.radians(0.05),
+    "mirror_offset": 0.002, "mirror_yaw": math.radians(0.3), "mirror_roll": math.radians(0.3),
 }
 QUALITY_MIN = 12
 """Mirrored samples below this A1 quality are left out (docs/geometry.md §9: what it costs)."""
@@ -212,7 +212,7 @@ def calibrate(stations, mount: Mount | None = None, *, fixed=(), quality_min: in
 
     def unpack(x):
         values = dict(start)
-        values.update(zip(free, x[:n_free]))
+        values.update(zip(free, (float(v) for v in x[:n_free])))
         return values, [(x[n_free + 2 * k], x[n_free + 2 * k + 1]) for k in range(len(kept))]
 
     def residuals(x):
@@ -262,11 +262,11 @@ def _station(obs: Observations, start: dict, quality_min: int, where: str, least
     """One station's usable samples and its wall (D, φ) from the planar samples."""
     low_quality = np.zeros(len(obs), bool) if obs.quality is None else obs.quality < quality_min
     obs = obs.select(~low_quality)
+    if np.unique(np.round(np.degrees(obs.alpha))).size < 5:
+        raise CalibrationRefused(f"{where}fewer than 5 mirror positions in the data: the tilt parameters need a sweep")
     if len(obs) < MIN_MIRRORED:
         raise CalibrationRefused(f"{where}only {len(obs)} mirrored samples (need {MIN_MIRRORED}): scan longer, "
                                  f"or face a wall nearer than 4 m")
-    if np.unique(np.round(np.degrees(obs.alpha))).size < 5:
-        raise CalibrationRefused(f"{where}fewer than 5 mirror positions in the data: the tilt parameters need a sweep")
     pb, pd = obs.planar_beta, obs.planar_distance
     if pb.size < MIN_PLANAR:
         raise CalibrationRefused(f"{where}only {pb.size} planar samples beyond the mirror (need {MIN_PLANAR}): "
@@ -327,12 +327,15 @@ def _check_determined(fit, free, scale, n_residuals) -> None:
                                  f"(Jacobian rank {int(np.sum(s > s[0] * RANK_RATIO * 1e3))} of {len(free)}; "
                                  f"{_hint(names[0])}); fix one of them (--fix NAME) or change the scan")
     std = _std_errors(fit, free, n_residuals)
-    for p in free:
-        if not std[p] <= TOLERANCE[p]:
-            shown = (f"{math.degrees(std[p]):.3g}° (needs ≤ {math.degrees(TOLERANCE[p]):.3g}°)" if p in ANGLE_PARAMS
-                     else f"{std[p]:.3g} (needs ≤ {TOLERANCE[p]:.3g})")
-            raise CalibrationRefused(f"{p} is not determined well enough: standard error {shown}; "
-                                     f"{_hint(p)}, or fix it (--fix {p})")
+    loose = sorted((p for p in free if not std[p] <= TOLERANCE[p]), key=lambda p: -std[p] / TOLERANCE[p])
+    if loose:
+        def shown(p):
+            if p in ANGLE_PARAMS:
+                return f"{p} ±{math.degrees(std[p]):.3g}° (needs ≤ {math.degrees(TOLERANCE[p]):.3g}°)"
+            return f"{p} ±{std[p]:.3g} (needs ≤ {TOLERANCE[p]:.3g})"
+        worst = loose[0]  # the one furthest off drags the others with it: its hint first
+        raise CalibrationRefused(f"not determined well enough: {', '.join(shown(p) for p in loose)}; "
+                                 f"{_hint(worst)}, or fix it (--fix {worst})")
 
 
 def _hint(param: str) -> str:

@@ -1,0 +1,136 @@
+"""Calibrating a robot's rig over its link: record the wall scans, write the fitted rig.
+
+The command line is app/calibrate.py (`mirrorscan calibrate`). Each link is one *station*: the robot parked in front of a flat wall (a second station at
+another distance lets the fit tell |OH| from the servo's gain; docs/geometry.md §8). At each
+station the robot is sent a calibration scan (α 0…30° in 1° steps, interlaced, so the mirror
+moves both ways), the slices and planar scans of `--duration` link seconds are recorded, and
+after the last station the rig is fitted (backend/calibration.py). The output is the rig as a
+profile's ``[rig]`` table: JSON (``{"rig": {...}, "calibration": {...}}``) or, for a .toml
+path, a ``[rig]`` table to paste into the robot profile.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from backend import protocol as p
+from backend.calibration import Calibration, CalibrationRefused, Observations, rig_dict
+from backend.geometry import MoveDirection
+
+CALIBRATION_CONFIG = p.ScanConfig(beta_min_cdeg=-2000, beta_max_cdeg=2000, alpha_min_cdeg=0, alpha_max_cdeg=3000,
+                                  alpha_step_cdeg=100, settle_ms=20, order=p.ScanOrder.INTERLACED, planar_every=1)
+CONFIG_WAIT_S = 10.0  # link seconds for the robot to apply the calibration scan
+_Q6 = 1.0 / 64.0
+
+
+class SliceRecorder:
+    """Taps a session's bytes: the slices (α, move direction, β, L) and planar samples that
+    arrive once the calibration config is applied."""
+
+    def __init__(self):
+        self.decoder = p.Decoder()
+        self.config_id: int | None = None
+        self.recording = False
+        self.moves = MoveDirection()
+        self._mirrored: list[tuple] = []
+        self._planar: list[tuple] = []
+
+    def feed(self, data: bytes, t: float) -> None:
+        for m in self.decoder.feed(data):
+            if isinstance(m, p.ConfigApplied) and m.config_id == self.config_id:
+                self.recording = True
+            elif isinstance(m, p.ScanSlice) and self.recording:
+                direction = self.moves.update(m.alpha_cmd_cdeg)
+                beta, distance = _samples(m.samples, m.beta_start_q6)
+                self._mirrored.append((m.alpha_meas_cdeg, direction, beta, distance))
+            elif isinstance(m, p.PlanarScan) and self.recording:
+                self._planar.append(_samples(m.samples, m.beta_start_q6))
+
+    @property
+    def slices(self) -> int:
+        return len(self._mirrored)
+
+    def observations(self) -> Observations:
+        alpha, direction, beta, distance = [], [], [], []
+        for alpha_cdeg, d, b, L in self._mirrored:
+            alpha.append(np.full(b.size, math.radians(alpha_cdeg / 100)))
+            direction.append(np.full(b.size, d, np.int8))
+            beta.append(b)
+            distance.append(L)
+        cat = (lambda parts, dtype=np.float64: np.concatenate(parts) if parts else np.zeros(0, dtype))
+        pb = cat([b for b, _ in self._planar])
+        pd = cat([L for _, L in self._planar])
+        far = np.abs(pb) >= math.radians(27)  # beyond the mirror's edge
+        return Observations(alpha=cat(alpha), direction=cat(direction, np.int8), beta=cat(beta), distance=cat(distance),
+                            planar_beta=pb[far], planar_distance=pd[far])
+
+
+def _samples(samples: bytes, beta_start_q6: int) -> tuple[np.ndarray, np.ndarray]:
+    """(β rad, L m) of a message's returns (no-return samples dropped)."""
+    distance_mm, offset = p.unpack_samples(samples)
+    beta = np.radians((beta_start_q6 + p.Q6_PER_Q3 * offset.astype(np.int64)) * _Q6)
+    hit = distance_mm > 0
+    return beta[hit], distance_mm[hit] / 1000.0
+
+
+def record_station(uri: str, seconds: float, link_options: dict, profile=None, out=None):
+    """(observations, the session's mount) of one station: `seconds` of link time after the
+    calibration config is applied."""
+    from backend.gateway import Gateway
+
+    out = out or sys.stderr
+    gateway = Gateway()
+    try:
+        session = gateway.connect(uri, start=False, profile=profile, **link_options)
+        recorder = SliceRecorder()
+        forward = session.on_bytes
+
+        def tap(data, t):
+            recorder.feed(data, t)
+            forward(data, t)
+
+        session.on_bytes = tap  # the link calls its sink's on_bytes: record, then as usual
+        link = session.link
+        session.start()
+        recorder.config_id = session.set_config(CALIBRATION_CONFIG)
+        deadline = link.clock() + CONFIG_WAIT_S
+        while not recorder.recording and link.clock() < deadline and not link.wait(0.1):
+            pass
+        if not recorder.recording:
+            raise CalibrationRefused(f"{uri}: the robot did not apply the calibration scan within 10 s")
+        end = link.clock() + seconds
+        while link.clock() < end:
+            if link.wait(0.5):
+                break
+            print(f"mirrorscan calibrate: {uri}: {recorder.slices} slices", file=out, flush=True)
+        return recorder.observations(), session.mount
+    finally:
+        gateway.close()
+
+
+def write_result(path: str, cal: Calibration) -> None:
+    rig = rig_dict(cal.mount)
+    if path.endswith(".toml"):
+        lines = [f"# mirrorscan calibrate: rms {cal.rms_before_mm:.1f} mm → {cal.rms_after_mm:.1f} mm off the wall",
+                 "[rig]"]
+        for key, value in rig.items():
+            text = ("true" if value else "false") if isinstance(value, bool) else repr(float(value))
+            lines.append(f"{key} = {text}")
+        Path(path).write_text("\n".join(lines) + "\n")
+    else:
+        Path(path).write_text(json.dumps({"rig": rig, "calibration": _plain(cal.report())}, indent=2) + "\n")
+
+
+def _plain(value):
+    """JSON-ready: NumPy scalars → floats."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
