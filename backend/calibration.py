@@ -27,6 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from backend.geometry import Mount, _mirror_turn
+from backend.rplidar import QUALITY_MIN as A1_QUALITY_MIN
 
 PARAMS = ("tilt_bias", "servo_scale", "servo_hysteresis", "mirror_offset", "mirror_yaw", "mirror_roll")
 ANGLE_PARAMS = {"tilt_bias", "servo_hysteresis", "mirror_yaw", "mirror_roll"}  # radians in Mount
@@ -34,8 +35,8 @@ TOLERANCE = {  # the standard error a parameter must reach to count as determine
     "tilt_bias": math.radians(0.05), "servo_scale": 0.003, "servo_hysteresis": math.radians(0.05),
     "mirror_offset": 0.002, "mirror_yaw": math.radians(0.3), "mirror_roll": math.radians(0.3),
 }
-QUALITY_MIN = 12
-"""Mirrored samples below this A1 quality are left out (docs/geometry.md §9: what it costs)."""
+QUALITY_MIN = A1_QUALITY_MIN
+"""Mirrored samples below this A1 quality are left out, when the data carry it (docs/geometry.md §9)."""
 MIN_MIRRORED = 300
 MIN_PLANAR = 40
 PLANAR_KEPT = 400   # planar samples per station used in the fit

@@ -369,6 +369,10 @@ def decode_samples(rows: np.ndarray) -> ScanSamples:
 # capsule's start angle ("raw" angle, q16 degrees below), minus a per-sample compensation.
 
 CAPSULE_QUALITY = 47  # capsules carry no quality: a return is given this one (as Slamtec's SDK)
+QUALITY_MIN = 16
+"""Returns of a SCAN-mode quality below this are treated as no return (docs/geometry.md §9):
+weak, grazing returns — beyond ≈ 79° from the surface normal at 2 m in the A1 model. Capsule
+modes carry no quality (CAPSULE_QUALITY), so nothing is dropped there."""
 _ULTRA_INVALID = (-512, 511)  # predicted-distance codes meaning "no return"
 # Variable bit-scale coding of ultra capsules' 12-bit distances: (first code, first mm, shift).
 _VBS = ((3328, 16384, 4), (1792, 4096, 3), (1280, 2048, 2), (512, 512, 1), (0, 0, 0))

@@ -142,3 +142,32 @@ def test_a_sim_link_turns_the_preset_on_from_its_uri():
         link.close()
     with pytest.raises(LinkError, match="bad rig_errors 'bogus'"):
         open_link("sim://demo?rig_errors=bogus")
+
+
+def test_low_quality_returns_become_no_returns():
+    from backend.rplidar import QUALITY_MIN
+    from backend.sim.lidar import A1Samples
+
+    q = np.array([0, 5, QUALITY_MIN - 1, QUALITY_MIN, 47], np.uint8)
+    s = A1Samples(np.arange(5.0), np.zeros(5, bool), q, np.arange(5, dtype=np.uint16), np.array([0, 400, 800, 1200, 1600], np.uint16))
+    kept = s.without_low_quality(QUALITY_MIN)
+    assert list(kept.distance_q2) == [0, 0, 0, 1200, 1600] and list(kept.quality) == [0, 0, 0, QUALITY_MIN, 47]
+    assert s.without_low_quality(0) is s
+
+
+def test_the_rplidar_link_takes_a_quality_threshold():
+    link = open_link("rplidar:///dev/null?alpha=10&min_quality=30")
+    assert link.min_quality == 30
+    assert open_link("rplidar:///dev/null").min_quality == 16
+    with pytest.raises(LinkError, match="bad min_quality '99'"):
+        open_link("rplidar:///dev/null?min_quality=99")
+
+
+def test_calibration_leaves_out_low_quality_samples():
+    from backend.calibration import calibrate
+    from backend.sim.accuracy import calibration_data
+
+    data = calibration_data("typical", seed=4)
+    weak = [replace(o, quality=np.where(np.arange(len(o)) % 10 == 0, 3, o.quality).astype(np.uint8)) for o in data]
+    cal = calibrate(weak)
+    assert cal.samples_dropped_quality == sum(int(np.sum(np.arange(len(o)) % 10 == 0)) for o in data)

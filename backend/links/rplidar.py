@@ -4,7 +4,8 @@
     rplidar:///dev/ttyUSB0?alpha=12         3D: a mirror fixed at 12° → SCAN_SLICEs at α = 12°
     options: baud=N (default 115200), alpha=DEG (fixed mirror tilt; none = no mirror),
              azimuth=DEG (A1 angle of the mirror's β = 0 ray, default 0),
-             mode=boost|express|standard (default boost: the device's best scan mode)
+             mode=boost|express|standard (default boost: the device's best scan mode),
+             min_quality=N (SCAN-mode returns weaker than N are dropped; default 16, 0 = keep all)
 
 The link opens the port with pyserial, starts the motor (DTR low on USB adapters; a pty
 refuses DTR, which is ignored), sends STOP, checks GET_HEALTH, reads GET_INFO and picks the
@@ -85,8 +86,9 @@ class RplidarLink(StreamLink):
     stream_errors = (serial.SerialException, OSError)
 
     def __init__(self, uri: str, port: str, baud: int = DEFAULT_BAUD, alpha_deg: float | None = None,
-                 azimuth_deg: float = 0.0, mode: str = "boost", **kwargs):
+                 azimuth_deg: float = 0.0, mode: str = "boost", min_quality: int = rplidar.QUALITY_MIN, **kwargs):
         super().__init__(uri, **kwargs)
+        self.min_quality = min_quality  # weaker returns are dropped (docs/geometry.md §9)
         if mode not in MODES:
             raise LinkError(f"bad mode {mode!r} in {uri!r}: expected {', '.join(MODES)}")
         self.port = port
@@ -120,7 +122,9 @@ class RplidarLink(StreamLink):
         alpha = _angle_option(uri, options, "alpha", 0.0, 45.0)
         azimuth = _angle_option(uri, options, "azimuth", -180.0, 360.0)
         mode = options.get("mode") or "boost"
-        return cls(uri, port, baud, alpha_deg=alpha, azimuth_deg=azimuth or 0.0, mode=str(mode).lower())
+        min_quality = _int_option(uri, options, "min_quality", 0, 63, rplidar.QUALITY_MIN)
+        return cls(uri, port, baud, alpha_deg=alpha, azimuth_deg=azimuth or 0.0, mode=str(mode).lower(),
+                   min_quality=min_quality)
 
     def describe(self) -> str:
         rig = "2D" if self.alpha_deg is None else f"mirror fixed at {self.alpha_deg:g}°"
@@ -287,7 +291,7 @@ class RplidarLink(StreamLink):
             self._start_scan(port)
             self._last_sample_t = now - STALL_S  # keep the firmware model's timeout honest
         self.firmware.lidar_bytes_lost = self._parser.dropped_bytes
-        self.firmware.run(samples, now)
+        self.firmware.run(samples.without_low_quality(self.min_quality), now)
         return self.firmware.take_output()
 
     def _timestamped(self, batches, now: float) -> A1Samples:
@@ -311,6 +315,19 @@ class RplidarLink(StreamLink):
             _set_dtr(port, True)  # motor off
         finally:
             port.close()
+
+
+def _int_option(uri: str, options: dict, name: str, lo: int, hi: int, default: int) -> int:
+    value = options.get(name)
+    if value is None:
+        return default
+    try:
+        number = int(value)
+    except (TypeError, ValueError):
+        number = None
+    if number is None or not lo <= number <= hi:
+        raise LinkError(f"bad {name} {value!r} in {uri!r}: expected a whole number {lo}…{hi}")
+    return number
 
 
 def _angle_option(uri: str, options: dict, name: str, lo: float, hi: float) -> float | None:

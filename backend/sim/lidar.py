@@ -66,6 +66,15 @@ class A1Samples:
         return A1Samples(self.t[index], self.start_flag[index], self.quality[index], self.angle_q6[index],
                          self.distance_q2[index])
 
+    def without_low_quality(self, min_quality: int) -> "A1Samples":
+        """These samples with the returns of quality below `min_quality` made no-returns
+        (distance 0, quality 0), as the A1 reports a missed return; the rest unchanged."""
+        weak = (self.quality < min_quality) & (self.distance_q2 > 0)
+        if not weak.any():
+            return self
+        return A1Samples(self.t, self.start_flag, np.where(weak, 0, self.quality).astype(np.uint8), self.angle_q6,
+                         np.where(weak, 0, self.distance_q2).astype(np.uint16))
+
     @classmethod
     def concatenate(cls, parts: list["A1Samples"]) -> "A1Samples":
         if not parts:
