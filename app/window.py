@@ -183,6 +183,8 @@ class MainWindow(QtWidgets.QMainWindow):
             view_menu.addAction(dock.toggleViewAction())
         view_menu.addSeparator()
         view_menu.addAction("Reset layout", self._default_layout)
+        robot_menu = self.menuBar().addMenu("&Robot")
+        self.calibrate_action = robot_menu.addAction("Calibrate rig…", self.open_calibration)
 
         self.mode_status = QtWidgets.QLabel("IDLE")
         self.mode_status.setMinimumWidth(90)
@@ -324,6 +326,24 @@ class MainWindow(QtWidgets.QMainWindow):
         self.terminal.default_profile = profile   # real robots connected later get it too
         if self.persist:
             self.settings.set_robot_profile(profile)
+
+    def open_calibration(self):
+        """The guided rig calibration (widgets/calibrate_dialog.py) for the shown robot; its
+        result becomes the robot's profile rig, as an applied profile does."""
+        from dataclasses import replace
+
+        from backend.session import RobotSession
+        from widgets.calibrate_dialog import CalibrateDialog
+
+        robot = self.terminal.current()
+        if robot is None or not isinstance(robot.session, RobotSession):
+            why = "no robot connected" if robot is None else "not available with --backend-process"
+            self.log.add(None, "info", f"calibrate rig: {why}")
+            return None
+        dialog = self.calibration_dialog = CalibrateDialog(robot.session, self)
+        dialog.applied.connect(lambda mount: self._profile_applied(replace(robot.session.profile, mount=mount)))
+        dialog.show()
+        return dialog
 
     def _send_config(self, config: ScanConfig) -> None:
         if self.terminal.set_config(config) is None:

@@ -35,14 +35,18 @@ class SliceRecorder:
         self.decoder = p.Decoder()
         self.config_id: int | None = None
         self.recording = False
+        self.started_t: float | None = None  # link time the calibration scan was applied
+        self.last_t = 0.0
         self.moves = MoveDirection()
         self._mirrored: list[tuple] = []
         self._planar: list[tuple] = []
 
     def feed(self, data: bytes, t: float) -> None:
+        self.last_t = t
         for m in self.decoder.feed(data):
             if isinstance(m, p.ConfigApplied) and m.config_id == self.config_id:
                 self.recording = True
+                self.started_t = t
             elif isinstance(m, p.ScanSlice) and self.recording:
                 direction = self.moves.update(m.alpha_cmd_cdeg)
                 beta, distance = _samples(m.samples, m.beta_start_q6)
@@ -77,6 +81,57 @@ def _samples(samples: bytes, beta_start_q6: int) -> tuple[np.ndarray, np.ndarray
     return beta[hit], distance_mm[hit] / 1000.0
 
 
+class LiveStation:
+    """One station recorded from a running session (the terminal's, or one started here):
+    taps its bytes, sends the calibration scan, and puts the previous scan back at the end.
+    `progress()` may be polled from any thread."""
+
+    def __init__(self, session, seconds: float):
+        self.session = session
+        self.seconds = float(seconds)
+        self.recorder = SliceRecorder()
+        self._previous = None
+        self._forward = None
+        self._asked_t = 0.0
+
+    def start(self) -> None:
+        session, recorder = self.session, self.recorder
+        forward = self._forward = session.on_bytes
+
+        def tap(data, t):
+            recorder.feed(data, t)
+            forward(data, t)
+
+        self._previous = session.config_state().applied
+        session.on_bytes = tap  # the link calls its sink's on_bytes: record, then as usual
+        self._asked_t = session.link.clock()
+        recorder.config_id = session.set_config(CALIBRATION_CONFIG)
+
+    def progress(self) -> tuple[float, str]:
+        r = self.recorder
+        if not r.recording:
+            return 0.0, "waiting for the robot to start the calibration scan"
+        return min(1.0, (r.last_t - r.started_t) / self.seconds), f"{r.slices} slices recorded"
+
+    @property
+    def done(self) -> bool:
+        return self.progress()[0] >= 1.0
+
+    @property
+    def stalled(self) -> bool:
+        """The robot has not applied the calibration scan within CONFIG_WAIT_S."""
+        return not self.recorder.recording and self.session.link.clock() - self._asked_t > CONFIG_WAIT_S
+
+    def finish(self) -> Observations:
+        """Stop recording (the session runs on as before) and return what was recorded."""
+        if self._forward is not None:
+            self.session.__dict__.pop("on_bytes", None)  # back to the class's method
+            self._forward = None
+            if self._previous is not None:
+                self.session.set_config(self._previous)
+        return self.recorder.observations()
+
+
 def record_station(uri: str, seconds: float, link_options: dict, profile=None, out=None):
     """(observations, the session's mount) of one station: `seconds` of link time after the
     calibration config is applied."""
@@ -86,28 +141,21 @@ def record_station(uri: str, seconds: float, link_options: dict, profile=None, o
     gateway = Gateway()
     try:
         session = gateway.connect(uri, start=False, profile=profile, **link_options)
-        recorder = SliceRecorder()
-        forward = session.on_bytes
-
-        def tap(data, t):
-            recorder.feed(data, t)
-            forward(data, t)
-
-        session.on_bytes = tap  # the link calls its sink's on_bytes: record, then as usual
+        station = LiveStation(session, seconds)
         link = session.link
         session.start()
-        recorder.config_id = session.set_config(CALIBRATION_CONFIG)
-        deadline = link.clock() + CONFIG_WAIT_S
-        while not recorder.recording and link.clock() < deadline and not link.wait(0.1):
-            pass
-        if not recorder.recording:
-            raise CalibrationRefused(f"{uri}: the robot did not apply the calibration scan within 10 s")
-        end = link.clock() + seconds
-        while link.clock() < end:
-            if link.wait(0.5):
+        station.start()
+        shown = -1.0
+        while not station.done:
+            if link.wait(0.1) or station.stalled:
                 break
-            print(f"mirrorscan calibrate: {uri}: {recorder.slices} slices", file=out, flush=True)
-        return recorder.observations(), session.mount
+            fraction, text = station.progress()
+            if fraction - shown >= 0.2:
+                shown = fraction
+                print(f"mirrorscan calibrate: {uri}: {fraction * 100:3.0f} %, {text}", file=out, flush=True)
+        if not station.recorder.recording:
+            raise CalibrationRefused(f"{uri}: the robot did not start the calibration scan within {CONFIG_WAIT_S:g} s")
+        return station.finish(), session.mount
     finally:
         gateway.close()
 
