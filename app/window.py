@@ -38,7 +38,7 @@ from widgets.profile_panel import ProfilePanel
 from widgets.event_log import EventLog
 from widgets.event_words import describe
 from widgets.scan_panel import ScanWindowPanel
-from widgets.status import show_status
+from widgets.status import ElidedLabel, fix_size, show_status
 from widgets.telemetry_panel import TelemetryPanel
 from widgets.topview import TopView
 from widgets.view3d import View3D
@@ -130,6 +130,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._last_topview = -math.inf  # time.monotonic() of the last top view upload
         self._topview_stale = False  # a scene came while the top view waited for its period
         self._scene_xyz = None  # the points array of the scene drawn last (a frame's identity)
+        self._scene_frame = None  # and that frame
         self._last_bytes: tuple[float, int] | None = None
         self._loaded_config_for: str = ""
         self._shown_robot: str = ""
@@ -156,14 +157,14 @@ class MainWindow(QtWidgets.QMainWindow):
         for key, title, widget, area in (
             ("scan", "Scan window", self.scan_panel, QtCore.Qt.LeftDockWidgetArea),
             ("telemetry", "Telemetry", self.telemetry, QtCore.Qt.LeftDockWidgetArea),
-            ("profile", "Robot", self.profile_panel, QtCore.Qt.LeftDockWidgetArea),
+            ("profile", "Robot", self.profile_panel, QtCore.Qt.RightDockWidgetArea),
             ("drive", "Drive", self.drive, QtCore.Qt.RightDockWidgetArea),
             ("topview", "Top view", self.topview, QtCore.Qt.RightDockWidgetArea),
             ("log", "Event log", self.log, QtCore.Qt.BottomDockWidgetArea),
         ):
             dock = QtWidgets.QDockWidget(title, self)
             dock.setObjectName(f"dock_{key}")
-            if key == "scan":
+            if key in ("scan", "profile"):
                 scroll = QtWidgets.QScrollArea()
                 scroll.setWidgetResizable(True)
                 scroll.setWidget(widget)
@@ -187,9 +188,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.calibrate_action = robot_menu.addAction("Calibrate rig…", self.open_calibration)
 
         self.mode_status = QtWidgets.QLabel("IDLE")
-        self.mode_status.setMinimumWidth(90)
+        fix_size(self.mode_status, "MANUAL", pad_x=8, pad_y=2)  # its style: padding 2px 8px
         self.mode_status.setAlignment(QtCore.Qt.AlignCenter)
-        self.link_status = QtWidgets.QLabel("not connected")
+        self.link_status = ElidedLabel("not connected")  # a long robot name is cut, whole on hover
+        fix_size(self.link_status, "a-robot-name-1: reconnecting … (lost 888 s)")
         self.statusBar().addPermanentWidget(self.view3d.count_label)
         self.statusBar().addPermanentWidget(self.link_status)
         self.statusBar().addPermanentWidget(self.mode_status)
@@ -211,8 +213,8 @@ class MainWindow(QtWidgets.QMainWindow):
             if self.dockWidgetArea(dock) != self._dock_areas[key]:  # moved to another side
                 self.addDockWidget(self._dock_areas[key], dock)
             dock.show()
-        self.tabifyDockWidget(self.docks["telemetry"], self.docks["profile"])
-        self.docks["telemetry"].raise_()
+        self.tabifyDockWidget(self.docks["topview"], self.docks["profile"])  # a tab behind the top view
+        self.docks["topview"].raise_()
         self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Horizontal)
         self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [430, 320], QtCore.Qt.Vertical)
         self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Vertical)
@@ -358,6 +360,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.terminal.set_view_options(color_by=options["color_by"], decay_s=options["decay_s"],
                                        point_budget=options["point_budget"])
         self.view3d.set_colour_scale(*colour_legend(options["color_by"], self.terminal.frame_settings))
+        frame = self._scene_frame
+        if frame is not None and not self.frozen:  # "All obstacle boxes" shows at once, new data or not
+            self._view3d_boxes(frame)
+            self._topview_boxes(frame)
 
     # -- frames (GUI thread) -----------------------------------------------------------------
     def show_frame(self, frame) -> None:
@@ -372,35 +378,51 @@ class MainWindow(QtWidgets.QMainWindow):
         The top view goes first: its scene's queued repaint is then processed before the
         window's (low-priority) update request, so both views usually reach the screen in one
         composition of the window (measured: about 1 in 3 top-view frames still takes two)."""
-        new = frame.xyz is not self._scene_xyz  # the terminal's SceneGate hands on the same arrays
+        new = frame.xyz is not self._scene_xyz  # app.scene.SceneGate hands on the same arrays
         if not new and not self._topview_stale:  # when nothing changed: nothing to upload or repaint
             return
         snap = frame.snapshot
         perception = snap.perception
-        blocking = frame.boxes_blocking
         now = time.monotonic()
         self._topview_stale = True
         if now - self._last_topview >= TOPVIEW_PERIOD_S or now < self._last_topview:
             self._last_topview = now
             self._topview_stale = False
             self.topview.set_scan(frame.planar)
-            self.topview.set_boxes(frame.boxes_lo, frame.boxes_hi, blocking)
+            self._topview_boxes(frame)
             if perception is not None:
                 self.topview.set_corridor(perception.corridor.polygon)
                 occ = perception.occupancy
                 self.topview.set_occupancy(occ.grid, occ.origin_xy, occ.resolution_m)
         if not new:  # only the top view was behind
             return
-        self._scene_xyz = frame.xyz
+        self._scene_xyz, self._scene_frame = frame.xyz, frame
         self.view3d.set_points(frame.xyz, frame.rgba, frame.total_points)
         self.view3d.set_frustum(frame.frustum, frame.frustum_pending)
         self.view3d.set_planar(frame.planar)
-        colours = np.where(blocking[:, None], BOX_BLOCKING_RGBA, BOX_RGBA).astype(np.float32)
-        self.view3d.set_boxes(frame.boxes_lo, frame.boxes_hi, colours)
+        self._view3d_boxes(frame)
         if perception is not None:
             corridor = perception.corridor
             self.view3d.set_corridor(corridor.polygon, corridor.z_min, corridor.z_max)
         self.scenes_drawn += 1
+
+    def _boxes_shown(self, frame) -> np.ndarray:
+        """Which of a frame's obstacles get a box: those in or near the corridor (walls and
+        things away from the path are structure: their points, the planar scan and the top
+        view's occupancy show them), or all with the view's "All obstacle boxes"."""
+        near = frame.boxes_near
+        if near is None or self.view3d.options()["all_boxes"]:
+            return np.ones(len(frame.boxes_lo), bool)
+        return near
+
+    def _view3d_boxes(self, frame) -> None:
+        shown, blocking = self._boxes_shown(frame), frame.boxes_blocking
+        colours = np.where(blocking[shown, None], BOX_BLOCKING_RGBA, BOX_RGBA).astype(np.float32)
+        self.view3d.set_boxes(frame.boxes_lo[shown], frame.boxes_hi[shown], colours)
+
+    def _topview_boxes(self, frame) -> None:
+        shown = self._boxes_shown(frame)
+        self.topview.set_boxes(frame.boxes_lo[shown], frame.boxes_hi[shown], frame.boxes_blocking[shown])
 
     def _show_status(self, frame) -> None:
         snap = frame.snapshot
@@ -408,7 +430,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.connection.show_state(style, text)
         show_status(self.link_status, f"{snap.name}: {text}")
         self._show_config(frame.robot, snap)
-        if snap.t >= self._mode_event_t:  # never an older mode over one a transition showed
+        if snap.t > self._mode_event_t:  # never an older mode over one a transition showed (a
+            # snapshot of the same link instant may predate it: the clock steps in 10 ms)
             self._show_mode(snap.mode.value)
         self.drive.show_command(int(snap.drive.speed_mm_s), int(snap.drive.turn_mrad_s))
         if snap.t - self._last_telemetry_t >= TELEMETRY_PERIOD_S or snap.t < self._last_telemetry_t:
@@ -451,7 +474,8 @@ class MainWindow(QtWidgets.QMainWindow):
             values["battery"] = f"{tm.battery_mv / 1000:.2f} V"
             values["loop"] = f"{tm.loop_us_max} µs max"
         self.telemetry.show_values(values)
-        self.telemetry.add_rates(snap.t, s.samples_per_s, s.slices_per_s)
+        if snap.link_state is LinkState.CONNECTED:  # while the link is down the plot holds still
+            self.telemetry.add_rates(snap.t, s.samples_per_s, s.slices_per_s)
 
     # -- events (GUI thread) -----------------------------------------------------------------
     def _on_event(self, robot: str, event) -> None:
