@@ -124,3 +124,27 @@ def test_the_fit_uses_the_same_model_as_the_calibrated_mount():
     wall = (1.7, 0.03)
     w = np.array([-math.cos(wall[1]), math.sin(wall[1]), 0.0])
     np.testing.assert_allclose(wall_residuals_m(values, wall, obs), ours @ w - wall[0], atol=1e-12)
+
+
+def test_accuracy_is_the_papers_definition_on_a_known_bias():
+    """Reconstructing with |OH| 10 mm short (and nothing else wrong) puts every mirrored point
+    (1 − cos 2α)·10 mm too near: the measured − true distance of the experiment shows exactly
+    that (noise off, so only the wire's 1 mm steps remain)."""
+    from backend.sim.accuracy import assign, robot_points, target_scene as targets
+
+    scene, tgts = targets(2.0, rig_errors=None)
+    obs = scan_window(replace(scene, lidar=replace(scene.lidar, range_noise=0.0, angle_jitter_deg=0.0)), seed=1,
+                      sweeps=1)
+    short = replace(Mount(), mirror_offset=0.04)
+    rel = {}
+    for mount in (Mount(), short):
+        points = robot_points(mount, obs)
+        index, true_d = assign(points, tgts)
+        assert (index == 0).mean() > 0.99
+        for alpha_deg in (5, 12, 20):
+            sel = (np.rint(np.degrees(obs.alpha)) == alpha_deg) & (index == 0)
+            rel[mount.mirror_offset, alpha_deg] = np.mean((points[sel, 0] - true_d[sel]) / true_d[sel])
+    for alpha_deg in (5, 12, 20):
+        expected = -(1 - math.cos(math.radians(2 * alpha_deg))) * 0.010 / 2.0
+        assert rel[0.04, alpha_deg] - rel[0.05, alpha_deg] == pytest.approx(expected, rel=0.02)
+        assert abs(rel[0.05, alpha_deg]) < 1e-4  # the nominal rig: only the wire's 1 mm steps
