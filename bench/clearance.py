@@ -48,7 +48,8 @@ def table(rows: list[dict]) -> str:
     lines.append("")
     lines.append(f"Worst over seeds {rows[0]['seed']}–{rows[-1]['seed']}: **{worst:.3f} m** "
                  f"(`mirrorscan {' '.join(COMMAND)} --seed N`; `python -m bench.clearance`, "
-                 f"{time.strftime('%Y-%m-%d', time.gmtime())}, {platform.machine()} {platform.python_version()}).")
+                 f"{time.strftime('%Y-%m-%d', time.gmtime())}, Python {platform.python_version()} on {platform.machine()}; "
+                 f"simulated time, deterministic per seed: the figures do not depend on the machine).")
     return "\n".join(lines)
 
 
