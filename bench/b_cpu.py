@@ -12,19 +12,15 @@ unchanged picture.  One child process per variant and repeat, repeats the outer 
 from __future__ import annotations
 
 from .b_view3d import child
-from .display import gui_command
-from .harness import Context, NotAvailable
+from .display import terminal_display
+from .harness import Context
 
 IDLE_GOAL_PCT = 5.0
 
 
 def run(ctx: Context) -> None:
-    try:
-        import app.window  # noqa: F401
-    except ImportError as exc:
-        raise NotAvailable(f"the terminal: {exc}") from None
+    display = terminal_display()
     r = ctx.result
-    _, display = gui_command([])
     seconds = ctx.pick(3.0, 4.0)
     repeats = ctx.pick(1, 3)
     runs: dict[str, list[dict]] = {"gated": [], "always_draw": []}

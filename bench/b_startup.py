@@ -15,8 +15,8 @@ import subprocess
 import sys
 import time
 
-from .display import gui_command, gui_env
-from .harness import Context, NotAvailable
+from .display import gui_command, gui_env, terminal_display
+from .harness import Context
 
 
 def launch(extra: list[str]) -> dict:
@@ -32,12 +32,8 @@ def launch(extra: list[str]) -> dict:
 
 
 def run(ctx: Context) -> None:
-    try:
-        import app.window  # noqa: F401
-    except ImportError as exc:
-        raise NotAvailable(f"the terminal: {exc}") from None
+    display = terminal_display()
     r = ctx.result
-    _, display = gui_command([])
     repeats = ctx.pick(2, 5)
     shown, points, floor = [], [], []
     for k in range(repeats):

@@ -21,8 +21,8 @@ import json
 import subprocess
 import sys
 
-from .display import gui_command, gui_env
-from .harness import Context, NotAvailable
+from .display import gui_command, gui_env, terminal_display
+from .harness import Context
 
 VARIANTS = [  # (key, store points, point budget: None = the terminal's default, 0 = no LOD)
     ("10k", 10_000, None),
@@ -48,13 +48,8 @@ def child(module: str, args: list[str], timeout: float) -> dict:
 
 
 def run(ctx: Context) -> None:
-    try:
-        import app.window  # noqa: F401
-        import widgets.view3d  # noqa: F401
-    except ImportError as exc:
-        raise NotAvailable(f"the terminal: {exc}") from None
+    display = terminal_display("widgets.view3d")
     r = ctx.result
-    _, display = gui_command([])
     r.note(f"display: {display}")
     seconds = ctx.pick(2.0, 4.0)
     repeats = ctx.pick(1, 3)

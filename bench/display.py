@@ -9,6 +9,19 @@ from .harness import NotAvailable
 XVFB_SCREEN = "-screen 0 1280x900x24"
 
 
+def terminal_display(*modules: str) -> str:
+    """The display a terminal bench runs on (see gui_command); NotAvailable when the terminal
+    (or one of ``modules``) cannot be imported, or there is no display to be had."""
+    import importlib
+
+    for name in ("app.window", *modules):
+        try:
+            importlib.import_module(name)
+        except ImportError as exc:
+            raise NotAvailable(f"the terminal: {exc}") from None
+    return gui_command([])[1]
+
+
 def gui_command(argv: list[str]) -> tuple[list[str], str]:
     """(argv to run a Qt program with a real X server, a description of that server).
 
