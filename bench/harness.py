@@ -70,9 +70,11 @@ def fmt(x: float) -> str:
     """A number in 3 significant figures, with k / M / G for large values: 52.1 M, 0.734."""
     if x is None or not math.isfinite(x):
         return str(x)
-    a = abs(x)
-    for div, suffix in ((1e9, " G"), (1e6, " M"), (1e4, " k")):
-        if a >= div:
+    # Round to 3 figures first, so 999 600 is "1 M", not "1e+03 k".  "k" from 10 000 on
+    # (4096 reads better than "4.1 k"), and a k is always 1000.
+    a = abs(float(f"{x:.3g}"))
+    for threshold, div, suffix in ((1e9, 1e9, " G"), (1e6, 1e6, " M"), (1e4, 1e3, " k")):
+        if a >= threshold:
             return f"{x / div:.3g}{suffix}"
     if a >= 100 or float(x).is_integer():
         return f"{x:.0f}"

@@ -139,3 +139,13 @@ def test_a_saved_run_renders_the_same_markdown(quick_run, tmp_path):
     assert "stale" not in target.read_text() and "| coverage |" in target.read_text()
     saved.write_text("{not json")
     assert report.main([str(saved), "--markdown", str(target)]) == 1
+
+
+@pytest.mark.parametrize("value, text", [
+    (0.734, "0.734"), (4096, "4096"), (10_000, "10 k"), (65_500, "65.5 k"), (655_000, "655 k"),
+    (999_600, "1 M"), (1_200_000, "1.2 M"), (52_100_000, "52.1 M"), (3.4e9, "3.4 G"), (-65_500, "-65.5 k"),
+])
+def test_fmt_scales_k_m_g_by_powers_of_a_thousand(value, text):
+    from bench.harness import fmt
+
+    assert fmt(value) == text
