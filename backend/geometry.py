@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .reconstruct_kernel import kernels
+
 DEFAULT_MIRROR_OFFSET = 0.05
 """|OH|: distance from the LIDAR's optical centre to the mirror's hinge line, metres."""
 
@@ -111,20 +113,56 @@ def _reflected_kernel(alpha, beta, distance, mirror_offset, out, rotation=None, 
     beta = _as_f32(beta)
     distance = _as_f32(distance)
     offset = _as_f32(mirror_offset)
-    cos_2a, sin_2a = _double_angle_trig(alpha)
-    shape = np.broadcast_shapes(cos_2a.shape, beta.shape, distance.shape, offset.shape)
+    alpha = np.asarray(alpha)
+    shape = np.broadcast_shapes(alpha.shape, beta.shape, distance.shape, offset.shape)
     out = _output(shape, out)
 
-    m = _times_distance(np.cos(beta), distance)
-    m -= offset
-    q = _times_distance(np.sin(beta), distance)
+    compiled = kernels()
+    group = _tilt_group(alpha.shape, shape) if compiled is not None else None
+    if group is not None and offset.ndim == 0 and out.flags.c_contiguous and out.size:
+        # the compiled kernel (backend/reconstruct_kernel.py), coefficients in float64
+        compiled.mirrored(
+            np.ascontiguousarray(alpha, np.float64).reshape(-1),
+            _flat_samples(beta, shape), _flat_samples(distance, shape), float(offset),
+            np.eye(3) if rotation is None else np.asarray(rotation, np.float64),
+            np.zeros(3) if translation is None else np.asarray(translation, np.float64),
+            group, out.reshape(-1, 3),
+        )
+        return out
 
+    cos_2a, sin_2a = _double_angle_trig(alpha)
     a = (np.eye(3) if rotation is None else rotation).astype(_F32)
     t = (np.zeros(3) if translation is None else translation).astype(_F32)
     const = [t[j] - a[j, 0] * offset for j in range(3)]
     along_m = [a[j, 2] * sin_2a - a[j, 0] * cos_2a for j in range(3)]
     along_q = a[:, 1]
+    m = _times_distance(np.cos(beta), distance)
+    m -= offset
+    q = _times_distance(np.sin(beta), distance)
     return _write_affine(out, const, [(m, along_m), (q, along_q)])
+
+
+def _flat_samples(values: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """A writable, contiguous 1-D float32 array of ``values`` broadcast to ``shape``: numba's
+    dispatcher types a read-only (broadcast) array on its slow path, ≈ 1 ms a call."""
+    if values.shape == shape and values.flags.c_contiguous and values.flags.writeable:
+        return values.reshape(-1)
+    return np.array(np.broadcast_to(values, shape), dtype=_F32, order="C").reshape(-1)
+
+
+def _tilt_group(alpha_shape: tuple[int, ...], shape: tuple[int, ...]) -> int | None:
+    """How many consecutive samples (C order) share one α, when α's shape is the result's
+    leading axes followed by ones (a scalar, (S, 1) against (S, K), or one per sample);
+    None for other broadcasts (then the whole-array form runs)."""
+    if not alpha_shape:
+        return max(1, math.prod(shape))
+    padded = (1,) * (len(shape) - len(alpha_shape)) + tuple(alpha_shape)
+    k = len(padded)
+    while k and padded[k - 1] == 1:
+        k -= 1
+    if padded[:k] != shape[:k]:
+        return None
+    return math.prod(shape[k:])
 
 
 def reconstruct(alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_OFFSET, *, out=None) -> np.ndarray:
@@ -328,6 +366,7 @@ class Mount:
     mirror_yaw: float = 0.0
     mirror_roll: float = 0.0
     _rotation: np.ndarray = field(init=False, repr=False, compare=False)
+    _translation64: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         values = (self.mirror_offset, self.mirror_half_width_deg, self.height, self.yaw, self.x, self.y,
@@ -352,6 +391,7 @@ class Mount:
         rotation = yaw @ flip
         rotation[np.abs(rotation) < 1e-15] = 0.0  # exact zeros for right angles: fewer terms
         object.__setattr__(self, "_rotation", rotation)
+        object.__setattr__(self, "_translation64", np.array([self.x, self.y, self.height]))
 
     # -- calibrated rig ----------------------------------------------------------------------
     @property
@@ -456,6 +496,10 @@ class Mount:
         if not self.mirror_is_nominal:  # a calibrated, turned mirror: the general form
             return to_odom(self._general_points(alpha_rad, beta_rad, distance_m, None), *pose)
         x, y, heading = pose
+        compiled = kernels()
+        if compiled is not None and beta_rad.dtype == _F32 and distance_m.dtype == _F32:
+            return compiled.odom_slice(float(alpha_rad), float(x), float(y), float(heading), self._rotation,
+                                       self._translation64, float(self.mirror_offset), beta_rad, distance_m)
         ch, sh = math.cos(heading), math.sin(heading)
         r = self._rotation
         # odometry ← robot ← LIDAR: A = Rz(heading)·R, t = Rz(heading)·t_mount + (x, y, 0)
@@ -502,6 +546,60 @@ class Mount:
                 alpha[on_mirror], beta[on_mirror], distance[on_mirror]
             )
         return points, np.where(on_mirror, 0, 1).astype(np.uint8)
+
+
+def mount_arrays(mounts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rotations (R, 3, 3), translations (R, 3), mirror offsets (R,)) of nominal-mirror
+    mounts, float64, for :func:`odom_points_batch` (build once per fleet, index per slice)."""
+    mounts = list(mounts)
+    if any(not m.mirror_is_nominal for m in mounts):
+        raise ValueError("odom_points_batch needs nominal mirrors (no mirror_yaw / mirror_roll)")
+    return (np.array([m._rotation for m in mounts]).reshape(-1, 3, 3),
+            np.array([m._translation64 for m in mounts]).reshape(-1, 3),
+            np.array([m.mirror_offset for m in mounts], np.float64))
+
+
+def odom_points_batch(alpha_rad, starts, beta_rad, distance_m, poses, rotations, translations,
+                      offsets) -> np.ndarray:
+    """Slices of many robots to odometry-frame points in one call (N × 3 float32).
+
+    Slice s is samples ``starts[s] … starts[s + 1] − 1`` of the 1-D float32 ``beta_rad`` and
+    ``distance_m``, at true tilt ``alpha_rad[s]`` (``Mount.true_alpha`` applied), robot pose
+    ``poses[s]`` = (x, y, heading), on the mount ``rotations[s]``, ``translations[s]``,
+    ``offsets[s]`` (:func:`mount_arrays`, indexed per slice).  The same points as
+    ``Mount.odom_points_from_samples`` slice by slice; one call amortises the per-call cost
+    that dominates a 30-sample slice (docs/performance.md, reconstruct).
+    """
+    alpha = np.ascontiguousarray(alpha_rad, np.float64).reshape(-1)
+    starts = np.ascontiguousarray(starts, np.int64).reshape(-1)
+    beta = np.ascontiguousarray(beta_rad, _F32).reshape(-1)
+    distance = np.ascontiguousarray(distance_m, _F32).reshape(-1)
+    poses = np.ascontiguousarray(poses, np.float64).reshape(-1, 3)
+    rotations = np.ascontiguousarray(rotations, np.float64).reshape(-1, 3, 3)
+    translations = np.ascontiguousarray(translations, np.float64).reshape(-1, 3)
+    offsets = np.ascontiguousarray(offsets, np.float64).reshape(-1)
+    n_slices = alpha.shape[0]
+    if not (starts.shape[0] == n_slices + 1 and poses.shape[0] == rotations.shape[0] == n_slices
+            and translations.shape[0] == offsets.shape[0] == n_slices):
+        raise ValueError(f"odom_points_batch: {n_slices} slices need {n_slices + 1} starts and "
+                         f"{n_slices} poses, rotations, translations and offsets")
+    if beta.shape != distance.shape or (n_slices and (starts[0] != 0 or starts[-1] != beta.shape[0]
+                                                       or np.any(np.diff(starts) < 0))):
+        raise ValueError("odom_points_batch: starts must rise from 0 to the number of samples")
+    out = np.empty((beta.shape[0], 3), _F32)
+    compiled = kernels()
+    if compiled is not None:
+        compiled.odom_batch(alpha, starts, beta, distance, poses, rotations, translations, offsets, out)
+        return out
+    for s in range(n_slices):  # the NumPy form, slice by slice
+        lo, hi = starts[s], starts[s + 1]
+        x, y, heading = poses[s]
+        c, si = math.cos(heading), math.sin(heading)
+        turn = np.array([[c, -si, 0.0], [si, c, 0.0], [0.0, 0.0, 1.0]])
+        shift = turn @ translations[s] + np.array([x, y, 0.0])
+        _reflected_kernel(alpha[s], beta[lo:hi], distance[lo:hi], offsets[s], out[lo:hi],
+                          turn @ rotations[s], shift)
+    return out
 
 
 def _mirror_turn(yaw: float, roll: float) -> np.ndarray:
