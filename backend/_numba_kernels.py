@@ -128,16 +128,87 @@ def affine(beta, distance, offset, along_m, along_q, const, group, out):
 
 
 @jit
+def _double_angle(alpha, c2, s2):
+    """cos 2α, sin 2α per slice: polynomials while |2α| ≤ π/2 (a vectorised loop; libm
+    per slice costs ≈ 5 ns a point at 30 samples a slice), libm otherwise."""
+    poly = True
+    for g in range(alpha.shape[0]):
+        if not abs(alpha[g]) <= 0.7853981633974483:
+            poly = False
+    if not poly:
+        for g in range(alpha.shape[0]):
+            c2[g] = math.cos(2.0 * alpha[g])
+            s2[g] = math.sin(2.0 * alpha[g])
+        return
+    for g in range(alpha.shape[0]):
+        x = 2.0 * alpha[g]
+        x2 = x * x
+        # Taylor to x^15 / x^16: truncation ≤ (π/2)^17/17! ≈ 6e-12 at |x| = π/2
+        s2[g] = x * (
+            1.0
+            + x2
+            * (
+                -1.0 / 6
+                + x2
+                * (
+                    1.0 / 120
+                    + x2
+                    * (
+                        -1.0 / 5040
+                        + x2
+                        * (
+                            1.0 / 362880
+                            + x2
+                            * (
+                                -1.0 / 39916800
+                                + x2 * (1.0 / 6227020800 + x2 * (-1.0 / 1307674368000))
+                            )
+                        )
+                    )
+                )
+            )
+        )
+        c2[g] = 1.0 + x2 * (
+            -0.5
+            + x2
+            * (
+                1.0 / 24
+                + x2
+                * (
+                    -1.0 / 720
+                    + x2
+                    * (
+                        1.0 / 40320
+                        + x2
+                        * (
+                            -1.0 / 3628800
+                            + x2
+                            * (
+                                1.0 / 479001600
+                                + x2 * (-1.0 / 87178291200 + x2 * (1.0 / 20922789888000))
+                            )
+                        )
+                    )
+                )
+            )
+        )
+
+
+@jit
 def mirrored(alpha, beta, distance, offset, rotation, translation, group, out):
     """Mirrored samples mapped by p ↦ rotation·p + translation: α one value per ``group``.
 
     In the LIDAR frame P = c + m·u + q·v with c = (−|OH|, 0, 0), u = (−cos 2α, 0, sin 2α),
     v = (0, 1, 0), so out = (A·c + t) + m·(A·u) + q·(A·v) (geometry._reflected_kernel)."""
-    along_m = np.empty((alpha.shape[0], 3))
-    for g in range(alpha.shape[0]):
-        c2, s2 = math.cos(2.0 * alpha[g]), math.sin(2.0 * alpha[g])
-        for j in range(3):
-            along_m[g, j] = rotation[j, 2] * s2 - rotation[j, 0] * c2
+    groups = alpha.shape[0]
+    c2 = np.empty(groups)
+    s2 = np.empty(groups)
+    _double_angle(alpha, c2, s2)
+    along_m = np.empty((groups, 3))
+    for j in range(3):
+        r0, r2 = rotation[j, 0], rotation[j, 2]
+        for g in range(groups):
+            along_m[g, j] = r2 * s2[g] - r0 * c2[g]
     along_q = np.empty(3)
     const = np.empty(3)
     for j in range(3):

@@ -14,13 +14,21 @@ default 40° window at 7.5 Hz), one α per slice over 0…20°, β over ±20°, 
 core (NumPy's element-wise kernels are single-threaded); fast and slow are timed interleaved
 and the speed-up is taken per repeat.
 
-Also reported: α per *sample* (shape (N,), which makes the kernel take cos 2α per sample in
-float64) and the session's real call pattern, `Mount.points_from_samples` on one 30-sample
-slice per call, where per-call overhead dominates.
+Also reported: α per *sample* (shape (N,)) and the session's real call pattern.
+
+Against NumPy itself (issue 18): at 30 k, 1 M and 10 M points the kernel is timed interleaved
+with **numpy_out_columns**, the same formula as plain NumPy writing the output columns with
+`out=` — the best a careful NumPy programmer writes without a compiler — and against the
+machine's memory bandwidth (a large `np.copyto`, bytes read + written per second); the kernel
+moves 20 bytes a point (β and L in, x y z out).  Goal: ≥ 2× that NumPy, or ≥ 50 % of the
+bandwidth where that is less.  The session's pattern: one 30-sample slice per call
+(`Mount.odom_points_from_samples`, compiled vs the NumPy form), and slices of 100 robots
+batched into one `geometry.odom_points_batch` call (µs per slice).
 """
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -75,12 +83,122 @@ def closed_form_per_point(alpha, beta, distance, offset):
     return out
 
 
+def numpy_out_columns(alpha, beta, distance, offset, out):
+    """The baseline of issue 18: the closed form in plain NumPy, float32, output columns
+    written with ``out=`` (no (N, 3) temporaries), α of shape (S, 1) against β, L (S, 30)."""
+    two_alpha = 2.0 * alpha.astype(np.float64)
+    cos_2a, sin_2a = np.cos(two_alpha).astype(np.float32), np.sin(two_alpha).astype(np.float32)
+    off = np.float32(offset)
+    m = np.cos(beta)
+    m *= distance
+    m -= off                                             # m = L·cos β − |OH|
+    np.multiply(m, -cos_2a, out=out[..., 0])
+    out[..., 0] -= off                                   # x = −|OH| − m·cos 2α
+    np.sin(beta, out=out[..., 1])
+    out[..., 1] *= distance                              # y = L·sin β
+    np.multiply(m, sin_2a, out=out[..., 2])              # z = m·sin 2α
+    return out
+
+
+def memory_bandwidth(ctx: Context, n_bytes: int = 160_000_000) -> list[float]:
+    """Bytes read + written per second by np.copyto of a large float32 array, per repeat."""
+    src = np.ones(n_bytes // 8, np.float32)
+    dst = np.empty_like(src)
+    seconds = repeat(lambda: np.copyto(dst, src), ctx.pick(3, 5), min_time=0.2, clock=time.thread_time)
+    return [2 * src.nbytes / s for s in seconds]
+
+
+def against_numpy(ctx: Context, reconstruct, offset) -> None:
+    """The kernel vs numpy_out_columns at 30 k / 1 M / 10 M points, and vs the bandwidth."""
+    from backend import reconstruct_kernel
+
+    r = ctx.result
+    compiled = reconstruct_kernel.load(timeout=600)
+    r.note("kernel: " + ("compiled (numba), backend/_numba_kernels.py" if compiled is not None else
+                         f"NumPy form — compiled kernel unavailable: {reconstruct_kernel.unavailable_reason()}"))
+    r.note("kernel vs NumPy, slice calls and batches are timed in CPU time of the measuring thread "
+           "(time.thread_time): time the OS gave to other processes on this shared machine is left out")
+    bandwidth = r.metric("memory_bandwidth_B_per_s", memory_bandwidth(ctx), "B/s")
+    rows = []
+    for label, n_slices in (("30k", 1_000), ("1M", 33_334), ("10M", 333_334))[: ctx.pick(2, 3)]:
+        alpha, beta, distance = sweep_samples(n_slices, seed=2)
+        n = beta.size
+        out_fast = np.zeros(beta.shape + (3,), np.float32)
+        out_slow = np.zeros_like(out_fast)
+        reconstruct(alpha, beta, distance, offset, out=out_fast)
+        numpy_out_columns(alpha, beta, distance, offset, out_slow)
+        worst = float(np.abs(out_fast - out_slow).max())
+        if worst > 1e-6 * 6.0 * 2 + 2e-7:  # twice the float32 bound at 6 m (tests pin it)
+            raise AssertionError(f"kernel and numpy_out_columns disagree by {worst:.2e} m at {label}")
+        fast_s, slow_s = paired(lambda: reconstruct(alpha, beta, distance, offset, out=out_fast),
+                                lambda: numpy_out_columns(alpha, beta, distance, offset, out_slow),
+                                ctx.pick(5, 9), min_time=ctx.pick(0.05, 0.2), clock=time.thread_time)
+        speed = r.metric(f"vs_numpy_out_{label}", [s / f for f, s in zip(fast_s, slow_s)], "×")
+        r.metric(f"kernel_ns_per_point_{label}", [f / n * 1e9 for f in fast_s], "ns")
+        r.metric(f"numpy_out_ns_per_point_{label}", [s / n * 1e9 for s in slow_s], "ns")
+        share = r.metric(f"bandwidth_share_{label}",
+                         [20 * n / f / bandwidth.median for f in fast_s], "of copy bandwidth")
+        # met when either holds: the larger of speed-up / 2 and bandwidth share / 50 % is ≥ 1
+        r.goal(f"{label} points: ≥ 2× plain NumPy out= or ≥ 50 % of copy bandwidth (here "
+               f"{speed.median:.2f}×, {share.median:.0%}; shown: the larger of ×/2 and share/50 %)",
+               max(speed.median / 2, share.median / 0.5), 1, True, "of goal")
+        rows.append({"points": label, "kernel ns/pt": float(np.median(fast_s)) / n * 1e9,
+                     "numpy out= ns/pt": float(np.median(slow_s)) / n * 1e9, "speed-up": speed,
+                     "bandwidth share": share.median, "max |Δ| µm": worst * 1e6})
+    r.table("kernel_vs_numpy_out", rows)
+
+
+def slice_calls(ctx: Context, n_slices: int) -> None:
+    """One 30-sample slice per call (the session), compiled vs NumPy, and 100 robots batched."""
+    from backend import geometry
+    from backend.geometry import Mount, mount_arrays, odom_points_batch
+
+    r = ctx.result
+    repeats = ctx.pick(5, 9)
+    alpha, beta, distance = sweep_samples(n_slices, seed=3)
+    mount = Mount()
+    pose = (1.5, -0.4, 0.7)
+    calls = [(float(alpha[i, 0]), beta[i], distance[i]) for i in range(min(300, n_slices))]
+
+    def one_per_call():
+        for a, b, d in calls:
+            mount.odom_points_from_samples(a, b, d, pose)
+
+    def numpy_per_call():
+        real = geometry.kernels
+        geometry.kernels = lambda: None
+        try:
+            one_per_call()
+        finally:
+            geometry.kernels = real
+
+    fast_s, slow_s = paired(one_per_call, numpy_per_call, repeats, clock=time.thread_time)
+    r.metric("slice_call_us", [s / len(calls) * 1e6 for s in fast_s], "µs")
+    r.metric("slice_call_numpy_us", [s / len(calls) * 1e6 for s in slow_s], "µs")
+    r.metric("slice_call_speedup", [s / f for f, s in zip(fast_s, slow_s)], "×")
+
+    robots = 100
+    rot, trans, offs = mount_arrays([Mount(yaw=0.01 * i) for i in range(robots)])
+    k = SLICE_SAMPLES
+    starts = np.arange(robots + 1) * k
+    b_all = beta[:robots].reshape(-1).copy()
+    d_all = distance[:robots].reshape(-1).copy()
+    a_all = alpha[:robots, 0].astype(np.float64)
+    poses = np.tile(np.array(pose), (robots, 1))
+    batch_s = repeat(lambda: odom_points_batch(a_all, starts, b_all, d_all, poses, rot, trans, offs), repeats,
+                     clock=time.thread_time)
+    per = r.metric("batch_100_robots_us_per_slice", [s / robots * 1e6 for s in batch_s], "µs")
+    best = min(r.metrics["slice_call_us"].median, per.median)
+    r.goal("one 30-sample slice ≤ 5 µs (single call, or per slice in a 100-robot batch)", best, 5, False, "µs")
+
+
 def run(ctx: Context) -> None:
     try:
         from backend.geometry import DEFAULT_MIRROR_OFFSET, Mount, reconstruct
     except ImportError as exc:
         raise NotAvailable(f"backend.geometry: {exc}") from None
     r = ctx.result
+    against_numpy(ctx, reconstruct, DEFAULT_MIRROR_OFFSET)
     n_slices = ctx.pick(6_667, 33_334)          # 200 k / 1 M points
     n_slow = ctx.pick(3_000, 20_000)
     repeats = ctx.pick(5, 9)
@@ -102,8 +220,9 @@ def run(ctx: Context) -> None:
 
     ctx.log(f"{n_fast} points vectorised vs {n_slow} per point, {repeats} repeats")
     fast = lambda: reconstruct(alpha, beta, distance, offset, out=out)  # noqa: E731
-    fast_s, paper_s = paired(fast, lambda: paper_per_point(*slow_in, offset), repeats)
-    fast2_s, closed_s = paired(fast, lambda: closed_form_per_point(*slow_in, offset), repeats)
+    fast_s, paper_s = paired(fast, lambda: paper_per_point(*slow_in, offset), repeats, clock=time.thread_time)
+    fast2_s, closed_s = paired(fast, lambda: closed_form_per_point(*slow_in, offset), repeats,
+                               clock=time.thread_time)
     fast_rate = [n_fast / s for s in fast_s + fast2_s]
     speed = r.metric("reconstruct_points_per_s", fast_rate, "points/s")
     r.metric("reconstruct_ns_per_point", [1e9 / v for v in fast_rate], "ns")
@@ -115,10 +234,12 @@ def run(ctx: Context) -> None:
 
     # α per sample: what a caller gets who flattens the sweep first.
     per_sample_alpha = [n_fast / s for s in repeat(lambda: reconstruct(*flat, offset, out=out.reshape(-1, 3)),
-                                                    repeats)]
+                                                    repeats, clock=time.thread_time)]
     r.metric("alpha_per_sample_points_per_s", per_sample_alpha, "points/s")
 
-    # The session's pattern: one call per 30-sample slice, α a scalar, robot frame.
+    slice_calls(ctx, n_slices)
+
+    # The robot-frame call per 30-sample slice, α a scalar (the figure of earlier runs).
     mount = Mount()
     slices = [(float(alpha[i, 0]), beta[i], distance[i]) for i in range(min(300, n_slices))]
 
@@ -126,7 +247,7 @@ def run(ctx: Context) -> None:
         for a, b, d in slices:
             mount.points_from_samples(a, b, d)
 
-    per_slice_s = repeat(per_slice, repeats)
+    per_slice_s = repeat(per_slice, repeats, clock=time.thread_time)
     r.metric("per_slice_points_per_s (30/call)", [len(slices) * SLICE_SAMPLES / s for s in per_slice_s], "points/s")
     r.metric("per_slice_call_us", [s / len(slices) * 1e6 for s in per_slice_s], "µs")
 

@@ -90,33 +90,42 @@ def percentiles(values, qs=(50, 99)) -> list[float]:
 # Timing
 # ---------------------------------------------------------------------------------------------
 
-def time_call(fn: Callable[[], object], number: int = 1) -> float:
-    """Seconds per call of ``fn`` over ``number`` back-to-back calls (perf_counter)."""
-    start = time.perf_counter()
+Clock = Callable[[], float]
+
+
+def time_call(fn: Callable[[], object], number: int = 1, clock: Clock = time.perf_counter) -> float:
+    """Seconds per call of ``fn`` over ``number`` back-to-back calls.
+
+    ``clock``: wall time (perf_counter) by default; ``time.thread_time`` counts only the CPU
+    time of the calling thread, so on a shared machine the time the OS gives to other
+    processes is left out (for single-threaded, CPU-bound code)."""
+    start = clock()
     for _ in range(number):
         fn()
-    return (time.perf_counter() - start) / number
+    return (clock() - start) / number
 
 
-def calibrate(fn: Callable[[], object], min_time: float = 0.05, max_number: int = 1 << 20) -> int:
+def calibrate(fn: Callable[[], object], min_time: float = 0.05, max_number: int = 1 << 20,
+              clock: Clock = time.perf_counter) -> int:
     """How many back-to-back calls of ``fn`` take at least ``min_time`` (timer noise ≪ 1 %)."""
     number = 1
     while number < max_number:
-        if time_call(fn, number) * number >= min_time:
+        if time_call(fn, number, clock) * number >= min_time:
             return number
         number *= 2
     return number
 
 
-def repeat(fn: Callable[[], object], repeats: int, min_time: float = 0.05) -> list[float]:
+def repeat(fn: Callable[[], object], repeats: int, min_time: float = 0.05,
+           clock: Clock = time.perf_counter) -> list[float]:
     """Seconds per call, one figure per repeat, after one warm-up call."""
     fn()
-    number = calibrate(fn, min_time)
-    return [time_call(fn, number) for _ in range(repeats)]
+    number = calibrate(fn, min_time, clock=clock)
+    return [time_call(fn, number, clock) for _ in range(repeats)]
 
 
 def paired(fast: Callable[[], object], slow: Callable[[], object], repeats: int,
-           min_time: float = 0.05) -> tuple[list[float], list[float]]:
+           min_time: float = 0.05, clock: Clock = time.perf_counter) -> tuple[list[float], list[float]]:
     """Interleaved timing of two functions: (fast seconds, slow seconds) per repeat.
 
     Each repeat times one then the other back to back, so a burst of load from another
@@ -124,11 +133,11 @@ def paired(fast: Callable[[], object], slow: Callable[[], object], repeats: int,
     """
     fast()
     slow()
-    n_fast, n_slow = calibrate(fast, min_time), calibrate(slow, min_time)
+    n_fast, n_slow = calibrate(fast, min_time, clock=clock), calibrate(slow, min_time, clock=clock)
     fast_s, slow_s = [], []
     for _ in range(repeats):
-        fast_s.append(time_call(fast, n_fast))
-        slow_s.append(time_call(slow, n_slow))
+        fast_s.append(time_call(fast, n_fast, clock))
+        slow_s.append(time_call(slow, n_slow, clock))
     return fast_s, slow_s
 
 
