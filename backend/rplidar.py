@@ -24,6 +24,7 @@ Wire facts, 115200 8N1, little-endian:
 from __future__ import annotations
 
 import enum
+import re
 import struct
 from dataclasses import dataclass
 from typing import Union
@@ -681,6 +682,64 @@ def _capsule_runs(seg: np.ndarray, size: int) -> tuple[list[tuple[int, int]], in
     return runs, i, dropped
 
 
+# The SCAN-mode fast path (HostParser._fast_scan): a feed that is a run of whole, valid 5-byte
+# samples after any leftover — what a serial read delivers nearly always — is checked and
+# decoded with bytes methods and one structured frombuffer, a handful of C calls whatever its
+# size, instead of the resync rule's dozen NumPy passes (see _sample_starts for the rule).
+def _byte_set(test) -> bytes:
+    return bytes(b for b in range(256) if test(b))
+
+
+_OK_BYTE0 = _byte_set(lambda b: ((b ^ (b >> 1)) & 1) == 1)  # start flag ≠ its inverse
+_OK_BYTE1 = _byte_set(lambda b: b & 1 == 1)  # the check bit
+_OK_BYTE2 = _byte_set(lambda b: b < (Q6_TURN << 1) >> 8)  # angle below 360°
+_START_OF = bytes(b & 1 for b in range(256))
+_QUALITY_OF = bytes(b >> 2 for b in range(256))
+
+
+def _byte_class(allowed: bytes) -> bytes:
+    return b"[" + b"".join(re.escape(bytes([b])) for b in allowed) + b"]"
+
+
+# whole samples, each passing the three checks: one C-level match for a whole run
+_VALID_RUN = re.compile(
+    b"(?:" + _byte_class(_OK_BYTE0) + _byte_class(_OK_BYTE1) + _byte_class(_OK_BYTE2) + b"..)*", re.DOTALL
+)
+
+
+_SHIFT_RIGHT = bytes(b >> 1 for b in range(256))
+_BIT0_TO_BIT7 = bytes((b & 1) << 7 for b in range(256))
+
+
+def _aligned_samples(run: bytes) -> ScanSamples | None:
+    """The samples of ``run`` (whole 5-byte samples) if every one passes the resync rule's
+    checks, else None (then the caller takes the general path).
+
+    C-level byte operations only, no NumPy arithmetic: dropping byte 0 of every sample
+    leaves (angle word, distance) as little-endian u16 pairs; the angle word's bytes are
+    replaced by q6 = word >> 1 (its low byte takes bit 0 of the high byte: one big-integer
+    OR), and flags and qualities come from translate tables."""
+    if _VALID_RUN.fullmatch(run) is None:
+        return None
+    n = len(run) // SAMPLE_LEN
+    flags, hi = run[0::SAMPLE_LEN], run[2::SAMPLE_LEN]
+    words = bytearray(run)
+    del words[0::SAMPLE_LEN]
+    low = int.from_bytes(run[1::SAMPLE_LEN].translate(_SHIFT_RIGHT), "little")
+    low |= int.from_bytes(hi.translate(_BIT0_TO_BIT7), "little")
+    words[0::4] = low.to_bytes(n, "little")
+    words[1::4] = hi.translate(_SHIFT_RIGHT)
+    pairs = np.frombuffer(words, "<u2")
+    batch = object.__new__(ScanSamples)  # the frozen dataclass's __init__ costs more than the rest
+    batch.__dict__.update(
+        start_flag=np.frombuffer(bytearray(flags.translate(_START_OF)), np.bool_),
+        quality=np.frombuffer(bytearray(flags.translate(_QUALITY_OF)), np.uint8),
+        angle_q6=pairs[0::2],
+        distance_q2=pairs[1::2],
+    )
+    return batch
+
+
 class HostParser:
     """The A1's byte stream -> events, for a host.
 
@@ -726,6 +785,10 @@ class HostParser:
         """Consume ``data``; return the events it completed, in order."""
         buf = self._buf
         buf += data
+        if self._scan == DataType.SCAN and self._body is None:
+            fast = self._fast_scan(buf)
+            if fast is not None:
+                return fast
         events: list[HostEvent] = []
         pos = 0
         while True:
@@ -761,6 +824,23 @@ class HostParser:
             pos = found + DESCRIPTOR_LEN
         del buf[:pos]
         return events
+
+    def _fast_scan(self, buf: bytearray) -> list[HostEvent] | None:
+        """A SCAN feed of whole valid samples and no descriptor (whole or a possible start of
+        one in the tail): the same events and state as the general path, or None to take it."""
+        if buf.find(SYNC) >= 0 and (  # no A5 at all: the usual case, one search
+            DESCRIPTOR_SYNC in buf or buf.find(SYNC, max(0, len(buf) - (DESCRIPTOR_LEN - 1))) >= 0
+        ):
+            return None
+        whole = len(buf) - len(buf) % SAMPLE_LEN
+        if not whole:
+            return []
+        batch = _aligned_samples(bytes(buf[:whole]))
+        if batch is None:
+            return None
+        del buf[:whole]
+        self.samples += len(batch)
+        return [batch]
 
     @staticmethod
     def _find_descriptor(buf: bytearray, pos: int) -> int:

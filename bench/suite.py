@@ -17,6 +17,7 @@ from .harness import Context, NotAvailable, Result
 # name → (module, title)
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "reconstruct": ("bench.b_reconstruct", "Reconstruction throughput vs the paper's formula per point"),
+    "a1parse": ("bench.b_a1parse", "A1 host parser vs the PyPI rplidar library, 64-byte and 4 KB reads"),
     "decode": ("bench.b_decode", "Wire decode throughput, clean and with 1 % corruption"),
     "wire": ("bench.b_wire", "Bytes on the wire per sample vs the paper's 8"),
     "latency": ("bench.b_latency", "End-to-end latency: slice frame on a pty → points and obstacle verdict"),
