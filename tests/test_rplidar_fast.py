@@ -52,7 +52,7 @@ def feed_all(parser: HostParser, data: bytes, seed: int) -> list:
 
 def same_events(a: list, b: list) -> None:
     assert len(a) == len(b)
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         assert type(x) is type(y)
         if isinstance(x, ScanSamples):
             for name in ("start_flag", "quality", "angle_q6", "distance_q2"):
