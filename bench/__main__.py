@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import report
+from . import claims, report
 from .harness import machine
 from .suite import BENCHMARKS, run_one, select
 
@@ -56,6 +56,8 @@ def main(argv=None) -> int:
         results.append(result)
     print()
     print(report.text(results, info, args.quick))
+    for line in claims.compare(results):
+        print(line)
     try:
         if args.json:
             Path(args.json).write_text(report.to_json(results, info, args.quick, when) + "\n", encoding="utf-8")

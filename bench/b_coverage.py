@@ -133,8 +133,11 @@ def run(ctx: Context) -> None:
     except ImportError as exc:
         r.note(f"virtual robot confirmation not available: {exc}")
 
-    r.goal(f"interlaced ≤ 1/4 of linear (bands of {BAND_STEPS} steps, from a sweep start)",
-           ratio.median, 0.25, False)
-    if ratio.median > 0.25 and math.isclose(interlaced.median, primary["lower bound (s)"]):
-        r.note(f"interlaced reaches the lower bound of any order ({-(-n // BAND_STEPS)} slices for "
-               f"{-(-n // BAND_STEPS)} bands); ≤ 1/4 of linear's {n} slices is impossible at this band width")
+    # The old goal, interlaced ≤ 1/4 of linear, is retired (issue 18): no order can cover 6 bands
+    # in fewer than 6 slices, so 6/21 = 0.286 of linear is the floor at bands of 4 steps.  The
+    # goal now is that floor itself.
+    bound = primary["lower bound (s)"]
+    r.goal(f"interlaced reaches the lower bound of any order (bands of {BAND_STEPS} steps, from a sweep "
+           f"start; {bound / linear.median:.3f} of linear)", interlaced.median / bound, 1.0, False, "of bound")
+    r.note(f"the lower bound of any order is {-(-n // BAND_STEPS)} slices for {-(-n // BAND_STEPS)} bands, "
+           f"{bound / linear.median:.3f} of linear's {n}: the retired goal of ≤ 1/4 of linear was below it")

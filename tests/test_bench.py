@@ -149,3 +149,38 @@ def test_fmt_scales_k_m_g_by_powers_of_a_thousand(value, text):
     from bench.harness import fmt
 
     assert fmt(value) == text
+
+
+def test_readme_figures_are_the_benchs_claims_with_their_machine():
+    import re
+    from pathlib import Path
+
+    from bench import claims
+
+    readme = " ".join(Path(__file__).resolve().parent.parent.joinpath("README.md").read_text().split())
+    machines = {claims.EPYC: "AMD EPYC", claims.XEON: "Intel Xeon"}
+    for c in claims.CLAIMS:
+        text = " ".join(c.readme_text.split())
+        assert text in readme, c
+        # the machine is named in the same paragraph, before the figure
+        before = readme[: readme.index(text)]
+        assert machines[c.machine] in before[-900:], c
+        assert re.search(rf"{re.escape(fmt_value(c.value))}", text), c
+
+
+def fmt_value(value: float) -> str:
+    return f"{value:g}"
+
+
+def test_claims_are_printed_next_to_this_runs_figures():
+    from bench import claims
+    from bench.harness import Result
+
+    r = Result("latency", "t")
+    r.metric("verdict_p99_ms", [0.9, 1.0, 1.1], "ms")
+    lines = claims.compare([r])
+    line = next(x for x in lines if "verdict_p99_ms" in x)
+    assert "README 1.06 ms" in line and "this run 1 ms" in line and "holds here" in line and "EPYC" in line
+    r.metrics["verdict_p99_ms"] = Stat.of([3.0], "ms")
+    assert "does NOT hold here" in next(x for x in claims.compare([r]) if "verdict_p99_ms" in x)
+    assert claims.compare([]) == []
