@@ -22,9 +22,11 @@ from backend.protocol import ScanConfig
 
 _F32 = np.float32
 
-DEFAULT_POINT_BUDGET = 100_000
-"""At most this many points are drawn: GLScatterPlotItem costs per point on the GUI thread
-(≈ 20–28 fps at 100k on llvmpipe, docs/terminal.md), so more are decimated evenly."""
+DEFAULT_POINT_BUDGET = 30_000
+"""At most this many points are drawn: GLScatterPlotItem costs per point on the GUI thread,
+so more are decimated evenly. 30 k (was 100 k until issue 18): on a 2-core Xeon with Mesa
+llvmpipe the 100 k budget missed 20 fps at 100 k stored points; 30 k draws 3.4× the frames
+with half the stall in the same run (docs/performance.md, view3d)."""
 
 FRUSTUM_REACH_M = 2.5
 

@@ -163,18 +163,23 @@ class Fleet:
 
 def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = False,
               selector: bool = False, rate: float = LINK_BYTES_PER_S, worker_options=(), prefix=(),
-              phases: int = PHASES) -> dict:
+              phases: int = PHASES, processes: int = 1) -> dict:
     """One step; `worker_options` go to bench/gateway_worker.py as they are (e.g. --hub);
-    `prefix` goes before the worker's command line (e.g. a profiler: py-spy record … --)."""
+    `prefix` goes before the worker's command line (e.g. a profiler: py-spy record … --).
+    `processes` > 1: that many gateway processes, each serving a contiguous share of the
+    robots (one per core: each has its own interpreter lock)."""
     fleet = Fleet(n, frames, seconds, rate, phases)
     options = (["--ingest-only"] if ingest_only else []) + (["--selector"] if selector else []) + list(worker_options)
-    argv = [*prefix, sys.executable, "-m", "bench.gateway_worker", *options, *fleet.ports]
-    child = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True)
+    shares = [part.tolist() for part in np.array_split(np.arange(n), max(1, min(processes, n)))] if n else [[]]
+    children = [subprocess.Popen([*prefix, sys.executable, "-m", "bench.gateway_worker", *options,
+                                  *(fleet.ports[i] for i in share)],
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                for share in shares]
     try:
-        line = child.stdout.readline()
-        if line.strip() != "ready":
-            raise RuntimeError(f"gateway worker did not start: {child.stderr.read()[-300:]}")
+        for child in children:
+            line = child.stdout.readline()
+            if line.strip() != "ready":
+                raise RuntimeError(f"gateway worker did not start: {child.stderr.read()[-300:]}")
         time.sleep(0.3)
         feeder_cpu = time.process_time()
         fleet.play()
@@ -183,16 +188,25 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
         while time.perf_counter() < end:  # let the sessions finish what was written
             fleet.drain()
             time.sleep(0.05)
-        out, err = child.communicate("stop\n", timeout=60)
-        lines = [x for x in out.splitlines() if x.startswith("{")]
-        if not lines:
-            raise RuntimeError(f"gateway worker gave no result: {err.strip().splitlines()[-1:]}")
-        result = json.loads(lines[-1])
-        robots = result["robots"]
+        for child in children:  # all stop at once, then each is read
+            child.stdin.write("stop\n")
+            child.stdin.flush()
+        robots, cpu_s, wall_s = [], 0.0, 0.0
+        for child in children:
+            out, err = child.communicate(timeout=60)
+            lines = [x for x in out.splitlines() if x.startswith("{")]
+            if not lines:
+                raise RuntimeError(f"gateway worker gave no result: {err.strip().splitlines()[-1:]}")
+            part = json.loads(lines[-1])
+            robots += part["robots"]
+            cpu_s += part["cpu_s"]
+            wall_s = max(wall_s, part["wall_s"])
+        result = {"robots": robots, "cpu_s": cpu_s, "wall_s": wall_s}
     finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait(10)
+        for child in children:
+            if child.poll() is None:
+                child.kill()
+                child.wait(10)
         fleet.close()
     latencies, lost, missing = [], 0, 0
     # verdicts a robot got per second of the run: a set-up that keeps ingest in time by
@@ -311,13 +325,18 @@ def run(ctx: Context) -> None:
         # perception on demand: full rate for the 5 robots a viewer watches, a 1 s floor for the rest
         "hub_on_demand": (False, False, HUB_OPTIONS + ("--perception-idle-period=1.0", "--watch=5"),
                           (floor_1hz, full_rate)),
+        # one hub gateway process per core (issue 18): the robots split between them
+        "hub_full_per_core": (False, False, HUB_OPTIONS, (full_rate, 0)),
     }
+    per_core = max(1, os.cpu_count() or 1)
     rows, best = [], {}
     for mode, (ingest_only, selector, worker_options, perception_hz) in modes.items():
         best[mode] = 0
+        processes = per_core if mode.endswith("_per_core") else 1
         for n in steps:
-            ctx.log(f"{mode}: {n} robots for {seconds:g} s")
-            res = run_fleet(n, frames, seconds, ingest_only, selector, worker_options=worker_options)
+            ctx.log(f"{mode}: {n} robots for {seconds:g} s" + (f" in {processes} processes" if processes > 1 else ""))
+            res = run_fleet(n, frames, seconds, ingest_only, selector, worker_options=worker_options,
+                            processes=processes)
             met = meets_criteria(res, p99_limit, perception_hz)
             rows.append({"mode": mode, **res, "meets all": met})
             if not met:
@@ -334,6 +353,15 @@ def run(ctx: Context) -> None:
                f"p99 {res['p99_ms']:.2f} ms, {'meets' if meets_criteria(res, p99_limit) else 'misses'} the criteria")
     for mode in best:
         r.exact(f"max_robots_{mode}", best[mode], "robots")
+    if best.get("hub_full"):
+        scale = r.exact("per_core_over_one_process_full", best["hub_full_per_core"] / best["hub_full"], "×")
+        r.goal(f"{per_core} gateway processes (one per core) serve ≥ {per_core}× the robots with full perception "
+               f"of one (hub, 10–20 Hz)", scale.median, per_core, True, "×")
+    budget = 1000.0 * per_core / max(1, best.get("hub_full_per_core", 0) or 1)
+    r.note(f"per-robot CPU budget with full perception: {costs['full']:.1f} ms of CPU per robot-second measured "
+           f"(cpu_ms_per_robot_s_full, thread per link); the {per_core} cores give "
+           f"{1000.0 * per_core:.0f} ms per second, so the per-core best of {best.get('hub_full_per_core', 0)} robots "
+           f"leaves each {budget:.0f} ms/s of wall-clock CPU (gateway + this feeder + other load)")
     full_rows = [row for row in rows if row["mode"] == "full"]
     at_best = next((row for row in full_rows if row["robots"] == best["full"]), None)
     if at_best:

@@ -9,8 +9,8 @@ the CPU) or $DISPLAY.  Frame rate = frames the GL widget swapped per second; sta
 a 5 ms timer on the GUI thread fired (max and p99) — the longest a click or key waited.
 
 Level of detail: the frame builder decimates to `FrameSettings.point_budget` points
-(app/frames.py) off the GUI thread.  Variants: the default budget at each size, a 30 k
-budget at 100 k, and no LOD at 100 k and 1 M (the baselines LOD is measured against).  A second
+(app/frames.py) off the GUI thread.  Variants: the default budget (30 k since issue 18) at
+each size, the earlier default of 100 k at 100 k, and no LOD at 100 k and 1 M (the baselines LOD is measured against).  A second
 baseline is a bare GLScatterPlotItem of the same point count at the same widget size
 (bench/gl_baseline_worker.py): the toolkit's own cost, without the terminal around it.
 One child process per variant; the machine's load shows up in both alike.
@@ -27,7 +27,7 @@ from .harness import Context
 VARIANTS = [  # (key, store points, point budget: None = the terminal's default, 0 = no LOD)
     ("10k", 10_000, None),
     ("100k", 100_000, None),
-    ("100k_budget30k", 100_000, 30_000),
+    ("100k_budget100k", 100_000, 100_000),  # the default before issue 18
     ("100k_no_lod", 100_000, 0),
     ("1M", 1_000_000, None),
     ("1M_no_lod", 1_000_000, 0),
@@ -99,9 +99,12 @@ def run(ctx: Context) -> None:
         if f"{size}_no_lod" in fps_of and fps_of[f"{size}_no_lod"] > 0:
             r.exact(f"lod_speedup_at_{size}", fps_of[size] / fps_of[f"{size}_no_lod"], "×")
 
-    best_100k = max(fps_of.get("100k", 0.0), fps_of.get("100k_budget30k", 0.0))
-    r.goal("≥ 20 fps at 100 k points with LOD", best_100k, 20, True, "fps")
-    # The stall goal is for the view as shipped (level of detail on); the no-LOD variants are
-    # baselines, like the bare GLScatterPlotItem, and are reported but not held to it.
-    worst_stall = max(r.metrics[f"stall_max_ms_{k}"].median for k, _, budget in variants if budget != 0)
-    r.goal("GUI-thread stall ≤ 50 ms (worst variant with LOD)", worst_stall, 50, False, "ms")
+    # Judged on the default level of detail (issue 18), not on the best variant.
+    r.goal("≥ 20 fps at 100 k points with the default level of detail", fps_of.get("100k", 0.0), 20, True, "fps")
+    r.goal("GUI-thread stall ≤ 50 ms at 100 k points with the default level of detail",
+           r.metrics["stall_max_ms_100k"].median if "stall_max_ms_100k" in r.metrics else float("nan"), 50, False, "ms")
+    # Every variant with the default LOD, held to the same stall bound; the no-LOD variants and
+    # the earlier 100 k budget are baselines, like the bare GLScatterPlotItem.
+    defaults = [k for k, _, budget in variants if budget is None]
+    worst_stall = max(r.metrics[f"stall_max_ms_{k}"].median for k in defaults)
+    r.goal("GUI-thread stall ≤ 50 ms (worst size with the default level of detail)", worst_stall, 50, False, "ms")

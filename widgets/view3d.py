@@ -178,7 +178,7 @@ class View3D(QtWidgets.QWidget):
         self._budget = QtWidgets.QSpinBox()
         self._budget.setRange(10, 1000)
         self._budget.setSingleStep(10)
-        self._budget.setValue(100)
+        self._budget.setValue(30)  # app/frames.py DEFAULT_POINT_BUDGET, in thousands
         self._budget.setSuffix(" k")
         self._budget.setToolTip("Level of detail: at most this many thousand points are drawn;\n"
                                 "more are thinned evenly (lower it if the view is sluggish)")

@@ -140,3 +140,11 @@ def test_the_two_point_counts_say_what_they_count(qtbot, window):
     assert received, window.telemetry.values["points"].text()  # the telemetry: every one so far
     assert int(received[1].replace(",", "")) <= snapshot(window).stats.points
     window.view3d.freeze_action.trigger()
+
+
+def test_default_level_of_detail_is_the_frame_builders(window):
+    from app.frames import DEFAULT_POINT_BUDGET
+
+    # the option row starts at the default budget, and the terminal draws with it
+    assert window.view3d.options()["point_budget"] == DEFAULT_POINT_BUDGET == 30_000
+    assert window.terminal._settings.point_budget == DEFAULT_POINT_BUDGET
