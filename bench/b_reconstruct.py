@@ -142,7 +142,22 @@ def against_numpy(ctx: Context, reconstruct, offset) -> None:
         r.goal(f"{label} points: ≥ 2× plain NumPy out= or ≥ 50 % of copy bandwidth (here "
                f"{speed.median:.2f}×, {share.median:.0%}; shown: the larger of ×/2 and share/50 %)",
                max(speed.median / 2, share.median / 0.5), 1, True, "of goal")
+        # before issue 18: the same call with the compiled kernels hidden (the NumPy form)
+        from backend import geometry
+
+        def numpy_form():
+            real = geometry.kernels
+            geometry.kernels = lambda: None
+            try:
+                reconstruct(alpha, beta, distance, offset, out=out_slow)
+            finally:
+                geometry.kernels = real
+
+        fast2_s, form_s = paired(lambda: reconstruct(alpha, beta, distance, offset, out=out_fast), numpy_form,
+                                 ctx.pick(3, 5), min_time=ctx.pick(0.05, 0.2), clock=time.thread_time)
+        before = r.metric(f"vs_numpy_form_{label}", [b / f for f, b in zip(fast2_s, form_s, strict=True)], "×")
         rows.append({"points": label, "kernel ns/pt": float(np.median(fast_s)) / n * 1e9,
+                     "NumPy form (before) ns/pt": float(np.median(form_s)) / n * 1e9, "vs NumPy form": before,
                      "numpy out= ns/pt": float(np.median(slow_s)) / n * 1e9, "speed-up": speed,
                      "bandwidth share": share.median, "max |Δ| µm": worst * 1e6})
     r.table("kernel_vs_numpy_out", rows)
