@@ -10,7 +10,8 @@ Three parts, each testable on its own:
 * :class:`PygameReader` — the only code that touches pygame: pumps SDL's events (hot-plug),
   keeps the first game controller open and reads its state as a :class:`GamepadState`;
 * :class:`GamepadPoller` — a 25 Hz QTimer on the GUI thread that turns states into intents
-  (setpoints, e-stop, manual override, reset) as Qt signals.  It talks to no robot: the window
+  (setpoints, e-stop, manual override, reset) as Qt signals; 4 Hz while no pad is present,
+  so a pad plugged in is found within 0.25 s.  It talks to no robot: the window
   connects the signals to the drive panel, like the keys.
 
 Mapping of a standard SDL game controller (SDL names buttons by position, so a PlayStation
@@ -36,6 +37,7 @@ from typing import Callable, Protocol
 from PySide6 import QtCore
 
 POLL_HZ = 25  # QGroundControl's joystick rate while moving (docs/terminal.md, gamepad)
+SEARCH_HZ = 4  # with no pad: look for one plugged in this often (an idle terminal's CPU)
 DEADZONE = 0.15  # stick deflection (0…1) that counts as "not touched": pads drift by ≈ 0.05–0.1
 NO_SUPPORT = "no gamepad support (pip install mirrorscan[gamepad])"
 
@@ -265,6 +267,9 @@ class GamepadPoller(QtCore.QObject):
             self._report(f"gamepad stopped: {type(exc).__name__}: {exc}")
             return
         self._report(state.name if state is not None else "none")
+        interval = 1000 // (POLL_HZ if state is not None else SEARCH_HZ)
+        if self._timer.interval() != interval:
+            self._timer.setInterval(interval)
         held = state.buttons if state is not None else frozenset()
         pressed, self._buttons = held - self._buttons, held
         if ESTOP_BUTTON in held:

@@ -52,6 +52,7 @@ PERCEPTION_PERIOD_S = 0.100     # perception runs at least this often (link cloc
 PERCEPTION_MIN_GAP_S = 0.050    # … and on every slice batch, but not closer together than this
 ESTOP_REPEAT_S = 0.5            # ESTOP is repeated this often until the robot reports it latched
 SILENCE_LOST_S = 1.5            # no good frame for this long (link clock) → the robot is lost
+SILENT_PERCEPTION_PERIOD_S = 1.0  # the floor while the robot is lost: only ageing changes the store
 CONFIG_RETRY_S = 0.5            # resend an unacknowledged CONFIG_SET after this long …
 CONFIG_TRIES = 4                # … this many times in all, then report it unacknowledged
 DEFAULT_CAPACITY = 300_000      # points kept (about 20 min of the default sweep)
@@ -479,7 +480,11 @@ class RobotSession:
         self._perception_updates += 1
         self._last_perception_t = t
         idle = self.perception_idle_period_s
-        if idle is None or self.perception_needed:
+        if self._silent:
+            # nothing arrives and AUTO holds on stale data anyway: refresh only for points
+            # ageing out, not 10×/s on an unchanged store (a slice or frame ends this at once)
+            self._next_perception_t = t + max(self.perception_period_s, SILENT_PERCEPTION_PERIOD_S)
+        elif idle is None or self.perception_needed:
             self._next_perception_t = t + self.perception_period_s
         else:
             self._next_perception_t = t + idle * self._perception_phase
@@ -551,6 +556,8 @@ class RobotSession:
         if self._silent:
             self._silent = False
             self._event("link", "robot frames again", t=t)
+            if self._next_perception_t != math.inf:   # not while a deferred update waits
+                self._next_perception_t = min(self._next_perception_t, t + self.perception_period_s)
         slices_before = self._slices
         for message in messages:
             handler = self._handlers.get(type(message))
@@ -660,6 +667,10 @@ class RobotSession:
         hub = self.hub
         if hub is not None:
             hub.request_tick(self.link)
+        else:
+            request = getattr(self.link, "request_tick", None)  # test doubles may lack it
+            if request is not None:
+                request()
 
     def _retry_config(self, t: float) -> None:
         with self._lock:

@@ -56,3 +56,41 @@ def test_refused_is_one_line_error(server):
 def test_bad_tcp_uris(uri):
     with pytest.raises(LinkError):
         open_link(uri)
+
+
+class LateSink(CollectingSink):
+    """Says its next tick is due only in 10 s (as a session of a silent robot says ~50 ms)."""
+
+    def on_tick(self, t):
+        super().on_tick(t)
+        return t + 10.0
+
+
+def test_a_silent_link_sleeps_until_due_and_wakes_for_writes_and_tick_requests(server):
+    import time
+
+    from backend.links.base import IDLE_WAIT_S
+
+    port = server.getsockname()[1]
+    link = open_link(f"tcp://127.0.0.1:{port}")
+    sink = LateSink()
+    link.start(sink)
+    try:
+        conn, _ = server.accept()
+        wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
+        before, t0 = len(sink.ticks), time.monotonic()
+        time.sleep(0.5)
+        ticks, elapsed = len(sink.ticks) - before, time.monotonic() - t0
+        # at most one wake-up per IDLE_WAIT_S (a 5 ms read loop ticked ~100 times here)
+        assert ticks <= elapsed / IDLE_WAIT_S + 2, ticks
+        link.write(b"a stop")          # from this thread: the sleeping I/O thread sends it
+        assert read_available(conn.fileno(), want=6) == b"a stop"
+        before = len(sink.ticks)
+        link.request_tick()
+        wait_for(lambda: len(sink.ticks) > before, what="a tick on request")
+        conn.sendall(b"data")
+        wait_for(lambda: bytes(sink.data) == b"data", what="uplink while sleeping")
+        conn.close()
+    finally:
+        link.close()
+    assert sink.state_names()[-1] == "closed"

@@ -13,7 +13,7 @@ from backend.control import Mode
 from backend.geometry import Mount, to_odom
 from backend.links import Link, LinkState, open_link
 from backend.points import KIND_MIRRORED
-from backend.session import RobotSession
+from backend.session import SILENCE_LOST_S, SILENT_PERCEPTION_PERIOD_S, RobotSession
 from linksupport import Pty, read_available, wait_for
 
 
@@ -203,6 +203,29 @@ def test_silence_means_lost_and_frames_bring_it_back():
     assert s.link_state is LinkState.CONNECTED
     texts = [e.text for e in s.events.recent("link")]
     assert any("no frame from the robot" in x for x in texts) and "robot frames again" in texts
+
+
+def test_a_silent_robot_costs_one_perception_update_a_second_until_it_talks_again():
+    link, s = connected_session()
+    runs = []
+    original = s.update_perception
+    s.update_perception = lambda t: runs.append(t) or original(t)
+    feed(s, link, robot_frames([make_slice(), p.Heartbeat(0, 0)]), t=0.1)
+    for i in range(10, 601):   # 6 s of link clock in 10 ms ticks, nothing after t = 0.1
+        link.t = i / 100
+        s.on_tick(link.t)
+    lost_at = 0.1 + SILENCE_LOST_S
+    before = [t for t in runs if t < lost_at]
+    after = [t for t in runs if t > lost_at + 0.2]
+    assert len(before) >= 10                      # the 10 Hz floor while the link is up
+    assert 3 <= len(after) <= 5, after            # ~1 Hz while it is lost (4.3 s of it)
+    assert all(b - a >= SILENT_PERCEPTION_PERIOD_S - 0.011 for a, b in zip(after, after[1:]))
+    runs.clear()
+    feed(s, link, robot_frames([p.Heartbeat(6000, 0)], first_seq=2), t=6.01)
+    for i in range(602, 631):
+        link.t = i / 100
+        s.on_tick(link.t)
+    assert len(runs) >= 2 and runs[0] <= 6.01 + s.perception_period_s + 0.011, runs
 
 
 def test_planar_chunks_make_one_latest_scan():

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import collections
 import enum
+import select
+import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -25,6 +27,7 @@ from typing import Protocol
 
 #: A link ticks its sink at least this often (seconds of link clock).
 TICK_S = 0.010
+IDLE_WAIT_S = 0.050   # a StreamLink's thread wakes at least this often, even with nothing due
 
 
 class LinkError(Exception):
@@ -209,8 +212,16 @@ class Link:
     def clock(self) -> float:
         return time.monotonic()
 
+    def request_tick(self) -> None:
+        """Something due changed from another thread (a mode change): tick the sink soon.
+        A link whose thread ticks every few ms anyway need not do anything."""
+
+    def _wake_up(self) -> None:
+        """Wake the I/O thread if it is waiting (a write was queued, close() was called)."""
+
     def close(self, timeout: float = 2.0) -> None:
         self._stop.set()
+        self._wake_up()
         if self._hub is not None:
             self._hub.detach(self, timeout)  # the hub thread lets go before the transport closes
             self._hub = None
@@ -313,6 +324,10 @@ class StreamLink(Link):
     """
 
     stream_errors: tuple[type[BaseException], ...] = (OSError,)
+    #: True: the handle has a fileno() that select() can wait on and `_read` returns at once
+    #: when it is readable, so the thread sleeps until bytes, a write or the sink's next due
+    #: time; False: `_read` itself waits a few ms and the sink is ticked after every read.
+    waits_until_due = False
 
     def __init__(self, uri: str, backoff: Backoff = Backoff()):
         super().__init__(uri)
@@ -320,6 +335,8 @@ class StreamLink(Link):
         self._handle = None
         self._out = WriteQueue()
         self.reconnects = 0
+        self._wake: tuple[socket.socket, socket.socket] | None = None  # write() wakes select()
+        self._tick_requested = False
 
     # -- for subclasses ---------------------------------------------------------------
     def describe(self) -> str:
@@ -378,6 +395,8 @@ class StreamLink(Link):
             hub = self._hub
             if hub is not None:
                 hub.flush_soon(self)
+            else:
+                self._wake_up()
 
     @property
     def dropped_write_bytes(self) -> int:
@@ -396,15 +415,18 @@ class StreamLink(Link):
 
     def _run(self) -> None:
         self._set_state(LinkState.CONNECTED, self.describe())
-        while not self._should_stop():
-            try:
-                self._pump(self._handle)
-            except self.stream_errors as exc:
-                self._close_transport()
-                self._out.discard()
-                self._set_state(LinkState.LOST, f"lost {self.describe()}: {self.reason(exc)}")
-                self._reconnect()
-        self._send_last()
+        try:
+            while not self._should_stop():
+                try:
+                    self._pump(self._handle)
+                except self.stream_errors as exc:
+                    self._close_transport()
+                    self._out.discard()
+                    self._set_state(LinkState.LOST, f"lost {self.describe()}: {self.reason(exc)}")
+                    self._reconnect()
+            self._send_last()
+        finally:
+            self._close_wake_pipe()
 
     def _send_last(self) -> None:
         """Send what was queued before the end: a terminal that closes queues a stop (ESTOP)
@@ -417,14 +439,80 @@ class StreamLink(Link):
                 pass  # the stream is gone: nothing more to do
 
     def _pump(self, handle) -> None:
+        if not self.waits_until_due:
+            while not self._should_stop():
+                out = self._out.take()
+                if out:
+                    self._send(handle, out)
+                data = self._read(handle)
+                if data:
+                    self._emit_bytes(data)
+                self._tick()
+            return
+        # Sleep in select() until bytes come, write() queues some, or the sink has something
+        # due — not a wake-up every read timeout: a silent robot then costs ~20 wake-ups a
+        # second instead of 200 (each costs ~80 µs of kernel time on a small VM).
+        wake = self._wake_pipe()
+        fd = handle.fileno()
+        due = 0.0
         while not self._should_stop():
             out = self._out.take()
             if out:
                 self._send(handle, out)
-            data = self._read(handle)
-            if data:
-                self._emit_bytes(data)
-            self._tick()
+            now = self.clock()
+            if self._tick_requested:
+                due = now
+            wait = min(max(due - now, 0.0), IDLE_WAIT_S)
+            readable, _, _ = select.select((fd, wake[0]), (), (), wait)
+            if wake[0] in readable:
+                try:
+                    wake[0].recv(4096)
+                except BlockingIOError:
+                    pass
+            if fd in readable:
+                data = self._read(handle)
+                if data:
+                    self._emit_bytes(data)
+            now = self.clock()
+            if now >= due or self._tick_requested:
+                self._tick_requested = False
+                due = self._tick_until(now)
+
+    def _tick_until(self, t: float) -> float:
+        """Tick the sink; the link time of its next tick (what its on_tick says, else TICK_S)."""
+        if self._sink is None:
+            return t + TICK_S
+        due = self._sink.on_tick(t)
+        return due if isinstance(due, float) and due > t else t + TICK_S
+
+    def _wake_pipe(self) -> tuple[socket.socket, socket.socket]:
+        # a socket pair, not os.pipe(): a closed socket object refuses writes, where a closed
+        # fd number could already belong to another file when write() races the thread's end
+        if self._wake is None:
+            r, w = socket.socketpair()
+            r.setblocking(False)
+            w.setblocking(False)
+            self._wake = (r, w)
+        return self._wake
+
+    def _close_wake_pipe(self) -> None:
+        wake, self._wake = self._wake, None
+        if wake is not None:
+            for sock in wake:
+                sock.close()
+
+    def _wake_up(self) -> None:
+        wake = self._wake
+        if wake is not None:
+            try:
+                wake[1].send(b"!")
+            except OSError:   # full (so already awake) or closed with the thread
+                pass
+
+    def request_tick(self) -> None:
+        """Something due changed from another thread (a mode change): tick the sink now."""
+        self._tick_requested = True
+        self._wake_up()
 
     def _reconnect(self) -> None:
         for delay in self.backoff.delays():

@@ -78,6 +78,7 @@ class SerialLink(StreamLink):
     stream_errors = (serial.SerialException, OSError)
     # selectors can wait on a POSIX tty; not on a Windows COM handle
     hub_capable = os.name == "posix"
+    waits_until_due = os.name == "posix"   # select() on the tty fd; _read is then immediate
 
     def __init__(self, uri: str, port: str, baud: int = DEFAULT_BAUD, **kwargs):
         super().__init__(uri, **kwargs)

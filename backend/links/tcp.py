@@ -30,6 +30,7 @@ class TcpLink(StreamLink):
     scheme = "tcp"
     stream_errors = (OSError,)  # includes ConnectionError, socket.timeout, PeerClosed
     hub_capable = True
+    waits_until_due = True   # recv returns at once when select() says readable
 
     def __init__(self, uri: str, host: str, port: int, **kwargs):
         super().__init__(uri, **kwargs)

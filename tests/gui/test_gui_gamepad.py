@@ -9,7 +9,7 @@ import sys
 import pytest
 from PySide6 import QtCore
 
-from app.gamepad import NO_SUPPORT, GamepadPoller, GamepadState
+from app.gamepad import NO_SUPPORT, POLL_HZ, SEARCH_HZ, GamepadPoller, GamepadState
 from app.settings import Settings
 from app.window import DEFAULT_SIZE, MainWindow
 from backend.control import Mode
@@ -162,6 +162,10 @@ def test_poller_edges_and_final_zero(qtbot, pad):
         pad.state = None
         qtbot.waitUntil(lambda: ("device_changed", "none") in seen, timeout=2000)
         assert seen == [("estop_reset_requested",), ("device_changed", "none")]  # no zero: not driving
+        assert poller._timer.interval() == 1000 // SEARCH_HZ   # unplugged: only looks for a pad
+        pad.hold()
+        qtbot.waitUntil(lambda: ("device_changed", PAD) in seen, timeout=2000)
+        assert poller._timer.interval() == 1000 // POLL_HZ
     finally:
         poller.stop()
     assert pad.closed
