@@ -55,4 +55,4 @@ def run(ctx: Context) -> None:
     r.goal(f"idle, drawing threads (GUI, frame pump, rasteriser) ≤ {IDLE_GOAL_PCT:g} % of a core",
            r.metrics["idle_display_cpu_pct"].median, IDLE_GOAL_PCT, False, "%")
     r.note("display = GUI thread + frame pump + llvmpipe threads; link = the link thread (decoding, "
-           "the session's timers and perception, which re-runs at 10 Hz on the unchanged store of a silent robot)")
+           "the session's timers, and perception: 1 Hz on a silent robot's ageing store)")
