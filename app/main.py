@@ -221,8 +221,6 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error("--goal only applies with --autonomous")
     if args.rt_priority is not None and not args.backend_process:
         parser.error("--rt-priority only applies with --backend-process")
-    if args.backend_process and (args.record or args.foxglove):
-        parser.error("--record and --foxglove need the backend in the terminal's process (not --backend-process)")
     if args.headless and args.backend_process:
         parser.error("--backend-process is for the terminal; the headless run is a backend process already")
     if not args.headless:

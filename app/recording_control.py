@@ -42,10 +42,8 @@ class RecordingControl(QtCore.QObject):
         self._timer = QtCore.QTimer(self)
         self._timer.setInterval(UPDATE_MS)
         self._timer.timeout.connect(self.update_label)
+        # with --backend-process the publisher runs in the backend's process (RemotePublisher)
         self.local = isinstance(terminal.gateway, Gateway)
-        if not self.local:
-            self.action.setEnabled(False)
-            self.action.setToolTip("Recording needs the backend in this process (not --backend-process)")
         terminal.session_hooks.append(self._new_session)
 
     # -- the file ---------------------------------------------------------------------------
@@ -58,14 +56,14 @@ class RecordingControl(QtCore.QObject):
 
     def start(self, path: str | Path | None = None) -> bool:
         """Record from now on to `path` (default: a new file in `directory`); False if it failed."""
-        if self.recording or not self.local:
-            return self.recording
+        if self.recording:
+            return True
         from backend.recording import CaptureError
         target = Path(path) if path else self.default_path()
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
             self._publisher().start_recording(target)
-        except (OSError, CaptureError) as exc:
+        except (OSError, CaptureError, ImportError) as exc:   # LinkError: a gone backend process
             self.message.emit("error", f"cannot record: {exc}")
             self._sync()
             return False
@@ -87,9 +85,6 @@ class RecordingControl(QtCore.QObject):
     def serve(self, address: tuple[str, int]) -> bool:
         """Start the live Foxglove server (read-only) for every robot."""
         from backend.recording import CaptureError
-        if not self.local:
-            self.message.emit("error", "the Foxglove server needs the backend in this process")
-            return False
         try:
             publisher = self._publisher(serve=address)
         except CaptureError as exc:
@@ -99,12 +94,15 @@ class RecordingControl(QtCore.QObject):
         return True
 
     def _publisher(self, serve=None):
-        from backend.mcap_recorder import Publisher
         from backend.recording import CaptureError
         if self.publisher is None:
-            self.publisher = Publisher(serve=serve)
-            for session in self.terminal.gateway.sessions:
-                self.publisher.attach(session)
+            if self.local:
+                from backend.mcap_recorder import Publisher
+                self.publisher = Publisher(serve=serve)
+                for session in self.terminal.gateway.sessions:
+                    self.publisher.attach(session)
+            else:   # the backend process records its own sessions
+                self.publisher = self.terminal.gateway.open_publisher(serve)
         elif serve is not None and self.publisher.server is None:
             raise CaptureError("start the Foxglove server before recording (--foxglove)")
         return self.publisher

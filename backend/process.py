@@ -192,6 +192,11 @@ class BackendProcess:
         with self._lock:
             return list(self._sessions.values())
 
+    def open_publisher(self, serve: tuple[str, int] | None = None) -> RemotePublisher:
+        """MCAP recording / the live Foxglove server for every robot, run in the child next to
+        its sessions (CaptureError, one line, if the server cannot start)."""
+        return RemotePublisher(self, serve)
+
     def close(self, timeout: float = 5.0) -> None:
         """Close every link in the child and end it."""
         with self._lock:
@@ -346,6 +351,56 @@ class RemoteArbiter:
 # Child side
 # ---------------------------------------------------------------------------------------------
 
+class RemotePublisher:
+    """The terminal's handle on a `backend.mcap_recorder.Publisher` that lives in the backend
+    process with the sessions it records, so recording costs the terminal nothing: what
+    app/recording_control.py reads of a Publisher, each a request to the child. The child
+    gives every session (and every robot connected later) its channels itself."""
+
+    def __init__(self, backend: BackendProcess, serve: tuple[str, int] | None = None):
+        self._backend = backend
+        self.port: int | None = backend.call("publisher_open", serve)
+        self.server = self.port    # truthy while the live server runs (as Publisher.server)
+
+    def _status(self) -> dict:
+        return self._backend.call("publisher_status")
+
+    @property
+    def recording(self) -> bool:
+        return bool(self._status()["recording"])
+
+    @property
+    def path(self) -> Path | None:
+        path = self._status()["path"]
+        return None if path is None else Path(path)
+
+    @property
+    def recording_started(self) -> float | None:
+        return self._status()["started"]   # time.monotonic() is one clock for both processes
+
+    @property
+    def error(self) -> str | None:
+        return self._status()["error"]
+
+    def size_bytes(self) -> int:
+        return int(self._status()["size"])
+
+    def start_recording(self, path) -> None:
+        self._backend.call("publisher_start_recording", str(path))
+
+    def stop_recording(self) -> None:
+        self._backend.call("publisher_stop_recording")
+
+    def attach(self, session, meta: dict | None = None) -> None:
+        """Nothing to do here: the child attaches each session it opens."""
+
+    def close(self) -> None:
+        try:
+            self._backend.call("publisher_close")
+        except BackendGone:
+            pass
+
+
 class _EventOutbox:
     """Events from link threads, sent to the parent by one thread of their own."""
 
@@ -396,11 +451,14 @@ class _Backend:
         self.outbox = outbox
         self.rt_priority = rt_priority
         self.sessions: dict = {}
+        self.publisher = None   # backend.mcap_recorder.Publisher, once the terminal asks
 
     def connect(self, uri: str, **kwargs) -> SessionInfo:
         session = self.gateway.connect(uri, start=False, **kwargs)
         self.sessions[session.name] = session
         session.events.subscribe(lambda event, name=session.name: self.outbox.put(name, event))
+        if self.publisher is not None:
+            self.publisher.attach(session)
         return SessionInfo(session.name, session.link.uri, session.mount, session.perception.params, session.profile)
 
     def start(self, name: str) -> None:
@@ -452,6 +510,38 @@ class _Backend:
     def fetch(self, name: str, attribute: str):
         return getattr(self.sessions[name], attribute)
 
+    # -- the RemotePublisher's requests ------------------------------------------------------
+    def publisher_open(self, serve) -> int | None:
+        if self.publisher is None:
+            from backend.mcap_recorder import Publisher
+            self.publisher = Publisher(serve=serve)
+            for session in self.sessions.values():
+                self.publisher.attach(session)
+        elif serve is not None and self.publisher.server is None:
+            from backend.recording import CaptureError
+            raise CaptureError("start the Foxglove server before recording (--foxglove)")
+        return self.publisher.port
+
+    def publisher_status(self) -> dict:
+        pub = self.publisher
+        if pub is None:
+            return {"recording": False, "path": None, "started": None, "size": 0, "error": None}
+        return {"recording": pub.recording, "path": None if pub.path is None else str(pub.path),
+                "started": pub.recording_started, "size": pub.size_bytes(), "error": pub.error}
+
+    def publisher_start_recording(self, path: str) -> None:
+        self.publisher_open(None)   # one without a live server, if none is open yet
+        self.publisher.start_recording(path)
+
+    def publisher_stop_recording(self) -> None:
+        if self.publisher is not None:
+            self.publisher.stop_recording()
+
+    def publisher_close(self) -> None:
+        publisher, self.publisher = self.publisher, None
+        if publisher is not None:
+            publisher.close()
+
 
 def _load(factory: str):
     module, _, attribute = factory.partition(":")
@@ -502,6 +592,7 @@ def serve(requests: Connection, events: Connection) -> None:
             except (OSError, EOFError):
                 break
     finally:
+        backend.publisher_close()   # the file's footer before the links go
         gateway.close()
         outbox.close()
         try:

@@ -60,3 +60,36 @@ def test_an_unwritable_recording_is_one_line_in_the_log(qtbot, window, tmp_path)
     assert not window.recording.start(blocker / "sub" / "run.mcap")
     assert not window.recording.action.isChecked()
     assert any("cannot record" in line for line in window.log.lines())
+
+
+def test_ctrl_r_records_in_the_backend_process_and_late_robots_join(qtbot, remote_window, tmp_path):
+    """With --backend-process the file is written by the child, next to the sessions."""
+    import os
+
+    w = remote_window
+    control = w.recording
+    control.directory = tmp_path
+    connect_sim(qtbot, w)
+    w.activateWindow()
+    qtbot.waitUntil(w.isActiveWindow, timeout=5000)
+    qtbot.keyClick(w.drive, QtCore.Qt.Key_R, QtCore.Qt.ControlModifier)
+    assert control.recording and control.action.isChecked()
+    path = control.publisher.path
+    assert path.parent == tmp_path and path.suffix == ".mcap"
+    assert w.terminal.gateway.pid != os.getpid()
+    connect_sim(qtbot, w, uri="sim://demo?seed=3")          # a robot connected while recording
+    qtbot.waitUntil(lambda: "REC 0:01" in control.label.text() and " kB" in control.label.text(),
+                    timeout=10000)
+    qtbot.keyClick(w.drive, QtCore.Qt.Key_R, QtCore.Qt.ControlModifier)
+    assert not control.recording and control.label.text() == ""
+    assert any(f"recording saved: {path}" in line for line in w.log.lines())
+    names = [r.session.name for r in w.terminal.robots.values()]
+    assert len(names) == 2
+    for name in names:
+        prefix = "/" + control_prefix_of(name)
+        assert {prefix + t for t in ("/points", "/tf", "/link/rx", "/link/tx")} <= topics(path), name
+
+
+def control_prefix_of(name):
+    from backend.mcap_recorder import topic_prefix
+    return topic_prefix(name)
