@@ -184,3 +184,15 @@ def test_claims_are_printed_next_to_this_runs_figures():
     r.metrics["verdict_p99_ms"] = Stat.of([3.0], "ms")
     assert "does NOT hold here" in next(x for x in claims.compare([r]) if "verdict_p99_ms" in x)
     assert claims.compare([]) == []
+
+
+def test_gateway_fleet_splits_robots_over_processes():
+    """processes=2 (one gateway per core): every robot is served by one of the two, all stored."""
+    from bench.b_gateway import HUB_OPTIONS, run_fleet
+    from bench.streams import capture, frame_spans
+
+    stream, _ = capture(5.0)
+    frames = [stream[a:b] for a, b in frame_spans(stream)]
+    res = run_fleet(3, frames, 0.6, ingest_only=True, worker_options=HUB_OPTIONS, processes=2)
+    assert res["robots"] == 3 and res["slices"] > 0
+    assert res["frames_lost"] == 0 and res["slices_missing"] == 0
