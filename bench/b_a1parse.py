@@ -97,7 +97,9 @@ def run(ctx: Context) -> None:
             fast_s, general_s = paired(fast, general, repeats, clock=time.thread_time)
             r.metric(f"us_per_read_{tag}", [s / len(chunks) * 1e6 for s in fast_s], "µs")
             vs_general = r.metric(
-                f"vs_general_path_{tag}", [g / f for f, g in zip(fast_s, general_s, strict=True)], "×"
+                f"vs_general_path_{tag}",
+                [g / f for f, g in zip(fast_s, general_s, strict=True)],
+                "×",
             )
             row = {
                 "read": f"{size} B",
@@ -110,7 +112,9 @@ def run(ctx: Context) -> None:
                     raise AssertionError("the library decoded another number of samples")
                 fast_s2, lib_s = paired(fast, library(chunks), repeats, clock=time.thread_time)
                 vs_lib = r.metric(
-                    f"vs_rplidar_{tag}", [lib / f for f, lib in zip(fast_s2, lib_s, strict=True)], "×"
+                    f"vs_rplidar_{tag}",
+                    [lib / f for f, lib in zip(fast_s2, lib_s, strict=True)],
+                    "×",
                 )
                 r.metric(f"rplidar_us_per_read_{tag}", [s / len(chunks) * 1e6 for s in lib_s], "µs")
                 row["vs rplidar (PyPI)"] = vs_lib

@@ -5,13 +5,17 @@ sees at once which claims hold on their machine.  tests/test_bench.py checks tha
 claim's text is in README.md (whitespace aside) in the paragraph that names its machine, so
 the two cannot drift apart: a README figure changes here and there together.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from .harness import Result, fmt
 
-EPYC = "AMD EPYC, 2 cores, Mesa llvmpipe (2026-12-13 04:58 UTC, docs/results/bench-2026-12-13T0458.json)"
+EPYC = (
+    "AMD EPYC, 2 cores, Mesa llvmpipe (2026-12-13 04:58 UTC, "
+    "docs/results/bench-2026-12-13T0458.json)"
+)
 XEON = "Intel Xeon 2.00 GHz, 2 cores (2026-12-16, load 8–11 from other work on the machine)"
 
 
@@ -56,6 +60,8 @@ def compare(results: list[Result]) -> list[str]:
             holds = stat.median >= c.value if c.higher_is_better else stat.median <= c.value
             now = f"{fmt(stat.median)} {stat.unit}"
             verdict = "holds here" if holds else "does NOT hold here"
-        lines.append(f"   {c.benchmark}.{c.metric}: README {fmt(c.value)} {c.unit} on {c.machine}; "
-                     f"this run {now}{' — ' + verdict if verdict else ''}")
+        lines.append(
+            f"   {c.benchmark}.{c.metric}: README {fmt(c.value)} {c.unit} on {c.machine}; "
+            f"this run {now}{' — ' + verdict if verdict else ''}"
+        )
     return lines
