@@ -38,6 +38,18 @@ _lock = threading.Lock()
 _state: dict = {"kernels": None, "thread": None, "error": None}
 
 
+def _after_fork_in_child() -> None:
+    """A forked child has no loader thread: let it load (or reuse what was loaded) afresh."""
+    global _lock
+    _lock = threading.Lock()
+    if _state["kernels"] is None:
+        _state["thread"] = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
 def kernels():
     """The compiled kernels if they are ready, else None (and loading starts in the background)."""
     k = _state["kernels"]
