@@ -79,6 +79,14 @@ def unavailable_reason() -> str | None:
 
 
 def _load_quietly() -> None:
+    # Started from whichever thread reconstructs first — in the backend process that can be a
+    # real-time (SCHED_FIFO) link thread, whose policy a new thread inherits: a second of
+    # compiling must not run at real-time priority, so this thread drops to the normal one.
+    if hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # 0: this thread (Linux)
+        except OSError:
+            pass
     try:
         if os.environ.get("MIRRORSCAN_NO_NUMBA"):
             raise RuntimeError("disabled by MIRRORSCAN_NO_NUMBA")
