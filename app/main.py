@@ -223,6 +223,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error("--rt-priority only applies with --backend-process")
     if args.backend_process and (args.record or args.foxglove):
         parser.error("--record and --foxglove need the backend in the terminal's process (not --backend-process)")
+    if args.headless and scheme.startswith("zenoh"):
+        parser.error("--headless runs one robot's pipeline; a fleet's robots are served by mirrorscan-gateway")
     if args.headless and args.backend_process:
         parser.error("--backend-process is for the terminal; the headless run is a backend process already")
     if not args.headless:
@@ -255,6 +257,13 @@ def link_problem(args) -> str | None:
     from backend.headless import UsageError, link_options
     from backend.links import LinkError, open_link
 
+    if scheme_of(args.link or "").startswith("zenoh"):  # a fleet (backend/fleet, docs/fleet.md)
+        from backend.fleet.client import parse_uri
+        try:
+            parse_uri(args.link)
+        except LinkError as exc:
+            return str(exc)
+        return None
     try:
         open_link(args.link or DEFAULT_URI, **link_options(args)).close()
     except (LinkError, UsageError) as exc:

@@ -555,12 +555,21 @@ def run_terminal(args) -> int:
     status = {"code": 0}
     signals = QuitSignals(lambda signum: on_quit_signal(signum))  # from here on; acted on once the loop runs
     terminal = None
-    if getattr(args, "backend_process", False):
+    link = getattr(args, "link", None) or DEFAULT_URI
+    fleet = link.startswith("zenoh")  # robots of a fleet on Zenoh (backend/fleet, docs/fleet.md)
+    if fleet:
+        from backend.fleet.client import FleetClient
+        terminal = Terminal(gateway=FleetClient(link))
+    elif getattr(args, "backend_process", False):
         from backend.process import BackendProcess
         terminal = Terminal(gateway=BackendProcess(rt_priority=getattr(args, "rt_priority", None)))
     window = MainWindow(terminal=terminal, settings=Settings(getattr(args, "settings", None)))
     window.terminal.profile = getattr(args, "robot_profile", None)
-    if terminal is not None:
+    if fleet:
+        found = terminal.gateway.robot_uris()
+        window.log.add(None, "info" if found else "error", f"fleet {terminal.gateway.fleet}: "
+                       f"{len(found)} robots found{'' if found else ' (is a gateway up?)'}")
+    elif terminal is not None:
         window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid})")
     screenshot = getattr(args, "screenshot", None)
     quit_after = getattr(args, "quit_after", None)
@@ -575,7 +584,8 @@ def run_terminal(args) -> int:
     if getattr(args, "record", None):
         window.recording.start(args.record)
     options = {k: getattr(args, k) for k in ("seed", "speed", "scene") if getattr(args, k, None) is not None}
-    window.connect_robot(getattr(args, "link", None) or DEFAULT_URI, **options)
+    for uri in found if fleet else [link]:
+        window.connect_robot(uri, **options)
 
     def finish():
         if screenshot:
