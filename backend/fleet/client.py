@@ -355,6 +355,7 @@ class FleetSession:
         self.link = FleetLink(self, uri)
         self.arbiter = FleetArbiter(self)
         self.received = {topic: 0 for topic in keys.DATA_TOPICS}  # publications taken, per topic
+        self.state_gaps = 0  # state documents that never arrived (their seq skipped)
         self._lock = threading.Lock()
         self._state: dict = {}
         self._state_at: float | None = None
@@ -480,13 +481,20 @@ class FleetSession:
     def _on_state(self, data: bytes) -> None:
         state = codec.loads(data, "state")
         mount = rig_from_dict(state["mount"], f"{self.robot}'s rig")
-        with self._lock:
-            self._state, self._state_at = state, time.monotonic()
+        seq, last = state.get("seq"), self._state.get("seq")
+        if isinstance(seq, int) and isinstance(last, int) and seq > last + 1:
+            self.state_gaps += seq - last - 1
+        with self._lock:  # a light state document keeps the stats of the last full one
+            self._state, self._state_at = {**self._state, **state}, time.monotonic()
             self.mount = mount
         self.link.last_clock = state["t"]
 
     def _on_perception(self, data: bytes) -> None:
         self.perception_received_at = time.perf_counter()
+        try:
+            data = zlib.decompress(data)
+        except zlib.error as exc:
+            raise codec.CodecError(f"perception: not zlib data ({exc})") from None
         d = codec.loads(data, "perception")
         c, o = d["corridor"], d["occupancy"]
         grid = np.frombuffer(zlib.decompress(_b85decode(o["z85"])), np.uint8).reshape(o["shape"])

@@ -19,7 +19,8 @@ The scale is the smallest of 1 mm, 2 mm, 4 mm … that fits the batch's extent i
 counts, so a room-sized batch keeps millimetres (the LIDAR's own resolution is 1 mm of range).
 10 bytes a point against 25 in memory (float32 xyz, float64 t, uint32 sweep, uint8 kind).
 
-State, perception, events, commands, profile and config are small JSON documents.
+State, events, commands, profile and config are small JSON documents; perception (obstacles,
+corridor, occupancy image) is JSON compressed with zlib (≈ 5 KB → ≈ 1.5 KB).
 """
 
 from __future__ import annotations

@@ -47,22 +47,52 @@ RETRY_S = 5.0  # a robot whose link failed to open is tried again this often
 SNAPSHOT_MAX_AGE_S = 10.0  # what the snapshot query answers by default …
 SNAPSHOT_MAX_POINTS = 100_000
 STATE_EVERY = 2  # state documents every this many publish rounds (5 Hz at 10 Hz)
+#: New verdicts are looked for this often and published at once (a verdict waiting for the
+#: next 10 Hz round would reach the terminal 50 ms later on average).
+VERDICT_POLL_S = 0.01
+STATS_EVERY = 5  # … of which every this many carries the stats (1 Hz)
 
 
 def mount_dict(mount) -> dict:
     return RobotProfile(mount=mount).as_dict()["rig"]
 
 
-def state_document(session: RobotSession, gateway: str) -> dict:
-    snap = session.snapshot(points=False)
-    c = snap.config
-    return {
+def state_document(session: RobotSession, gateway: str, full: bool = True) -> dict:
+    """The robot's state for the terminal. `full`: from a session snapshot, with the stats
+    (counters, rates, latency percentiles: ≈ 2–10 ms, so once a second); otherwise the parts
+    that change fast (mode, drive, pose, link, config), from the session's cheap accessors."""
+    if full:
+        snap = session.snapshot(points=False)
+        t, link_state, detail, pose, telemetry = (
+            snap.t,
+            snap.link_state,
+            snap.link_detail,
+            snap.pose,
+            snap.telemetry,
+        )
+        mode, robot_state, estop, drive = (
+            snap.mode,
+            snap.robot_state,
+            snap.estop_engaged,
+            snap.drive,
+        )
+        c = snap.config
+    else:
+        mode, robot_state, estop, drive, _ = session.status()
+        link_state, c = session.link_state, session.config_state()
+        # read-only attributes the session replaces whole (tuples, a frozen message)
+        t, pose, telemetry, detail = (
+            session._now,
+            session._pose,
+            session._telemetry,
+            session._link_detail,
+        )
+    document = {
         "gateway": gateway,
-        "t": snap.t,
-        "link_state": snap.link_state.name,
-        "link_detail": snap.link_detail,
-        "since_last_frame_s": codec.finite(snap.since_last_frame_s),
-        "pose": list(snap.pose),
+        "t": t,
+        "link_state": link_state.name,
+        "link_detail": detail,
+        "pose": list(pose),
         "config": {
             "applied": codec.config_to_dict(c.applied),
             "applied_id": c.applied_id,
@@ -70,23 +100,26 @@ def state_document(session: RobotSession, gateway: str) -> dict:
             "pending": {str(k): codec.config_to_dict(v) for k, v in c.pending.items()},
         },
         "telemetry": None
-        if snap.telemetry is None
-        else {n: getattr(snap.telemetry, n) for n in snap.telemetry._NAMES},
-        "robot_state": snap.robot_state,
-        "estop_engaged": snap.estop_engaged,
+        if telemetry is None
+        else {n: getattr(telemetry, n) for n in telemetry._NAMES},
+        "robot_state": robot_state,
+        "estop_engaged": estop,
         "drive": {
-            "speed_mm_s": snap.drive.speed_mm_s,
-            "turn_mrad_s": snap.drive.turn_mrad_s,
-            "mode": snap.drive.mode.name,
-            "note": snap.drive.note,
+            "speed_mm_s": drive.speed_mm_s,
+            "turn_mrad_s": drive.turn_mrad_s,
+            "mode": drive.mode.name,
+            "note": drive.note,
         },
-        "stats": {
-            k: (codec.finite(v) if isinstance(v, float) else v)
-            for k, v in snap.stats.as_dict().items()
-        },
-        "mode": snap.mode.name,
+        "mode": mode.name,
         "mount": mount_dict(session.mount),
     }
+    if full:
+        document["since_last_frame_s"] = codec.finite(snap.since_last_frame_s)
+        document["stats"] = {
+            k: (codec.finite(v) if isinstance(v, float) else v)
+            for k, v in snap.stats.as_dict().items()
+        }
+    return document
 
 
 def perception_document(result: PerceptionResult, verdict_at: float | None = None) -> dict:
@@ -174,6 +207,7 @@ class _Served:
         self.planar: Scan | None = None
         self.perception: PerceptionResult | None = None
         self.rounds = 0
+        self.state_seq = 0
         self._unsubscribe = session.events.subscribe(self._on_event)
         self.token = z.liveliness().declare_token(keys.robot_alive(fleet, name))
 
@@ -257,22 +291,37 @@ class FleetGateway:
 
     # -- publishing ----------------------------------------------------------------------------
     def _run(self) -> None:
+        """Every VERDICT_POLL_S: new verdicts (perception) go out; every 1/publish_hz: points,
+        planar rotation and (every STATE_EVERY rounds) the state."""
         period = 1.0 / self.config.publish_hz
-        next_round = time.monotonic()
+        next_round = next_poll = time.monotonic()
         while not self._stop.is_set():
             with self._lock:
                 robots = list(self.served.values())
+            full = time.monotonic() >= next_round
             for robot in robots:
                 try:
-                    self._publish(robot)
+                    self._publish_verdict(robot)
+                    if full:
+                        self._publish(robot)
                 except Exception as exc:  # one robot's bad round must not stop the others'
                     if self._stop.is_set():
                         return
                     log.exception("%s: publishing failed: %s", robot.entry.name, exc)
-            if self._waiting:
-                self._retry()
-            next_round = max(next_round + period, time.monotonic())
-            self._stop.wait(max(0.0, next_round - time.monotonic()))
+            if full:
+                next_round = max(next_round + period, time.monotonic())
+                if self._waiting:
+                    self._retry()
+            next_poll = max(next_poll + VERDICT_POLL_S, time.monotonic())
+            self._stop.wait(max(0.0, min(next_poll, next_round) - time.monotonic()))
+
+    def _publish_verdict(self, robot: _Served) -> None:
+        session = robot.session
+        result = session.status()[4]
+        if result is not None and result is not robot.perception:
+            robot.perception = result
+            document = perception_document(result, session._verdict_published)
+            robot.pub["perception"].put(zlib.compress(codec.dumps(document), 1))
 
     def _publish(self, robot: _Served) -> None:
         session = robot.session
@@ -286,15 +335,12 @@ class FleetGateway:
         if scan is not None and scan is not robot.planar:
             robot.planar = scan
             robot.pub["planar"].put(codec.encode_points(_scan_points(scan), rotation=scan.rotation))
-        result = session.status()[4]
-        if result is not None and result is not robot.perception:
-            robot.perception = result
-            robot.pub["perception"].put(
-                codec.dumps(perception_document(result, session._verdict_published))
-            )
         robot.rounds += 1
         if robot.rounds % STATE_EVERY == 1 or STATE_EVERY == 1:
-            robot.pub["state"].put(codec.dumps(state_document(session, self.config.gateway)))
+            full = robot.rounds % (STATE_EVERY * STATS_EVERY) == 1
+            document = state_document(session, self.config.gateway, full)
+            document["seq"] = robot.state_seq = robot.state_seq + 1  # a terminal counts gaps
+            robot.pub["state"].put(codec.dumps(document))
 
     # -- queries -------------------------------------------------------------------------------
     def answer(self, robot: _Served, what: str, query) -> None:
