@@ -318,6 +318,9 @@ class Terminal(QtCore.QObject):
         """E-stop every connected robot, not only the selected one: the operator means all."""
         for robot in self.robots.values():
             robot.session.arbiter.estop(robot.session.link.clock(), reason="operator (terminal)")
+        estop_all = getattr(self.gateway, "estop_all", None)  # a fleet: its robots not open here too
+        if estop_all is not None:
+            estop_all("operator (terminal): e-stop all")
 
     def reset_estop(self) -> None:
         arbiter, now = self._arbiter()

@@ -251,6 +251,9 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def refresh_ports(self) -> None:
         choices = [(p.uri, p.description) for p in list_ports()]
+        fleet = getattr(self.terminal.gateway, "discovered_uris", None)  # a fleet terminal (backend/fleet)
+        if fleet is not None:
+            choices = [(uri, "fleet robot") for uri in fleet()] + choices
         known = {uri for uri, _ in choices}
         recent = [(uri, "recent") for uri in self.settings.recent_links() if uri not in known]
         self.connection.set_choices(recent + choices if recent else choices)

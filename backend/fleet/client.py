@@ -173,6 +173,10 @@ class FleetClient:
         time.sleep(0.2)
         return [robot_uri(self.base, name) for name in self.robots()]
 
+    def discovered_uris(self) -> list[str]:
+        """The URI of every robot alive now (no waiting: the connection bar's list)."""
+        return [robot_uri(self.base, name) for name in self.robots()]
+
     def estop_all(self, reason: str = "operator: e-stop all") -> None:
         """E-stop every robot on every gateway of the fleet (one put on `*/cmd/estop`)."""
         self.zenoh.put(
@@ -361,6 +365,7 @@ class FleetSession:
         self._state_at: float | None = None
         self._planar: Scan | None = None
         self._perception: PerceptionResult | None = None
+        self._occupancy: Occupancy | None = None
         self._alive = True
         self._running = False
         self._subscribers: list = []
@@ -496,8 +501,14 @@ class FleetSession:
         except zlib.error as exc:
             raise codec.CodecError(f"perception: not zlib data ({exc})") from None
         d = codec.loads(data, "perception")
-        c, o = d["corridor"], d["occupancy"]
-        grid = np.frombuffer(zlib.decompress(_b85decode(o["z85"])), np.uint8).reshape(o["shape"])
+        c, o = d["corridor"], d.get("occupancy")
+        if o is not None:  # the image comes at most twice a second: else the last one
+            grid = np.frombuffer(zlib.decompress(_b85decode(o["z85"])), np.uint8).reshape(
+                o["shape"]
+            )
+            self._occupancy = Occupancy(grid, tuple(o["origin_xy"]), o["resolution_m"])
+        elif self._occupancy is None:
+            self._occupancy = Occupancy(np.zeros((1, 1), np.uint8), (0.0, 0.0), 0.05)
         result = PerceptionResult(
             obstacles=tuple(
                 Obstacle(
@@ -522,7 +533,7 @@ class FleetSession:
                 c["reverse"],
             ),
             clearance_m=_inf(d["clearance_m"]),
-            occupancy=Occupancy(grid, tuple(o["origin_xy"]), o["resolution_m"]),
+            occupancy=self._occupancy,
             t=d["t"],
             pose=tuple(d["pose"]),
             params=self.perception.params,

@@ -32,6 +32,8 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from backend.fleet import codec, keys
 from backend.fleet.config import FleetConfig, FleetConfigError, RobotEntry
 from backend.gateway import Gateway
@@ -50,6 +52,8 @@ STATE_EVERY = 2  # state documents every this many publish rounds (5 Hz at 10 Hz
 #: New verdicts are looked for this often and published at once (a verdict waiting for the
 #: next 10 Hz round would reach the terminal 50 ms later on average).
 VERDICT_POLL_S = 0.01
+#: The occupancy image (the top view's) goes with a verdict at most this often.
+OCCUPANCY_PERIOD_S = 0.5
 STATS_EVERY = 5  # … of which every this many carries the stats (1 Hz)
 
 
@@ -122,23 +126,23 @@ def state_document(session: RobotSession, gateway: str, full: bool = True) -> di
     return document
 
 
-def perception_document(result: PerceptionResult, verdict_at: float | None = None) -> dict:
-    """The terminal's part of a perception update: obstacles, corridor, occupancy image
-    (not the planner's columns). Lengths in mm precision, times in µs. `verdict_at`: the
-    gateway's perf_counter when the verdict was published (latency benches)."""
-    occupancy = result.occupancy
-    grid = occupancy.grid
+def perception_document(
+    result: PerceptionResult, verdict_at: float | None = None, occupancy: bool = True
+) -> dict:
+    """The terminal's part of a perception update: obstacles, corridor and (`occupancy`) the
+    occupancy image, not the planner's columns. Lengths to 0.1 mm, times to 1 µs.
+    `verdict_at`: the gateway's perf_counter when the verdict was published (benches)."""
     c = result.corridor
-    return {
+    document = {
         "t": round(result.t, 6),
-        "pose": _mm(result.pose),
+        "pose": _r4(result.pose),
         "clearance_m": codec.finite(result.clearance_m),
         "newest_t": codec.finite(result.newest_t),
         "n_points": result.n_points,
         "n_voxels": result.n_voxels,
         "verdict_at": verdict_at,
         "corridor": {
-            "polygon": _mm(c.polygon),
+            "polygon": np.round(np.asarray(c.polygon, dtype=float), 4).tolist(),
             "z_min": c.z_min,
             "z_max": c.z_max,
             "length_m": c.length_m,
@@ -149,9 +153,9 @@ def perception_document(result: PerceptionResult, verdict_at: float | None = Non
         "obstacles": [
             {
                 "id": o.id,
-                "lo": _mm(o.lo),
-                "hi": _mm(o.hi),
-                "centroid": _mm(o.centroid),
+                "lo": _r4(o.lo),
+                "hi": _r4(o.hi),
+                "centroid": _r4(o.centroid),
                 "count": o.count,
                 "first_seen": round(o.first_seen, 6),
                 "last_seen": round(o.last_seen, 6),
@@ -159,21 +163,21 @@ def perception_document(result: PerceptionResult, verdict_at: float | None = Non
             }
             for o in result.obstacles
         ],
-        # the occupancy image (mostly zeros): zlib'd, as base-85 text (JSON has no bytes)
-        "occupancy": {
-            "shape": list(grid.shape),
-            "origin_xy": _mm(occupancy.origin_xy),
-            "resolution_m": occupancy.resolution_m,
-            "z85": _b85(zlib.compress(grid.astype("uint8").tobytes(), 1)),
-        },
     }
+    if occupancy:  # the image (mostly zeros): zlib'd, as base-85 text (JSON has no bytes)
+        grid = result.occupancy
+        document["occupancy"] = {
+            "shape": list(grid.grid.shape),
+            "origin_xy": _r4(grid.origin_xy),
+            "resolution_m": grid.resolution_m,
+            "z85": _b85(zlib.compress(grid.grid.astype("uint8").tobytes(), 1)),
+        }
+    return document
 
 
-def _mm(values):
-    """Nested lists of metres rounded to 0.1 mm (JSON text stays short)."""
-    import numpy as np
-
-    return np.round(np.asarray(values, dtype=float), 4).tolist()
+def _r4(values) -> list[float]:
+    """A few metres rounded to 0.1 mm (JSON text stays short)."""
+    return [round(float(v), 4) for v in values]
 
 
 def _b85(data: bytes) -> str:
@@ -208,6 +212,7 @@ class _Served:
         self.perception: PerceptionResult | None = None
         self.rounds = 0
         self.state_seq = 0
+        self.occupancy_due = 0.0
         self._unsubscribe = session.events.subscribe(self._on_event)
         self.token = z.liveliness().declare_token(keys.robot_alive(fleet, name))
 
@@ -320,7 +325,11 @@ class FleetGateway:
         result = session.status()[4]
         if result is not None and result is not robot.perception:
             robot.perception = result
-            document = perception_document(result, session._verdict_published)
+            now = time.monotonic()
+            image = now >= robot.occupancy_due
+            if image:
+                robot.occupancy_due = now + OCCUPANCY_PERIOD_S
+            document = perception_document(result, session._verdict_published, image)
             robot.pub["perception"].put(zlib.compress(codec.dumps(document), 1))
 
     def _publish(self, robot: _Served) -> None:
