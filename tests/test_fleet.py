@@ -226,12 +226,13 @@ class GatewayProcess:
         robots: list[str],
         port: int,
         zenoh_config: Path | None = None,
+        protocol: str = "tcp/127.0.0.1",
     ):
         self.path = directory / f"{name}.toml"
         lines = [
             'fleet = "t"',
             f'gateway = "{name}"',
-            f'listen = ["tcp/127.0.0.1:{port}"]',
+            f'listen = ["{protocol}:{port}"]',
             "publish_hz = 10",
         ]
         if zenoh_config is not None:
@@ -407,3 +408,74 @@ def test_a_fleet_uri_in_the_terminal_command_line_is_checked_without_the_fleet()
 
     assert link_problem(parse_args(["--link", "zenoh://127.0.0.1:1/f"])) is None
     assert "endpoints" in link_problem(parse_args(["--link", "zenoh://nohost/f"]))
+
+
+def _certificates(directory: Path) -> None:
+    """A throw-away CA and a certificate for localhost signed by it (pyca cryptography)."""
+    import datetime
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
+
+    now = datetime.datetime.now(datetime.UTC)
+
+    def build(subject, issuer, public_key, signer, ca: bool, san=None):
+        b = (
+            x509.CertificateBuilder()
+            .subject_name(subject)
+            .issuer_name(issuer)
+            .public_key(public_key)
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(now - datetime.timedelta(minutes=5))
+            .not_valid_after(now + datetime.timedelta(hours=1))
+            .add_extension(x509.BasicConstraints(ca=ca, path_length=None), critical=True)
+        )
+        if san:
+            b = b.add_extension(x509.SubjectAlternativeName(san), critical=False)
+        return b.sign(signer, hashes.SHA256())
+
+    ca_key, key = ec.generate_private_key(ec.SECP256R1()), ec.generate_private_key(ec.SECP256R1())
+    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "fleet test CA")])
+    ca = build(ca_name, ca_name, ca_key.public_key(), ca_key, True)
+    cert = build(
+        x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "localhost")]),
+        ca_name,
+        key.public_key(),
+        ca_key,
+        False,
+        [x509.DNSName("localhost")],
+    )
+    pem = serialization.Encoding.PEM
+    (directory / "ca.pem").write_bytes(ca.public_bytes(pem))
+    (directory / "gw.pem").write_bytes(cert.public_bytes(pem))
+    (directory / "gw.key").write_bytes(
+        key.private_bytes(pem, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
+    )
+
+
+def test_tls_endpoints_with_the_fleet_ca(gateways, tmp_path):
+    """zenoh+tls://: the terminal that trusts the fleet's CA sees the robot and can stop it;
+    one that does not (the system's roots only) gets no session."""
+    _certificates(tmp_path)
+    config = tmp_path / "zenoh-gw-tls.json5"
+    config.write_text(
+        f'{{ transport: {{ link: {{ tls: {{ listen_certificate: "{tmp_path / "gw.pem"}", '
+        f'listen_private_key: "{tmp_path / "gw.key"}" }} }} }} }}'
+    )
+    port = free_port()
+    gateways("gw-tls", ["r1"], port, zenoh_config=config, protocol="tls/localhost")
+    trusting = tmp_path / "terminal-tls.json5"
+    ca = tmp_path / "ca.pem"
+    trusting.write_text(f'{{ transport: {{ link: {{ tls: {{ root_ca_certificate: "{ca}" }} }} }} }}')
+    with (
+        FleetClient(f"zenoh+tls://localhost:{port}/t?config={trusting}") as client,
+        FleetClient(f"zenoh+tls://localhost:{port}/t") as stranger,
+    ):
+        assert client.wait_for(lambda c: c.robots() == ["r1"], START_S)
+        session = client.connect(client.robot_uris()[0])
+        assert wait_until(lambda: session.received["points"] > 0, 20.0)
+        session.arbiter.estop(0.0, reason="over TLS")
+        assert wait_until(lambda: session.snapshot(points=False).mode.name == "ESTOP", 10.0)
+        assert not stranger.robots() and not list(stranger.zenoh.info.peers_zid())
