@@ -5,7 +5,8 @@ robot, and how late a verdict reaches a terminal over Zenoh.
 
 Set-up: K `mirrorscan-gateway` processes (python -m backend.fleet.gateway) on localhost, each
 serving N/K robots, publishing at 10 Hz; this process is the terminal: one `FleetClient` with
-every robot open (all topics subscribed), as the window would have them. The robots are
+two robots open (every topic, as a window showing them) and every robot's state subscribed
+(an overview: docs/fleet.md, "A plan for 1 000 robots"). The robots are
 `replay://` of one 40 s capture of the demo robot (recorded first with --headless --capture)
 at real time: the gateway decodes, reconstructs and runs perception as for a real robot, and
 no simulator shares its CPU (a sim:// robot costs ≈ 4× as much, nearly all simulation).
@@ -15,8 +16,10 @@ A step of N robots passes ("served") when, over the measured window, every robot
 * lost nothing on its link (frames_lost = frames_corrupt = 0 in its state);
 * kept perception: ≥ 80 % of its 10 verdicts per second; and
 * lost nothing on the way to the terminal: no state document missing (their sequence
-  numbers have no gap; points and perception travel the same way).
-N is stepped up until a step fails; the largest N that passed is the figure, for K = 1, 2.
+  numbers have no gap; points and perception travel the same way, for the watched robots).
+N is stepped up until a step fails; the largest N that passed is the figure, for K = 1, 2
+(the two alternate at each N, and each step records the machine's load average: on a shared
+machine the other load matters as much as the code).
 
 Also: the gateways' CPU (utime + stime from /proc) per robot, the bytes per second per
 robot by topic as received, and verdict → terminal (the gateway's perf_counter when the
@@ -35,6 +38,7 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -42,6 +46,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 TICKS = os.sysconf("SC_CLK_TCK")
+WATCHED = 2  # robots the terminal has open with every topic; the others: state only
 
 
 def _port() -> int:
@@ -87,46 +92,44 @@ def run_step(n: int, k: int, seconds: float, workdir: Path, link: str) -> dict:
                     "served": False,
                     "why": f"only {len(client.robots())} robots came up",
                 }
-            sessions = [client.connect(u) for u in client.robot_uris()]
+            # the shown robots fully (as a window has them), every robot's state (an overview)
+            sessions = [client.connect(u) for u in client.robot_uris()[:WATCHED]]
             sizes: dict[str, dict] = {s.name: {} for s in sessions}
             latencies: list[float] = []
             for s in sessions:  # count bytes per topic as they arrive, and the verdict hop
                 _instrument(s, sizes[s.name], latencies)
+            overview = _Overview()
+            states = client.zenoh.declare_subscriber("mirrorscan/bench/*/state", overview.on_state)
             time.sleep(2.0)  # settle: subscriptions in place, first documents in
-            start = {}
-            for s in sessions:
-                snap = s.snapshot(points=False)
-                start[s.name] = (
-                    time.monotonic(),
-                    snap.t,
-                    dict(s.received),
-                    snap.stats.perception_updates,
-                )
+            begin = overview.mark()
             cpu0 = sum(_cpu_s(p.pid) for p in procs)
-            start_gaps = {s.name: s.state_gaps for s in sessions}
-            for s in sessions:
-                for d in sizes[s.name].values():
-                    d[0] = 0
+            for d in sizes.values():
+                for counter in d.values():
+                    counter[0] = 0
             del latencies[:]
             time.sleep(seconds)
             cpu = sum(_cpu_s(p.pid) for p in procs) - cpu0
-            wall_end = time.monotonic()
-            worst_rt, worst_states, worst_verdicts, lost = 1e9, 1e9, 1e9, 0
-            for s in sessions:
-                w0, t0, r0, p0 = start[s.name]
-                snap = s.snapshot(points=False)
-                wall = wall_end - w0
-                worst_rt = min(worst_rt, (snap.t - t0) / wall)
+            end = overview.mark()
+            states.undeclare()
+            worst_rt, worst_verdicts, worst_rate, gaps, lost = 1e9, 1e9, 1e9, 0, 0
+            for name in names:
+                a, b = begin.get(name), end.get(name)
+                if a is None or b is None or b["mono"] <= a["mono"]:
+                    worst_rt = worst_verdicts = worst_rate = 0.0
+                    continue
+                wall = b["mono"] - a["mono"]
+                worst_rt = min(worst_rt, (b["t"] - a["t"]) / wall)
+                worst_rate = min(worst_rate, (b["docs"] - a["docs"]) / wall)
+                link_s = max(b["stats_t"] - a["stats_t"], 1e-9)
                 worst_verdicts = min(
-                    worst_verdicts, (snap.stats.perception_updates - p0) / wall / 10.0
+                    worst_verdicts, (b["verdicts"] - a["verdicts"]) / link_s / 10.0
                 )
-                worst_states = min(worst_states, (s.received["state"] - r0["state"]) / (5.0 * wall))
-                lost += snap.stats.frames_lost + snap.stats.frames_corrupt
+                gaps += b["gaps"] - a["gaps"]
+                lost += b["lost"] - a["lost"]
             topics: dict[str, float] = {}
             for per_robot in sizes.values():
-                for topic, d in per_robot.items():
-                    topics[topic] = topics.get(topic, 0.0) + d[0] / seconds / n
-            gaps = sum(s.state_gaps - start_gaps[s.name] for s in sessions)
+                for topic, counter in per_robot.items():
+                    topics[topic] = topics.get(topic, 0.0) + counter[0] / seconds / len(sizes)
             served = worst_rt >= 0.95 and lost == 0 and gaps == 0 and worst_verdicts >= 0.8
             lat = np.array(latencies) * 1000.0
             return {
@@ -134,12 +137,12 @@ def run_step(n: int, k: int, seconds: float, workdir: Path, link: str) -> dict:
                 "k": k,
                 "served": bool(served),
                 "worst_realtime": round(worst_rt, 3),
-                "worst_state_rate_hz": round(5 * worst_states, 2),
+                "worst_state_rate_hz": round(worst_rate, 2),
                 "state_documents_lost": int(gaps),
                 "worst_verdict_rate": round(worst_verdicts, 3),
                 "frames_lost": int(lost),
                 "gateway_cpu_per_robot_pct": round(100.0 * cpu / seconds / n, 2),
-                "bytes_per_s_per_robot": {t: round(v) for t, v in sorted(topics.items())},
+                "bytes_per_s_per_watched_robot": {t: round(v) for t, v in sorted(topics.items())},
                 "verdict_to_terminal_ms_p50_p99": [
                     round(float(np.percentile(lat, q)), 2) for q in (50, 99)
                 ]
@@ -155,6 +158,38 @@ def run_step(n: int, k: int, seconds: float, workdir: Path, link: str) -> dict:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(5)
+
+
+class _Overview:
+    """Every robot's state documents: link clock, count, sequence gaps, verdicts, frame loss."""
+
+    def __init__(self):
+        self.robots: dict[str, dict] = {}
+        self._lock = threading.Lock()
+
+    def on_state(self, sample) -> None:
+        name = str(sample.key_expr).split("/")[2]
+        state = json.loads(sample.payload.to_bytes())
+        with self._lock:
+            r = self.robots.setdefault(
+                name, {"docs": 0, "gaps": 0, "seq": None, "verdicts": 0, "stats_t": 0.0, "lost": 0}
+            )
+            if r["seq"] is not None and state["seq"] > r["seq"] + 1:
+                r["gaps"] += state["seq"] - r["seq"] - 1
+            r["seq"], r["docs"], r["t"], r["mono"] = (
+                state["seq"],
+                r["docs"] + 1,
+                state["t"],
+                time.monotonic(),
+            )
+            stats = state.get("stats")
+            if stats:  # the full documents, once a second
+                r["verdicts"], r["stats_t"] = stats["perception_updates"], state["t"]
+                r["lost"] = stats["frames_lost"] + stats["frames_corrupt"]
+
+    def mark(self) -> dict[str, dict]:
+        with self._lock:
+            return {name: dict(r) for name, r in self.robots.items()}
 
 
 def baseline(n: int, seconds: float, link: str) -> dict:
@@ -239,16 +274,23 @@ def main(argv=None) -> int:
         link = f"replay://{capture}"
         plain = baseline(steps[0], args.seconds, link)
         print(json.dumps(plain), flush=True)
-        for k in (1, 2):
-            for n in steps:
-                if n < k:
+        # K = 1 and K = 2 alternate at each N, so both see the same machine (its other load
+        # drifts over minutes); each series stops at its first failed step
+        failed: set[int] = set()
+        for n in steps:
+            for k in (1, 2):
+                if k in failed or n < k:
                     continue
                 result = run_step(n, k, args.seconds, Path(tmp), link)
+                result["load_average_1min"] = os.getloadavg()[0]
                 results.append(result)
                 print(json.dumps(result), flush=True)
-                if not result["served"]:
-                    break
-                best[k] = n
+                if result["served"]:
+                    best[k] = n
+                else:
+                    failed.add(k)
+            if failed == {1, 2}:
+                break
     summary = {
         "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
         "served_1_gateway": best.get(1, 0),

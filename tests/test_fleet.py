@@ -468,7 +468,7 @@ def test_tls_endpoints_with_the_fleet_ca(gateways, tmp_path):
     gateways("gw-tls", ["r1"], port, zenoh_config=config, protocol="tls/localhost")
     trusting = tmp_path / "terminal-tls.json5"
     ca = tmp_path / "ca.pem"
-    trusting.write_text(f'{{ transport: {{ link: {{ tls: {{ root_ca_certificate: "{ca}" }} }} }} }}')
+    trusting.write_text(f'{{ transport: {{ link: {{ tls: {{ root_ca_certificate: "{ca}" }} }} }}}}')
     with (
         FleetClient(f"zenoh+tls://localhost:{port}/t?config={trusting}") as client,
         FleetClient(f"zenoh+tls://localhost:{port}/t") as stranger,
