@@ -156,6 +156,10 @@ def test_liveliness_and_command_keys_parse_back():
         ),
         ('fleet = "f"\n[[robot]]\nname="r"\nlink="sim://demo"\nprofile="nope.toml"\n', "nope.toml"),
         ("fleet = \n", "not TOML"),
+        (
+            'fleet = "f"\nperception_idle_period_s = 0\n[[robot]]\nname="r"\nlink="sim://demo"\n',
+            "idle",
+        ),
     ],
 )
 def test_fleet_file_problems_are_one_line(tmp_path, text, problem):
@@ -316,6 +320,7 @@ def test_two_gateways_a_terminal_a_killed_gateway_and_its_return(gateways):
             lambda: all(sessions[n].link_state is LinkState.LOST for n in ("r1", "r2")), 5.0
         )
         lost_after = time.monotonic() - killed
+        print(f"robots of the killed gateway lost after {lost_after:.3f} s")  # shown with -s
         assert lost_after <= LOST_WITHIN_S, f"lost after {lost_after:.2f} s"
         assert "gateway gw-a is gone" in sessions["r1"].snapshot(points=False).link_detail
         assert sessions["r3"].link_state is LinkState.CONNECTED

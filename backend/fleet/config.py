@@ -7,6 +7,8 @@
     zenoh_config = "zenoh-gw.json5"     # optional: a Zenoh config (auth, ACL, TLS), relative
                                         # to this file; listen/connect above still win
     publish_hz = 10                     # points / state publications per robot per second
+    perception_idle_period_s = 1.0      # optional: perception on demand (full rate in AUTO or
+                                        # MANUAL, else this floor; docs/links.md)
 
     [[robot]]
     name = "rover-1"                    # one key chunk (backend.fleet.keys)
@@ -24,7 +26,7 @@ import importlib.util
 import json
 import socket
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from backend.fleet.keys import KeyNameError, check_name
@@ -32,7 +34,16 @@ from backend.profile import ProfileError, RobotProfile
 
 DEFAULT_LISTEN = ("tcp/127.0.0.1:7447",)
 MAX_PUBLISH_HZ = 50.0
-_TOP = {"fleet", "gateway", "listen", "connect", "zenoh_config", "publish_hz", "robot"}
+_TOP = {
+    "fleet",
+    "gateway",
+    "listen",
+    "connect",
+    "zenoh_config",
+    "publish_hz",
+    "perception_idle_period_s",
+    "robot",
+}
 _ROBOT = {"name", "link", "profile", "key"}
 
 
@@ -58,7 +69,7 @@ class FleetConfig:
     zenoh_config: Path | None = None
     publish_hz: float = 10.0
     source: str = "fleet file"
-    extra: dict = field(default_factory=dict)
+    perception_idle_period_s: float | None = None
 
     @classmethod
     def load(cls, path: str | Path) -> FleetConfig:
@@ -97,6 +108,13 @@ class FleetConfig:
             raise FleetConfigError(
                 f"{where}: publish_hz: expected a number in (0, {MAX_PUBLISH_HZ:g}], got {hz!r}"
             )
+        idle = data.get("perception_idle_period_s")
+        if idle is not None and (
+            isinstance(idle, bool) or not isinstance(idle, (int, float)) or not 0 < idle <= 60
+        ):
+            raise FleetConfigError(
+                f"{where}: perception_idle_period_s: expected seconds in (0, 60], got {idle!r}"
+            )
         entries = data.get("robot", [])
         if not isinstance(entries, list) or not entries:
             raise FleetConfigError(f"{where}: no [[robot]] entries")
@@ -107,7 +125,17 @@ class FleetConfig:
         twice = sorted({n for n in names if names.count(n) > 1})
         if twice:
             raise FleetConfigError(f"{where}: robot name {twice[0]!r} appears twice")
-        return cls(fleet, gateway, robots, listen, connect, zenoh_config, float(hz), where)
+        return cls(
+            fleet,
+            gateway,
+            robots,
+            listen,
+            connect,
+            zenoh_config,
+            float(hz),
+            where,
+            None if idle is None else float(idle),
+        )
 
     def zenoh(self):
         """The `zenoh.Config` of this gateway (zenoh imported here, not at module import)."""

@@ -239,7 +239,10 @@ class FleetGateway:
         import zenoh
 
         self.config = config
-        self.gateway = gateway or Gateway(hub=LinkHub(tick_period_s=0.02))
+        self.gateway = gateway or Gateway(
+            hub=LinkHub(tick_period_s=0.02),
+            perception_idle_period_s=config.perception_idle_period_s,
+        )
         self.zenoh = zenoh.open(config.zenoh())
         self._lock = threading.Lock()
         self.served: dict[str, _Served] = {}
