@@ -322,7 +322,10 @@ def test_two_gateways_a_terminal_a_killed_gateway_and_its_return(gateways):
         lost_after = time.monotonic() - killed
         print(f"robots of the killed gateway lost after {lost_after:.3f} s")  # shown with -s
         assert lost_after <= LOST_WITHIN_S, f"lost after {lost_after:.2f} s"
-        assert "gateway gw-a is gone" in sessions["r1"].snapshot(points=False).link_detail
+        # the reason follows the gateway's own token, which may go a moment after its robots'
+        assert wait_until(
+            lambda: "gateway gw-a is gone" in sessions["r1"].snapshot(points=False).link_detail, 5.0
+        ), sessions["r1"].snapshot(points=False).link_detail
         assert sessions["r3"].link_state is LinkState.CONNECTED
         assert wait_until(lambda: sessions["r3"].received["points"] > r3_points + 3, 5.0)
         # a command to a lost robot is an error event, not silently dropped
