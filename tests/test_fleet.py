@@ -292,8 +292,10 @@ def test_two_gateways_a_terminal_a_killed_gateway_and_its_return(gateways):
     b = gateways("gw-b", ["r3"], free_port())
     uri = f"zenoh://127.0.0.1:{a.port},127.0.0.1:{b.port}/t"
     with FleetClient(uri) as client:
-        assert client.wait_for(lambda c: c.robots() == ["r1", "r2", "r3"], START_S), client.alive
-        assert client.gateways == {"gw-a": True, "gw-b": True}
+        up = {"gw-a": True, "gw-b": True}
+        assert client.wait_for(
+            lambda c: c.robots() == ["r1", "r2", "r3"] and c.gateways == up, START_S
+        ), (client.alive, client.gateways)
         sessions = {s.name: s for s in (client.connect(u) for u in client.robot_uris())}
         assert sorted(sessions) == ["r1", "r2", "r3"]
         # every robot's data arrives: points, planar scan, perception, state (config applied)
