@@ -422,7 +422,18 @@ class FleetGateway:
                 )
             return
         for robot in targets:
-            self._carry_out(robot, command, args)
+            try:
+                self._carry_out(robot, command, args)
+            except (ValueError, LinkError) as exc:  # e.g. a config the link cannot send now
+                self.commands_refused += 1
+                log.warning("%s: %s failed: %s", robot.entry.name, command, exc)
+                robot.session.events.publish(
+                    Event(
+                        robot.session.link.clock(),
+                        "error",
+                        f"fleet command {command} failed: {exc}",
+                    )
+                )
         self.commands_taken += 1
 
     def _carry_out(self, robot: _Served, command: str, args: dict) -> None:
