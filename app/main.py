@@ -112,7 +112,8 @@ def _links_epilog() -> str:
     width = max(len(t.example) for t in SCHEMES.values())
     lines = [f"  {t.example:<{width}}  {t.what}" for t in SCHEMES.values()]
     return "\n".join(["link types (--link URI; options in the query, e.g. sim://demo?seed=2; docs/links.md):",
-                      *lines, "  a bare /dev/… or COMn is a serial port"])
+                      *lines, "  a bare /dev/… or COMn is a serial port",
+                      f"  {'zenoh://HOST:PORT/FLEET':<{width}}  the robots of a fleet on Zenoh (docs/fleet.md)"])
 
 
 def build_parser() -> argparse.ArgumentParser:
