@@ -56,11 +56,13 @@ class MsgType(enum.IntEnum):
     CONFIG_APPLIED = 0x20
     TELEMETRY = 0x21
     ODOMETRY = 0x22
+    LINK_SECURITY = 0x23
     ERROR = 0x2E
     CONFIG_SET = 0x40
     DRIVE = 0x41
     ESTOP = 0x42
     REQUEST = 0x43
+    PAIR = 0x44  # only on the robot's USB serial (its UART RX), never on the radio link
 
 
 class State(enum.IntFlag):
@@ -373,6 +375,40 @@ class Request(_Fixed):
     what: int
 
 
+@_fixed("<BIHHHHH")
+@dataclass(frozen=True, slots=True)
+class LinkSecurity(_Fixed):
+    """0x23, robot -> gateway, with each TELEMETRY of a keyed robot: its epoch (boot
+    counter) and the downlink frames it accepted and refused, by reason."""
+
+    TYPE: ClassVar[int] = MsgType.LINK_SECURITY
+    keyed: int
+    epoch: int
+    accepted: int
+    bad_tag: int
+    replayed: int
+    too_old: int
+    unsecured: int
+
+
+@dataclass(frozen=True, slots=True)
+class Pair:
+    """0x44, terminal -> robot over USB only: store ``key`` (32 bytes; all zero: forget
+    the key). The firmware accepts it on its UART RX in the first 5 s after boot."""
+
+    TYPE: ClassVar[int] = MsgType.PAIR
+    key: bytes
+
+    def payload(self) -> bytes:
+        if len(self.key) != 32:
+            raise ValueError(f"Pair.key must be 32 bytes, got {len(self.key)}")
+        return bytes(self.key)
+
+    @classmethod
+    def parse(cls, payload: bytes):
+        return cls(bytes(payload)) if len(payload) == 32 else None
+
+
 def _check_config(owner: Any) -> bytes:
     config = owner.config
     if not isinstance(config, ScanConfig):
@@ -549,11 +585,13 @@ Message = Union[
     ConfigApplied,
     Telemetry,
     Odometry,
+    LinkSecurity,
     Error,
     ConfigSet,
     Drive,
     EStop,
     Request,
+    Pair,
 ]
 MESSAGE_TYPES: dict[int, type] = {
     cls.TYPE: cls
@@ -564,11 +602,13 @@ MESSAGE_TYPES: dict[int, type] = {
         ConfigApplied,
         Telemetry,
         Odometry,
+        LinkSecurity,
         Error,
         ConfigSet,
         Drive,
         EStop,
         Request,
+        Pair,
     )
 }
 
@@ -834,8 +874,9 @@ def message_from_dict(d: dict) -> Message:
     cls = classes.get(fields.pop("type", None))
     if cls is None:
         raise ValueError(f"unknown message type {d.get('type')!r}")
-    if "samples" in fields:
-        fields["samples"] = bytes.fromhex(fields["samples"])
+    for name in ("samples", "key"):
+        if name in fields:
+            fields[name] = bytes.fromhex(fields[name])
     if "config" in fields:
         fields["config"] = ScanConfig(**fields["config"])
     try:

@@ -234,3 +234,48 @@ class Endpoint:
             if self._try(other, self.recv_dir, epoch, frame, aad) is not None:
                 return "other_robot"
         return "bad_tag"
+
+
+# --------------------------------------------------------------------------- the robot's EEPROM
+
+#: The firmware's EEPROM layout (firmware/mirrorscan/src/secure.h): 'M' 'K' version keyed |
+#: next epoch u32 LE | key[32].
+EEPROM_MAGIC = b"MK\x01"
+EEPROM_LEN = 40
+
+
+def robot_eeprom(key: bytes | None, next_epoch: int = 0) -> bytes:
+    """The 40 EEPROM bytes a robot holding ``key`` (None: no key) boots from."""
+    if key is not None and len(key) != KEY_LEN:
+        raise ValueError(f"a link key is {KEY_LEN} bytes, got {len(key)}")
+    keyed = key is not None and any(key)
+    return (EEPROM_MAGIC + bytes([int(keyed)]) + struct.pack("<I", next_epoch & 0xFFFFFFFF)
+            + (bytes(key) if key is not None else bytes(KEY_LEN)))
+
+
+def parse_robot_eeprom(data: bytes) -> tuple[bytes | None, int]:
+    """(key or None, next epoch) from a robot's EEPROM bytes."""
+    next_epoch = struct.unpack_from("<I", data, 4)[0]
+    if data[:3] != EEPROM_MAGIC or data[3] != 1:
+        return None, 0 if next_epoch == 0xFFFFFFFF else next_epoch
+    return bytes(data[8:8 + KEY_LEN]), next_epoch
+
+
+def parse_key_options(options: dict) -> tuple[bytes | None, int]:
+    """``key=<64 hex digits>`` and ``epoch=N`` of a simulated robot's URI (its EEPROM)."""
+    from .links.base import LinkError
+
+    text = options.get("key")
+    try:
+        epoch = int(options.get("epoch", 0))
+    except (TypeError, ValueError):
+        raise LinkError(f"bad epoch {options.get('epoch')!r}: expected an integer") from None
+    if not text:
+        return None, epoch
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != KEY_LEN:
+        raise LinkError(f"bad key: expected {2 * KEY_LEN} hex digits")
+    return key, epoch

@@ -1,7 +1,8 @@
 """avr:// — the real firmware ELF on simavr, with the Python world model as its physics.
 
 ``avr://firmware/build/mirrorscan.elf?speed=0&scene=demo&seed=1`` (path relative to the
-repository or absolute). The link starts ``firmware/sim/build/avrsim`` (built with ``make -C
+repository or absolute); ``key=<64 hex digits>`` (and ``epoch=N``) programs the robot's EEPROM
+with a link key before it boots (docs/security.md). The link starts ``firmware/sim/build/avrsim`` (built with ``make -C
 firmware/sim`` if missing), which runs the ELF as an ATmega328P and reports what its pins do;
 this module plays everything around the chip, in lockstep on simulated time
 (docs/firmware-in-the-loop.md):
@@ -32,6 +33,7 @@ import numpy as np
 from backend import rplidar
 from backend.sim.body import Body
 from backend.sim.lidar import A1Model
+from backend.security import parse_key_options, robot_eeprom
 from backend.sim.servo import Servo
 
 from .base import Link, LinkError, LinkState, Pacer, WriteQueue
@@ -245,6 +247,29 @@ class AvrHarness:
         mv = int(round(min(max(millivolts, 0.0), 5000.0)))
         self._send("A", struct.pack("<BH", channel, mv))
 
+    def eeprom_write(self, addr: int, data: bytes) -> None:
+        """Write the MCU's EEPROM (as a programmer would); it survives `reset`."""
+        self._send("W", struct.pack("<H", addr) + bytes(data))
+
+    def reset(self) -> None:
+        """Reset the MCU (RAM and registers lost, EEPROM kept), with the next command."""
+        self._send("X")
+
+    def memory(self) -> tuple[int, bytes]:
+        """(the lowest stack pointer seen since start, the EEPROM's 1024 bytes); the SRAM
+        (2048 bytes from 0x100) is left in ``self.sram``."""
+        self._send("I")
+        self._flush()
+        while True:
+            kind, p = self._read_frame()
+            if kind == ord("E"):
+                raise HarnessError(f"avrsim: {p.decode(errors='replace')}")
+            if kind == ord("I"):
+                lowest_sp, n = struct.unpack_from("<HH", p)
+                (m,) = struct.unpack_from("<H", p, 4 + n)
+                self.sram = p[6 + n:6 + n + m]
+                return lowest_sp, p[4:4 + n]
+
     def run_until(self, cycle: int) -> list:
         self._send("R", struct.pack("<Q", int(cycle)))
         self._flush()
@@ -425,7 +450,8 @@ class FirmwareRig:
     `downlink(data)` queues bytes the HC-05 delivers to D2. Single-threaded (the link's thread).
     """
 
-    def __init__(self, elf, scene, seed: int = 0, *, watchdog_s: float = 60.0):
+    def __init__(self, elf, scene, seed: int = 0, *, watchdog_s: float = 60.0,
+                 eeprom: bytes | None = None):
         self.scene = scene.copy()
         self.mount = self.scene.mount
         self._events = sorted(self.scene.events, key=lambda e: e.t)
@@ -445,6 +471,9 @@ class FirmwareRig:
         self._pending_a1: list[tuple[float, bytes]] = []
         self._uplink = bytearray()
         self.harness = AvrHarness(elf, speed=0, watchdog_s=watchdog_s)
+        if eeprom:  # programmed before the MCU runs (a key, a boot counter)
+            self.harness.eeprom_write(0, eeprom)
+            self.harness.reset()
 
     @property
     def time(self) -> float:
@@ -544,8 +573,10 @@ class AvrLink(Link):
 
     scheme = "avr"
 
-    def __init__(self, uri: str, elf: Path, scene, seed: int = 0, speed: float = 1.0, step_s: float = STEP_S):
+    def __init__(self, uri: str, elf: Path, scene, seed: int = 0, speed: float = 1.0, step_s: float = STEP_S,
+                 eeprom: bytes | None = None):
         super().__init__(uri)
+        self.eeprom = eeprom
         self.elf = elf
         self.scene = scene
         self.seed = seed
@@ -564,7 +595,9 @@ class AvrLink(Link):
         seed = parse_int("seed", options.get("seed", 0))
         speed = parse_speed(options.get("speed", 1))
         scene = load_scene_option(options.get("scene") or "demo")
-        return cls(uri, elf, scene, seed=seed, speed=speed)
+        key, epoch = parse_key_options(options)
+        eeprom = None if key is None else robot_eeprom(key, epoch)
+        return cls(uri, elf, scene, seed=seed, speed=speed, eeprom=eeprom)
 
     @property
     def speed(self) -> float:
@@ -577,7 +610,7 @@ class AvrLink(Link):
         self._downlink.put(data)
 
     def _open(self) -> None:
-        self.rig = FirmwareRig(self.elf, self.scene, self.seed)
+        self.rig = FirmwareRig(self.elf, self.scene, self.seed, eeprom=self.eeprom)
 
     def _close_transport(self) -> None:
         if self.rig is not None:

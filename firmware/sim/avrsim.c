@@ -13,6 +13,9 @@
  *                          than cycle `start`, back to back at the UART baud
  *   'S' bytes              bytes to bit-bang into D2 (SoftwareSerial RX, the HC-05's TX)
  *   'A' u8 ch, u16 mV      voltage on an ADC pin (A0 = battery divider)
+ *   'W' u16 addr, bytes    write bytes into the EEPROM (a programmer would; kept across 'X')
+ *   'X'                    reset the MCU (as the reset pin: RAM lost, EEPROM kept)
+ *   'I'                    answer 'I' (memory report)
  *   'Q'                    quit
  * Events (harness -> Python), in cycle order within one run:
  *   'H' u32 hz, u8 version              once at start
@@ -22,6 +25,8 @@
  *   'M' u64 cycle, u16 d5, u16 d6        motor PWM duty (0..65535) when it changes
  *   'G' u64 cycle, u8 portb, u8 portd    levels of D4, D7, D8, D13 (and the rest) on change
  *   'D' u64 cycle, u32 rx_handed, u32 rx_overrun, u32 d3_framing_errors, u32 d2_sent
+ *   'I' u16 lowest_sp, u16 n, n bytes, u16 m, m bytes   the lowest stack pointer since
+ *                                        start, the EEPROM, the SRAM (from 0x100)
  *   'E' text                             fatal: the MCU stopped / crashed, or the watchdog
  *
  * Options: -s SPEED (0 = as fast as possible, 1 = real time, 2 = twice real time …),
@@ -50,6 +55,7 @@
 #include <avr_ioport.h>
 #include <avr_adc.h>
 #include <avr_timer.h>
+#include <avr_eeprom.h>
 
 #define CHANNEL_VERSION 1
 #define F_CPU_HZ 16000000u
@@ -167,7 +173,8 @@ static void batch_add(struct byte_batch *b, uint8_t v)
 
 static struct {
     uint32_t rx_handed, rx_overrun, d3_framing, d2_sent;
-} stats;
+    uint16_t lowest_sp;
+} stats = {0, 0, 0, 0, 0xFFFF};
 
 /* ------------------------------------------------------------------ UART RX: the A1's line */
 
@@ -646,6 +653,9 @@ static int run_until(uint64_t until)
     uint64_t next_throttle = avr->cycle + F_CPU_HZ / 1000;
     while (avr->cycle < until && !stop_requested) {
         int state = avr_run(avr);
+        uint16_t sp = (uint16_t)(avr->data[R_SPL] | (avr->data[R_SPH] << 8));
+        if (sp < stats.lowest_sp && sp >= 0x100)   /* 0 before the startup code sets it */
+            stats.lowest_sp = sp;
         if (state == cpu_Done || state == cpu_Crashed) {
             char msg[96];
             snprintf(msg, sizeof msg, "MCU %s at cycle %llu (pc 0x%04x)",
@@ -708,6 +718,32 @@ static int serve(void)
                     avr_raise_irq(adc, p[1] | (p[2] << 8));
             }
             break;
+        case 'W':
+            if (len >= 2) {
+                uint16_t addr = (uint16_t)(p[0] | (p[1] << 8));
+                avr_eeprom_desc_t d = {(uint8_t *)p + 2, addr, (uint32_t)(len - 2)};
+                avr_ioctl(avr, AVR_IOCTL_EEPROM_SET, &d);
+            }
+            break;
+        case 'X':
+            avr_reset(avr);
+            break;
+        case 'I': {
+            uint8_t ee[1024];
+            avr_eeprom_desc_t d = {NULL, 0, sizeof ee};
+            avr_ioctl(avr, AVR_IOCTL_EEPROM_GET, &d);
+            memcpy(ee, d.ee, sizeof ee);
+            event_begin('I', 6 + sizeof ee + 2048);
+            put_u16(stats.lowest_sp);
+            put_u16(sizeof ee);
+            for (size_t k = 0; k < sizeof ee; k++)
+                put_u8(ee[k]);
+            put_u16(2048);
+            for (size_t k = 0; k < 2048; k++)
+                put_u8(avr->data[0x100 + k]);
+            out_flush();
+            break;
+        }
         case 'Q':
             return 0;
         default:

@@ -34,6 +34,7 @@ void test_config_commands(void);
 void test_scan(void);
 void test_motors(void);
 void test_app(void);
+void test_secure(void);
 /* shared vectors (tests/vectors/frames.json as text, see vectors_to_text.py) */
 void test_vectors(const char *path, int *frames, int *streams);
 

@@ -12,6 +12,7 @@ void fake_reset(void)
     memset(&fake, 0, sizeof fake);
     fake.link_room = 255;
     fake.battery_mv = 7400;
+    memset(fake.eeprom, 0xFF, sizeof fake.eeprom);
 }
 
 void fake_lidar_bytes(const uint8_t *p, uint32_t n)
@@ -75,3 +76,13 @@ void hal_motors_write(int16_t left_pwm, int16_t right_pwm)
 
 uint16_t hal_battery_mv(void) { return fake.battery_mv; }
 void hal_status_led(uint8_t on) { fake.led = on; }
+
+uint8_t hal_eeprom_read(uint16_t addr) { return fake.eeprom[addr & 1023u]; }
+
+void hal_eeprom_write(uint16_t addr, uint8_t value)
+{
+    if (fake.eeprom[addr & 1023u] != value) {
+        fake.eeprom[addr & 1023u] = value;
+        fake.eeprom_writes++;
+    }
+}

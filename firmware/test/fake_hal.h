@@ -28,6 +28,8 @@ typedef struct {
     int16_t motor_left, motor_right;
     uint8_t lidar_motor, led;
     uint16_t battery_mv;
+    uint8_t eeprom[1024];         /* fake_reset() leaves it blank (0xFF) */
+    uint32_t eeprom_writes;       /* bytes actually changed */
 } fake_hal_state;
 
 extern fake_hal_state fake;

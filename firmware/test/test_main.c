@@ -23,6 +23,7 @@ int main(int argc, char **argv)
     test_scan();
     test_motors();
     test_app();
+    test_secure();
     if (argc == 3 && strcmp(argv[1], "--vectors") == 0)
         test_vectors(argv[2], &frames, &streams);
     printf("host tests: %ld checks, %ld failures; vectors: %d frames, %d streams\n",

@@ -245,6 +245,17 @@ static int typed_encode(wire_encoder *e, int type, char **tok, int ntok)
     case MSG_ERROR:
         msg_error(e, (uint8_t)num(tok, ntok, "code"), (uint16_t)num(tok, ntok, "detail"));
         return 1;
+    case MSG_LINK_SECURITY: {
+        uint16_t counts[5];
+        counts[0] = (uint16_t)num(tok, ntok, "accepted");
+        counts[1] = (uint16_t)num(tok, ntok, "bad_tag");
+        counts[2] = (uint16_t)num(tok, ntok, "replayed");
+        counts[3] = (uint16_t)num(tok, ntok, "too_old");
+        counts[4] = (uint16_t)num(tok, ntok, "unsecured");
+        msg_link_security(e, (uint8_t)num(tok, ntok, "keyed"),
+                          (uint32_t)strtoul(field(tok, ntok, "epoch"), 0, 10), counts);
+        return 1;
+    }
     case MSG_SCAN_SLICE:
     case MSG_PLANAR_SCAN: {
         static scan_block b;

@@ -91,6 +91,8 @@ def frame_vectors() -> list[dict]:
         ("estop_engage", p.EStop(1), 9),
         ("estop_release", p.EStop(0), 10),
         ("request_config", p.Request(p.MsgType.CONFIG_APPLIED), 11),
+        ("link_security", p.LinkSecurity(1, 0x01020304, 900, 7, 3, 2, 11), 13),
+        ("pair", p.Pair(bytes(range(0x80, 0xA0))), 14),
         (
             "secure_drive",
             p.SecureFrame(p.MsgType.DRIVE, 0xA1B2C3D4, bytes.fromhex("0badc0ffee"), bytes(range(16))),

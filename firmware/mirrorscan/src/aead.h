@@ -37,6 +37,17 @@ uint8_t aead_open(const uint8_t key[AEAD_KEY_LEN], const uint8_t nonce[AEAD_NONC
                   const uint8_t *aad, uint16_t aad_len, uint8_t *data, uint16_t n,
                   const uint8_t tag[AEAD_TAG_LEN]);
 
+/* the same in a caller's workspace (the MCU lends it the idle uplink MAC: no stack) */
+uint8_t aead_open_in(poly1305 *work, const uint8_t key[AEAD_KEY_LEN],
+                     const uint8_t nonce[AEAD_NONCE_LEN], const uint8_t *aad, uint16_t aad_len,
+                     uint8_t *data, uint16_t n, const uint8_t tag[AEAD_TAG_LEN]);
+
+/* the tag of (aad, ciphertext) computed in *mac; `key` is needed only until the first
+ * Poly1305 block (the MCU reuses its buffer); `tag` may be mac->buf */
+void aead_tag_in(poly1305 *mac, const uint8_t key[AEAD_KEY_LEN], const uint8_t nonce[AEAD_NONCE_LEN],
+                 const uint8_t *aad, uint16_t aad_len, const uint8_t *ct, uint16_t n,
+                 uint8_t tag[AEAD_TAG_LEN]);
+
 /* streaming, authentication only: begin, feed every AAD byte, end with the tag */
 void aead_mac_begin(poly1305 *mac, const uint8_t key[AEAD_KEY_LEN],
                     const uint8_t nonce[AEAD_NONCE_LEN]);

@@ -10,11 +10,13 @@ enum {
     WANT_HEARTBEAT = 0x01,
     WANT_TELEMETRY = 0x02,
     WANT_ODOMETRY = 0x04,
-    WANT_CONFIG_APPLIED = 0x08
+    WANT_CONFIG_APPLIED = 0x08,
+    WANT_SECURITY = 0x10
 };
 
 #define LIDAR_BYTES_PER_PASS   160   /* more than the RX ring holds: drain it fully */
 #define GATEWAY_BYTES_PER_PASS  64
+#define DOWNLINK_QUIET_US     3000   /* a byte this recent: a frame may be arriving */
 
 app the_app;
 
@@ -76,7 +78,44 @@ static void handle_request(app *a, uint8_t what)
     }
 }
 
-static void handle_frame(app *a, const wire_frame *f, uint32_t now_ms)
+/* With a key (docs/security.md "Policy"): a SECURE frame must open and be fresh; the only
+ * plain frame acted on is ESTOP engage (anyone may stop the robot, nobody unauthenticated
+ * may release it, drive it, configure it, or keep its link alive). */
+enum { REFUSE, ADMIT, STOP_ONLY };
+
+static uint8_t admit(app *a, wire_frame *f)
+{
+    if (!a->sec.keyed)
+        return ADMIT;
+    if (f->secure)
+#if SECURE_SCANS
+        return secure_open(&a->sec, f, &a->open_work) == SEC_OK ? ADMIT : REFUSE;
+#else
+        return secure_open(&a->sec, f, &a->mac) == SEC_OK ? ADMIT : REFUSE;
+#endif
+    if (f->type == MSG_ESTOP && f->len == LEN_ESTOP && f->payload[0])
+        return STOP_ONLY;
+    a->sec.unsecured++;
+    return REFUSE;
+}
+
+/* noinline here and on the other steps of a pass: each one's locals are on the stack only
+ * while it runs, not under the downlink's crypto (docs: the deepest stack) */
+__attribute__((noinline)) static void act(app *a, wire_frame *f, uint32_t now_ms);
+
+static void handle_frame(app *a, wire_frame *f, uint32_t now_ms)
+{
+    uint8_t verdict = admit(a, f);
+    if (verdict == STOP_ONLY) {       /* latch it; not a sign of our gateway's life */
+        motors_estop(&a->mot, 1);
+        return;
+    }
+    if (verdict == REFUSE)
+        return;
+    act(a, f, now_ms);
+}
+
+static void act(app *a, wire_frame *f, uint32_t now_ms)
 {
     command c;
     command_parse(f, &c);
@@ -112,15 +151,23 @@ static void handle_frame(app *a, const wire_frame *f, uint32_t now_ms)
     }
 }
 
+/* A SECURE frame takes ~2 ms to open, and receiving a byte takes ~93 % of the CPU: so at
+ * most one is opened per call, and this is called several times a pass (app_poll); the
+ * bytes behind it wait in the soft UART's 64-byte ring for the next call. */
 static void receive_commands(app *a, uint32_t now_ms)
 {
     uint8_t budget = GATEWAY_BYTES_PER_PASS;
     int16_t c;
     wire_frame f;
     while (budget-- && (c = hal_gateway_read()) >= 0) {
+        a->last_byte_us = a->now_us;
         wire_decoder_put(&a->dec, (uint8_t)c);
-        while (wire_decoder_next(&a->dec, &f))
+        while (wire_decoder_next(&a->dec, &f)) {
+            uint8_t costly = a->sec.keyed && f.secure;
             handle_frame(a, &f, now_ms);
+            if (costly)
+                return;
+        }
     }
 }
 
@@ -130,14 +177,60 @@ static uint16_t bad_frames(const app *a)
     return (uint16_t)(a->dec.bad_frames + a->rx_bad_length);
 }
 
+/* ---- pairing (docs/security.md "Keys") ------------------------------------ */
+
+/* The UART RX is the A1's line; with the A1 unplugged it is the Uno's USB serial, which
+ * only someone holding the robot can reach: PAIR is accepted there, in the boot's window,
+ * and never from the radio link (there it is an unknown type). */
+static const uint8_t pair_header[WIRE_HEADER_LEN] = {
+    WIRE_MAGIC0, WIRE_MAGIC1, WIRE_VERSION << 4, MSG_PAIR, 0 /* seq: any */, LEN_PAIR
+};
+
+/* Matched as it streams, the key staged in EEPROM (no 40-byte buffer in RAM); a byte that
+ * does not fit restarts the match (the pairing tool repeats the frame). */
+static void pair_feed(app *a, uint8_t byte)
+{
+    uint8_t pos = a->pair_pos;
+    if (pos < WIRE_HEADER_LEN) {
+        if (pos != 4 && byte != pair_header[pos]) {
+            a->pair_pos = byte == WIRE_MAGIC0 ? 1 : 0;
+            return;
+        }
+        if (pos == 2)
+            a->pair_crc = 0xFFFF;
+    } else if (pos < WIRE_HEADER_LEN + LEN_PAIR) {
+        hal_eeprom_write((uint16_t)(SECURE_EE_STAGE + pos - WIRE_HEADER_LEN), byte);
+    } else {
+        uint8_t want = pos == WIRE_HEADER_LEN + LEN_PAIR ? (uint8_t)a->pair_crc
+                                                         : (uint8_t)(a->pair_crc >> 8);
+        if (byte != want) {
+            a->pair_pos = byte == WIRE_MAGIC0 ? 1 : 0;
+            return;
+        }
+        if (pos == WIRE_HEADER_LEN + LEN_PAIR) {
+            a->pair_pos++;
+            return;
+        }
+        a->pair_pos = 0;
+        secure_set_staged_key(&a->sec);
+        a->want |= WANT_CONFIG_APPLIED | WANT_HEARTBEAT | (a->sec.keyed ? WANT_SECURITY : 0);
+        return;
+    }
+    if (pos >= 2)
+        a->pair_crc = wire_crc_update(a->pair_crc, byte);
+    a->pair_pos = (uint8_t)(pos + 1);
+}
+
 /* ---- LIDAR --------------------------------------------------------------- */
 
-static void receive_lidar(app *a, uint32_t now_ms)
+__attribute__((noinline)) static void receive_lidar(app *a, uint32_t now_ms)
 {
     uint8_t budget = LIDAR_BYTES_PER_PASS;
     int16_t c;
     rplidar_sample s;
     while (budget-- && (c = hal_lidar_read()) >= 0) {
+        if (a->pairing)
+            pair_feed(a, (uint8_t)c);
         if (rplidar_feed(&a->lidar, (uint8_t)c, now_ms, &s)) {
             scan_feed(&a->scan, &s, now_ms);
             a->lidar_timeout_reported = 0;    /* samples again: the next outage is news */
@@ -161,7 +254,8 @@ static void send_telemetry(app *a, uint32_t now_ms)
     t.lidar_bytes_lost = app_lidar_bytes_lost();
     t.lidar_resyncs = a->lidar.restarts;
     t.rx_ok = a->rx_ok;
-    t.rx_bad = (uint16_t)(bad_frames(a) + a->dec.discarded_bytes + a->rx_secure);
+    t.rx_bad = (uint16_t)(bad_frames(a) + a->dec.discarded_bytes + a->rx_secure
+                          + secure_rejected(&a->sec));
     t.motor_left = a->mot.left_pwm;
     t.motor_right = a->mot.right_pwm;
     t.state = app_state_bits(now_ms);
@@ -169,29 +263,69 @@ static void send_telemetry(app *a, uint32_t now_ms)
     a->loop_us_max = 0;
 }
 
+/* bytes a frame costs besides its payload: 28 when SECURE */
+static uint8_t overhead(const app *a)
+{
+    return (uint8_t)(WIRE_OVERHEAD + (a->sec.keyed ? WIRE_SECURE_EXTRA : 0));
+}
+
+/* with a key, the next frame goes out authenticated */
+static void arm(app *a)
+{
+    if (a->sec.keyed)
+        wire_arm(&a->enc, &a->mac, secure_uplink_begin(&a->sec, &a->mac));
+}
+
+static void send_security(app *a)
+{
+    const secure_link *s = &a->sec;
+    uint16_t counts[5];
+    counts[0] = s->accepted;
+    counts[1] = s->bad_tag;
+    counts[2] = s->replayed;
+    counts[3] = s->too_old;
+    counts[4] = s->unsecured;
+    msg_link_security(&a->enc, s->keyed, s->epoch, counts);
+}
+
 /* Every small message that is due and fits the TX ring now, most urgent first
  * (CONFIG_APPLIED before ERROR: at boot the config comes first, then ERROR RESET). */
 static void send_small(app *a, uint32_t now_ms)
 {
     wire_encoder *e = &a->enc;
+    uint8_t ov = overhead(a);
+    uint8_t sent = 0;
     for (;;) {
         uint8_t room = hal_link_tx_free();
-        if ((a->want & WANT_CONFIG_APPLIED) && room >= WIRE_OVERHEAD + LEN_CONFIG_APPLIED) {
+        if (a->sec.keyed && (sent || (uint16_t)(a->now_us - a->last_byte_us) < DOWNLINK_QUIET_US))
+            return;                   /* ~1.1 ms of MAC each: one a pass, never while a
+                                         downlink frame arrives (see receive_commands) */
+        sent = 1;
+        if ((a->want & WANT_CONFIG_APPLIED) && room >= ov + LEN_CONFIG_APPLIED) {
+            arm(a);
             msg_config_applied(e, a->config_id, &a->config, a->config_clamped);
             a->want &= (uint8_t)~WANT_CONFIG_APPLIED;
-        } else if (a->n_errors && room >= WIRE_OVERHEAD + LEN_ERROR) {
+        } else if (a->n_errors && room >= ov + LEN_ERROR) {
             uint8_t i;
+            arm(a);
             msg_error(e, a->errors[0].code, a->errors[0].detail);
             for (i = 1; i < a->n_errors; i++)
                 a->errors[i - 1] = a->errors[i];
             a->n_errors--;
-        } else if ((a->want & WANT_HEARTBEAT) && room >= WIRE_OVERHEAD + LEN_HEARTBEAT) {
+        } else if ((a->want & WANT_HEARTBEAT) && room >= ov + LEN_HEARTBEAT) {
+            arm(a);
             msg_heartbeat(e, now_ms, app_state_bits(now_ms));
             a->want &= (uint8_t)~WANT_HEARTBEAT;
-        } else if ((a->want & WANT_TELEMETRY) && room >= WIRE_OVERHEAD + LEN_TELEMETRY) {
+        } else if ((a->want & WANT_TELEMETRY) && room >= ov + LEN_TELEMETRY) {
+            arm(a);
             send_telemetry(a, now_ms);
             a->want &= (uint8_t)~WANT_TELEMETRY;
-        } else if ((a->want & WANT_ODOMETRY) && room >= WIRE_OVERHEAD + LEN_ODOMETRY) {
+        } else if ((a->want & WANT_SECURITY) && room >= ov + LEN_LINK_SECURITY) {
+            arm(a);
+            send_security(a);
+            a->want &= (uint8_t)~WANT_SECURITY;
+        } else if ((a->want & WANT_ODOMETRY) && room >= ov + LEN_ODOMETRY) {
+            arm(a);
             msg_odometry(e, now_ms, (int32_t)a->mot.x_mm, (int32_t)a->mot.y_mm,
                          motors_heading_mrad(&a->mot));
             a->want &= (uint8_t)~WANT_ODOMETRY;
@@ -208,27 +342,31 @@ static uint8_t send_block(app *a)
     scan_block *b = a->sending;
     uint8_t total = (uint8_t)(3 * b->n);
     uint8_t room = hal_link_tx_free();
+    uint8_t secure = SECURE_SCANS && a->sec.keyed;
     if (a->sending_done == 0xFF) {                       /* header not out yet */
         uint8_t header[LEN_SLICE_HEADER];
         uint8_t n = scan_block_header(b, header);
-        if (room < WIRE_HEADER_LEN + n)
+        uint8_t head = (uint8_t)(WIRE_HEADER_LEN + n + (secure ? 4 : 0));
+        if (room < head)
             return 0;
+        if (secure)
+            arm(a);
         wire_begin(e, b->type, scan_block_payload_len(b));
         wire_bytes(e, header, n);
-        room = (uint8_t)(room - WIRE_HEADER_LEN - n);
+        room = (uint8_t)(room - head);
         a->sending_done = 0;
     }
     while (a->sending_done < total && room) {
         wire_u8(e, b->samples[a->sending_done++]);
         room--;
     }
-    if (a->sending_done < total || room < WIRE_CRC_LEN)
+    if (a->sending_done < total || room < WIRE_CRC_LEN + (secure ? AEAD_TAG_LEN : 0))
         return 0;
     wire_end(e);
     return 1;
 }
 
-static void send_output(app *a, uint32_t now_ms)
+__attribute__((noinline)) static void send_output(app *a, uint32_t now_ms)
 {
     for (;;) {
         if (a->sending) {
@@ -263,6 +401,8 @@ static void schedule(app *a, uint32_t now_ms)
     if (now_ms - a->telemetry_ms >= TELEMETRY_PERIOD_MS) {
         a->telemetry_ms = now_ms;
         a->want |= WANT_TELEMETRY;
+        if (a->sec.keyed)
+            a->want |= WANT_SECURITY;
     }
     if (now_ms - a->odometry_ms >= ODOMETRY_PERIOD_MS) {
         a->odometry_ms = now_ms;
@@ -300,6 +440,12 @@ void app_init(uint32_t now_ms, uint32_t now_us, uint8_t reset_flags)
     a->prev_loop_us = now_us;
     a->loop_us_max = 0;
     motors_init(&a->mot, now_ms);
+    secure_boot(&a->sec);
+    a->pairing = 1;
+    a->now_us = (uint16_t)now_us;
+    a->last_byte_us = (uint16_t)(now_us - DOWNLINK_QUIET_US);
+    a->boot_ms = now_ms;
+    a->pair_pos = 0;
     scan_init(&a->scan, &a->config, now_ms);
     hal_lidar_motor(1);
     rplidar_init(&a->lidar, lidar_send, now_ms);
@@ -312,15 +458,20 @@ void app_poll(uint32_t now_ms, uint32_t now_us)
 {
     app *a = &the_app;
     uint32_t pass_us = now_us - a->prev_loop_us;
+    a->now_us = (uint16_t)now_us;
     a->prev_loop_us = now_us;
     if (pass_us > a->loop_us_max)
         a->loop_us_max = pass_us > 0xFFFFu ? 0xFFFFu : (uint16_t)pass_us;
 
-    receive_lidar(a, now_ms);
+    if (a->pairing && now_ms - a->boot_ms >= PAIR_WINDOW_MS)
+        a->pairing = 0;
     receive_commands(a, now_ms);
+    receive_lidar(a, now_ms);
+    receive_commands(a, now_ms);      /* again: the ring never waits for a whole pass */
     if (motors_poll(&a->mot, now_ms))
         push_error(a, ERR_DRIVE_TIMEOUT, 0);
     schedule(a, now_ms);
     send_output(a, now_ms);
+    receive_commands(a, now_ms);
     hal_watchdog_kick();
 }

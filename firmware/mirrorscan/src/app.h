@@ -16,6 +16,7 @@
 #include "motors.h"
 #include "rplidar.h"
 #include "scan.h"
+#include "secure.h"
 #include "wire.h"
 
 #ifdef __cplusplus
@@ -23,6 +24,11 @@ extern "C" {
 #endif
 
 #define APP_ERROR_QUEUE 4
+#define PAIR_WINDOW_MS 5000          /* after boot: PAIR accepted on the UART RX      */
+/* scan slices and planar chunks authenticated too (docs/security.md: the cost) */
+#ifndef SECURE_SCANS
+#define SECURE_SCANS 0
+#endif
 
 enum {                               /* HEARTBEAT / TELEMETRY state bits */
     STATE_ESTOP = 0x01,
@@ -61,6 +67,17 @@ typedef struct {
     uint8_t lidar_timeout_reported;  /* LIDAR_TIMEOUT once per outage             */
     scan_block *sending;             /* block on the wire, 0 if none              */
     uint8_t sending_done;            /* samples bytes of it written               */
+    secure_link sec;                 /* key, epoch, downlink window, counts       */
+    poly1305 mac;                    /* of the SECURE uplink frame being written;
+                                        between frames secure_open() computes in it */
+#if SECURE_SCANS
+    poly1305 open_work;              /* a block streams over many passes: its own */
+#endif
+    uint8_t pairing;                 /* still in the boot's pairing window        */
+    uint32_t boot_ms;
+    uint16_t now_us, last_byte_us;   /* low bits of the pass's time, of the last downlink byte */
+    uint8_t pair_pos;                /* bytes of a PAIR frame matched so far      */
+    uint16_t pair_crc;
 } app;
 
 extern app the_app;

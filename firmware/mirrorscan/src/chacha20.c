@@ -95,6 +95,13 @@ void chacha20_xor(const uint8_t key[CHACHA20_KEY_LEN], uint32_t counter,
                   const uint8_t nonce[CHACHA20_NONCE_LEN], uint8_t *data, uint16_t n)
 {
     uint8_t block[CHACHA20_BLOCK_LEN];
+    chacha20_xor_in(block, key, counter, nonce, data, n);
+}
+
+void chacha20_xor_in(uint8_t block[CHACHA20_BLOCK_LEN], const uint8_t key[CHACHA20_KEY_LEN],
+                     uint32_t counter, const uint8_t nonce[CHACHA20_NONCE_LEN], uint8_t *data,
+                     uint16_t n)
+{
     while (n) {
         uint8_t i, k = n < CHACHA20_BLOCK_LEN ? (uint8_t)n : CHACHA20_BLOCK_LEN;
         chacha20_block(key, counter++, nonce, block);
@@ -103,5 +110,5 @@ void chacha20_xor(const uint8_t key[CHACHA20_KEY_LEN], uint32_t counter,
         data += k;
         n = (uint16_t)(n - k);
     }
-    memset(block, 0, sizeof block);     /* no keystream left behind on the stack */
+    memset(block, 0, CHACHA20_BLOCK_LEN);   /* no keystream left behind */
 }

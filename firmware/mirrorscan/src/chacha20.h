@@ -26,6 +26,11 @@ void chacha20_block(const uint8_t key[CHACHA20_KEY_LEN], uint32_t counter,
 void chacha20_xor(const uint8_t key[CHACHA20_KEY_LEN], uint32_t counter,
                   const uint8_t nonce[CHACHA20_NONCE_LEN], uint8_t *data, uint16_t n);
 
+/* the same with the caller's 64-byte keystream buffer (the MCU lends it a MAC state) */
+void chacha20_xor_in(uint8_t block[CHACHA20_BLOCK_LEN], const uint8_t key[CHACHA20_KEY_LEN],
+                     uint32_t counter, const uint8_t nonce[CHACHA20_NONCE_LEN], uint8_t *data,
+                     uint16_t n);
+
 #ifdef __cplusplus
 }
 #endif

@@ -33,6 +33,10 @@ void hal_motors_write(int16_t left_pwm, int16_t right_pwm);  /* -255..255 */
 uint16_t hal_battery_mv(void);
 void hal_status_led(uint8_t on);
 
+/* EEPROM (1 KB): the link key and the boot counter (secure.h) */
+uint8_t hal_eeprom_read(uint16_t addr);
+void hal_eeprom_write(uint16_t addr, uint8_t value);   /* skipped if unchanged */
+
 #ifdef __cplusplus
 }
 #endif

@@ -7,6 +7,7 @@
  */
 #ifdef __AVR__
 #include <Arduino.h>
+#include <avr/eeprom.h>
 #include <avr/wdt.h>
 
 #include "board.h"
@@ -89,4 +90,8 @@ void hal_status_led(uint8_t on)
         digitalWrite(PIN_STATUS_LED, on ? HIGH : LOW);
     }
 }
+uint8_t hal_eeprom_read(uint16_t addr) { return eeprom_read_byte((const uint8_t *)addr); }
+
+/* eeprom_update_byte writes only a changed byte; each write blocks ~3.4 ms */
+void hal_eeprom_write(uint16_t addr, uint8_t value) { eeprom_update_byte((uint8_t *)addr, value); }
 #endif /* __AVR__ */

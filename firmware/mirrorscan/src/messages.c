@@ -54,3 +54,14 @@ void msg_error(wire_encoder *e, uint8_t code, uint16_t detail)
     wire_u16(e, detail);
     wire_end(e);
 }
+
+void msg_link_security(wire_encoder *e, uint8_t keyed, uint32_t epoch, const uint16_t counts[5])
+{
+    uint8_t i;
+    wire_begin(e, MSG_LINK_SECURITY, LEN_LINK_SECURITY);
+    wire_u8(e, keyed);
+    wire_u32(e, epoch);
+    for (i = 0; i < 5; i++)
+        wire_u16(e, counts[i]);
+    wire_end(e);
+}

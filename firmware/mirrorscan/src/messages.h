@@ -33,6 +33,8 @@ void msg_heartbeat(wire_encoder *e, uint32_t time_ms, uint8_t state);
 void msg_config_applied(wire_encoder *e, uint8_t config_id, const scan_config *c, uint8_t clamped);
 void msg_telemetry(wire_encoder *e, const telemetry_msg *t);
 void msg_odometry(wire_encoder *e, uint32_t time_ms, int32_t x_mm, int32_t y_mm, int16_t heading_mrad);
+/* keyed, epoch, and the downlink's accepted / refused frames by reason (secure.h) */
+void msg_link_security(wire_encoder *e, uint8_t keyed, uint32_t epoch, const uint16_t counts[5]);
 void msg_error(wire_encoder *e, uint8_t code, uint16_t detail);
 
 #ifdef __cplusplus

@@ -5,8 +5,9 @@
 
 void poly1305_init(poly1305 *p, const uint8_t key[POLY1305_KEY_LEN])
 {
-    memcpy(p->r, key, 16);
-    memcpy(p->s, key + 16, 16);
+    /* memmove: the AEAD builds the key in place, key == p->r (aead.c mac_key) */
+    memmove(p->r, key, 16);
+    memmove(p->s, key + 16, 16);
     memset(p->h, 0, sizeof p->h);
     p->nbuf = 0;
     /* clamp (§2.5.1): r &= 0x0ffffffc0ffffffc0ffffffc0fffffff */
@@ -19,10 +20,11 @@ void poly1305_init(poly1305 *p, const uint8_t key[POLY1305_KEY_LEN])
 void poly1305_block_avr(uint8_t h[17], const uint8_t m[16], const uint8_t r[16], uint8_t hibit,
                         uint8_t t[34]);
 
+uint8_t crypto_scratch[CRYPTO_SCRATCH_LEN];
+
 static void block(poly1305 *p, const uint8_t m[16], uint8_t hibit)
 {
-    uint8_t t[34];
-    poly1305_block_avr(p->h, m, p->r, hibit, t);
+    poly1305_block_avr(p->h, m, p->r, hibit, crypto_scratch);   /* the product, 34 bytes */
 }
 #else
 
@@ -97,6 +99,18 @@ void poly1305_pad16(poly1305 *p)
         block(p, p->buf, 1);
         p->nbuf = 0;
     }
+}
+
+void poly1305_lengths(poly1305 *p, uint16_t a, uint16_t b)
+{
+    /* built in the (empty, after pad16) block buffer: no 16 bytes more on the MCU's stack */
+    memset(p->buf, 0, 16);
+    p->buf[0] = (uint8_t)a;
+    p->buf[1] = (uint8_t)(a >> 8);
+    p->buf[8] = (uint8_t)b;
+    p->buf[9] = (uint8_t)(b >> 8);
+    block(p, p->buf, 1);
+    p->nbuf = 0;
 }
 
 #ifdef __AVR__

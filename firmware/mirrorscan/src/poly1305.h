@@ -26,11 +26,21 @@ typedef struct {
     uint8_t nbuf;
 } poly1305;
 
+#ifdef __AVR__
+/* A block's 34-byte product lives here, not on the stack; between blocks it is free for the
+ * caller (secure.c keeps the key read from EEPROM in it while ChaCha20 runs). No interrupt
+ * handler uses it. */
+#define CRYPTO_SCRATCH_LEN 34
+extern uint8_t crypto_scratch[CRYPTO_SCRATCH_LEN];
+#endif
+
 void poly1305_init(poly1305 *p, const uint8_t key[POLY1305_KEY_LEN]);
 void poly1305_update(poly1305 *p, const uint8_t *data, uint16_t n);
 void poly1305_byte(poly1305 *p, uint8_t byte);            /* one byte: for streaming */
 /* pad with zeros to a 16-byte boundary (the AEAD's pad16, §2.8) */
 void poly1305_pad16(poly1305 *p);
+/* the AEAD's last block, le64(a) || le64(b) (§2.8); only right after poly1305_pad16() */
+void poly1305_lengths(poly1305 *p, uint16_t a, uint16_t b);
 /* tag = the MAC */
 void poly1305_finish(poly1305 *p, uint8_t tag[POLY1305_TAG_LEN]);
 

@@ -21,7 +21,9 @@
 extern "C" {
 #endif
 
-#define SOFTUART_RX_RING 32   /* power of two */
+/* power of two. 64: receiving a byte takes ~93 % of the CPU, so a 1-2 ms step of crypto
+ * stretches over a whole SECURE frame (33 B) arriving meanwhile (docs/security.md) */
+#define SOFTUART_RX_RING 64
 
 void softuart_init(void);
 int16_t softuart_read(void);                      /* -1 if empty */

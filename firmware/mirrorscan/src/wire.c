@@ -3,6 +3,8 @@
 
 #include <string.h>
 
+#include "aead.h"
+
 #ifdef __AVR__
 #include <util/crc16.h>
 #endif
@@ -36,23 +38,41 @@ void wire_encoder_init(wire_encoder *e, wire_put_fn put)
     e->put = put;
     e->crc = 0xFFFF;
     e->seq = 0;
+    e->len = 0;
+    e->armed = e->secure = 0;
+    e->counter = 0;
+    e->mac = 0;
 }
 
 void wire_u8(wire_encoder *e, uint8_t v)
 {
     e->crc = wire_crc_update(e->crc, v);
+    if (e->secure)
+        aead_mac_byte(e->mac, v);
     e->put(v);
+}
+
+void wire_arm(wire_encoder *e, poly1305 *mac, uint32_t counter)
+{
+    e->mac = mac;
+    e->counter = counter;
+    e->armed = 1;
 }
 
 void wire_begin(wire_encoder *e, uint8_t type, uint8_t len)
 {
-    e->put(WIRE_MAGIC0);       /* the magic is not covered by the CRC */
+    e->put(WIRE_MAGIC0);       /* the magic is not covered by the CRC (nor the MAC) */
     e->put(WIRE_MAGIC1);
     e->crc = 0xFFFF;
-    wire_u8(e, WIRE_VERSION << 4);
+    e->secure = e->armed;
+    e->armed = 0;
+    e->len = len;
+    wire_u8(e, (uint8_t)(WIRE_VERSION << 4 | (e->secure ? WIRE_FLAG_SECURE : 0)));
     wire_u8(e, type);
     wire_u8(e, e->seq++);
     wire_u8(e, len);
+    if (e->secure)
+        wire_u32(e, e->counter);
 }
 
 void wire_u16(wire_encoder *e, uint16_t v)
@@ -75,7 +95,13 @@ void wire_bytes(wire_encoder *e, const uint8_t *p, uint8_t n)
 
 void wire_end(wire_encoder *e)
 {
-    uint16_t crc = e->crc;   /* the CRC bytes themselves are not covered */
+    uint16_t crc;
+    if (e->secure) {           /* AAD = bytes 2..9 and the payload, empty plaintext */
+        e->secure = 0;
+        aead_mac_end(e->mac, (uint16_t)(8u + e->len), e->mac->buf);  /* no stack buffer */
+        wire_bytes(e, e->mac->buf, AEAD_TAG_LEN);
+    }
+    crc = e->crc;   /* the CRC bytes themselves are not covered */
     e->put((uint8_t)crc);
     e->put((uint8_t)(crc >> 8));
 }
@@ -180,6 +206,8 @@ int8_t wire_length_ok(uint8_t type, uint8_t len)
     case MSG_CONFIG_APPLIED: return len == LEN_CONFIG_APPLIED;
     case MSG_TELEMETRY:      return len == LEN_TELEMETRY;
     case MSG_ODOMETRY:       return len == LEN_ODOMETRY;
+    case MSG_LINK_SECURITY:  return len == LEN_LINK_SECURITY;
+    case MSG_PAIR:           return len == LEN_PAIR;
     case MSG_ERROR:          return len == LEN_ERROR;
     case MSG_CONFIG_SET:     return len == LEN_CONFIG_SET;
     case MSG_DRIVE:          return len == LEN_DRIVE;

@@ -9,12 +9,18 @@
  * discarded byte). It works in a buffer the caller provides: the robot gives it
  * WIRE_RX_ROBOT_BUFFER bytes, enough for every gateway->robot message even when SECURE;
  * a frame that cannot fit is counted as bad and rescanned like garbage. SECURE frames are
- * framed and CRC-checked, then handed out flagged: this firmware cannot open them.
+ * framed and CRC-checked, then handed out flagged (secure.c opens them in place).
+ *
+ * A SECURE uplink frame: wire_arm() before wire_begin() (the caller has started `mac`,
+ * see secure_uplink_begin()); every byte from ver_flags to the payload's last goes through
+ * the MAC as it goes out, and wire_end() appends the tag before the CRC.
  */
 #ifndef MIRRORSCAN_WIRE_H
 #define MIRRORSCAN_WIRE_H
 
 #include <stdint.h>
+
+#include "poly1305.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -30,7 +36,7 @@ extern "C" {
 #define WIRE_FLAG_SECURE   0x01
 #define WIRE_FLAGS_RESERVED 0x0E
 /* the longest downlink frame: a SECURE CONFIG_SET, 6 + 4 + 15 + 16 + 2 */
-#define WIRE_RX_ROBOT_BUFFER 48
+#define WIRE_RX_ROBOT_BUFFER 43
 
 /* message types (docs/protocol.md §3) */
 enum {
@@ -40,11 +46,13 @@ enum {
     MSG_CONFIG_APPLIED = 0x20,
     MSG_TELEMETRY      = 0x21,
     MSG_ODOMETRY       = 0x22,
+    MSG_LINK_SECURITY  = 0x23,
     MSG_ERROR          = 0x2E,
     MSG_CONFIG_SET     = 0x40,
     MSG_DRIVE          = 0x41,
     MSG_ESTOP          = 0x42,
-    MSG_REQUEST        = 0x43
+    MSG_REQUEST        = 0x43,
+    MSG_PAIR           = 0x44    /* only on the UART RX (USB), never on the radio link */
 };
 
 /* payload lengths of the fixed-size messages */
@@ -54,6 +62,8 @@ enum {
     LEN_CONFIG_APPLIED = 16,
     LEN_TELEMETRY      = 23,
     LEN_ODOMETRY       = 14,
+    LEN_LINK_SECURITY  = 15,
+    LEN_PAIR           = 32,
     LEN_ERROR          = 3,
     LEN_CONFIG_SET     = 15,
     LEN_DRIVE          = 5,
@@ -86,10 +96,17 @@ typedef struct {
     wire_put_fn put;
     uint16_t crc;
     uint8_t seq;    /* seq of the next frame */
+    uint8_t len;    /* payload length of the frame being written */
+    uint8_t armed;  /* the next frame is SECURE */
+    uint8_t secure; /* the frame being written is SECURE: bytes go through *mac */
+    uint32_t counter;
+    poly1305 *mac;
 } wire_encoder;
 
 void wire_encoder_init(wire_encoder *e, wire_put_fn put);
 void wire_begin(wire_encoder *e, uint8_t type, uint8_t len);
+/* make the next frame SECURE with this counter, its MAC already begun in *mac */
+void wire_arm(wire_encoder *e, poly1305 *mac, uint32_t counter);
 void wire_u8(wire_encoder *e, uint8_t v);
 void wire_u16(wire_encoder *e, uint16_t v);
 void wire_u32(wire_encoder *e, uint32_t v);

@@ -1,0 +1,182 @@
+"""The firmware's end of the keyed link (docs/security.md), run as the real ELF on simavr:
+the boot counter in EEPROM (no nonce repeats across resets), SECURE downlink frames opened
+under the full A1 stream without the 32-byte soft UART ring overflowing, the RAM left with the
+deepest stack measured, and pairing over USB (the UART RX) only."""
+from __future__ import annotations
+
+import random
+import subprocess
+
+import pytest
+
+from backend import protocol as wire
+from backend.links.avr import AvrHarness, FirmwareRig, UartTx
+from backend.security import Endpoint, parse_robot_eeprom, robot_eeprom
+
+from avr_support import firmware_elf  # noqa: F401  (fixture)
+
+RAM_START, RAM_END = 0x100, 0x8FF  # ATmega328P SRAM
+RAM_BYTES = RAM_END - RAM_START + 1
+
+
+class Gateway:
+    """A gateway endpoint with its decoder; records the (epoch, counter) of each uplink
+    frame that authenticated."""
+
+    def __init__(self, key: bytes, **kw):
+        self.end = Endpoint(key, "gateway", **kw)
+        self.nonces: list[tuple[int, int]] = []
+        self.decoder = wire.Decoder(open_secure=self._open)
+        self.encoder = wire.Encoder()
+        self.log: list = []
+
+    def _open(self, frame, aad):
+        plain = self.end.open(frame, aad)
+        if plain is not None:
+            self.nonces.append((self.end.epoch, frame.counter))
+        return plain
+
+    def feed(self, events) -> None:
+        for ev in events:
+            if isinstance(ev, UartTx):
+                self.log += self.decoder.feed(ev.data)
+
+    def sealed(self, *messages) -> bytes:
+        return b"".join(self.encoder.encode(self.end.seal(m, self.encoder.seq)) for m in messages)
+
+    def of(self, cls) -> list:
+        return [m for m in self.log if isinstance(m, cls)]
+
+
+def test_every_reset_is_a_new_epoch_and_no_uplink_nonce_repeats(firmware_elf):
+    key = random.Random(14).randbytes(32)
+    gw = Gateway(key)
+    h = AvrHarness(firmware_elf)
+    try:
+        h.eeprom_write(0, robot_eeprom(key, 0))
+        boots = 25
+        per_boot = []
+        for _ in range(boots):
+            h.reset()
+            before = len(gw.nonces)
+            gw.feed(h.run_for(0.25))
+            per_boot.append(len(gw.nonces) - before)
+        _, eeprom = h.memory()
+    finally:
+        h.close()
+    assert min(per_boot) >= 3  # boot messages and heartbeats, all authenticated
+    assert len(set(gw.nonces)) == len(gw.nonces)
+    assert sorted({e for e, _ in gw.nonces}) == list(range(boots))  # one epoch per boot
+    assert gw.end.stats.rejected.total() == 0 and gw.decoder.stats.bad_frames == 0
+    assert parse_robot_eeprom(eeprom) == (key, boots)  # the stored next epoch
+
+
+def _symbol(elf, name: str) -> int:
+    """A RAM symbol's address (avr-nm)."""
+    out = subprocess.run(["avr-nm", str(elf)], capture_output=True, text=True, check=True).stdout
+    return next(int(line.split()[0], 16) & 0xFFFF for line in out.splitlines() if line.endswith(" " + name))
+
+
+def _heap_start(elf) -> int:
+    """The first RAM byte after .data, .bss and .noinit (where the stack may grow to)."""
+    out = subprocess.run(["avr-objdump", "-h", str(elf)], capture_output=True, text=True, check=True).stdout
+    ends = [int(f[3], 16) + int(f[2], 16) for f in (line.split() for line in out.splitlines())
+            if len(f) > 3 and f[1] in (".data", ".bss", ".noinit")]
+    return max(ends) & 0xFFFF
+
+
+def test_secure_commands_at_full_load_all_open_and_leave_a_fifth_of_the_ram(firmware_elf):
+    """DRIVE at 25 Hz and a HEARTBEAT or REQUEST 20 ms after every sixth (the gateway spaces
+    SECURE frames by ≥ 10 ms: receiving one takes ~93 % of the CPU for 2.9 ms, opening it
+    2 ms) while the A1 streams: the soft UART's 64-byte ring never overflows, no frame fails
+    its tag, and with the deepest stack seen ≥ 20 % of the RAM is free. The soft UART
+    itself corrupts a byte now and then under the A1's interrupts (a 33-byte SECURE frame is
+    2.5 times a plain DRIVE); those frames fail their CRC, are counted in rx_bad and are
+    never acted on."""
+    from backend.sim import load_scene
+
+    key = random.Random(7).randbytes(32)
+    rig = FirmwareRig(firmware_elf, load_scene("demo"), seed=3, eeprom=robot_eeprom(key, 41))
+    gw = Gateway(key, epoch=41)
+    sent = 0
+    try:
+        gw.feed([UartTx(0, rig.step(0.3))])
+        for k in range(75):  # 3 s
+            rig.downlink(gw.sealed(wire.Drive(150, 300 if k % 2 else -300, wire.DriveMode.MANUAL)))
+            sent += 1
+            gw.feed([UartTx(0, rig.step(0.02))])
+            if k % 6 == 5:
+                rig.downlink(gw.sealed(wire.Request(wire.MsgType.TELEMETRY) if k % 12 == 5 else
+                                       wire.Heartbeat(int(rig.time * 1000), 0)))
+                sent += 1
+            gw.feed([UartTx(0, rig.step(0.02))])
+        gw.feed([UartTx(0, rig.step(0.6))])
+        lowest_sp, _ = rig.harness.memory()
+        at = _symbol(firmware_elf, "softuart_lost") - RAM_START
+        ring_overflows = int.from_bytes(rig.harness.sram[at:at + 2], "little")
+    finally:
+        rig.close()
+    assert ring_overflows == 0
+    security = gw.of(wire.LinkSecurity)[-1]
+    assert security.keyed == 1 and security.epoch == 41
+    assert (security.bad_tag, security.replayed, security.too_old, security.unsecured) == (0, 0, 0, 0)
+    telemetry = gw.of(wire.Telemetry)
+    lost = sent - security.accepted
+    assert lost <= 0.05 * sent and telemetry[-1].rx_ok == security.accepted
+    assert (telemetry[-1].rx_bad > 0) == (lost > 0)  # a corrupted frame is a bad frame
+    assert any(t.motor_left != 0 for t in telemetry)
+    assert len(gw.of(wire.ScanSlice)) > 10  # the scan went on meanwhile
+    assert gw.end.stats.rejected.total() == 0 and gw.decoder.stats.bad_frames == 0
+    free = lowest_sp + 1 - _heap_start(firmware_elf)
+    assert free >= 0.20 * RAM_BYTES, f"{free} B free with the deepest stack (< 20 %)"
+
+
+def _pair_frame(key: bytes, seq: int = 0) -> bytes:
+    return wire.encode(wire.Pair(key), seq)
+
+
+def test_pairing_works_over_usb_in_the_boot_window_and_never_over_the_radio(firmware_elf):
+    key = random.Random(99).randbytes(32)
+    h = AvrHarness(firmware_elf)
+    try:
+        h.run_for(0.2)
+        h.soft_rx(_pair_frame(key))  # the radio: an unknown type, no key
+        plain = wire.Decoder()
+        errors = [m for ev in h.run_for(0.2) if isinstance(ev, UartTx) for m in plain.feed(ev.data)
+                  if isinstance(m, wire.Error)]
+        assert (wire.ErrorCode.UNKNOWN_TYPE, wire.MsgType.PAIR) in [(e.code, e.detail) for e in errors]
+        assert parse_robot_eeprom(h.memory()[1])[0] is None
+        h.uart_rx(b"\x00\x4d" + _pair_frame(key)[:-1] + b"\x00" + _pair_frame(key, 1),
+                  start_cycle=h.cycle)  # a broken copy, then a good one
+        h.run_for(0.1)
+        assert parse_robot_eeprom(h.memory()[1]) == (key, 1)
+        gw = Gateway(key)
+        gw.feed(h.run_for(0.5))
+        assert len(gw.nonces) >= 3 and gw.end.stats.rejected.total() == 0
+        assert plain.feed(b"") == [] and not [m for m in gw.log if isinstance(m, wire.Heartbeat)] == []
+        # forgetting (an all-zero key) is pairing too; after the window nothing pairs
+        h.run_for(4.5)
+        h.uart_rx(_pair_frame(bytes(32), 2), start_cycle=h.cycle)
+        h.run_for(0.1)
+        assert parse_robot_eeprom(h.memory()[1])[0] == key
+    finally:
+        h.close()
+
+
+def test_forgetting_over_usb_leaves_the_robot_unkeyed(firmware_elf):
+    key = random.Random(5).randbytes(32)
+    h = AvrHarness(firmware_elf)
+    try:
+        h.eeprom_write(0, robot_eeprom(key, 9))
+        h.reset()
+        h.run_for(0.1)
+        h.uart_rx(_pair_frame(bytes(32)), start_cycle=h.cycle)
+        h.run_for(0.1)
+        stored, _ = parse_robot_eeprom(h.memory()[1])
+        plain = wire.Decoder()
+        msgs = [m for ev in h.run_for(0.4) if isinstance(ev, UartTx) for m in plain.feed(ev.data)]
+    finally:
+        h.close()
+    assert stored == bytes(32) or stored is None
+    assert any(isinstance(m, wire.Heartbeat) for m in msgs)  # plain again
+    assert plain.stats.secure_frames_unverified == 0
