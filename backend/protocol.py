@@ -737,6 +737,11 @@ class Decoder:
         #: The seq gaps the last ``feed`` found, one entry per gap: how many frames went
         #: missing there (``stats.lost_frames`` is their running sum).
         self.gaps: list[int] = []
+        #: For each message the last ``feed`` returned, and each entry of ``rejected``:
+        #: whether its frame was SECURE (opened by ``open_secure``) — a keyed receiver's
+        #: policy refuses the plain ones.
+        self.secured: list[bool] = []
+        self.rejected_secured: list[bool] = []
         self._buf = bytearray()
         self._last_seq: int | None = None
 
@@ -750,6 +755,8 @@ class Decoder:
         stats = self.stats
         stats.bytes += len(data)
         self.rejected = []
+        self.secured = []
+        self.rejected_secured = []
         if self.gaps:
             self.gaps = []
         buf = self._buf
@@ -806,9 +813,12 @@ class Decoder:
                 if message is None:
                     stats.bad_frames += 1
                     self.rejected.append(("length", msg_type))
+            del self.rejected_secured[len(self.rejected):]
+            self.rejected_secured += [bool(secure)] * (len(self.rejected) - len(self.rejected_secured))
             if message is not None:
                 stats.frames += 1
                 out.append(message)
+                self.secured.append(bool(secure))
             pos = frame_end
         del buf[:pos]
         return out

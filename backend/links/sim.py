@@ -2,7 +2,8 @@
 
     sim://demo                      the demo room (default)
     sim:///path/to/scene.json       any scene file (sim://relative/scene.json works too)
-    options: seed=N (default 0), speed=X (1 = real time, 20 = 20x, "max" or 0 = as fast as
+    options: key=<64 hex digits> (and epoch=N): the robot is paired with that link key
+             (docs/security.md); seed=N (default 0), speed=X (1 = real time, 20 = 20x, "max" or 0 = as fast as
              the machine goes), autostart=0|1 (0: the simulated clock waits for `resume()`)
 
 The robot runs on the link thread in fixed 10 ms simulated steps. Each step: bytes written by
@@ -92,8 +93,10 @@ class SimLink(Link):
         speed = parse_speed(options.get("speed", 1))
         autostart = parse_bool("autostart", options.get("autostart", 1))
         scene = load_scene_option(scene_ref)
+        from backend.security import parse_key_options
         from backend.sim import VirtualRobot
-        robot = VirtualRobot(scene, seed=seed)
+        key, epoch = parse_key_options(options)  # key=<64 hex>: the robot's EEPROM holds it
+        robot = VirtualRobot(scene, seed=seed, key=key, epoch=epoch)
         name = Path(scene_ref).stem if scene_ref != "demo" else "demo"
         return cls(uri, robot, name, speed=speed, autostart=autostart)
 

@@ -27,6 +27,7 @@ import numpy as np
 
 from backend import protocol as wire
 from backend.protocol import ErrorCode, MsgType, ScanConfig, State
+from backend.security import Endpoint
 
 from . import board as B
 from .board import Board
@@ -125,14 +126,18 @@ class FirmwareModel:
 
     def __init__(self, board: Board = Board(), mirror=None, *, odometry: Callable[[], tuple] | None = None,
                  battery_mv: Callable[[float], int] | None = None, loop_us: Callable[[], int] | None = None,
-                 t0: float = 0.0):
+                 t0: float = 0.0, key: bytes | None = None, epoch: int = 0):
         self.board = board
         self.mirror = mirror if mirror is not None else FixedMirror(board.alpha_limit_min_cdeg / 100)
         self.odometry = odometry if board.has_odometry else None
         self._battery_mv = battery_mv or (lambda t: 8100)
         self._loop_us = loop_us or (lambda: 1200)
         self._encoder = wire.Encoder()
-        self._decoder = wire.Decoder()
+        # With a key (the robot's EEPROM, docs/security.md): the firmware's policy — only
+        # SECURE frames that open are acted on; the one plain frame obeyed is ESTOP 1.
+        self.security = None if key is None or not any(key) else Endpoint(key, "robot", epoch=epoch)
+        self._decoder = wire.Decoder(open_secure=self.security.open if self.security else None)
+        self._rx_ok_keyed = 0
         self._out = bytearray()
         self.time = t0
         self._boot_t = t0
@@ -185,6 +190,8 @@ class FirmwareModel:
         return out
 
     def _send(self, message) -> None:
+        if self.security is not None and not isinstance(message, (wire.ScanSlice, wire.PlanarScan)):
+            message = self.security.seal(message, self._encoder.seq)  # scans go plain (SECURE_SCANS 0)
         self._out += self._encoder.encode(message)
 
     def state(self, t: float | None = None) -> int:
@@ -216,6 +223,9 @@ class FirmwareModel:
     def receive(self, data: bytes, t: float | None = None) -> None:
         """Bytes from the gateway, arriving at time t (default: now)."""
         t = self.time if t is None else t
+        if self.security is not None:
+            self._receive_keyed(data, t)
+            return
         stats = self._decoder.stats
         good_before = stats.frames + stats.unknown_frames
         messages = self._decoder.feed(data)
@@ -226,6 +236,42 @@ class FirmwareModel:
             self._send(wire.Error(code, msg_type))
         for message in messages:
             self._handle(message, t)
+
+    def _receive_keyed(self, data: bytes, t: float) -> None:
+        """The firmware's admit() (app.c): a plain frame is refused (counted "unsecured")
+        unless it is ESTOP 1, which latches and is all it does."""
+        dec, sec = self._decoder, self.security
+        messages = dec.feed(data)
+        for (reason, msg_type), secure in zip(dec.rejected, dec.rejected_secured):
+            if not secure:
+                sec.reject_unsecured()
+                continue
+            if reason == "unknown":
+                self._rx_ok_keyed += 1
+                self._last_rx_t = t
+            self._send(wire.Error(ErrorCode.UNKNOWN_TYPE if reason == "unknown" else ErrorCode.BAD_LENGTH,
+                                  msg_type))
+        for message, secure in zip(messages, dec.secured):
+            if not secure:
+                if isinstance(message, wire.EStop) and message.engage:
+                    self.estop_latched = True
+                    self._stop_motors()
+                else:
+                    sec.reject_unsecured()
+                continue
+            self._rx_ok_keyed += 1
+            self._last_rx_t = t
+            self._handle(message, t)
+
+    def security_counts(self) -> wire.LinkSecurity | None:
+        """What LINK_SECURITY reports: the reasons the MCU cannot tell apart are bad tags."""
+        if self.security is None:
+            return None
+        r = self.security.stats.rejected
+        bad_tag = r["bad_tag"] + r["old_epoch"] + r["reflected"] + r["other_robot"] + r["malformed"]
+        return wire.LinkSecurity(1, self.security.epoch & 0xFFFFFFFF, self.security.stats.accepted & 0xFFFF,
+                                 bad_tag & 0xFFFF, r["replayed"] & 0xFFFF, r["too_old"] & 0xFFFF,
+                                 r["unsecured"] & 0xFFFF)
 
     def _handle(self, m, t: float) -> None:
         if isinstance(m, wire.Drive):
@@ -311,6 +357,8 @@ class FirmwareModel:
         if t >= self._next_telemetry:
             self._next_telemetry += B.TELEMETRY_PERIOD_MS / 1000
             self._send_telemetry(t)
+            if self.security is not None:
+                self._send(self.security_counts())
         if self.odometry is not None and t >= self._next_odometry:
             self._next_odometry += B.ODOMETRY_PERIOD_MS / 1000
             self._send_odometry(t)
@@ -324,8 +372,9 @@ class FirmwareModel:
             rotations=self.rotations & 0xFFFF,
             lidar_bytes_lost=self.lidar_bytes_lost & 0xFFFF,
             lidar_resyncs=self.lidar_resyncs & 0xFFFF,
-            rx_ok=(s.frames + s.unknown_frames) & 0xFFFF,
-            rx_bad=(s.bad_frames + s.discarded_bytes) & 0xFFFF,
+            rx_ok=(self._rx_ok_keyed if self.security else s.frames + s.unknown_frames) & 0xFFFF,
+            rx_bad=(s.bad_frames + s.discarded_bytes + s.secure_frames_unverified
+                    + (sum(self.security.stats.rejected.values()) if self.security else 0)) & 0xFFFF,
             motor_left=self.motor_left,
             motor_right=self.motor_right,
             state=self.state(t),

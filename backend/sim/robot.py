@@ -34,7 +34,8 @@ MAX_STEP_S = 0.05
 class VirtualRobot:
     """One simulated robot in `scene` (a private copy: scripted events do not touch the caller's)."""
 
-    def __init__(self, scene: Scene, seed: int = 0, board: Board | None = None):
+    def __init__(self, scene: Scene, seed: int = 0, board: Board | None = None, *,
+                 key: bytes | None = None, epoch: int = 0):
         self.scene = scene.copy()
         self.seed = seed
         self.mount = self.scene.mount
@@ -50,7 +51,7 @@ class VirtualRobot:
         self.body = Body(self.scene, wheel_track_m=board.wheel_track_mm / 1000, wheel_max_mm_s=board.max_speed_mm_s)
         self.servo = Servo(board.alpha_limit_min_cdeg / 100)
         self.firmware = FirmwareModel(board, self.servo, odometry=self._odometry, battery_mv=self._battery_mv,
-                                      loop_us=self._loop_us)
+                                      loop_us=self._loop_us, key=key, epoch=epoch)
         self._pending = bytearray(self.firmware.take_output())  # boot messages go out with step 1
 
     # -- API -------------------------------------------------------------------------------

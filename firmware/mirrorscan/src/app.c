@@ -465,13 +465,15 @@ void app_poll(uint32_t now_ms, uint32_t now_us)
 
     if (a->pairing && now_ms - a->boot_ms >= PAIR_WINDOW_MS)
         a->pairing = 0;
-    receive_commands(a, now_ms);
+    if (a->sec.keyed)
+        receive_commands(a, now_ms);  /* more often with a key: the ring never waits long */
     receive_lidar(a, now_ms);
-    receive_commands(a, now_ms);      /* again: the ring never waits for a whole pass */
+    receive_commands(a, now_ms);
     if (motors_poll(&a->mot, now_ms))
         push_error(a, ERR_DRIVE_TIMEOUT, 0);
     schedule(a, now_ms);
     send_output(a, now_ms);
-    receive_commands(a, now_ms);
+    if (a->sec.keyed)
+        receive_commands(a, now_ms);
     hal_watchdog_kick();
 }
