@@ -235,6 +235,11 @@ def link_problem(args) -> str | None:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["pair"]:  # mirrorscan pair …: keys over USB (docs/security.md)
+        from app.pair import main as pair_main
+
+        return pair_main(argv[1:])
     args = parse_args(argv)
     if args.headless:
         from backend.headless import run

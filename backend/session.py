@@ -161,6 +161,9 @@ class SessionStats:
     since_last_frame_s: float = math.inf
     lidar_mode: str = ""             # the scan mode of a link that reads a LIDAR itself (rplidar://)
     lidar_samples_per_s: float = 0.0  # the samples per second that link decodes
+    link_secured: bool = False       # the robot is paired: "link not secured" otherwise
+    link_accepted: int = 0           # authenticated frames from the robot
+    link_refused: dict = field(default_factory=dict)  # frames refused, by reason (security.REASONS)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -272,7 +275,7 @@ class RobotSession:
                  capacity: int = DEFAULT_CAPACITY, *, hub=None,
                  perception_period_s: float = PERCEPTION_PERIOD_S,
                  perception_idle_period_s: float | None = None, profile: RobotProfile | None = None,
-                 default_profile: RobotProfile | None = None):
+                 default_profile: RobotProfile | None = None, keys=None):
         """`hub`: a `backend.links.hub.LinkHub` to start the link on instead of its own thread.
         `perception_period_s`: perception runs at least this often, and on new slices at most
         twice per period (default 0.1 s: 10–20 Hz); a fleet gateway may take e.g. 1 s.
@@ -284,7 +287,10 @@ class RobotSession:
         so they never sit in front of another robot's bytes.
         `profile`: the robot's size, rig, limits and clearance; else the link's own (the
         simulator's scene), else `default_profile` (the terminal's settings), else the demo
-        robot's. `mount` overrides its rig."""
+        robot's. `mount` overrides its rig.
+        `keys`: a `backend.keystore.KeyStore`; if it holds a key for this robot (by name) the
+        link is secured (docs/security.md): commands sealed, uplink opened, plain frames of a
+        keyed robot refused (scans excepted: the firmware sends them plain)."""
         if not perception_period_s > 0:
             raise ValueError("perception_period_s must be positive")
         if perception_idle_period_s is not None and not perception_idle_period_s > 0:
@@ -306,7 +312,8 @@ class RobotSession:
 
         self._new_mount: Mount | None = None   # set_mount() → switched on the link thread
         self._new_profile: RobotProfile | None = None   # set_profile() → likewise
-        self._decoder = p.Decoder()
+        self.link_security = keys.endpoint(self.name) if keys is not None else None
+        self._decoder = p.Decoder(open_secure=self.link_security.open if self.link_security else None)
         # a port another program also reads loses frames in bursts (serial, tcp bridges)
         self._loss_bursts = LossBurstDetector() if isinstance(link, StreamLink) else None
         self._encoder = p.Encoder()
@@ -533,6 +540,11 @@ class RobotSession:
         self._now = t
         self._switch_mount()
         messages = self._decoder.feed(data)
+        if self.link_security is not None:  # a keyed robot: its plain frames are not its own
+            kept = [m for m, s in zip(messages, self._decoder.secured) if s or isinstance(m, (p.ScanSlice, p.PlanarScan))]
+            for _ in range(len(messages) - len(kept)):
+                self.link_security.reject_unsecured()
+            messages = kept
         if self._decoder.gaps and self._loss_bursts is not None:
             self._on_gaps(self._decoder.gaps, t)
         if not messages:
@@ -891,6 +903,8 @@ class RobotSession:
     # -- output -----------------------------------------------------------------------------
     def _send(self, message) -> None:
         with self._send_lock:
+            if self.link_security is not None:
+                message = self.link_security.seal(message, self._encoder.seq)
             frame = self._encoder.encode(message)
             self.link.write(frame)
             capture = self._capture
@@ -931,6 +945,10 @@ class RobotSession:
             loss_bursts=0 if self._loss_bursts is None else self._loss_bursts.bursts,
             since_last_frame_s=math.inf if last is None else max(0.0, now - last),
             lidar_mode=lidar.mode if lidar else "", lidar_samples_per_s=lidar.samples_per_s if lidar else 0.0,
+            link_secured=self.link_security is not None,
+            link_accepted=self.link_security.stats.accepted if self.link_security else 0,
+            link_refused={k: v for k, v in self.link_security.stats.as_dict().items() if k != "accepted"}
+            if self.link_security else {},
         )
 
     @property
