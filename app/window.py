@@ -39,7 +39,7 @@ from widgets.event_log import EventLog
 from widgets.event_words import describe
 from widgets.scan_panel import ScanWindowPanel
 from widgets.status import show_status
-from widgets.telemetry_panel import TelemetryPanel
+from widgets.telemetry_panel import TelemetryPanel, security_text
 from widgets.topview import TopView
 from widgets.view3d import View3D
 
@@ -414,6 +414,7 @@ class MainWindow(QtWidgets.QMainWindow):
         s = snap.stats
         values = {
             "link": f"{snap.name} — {snap.link_state.value}",
+            "security": security_text(s.link_secured, s.link_accepted, s.link_refused),
             "samples": f"{s.samples_per_s:,.0f}",
             "lidar": f"{s.lidar_mode} · {s.lidar_samples_per_s:,.0f} samples/s" if s.lidar_mode else "—",
             "slices": f"{s.slices_per_s:.1f}",

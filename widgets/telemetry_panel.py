@@ -13,6 +13,7 @@ from widgets.status import ElidedLabel
 
 ROWS = (
     ("link", "Link"),
+    ("security", "Link security"),
     ("samples", "Samples/s"),
     ("lidar", "LIDAR scan"),  # a link that reads the LIDAR itself (rplidar://): mode, samples/s
     ("slices", "Slices/s"),
@@ -30,6 +31,14 @@ HISTORY_S = 60.0
 PLOT_PERIOD_S = 1.0
 """The last-minute plot is redrawn at most once a second (of ``t``): on software GL every
 repaint re-composes the whole window, and a minute-long trend does not need more."""
+
+
+def security_text(secured: bool, accepted: int, refused: dict) -> str:
+    """The "Link security" row: a lock and the frames refused, or the warning."""
+    if not secured:
+        return "⚠ link not secured (mirrorscan pair)"
+    bad = sum(refused.values())
+    return f"🔒 secured · {accepted:,} authenticated · {bad:,} refused"
 
 
 class TelemetryPanel(QtWidgets.QWidget):
