@@ -36,7 +36,7 @@ import numpy as np
 
 from backend import protocol as p
 from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
-from backend.geometry import Mount, to_odom
+from backend.geometry import MoveDirection, Mount, to_odom
 from backend.perception import Perception, PerceptionResult, with_planar
 from backend.links import Link, LinkState
 from backend.links.base import StreamLink
@@ -302,7 +302,8 @@ class RobotSession:
         self.hub = hub
         self.perception_period_s = float(perception_period_s)
         self._perception_gap_s = self.perception_period_s * (PERCEPTION_MIN_GAP_S / PERCEPTION_PERIOD_S)
-        profile = profile or link.profile or default_profile or RobotProfile()
+        # getattr: a link object need not derive from Link (test doubles, tools)
+        profile = profile or getattr(link, "profile", None) or default_profile or RobotProfile()
         self.mount = mount or link.mount or profile.mount
         self.profile = replace(profile, mount=self.mount)
         self.name = name or link.uri
@@ -329,6 +330,7 @@ class RobotSession:
         self._now = 0.0
         # robot state
         self._pose = (0.0, 0.0, 0.0)
+        self._alpha_move = MoveDirection()  # the servo's last move, for a calibrated dead-band
         self._telemetry: p.Telemetry | None = None
         self._robot_state = 0
         self._config_applied: p.ScanConfig | None = None
@@ -400,11 +402,19 @@ class RobotSession:
         self.stop_capture()
 
     def start_capture(self, path, meta: dict | None = None) -> None:
-        """Record every byte received and sent from now on (backend.recording format)."""
+        """Record every byte received and sent from now on (backend.recording format; a path
+        ending in .mcap, or a writer such as backend.mcap_recorder's, records to MCAP)."""
         # The rig goes into the header so a replay reconstructs with the geometry used live.
         rig = {f.name: getattr(self.mount, f.name) for f in fields(self.mount) if f.init}
-        writer = CaptureWriter(path, {"uri": self.link.uri, "name": self.name, "mount": rig,
-                                      "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **(meta or {})})
+        meta = {"uri": self.link.uri, "name": self.name, "mount": rig,
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **(meta or {})}
+        if hasattr(path, "write"):
+            writer = path
+        elif str(path).lower().endswith(".mcap"):
+            from backend.mcap_recorder import record_session
+            return record_session(self, path, meta)
+        else:
+            writer = CaptureWriter(path, meta)
         old, self._capture = self._capture, writer
         if old is not None:
             old.close()
@@ -708,6 +718,7 @@ class RobotSession:
         samples = m.samples
         n = len(samples) // p.SAMPLE_LEN
         self._slices += 1
+        direction = self._alpha_move.update(m.alpha_cmd_cdeg)
         self._samples += n
         self._slice_wire_bytes += _SLICE_FRAME_OVERHEAD + len(samples)
         with self._lock:
@@ -741,7 +752,7 @@ class RobotSession:
         beta = np.multiply(beta_q6, _Q6_F32, dtype=np.float32, casting="unsafe")
         distance = np.multiply(distance_mm, _MM_F32, dtype=np.float32, casting="unsafe")
         # straight to the odometry frame: the pose folded into the mount's map (one kernel)
-        xyz = self.mount.odom_points_from_samples(m.alpha_meas_cdeg * _CDEG, beta, distance, self._pose)
+        xyz = self.mount.odom_points_from_samples(m.alpha_meas_cdeg * _CDEG, beta, distance, self._pose, direction)
         self.points.append(xyz, t, sweep=self._sweeps, kind=KIND_MIRRORED)
         self._points_stored += kept
 
@@ -957,6 +968,12 @@ class RobotSession:
         if self._link_state is LinkState.CONNECTED and self._silent:
             return LinkState.LOST
         return self._link_state
+
+    def status(self) -> tuple:
+        """(mode, robot_state, estop_engaged, drive, perception result): what a recorder samples,
+        without the copies and percentiles of snapshot(). Any thread."""
+        with self._lock:
+            return self.arbiter.mode, self._robot_state, self._estop, self._drive, self._perception_result
 
     def config_state(self) -> ConfigState:
         with self._lock:

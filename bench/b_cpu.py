@@ -6,25 +6,21 @@ process — then silent but connected.  CPU is the terminal process's (all its t
 software rasteriser's included, the robot's sending thread taken out) as a share of one core.
 
 Baseline, same run: the same window drawing every frame the pump builds (``--always-draw``,
-as before the scene gate in app/terminal.py), which is what drew 30 frames a second on an
+as before the scene gate in app/scene.py), which is what drew 30 frames a second on an
 unchanged picture.  One child process per variant and repeat, repeats the outer loop.
 """
 from __future__ import annotations
 
 from .b_view3d import child
-from .display import gui_command
-from .harness import Context, NotAvailable
+from .display import terminal_display
+from .harness import Context
 
 IDLE_GOAL_PCT = 5.0
 
 
 def run(ctx: Context) -> None:
-    try:
-        import app.window  # noqa: F401
-    except ImportError as exc:
-        raise NotAvailable(f"the terminal: {exc}") from None
+    display = terminal_display()
     r = ctx.result
-    _, display = gui_command([])
     seconds = ctx.pick(3.0, 4.0)
     repeats = ctx.pick(1, 3)
     runs: dict[str, list[dict]] = {"gated": [], "always_draw": []}
@@ -46,6 +42,9 @@ def run(ctx: Context) -> None:
                          "busiest threads (median run)": ", ".join(
                              f"{name} {pct:g}" for name, pct in list(middle["threads_cpu_pct"].items())[:4])})
     r.table("terminal CPU", rows)
+    for part in ("display", "link"):
+        r.metric(f"idle_{part}_cpu_pct", [o["idle"][f"{part}_cpu_pct"] for o in runs["gated"]], "%")
+        r.metric(f"streaming_{part}_cpu_pct", [o["streaming"][f"{part}_cpu_pct"] for o in runs["gated"]], "%")
     idle, base = r.metrics["idle_cpu_pct"].median, r.metrics["idle_cpu_pct_always_draw"].median
     if idle > 0:
         r.exact("idle_cpu_baseline_over_terminal", base / idle, "×")
@@ -53,3 +52,7 @@ def run(ctx: Context) -> None:
            f"{runs['gated'][0].get('points_drawn')} points drawn (the demo room, 20 s decay); idle = connected, "
            f"nothing received for ≥ 2 s (link LOST)")
     r.goal(f"idle (nothing new) ≤ {IDLE_GOAL_PCT:g} % of a core", idle, IDLE_GOAL_PCT, False, "%")
+    r.goal(f"idle, drawing threads (GUI, frame pump, rasteriser) ≤ {IDLE_GOAL_PCT:g} % of a core",
+           r.metrics["idle_display_cpu_pct"].median, IDLE_GOAL_PCT, False, "%")
+    r.note("display = GUI thread + frame pump + llvmpipe threads; link = the link thread (decoding, "
+           "the session's timers and perception, which re-runs at 10 Hz on the unchanged store of a silent robot)")

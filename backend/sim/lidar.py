@@ -9,8 +9,10 @@ Model (parameters in :class:`backend.sim.scene.LidarSpec`, documented in docs/si
   with a relative standard deviation `rotation_jitter` (1 %), as the A1's motor is not
   regulated tightly.  The start flag marks the first sample of each rotation (A1 angle 0°).
 * **Samples** at a constant `sample_rate_hz` (≈ 2000/s in SCAN mode: ≈ 267 per rotation at
-  7.5 Hz).  The reported angle has Gaussian jitter `angle_jitter_deg`; A1 angles increase
-  clockwise seen from above.
+  7.5 Hz; `set_sample_rate` switches it, as the emulator's express scan modes do).  The
+  reported angle has Gaussian jitter `angle_jitter_deg`; A1 angles increase clockwise seen
+  from above.  With `advance(parallax_deg=…)` a sample looks along turret − parallax(range)
+  (the A1's optics, which its express capsules leave to the host to correct).
 * **Rays**: β = A1 angle − `azimuth_deg`; the ray I(β) = (−cos β, sin β, 0) of the LIDAR frame
   (backend.geometry).  Rays that meet the rig's mirror (:class:`backend.geometry.MirrorModel`
   of the scene's :class:`~backend.geometry.Mount`) are reflected there; the measured length is
@@ -39,6 +41,7 @@ RANGE_MIN_M = 0.15
 RANGE_MAX_M = 12.0
 GRAZING_START_DEG = 70.0
 PARALLAX_BINS = 720  # turret-angle bins of the parallax learnt from the previous rotation
+PARALLAX_TOLERANCE_DEG = 0.05  # a guess off by more: that sample is cast again
 
 
 @dataclass
@@ -65,6 +68,15 @@ class A1Samples:
     def __getitem__(self, index) -> "A1Samples":
         return A1Samples(self.t[index], self.start_flag[index], self.quality[index], self.angle_q6[index],
                          self.distance_q2[index])
+
+    def without_low_quality(self, min_quality: int) -> "A1Samples":
+        """These samples with the returns of quality below `min_quality` made no-returns
+        (distance 0, quality 0), as the A1 reports a missed return; the rest unchanged."""
+        weak = (self.quality < min_quality) & (self.distance_q2 > 0)
+        if not weak.any():
+            return self
+        return A1Samples(self.t, self.start_flag, np.where(weak, 0, self.quality).astype(np.uint8), self.angle_q6,
+                         np.where(weak, 0, self.distance_q2).astype(np.uint16))
 
     @classmethod
     def concatenate(cls, parts: list["A1Samples"]) -> "A1Samples":
@@ -111,8 +123,11 @@ def mirror_rays(mirror: MirrorModel, alpha_rad: np.ndarray, beta_rad: np.ndarray
 class A1Model:
     """One simulated A1.  `advance(t_end, …)` returns the samples measured up to t_end."""
 
-    def __init__(self, spec: LidarSpec, rng: np.random.Generator):
+    def __init__(self, spec: LidarSpec, rng: np.random.Generator, rig=None):
+        """`rig`: a :class:`backend.sim.rig_errors.PerturbedRig` whose mirror the rays meet
+        (None: the nominal mirror of the mount)."""
         self.spec = spec
+        self.rig = rig
         # One stream per random quantity, each drawn once per sample (or rotation) in order, so
         # the samples depend on simulated time only — not on how it is cut into steps.
         self._rng_period, self._rng_drop, self._rng_range, self._rng_angle = rng.spawn(4)
@@ -172,9 +187,10 @@ class A1Model:
         `alpha_deg_at(times)` gives the mirror tilt in degrees at each sample's time.
         `parallax_deg(distance_m)`, if given, is the angle between the turret and the bearing
         of a return at that distance (the A1's optics): each sample is then measured along
-        turret − parallax and its reported angle is that bearing. The parallax is taken from
-        what the previous rotation saw at that turret angle (0.5° bins), so one cast a sample
-        does; the bearing and the distance always belong together.
+        turret − parallax and its reported angle is that bearing. The parallax is guessed from
+        what the previous rotation saw at that turret angle (0.5° bins) and the samples whose
+        guess was off by more than PARALLAX_TOLERANCE_DEG are cast again, so a static scene
+        costs about one cast a sample; the bearing and the distance always belong together.
         """
         times, angles, start = self.timing(t_end)
         n = times.size
@@ -185,21 +201,21 @@ class A1Model:
         if parallax_deg is not None:
             if self._parallax is None:
                 self._parallax = np.full(PARALLAX_BINS, float(parallax_deg(np.array([2.0]))[0]))
-            bins = (angles * (PARALLAX_BINS / 360.0)).astype(np.int64) % PARALLAX_BINS
-            angles = np.remainder(angles - self._parallax[bins], 360.0)
+            turret = angles
+            bins = (turret * (PARALLAX_BINS / 360.0)).astype(np.int64) % PARALLAX_BINS
+            guess = self._parallax[bins]
+            angles = np.remainder(turret - guess, 360.0)
         path, cos_inc = self._cast(angles, alpha, scene, mount, pose)
         if parallax_deg is not None:
-            self._parallax[bins] = parallax_deg(np.where(np.isfinite(path), path, 0.0))
+            found = parallax_deg(np.where(np.isfinite(path), path, 0.0))
+            redo = np.abs(found - guess) > PARALLAX_TOLERANCE_DEG
+            if redo.any():
+                angles[redo] = np.remainder(turret[redo] - found[redo], 360.0)
+                path[redo], cos_inc[redo] = self._cast(angles[redo], alpha[redo], scene, mount, pose)
+                found[redo] = parallax_deg(np.where(np.isfinite(path[redo]), path[redo], 0.0))
+            self._parallax[bins] = found
 
-        grazing_cos = math.cos(math.radians(GRAZING_START_DEG))
-        p_drop = spec.dropout_rate + np.clip((grazing_cos - cos_inc) / grazing_cos, 0.0, 1.0)
-        dropped = (~np.isfinite(path)) | (path > RANGE_MAX_M) | (path < RANGE_MIN_M) | (self._rng_drop.random(n) < p_drop)
-
-        finite = np.where(dropped, 1.0, path)
-        sigma = spec.range_noise * np.where(finite <= 1.5, 0.0005, 0.005 * finite)
-        measured = finite + sigma * self._rng_range.standard_normal(n)
-        distance_q2 = np.where(dropped, 0, np.clip(np.round(measured * 4000.0), 1, 0xFFFF)).astype(np.uint16)
-        quality = np.where(dropped, 0, np.clip(np.round(10 + 37 * cos_inc * (1 - finite / RANGE_MAX_M)), 1, 47))
+        distance_q2, quality = self.measure(path, cos_inc)
 
         reported = angles + spec.angle_jitter_deg * self._rng_angle.standard_normal(n)
         if parallax_deg is None:
@@ -209,13 +225,34 @@ class A1Model:
             angle_q6 = (np.round(reported * 64.0).astype(np.int64) % (360 * 64)).astype(np.uint16)
         return A1Samples(times, start, quality.astype(np.uint8), angle_q6, distance_q2)
 
+    def measure(self, path: np.ndarray, cos_inc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What the A1 reports for true path lengths and incidences: (distance q2, quality),
+        with dropouts, range noise and the 0.25 mm quantisation."""
+        spec, n = self.spec, path.size
+        grazing_cos = math.cos(math.radians(GRAZING_START_DEG))
+        p_drop = spec.dropout_rate + np.clip((grazing_cos - cos_inc) / grazing_cos, 0.0, 1.0)
+        with np.errstate(invalid="ignore"):
+            dropped = (~np.isfinite(path)) | (path > RANGE_MAX_M) | (path < RANGE_MIN_M) | (self._rng_drop.random(n) < p_drop)
+        finite = np.where(dropped, 1.0, path)
+        sigma = spec.range_noise * np.where(finite <= 1.5, 0.0005, 0.005 * finite)
+        measured = finite + sigma * self._rng_range.standard_normal(n)
+        distance_q2 = np.where(dropped, 0, np.clip(np.round(measured * 4000.0), 1, 0xFFFF)).astype(np.uint16)
+        quality = np.where(dropped, 0, np.clip(np.round(10 + 37 * cos_inc * (1 - finite / RANGE_MAX_M)), 1, 47))
+        return distance_q2, quality
+
+    def cast(self, angles_deg, alpha_rad, scene: Scene, mount: Mount, pose=(0.0, 0.0, 0.0)):
+        """(path length, |cos incidence|) of rays at A1 angles (degrees) and true mirror tilt
+        α (radians), no noise: the truth a measurement is compared with."""
+        return self._cast(np.asarray(angles_deg, dtype=np.float64), alpha_rad, scene, mount, pose)
+
     def _cast(self, angles, alpha, scene: Scene, mount: Mount, pose):
         """(path length, |cos incidence|) of rays at A1 angles `angles` (degrees), mirror tilt
-        `alpha` (radians)."""
+        `alpha` (radians; the true tilt: rig errors are applied by the caller)."""
         n = angles.size
         beta = np.radians(np.remainder(angles - self.spec.azimuth_deg + 180.0, 360.0) - 180.0)
         mirror = mount.mirror
-        on_mirror, to_mirror, reflected = mirror_rays(mirror, alpha, beta)
+        rays = mirror_rays if self.rig is None else self.rig.mirror_rays
+        on_mirror, to_mirror, reflected = rays(mirror, alpha, beta)
         incident = np.stack((-np.cos(beta), np.sin(beta), np.zeros(n)), axis=-1)
         # Ray start and direction in the LIDAR frame: the mirror point for reflected rays.
         origin_l = np.where(on_mirror[:, None], to_mirror[:, None] * incident, 0.0)
