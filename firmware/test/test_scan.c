@@ -1,6 +1,7 @@
 /* test_scan.c — window selection, planar chunks, settle rule and sweep pace. */
 #include <string.h>
 
+#include "board.h"
 #include "check.h"
 #include "config.h"
 #include "fake_hal.h"
@@ -288,6 +289,76 @@ static void test_reconfigure_mid_window(void)
     CHECK(slices >= 3);
 }
 
+/* After lost bytes the A1 parser can hand out a few misaligned samples whose fake angles
+ * follow each other (rplidar.h), so a run of them passes the angle track: in the window
+ * while the A1 is before it (the slice then held the rotation from there on: betas from
+ * -140 deg on simavr), or past it (the window went by unmeasured). Seeded: every rotation
+ * gets one such run at a random point before the window, alternately in and past it. */
+static uint32_t garbage_rand;
+static uint32_t next_garbage(uint32_t n)
+{
+    garbage_rand = garbage_rand * 1103515245u + 12345u;
+    return (garbage_rand >> 8) % n;
+}
+
+static void test_garbage_run_before_the_window(void)
+{
+    const uint32_t spr = 267;
+    scan_config c;
+    uint32_t seed;
+    for (seed = 1; seed <= 8; seed++) {
+        int i, slices = 0, bad = 0, gaps = 0, prev_rot = -1, rot = -1;
+        int32_t at = 0, garbage = 0;
+        garbage_rand = seed;
+        config_defaults(&c);
+        start(&c);
+        while (a1_t_us < 12 * 133333u) {
+            rplidar_sample s;
+            int16_t beta;
+            s.angle_q6 = (uint16_t)((uint32_t)a1_i * 23040u / spr % 23040u);
+            s.distance_q2 = (uint16_t)(4 * (s.angle_q6 / 2));
+            s.quality = 15;
+            s.start = (a1_i % spr) == 0;
+            beta = scan_beta_q6(s.angle_q6);
+            if (sc.rotation != rot) {        /* a new rotation: where its garbage run goes */
+                rot = sc.rotation;
+                at = -150 * 64 + (int32_t)next_garbage(110 * 64);          /* -150 .. -40 deg */
+                garbage = (rot & 1) ? -19 * 64 + (int32_t)next_garbage(38 * 64)   /* in */
+                                    : 25 * 64 + (int32_t)next_garbage((uint32_t)(at + 175 * 64 - 25 * 64));
+            }
+            if (rot > 0 && at && beta >= at) {
+                int k;
+                for (k = 0; k < 3; k++) {    /* three fake samples, 0.5 deg apart */
+                    rplidar_sample g = s;
+                    g.angle_q6 = (uint16_t)((garbage + 32 * k + 23040 + MIRROR_AZIMUTH_Q6) % 23040);
+                    g.distance_q2 = 4 * 777;
+                    scan_feed(&sc, &g, a1_t_us / 1000);
+                }
+                at = 0;
+            }
+            scan_feed(&sc, &s, a1_t_us / 1000);
+            drain();
+            a1_i++;
+            a1_t_us += 133333u / spr;
+        }
+        for (i = 0; i < n_recs; i++) {
+            int j;
+            if (recs[i].type != MSG_SCAN_SLICE)
+                continue;
+            for (j = 0; j < recs[i].n; j++)
+                if (recs[i].beta[j] < -1280 - 4 || recs[i].beta[j] > 1280 + 4 || recs[i].mm[j] == 777)
+                    bad++;
+            if (prev_rot >= 0 && recs[i].rotation != prev_rot + 1)
+                gaps++;
+            prev_rot = recs[i].rotation;
+            slices++;
+        }
+        CHECK_EQ(bad, 0);                    /* window samples only, no fake one */
+        CHECK_EQ(gaps, 0);                   /* every rotation measured its window */
+        CHECK(slices >= 10);
+    }
+}
+
 void test_scan(void)
 {
     test_default_rotations();
@@ -297,4 +368,5 @@ void test_scan(void)
     test_slow_sender();
     test_reconfigure_mid_window();
     test_lost_window_repeats_position();
+    test_garbage_run_before_the_window();
 }

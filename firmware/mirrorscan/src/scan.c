@@ -11,6 +11,8 @@
 #define DISTANCE_MAX_MM 16383
 /* the largest beta - beta_start whose rounded offset still fits 10 bits: 1023 * 8 + 3 */
 #define SPAN_MAX_Q6 (SCAN_OFFSET_MAX_Q3 * 8 + 3)
+/* a sample this far before the window's start is not the A1's jitter at its edge */
+#define BEFORE_WINDOW_MARGIN_Q6 64
 
 int16_t scan_beta_q6(uint16_t angle_q6)
 {
@@ -132,14 +134,33 @@ static void leave_window(scanner *s, uint32_t now_ms)
     if (!s->window_got)
         return;                      /* no sample arrived (LIDAR bytes lost): once more, or the sweep skips it */
     seal(s, FILL_SLICE, 0);
+    s->window_done = 1;
     sweep_advance(&s->sw);
     command_position(s, now_ms);
+}
+
+/* A sample well before the window while this rotation is in or past it, its slice not
+ * sealed: the phase was set by garbage (after lost bytes the A1 parser can run misaligned
+ * for a few samples whose fake angles follow each other, rplidar.h), and the A1 is back
+ * on its track before the window. Drop what was collected and measure the window when the
+ * A1 really gets there (otherwise the slice held the rotation from -140 deg on, or the
+ * window went by unmeasured). */
+static void back_before_window(scanner *s)
+{
+    if (s->filling[FILL_SLICE] < SCAN_BLOCKS)
+        s->blocks[s->filling[FILL_SLICE]].state = BLOCK_FREE;
+    s->filling[FILL_SLICE] = SCAN_BLOCKS;
+    s->phase = PHASE_AHEAD;
+    s->use_window = 0;
+    s->window_got = 0;
+    s->slice_part = 0;
 }
 
 static void begin_rotation(scanner *s)
 {
     s->phase = PHASE_AHEAD;
     s->use_window = 0;
+    s->window_done = 0;
     s->slice_part = 0;
     s->chunk = 0;
     s->planar_now = s->cfg.planar_every && (s->rotation % s->cfg.planar_every) == 0;
@@ -203,6 +224,9 @@ void scan_feed(scanner *s, const rplidar_sample *sample, uint32_t now_ms)
     s->prev_beta_q6 = beta;
 
     raw = beta < s->win_min_q6 ? PHASE_AHEAD : (beta <= s->win_max_q6 ? PHASE_IN : PHASE_PAST);
+    if (s->phase != PHASE_AHEAD && !s->window_done && s->slice_part <= 1
+        && (int32_t)beta < (int32_t)s->win_min_q6 - BEFORE_WINDOW_MARGIN_Q6)
+        back_before_window(s);
     if (raw > s->phase) {
         if (s->phase == PHASE_AHEAD)
             enter_window(s, now_ms);    /* also for an empty window: the settle rule */

@@ -72,6 +72,7 @@ typedef struct {
     uint8_t use_window;       /* settled when the window began               */
     uint8_t window_got;       /* a sample of this window was kept            */
     uint8_t slice_part;       /* parts of this rotation's window so far      */
+    uint8_t window_done;      /* this rotation's slice is sealed             */
     uint8_t planar_now;       /* this rotation is a planar one               */
     uint8_t chunk;
     uint8_t filling[2];       /* FILL_*: block index or SCAN_BLOCKS (none)   */
