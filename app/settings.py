@@ -44,6 +44,13 @@ class Settings:
     def set_auto_reconnect(self, on: bool) -> None:
         self._q.setValue("links/auto_reconnect", bool(on))
 
+    def refuse_unsecured(self) -> bool:
+        """Robots the terminal holds no link key for are refused (docs/security.md)."""
+        return self._bool("links/refuse_unsecured", False)
+
+    def set_refuse_unsecured(self, on: bool) -> None:
+        self._q.setValue("links/refuse_unsecured", bool(on))
+
     # -- window ------------------------------------------------------------------------------
     def geometry(self) -> QtCore.QByteArray | None:
         return self._bytes("window/geometry")

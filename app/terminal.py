@@ -63,6 +63,8 @@ class Terminal(QtCore.QObject):
         self.robots: dict[str, Robot] = {}
         self.selected: str = ""
         self.auto_reconnect = True
+        self.keys = None                 # backend.keystore.KeyStore: paired robots' link keys
+        self.refuse_unsecured = False    # robots without a key are refused (docs/security.md)
         self.mount: Mount | None = None  # None: the link's own rig (the simulator's) or the default
         # The robot profile: `profile` (--robot-profile) for every robot; `default_profile`
         # (the settings) for robots whose link does not know its robot (not sim://).
@@ -110,7 +112,8 @@ class Terminal(QtCore.QObject):
             session = None
             try:
                 session = self.gateway.connect(uri, mount=mount, profile=profile, default_profile=default_profile,
-                                               start=False, **options)
+                                               start=False, keys=self.keys, refuse_unsecured=self.refuse_unsecured,
+                                               **options)
                 # Subscribe before the link starts, so the log misses nothing (boot config …).
                 session.events.subscribe(lambda event, n=session.name: self.bridge.post_event(n, event))
                 for hook in list(self.session_hooks):

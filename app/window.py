@@ -26,10 +26,12 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from app.frames import LUTS, FrameSettings
 from app.gamepad import GamepadPoller, open_reader
+from app.link_keys import LinkKeysControl
 from app.quit_signals import QuitSignals
 from app.recording_control import RecordingControl
 from app.settings import Settings
 from app.terminal import Terminal
+from backend.keystore import KeyStore
 from backend.links import DEFAULT_URI, LinkError, LinkState
 from backend.links.discovery import list_ports
 from backend.protocol import ErrorCode, ScanConfig
@@ -118,7 +120,7 @@ def colour_legend(color_by: str, settings: FrameSettings) -> tuple[np.ndarray, s
 
 class MainWindow(QtWidgets.QMainWindow):
     def __init__(self, terminal: Terminal | None = None, settings: Settings | None = None,
-                 gamepad_reader=open_reader):
+                 gamepad_reader=open_reader, keys: KeyStore | None = None):
         super().__init__()
         self.setWindowTitle("mirrorscan terminal")
         self.terminal = terminal or Terminal(parent=self)
@@ -191,6 +193,10 @@ class MainWindow(QtWidgets.QMainWindow):
         view_menu.addAction("Reset layout", self._default_layout)
         robot_menu = self.menuBar().addMenu("&Robot")
         self.calibrate_action = robot_menu.addAction("Calibrate rig…", self.open_calibration)
+        self.link_keys = LinkKeysControl(self.terminal, keys or KeyStore(), self.settings, parent=self,
+                                         ports=lambda: [p.device for p in list_ports(include_sim=False)])
+        robot_menu.addAction(self.link_keys.action)
+        self.link_keys.message.connect(lambda kind, text: self.log.add(None, kind, text))
 
         self.mode_status = QtWidgets.QLabel("IDLE")
         fix_size(self.mode_status, "MANUAL", pad_x=8, pad_y=2)  # its style: padding 2px 8px
@@ -435,6 +441,8 @@ class MainWindow(QtWidgets.QMainWindow):
         snap = frame.snapshot
         style, text = link_text(snap.link_state, snap.since_last_frame_s, snap.link_detail)
         self.connection.show_state(style, text)
+        if not snap.stats.link_secured:  # prominently, next to the link state (docs/security.md)
+            text += " · ⚠ link not secured"
         show_status(self.link_status, f"{snap.name}: {text}")
         self._show_config(frame.robot, snap)
         if snap.t > self._mode_event_t:  # never an older mode over one a transition showed (a

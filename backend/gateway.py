@@ -35,16 +35,20 @@ class Gateway:
     def connect(self, uri: str, *, name: str | None = None, mount: Mount | None = None,
                 profile: RobotProfile | None = None, default_profile: RobotProfile | None = None,
                 capacity: int = DEFAULT_CAPACITY, start: bool = True,
-                perception_period_s: float | None = None, **link_options) -> RobotSession:
+                perception_period_s: float | None = None, keys=None, refuse_unsecured: bool = False,
+                **link_options) -> RobotSession:
         """Open the link for `uri` (LinkError, one line, on a bad URI or missing port) and
         return its session, started unless `start=False` (then call `session.start()` after
         setting up e.g. a capture or `session.link.stop_at`). `profile`: the robot's
-        (None: the link's own — a simulator's scene —, else `default_profile`, else the demo's)."""
+        (None: the link's own — a simulator's scene —, else `default_profile`, else the demo's).
+        `keys`, `refuse_unsecured`: the link keys (backend.keystore.KeyStore) and whether a robot
+        without one is refused (RobotSession; docs/security.md)."""
         link = open_link(uri, **link_options)
         session = RobotSession(link, mount=mount, profile=profile, default_profile=default_profile, name=self._unique_name(name or uri), capacity=capacity,
                                hub=self.hub if link.hub_capable else None,
                                perception_period_s=perception_period_s or self.perception_period_s,
-                               perception_idle_period_s=self.perception_idle_period_s)
+                               perception_idle_period_s=self.perception_idle_period_s,
+                               keys=keys, refuse_unsecured=refuse_unsecured)
         if start:
             session.start()  # raises LinkError before the session is registered
         with self._lock:

@@ -38,7 +38,7 @@ from backend import protocol as p
 from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
 from backend.geometry import MoveDirection, Mount, to_odom
 from backend.perception import Perception, PerceptionResult, with_planar
-from backend.links import Link, LinkState
+from backend.links import Link, LinkError, LinkState
 from backend.links.base import StreamLink
 from backend.loss_bursts import LossBurstDetector
 from backend.points import KIND_MIRRORED, PointBuffer, PointSet, Scan
@@ -64,6 +64,7 @@ _Q6 = math.pi / (180.0 * 64.0)  # 1/64 degree → radians
 _Q6_F32 = np.float32(_Q6)
 _MM_F32 = np.float32(0.001)
 _U32_LE = np.dtype("<u4")
+SECURE_SPACING_S = 0.010        # SECURE frames this far apart: the MCU opens one at a time (docs/security.md)
 _TIMER_SLACK_S = 1e-6           # link clocks advance in float steps of 0.01: 0.6 may be 0.59999…
 # Bytes a plain SCAN_SLICE frame costs besides its samples: framing (8) + slice header (10).
 _SLICE_FRAME_OVERHEAD = p.PLAIN_OVERHEAD + p.ScanSlice._HEADER.size
@@ -275,7 +276,7 @@ class RobotSession:
                  capacity: int = DEFAULT_CAPACITY, *, hub=None,
                  perception_period_s: float = PERCEPTION_PERIOD_S,
                  perception_idle_period_s: float | None = None, profile: RobotProfile | None = None,
-                 default_profile: RobotProfile | None = None, keys=None):
+                 default_profile: RobotProfile | None = None, keys=None, refuse_unsecured: bool = False):
         """`hub`: a `backend.links.hub.LinkHub` to start the link on instead of its own thread.
         `perception_period_s`: perception runs at least this often, and on new slices at most
         twice per period (default 0.1 s: 10–20 Hz); a fleet gateway may take e.g. 1 s.
@@ -290,7 +291,8 @@ class RobotSession:
         robot's. `mount` overrides its rig.
         `keys`: a `backend.keystore.KeyStore`; if it holds a key for this robot (by name) the
         link is secured (docs/security.md): commands sealed, uplink opened, plain frames of a
-        keyed robot refused (scans excepted: the firmware sends them plain)."""
+        keyed robot refused (scans excepted: the firmware sends them plain).
+        `refuse_unsecured`: `start()` refuses a robot without a key (LinkError, one line)."""
         if not perception_period_s > 0:
             raise ValueError("perception_period_s must be positive")
         if perception_idle_period_s is not None and not perception_idle_period_s > 0:
@@ -314,6 +316,9 @@ class RobotSession:
         self._new_mount: Mount | None = None   # set_mount() → switched on the link thread
         self._new_profile: RobotProfile | None = None   # set_profile() → likewise
         self.link_security = keys.endpoint(self.name) if keys is not None else None
+        self.refuse_unsecured = refuse_unsecured
+        self._secure_queue: collections.deque = collections.deque()  # commands waiting for SECURE_SPACING_S
+        self._secure_next_t = -math.inf
         self._decoder = p.Decoder(open_secure=self.link_security.open if self.link_security else None)
         # a port another program also reads loses frames in bursts (serial, tcp bridges)
         self._loss_bursts = LossBurstDetector() if isinstance(link, StreamLink) else None
@@ -392,6 +397,9 @@ class RobotSession:
     # -- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
         """Open the link and start its thread, or put it on the hub (LinkError if it cannot be opened)."""
+        if self.refuse_unsecured and self.link_security is None:
+            raise LinkError(f"refused: {self.name} is not paired (link not secured); pair it "
+                            f"(Robot → Link keys…, or mirrorscan pair) or allow unsecured robots")
         if self.hub is not None:
             self.link.start(self, hub=self.hub)
         else:
@@ -634,6 +642,7 @@ class RobotSession:
         (a `LinkHub` ticks the session then instead of every period; a link thread ignores it)."""
         self._now = t
         self._switch_mount()
+        self._send_spaced(t)
         if t + _TIMER_SLACK_S >= self._next_perception_t:  # the floor, when no slices come
             if self.hub is not None:
                 self._next_perception_t = math.inf  # until the deferred update has run
@@ -914,13 +923,31 @@ class RobotSession:
     # -- output -----------------------------------------------------------------------------
     def _send(self, message) -> None:
         with self._send_lock:
-            if self.link_security is not None:
-                message = self.link_security.seal(message, self._encoder.seq)
-            frame = self._encoder.encode(message)
-            self.link.write(frame)
-            capture = self._capture
-            if capture is not None and not capture.write(TX, self.link.clock(), frame):
-                self._capture_failed(capture)
+            if self.link_security is not None:  # SECURE frames spaced (docs/security.md "Spacing")
+                now = self.link.clock()
+                if (self._secure_queue or now < self._secure_next_t) and not isinstance(message, p.EStop):
+                    if isinstance(message, (p.Drive, p.Heartbeat)):  # the newest one only: never a stale DRIVE
+                        kept = [m for m in self._secure_queue if type(m) is not type(message)]
+                        self._secure_queue = collections.deque(kept)
+                    self._secure_queue.append(message)  # the next tick sends it
+                    return
+                self._secure_next_t = now + SECURE_SPACING_S
+            self._write(message)
+
+    def _send_spaced(self, t: float) -> None:
+        with self._send_lock:
+            if self._secure_queue and t + _TIMER_SLACK_S >= self._secure_next_t:
+                self._secure_next_t = t + SECURE_SPACING_S
+                self._write(self._secure_queue.popleft())
+
+    def _write(self, message) -> None:  # under _send_lock
+        if self.link_security is not None:
+            message = self.link_security.seal(message, self._encoder.seq)
+        frame = self._encoder.encode(message)
+        self.link.write(frame)
+        capture = self._capture
+        if capture is not None and not capture.write(TX, self.link.clock(), frame):
+            self._capture_failed(capture)
 
     def _event(self, kind: str, text: str, t: float | None = None, **data) -> None:
         self.events.publish(Event(self.link.clock() if t is None else t, kind, text, data))
