@@ -25,6 +25,7 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "view3d": ("bench.b_view3d", "3D view frame rate and GUI-thread stall while streaming (Xvfb)"),
     "cpu": ("bench.b_cpu", "Terminal CPU while streaming and while nothing changes (Xvfb)"),
     "startup": ("bench.b_startup", "Terminal start-up: launch → window shown → first live points"),
+    "aead": ("bench.b_aead", "Keyed link in the gateway: frames/s opened and sealed vs unsecured"),
     "gateway": ("bench.b_gateway", "Gateway scale: robots at full link rate per gateway process"),
     "recording": ("bench.b_recording", "MCAP recording cost: CPU per robot at full link rate, with vs without"),
     "accuracy": ("bench.b_accuracy", "Accuracy over the scan window vs the paper's 96–99.5 %, before/after calibration"),
