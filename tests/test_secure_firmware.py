@@ -180,3 +180,39 @@ def test_forgetting_over_usb_leaves_the_robot_unkeyed(firmware_elf):
     assert stored == bytes(32) or stored is None
     assert any(isinstance(m, wire.Heartbeat) for m in msgs)  # plain again
     assert plain.stats.secure_frames_unverified == 0
+
+
+def test_secure_frames_back_to_back_overflow_the_ring_and_spaced_ones_do_not(firmware_elf):
+    """Why the session spaces SECURE frames (backend/session.py SECURE_SPACING_S, docs/security.md
+    "Spacing"): while the firmware opens one (2 ms, most of the CPU taken by the soft UART's
+    byte receiver), the bytes behind it wait in the 64-byte ring. Six DRIVEs back to back
+    (198 B) overflow it; the same six 10 ms apart all open, with the A1 streaming both times."""
+    from backend.sim import load_scene
+
+    def run(gap_s: float) -> tuple[int, int]:
+        key = random.Random(8).randbytes(32)
+        rig = FirmwareRig(firmware_elf, load_scene("demo"), seed=4, eeprom=robot_eeprom(key, 3))
+        gw = Gateway(key, epoch=3)
+        try:
+            gw.feed([UartTx(0, rig.step(0.3))])
+            frames = [gw.sealed(wire.Drive(100 + k, 0, wire.DriveMode.MANUAL)) for k in range(6)]
+            if gap_s == 0:
+                rig.downlink(b"".join(frames))
+            else:
+                for f in frames:
+                    rig.downlink(f)
+                    gw.feed([UartTx(0, rig.step(gap_s))])
+            gw.feed([UartTx(0, rig.step(0.6))])
+            rig.harness.memory()
+            at = _symbol(firmware_elf, "softuart_lost") - RAM_START
+            overflows = int.from_bytes(rig.harness.sram[at:at + 2], "little")
+        finally:
+            rig.close()
+        return overflows, gw.of(wire.LinkSecurity)[-1].accepted
+
+    overflows, accepted = run(0.0)
+    print(f"back to back: {overflows} ring overflows, {accepted} of 6 opened")
+    assert overflows > 0 and accepted < 6
+    overflows, accepted = run(0.010)
+    print(f"10 ms apart: {overflows} ring overflows, {accepted} of 6 opened")
+    assert overflows == 0 and accepted >= 5  # the soft UART may corrupt one (a CRC error)
