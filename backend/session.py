@@ -675,6 +675,8 @@ class RobotSession:
             self._event("link", f"no frame from the robot for {SILENCE_LOST_S:.1f} s", t=t)
             self.arbiter.link_lost(t, "robot silent")
         due = min(self._next_heartbeat_t, self._next_drive_t, self._next_perception_t)
+        if self._secure_queue:
+            due = min(due, self._secure_next_t)
         retry = self._config_retry
         if retry is not None:
             due = min(due, retry[2] + CONFIG_RETRY_S)
@@ -934,16 +936,21 @@ class RobotSession:
     # -- output -----------------------------------------------------------------------------
     def _send(self, message) -> None:
         with self._send_lock:
+            queued = False
             if self.link_security is not None:  # SECURE frames spaced (docs/security.md "Spacing")
                 now = self.link.clock()
                 if (self._secure_queue or now < self._secure_next_t) and not isinstance(message, p.EStop):
                     if isinstance(message, (p.Drive, p.Heartbeat)):  # the newest one only: never a stale DRIVE
                         kept = [m for m in self._secure_queue if type(m) is not type(message)]
                         self._secure_queue = collections.deque(kept)
-                    self._secure_queue.append(message)  # the next tick sends it
-                    return
-                self._secure_next_t = now + SECURE_SPACING_S
-            self._write(message)
+                    self._secure_queue.append(message)  # a tick at _secure_next_t sends it
+                    queued = True
+                else:
+                    self._secure_next_t = now + SECURE_SPACING_S
+            if not queued:
+                self._write(message)
+                return
+        self._tick_soon()  # a sleeping link learns the new due time
 
     def _send_spaced(self, t: float) -> None:
         with self._send_lock:

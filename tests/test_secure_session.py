@@ -60,8 +60,12 @@ def _opened(key: bytes, written) -> list:
 def test_secure_commands_are_spaced_and_none_is_lost_or_stale(keyed):
     session, key, clock, written = keyed
     cfg = wire.ScanConfig(-1000, 1000, 0, 700, 100, 20, 2, 0)
+    ticks = []
+    session.link.request_tick = lambda: ticks.append(clock["t"])  # a sleeping link is woken
     session.request(wire.MsgType.TELEMETRY)  # goes at once
+    assert not ticks
     session.set_config(cfg)  # the same instant: waits
+    assert ticks == [1.0]
     session._send(wire.Drive(100, 0, wire.DriveMode.MANUAL))
     session._send(wire.Drive(200, 0, wire.DriveMode.MANUAL))  # a newer setpoint replaces it
     assert len(written) == 1
