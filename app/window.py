@@ -472,7 +472,7 @@ class MainWindow(QtWidgets.QMainWindow):
         s = snap.stats
         values = {
             "link": f"{snap.name} — {snap.link_state.value}",
-            "security": security_text(s.link_secured, s.link_accepted, s.link_refused),
+            "security": security_text(s.link_secured, s.link_accepted, s.link_refused, s.robot_refused),
             "samples": f"{s.samples_per_s:,.0f}",
             "lidar": f"{s.lidar_mode} · {s.lidar_samples_per_s:,.0f} samples/s" if s.lidar_mode else "—",
             "slices": f"{s.slices_per_s:.1f}",

@@ -166,6 +166,7 @@ class SessionStats:
     link_secured: bool = False       # the robot is paired: "link not secured" otherwise
     link_accepted: int = 0           # authenticated frames from the robot
     link_refused: dict = field(default_factory=dict)  # frames refused, by reason (security.REASONS)
+    robot_refused: dict = field(default_factory=dict)  # the robot's own count of our frames it refused (LINK_SECURITY)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -338,6 +339,7 @@ class RobotSession:
         self._pose = (0.0, 0.0, 0.0)
         self._alpha_move = MoveDirection()  # the servo's last move, for a calibrated dead-band
         self._telemetry: p.Telemetry | None = None
+        self._robot_link: p.LinkSecurity | None = None   # the robot's counts of the downlink
         self._robot_state = 0
         self._config_applied: p.ScanConfig | None = None
         self._config_applied_id: int | None = None
@@ -391,6 +393,7 @@ class RobotSession:
             p.ConfigApplied: self._on_config_applied,
             p.Heartbeat: self._on_heartbeat,
             p.Telemetry: self._on_telemetry,
+            p.LinkSecurity: self._on_link_security,
             p.Odometry: self._on_odometry,
             p.Error: self._on_error,
         }
@@ -833,6 +836,10 @@ class RobotSession:
             self._telemetry = m
         self._set_robot_state(m.state, t)
 
+    def _on_link_security(self, m: p.LinkSecurity, t: float) -> None:
+        with self._lock:
+            self._robot_link = m
+
     def _on_odometry(self, m: p.Odometry, t: float) -> None:
         self._pose = (m.x_mm / 1000.0, m.y_mm / 1000.0, m.heading_mrad / 1000.0)
         last, self._odometry = self._odometry, m
@@ -977,6 +984,7 @@ class RobotSession:
             latency = np.array(self._latency_ms, dtype=float)
             verdict = np.array(self._verdict_ms, dtype=float)
             rate = list(self._rate)
+            robot_link = self._robot_link
         p50, p99 = np.percentile(latency, [50, 99]) if len(latency) else (0.0, 0.0)
         v50, v99 = np.percentile(verdict, [50, 99]) if len(verdict) else (0.0, 0.0)
         now = self._now
@@ -1005,6 +1013,8 @@ class RobotSession:
             link_accepted=self.link_security.stats.accepted if self.link_security else 0,
             link_refused={k: v for k, v in self.link_security.stats.as_dict().items() if k != "accepted"}
             if self.link_security else {},
+            robot_refused={} if robot_link is None else {
+                k: getattr(robot_link, k) for k in ("bad_tag", "replayed", "too_old", "unsecured")},
         )
 
     @property

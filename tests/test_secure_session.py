@@ -139,3 +139,23 @@ def test_refusing_unsecured_robots_is_one_clear_line(tmp_path):
     assert friend.link.wait(timeout=30)
     friend.stop()
     assert friend.stats().link_accepted > 5
+
+
+def test_the_robots_own_refusals_reach_the_session(tmp_path):
+    """Counted on both sides: the keyed robot's LINK_SECURITY (its refusals of downlink frames)
+    is in the session's stats next to the session's own."""
+    store = KeyStore(tmp_path / "keys.json")
+    key = generate_key()
+    store.store("r", key)
+    session = RobotSession(open_link(f"sim://demo?key={key.hex()}&speed=max"), name="r", keys=store)
+    attacker = wire.Encoder()
+    session.link.stop_at = 2.5
+    session.start()
+    for _ in range(5):  # plain DRIVEs written to the port next to the session's frames
+        session.link.write(attacker.encode(wire.Drive(300, 0, wire.DriveMode.MANUAL)))
+    assert session.link.wait(timeout=60)
+    session.stop()
+    stats = session.stats()
+    assert stats.link_secured and sum(stats.link_refused.values()) == 0
+    assert stats.robot_refused["unsecured"] == 5
+    assert stats.robot_refused["bad_tag"] == stats.robot_refused["replayed"] == 0

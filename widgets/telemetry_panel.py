@@ -33,12 +33,21 @@ PLOT_PERIOD_S = 1.0
 repaint re-composes the whole window, and a minute-long trend does not need more."""
 
 
-def security_text(secured: bool, accepted: int, refused: dict) -> str:
-    """The "Link security" row: a lock and the frames refused, or the warning."""
+def _by_reason(counts: dict) -> str:
+    total = sum(counts.values())
+    reasons = ", ".join(f"{k} {v:,}" for k, v in counts.items() if v)
+    return f"{total:,} refused" + (f" ({reasons})" if reasons else "")
+
+
+def security_text(secured: bool, accepted: int, refused: dict, robot_refused: dict | None = None) -> str:
+    """The "Link security" row: a lock and the frames refused by reason — ours of the robot's
+    frames, and the robot's of ours (its LINK_SECURITY) — or the warning."""
     if not secured:
         return "⚠ link not secured (mirrorscan pair)"
-    bad = sum(refused.values())
-    return f"🔒 secured · {accepted:,} authenticated · {bad:,} refused"
+    text = f"🔒 secured · {accepted:,} authenticated · {_by_reason(refused)}"
+    if robot_refused:
+        text += f" · robot: {_by_reason(robot_refused)}"
+    return text
 
 
 class TelemetryPanel(QtWidgets.QWidget):
