@@ -441,9 +441,8 @@ class MainWindow(QtWidgets.QMainWindow):
         snap = frame.snapshot
         style, text = link_text(snap.link_state, snap.since_last_frame_s, snap.link_detail)
         self.connection.show_state(style, text)
-        if not snap.stats.link_secured:  # prominently, next to the link state (docs/security.md)
-            text += " · ⚠ link not secured"
-        show_status(self.link_status, f"{snap.name}: {text}")
+        warn = "" if snap.stats.link_secured else "⚠ link not secured · "  # prominently (docs/security.md)
+        show_status(self.link_status, f"{snap.name}: {warn}{text}")
         self._show_config(frame.robot, snap)
         if snap.t > self._mode_event_t:  # never an older mode over one a transition showed (a
             # snapshot of the same link instant may predate it: the clock steps in 10 ms)

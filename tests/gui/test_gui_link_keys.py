@@ -127,7 +127,9 @@ def test_pairing_that_gets_no_answer_says_so_and_stores_nothing(qtbot, keyed_win
 def test_refuse_unsecured_robots_is_enforced_with_a_clear_message(qtbot, keyed_window, tmp_path):
     window, store, _ = keyed_window
     connect_sim(qtbot, window)  # sim://demo, no key
-    qtbot.waitUntil(lambda: window.link_status.text().endswith("⚠ link not secured"), timeout=5000)
+    qtbot.waitUntil(
+        lambda: "⚠ link not secured · connected" in window.link_status.text(), timeout=5000
+    )
     qtbot.waitUntil(
         lambda: "link not secured" in window.telemetry.values["security"].text(), timeout=5000
     )
