@@ -112,7 +112,8 @@ def _links_epilog() -> str:
     width = max(len(t.example) for t in SCHEMES.values())
     lines = [f"  {t.example:<{width}}  {t.what}" for t in SCHEMES.values()]
     return "\n".join(["link types (--link URI; options in the query, e.g. sim://demo?seed=2; docs/links.md):",
-                      *lines, "  a bare /dev/… or COMn is a serial port"])
+                      *lines, "  a bare /dev/… or COMn is a serial port",
+                      f"  {'zenoh://HOST:PORT/FLEET':<{width}}  the robots of a fleet on Zenoh (docs/fleet.md)"])
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -221,8 +222,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error("--goal only applies with --autonomous")
     if args.rt_priority is not None and not args.backend_process:
         parser.error("--rt-priority only applies with --backend-process")
-    if args.backend_process and (args.record or args.foxglove):
-        parser.error("--record and --foxglove need the backend in the terminal's process (not --backend-process)")
+    if args.headless and scheme.startswith("zenoh"):
+        parser.error("--headless runs one robot's pipeline; a fleet's robots are served by mirrorscan-gateway")
     if args.headless and args.backend_process:
         parser.error("--backend-process is for the terminal; the headless run is a backend process already")
     if not args.headless:
@@ -255,6 +256,13 @@ def link_problem(args) -> str | None:
     from backend.headless import UsageError, link_options
     from backend.links import LinkError, open_link
 
+    if scheme_of(args.link or "").startswith("zenoh"):  # a fleet (backend/fleet, docs/fleet.md)
+        from backend.fleet.client import parse_uri
+        try:
+            parse_uri(args.link)
+        except LinkError as exc:
+            return str(exc)
+        return None
     try:
         open_link(args.link or DEFAULT_URI, **link_options(args)).close()
     except (LinkError, UsageError) as exc:
