@@ -1,4 +1,4 @@
-"""Regenerate tests/vectors/frames.json from backend/protocol.py.
+"""Regenerate tests/vectors/frames.json from backend/protocol/.
 
     .venv/bin/python tests/vectors/make_vectors.py
 
