@@ -40,7 +40,6 @@ class Robot:
     session: object  # backend.session.RobotSession
     uri: str
     options: dict
-    requested: ScanConfig | None = None  # the last config this terminal sent
     user_closed: bool = False
 
     @property
@@ -270,7 +269,6 @@ class Terminal(QtCore.QObject):
         robot = self.current()
         if robot is None:
             return None
-        robot.requested = config
         return robot.session.set_config(config)
 
     def set_mount(self, upside_down: bool) -> None:

@@ -451,13 +451,11 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _show_config(self, robot_name: str, snap) -> None:
         config = snap.config
-        robot = self.terminal.robots.get(robot_name)
         if config.applied is not None and self._loaded_config_for != robot_name and not config.pending:
             self._loaded_config_for = robot_name
             self.scan_panel.load(config.applied)  # start editing from what the robot runs
-        clamped = sum(1 << i for i, n in enumerate(ScanConfig.FIELD_NAMES) if n in config.clamped)
         pending_id = max(config.pending) if config.pending else None
-        self.scan_panel.show_state(robot.requested if robot else None, config.applied, clamped,
+        self.scan_panel.show_state(config.requested, config.applied, config.clamped,
                                    pending_id=pending_id, applied_id=config.applied_id)
 
     def _show_telemetry(self, snap) -> None:

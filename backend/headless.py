@@ -101,7 +101,7 @@ def report(session: RobotSession, wall_s: float, duration_s: float) -> dict:
         "link_events": [{"t": round(e.t, 3), "text": e.text} for e in session.events.recent("link")],
         "config_applied": None if config.applied is None else {
             "config_id": config.applied_id,
-            "clamped": list(config.clamped),
+            "clamped": list(config.clamped.names()),
             **{name: int(getattr(config.applied, name)) for name in config.applied.FIELD_NAMES},
         },
         "events": dict(session.events.counts),

@@ -170,8 +170,9 @@ class SessionStats:
 class ConfigState:
     applied: p.ScanConfig | None             # what the robot last said it runs
     applied_id: int | None
-    clamped: tuple[str, ...]                 # fields the robot changed in that answer
+    clamped: p.ConfigField                   # fields the robot changed in that answer
     pending: dict[int, p.ScanConfig]         # sent, not yet echoed (config_id → requested)
+    requested: p.ScanConfig | None = None    # what that answer answers (None: the robot's own)
 
 
 @dataclass(frozen=True)
@@ -328,7 +329,8 @@ class RobotSession:
         self._robot_state = 0
         self._config_applied: p.ScanConfig | None = None
         self._config_applied_id: int | None = None
-        self._config_clamped: tuple[str, ...] = ()
+        self._config_clamped = p.ConfigField(0)
+        self._config_requested: p.ScanConfig | None = None
         self._config_pending: dict[int, p.ScanConfig] = {}
         self._next_config_id = 1
         # The newest CONFIG_SET and its retransmissions: a frame lost on a noisy Bluetooth link
@@ -776,13 +778,17 @@ class RobotSession:
         self._planar_rotation = None
 
     def _on_config_applied(self, m: p.ConfigApplied, t: float) -> None:
-        clamped = tuple(m.clamped_fields())
+        clamped = m.clamped.names()
         with self._lock:
             unchanged = (m.config_id, m.config) == (self._config_applied_id, self._config_applied)
             requested = self._config_pending.pop(m.config_id, None)
+            if requested is not None:
+                self._config_requested = requested
+            elif m.config_id != self._config_applied_id:  # the robot's own (boot) config
+                self._config_requested = None
             self._config_applied = m.config
             self._config_applied_id = m.config_id
-            self._config_clamped = clamped
+            self._config_clamped = m.clamped
         data = {"config_id": m.config_id, "clamped": list(clamped), "config": asdict(m.config)}
         if clamped:
             self._event("config", f"config {m.config_id} applied; robot clamped {', '.join(clamped)}", **data)
@@ -960,7 +966,7 @@ class RobotSession:
     def config_state(self) -> ConfigState:
         with self._lock:
             return ConfigState(self._config_applied, self._config_applied_id, self._config_clamped,
-                               dict(self._config_pending))
+                               dict(self._config_pending), self._config_requested)
 
     def snapshot(self, points: bool = True, max_age: float | None = None,
                  max_points: int | None = None) -> SessionSnapshot:

@@ -156,7 +156,16 @@ def test_boot_defaults():
 
 def test_clamped_bits_name_fields_in_block_order():
     applied = p.ConfigApplied(1, p.ScanConfig.DEFAULT, clamped=0b10000101)
-    assert applied.clamped_fields() == ["beta_min_cdeg", "alpha_min_cdeg", "planar_every"]
+    assert list(applied.clamped.names()) == ["beta_min_cdeg", "alpha_min_cdeg", "planar_every"]
+
+
+def test_clamped_is_one_config_field_type_from_wire_to_names():
+    # bit i of the wire's mask is field i of the block, and a parsed answer carries the type
+    assert [f.name for f in p.ConfigField] == list(p.ScanConfig.FIELD_NAMES)
+    assert [f.value for f in p.ConfigField] == [1 << i for i in range(len(p.ScanConfig.FIELD_NAMES))]
+    (parsed,) = p.decode(p.encode(p.ConfigApplied(2, p.ScanConfig.DEFAULT, 0b01001000)))
+    assert isinstance(parsed.clamped, p.ConfigField)
+    assert parsed.clamped == p.ConfigField.alpha_max_cdeg | p.ConfigField.order
 
 
 # ----------------------------------------------------------------- vectors

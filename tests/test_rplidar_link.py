@@ -147,7 +147,7 @@ def test_2d_mode_sends_only_planar_scans_and_answers_config(emulator, links, mod
     assert sink.wait_for(lambda: any(m.config_id == 9 for m in sink.of(wire.ConfigApplied)))
     applied = [m for m in sink.of(wire.ConfigApplied) if m.config_id == 9][0]
     assert (applied.config.alpha_min_cdeg, applied.config.alpha_max_cdeg) == (0, 0)
-    assert "alpha_max_cdeg" in applied.clamped_fields()
+    assert "alpha_max_cdeg" in applied.clamped.names()
     assert sink.wait_for(lambda: sink.of(wire.Telemetry) and sink.of(wire.Telemetry)[-1].rotations >= 3)
     assert sink.of(wire.Heartbeat)
 

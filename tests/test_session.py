@@ -184,7 +184,8 @@ def test_config_pending_applied_and_clamped_event():
     feed(s, link, robot_frames([p.ConfigApplied(cid, applied, 0b11)]), t=0.2)
     state = s.config_state()
     assert state.pending == {} and state.applied == applied and state.applied_id == cid
-    assert state.clamped == ("beta_min_cdeg", "beta_max_cdeg")
+    assert state.clamped.names() == ("beta_min_cdeg", "beta_max_cdeg")
+    assert state.requested == wanted  # what the answer answers, kept by the session
     clamp = [e for e in events if e.kind == "config" and "clamped" in e.text]
     assert len(clamp) == 1 and clamp[0].data["clamped"] == ["beta_min_cdeg", "beta_max_cdeg"]
     assert s.set_config(wanted) == cid + 1

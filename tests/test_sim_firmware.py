@@ -90,7 +90,7 @@ def test_config_set_is_clamped_echoed_and_restarts_the_sweep(gw):
     applied = gw.of(wire.ConfigApplied, since)
     assert applied[0].config_id == 7
     assert applied[0].config == ScanConfig(-2500, 1000, 0, 1000, 100, 20, 1, 1)
-    assert applied[0].clamped_fields() == ["beta_min_cdeg", "alpha_max_cdeg"]
+    assert list(applied[0].clamped.names()) == ["beta_min_cdeg", "alpha_max_cdeg"]
     slices = gw.of(wire.ScanSlice, since)
     assert slices[0].step == 0 and slices[0].flags & wire.SliceFlag.FIRST_OF_SWEEP
     assert [s.step for s in slices[:12]] == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 9]

@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from backend.protocol import ScanConfig, ScanOrder
+from backend.protocol import ConfigField, ScanConfig, ScanOrder
 from backend.sim import board
 from widgets.status import ElidedLabel, LinesLabel, show_status
 
@@ -290,15 +290,15 @@ class ScanWindowPanel(QtWidgets.QWidget):
         show_status(self.summary, f"refused: {reason}", CLAMPED_STYLE)
 
     def show_state(self, requested: ScanConfig | None, applied: ScanConfig | None,
-                   clamped: int = 0, pending_id: int | None = None, applied_id: int | None = None) -> None:
+                   clamped: ConfigField | int = ConfigField(0), pending_id: int | None = None,
+                   applied_id: int | None = None) -> None:
         """Show the round trip of the last config: pending, applied, and what the robot changed.
 
-        ``clamped`` has bit i set where field i (``ScanConfig.FIELD_NAMES`` order) was changed
-        by the robot.
+        ``clamped``: the fields the robot changed (a ``ConfigField`` set, or its wire bit mask).
         """
         refused = self._refused
-        names = ScanConfig.FIELD_NAMES
-        for i, name in enumerate(names):
+        clamped = ConfigField(clamped)
+        for name in ScanConfig.FIELD_NAMES:
             label = self.status.get(name)
             if label is None:
                 continue
@@ -307,7 +307,7 @@ class ScanWindowPanel(QtWidgets.QWidget):
                 show_status(label, f"pending (#{pending_id}) …", PENDING_STYLE)
             elif applied is None:
                 show_status(label, "")
-            elif clamped >> i & 1:
+            elif ConfigField[name] in clamped:
                 asked = getattr(requested, name) if requested is not None else None
                 asked_text = f" (asked {fmt(asked)})" if asked is not None else ""
                 show_status(label, f"robot clamped to {fmt(getattr(applied, name))}{asked_text}", CLAMPED_STYLE)
@@ -318,7 +318,7 @@ class ScanWindowPanel(QtWidgets.QWidget):
         elif pending_id is not None:
             show_status(self.summary, f"config #{pending_id} sent, waiting for the robot", PENDING_STYLE)
         elif applied is not None:
-            changed = [field_words(n) for i, n in enumerate(names) if clamped >> i & 1]
+            changed = [field_words(n) for n in clamped.names()]
             text = f"robot applied config #{applied_id}" if applied_id is not None else "robot config"
             if changed:
                 show_status(self.summary, text + " — clamped " + ", ".join(changed), CLAMPED_STYLE)

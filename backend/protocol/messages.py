@@ -183,6 +183,28 @@ ScanConfig.DEFAULT = ScanConfig(
     planar_every=1,
 )
 ScanConfig.FIELD_NAMES = ScanConfig._NAMES
+
+
+class ConfigField(enum.IntFlag):
+    """A set of :class:`ScanConfig` fields, bit i = field i of the block: the type of
+    ``ConfigApplied.clamped`` from the wire to the scan panel. Member names are the field
+    names, so ``ConfigField[name]`` and :meth:`names` go between the two."""
+
+    beta_min_cdeg = 0x01
+    beta_max_cdeg = 0x02
+    alpha_min_cdeg = 0x04
+    alpha_max_cdeg = 0x08
+    alpha_step_cdeg = 0x10
+    settle_ms = 0x20
+    order = 0x40
+    planar_every = 0x80
+
+    def names(self) -> tuple[str, ...]:
+        """The field names in the set, in block order."""
+        return tuple(f.name for f in ConfigField if f in self and f.name is not None)
+
+
+assert tuple(f.name for f in ConfigField) == ScanConfig.FIELD_NAMES
 CONFIG_BLOCK_LEN = ScanConfig._STRUCT.size  # 14
 
 
@@ -296,14 +318,19 @@ class ConfigSet:
 class ConfigApplied:
     """0x20, robot -> gateway: the values the robot actually applied.
 
-    ``clamped`` has bit i set where field i of the block (``ScanConfig.FIELD_NAMES``
-    order) differs from the requested value.
+    ``clamped`` is the set of fields that differ from the requested value (an int is taken
+    as the wire's bit mask: bit i = field i of the block).
     """
 
     TYPE: ClassVar[int] = MsgType.CONFIG_APPLIED
     config_id: int
     config: ScanConfig
-    clamped: int = 0
+    clamped: ConfigField = ConfigField(0)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.clamped, ConfigField) and isinstance(self.clamped, int):
+            if 0 <= self.clamped <= 0xFF:  # out of range: left for payload() to name
+                object.__setattr__(self, "clamped", ConfigField(self.clamped))
 
     def payload(self) -> bytes:
         config_id, clamped = _check_ints(self, "BB", ("config_id", "clamped"))
@@ -313,11 +340,7 @@ class ConfigApplied:
     def parse(cls, payload: bytes):
         if len(payload) != 2 + CONFIG_BLOCK_LEN:
             return None
-        return cls(payload[0], ScanConfig.parse(payload[1:-1]), payload[-1])
-
-    def clamped_fields(self) -> list[str]:
-        """Names of the config fields the robot changed."""
-        return [n for i, n in enumerate(ScanConfig.FIELD_NAMES) if self.clamped >> i & 1]
+        return cls(payload[0], ScanConfig.parse(payload[1:-1]), ConfigField(payload[-1]))
 
 
 class _Sampled:

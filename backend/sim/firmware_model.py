@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 
 from backend import protocol as wire
-from backend.protocol import ErrorCode, MsgType, ScanConfig, State
+from backend.protocol import ConfigField, ErrorCode, MsgType, ScanConfig, State
 
 from . import board as B
 from .board import Board
@@ -49,8 +49,8 @@ def round_to_degree(cdeg: int) -> int:
     return int(math.copysign((abs(cdeg) + 50) // 100 * 100, cdeg))
 
 
-def clamp_config(requested: ScanConfig, board: Board = Board()) -> tuple[ScanConfig, int]:
-    """The config the robot applies for `requested`, and the `clamped` bit mask."""
+def clamp_config(requested: ScanConfig, board: Board = Board()) -> tuple[ScanConfig, ConfigField]:
+    """The config the robot applies for `requested`, and the fields it changed (`clamped`)."""
     half = board.mirror_half_width_cdeg
     b_min = min(max(requested.beta_min_cdeg, -half), half)
     b_max = min(max(requested.beta_max_cdeg, -half), half)
@@ -67,10 +67,10 @@ def clamp_config(requested: ScanConfig, board: Board = Board()) -> tuple[ScanCon
     settle = min(requested.settle_ms, board.settle_max_ms)
     order = requested.order if requested.order in (0, 1, 2) else 0
     applied = ScanConfig(b_min, b_max, a_min, a_max, step, settle, order, requested.planar_every)
-    clamped = 0
-    for i, name in enumerate(ScanConfig.FIELD_NAMES):
+    clamped = ConfigField(0)
+    for name in ScanConfig.FIELD_NAMES:
         if getattr(applied, name) != getattr(requested, name):
-            clamped |= 1 << i
+            clamped |= ConfigField[name]
     return applied, clamped
 
 

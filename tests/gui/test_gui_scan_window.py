@@ -74,11 +74,11 @@ def test_clamped_value_is_shown_plainly(qtbot, window):
     editor.slider.setFocus()
     QTest.keyClick(editor.slider, QtCore.Qt.Key_End)  # the slider ends at the mirror's edge …
     qtbot.waitUntil(lambda: snapshot(window).config.applied.beta_max_cdeg == 2500, timeout=10000)
-    assert "beta_max_cdeg" not in snapshot(window).config.clamped  # … so the robot takes it as is
+    assert "beta_max_cdeg" not in snapshot(window).config.clamped.names()  # … so the robot takes it as is
     # A request beyond the robot's limits (what a panel for another rig could ask) is clamped,
     # and the answer is shown next to the request, in the field and in words in the log.
     window.terminal.set_config(replace(snapshot(window).config.applied, alpha_max_cdeg=3400))
-    qtbot.waitUntil(lambda: "alpha_max_cdeg" in snapshot(window).config.clamped, timeout=10000)
+    qtbot.waitUntil(lambda: "alpha_max_cdeg" in snapshot(window).config.clamped.names(), timeout=10000)
     assert snapshot(window).config.applied.alpha_max_cdeg == 3000
     status = window.scan_panel.status["alpha_max_cdeg"]
     qtbot.waitUntil(lambda: "clamped" in status.text(), timeout=2000)
