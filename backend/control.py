@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from backend.avoidance import AutoParams, AvoidancePolicy
+from backend.board import DRIVE_TIMEOUT_S
 from backend.perception import PerceptionResult
 from backend.progress import ProgressWatch
 
@@ -97,7 +98,7 @@ WIRE_MODE = {Mode.IDLE: 0, Mode.AUTO: 1, Mode.MANUAL: 2, Mode.STUCK: 0, Mode.EST
 COMMAND_GAP_S = 0.15
 """Commands further apart than this (three DRIVE periods) are a gap: the output restarts from
 the robot's reported motion instead of the last command."""
-ROBOT_DRIVE_TIMEOUT_S = 0.5
+ROBOT_DRIVE_TIMEOUT_S = DRIVE_TIMEOUT_S
 """The robot's DRIVE watchdog (docs/protocol.md): after this long without a DRIVE it has
 stopped its motors, so a gap this long restarts from standstill and ends AUTO / MANUAL."""
 ROBOT_MOTION_FRESH_S = 0.3

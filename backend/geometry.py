@@ -29,10 +29,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from backend.board import MIRROR_HALF_WIDTH_DEG
+
 DEFAULT_MIRROR_OFFSET = 0.05
 """|OH|: distance from the LIDAR's optical centre to the mirror's hinge line, metres."""
 
-DEFAULT_MIRROR_HALF_WIDTH_DEG = 25.0
+DEFAULT_MIRROR_HALF_WIDTH_DEG = MIRROR_HALF_WIDTH_DEG
 """Half the mirror's width seen from the LIDAR, degrees of β (protocol MIRROR_HALF_WIDTH_CDEG)."""
 
 DEFAULT_LIDAR_HEIGHT = 0.15

@@ -37,7 +37,7 @@ from backend.avoidance import AutoParams
 from backend.control import Limits
 from backend.geometry import Mount
 from backend.perception import PerceptionParams
-from backend.sim.board import MAX_SPEED_MM_S, MAX_TURN_MRAD_S
+from backend.board import MAX_SPEED_MM_S, MAX_TURN_MRAD_S
 from backend.sim.scene import SceneError, rig_from_dict
 
 MAX_CLEARANCE_M = 1.0   # a larger margin would leave AUTO nowhere to go indoors

@@ -5,7 +5,7 @@ import pytest
 from backend import protocol as wire
 from backend.protocol import ErrorCode, MsgType, ScanConfig, State
 from backend.sim import VirtualRobot, load_scene
-from backend.sim.board import Board
+from backend.board import Board
 from backend.sim.firmware_model import FirmwareModel
 from backend.sim.servo import FixedMirror, Servo
 from backend.sim.sweep import sweep_sequence

@@ -9,7 +9,7 @@ trip: *pending* until the robot's CONFIG_APPLIED echo, then the value the robot 
 where the robot clamped or refused a value, the applied value in orange next to what was
 asked, never silently replacing it.
 
-The ranges are the robot's own limits (backend.sim.board, the Uno firmware's board.h), so a
+The ranges are the robot's own limits (backend.board, the Uno firmware's board.h), so a
 slider never asks for what the robot would clamp.
 
 The panel speaks :class:`backend.protocol.ScanConfig` (centidegrees, ms); the user sees
@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from backend.protocol import ConfigField, ScanConfig, ScanOrder
-from backend.sim import board
+from backend import board
 from widgets.status import ElidedLabel, LinesLabel, show_status
 
 PAUSE_MS = 250

@@ -30,6 +30,16 @@ from pathlib import Path
 import numpy as np
 
 from backend import rplidar
+from backend.board import (  # the board facts of firmware/mirrorscan/src/board.h
+    BATTERY_DIVIDER,
+    F_CPU,
+    LINK_BAUD,
+    MAX_SPEED_MM_S,
+    SERVO_US_AT_ALPHA0,
+    SERVO_US_PER_DEG,
+    SERVO_US_VALID,
+)
+from backend.board import MOTOR_PWM_MAX as PWM_MAX
 from backend.sim.body import Body
 from backend.sim.lidar import A1Model
 from backend.sim.servo import Servo
@@ -39,17 +49,7 @@ from .base import Link, LinkError, LinkState, Pacer, WriteQueue
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SIM_DIR = REPO_ROOT / "firmware" / "sim"
 HARNESS = SIM_DIR / "build" / "avrsim"
-F_CPU = 16_000_000
 CHANNEL_VERSION = 1
-
-# Board facts (firmware/mirrorscan/src/board.h).
-SERVO_US_AT_ALPHA0 = 1000.0
-SERVO_US_PER_DEG = 10.0
-SERVO_US_VALID = (544.0, 2400.0)
-BATTERY_DIVIDER = 3.0
-LINK_BAUD = 115200
-MAX_SPEED_MM_S = 500
-PWM_MAX = 255
 
 
 class HarnessError(LinkError):

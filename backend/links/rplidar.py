@@ -36,7 +36,7 @@ import serial
 
 from backend import rplidar
 from backend.rplidar import Command, ConfType, DataType, ScanMode
-from backend.sim.board import Board
+from backend.board import Board
 from backend.sim.firmware_model import FirmwareModel
 from backend.sim.lidar import A1Samples
 from backend.sim.servo import FixedMirror

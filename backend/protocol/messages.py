@@ -15,6 +15,8 @@ from typing import Any, ClassVar, Protocol
 
 import numpy as np
 
+from backend import board as B
+
 from .samples import (
     PLANAR_SCAN_MAX_SAMPLES,
     Q6_PER_Q3,
@@ -173,14 +175,14 @@ class ScanConfig(_Fixed):
 
 
 ScanConfig.DEFAULT = ScanConfig(
-    beta_min_cdeg=-2000,
-    beta_max_cdeg=2000,
-    alpha_min_cdeg=0,
-    alpha_max_cdeg=2000,
-    alpha_step_cdeg=100,
-    settle_ms=20,
-    order=ScanOrder.INTERLACED,
-    planar_every=1,
+    beta_min_cdeg=B.DEFAULT_BETA_MIN_CDEG,
+    beta_max_cdeg=B.DEFAULT_BETA_MAX_CDEG,
+    alpha_min_cdeg=B.DEFAULT_ALPHA_MIN_CDEG,
+    alpha_max_cdeg=B.DEFAULT_ALPHA_MAX_CDEG,
+    alpha_step_cdeg=B.DEFAULT_ALPHA_STEP_CDEG,
+    settle_ms=B.DEFAULT_SETTLE_MS,
+    order=ScanOrder(B.DEFAULT_ORDER),
+    planar_every=B.DEFAULT_PLANAR_EVERY,
 )
 ScanConfig.FIELD_NAMES = ScanConfig._NAMES
 

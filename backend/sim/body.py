@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .board import MAX_SPEED_MM_S, PWM_MAX, WHEEL_TRACK_M
+from backend.board import MAX_SPEED_MM_S, MOTOR_PWM_MAX, WHEEL_TRACK_M
 from .scene import RobotSpec, Scene
 
 _MAX_SUBSTEP_S = 0.01
@@ -48,8 +48,8 @@ class Body:
         """Advance from time t by dt with the given motor PWM."""
         n = max(1, math.ceil(dt / _MAX_SUBSTEP_S - 1e-9))
         h = dt / n
-        target_l = self.wheel_max_m_s * pwm_left / PWM_MAX
-        target_r = self.wheel_max_m_s * pwm_right / PWM_MAX
+        target_l = self.wheel_max_m_s * pwm_left / MOTOR_PWM_MAX
+        target_r = self.wheel_max_m_s * pwm_right / MOTOR_PWM_MAX
         gain = 1.0 - math.exp(-h / self.motor_tau_s)
         for i in range(n):
             vl, vr = self.wheel_speeds

@@ -28,8 +28,8 @@ import numpy as np
 from backend import protocol as wire
 from backend.protocol import ConfigField, ErrorCode, MsgType, ScanConfig, State
 
-from . import board as B
-from .board import Board
+from backend import board as B
+from backend.board import Board
 from .lidar import A1Samples
 from .servo import FixedMirror
 from .sweep import Sweep, position_count
@@ -88,10 +88,10 @@ def drive_to_pwm(speed_mm_s: int, turn_mrad_s: int, board: Board = Board()) -> t
     half = _c_div(min(max(turn_mrad_s, -board.max_turn_mrad_s), board.max_turn_mrad_s) * board.wheel_track_mm, 2000)
 
     def pwm(v: int) -> int:
-        scaled = v * B.PWM_MAX
+        scaled = v * B.MOTOR_PWM_MAX
         rounded = _c_div(scaled + (board.max_speed_mm_s // 2 if scaled >= 0 else -(board.max_speed_mm_s // 2)),
                          board.max_speed_mm_s)
-        return min(max(rounded, -B.PWM_MAX), B.PWM_MAX)
+        return min(max(rounded, -B.MOTOR_PWM_MAX), B.MOTOR_PWM_MAX)
 
     return pwm(speed - half), pwm(speed + half)
 
@@ -289,7 +289,7 @@ class FirmwareModel:
         if self._drive_until is not None:
             due = min(due, self._drive_until)
         if not self._lidar_timed_out:
-            due = min(due, self._last_sample_t + B.LIDAR_TIMEOUT_MS / 1000)
+            due = min(due, self._last_sample_t + B.LIDAR_STALL_MS / 1000)
         return due
 
     def _fire(self, t: float) -> None:
@@ -297,7 +297,7 @@ class FirmwareModel:
         if self._drive_until is not None and t >= self._drive_until:
             self._stop_motors()
             self._send(wire.Error(ErrorCode.DRIVE_TIMEOUT, 0))
-        if not self._lidar_timed_out and t >= self._last_sample_t + B.LIDAR_TIMEOUT_MS / 1000:
+        if not self._lidar_timed_out and t >= self._last_sample_t + B.LIDAR_STALL_MS / 1000:
             self._lidar_timed_out = True
             self.lidar_resyncs += 1
             self._send(wire.Error(ErrorCode.LIDAR_TIMEOUT, 0))

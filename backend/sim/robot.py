@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from .board import Board
+from backend.board import Board
 from .body import Body
 from .firmware_model import FirmwareModel
 from .lidar import A1Model

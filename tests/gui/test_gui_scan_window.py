@@ -175,7 +175,7 @@ def test_typed_values_go_out_once_they_rest(qtbot):
 
 
 def test_the_ranges_are_the_robots_limits(qtbot):
-    from backend.sim import board
+    from backend import board
 
     panel, sent = _panel(qtbot)
     limits = {"beta_min_cdeg": (-board.MIRROR_HALF_WIDTH_CDEG, board.MIRROR_HALF_WIDTH_CDEG),
