@@ -75,10 +75,8 @@ class SliceRecorder:
 
 def _samples(samples: bytes, beta_start_q6: int) -> tuple[np.ndarray, np.ndarray]:
     """(β rad, L m) of a message's returns (no-return samples dropped)."""
-    distance_mm, offset = p.unpack_samples(samples)
-    beta = np.radians((beta_start_q6 + p.Q6_PER_Q3 * offset.astype(np.int64)) * _Q6)
-    hit = distance_mm > 0
-    return beta[hit], distance_mm[hit] / 1000.0
+    beta_q6, distance_mm = p.unpack_returns(samples, beta_start_q6)
+    return np.radians(beta_q6 * _Q6), distance_mm / 1000.0
 
 
 class LiveStation:

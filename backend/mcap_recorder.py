@@ -425,18 +425,14 @@ class RobotChannels:
         if not m.flags & p.PlanarFlag.LAST_CHUNK:
             return
         chunks, self._planar = self._planar, []
-        samples = b"".join(c.samples for c in chunks)
-        distance_mm, offset = p.unpack_samples(samples)
-        counts = [len(c.samples) // p.SAMPLE_LEN for c in chunks]
-        starts = np.repeat(np.array([c.beta_start_q6 for c in chunks], np.int64), counts)
-        beta = (starts + p.Q6_PER_Q3 * offset.astype(np.int64)) * (math.pi / (180.0 * 64.0))
+        beta_q6, distance_mm, _ = p.unpack_chunks([(c.samples, c.beta_start_q6) for c in chunks])
+        beta = beta_q6 * (math.pi / (180.0 * 64.0))
         # The LIDAR's ray at β leaves along (−cos β, sin β, 0): bearing π − β in its frame.
         bins = int(round(math.tau / SCAN_BIN_RAD))
         bearing = np.mod(math.pi - beta, math.tau)
         index = np.minimum((bearing / SCAN_BIN_RAD).astype(np.int64), bins - 1)
-        hit = distance_mm > 0
         ranges = np.full(bins, np.inf)
-        np.minimum.at(ranges, index[hit], distance_mm[hit] / 1000.0)
+        np.minimum.at(ranges, index, distance_mm / 1000.0)
         self.scan.log(LaserScan(timestamp=_stamp(t), frame_id=self.frames["lidar"],
                                 pose=_IDENTITY,
                                 start_angle=0.0, end_angle=(bins - 1) * SCAN_BIN_RAD,

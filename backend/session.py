@@ -63,7 +63,6 @@ _CDEG = math.pi / 18000.0       # centidegrees → radians
 _Q6 = math.pi / (180.0 * 64.0)  # 1/64 degree → radians
 _Q6_F32 = np.float32(_Q6)
 _MM_F32 = np.float32(0.001)
-_U32_LE = np.dtype("<u4")
 _TIMER_SLACK_S = 1e-6           # link clocks advance in float steps of 0.01: 0.6 may be 0.59999…
 # Bytes a plain SCAN_SLICE frame costs besides its samples: framing (8) + slice header (10).
 _SLICE_FRAME_OVERHEAD = p.PLAIN_OVERHEAD + p.ScanSlice._HEADER.size
@@ -235,20 +234,15 @@ class PlanarRotations:
 
 def _rotation_points(chunks: list, mount: Mount) -> np.ndarray:
     """Odometry-frame points (read-only float32 (N, 3)) of a rotation's planar chunks."""
-    samples = chunks[0][0] if len(chunks) == 1 else b"".join([c[0] for c in chunks])
-    distance_mm, offset = p.unpack_samples(samples)
-    counts = [len(c[0]) // p.SAMPLE_LEN for c in chunks]
-    starts = np.repeat(np.array([c[1] for c in chunks], np.int32), counts)
-    beta_q6 = starts + p.Q6_PER_Q3 * offset.astype(np.int32)
-    hit = distance_mm > 0
-    beta = beta_q6[hit].astype(np.float32) * np.float32(_Q6)
-    distance = distance_mm[hit].astype(np.float32) * np.float32(0.001)
+    beta_q6, distance_mm, kept_per_chunk = p.unpack_chunks([(c[0], c[1]) for c in chunks])
+    beta = beta_q6.astype(np.float32) * np.float32(_Q6)
+    distance = distance_mm.astype(np.float32) * np.float32(0.001)
     robot_xyz = mount.planar_from_samples(beta, distance)
     pose = chunks[0][2]
     if all(c[2] == pose for c in chunks):
         xyz = to_odom(robot_xyz, *pose)
     else:  # the pose changed during the rotation: each run of chunks with its own
-        kept = np.cumsum([0] + [int(np.count_nonzero(d)) for d in np.split(distance_mm, np.cumsum(counts)[:-1])])
+        kept = np.cumsum([0, *kept_per_chunk])
         parts, k = [], 0
         while k < len(chunks):
             j = k
@@ -720,24 +714,10 @@ class RobotSession:
             self._last_sweep_t = t
         if n == 0:
             return
-        # One unpack for both columns (as p.unpack_samples, with fewer NumPy calls): the 3-byte
-        # samples spread into little-endian 32-bit words by three byte-slice copies.
-        words = bytearray(4 * n)
-        words[0::4] = samples[0::3]
-        words[1::4] = samples[1::3]
-        words[2::4] = samples[2::3]
-        word = np.frombuffer(words, _U32_LE)
-        distance_mm = word & p.DISTANCE_MAX_MM
-        hit = distance_mm > 0
-        kept = int(np.count_nonzero(hit))
+        beta_q6, distance_mm = p.unpack_returns(samples, m.beta_start_q6)
+        kept = distance_mm.size
         if not kept:
             return
-        if kept < n:
-            word = word[hit]
-            distance_mm = distance_mm[hit]
-        beta_q6 = (word >> 14).view(np.int32)       # < 2**18: the same value as int32
-        beta_q6 *= p.Q6_PER_Q3
-        beta_q6 += m.beta_start_q6
         # the int → float32 cast then the float32 product, as .astype(float32) * float32(…)
         beta = np.multiply(beta_q6, _Q6_F32, dtype=np.float32, casting="unsafe")
         distance = np.multiply(distance_mm, _MM_F32, dtype=np.float32, casting="unsafe")

@@ -269,6 +269,29 @@ def test_pack_unpack_samples(pairs):
     assert d.tolist() == distance.tolist() and o.tolist() == offset.tolist()
 
 
+_SAMPLES = st.lists(st.tuples(st.integers(0, p.DISTANCE_MAX_MM), st.integers(0, p.OFFSET_MAX_Q3)),
+                    max_size=83)
+
+
+@given(_SAMPLES, st.integers(-11520, 11520))
+def test_unpack_returns_is_the_absolute_beta_of_the_samples_with_a_return(pairs, start):
+    packed = p.pack_samples([d for d, _ in pairs], [o for _, o in pairs])
+    beta_q6, distance_mm = p.unpack_returns(packed, start)
+    hits = [(start + 8 * o, d) for d, o in pairs if d > 0]
+    assert beta_q6.dtype == np.int32 and distance_mm.dtype == np.uint32
+    assert list(zip(beta_q6.tolist(), distance_mm.tolist(), strict=True)) == hits
+
+
+@given(st.lists(st.tuples(_SAMPLES, st.integers(-11520, 11520)), min_size=1, max_size=6))
+def test_unpack_chunks_is_unpack_returns_of_each_chunk_in_order(chunks):
+    messages = [(p.pack_samples([d for d, _ in s], [o for _, o in s]), start) for s, start in chunks]
+    beta_q6, distance_mm, kept = p.unpack_chunks(messages)
+    each = [p.unpack_returns(samples, start) for samples, start in messages]
+    assert kept == [b.size for b, _ in each]
+    assert beta_q6.tolist() == [v for b, _ in each for v in b.tolist()]
+    assert distance_mm.tolist() == [v for _, d in each for v in d.tolist()]
+
+
 def test_from_samples_rounds_to_eighth_degree_and_keeps_first_beta():
     beta = np.array([-1283, -1270, -1190, 5000])
     s = p.ScanSlice.from_samples(9, 1, 0, 500, 498, beta, [10, 20, 30, 12000])

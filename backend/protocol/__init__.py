@@ -74,6 +74,8 @@ from .samples import (
     SAMPLE_LEN,
     SCAN_SLICE_MAX_SAMPLES,
     pack_samples,
+    unpack_chunks,
+    unpack_returns,
     unpack_samples,
 )
 
@@ -134,5 +136,7 @@ __all__ = [
     "parse_payload",
     "raw_frame",
     "secure_aad",
+    "unpack_chunks",
+    "unpack_returns",
     "unpack_samples",
 ]
