@@ -3,7 +3,6 @@
 * :class:`PointBuffer` — a ring buffer of points in the odometry frame: preallocated NumPy
   arrays, so memory stays flat however long the robot runs.  The link thread appends; the GUI
   or perception thread takes copies with :meth:`PointBuffer.snapshot`.
-* :class:`LatestScan` — the latest complete 360° planar scan, replaced whole and atomically.
 
 Point kinds: :data:`KIND_MIRRORED` (3D, via the mirror) and :data:`KIND_PLANAR` (scan plane).
 """
@@ -220,65 +219,3 @@ class PointBuffer:
         with self._lock:
             self._start = 0
             self._len = 0
-
-
-@dataclass(frozen=True)
-class Scan:
-    """One complete planar rotation.  Its arrays are read-only, so it is shared, never copied."""
-
-    xyz: np.ndarray  # (N, 3) float32
-    t: float  # capture time of the rotation's first chunk, link clock
-    rotation: int  # the LIDAR's rotation counter
-
-
-def _frozen(array, dtype) -> np.ndarray:
-    a = np.array(array, dtype=dtype, copy=True)
-    a.flags.writeable = False
-    return a
-
-
-class LatestScan:
-    """The latest complete 360° planar scan, swapped whole so a reader never sees a mix.
-
-    Either :meth:`replace` it with a finished rotation, or :meth:`add` the chunks of each
-    rotation as they arrive: the rotation being collected is published when a chunk of a new
-    rotation arrives or when a chunk is flagged last.
-    """
-
-    def __init__(self):
-        self._lock = threading.Lock()
-        self._latest: Scan | None = None
-        self._pending: list[np.ndarray] = []
-        self._pending_rotation: int | None = None
-        self._pending_t = 0.0
-
-    def replace(self, xyz, t: float, rotation: int) -> None:
-        scan = Scan(_frozen(np.reshape(xyz, (-1, 3)), np.float32), float(t), int(rotation))
-        with self._lock:
-            self._latest = scan
-
-    def add(self, xyz, t: float, rotation: int, last: bool = False) -> None:
-        """Collect one chunk of a rotation (called from one thread: the link's)."""
-        if self._pending_rotation is not None and rotation != self._pending_rotation:
-            self._publish_pending()
-        if self._pending_rotation is None:
-            self._pending_rotation, self._pending_t = int(rotation), float(t)
-        self._pending.append(np.asarray(xyz, dtype=np.float32).reshape(-1, 3))
-        if last:
-            self._publish_pending()
-
-    def _publish_pending(self) -> None:
-        self.replace(np.concatenate(self._pending), self._pending_t, self._pending_rotation)
-        self._pending = []
-        self._pending_rotation = None
-
-    def get(self) -> Scan | None:
-        """The latest complete scan (read-only arrays), or None before the first one."""
-        with self._lock:
-            return self._latest
-
-    def clear(self) -> None:
-        with self._lock:
-            self._latest = None
-        self._pending = []
-        self._pending_rotation = None

@@ -36,12 +36,13 @@ import numpy as np
 
 from backend import protocol as p
 from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
-from backend.geometry import MoveDirection, Mount, to_odom
+from backend.geometry import MoveDirection, Mount
 from backend.perception import Perception, PerceptionResult, with_planar
 from backend.links import Link, LinkState
 from backend.links.base import StreamLink
 from backend.loss_bursts import LossBurstDetector
-from backend.points import KIND_MIRRORED, PointBuffer, PointSet, Scan
+from backend.planar import PlanarRotations, Scan
+from backend.points import KIND_MIRRORED, PointBuffer, PointSet
 from backend.profile import RobotProfile
 from backend.recording import RX, TX, CaptureWriter
 
@@ -197,65 +198,6 @@ class SessionSnapshot:
     perception: PerceptionResult | None = None  # the latest perception update
 
 
-class PlanarRotations:
-    """The latest complete 360° planar rotation, kept as the robot sent it; points on demand.
-
-    The same reading interface as `backend.points.LatestScan` (`get()` → `Scan` or None,
-    `clear()`), but the link thread only files the rotation's raw chunks (`publish`): the
-    points — one unpack, one `Mount.planar_from_samples`, `to_odom` per run of chunks that
-    arrived with the same pose — are built by the first `get()` after a new rotation, on the
-    reader's thread. A rotation nobody reads (a fleet robot between two perception updates,
-    the 6–12 rotations a second no view draws) costs no reconstruction at all. The points are
-    bit for bit those that building each chunk as it came would give.
-    """
-
-    def __init__(self):
-        self._lock = threading.Lock()
-        self._latest: Scan | None = None
-        self._raw: tuple | None = None      # (chunks, mount, t, rotation) not built yet
-
-    def publish(self, chunks: list, mount: Mount, t: float, rotation: int) -> None:
-        """A complete rotation: [(samples, beta_start_q6, pose at arrival), …] (link thread)."""
-        with self._lock:
-            self._raw = (chunks, mount, float(t), int(rotation))
-
-    def get(self) -> Scan | None:
-        with self._lock:
-            raw, self._raw = self._raw, None
-            if raw is not None:
-                self._latest = Scan(_rotation_points(raw[0], raw[1]), raw[2], raw[3])
-            return self._latest
-
-    def clear(self) -> None:
-        with self._lock:
-            self._raw = None
-            self._latest = None
-
-
-def _rotation_points(chunks: list, mount: Mount) -> np.ndarray:
-    """Odometry-frame points (read-only float32 (N, 3)) of a rotation's planar chunks."""
-    beta_q6, distance_mm, kept_per_chunk = p.unpack_chunks([(c[0], c[1]) for c in chunks])
-    beta = beta_q6.astype(np.float32) * np.float32(_Q6)
-    distance = distance_mm.astype(np.float32) * np.float32(0.001)
-    robot_xyz = mount.planar_from_samples(beta, distance)
-    pose = chunks[0][2]
-    if all(c[2] == pose for c in chunks):
-        xyz = to_odom(robot_xyz, *pose)
-    else:  # the pose changed during the rotation: each run of chunks with its own
-        kept = np.cumsum([0, *kept_per_chunk])
-        parts, k = [], 0
-        while k < len(chunks):
-            j = k
-            while j < len(chunks) and chunks[j][2] == chunks[k][2]:
-                j += 1
-            parts.append(to_odom(robot_xyz[kept[k]:kept[j]], *chunks[k][2]))
-            k = j
-        xyz = np.concatenate(parts)
-    xyz = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
-    xyz.flags.writeable = False
-    return xyz
-
-
 # ---------------------------------------------------------------------------------------------
 # The session
 # ---------------------------------------------------------------------------------------------
@@ -358,9 +300,6 @@ class RobotSession:
         self._sweep_time = 0.0
         self._planar_scans = 0
         self._perception_updates = 0
-        self._planar_chunks: list[tuple[bytes, int, tuple[float, float, float]]] = []  # the rotation being collected
-        self._planar_rotation: int | None = None
-        self._planar_t = 0.0
         self._robot_errors = 0
         self._latency_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
         self._verdict_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
@@ -732,30 +671,15 @@ class RobotSession:
         # them into points once, when the rotation is complete — one unpack and one
         # reconstruction per rotation instead of per chunk, the same points (each chunk still
         # goes to the odometry frame with its own pose).
-        rotation = m.rotation
-        if self._planar_rotation is not None and rotation != self._planar_rotation:
-            self._publish_planar()
-        if self._planar_rotation is None:
-            self._planar_rotation, self._planar_t = rotation, t
-        self._planar_chunks.append((m.samples, m.beta_start_q6, self._pose))
-        if m.flags & _LAST_CHUNK:
-            self._publish_planar()
+        last = bool(m.flags & _LAST_CHUNK)
+        published = self.planar.add(m.samples, m.beta_start_q6, self._pose, m.rotation, t, last,
+                                    self.mount)
+        if last:
             self._planar_scans += 1
-
-    def _publish_planar(self) -> None:
-        """The collected rotation becomes the latest scan; its points are built when read."""
-        chunks, self._planar_chunks = self._planar_chunks, []
-        rotation, self._planar_rotation = self._planar_rotation, None
-        self.planar.publish(chunks, self.mount, self._planar_t, rotation)
-        if self.hub is None and self.perception_idle_period_s is None:
+        if published and self.hub is None and self.perception_idle_period_s is None:
             # the terminal's set-up: perception reads every rotation anyway, so build it now,
             # between frames, rather than inside the next slice's perception update (verdict)
             self.planar.get()
-
-    def _clear_planar(self) -> None:
-        self.planar.clear()
-        self._planar_chunks = []
-        self._planar_rotation = None
 
     def _on_config_applied(self, m: p.ConfigApplied, t: float) -> None:
         clamped = m.clamped.names()
@@ -823,7 +747,7 @@ class RobotSession:
         had_points = len(self.points) > 0
         self._pose = (0.0, 0.0, 0.0)
         self.points.clear()
-        self._clear_planar()
+        self.planar.clear()
         self.perception.reset()
         self._perception_result = None
         if had_points:
@@ -863,7 +787,7 @@ class RobotSession:
         self.mount = mount
         self.profile = replace(self.profile, mount=mount)
         self.points.clear()
-        self._clear_planar()
+        self.planar.clear()
         self.perception.reset()
         self._perception_result = None
         self._event("info", "mounting changed to " + ("upside down" if mount.upside_down else "upright")

@@ -5,7 +5,7 @@ import threading
 import numpy as np
 import pytest
 
-from backend.points import KIND_MIRRORED, KIND_PLANAR, LatestScan, PointBuffer
+from backend.points import KIND_MIRRORED, KIND_PLANAR, PointBuffer
 
 
 def rows(values):
@@ -136,34 +136,6 @@ def test_concurrent_append_and_snapshot_never_tear():
     assert problems == []
     assert len(buf) == buf.capacity
     assert buf.snapshot().t[-1] == batches - 1
-
-
-def test_latest_scan_replace_is_read_only_and_whole():
-    scans = LatestScan()
-    assert scans.get() is None
-    xyz = np.ones((5, 3))
-    scans.replace(xyz, t=1.5, rotation=3)
-    scan = scans.get()
-    xyz[:] = 0  # the caller's array is not shared
-    assert scan.xyz.dtype == np.float32 and scan.xyz.shape == (5, 3) and np.all(scan.xyz == 1)
-    assert (scan.t, scan.rotation) == (1.5, 3)
-    with pytest.raises(ValueError):
-        scan.xyz[0, 0] = 2
-
-
-def test_latest_scan_collects_chunks_per_rotation():
-    scans = LatestScan()
-    scans.add(rows([1, 2]), t=1.0, rotation=7)
-    scans.add(rows([3]), t=1.1, rotation=7)
-    assert scans.get() is None  # rotation 7 still being collected
-    scans.add(rows([4]), t=1.2, rotation=8)  # a new rotation publishes the previous one
-    scan = scans.get()
-    assert scan.rotation == 7 and scan.t == 1.0
-    np.testing.assert_array_equal(scan.xyz[:, 0], [1, 2, 3])
-    scans.add(rows([5]), t=1.3, rotation=8, last=True)  # the last chunk publishes at once
-    scan = scans.get()
-    assert scan.rotation == 8
-    np.testing.assert_array_equal(scan.xyz[:, 0], [4, 5])
 
 
 def test_snapshot_max_points_strides_the_age_window_under_the_lock():
