@@ -34,6 +34,7 @@ from typing import Callable
 
 from backend.avoidance import AutoParams, AvoidancePolicy
 from backend.board import DRIVE_TIMEOUT_S
+from backend.observers import Caller
 from backend.perception import PerceptionResult
 from backend.progress import ProgressWatch
 
@@ -162,7 +163,9 @@ class Arbiter:
         self.speed_cap_mm_s = math.inf   # the operator's speed limit, under the profile's
         self.policy = AvoidancePolicy(auto)
         self.manual_timeout_s = manual_timeout_s
-        self._listeners: list[Listener] = [listener] if listener else []
+        self.listeners: Caller[[float, str, str, dict]] = Caller()
+        if listener is not None:
+            self.listeners.add(listener)
         self._lock = threading.RLock()
         self._mode = Mode.IDLE
         self._setpoint = (0.0, 0.0)
@@ -184,8 +187,9 @@ class Arbiter:
         return ProgressWatch(a.stuck_after_s, a.stall_window_s)
 
     # -- events --------------------------------------------------------------------------------
-    def subscribe(self, listener: Listener) -> None:
-        self._listeners.append(listener)
+    def subscribe(self, listener: Listener) -> Callable[[], None]:
+        """Call ``listener(t, kind, text, data)`` for every event; returns its remover."""
+        return self.listeners.add(listener)
 
     def _emit(self, t: float, kind: str, text: str, data: dict) -> None:
         self._pending.append((t, kind, text, data))
@@ -195,8 +199,7 @@ class Arbiter:
         with self._lock:
             pending, self._pending = self._pending, []
         for event in pending:
-            for fn in list(self._listeners):
-                fn(*event)
+            self.listeners.call(*event)
 
     def _fire(self, now: float, trigger: Trigger, reason: str) -> bool:
         """Look (mode, trigger) up in the tables and act: True if the trigger was taken (also

@@ -41,6 +41,7 @@ from backend.perception import Perception, PerceptionResult, with_planar
 from backend.links import Link, LinkState
 from backend.links.base import StreamLink
 from backend.loss_bursts import LossBurstDetector
+from backend.observers import Caller
 from backend.planar import PlanarRotations, Scan
 from backend.points import KIND_MIRRORED, PointBuffer, PointSet
 from backend.profile import RobotProfile
@@ -97,32 +98,23 @@ class EventBus:
 
     def __init__(self, keep: int = EVENTS_KEPT):
         self._lock = threading.Lock()
-        self._subscribers: list[Callable[[Event], None]] = []
+        self.subscribers: Caller[[Event]] = Caller()
         self._recent: collections.deque[Event] = collections.deque(maxlen=keep)
         self.counts: collections.Counter[str] = collections.Counter()
-        self.subscriber_failures = 0
+
+    @property
+    def subscriber_failures(self) -> int:
+        return self.subscribers.failures
 
     def subscribe(self, fn: Callable[[Event], None]) -> Callable[[], None]:
         """Call `fn(event)` for every event from now on; returns an unsubscribe function."""
-        with self._lock:
-            self._subscribers.append(fn)
-
-        def unsubscribe():
-            with self._lock:
-                if fn in self._subscribers:
-                    self._subscribers.remove(fn)
-        return unsubscribe
+        return self.subscribers.add(fn)
 
     def publish(self, event: Event) -> None:
         with self._lock:
             self._recent.append(event)
             self.counts[event.kind] += 1
-            subscribers = list(self._subscribers)
-        for fn in subscribers:
-            try:
-                fn(event)
-            except Exception:
-                self.subscriber_failures += 1
+        self.subscribers.call(event)
 
     def recent(self, kind: str | None = None) -> list[Event]:
         with self._lock:
