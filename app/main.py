@@ -20,11 +20,18 @@ import sys
 import tempfile
 from pathlib import Path
 
+from app.options import (
+    SPEED_SCHEMES,
+    LinkChoice,
+    TerminalOptions,
+    headless_options,
+    link_choice,
+    terminal_options,
+)
 from backend.links import DEFAULT_URI, SCHEMES, scheme_of
 from backend.realtime import check_priority
 
 MAX_QUIT_AFTER_S = 2_000_000  # a Qt timer counts milliseconds in a C int (≈ 24 days)
-SPEED_SCHEMES = ("sim", "avr", "replay")  # the links with a clock of their own, which --speed paces
 
 
 def _seconds(text: str, maximum: float = math.inf) -> float:
@@ -248,16 +255,18 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def link_problem(args) -> str | None:
+def link_problem(link: LinkChoice) -> str | None:
     """Why the terminal's --link (with --scene/--seed/--speed) cannot be opened, or None: the
     link is created and closed again (no port is opened, no host contacted), so a typo fails
     here in one line instead of in the window's event log."""
-    from backend.headless import UsageError, link_options
     from backend.links import LinkError, open_link
 
+    problem = link.problem()
+    if problem:
+        return problem
     try:
-        open_link(args.link or DEFAULT_URI, **link_options(args)).close()
-    except (LinkError, UsageError) as exc:
+        open_link(link.uri, **link.kwargs()).close()
+    except LinkError as exc:
         return str(exc)
     return None
 
@@ -272,18 +281,22 @@ def main(argv=None) -> int:
     if args.headless:
         from backend.headless import run
 
-        return run(args)
+        problem = link_choice(args).problem()
+        if problem:
+            print(f"mirrorscan: {problem}", file=sys.stderr)
+            return 2
+        return run(headless_options(args))
     try:
-        return _terminal(args)
+        return _terminal(terminal_options(args))
     except KeyboardInterrupt:  # Ctrl+C while starting, before the window takes the signals over
         print("mirrorscan: interrupted while starting", file=sys.stderr)
         return 130
 
 
-def _terminal(args) -> int:
+def _terminal(options: TerminalOptions) -> int:
     from app.display import display_problem
 
-    problem = link_problem(args)
+    problem = link_problem(options.link)
     if problem:
         print(f"mirrorscan: {problem}", file=sys.stderr)
         return 2
@@ -299,7 +312,7 @@ def _terminal(args) -> int:
               f"--headless runs without it", file=sys.stderr)
         return 1
     try:
-        return int(run_terminal(args) or 0)
+        return int(run_terminal(options) or 0)
     except Exception as exc:
         message = " ".join(str(exc).split()) or type(exc).__name__
         print(f"mirrorscan: the terminal failed: {message}", file=sys.stderr)

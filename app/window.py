@@ -21,23 +21,23 @@ import sys
 import time
 
 import numpy as np
-
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from app.frames import LUTS, FrameSettings
 from app.gamepad import GamepadPoller, open_reader
+from app.options import TerminalOptions
 from app.quit_signals import QuitSignals
 from app.recording_control import RecordingControl
 from app.settings import Settings
 from app.terminal import Terminal
-from backend.links import DEFAULT_URI, LinkError, LinkState
+from backend.links import LinkError, LinkState
 from backend.links.discovery import list_ports
 from backend.protocol import ErrorCode, ScanConfig
 from widgets.connection_bar import ConnectionBar
 from widgets.drive_panel import MODE_STYLES, DrivePanel
-from widgets.profile_panel import ProfilePanel
 from widgets.event_log import EventLog
 from widgets.event_words import describe
+from widgets.profile_panel import ProfilePanel
 from widgets.scan_panel import ScanWindowPanel
 from widgets.status import ElidedLabel, fix_size, show_status
 from widgets.telemetry_panel import TelemetryPanel
@@ -547,33 +547,31 @@ def make_application(argv: list[str] | None = None) -> QtWidgets.QApplication:
     return app
 
 
-def run_terminal(args) -> int:
-    """Run the window: connect ``args.link``; ``--screenshot PATH --quit-after S`` for docs/tests."""
+def run_terminal(options: TerminalOptions) -> int:
+    """Run the window: connect ``options.link``; ``--screenshot PATH --quit-after S`` for docs/tests."""
     app = make_application()
     status = {"code": 0}
     signals = QuitSignals(lambda signum: on_quit_signal(signum))  # from here on; acted on once the loop runs
     terminal = None
-    if getattr(args, "backend_process", False):
+    if options.backend_process:
         from backend.process import BackendProcess
-        terminal = Terminal(gateway=BackendProcess(rt_priority=getattr(args, "rt_priority", None)))
-    window = MainWindow(terminal=terminal, settings=Settings(getattr(args, "settings", None)))
-    window.terminal.profile = getattr(args, "robot_profile", None)
+        terminal = Terminal(gateway=BackendProcess(rt_priority=options.rt_priority))
+    window = MainWindow(terminal=terminal, settings=Settings())
+    window.terminal.profile = options.profile
     if terminal is not None:
         window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid})")
-    screenshot = getattr(args, "screenshot", None)
-    quit_after = getattr(args, "quit_after", None)
+    screenshot, quit_after = options.screenshot, options.quit_after
     if screenshot:
         window.resize(*DEFAULT_SIZE)  # docs show the default layout, not the last session's
         window._default_layout()
         window.persist = False  # and a docs run must not overwrite the user's layout
     window.show()
     freeze_startup_heap()
-    if getattr(args, "foxglove", None):
-        window.recording.serve(args.foxglove)
-    if getattr(args, "record", None):
-        window.recording.start(args.record)
-    options = {k: getattr(args, k) for k in ("seed", "speed", "scene") if getattr(args, k, None) is not None}
-    window.connect_robot(getattr(args, "link", None) or DEFAULT_URI, **options)
+    if options.foxglove:
+        window.recording.serve(options.foxglove)
+    if options.record:
+        window.recording.start(options.record)
+    window.connect_robot(options.link.uri, **options.link.kwargs())  # only what that link takes
 
     def finish():
         if screenshot:

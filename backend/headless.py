@@ -16,14 +16,14 @@ from __future__ import annotations
 import json
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
 
 from backend.autonomy import engage_autonomy
 from backend.gateway import Gateway
-from backend.links import DEFAULT_URI, LinkError, scheme_of
+from backend.links import DEFAULT_URI, LinkError
 from backend.points_export import save_points
+from backend.profile import RobotProfile
 from backend.recording import CaptureError
 from backend.session import RobotSession
 
@@ -35,26 +35,26 @@ class UsageError(Exception):
     """Bad input from the user (URI, port, scene, file); one line, exit code 2."""
 
 
-def link_options(args) -> dict:
-    """The link options the command line sets, for the schemes that take them."""
-    uri = args.link or DEFAULT_URI
-    scheme = scheme_of(uri)
-    options: dict = {}
-    if scheme in ("sim", "avr"):  # both simulate the robot in a scene
-        options.update(scene=args.scene, seed=args.seed, speed=args.speed)
-    else:
-        for flag, value in (("--scene", args.scene), ("--seed", args.seed)):
-            if value is not None:
-                raise UsageError(f"{flag} only applies to sim:// and avr:// links, not {uri}")
-        if scheme == "replay":
-            options.update(speed=args.speed)
-    return {k: v for k, v in options.items() if v is not None}
+@dataclass(frozen=True)
+class HeadlessOptions:
+    """One headless run, as the command line chose it (app/options.py builds it)."""
+
+    uri: str = DEFAULT_URI
+    link_options: dict = field(default_factory=dict)  # open_link's options for that URI
+    duration: float | None = None  # link-clock seconds; None: a replay to its end
+    profile: RobotProfile | None = None
+    capture: str | None = None  # raw link bytes to this file
+    record: str | None = None  # FILE.mcap
+    foxglove: tuple[str, int] | None = None  # serve live at (host, port)
+    autonomous: bool = False
+    goal: tuple[float, float] | None = None
+    report: str | None = None  # JSON summary
+    points: str | None = None  # final points, .ply or .npy
 
 
-def open_publisher(args, sessions):
+def open_publisher(record: str | None, serve: tuple[str, int] | None, sessions):
     """The --record FILE.mcap / --foxglove [HOST:]PORT output for these sessions, or None
     (CaptureError, one line, if the file or the port cannot be opened)."""
-    record, serve = getattr(args, "record", None), getattr(args, "foxglove", None)
     if not record and serve is None:
         return None
     try:
@@ -116,22 +116,20 @@ def _progress(session: RobotSession, end_t: float | None, start_t: float) -> str
             f"  lost {s.frames_lost}  corrupt {s.frames_corrupt}  {session.link_state.value}")
 
 
-def run(args, out=None) -> int:
-    """Run headless per the parsed arguments; returns the process exit code.
+def run(args: HeadlessOptions, out=None) -> int:
+    """Run headless per the options; returns the process exit code.
     Progress and errors go to `out` (default: stderr)."""
     out = out or sys.stderr
-    uri = args.link or DEFAULT_URI
     gateway = Gateway()
     try:
-        session = gateway.connect(uri, start=False, profile=getattr(args, "robot_profile", None),
-                                  **link_options(args))
+        session = gateway.connect(args.uri, start=False, profile=args.profile, **args.link_options)
         if args.capture:
             session.start_capture(args.capture, {"argv": sys.argv[1:]})
-        publisher = open_publisher(args, [session])
+        publisher = open_publisher(args.record, args.foxglove, [session])
         link = session.link
         start_t = link.clock()
         link.stop_at = None if args.duration is None else start_t + args.duration
-        monitor = engage_autonomy(session, goal=args.goal) if getattr(args, "autonomous", False) else None
+        monitor = engage_autonomy(session, goal=args.goal) if args.autonomous else None
         started_wall = time.perf_counter()
         session.start()
     except (LinkError, CaptureError, UsageError) as exc:

@@ -175,3 +175,22 @@ def test_terminal_without_a_usable_display_exits_2_in_one_line(env, what, tmp_pa
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and what in lines[0] and "--headless" in lines[0], result.stderr
+
+
+def test_typed_options_pass_each_link_only_the_options_it_takes():
+    from app.options import headless_options, link_choice, terminal_options
+
+    def link(argv):
+        return link_choice(parse_args(argv))
+
+    assert link(["--link", "sim://demo", "--scene", "s.json", "--seed", "4", "--speed", "max"]).kwargs() == {
+        "scene": "s.json", "seed": 4, "speed": "max"}
+    assert link(["--link", "replay://x.bin", "--speed", "2"]).kwargs() == {"speed": 2.0}
+    assert link(["--link", "tcp://h:1"]).kwargs() == {}
+    tcp = link(["--link", "tcp://h:1", "--scene", "s.json"])
+    assert tcp.kwargs() == {} and tcp.problem() == "--scene only applies to sim:// and avr:// links, not tcp://h:1"
+    assert link(["--link", "sim://demo", "--scene", "s.json"]).problem() is None
+    run = headless_options(parse_args(["--headless", "--duration", "2", "--link", "sim://demo", "--seed", "1"]))
+    assert (run.uri, run.duration, run.link_options, run.autonomous) == ("sim://demo", 2.0, {"seed": 1}, False)
+    window = terminal_options(parse_args(["--quit-after", "3", "--backend-process"]))
+    assert (window.quit_after, window.backend_process, window.link.uri) == (3.0, True, "sim://demo")
