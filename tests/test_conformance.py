@@ -24,7 +24,7 @@ from backend import protocol as wire
 from backend.links import LinkState, open_link
 from backend.protocol import ErrorCode, ScanConfig, State
 
-from avr_support import firmware_elf  # noqa: F401  (fixture)
+from avrsupport import firmware_elf  # noqa: F401  (fixture)
 
 
 @pytest.fixture(params=["sim", "avr"])
@@ -35,8 +35,8 @@ def robot_uri(request):
     return f"avr://{elf}?seed=1"
 
 
-class ScriptedGateway:
-    """A test-side gateway on a link: runs a script of sends at link-clock times (from the
+class LinkScript:
+    """A test-side script on a link, in the gateway's place: sends at link-clock times (from the
     link's own tick, so simulated time and the script agree) and logs (t, message) received."""
 
     def __init__(self, uri: str):
@@ -71,7 +71,7 @@ class ScriptedGateway:
     def heartbeats(self, start: float, stop: float) -> None:
         self.every(start, stop, 0.2, lambda t: wire.Heartbeat(int(t * 1000), 0))
 
-    def run(self, duration: float) -> "ScriptedGateway":
+    def run(self, duration: float) -> "LinkScript":
         self.link.stop_at = self.link.clock() + duration
         self.link.start(self)
         try:
@@ -108,21 +108,21 @@ class ScriptedGateway:
         return [(t, m) for t, m in self.timed(wire.Error) if m.code == code]
 
 
-def send_config_until_acked(gw: ScriptedGateway, t: float, config_id: int, cfg: ScanConfig, tries: int = 20):
+def send_config_until_acked(gw: LinkScript, t: float, config_id: int, cfg: ScanConfig, tries: int = 20):
     """CONFIG_SET at t, repeated every 0.15 s until its CONFIG_APPLIED comes back."""
     request = wire.ConfigSet(config_id, cfg)
     for k in range(tries):
         gw.at_call(t + 0.15 * k, lambda g: None if acks(g, config_id) else request)
 
 
-def acks(gw: ScriptedGateway, config_id: int) -> list[wire.ConfigApplied]:
+def acks(gw: LinkScript, config_id: int) -> list[wire.ConfigApplied]:
     return [m for m in gw.of(wire.ConfigApplied) if m.config_id == config_id]
 
 
 # ------------------------------------------------------------------------------- boot
 
 def test_boot_reports_reset_and_the_default_config(robot_uri):
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     gw.heartbeats(0.2, 1.0)
     gw.run(1.0)
     boot = acks(gw, 0)
@@ -149,7 +149,7 @@ CONFIG_CASES = [
 
 @pytest.mark.parametrize("requested, applied, clamped", CONFIG_CASES)
 def test_config_is_clamped_and_acknowledged(robot_uri, requested, applied, clamped):
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     gw.heartbeats(0.2, 3.0)
     send_config_until_acked(gw, 0.3, 42, requested)
     # later, REQUEST CONFIG_APPLIED re-reports the applied block under the same id
@@ -174,7 +174,7 @@ SWEEP_PERIODS = {
 
 @pytest.mark.parametrize("order", [0, 1, 2], ids=["linear", "back-and-forth", "interlaced"])
 def test_sweep_follows_its_order_one_rotation_per_step(robot_uri, order):
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     cfg = ScanConfig(-1000, 1000, 0, 300, 100, 20, order, 0)
     # No other downlink traffic: this is the sweep logic itself. (With a live gateway the
     # firmware loses LIDAR bytes for every frame it receives; how its sweep copes with that is
@@ -203,7 +203,7 @@ def test_sweep_order_holds_with_a_live_gateway(robot_uri):
     """The same interlaced sweep while the gateway heartbeats at 5 Hz (on the firmware every
     frame it receives costs LIDAR bytes: its UART overruns while the soft UART receives).
     A rotation whose window lost all its samples is measured again, never skipped."""
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     gw.heartbeats(0.2, 4.5)
     send_config_until_acked(gw, 0.3, 7, ScanConfig(-1000, 1000, 0, 300, 100, 20, 2, 0))
     gw.run(4.5)
@@ -219,7 +219,7 @@ def test_sweep_order_holds_with_a_live_gateway(robot_uri):
 
 
 def test_new_config_restarts_the_sweep(robot_uri):
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     gw.heartbeats(0.2, 4.0)
     cfg = ScanConfig(-1000, 1000, 0, 700, 100, 20, 0, 0)
     send_config_until_acked(gw, 0.3, 1, cfg)
@@ -241,7 +241,7 @@ def test_new_config_restarts_the_sweep(robot_uri):
 # ------------------------------------------------------------------------------- periodic frames
 
 def test_heartbeat_telemetry_and_odometry_cadence(robot_uri):
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     gw.heartbeats(0.2, 4.0)
     gw.run(4.0)
     for cls, field, period in ((wire.Heartbeat, "time_ms", 200), (wire.Telemetry, "uptime_ms", 500),
@@ -267,13 +267,13 @@ PWM_LEFT = (DRIVE_SPEED - DRIVE_TURN * 250 // 2000) * 255 // 500   # 100 mm/s â†
 PWM_RIGHT = (DRIVE_SPEED + DRIVE_TURN * 250 // 2000) * 255 // 500  # 300 mm/s â†’ 153
 
 
-def drive_script(gw: ScriptedGateway, start: float, stop: float) -> float:
+def drive_script(gw: LinkScript, start: float, stop: float) -> float:
     """DRIVE at 10 Hz from start to before stop; returns the time of the last one."""
     return gw.every(start, stop, 0.1, lambda t: wire.Drive(DRIVE_SPEED, DRIVE_TURN, wire.DriveMode.MANUAL))
 
 
 def test_drive_moves_the_motors_by_the_documented_mapping(robot_uri):
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     gw.heartbeats(0.2, 2.0)
     drive_script(gw, 0.5, 2.0)
     gw.run(2.0)
@@ -286,7 +286,7 @@ def test_drive_moves_the_motors_by_the_documented_mapping(robot_uri):
 
 
 def test_drive_watchdog_stops_motors_once_and_heartbeat_does_not_hold_them(robot_uri):
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     gw.heartbeats(0.2, 3.6)             # the link stays alive throughout
     last = drive_script(gw, 0.6, 1.6)
     gw.run(3.6)
@@ -304,7 +304,7 @@ def test_drive_watchdog_stops_motors_once_and_heartbeat_does_not_hold_them(robot
 
 
 def test_estop_latches_motors_off_and_ignores_drive_until_released(robot_uri):
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     gw.heartbeats(0.2, 4.0)
     drive_script(gw, 0.5, 4.0)
     for k in range(3):
@@ -323,7 +323,7 @@ def test_estop_latches_motors_off_and_ignores_drive_until_released(robot_uri):
 # ------------------------------------------------------------------------------- link loss
 
 def test_gateway_link_lost_after_one_second_of_silence(robot_uri):
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     # 20 Hz so that a frame lost on the real firmware's SoftwareSerial cannot shift the edges
     gw.every(0.2, 0.7, 0.05, lambda t: wire.Heartbeat(int(t * 1000), 0))  # last frame at 0.65 s
     gw.every(2.2, 3.0, 0.05, lambda t: wire.Heartbeat(int(t * 1000), 0))
@@ -352,7 +352,7 @@ def _bad_frames() -> list[bytes]:
 
 
 def test_malformed_commands_are_counted_and_nothing_moves(robot_uri):
-    gw = ScriptedGateway(robot_uri)
+    gw = LinkScript(robot_uri)
     gw.heartbeats(0.2, 3.0)
     # each piece on its own and five times over: on the real firmware's SoftwareSerial a
     # frame may also be corrupted in transit

@@ -19,7 +19,7 @@ import pytest
 from cryptography.hazmat.primitives.ciphers.aead import ChaCha20Poly1305
 from cryptography.hazmat.primitives.poly1305 import Poly1305
 
-from avr_support import have_avr_toolchain
+from avrsupport import have_avr_toolchain
 from cryptotool import AvrCrypto, host_batch, request
 
 REPO = Path(__file__).resolve().parents[1]

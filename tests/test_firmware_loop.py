@@ -23,7 +23,7 @@ from backend.links.avr import (HARNESS, AvrHarness, FirmwareRig, HarnessError, L
 from backend.protocol import ErrorCode, ScanConfig, State
 from backend.sim import load_scene
 
-from avr_support import firmware_elf, sketch_elf  # noqa: F401  (fixtures)
+from avrsupport import firmware_elf, sketch_elf  # noqa: F401  (fixtures)
 from scenesupport import distance_to_solids, to_world
 
 

@@ -8,7 +8,7 @@ from backend.sim import VirtualRobot, load_scene
 from backend.sim.body import Body
 from backend.sim.scene import Box, RobotSpec, Scene, scene_from_dict
 
-from backend.sim.harness import Gateway
+from simsupport import RobotProbe
 
 
 def drive_for(gw, seconds, speed=300, turn=0):
@@ -19,7 +19,7 @@ def drive_for(gw, seconds, speed=300, turn=0):
 
 
 def test_drives_between_the_legs_into_the_table_top():
-    gw = Gateway(VirtualRobot(load_scene("demo"), seed=0))
+    gw = RobotProbe(VirtualRobot(load_scene("demo"), seed=0))
     drive_for(gw, 8.0)
     body = gw.robot.body
     names = [name for _, name in body.collisions]
@@ -46,7 +46,7 @@ def test_a_higher_table_lets_the_robot_pass_between_its_legs():
         ],
         "robot": {"start": [0.5, 0.0, 0.0]},
     }
-    gw = Gateway(VirtualRobot(scene_from_dict(data), seed=0))
+    gw = RobotProbe(VirtualRobot(scene_from_dict(data), seed=0))
     drive_for(gw, 10.0)
     assert gw.robot.body.collisions == []
     assert gw.robot.body.pose[0] > 3.0

@@ -10,12 +10,12 @@ from backend.sim.firmware_model import FirmwareModel
 from backend.sim.servo import FixedMirror, Servo
 from backend.sim.sweep import sweep_sequence
 
-from backend.sim.harness import Gateway, synthetic_samples
+from simsupport import RobotProbe, synthetic_samples
 
 
 @pytest.fixture
 def gw():
-    return Gateway(VirtualRobot(load_scene("demo"), seed=0))
+    return RobotProbe(VirtualRobot(load_scene("demo"), seed=0))
 
 
 def errors(messages, code):
@@ -101,7 +101,7 @@ def test_config_set_is_clamped_echoed_and_restarts_the_sweep(gw):
 
 def test_settle_rule_waits_rotations():
     """settle 1000 ms: a window is used only once 1 s has passed since the command."""
-    gw = Gateway(VirtualRobot(load_scene("demo"), seed=1))
+    gw = RobotProbe(VirtualRobot(load_scene("demo"), seed=1))
     gw.send(wire.ConfigSet(1, ScanConfig(-2000, 2000, 0, 2000, 100, 1000, 0, 1)))
     gw.run(6.0)
     slices = gw.timed(wire.ScanSlice)

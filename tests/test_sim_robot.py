@@ -8,7 +8,7 @@ from backend import protocol as wire
 from backend.sim import VirtualRobot, load_scene
 from backend.sim.scene import scene_from_dict
 
-from backend.sim.harness import Gateway
+from simsupport import RobotProbe
 
 
 def scripted_run(seed: int, seconds: float = 3.0) -> bytes:
@@ -34,7 +34,7 @@ def test_same_seed_identical_bytes_other_seed_differs():
 def test_step_size_does_not_change_the_measurements():
     """Samples depend on simulated time, not on how it is cut into steps."""
     def slices(dt):
-        gw = Gateway(VirtualRobot(load_scene("demo"), seed=9))
+        gw = RobotProbe(VirtualRobot(load_scene("demo"), seed=9))
         gw.run(2.0, dt=dt)
         return [(s.rotation, s.step, s.samples) for s in gw.of(wire.ScanSlice)]
     assert slices(0.01) == slices(0.05)
@@ -64,7 +64,7 @@ def world_points(gw):
 
 
 def test_slices_reconstruct_the_demo_room():
-    gw = Gateway(VirtualRobot(load_scene("demo"), seed=0))
+    gw = RobotProbe(VirtualRobot(load_scene("demo"), seed=0))
     gw.run(12.0)
     p = world_points(gw)
     assert len(p) > 1000
@@ -82,7 +82,7 @@ def test_slices_reconstruct_the_demo_room():
 def test_in_plane_slices_see_only_the_legs_of_the_table():
     """At α = 0 the mirror passes rays on in the scan plane (z = 0.15 m): what a planar LIDAR
     sees ahead.  Under the table it sees the legs, outside the robot's corridor, never the top."""
-    gw = Gateway(VirtualRobot(load_scene("demo"), seed=0))
+    gw = RobotProbe(VirtualRobot(load_scene("demo"), seed=0))
     gw.send(wire.ConfigSet(1, wire.ScanConfig(-2000, 2000, 0, 0, 100, 20, 0, 0)))
     gw.run(2.0)
     p = world_points(gw)
@@ -101,7 +101,7 @@ def test_scripted_box_appears_mid_run_and_blocks():
         "events": [{"t": 1.0, "add_box": {"name": "surprise", "center": [1.5, 0.0], "size": [0.3, 0.6], "z": [0, 0.3]}}],
     }
     scene = scene_from_dict(data, "ev.json")
-    gw = Gateway(VirtualRobot(scene, seed=0))
+    gw = RobotProbe(VirtualRobot(scene, seed=0))
     gw.send(wire.ConfigSet(1, wire.ScanConfig(-1000, 1000, 0, 0, 100, 20, 0, 0)))  # in-plane only
 
     def ahead_mm():

@@ -1,4 +1,5 @@
-"""A minimal gateway for driving a VirtualRobot from scripts and tests (no session, no link)."""
+"""Test helpers for the virtual robot: a probe that drives a VirtualRobot directly (no session,
+no link, no gateway) and synthetic A1 samples."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +8,7 @@ from backend import protocol as wire
 from backend.sim.lidar import A1Samples
 
 
-class Gateway:
+class RobotProbe:
     """Sends messages to a robot and collects (time, message) of what comes back."""
 
     def __init__(self, robot):
