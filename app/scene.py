@@ -15,7 +15,14 @@ import math
 import time
 from dataclasses import replace
 
-from app.frames import Frame, FrameSettings, build_points, near_corridor, obstacle_boxes, scan_frustum
+from app.frames import (
+    Frame,
+    FrameSettings,
+    build_points,
+    near_corridor,
+    obstacle_boxes,
+    scan_frustum,
+)
 from backend.geometry import Mount, odom_to_robot
 from backend.links import LinkState
 

@@ -25,8 +25,8 @@ from app.frames import Frame, FramePump, FrameSettings
 from app.scene import SceneGate
 from backend.gateway import Gateway
 from backend.geometry import Mount
-from backend.profile import RobotProfile
 from backend.links import LinkError, LinkState
+from backend.profile import RobotProfile
 from backend.protocol import ScanConfig
 
 RECONNECT_DELAYS_S = (1.0, 2.0, 4.0, 8.0)

@@ -79,7 +79,7 @@ class Observations:
             self.__dict__["_trig"] = cached
         return cached
 
-    def select(self, keep: np.ndarray) -> "Observations":
+    def select(self, keep: np.ndarray) -> Observations:
         return replace(self, alpha=self.alpha[keep], direction=self.direction[keep], beta=self.beta[keep],
                        distance=self.distance[keep], quality=None if self.quality is None else self.quality[keep])
 
@@ -209,17 +209,17 @@ def calibrate(stations, mount: Mount | None = None, *, fixed=(), quality_min: in
         dropped_quality += dropped
     n_free = len(free)
     scale = np.array([TOLERANCE[p] for p in free] + [0.001, math.radians(0.1)] * len(kept))
-    before = np.concatenate([wall_residuals_m(start, w, o) for o, w in zip(kept, walls)])
+    before = np.concatenate([wall_residuals_m(start, w, o) for o, w in zip(kept, walls, strict=False)])
 
     def unpack(x):
         values = dict(start)
-        values.update(zip(free, (float(v) for v in x[:n_free])))
+        values.update(zip(free, (float(v) for v in x[:n_free]), strict=False))
         return values, [(x[n_free + 2 * k], x[n_free + 2 * k + 1]) for k in range(len(kept))]
 
     def residuals(x):
         values, station_walls = unpack(x)
         parts = []
-        for o, w in zip(kept, station_walls):
+        for o, w in zip(kept, station_walls, strict=False):
             parts.append(wall_residuals_m(values, w, o) / range_sigma(o.distance))
             parts.append(planar_residuals_m(w, o.planar_beta, o.planar_distance) / range_sigma(o.planar_distance))
         return np.concatenate(parts)
@@ -230,10 +230,10 @@ def calibrate(stations, mount: Mount | None = None, *, fixed=(), quality_min: in
     fit = least_squares(residuals, x0, loss="soft_l1", f_scale=3.0, x_scale=scale, method="trf")
     # Once more without what is still off the plane (a box in front, a door frame).
     values, station_walls = unpack(fit.x)
-    masks = [np.abs(wall_residuals_m(values, w, o) / range_sigma(o.distance)) < 8.0 for o, w in zip(kept, station_walls)]
+    masks = [np.abs(wall_residuals_m(values, w, o) / range_sigma(o.distance)) < 8.0 for o, w in zip(kept, station_walls, strict=False)]
     if any(not m.all() for m in masks) and all(m.sum() >= MIN_MIRRORED // len(kept) for m in masks):
-        before = np.concatenate([b[m] for b, m in zip(np.split(before, np.cumsum([len(o) for o in kept])[:-1]), masks)])
-        kept = [o.select(m) for o, m in zip(kept, masks)]
+        before = np.concatenate([b[m] for b, m in zip(np.split(before, np.cumsum([len(o) for o in kept])[:-1]), masks, strict=False)])
+        kept = [o.select(m) for o, m in zip(kept, masks, strict=False)]
         step(0.6, f"refitting without {n_used - sum(len(o) for o in kept)} samples off the wall")
         fit = least_squares(residuals, fit.x, loss="soft_l1", f_scale=3.0, x_scale=scale, method="trf")
 
@@ -241,7 +241,7 @@ def calibrate(stations, mount: Mount | None = None, *, fixed=(), quality_min: in
     values, station_walls = unpack(fit.x)
     n_residuals = sum(len(o) + o.planar_beta.size for o in kept)
     _check_determined(fit, free, scale, n_residuals)
-    after = np.concatenate([wall_residuals_m(values, w, o) for o, w in zip(kept, station_walls)])
+    after = np.concatenate([wall_residuals_m(values, w, o) for o, w in zip(kept, station_walls, strict=False)])
     try:
         calibrated = replace(mount, **{p: values[p] for p in free})
     except ValueError as exc:
@@ -316,14 +316,14 @@ def _check_determined(fit, free, scale, n_residuals) -> None:
     """Refuse when the Jacobian is rank-deficient or a standard error exceeds its tolerance."""
     jac = fit.jac[:, :len(free)] * scale[:len(free)]  # columns in units of each tolerance
     norms = np.linalg.norm(jac, axis=0)
-    for p, norm in zip(free, norms):
+    for p, norm in zip(free, norms, strict=False):
         if norm < 1e-9:
             raise CalibrationRefused(f"{p} cannot be determined: these data do not depend on it "
                                      f"({_hint(p)}); fix it (--fix {p}) or change the scan")
     _, s, vt = np.linalg.svd(jac / norms, full_matrices=False)
     if s[-1] < s[0] * RANK_RATIO * 1e3:
         null = vt[-1]
-        names = [p for p, v in zip(free, null) if abs(v) > 0.2]
+        names = [p for p, v in zip(free, null, strict=False) if abs(v) > 0.2]
         raise CalibrationRefused(f"{' and '.join(names)} cannot be told apart in these data "
                                  f"(Jacobian rank {int(np.sum(s > s[0] * RANK_RATIO * 1e3))} of {len(free)}; "
                                  f"{_hint(names[0])}); fix one of them (--fix NAME) or change the scan")

@@ -29,8 +29,8 @@ import collections
 import enum
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from backend.avoidance import AutoParams, AvoidancePolicy
 from backend.board import DRIVE_TIMEOUT_S

@@ -13,9 +13,9 @@ from __future__ import annotations
 import threading
 
 from backend.geometry import Mount
-from backend.profile import RobotProfile
 from backend.links import open_link
 from backend.links.hub import LinkHub
+from backend.profile import RobotProfile
 from backend.session import DEFAULT_CAPACITY, PERCEPTION_PERIOD_S, RobotSession
 
 

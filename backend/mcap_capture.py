@@ -13,8 +13,8 @@ replays up to its last finished chunk, and the unreadable tail is reported as da
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader

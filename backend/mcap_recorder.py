@@ -31,16 +31,37 @@ import time
 from dataclasses import asdict, fields
 from pathlib import Path
 
-import numpy as np
-
 import foxglove
-from foxglove.channels import (FrameTransformsChannel, LaserScanChannel, LogChannel,
-                               PointCloudChannel, SceneUpdateChannel)
+import numpy as np
+from foxglove.channels import (
+    FrameTransformsChannel,
+    LaserScanChannel,
+    LogChannel,
+    PointCloudChannel,
+    SceneUpdateChannel,
+)
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
-from foxglove.messages import (Color, CubePrimitive, FrameTransform, FrameTransforms, LaserScan,
-                               LinePrimitive, LinePrimitiveLineType, Log, LogLevel,
-                               PackedElementField, PackedElementFieldNumericType, Point3, PointCloud,
-                               Pose, Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3)
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    FrameTransform,
+    FrameTransforms,
+    LaserScan,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Log,
+    LogLevel,
+    PackedElementField,
+    PackedElementFieldNumericType,
+    Point3,
+    PointCloud,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    Timestamp,
+    Vector3,
+)
 
 from backend import protocol as p
 from backend.recording import RX, TX, CaptureError
@@ -163,7 +184,7 @@ class Publisher:
         return self._writer is not None
 
     @property
-    def robots(self) -> list["RobotChannels"]:
+    def robots(self) -> list[RobotChannels]:
         with self._lock:
             return list(self._robots)
 
@@ -183,7 +204,7 @@ class Publisher:
             for robot in self._robots:
                 self._write_header(robot)
 
-    def _write_header(self, robot: "RobotChannels") -> None:
+    def _write_header(self, robot: RobotChannels) -> None:
         """The robot's capture header (uri, name, rig …) as a metadata record: a replay
         reconstructs with the rig used live. Caller holds the lock."""
         self._writer.write_metadata(f"{METADATA_PREFIX}{robot.prefix}",
@@ -202,7 +223,7 @@ class Publisher:
             except Exception as exc:
                 self._failed(f"recording {self.path}: {' '.join(str(exc).split())}")
 
-    def attach(self, session, meta: dict | None = None, owned: bool = False) -> "RobotChannels":
+    def attach(self, session, meta: dict | None = None, owned: bool = False) -> RobotChannels:
         """Give `session` its channels and make them its capture writer. `meta` is added to
         its header. `owned`: the session's stop_capture closes the publisher too."""
         header = {"uri": session.link.uri, "name": session.name,
@@ -258,7 +279,7 @@ class Publisher:
             server.stop()
 
 
-def record_session(session, path, meta: dict | None = None) -> "RobotChannels":
+def record_session(session, path, meta: dict | None = None) -> RobotChannels:
     """`session.start_capture("run.mcap")`: a file of its own for one robot."""
     publisher = Publisher(record=path)
     return publisher.attach(session, meta, owned=True)
@@ -393,7 +414,7 @@ class RobotChannels:
         if key != self._mode_key:
             self._mode_key = key
             self.mode.log(dict(zip(("mode", "robot_state", "estop_engaged", "speed_mm_s", "turn_mrad_s",
-                                    "reason", "link_state"), key)), log_time=ns(t))
+                                    "reason", "link_state"), key, strict=False)), log_time=ns(t))
         if perception is not None and perception is not self._perception:
             self._perception = perception
             self._publish_scene(perception)
@@ -474,7 +495,7 @@ class RobotChannels:
             oy = y0 + s * mid[:, 0] + c * mid[:, 1]
             turn = _yaw_quat(heading)
             for o, px, py, pz, (sx, sy, sz) in zip(obstacles, ox.tolist(), oy.tolist(), mid[:, 2].tolist(),
-                                                   size.tolist()):
+                                                   size.tolist(), strict=False):
                 cubes.append(CubePrimitive(pose=Pose(position=Vector3(x=px, y=py, z=pz), orientation=turn),
                                            size=Vector3(x=sx, y=sy, z=sz),
                                            color=_BLOCKING if o.in_corridor else _OBSTACLE))
@@ -485,7 +506,7 @@ class RobotChannels:
             py = (y0 + s * polygon[:, 0] + c * polygon[:, 1]).tolist()
             lines.append(LinePrimitive(type=LinePrimitiveLineType.LineLoop, pose=_IDENTITY,
                                        thickness=2.0, scale_invariant=True,
-                                       points=[Point3(x=a, y=b, z=0.0) for a, b in zip(px, py)],
+                                       points=[Point3(x=a, y=b, z=0.0) for a, b in zip(px, py, strict=False)],
                                        color=_CORRIDOR))
         self.scene.log(SceneUpdate(entities=[
             SceneEntity(timestamp=stamp, frame_id=self.frames["odom"], id="obstacles", cubes=cubes),

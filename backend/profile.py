@@ -34,10 +34,10 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 from backend.avoidance import AutoParams
+from backend.board import MAX_SPEED_MM_S, MAX_TURN_MRAD_S
 from backend.control import Limits
 from backend.geometry import Mount
 from backend.perception import PerceptionParams
-from backend.board import MAX_SPEED_MM_S, MAX_TURN_MRAD_S
 from backend.sim.scene import SceneError, rig_from_dict
 
 MAX_CLEARANCE_M = 1.0   # a larger margin would leave AUTO nowhere to go indoors
@@ -99,7 +99,7 @@ class RobotProfile:
                 "limits": asdict(self.limits), "rig": mount}
 
     @classmethod
-    def from_dict(cls, data, where: str = "profile") -> "RobotProfile":
+    def from_dict(cls, data, where: str = "profile") -> RobotProfile:
         """Build from a parsed file (or settings); every problem is a :class:`ProfileError`
         naming ``where`` and the field."""
         if not isinstance(data, dict):
@@ -134,7 +134,7 @@ class RobotProfile:
             raise ProfileError(f"{where}: {e}") from None
 
     @classmethod
-    def load(cls, path: str | Path) -> "RobotProfile":
+    def load(cls, path: str | Path) -> RobotProfile:
         path = Path(path)
         try:
             text = path.read_text(encoding="utf-8")

@@ -61,7 +61,7 @@ class ProgressWatch:
         if t - s[0][0] < self.stall_window_s:
             return None
         travel = turn = moved = turned = 0.0
-        for (t0, (x0, y0, h0), v, w), (t1, (x1, y1, h1), _, _) in zip(s, list(s)[1:]):
+        for (t0, (x0, y0, h0), v, w), (t1, (x1, y1, h1), _, _) in zip(s, list(s)[1:], strict=False):
             travel += v * (t1 - t0)          # commanded
             turn += w * (t1 - t0)
             moved += math.hypot(x1 - x0, y1 - y0)   # done: path length, so shuttling counts

@@ -29,19 +29,19 @@ import math
 import random
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Callable
 
 import numpy as np
 
 from backend import protocol as p
 from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
-from backend.geometry import MoveDirection, Mount
-from backend.perception import Perception, PerceptionResult, with_planar
+from backend.geometry import Mount, MoveDirection
 from backend.links import Link, LinkState
 from backend.links.base import StreamLink
 from backend.loss_bursts import LossBurstDetector
 from backend.observers import Caller
+from backend.perception import Perception, PerceptionResult, with_planar
 from backend.planar import PlanarRotations, Scan
 from backend.points import KIND_MIRRORED, PointBuffer, PointSet
 from backend.profile import RobotProfile

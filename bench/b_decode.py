@@ -68,7 +68,7 @@ def run(ctx: Context) -> None:
     r.metric("corrupt_samples_per_s (recovered)",
              [sum(m.n_samples for m in got if isinstance(m, (p.ScanSlice, p.PlanarScan))) / s for s in bad_s],
              "samples/s")
-    r.metric("corrupt_vs_clean_speed", [c / b for c, b in zip(clean_s, bad_s)], "×")
+    r.metric("corrupt_vs_clean_speed", [c / b for c, b in zip(clean_s, bad_s, strict=False)], "×")
     r.exact("frames_hit_by_corruption", len(hit) / len(spans) * 100, "%")
     share = r.exact("recovered_intact_frames", recovered / max(1, len(intact)) * 100, "%")
     r.exact("made_up_frames", made_up, "frames")

@@ -115,7 +115,7 @@ def run(ctx: Context) -> None:
                      "obstacles": len(result.obstacles), "voxels": result.n_voxels})
         ctx.log(f"{n} points: {ms.text()}")
     per_point_10k = times[0] / sizes[0]
-    for row, s, n in zip(rows, times, sizes):
+    for row, s, n in zip(rows, times, sizes, strict=False):
         row["cost/point vs 10k"] = (s / n) / per_point_10k
     r.table("update time by store size", rows)
     slope = float(np.polyfit(np.log(sizes), np.log(times), 1)[0])

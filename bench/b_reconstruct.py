@@ -47,7 +47,7 @@ def paper_per_point(alpha, beta, distance, offset):
     a literal transcription gets.
     """
     out = []
-    for a, b, length in zip(alpha, beta, distance):
+    for a, b, length in zip(alpha, beta, distance, strict=False):
         nx, ny, nz = -math.sin(a), 0.0, -math.cos(a)
         m00, m01, m02 = 1.0 - 2.0 * nx * nx, -2.0 * nx * ny, -2.0 * nx * nz
         m10, m11, m12 = -2.0 * ny * nx, 1.0 - 2.0 * ny * ny, -2.0 * ny * nz
@@ -65,7 +65,7 @@ def paper_per_point(alpha, beta, distance, offset):
 def closed_form_per_point(alpha, beta, distance, offset):
     """The stricter baseline: the corrected formula with R written out, per sample."""
     out = []
-    for a, b, length in zip(alpha, beta, distance):
+    for a, b, length in zip(alpha, beta, distance, strict=False):
         cos_b, sin_b = math.cos(b), math.sin(b)
         to_mirror = offset / cos_b
         ix, iy = -cos_b, sin_b                                   # incident ray I(β)
@@ -109,9 +109,9 @@ def run(ctx: Context) -> None:
     r.metric("reconstruct_ns_per_point", [1e9 / v for v in fast_rate], "ns")
     r.metric("baseline_paper_points_per_s", [n_slow / s for s in paper_s], "points/s")
     r.metric("baseline_closed_form_points_per_s", [n_slow / s for s in closed_s], "points/s")
-    vs_paper = r.metric("speedup_vs_paper", [(n_fast / f) / (n_slow / s) for f, s in zip(fast_s, paper_s)], "×")
+    vs_paper = r.metric("speedup_vs_paper", [(n_fast / f) / (n_slow / s) for f, s in zip(fast_s, paper_s, strict=False)], "×")
     vs_closed = r.metric("speedup_vs_closed_form",
-                         [(n_fast / f) / (n_slow / s) for f, s in zip(fast2_s, closed_s)], "×")
+                         [(n_fast / f) / (n_slow / s) for f, s in zip(fast2_s, closed_s, strict=False)], "×")
 
     # α per sample: what a caller gets who flattens the sweep first.
     per_sample_alpha = [n_fast / s for s in repeat(lambda: reconstruct(*flat, offset, out=out.reshape(-1, 3)),

@@ -39,9 +39,9 @@ def run(ctx: Context) -> None:
         import backend.mcap_recorder  # noqa: F401
     except ImportError as exc:
         raise NotAvailable(f"the foxglove extra: {exc}") from None
+    from backend.links import open_link
     from backend.recording import RX, read_capture
     from backend.session import RobotSession
-    from backend.links import open_link
 
     r = ctx.result
     seconds = ctx.pick(10.0, 30.0)
@@ -68,7 +68,7 @@ def run(ctx: Context) -> None:
     pct = {key: [100.0 * o["cpu_s"] / o["wall_s"] for o in outs] for key, outs in runs.items()}
     plain = r.metric("cpu_pct_without_recording", pct["plain"], "%")
     mcap = r.metric("cpu_pct_with_mcap", pct["mcap"], "%")
-    ratios = sorted(m / p for m, p in zip(pct["mcap"], pct["plain"]))
+    ratios = sorted(m / p for m, p in zip(pct["mcap"], pct["plain"], strict=False))
     ratio = r.metric("cpu_ratio_mcap_over_plain", ratios, "×")
     last = runs["mcap"][-1]
     r.exact("link_bytes_per_s", runs["plain"][-1]["bytes"] / runs["plain"][-1]["wall_s"], "B/s")

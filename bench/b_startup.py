@@ -46,7 +46,7 @@ def run(ctx: Context) -> None:
             points.append(full["points"])
     r.metric("bare_qt_window_shown_s", floor, "s")
     s = r.metric("window_shown_s", shown, "s")
-    r.metric("window_shown_over_bare", [a / b for a, b in zip(shown, floor)], "×")
+    r.metric("window_shown_over_bare", [a / b for a, b in zip(shown, floor, strict=False)], "×")
     if not points:
         raise RuntimeError("the terminal never showed live points within 20 s")
     p = r.metric("first_points_s", points, "s")

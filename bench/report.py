@@ -55,8 +55,8 @@ def _table_text(rows: list[dict]) -> list[str]:
     keys = list(rows[0])
     cells = [[_cell(row.get(k, "")) for k in keys] for row in rows]
     widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(keys)]
-    out = ["  ".join(k.ljust(w) for k, w in zip(keys, widths))]
-    out += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in cells]
+    out = ["  ".join(k.ljust(w) for k, w in zip(keys, widths, strict=False))]
+    out += ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=False)) for row in cells]
     return out
 
 

@@ -37,7 +37,7 @@ FROM = (I, A, M, S, E)
 def test_the_table_covers_every_mode_and_trigger():
     assert set(EXPECTED) == set(Trigger)
     for trigger, outcomes in EXPECTED.items():
-        for mode, want in zip(FROM, outcomes):
+        for mode, want in zip(FROM, outcomes, strict=False):
             got = "refused" if (mode, trigger) in REFUSED else TRANSITIONS.get((mode, trigger), mode)
             assert got == want, f"{mode.value} + {trigger.value}"
 

@@ -7,17 +7,15 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
-
-import pytest
 
 import linksupport
+import pytest
 
+from backend import realtime
 from backend.control import Mode
 from backend.links import LinkError, LinkState
 from backend.process import BackendGone, BackendProcess
 from backend.protocol import ScanConfig
-from backend import realtime
 
 
 def wait_for(predicate, timeout=15.0, what="condition"):

@@ -52,9 +52,9 @@ def test_a_bad_link_is_one_line(tmp_path, capsys):
 
 
 def test_json_output_carries_the_rig_and_the_fit(tmp_path):
+    from backend.calibration import calibrate
     from backend.calibration_run import write_result
     from backend.sim.accuracy import calibration_data
-    from backend.calibration import calibrate
 
     cal = calibrate(calibration_data("typical", seed=2))
     path = tmp_path / "rig.json"

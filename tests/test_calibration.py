@@ -8,12 +8,18 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from backend.calibration import CalibrationRefused, Observations, calibrate, lidar_points, wall_residuals_m
+from backend.calibration import (
+    CalibrationRefused,
+    Observations,
+    calibrate,
+    lidar_points,
+    wall_residuals_m,
+)
 from backend.geometry import Mount
 from backend.sim.accuracy import accuracy_map, target_scene
 from backend.sim.rig_errors import RigErrors
-from backend.sim.window_scan import scan_window
 from backend.sim.sweep import LINEAR
+from backend.sim.window_scan import scan_window
 
 # What each estimate must come within (Mount units). |OH| is the weakest: at the window's
 # tilts it moves a point by only (1 − cos 2α)·δ|OH| (docs/geometry.md §8).
@@ -130,7 +136,8 @@ def test_accuracy_is_the_papers_definition_on_a_known_bias():
     """Reconstructing with |OH| 10 mm short (and nothing else wrong) puts every mirrored point
     (1 − cos 2α)·10 mm too near: the measured − true distance of the experiment shows exactly
     that (noise off, so only the wire's 1 mm steps remain)."""
-    from backend.sim.accuracy import assign, robot_points, target_scene as targets
+    from backend.sim.accuracy import assign, robot_points
+    from backend.sim.accuracy import target_scene as targets
 
     scene, tgts = targets(2.0, rig_errors=None)
     obs = scan_window(replace(scene, lidar=replace(scene.lidar, range_noise=0.0, angle_jitter_deg=0.0)), seed=1,

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from linksupport import CollectingSink
 
 from app.main import main
 from backend import protocol as p
@@ -19,7 +20,6 @@ from backend.geometry import Mount
 from backend.links import LinkError, open_link
 from backend.recording import MAGIC, RX, TX, CaptureReader, CaptureWriter
 from backend.session import RobotSession
-from linksupport import CollectingSink
 
 OVERHEAD = 15  # a chunk's bytes besides its data
 

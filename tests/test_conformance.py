@@ -19,12 +19,11 @@ import itertools
 import math
 
 import pytest
+from avrsupport import firmware_elf  # noqa: F401  (fixture)
 
 from backend import protocol as wire
 from backend.links import LinkState, open_link
 from backend.protocol import ErrorCode, ScanConfig, State
-
-from avrsupport import firmware_elf  # noqa: F401  (fixture)
 
 
 @pytest.fixture(params=["sim", "avr"])
@@ -71,7 +70,7 @@ class LinkScript:
     def heartbeats(self, start: float, stop: float) -> None:
         self.every(start, stop, 0.2, lambda t: wire.Heartbeat(int(t * 1000), 0))
 
-    def run(self, duration: float) -> "LinkScript":
+    def run(self, duration: float) -> LinkScript:
         self.link.stop_at = self.link.clock() + duration
         self.link.start(self)
         try:
@@ -196,7 +195,7 @@ def test_sweep_follows_its_order_one_rotation_per_step(robot_uri, order):
     assert seen == expected
     # consecutive rotations: no position is skipped or repeated with settle 20 ms at 7.5 Hz
     rotations = [s.rotation for s in slices]
-    assert all((b - a) % 65536 in (0, 1) for a, b in zip(rotations, rotations[1:]))
+    assert all((b - a) % 65536 in (0, 1) for a, b in zip(rotations, rotations[1:], strict=False))
 
 
 def test_sweep_order_holds_with_a_live_gateway(robot_uri):
@@ -214,7 +213,7 @@ def test_sweep_order_holds_with_a_live_gateway(robot_uri):
     assert steps == [(0, 2, 1, 3)[i % 4] for i in range(len(steps))]
     # a rotation may go by without a slice (its window lost), but rarely and never two in a row
     rotations = [s.rotation for s in slices]
-    gaps = [(b - a) % 65536 for a, b in zip(rotations, rotations[1:])]
+    gaps = [(b - a) % 65536 for a, b in zip(rotations, rotations[1:], strict=False)]
     assert set(gaps) <= {1, 2} and gaps.count(2) <= 2
 
 
@@ -248,7 +247,7 @@ def test_heartbeat_telemetry_and_odometry_cadence(robot_uri):
                                (wire.Odometry, "time_ms", 100)):
         stamps = [getattr(m, field) for m in gw.of(cls)]
         assert len(stamps) >= 4000 // period - 2, cls.__name__
-        gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+        gaps = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
         assert all(period - 25 <= g <= period + 25 for g in gaps), (cls.__name__, gaps)
         assert abs(sum(gaps) / len(gaps) - period) < 5, cls.__name__
     # the battery through A0 (firmware) or the model (virtual robot): the same 8.1 V pack

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from backend.control import AutoParams, Arbiter, DriveCommand, Limits, Mode, WIRE_MODE
+from backend.control import WIRE_MODE, Arbiter, AutoParams, DriveCommand, Limits, Mode
 from backend.geometry import odom_to_robot
 from backend.perception import Perception, PerceptionParams
 
@@ -101,8 +101,8 @@ def test_stale_manual_input_stops_and_stays_manual(arbiter, rec):
     assert arbiter.last_command.speed_mm_s == 300
     last_setpoint = t - PERIOD
     times, cmds = run(arbiter, t, 3.0)
-    fresh = [c for tt, c in zip(times, cmds) if tt - last_setpoint <= 0.5]
-    stale = [c for tt, c in zip(times, cmds) if tt - last_setpoint > 0.5]
+    fresh = [c for tt, c in zip(times, cmds, strict=False) if tt - last_setpoint <= 0.5]
+    stale = [c for tt, c in zip(times, cmds, strict=False) if tt - last_setpoint > 0.5]
     assert all(c.speed_mm_s == 300 for c in fresh)
     assert stale[0].note.startswith("manual input stale")
     # Braking at 1200 mm/s² from 300 mm/s: stopped 0.25 s later, and stays stopped.

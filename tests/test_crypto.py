@@ -10,16 +10,14 @@ from __future__ import annotations
 
 import json
 import random
-import shutil
 import struct
 import subprocess
 from pathlib import Path
 
 import pytest
+from avrsupport import have_avr_toolchain
 from cryptography.hazmat.primitives.ciphers.aead import ChaCha20Poly1305
 from cryptography.hazmat.primitives.poly1305 import Poly1305
-
-from avrsupport import have_avr_toolchain
 from cryptotool import AvrCrypto, host_batch, request
 
 REPO = Path(__file__).resolve().parents[1]
@@ -122,7 +120,7 @@ def test_the_vector_file_holds_every_function_and_agrees_with_cryptography():
 def test_every_rfc8439_vector_on_the_host(host_tool):
     cases = vector_cases()
     answers = host_batch(host_tool, [request(*c[1]) for c in cases])
-    wrong = [name for (name, _, want), got in zip(cases, answers) if got.body != want]
+    wrong = [name for (name, _, want), got in zip(cases, answers, strict=False) if got.body != want]
     assert not wrong
     assert len(cases) == 6 + 8 + 12 + 4 + 4
 
@@ -159,7 +157,7 @@ def test_aead_agrees_with_cryptography_on_10000_random_cases(host_tool):
         reqs.append(request(*req_mac(key, nonce, aad + pt)))
         want.append(ChaCha20Poly1305(key).encrypt(nonce, b"", aad + pt))
     answers = host_batch(host_tool, reqs)
-    wrong = [i for i, (a, w) in enumerate(zip(answers, want)) if a.body != w]
+    wrong = [i for i, (a, w) in enumerate(zip(answers, want, strict=False)) if a.body != w]
     assert not wrong, f"{len(wrong)} of {len(reqs)} differ, first request #{wrong[0]}"
 
 

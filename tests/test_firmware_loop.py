@@ -15,17 +15,25 @@ import subprocess
 
 import numpy as np
 import pytest
-
-from backend import protocol as wire
-from backend.links import LinkError, open_link
-from backend.links.avr import (HARNESS, AvrHarness, FirmwareRig, HarnessError, LidarRequest, MotorDuty, PinLevels,
-                               ServoPulse, UartTx, pwm_from_duty)
-from backend.protocol import ErrorCode, ScanConfig, State
-from backend.sim import load_scene
-
 from avrsupport import firmware_elf, sketch_elf  # noqa: F401  (fixtures)
 from scenesupport import distance_to_solids, to_world
 
+from backend import protocol as wire
+from backend.links import LinkError, open_link
+from backend.links.avr import (
+    HARNESS,
+    AvrHarness,
+    FirmwareRig,
+    HarnessError,
+    LidarRequest,
+    MotorDuty,
+    PinLevels,
+    ServoPulse,
+    UartTx,
+    pwm_from_duty,
+)
+from backend.protocol import ErrorCode, ScanConfig, State
+from backend.sim import load_scene
 
 # ----------------------------------------------------------------------------- the harness on its sketch
 
@@ -403,7 +411,7 @@ def test_sweep_skips_no_position_while_the_downlink_costs_lidar_bytes(bench):
     # default config: interlaced over 21 positions; no rotation without its slice
     # (settle 20 ms never makes the firmware wait at 7.5 Hz) and no position skipped
     rotations = [s.rotation for s in slices]
-    assert all((b - a) % 65536 == 1 for a, b in zip(rotations, rotations[1:]))
+    assert all((b - a) % 65536 == 1 for a, b in zip(rotations, rotations[1:], strict=False))
     order = [i for i in (int(f"{k:05b}"[::-1], 2) for k in range(32)) if i < 21]
     steps = [s.step for s in slices]
     assert steps == [order[i % 21] for i in range(len(steps))]

@@ -12,11 +12,11 @@ import random
 
 import numpy as np
 import pytest
-
 import scenegen
+from test_scenarios import Run
+
 from backend.control import Mode
 from backend.sim.scene import scene_from_dict
-from test_scenarios import Run
 
 SEEDS = [0, 1]
 if os.environ.get("MIRRORSCAN_ROOM_SEEDS"):

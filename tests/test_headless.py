@@ -6,6 +6,8 @@ import sys
 
 import numpy as np
 import pytest
+from linksupport import CollectingSink
+from scenesupport import distance_to_solids, to_world
 
 from app.main import main
 from backend import protocol as p
@@ -14,8 +16,6 @@ from backend.links import open_link
 from backend.recording import RX, read_capture
 from backend.session import RobotSession
 from backend.sim import load_scene
-from linksupport import CollectingSink
-from scenesupport import distance_to_solids, to_world
 
 
 @pytest.fixture(scope="module")

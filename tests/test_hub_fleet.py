@@ -1,12 +1,12 @@
 """A fleet on one LinkHub: many pty robots through real serial:// links and RobotSessions,
 every frame decoded, every slice and planar rotation stored, nothing lost (waits, no timing)."""
 import numpy as np
+from linksupport import Pty, wait_for
 
 from backend import protocol as p
 from backend.gateway import Gateway
 from backend.links import LinkState
 from backend.links.hub import LinkHub
-from linksupport import Pty, wait_for
 
 ROBOTS = 40
 ROTATIONS = 6
@@ -47,15 +47,15 @@ def test_forty_robots_on_one_hub_lose_nothing_and_the_watched_one_gets_verdicts(
         # round-robin 115-byte chunks (10 ms at 115 200 baud), as a fleet's adapters deliver them
         longest = max(len(s) for s, _, _ in streams)
         for offset in range(0, longest, 115):
-            for pty, (data, _, _) in zip(ptys, streams):
+            for pty, (data, _, _) in zip(ptys, streams, strict=False):
                 if offset < len(data):
                     pty.write(data[offset:offset + 115])
         # every byte, not only every slice: the planar chunks and odometry after a robot's
         # last slice may still be on their way when its slices are all in
         wait_for(lambda: all(s.stats().bytes_received >= len(data) and s.stats().slices == n
-                             for s, (data, n, _) in zip(sessions, streams)),
+                             for s, (data, n, _) in zip(sessions, streams, strict=False)),
                  timeout=20, what="every byte and slice of every robot")
-        for session, (data, slices, kept) in zip(sessions, streams):
+        for session, (data, slices, kept) in zip(sessions, streams, strict=False):
             st = session.stats()
             assert st.frames_lost == st.frames_corrupt == st.discarded_bytes == 0
             assert st.bytes_received == len(data)

@@ -2,8 +2,9 @@
 queues its ESTOP and closes the link at once (app/window.py, Ctrl+C / SIGTERM)."""
 import socket
 
-from backend.links import LinkState, open_link
 from linksupport import CollectingSink, wait_for
+
+from backend.links import LinkState, open_link
 
 
 def test_last_write_before_close_is_sent():

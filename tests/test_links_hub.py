@@ -5,11 +5,11 @@ import time
 
 import numpy as np
 import pytest
+from linksupport import CollectingSink, Pty, read_available, wait_for
 
 from backend.gateway import Gateway
 from backend.links import Backoff, LinkError, LinkState, open_link
 from backend.links.hub import LinkHub
-from linksupport import CollectingSink, Pty, read_available, wait_for
 
 
 @pytest.fixture
@@ -51,7 +51,7 @@ def test_twenty_robots_in_order_downlink_and_one_lost_port(tmp_path, hub):
 
         for k in range(5):
             send_round(k)
-        wait_for(lambda: all(bytes(s.data) == bytes(e) for (_, s), e in zip(links, expected)),
+        wait_for(lambda: all(bytes(s.data) == bytes(e) for (_, s), e in zip(links, expected, strict=False)),
                  what="every robot's bytes, in order")
         for i, (link, _) in enumerate(links):
             link.write(b"down %02d" % i)
@@ -74,7 +74,7 @@ def test_twenty_robots_in_order_downlink_and_one_lost_port(tmp_path, hub):
         expected[7] = bytearray(victim_sink.data)  # it missed what came while it was gone
         for k in range(10, 13):
             send_round(k)
-        wait_for(lambda: all(bytes(s.data) == bytes(e) for (_, s), e in zip(links, expected)),
+        wait_for(lambda: all(bytes(s.data) == bytes(e) for (_, s), e in zip(links, expected, strict=False)),
                  what="every robot's bytes after the loss")
         for i, (_, sink) in enumerate(links):
             if i != 7:
@@ -98,7 +98,7 @@ def test_ticks_come_at_the_configured_period(tmp_path, period, typical_gap):
     try:
         link, sink = _serial_on_hub(pty, hub)
         wait_for(lambda: len(sink.ticks) >= 20, what="ticks")
-        gaps = sorted(b - a for a, b in zip(sink.ticks, sink.ticks[1:]))
+        gaps = sorted(b - a for a, b in zip(sink.ticks, sink.ticks[1:], strict=False))
         # on a fixed schedule: the typical gap is the period (a late tick is followed by a
         # shorter gap that catches up, never by a burst)
         lo, hi = typical_gap
@@ -300,7 +300,7 @@ def test_hub_ticks_a_sink_when_it_says_and_request_tick_brings_it_forward(tmp_pa
     ptys = [Pty(tmp_path / f"r{i}") for i in range(3)]
     try:
         sinks = [DueSink(0.08), DueSink(0.03), DueSink(30.0)]
-        links = [_serial_on_hub(pty, hub, sink)[0] for pty, sink in zip(ptys, sinks)]
+        links = [_serial_on_hub(pty, hub, sink)[0] for pty, sink in zip(ptys, sinks, strict=False)]
         wait_for(lambda: len(sinks[0].ticks) >= 6, what="six ticks of the 80 ms sink")
         for sink in sinks[:2]:
             gaps = np.diff(sink.ticks)

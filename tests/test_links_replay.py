@@ -1,10 +1,10 @@
 """Capture format (backend.recording) and replay:// — round trip, damage reported where it is."""
 
 import pytest
+from linksupport import CollectingSink
 
 from backend.links import LinkError, LinkState, open_link
 from backend.recording import RX, TX, CaptureError, CaptureReader, CaptureWriter, read_capture
-from linksupport import CollectingSink
 
 _CHUNK = 11 + 4  # a chunk's bytes besides its data
 
@@ -107,7 +107,7 @@ def test_replay_link_delivers_received_bytes_at_recorded_times(tmp_path):
     link.close()
     assert sink.chunks == [(t, d) for direction, t, d in chunks if direction == RX]
     assert sink.ticks == sorted(sink.ticks) and sink.ticks[-1] >= 1.25
-    gaps = [b - a for a, b in zip(sink.ticks, sink.ticks[1:])]
+    gaps = [b - a for a, b in zip(sink.ticks, sink.ticks[1:], strict=False)]
     assert max(gaps) <= 0.0100001
     assert [s for s, _ in sink.states] == [LinkState.CONNECTING, LinkState.CONNECTED, LinkState.CLOSED]
     assert sink.states[-1][1] == "end of capture"

@@ -15,13 +15,13 @@ import time
 
 import pytest
 import serial
+from linksupport import CollectingSink, Pty, read_available, wait_for
 
 from backend import protocol as p
 from backend.links import Backoff, LinkError, LinkState, open_link
-from backend.session import RobotSession
 from backend.links.discovery import list_ports
 from backend.links.serial_link import serial_port_reason
-from linksupport import CollectingSink, Pty, read_available, wait_for
+from backend.session import RobotSession
 
 if os.name == "posix":
     import fcntl

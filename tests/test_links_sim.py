@@ -3,10 +3,10 @@ tests pin the link's own behaviour), and with the real VirtualRobot on the demo 
 import time
 
 import pytest
+from linksupport import CollectingSink
 
 from backend.links import LinkError, LinkState, open_link
 from backend.links.sim import SimLink
-from linksupport import CollectingSink
 
 
 class EchoRobot:

@@ -2,9 +2,9 @@
 import socket
 
 import pytest
+from linksupport import CollectingSink, read_available, wait_for
 
 from backend.links import Backoff, LinkError, LinkState, open_link
-from linksupport import CollectingSink, read_available, wait_for
 
 
 @pytest.fixture

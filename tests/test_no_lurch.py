@@ -9,10 +9,10 @@ import signal
 import time
 
 import pytest
+from linksupport import PtyRobot, wait_for
 
 from backend.control import Mode
 from backend.process import BackendProcess
-from linksupport import PtyRobot, wait_for
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="SIGSTOP and ptys are POSIX")
 

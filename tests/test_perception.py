@@ -8,8 +8,17 @@ import pytest
 
 from backend.geometry import to_odom
 from backend.perception import (
-    CELL_FLOOR, CELL_OBSTACLE, CELL_OVERHEAD, CELL_UNKNOWN, Perception, PerceptionParams,
-    cluster_voxels, connected_components, neighbour_pairs, path_clearance, voxel_keys,
+    CELL_FLOOR,
+    CELL_OBSTACLE,
+    CELL_OVERHEAD,
+    CELL_UNKNOWN,
+    Perception,
+    PerceptionParams,
+    cluster_voxels,
+    connected_components,
+    neighbour_pairs,
+    path_clearance,
+    voxel_keys,
 )
 from backend.points import KIND_MIRRORED, KIND_PLANAR, PointBuffer
 
@@ -34,7 +43,7 @@ def table(x0=1.0, depth=0.6, half_width=0.4, top=(0.40, 0.45), leg_y=0.6) -> dic
 def components_by_bfs(n, a, b):
     """Reference labelling: plain breadth-first search."""
     adjacency = [[] for _ in range(n)]
-    for i, j in zip(a.tolist(), b.tolist()):
+    for i, j in zip(a.tolist(), b.tolist(), strict=False):
         adjacency[i].append(j)
         adjacency[j].append(i)
     label = [-1] * n
@@ -65,7 +74,7 @@ def test_connected_components_match_bfs(seed):
     ours = connected_components(n, a, b)
     reference = components_by_bfs(n, a, b)
     # Same partition: labels map one-to-one.
-    pairs = set(zip(ours.tolist(), reference.tolist()))
+    pairs = set(zip(ours.tolist(), reference.tolist(), strict=False))
     assert len(pairs) == len(set(ours.tolist())) == len(set(reference.tolist()))
 
 
@@ -82,7 +91,7 @@ def test_neighbour_pairs_use_26_neighbourhood():
     keys = voxel_keys(ijk)
     order = np.argsort(keys)
     a, b = neighbour_pairs(keys[order])
-    found = {tuple(sorted((int(order[i]), int(order[j])))) for i, j in zip(a, b)}
+    found = {tuple(sorted((int(order[i]), int(order[j])))) for i, j in zip(a, b, strict=False)}
     assert found == {(0, 1), (3, 4)}
 
 
@@ -97,9 +106,9 @@ def test_neighbour_pairs_with_reach_two_match_brute_force(batch, monkeypatch):
     keys = voxel_keys(ijk)
     order = np.argsort(keys)
     a, b = neighbour_pairs(keys[order], reach=2)
-    found = {tuple(sorted((int(order[i]), int(order[j])))) for i, j in zip(a, b)}
+    found = {tuple(sorted((int(order[i]), int(order[j])))) for i, j in zip(a, b, strict=False)}
     chebyshev = np.abs(ijk[:, None, :] - ijk[None, :, :]).max(axis=2)
-    expected = {(i, j) for i, j in zip(*np.nonzero(chebyshev <= 2)) if i < j}
+    expected = {(i, j) for i, j in zip(*np.nonzero(chebyshev <= 2), strict=False) if i < j}
     assert found == expected and len(a) == len(expected)
 
 

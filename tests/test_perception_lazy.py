@@ -11,6 +11,7 @@ import numpy as np
 
 from backend.perception import Obstacle, Occupancy, Perception
 
+
 def scene(shift: float) -> np.ndarray:
     """Two boxes and some floor, moving towards the robot by ``shift`` (odometry frame); the
     same points for the same shift."""
@@ -41,7 +42,7 @@ def test_results_read_late_or_never_equal_results_read_at_once():
         pose, now, motion = (0.03 * i, 0.0, 0.01 * i), 1.0 + 0.1 * i, (0.2, 0.1 * (i % 3))
         expected.append(snapshot(eager.update(points, pose, now, motion)))
         kept.append(lazy.update(points, pose, now, motion))  # not read yet
-    assert all(snapshot(r) == e for r, e in zip(kept, expected))
+    assert all(snapshot(r) == e for r, e in zip(kept, expected, strict=False))
     assert len({o.id for r in kept for o in r.obstacles}) >= 2  # the tracking was exercised
 
 

@@ -21,12 +21,17 @@ import pytest
 import backend.perception as perception
 from backend.geometry import odom_to_robot
 from backend.perception import (
-    CELL_FLOOR, CELL_OBSTACLE, CELL_OVERHEAD, Perception, PerceptionParams, path_clearance,
-    path_travel, spin_clear,
+    CELL_FLOOR,
+    CELL_OBSTACLE,
+    CELL_OVERHEAD,
+    Perception,
+    PerceptionParams,
+    path_clearance,
+    path_travel,
+    spin_clear,
 )
 from backend.points import KIND_MIRRORED, KIND_PLANAR, PointSet
 from bench.b_perception import scene_cloud
-
 
 # -- the reference ------------------------------------------------------------------------------
 
@@ -87,7 +92,7 @@ class Reference:
         curvature = 0.0 if abs(speed) < 1e-3 else turn / speed
         planning = self.planning()
         hit_columns = set()
-        for (i, j), (x, y) in zip(columns, blocking_xy.astype(np.float64).tolist()):
+        for (i, j), (x, y) in zip(columns, blocking_xy.astype(np.float64).tolist(), strict=False):
             if in_place:
                 inside = x * x + y * y <= planning.turn_radius_m ** 2
                 if planning.ignore_own_footprint and abs(x) <= planning.robot_length_m / 2 \
@@ -204,7 +209,7 @@ class Reference:
 
 def assert_matches_reference(result, ref: dict, where=""):
     assert len(result.obstacles) == len(ref["obstacles"]), where
-    for o, r in zip(result.obstacles, ref["obstacles"]):
+    for o, r in zip(result.obstacles, ref["obstacles"], strict=False):
         assert (o.id, o.lo, o.hi, o.count, o.first_seen, o.last_seen, o.in_corridor) == \
                (r["id"], r["lo"], r["hi"], r["count"], r["first_seen"], r["last_seen"], r["in_corridor"]), where
         assert o.centroid == pytest.approx(r["centroid"], rel=1e-12, abs=1e-12), where
@@ -298,7 +303,7 @@ def test_ids_carry_over_while_driving_and_match_the_reference():
         assert_matches_reference(result, ref, k)
         ids_seen.append({o.id for o in result.obstacles})
     # most obstacles keep their id from one update to the next
-    kept = [len(a & b) / max(len(b), 1) for a, b in zip(ids_seen, ids_seen[1:])]
+    kept = [len(a & b) / max(len(b), 1) for a, b in zip(ids_seen, ids_seen[1:], strict=False)]
     assert min(kept) > 0.5
 
 
@@ -338,7 +343,7 @@ def test_every_code_path_gives_the_same_result(scene, monkeypatch):
             results.setdefault(name, []).extend(
                 fast.update(points, pose, 10.0 + 0.3 * k, MOTIONS[k]) for k, pose in enumerate(DRIVE[:4]))
     for name in ("radix", "dense grid"):
-        for a, b in zip(results["small"], results[name]):
+        for a, b in zip(results["small"], results[name], strict=False):
             assert_same_result(a, b)
     assert any(r.obstacles for r in results["small"])
 

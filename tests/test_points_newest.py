@@ -1,6 +1,7 @@
 """PointBuffer.newest / appended (a recorder's increment) against the full snapshot."""
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from backend.points import PointBuffer
 

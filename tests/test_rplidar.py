@@ -160,8 +160,8 @@ def test_lost_bytes_resync_recovers_the_stream():
         del data[k]
     parser = r.HostParser()
     got = joined(samples_of(feed_all(parser, r.SCAN_DESCRIPTOR + bytes(data), 64)))
-    truth = {tuple(x) for x in zip(angle.tolist(), distance.tolist())}
-    recovered = list(zip(got["angle_q6"].tolist(), got["distance_q2"].tolist()))
+    truth = {tuple(x) for x in zip(angle.tolist(), distance.tolist(), strict=False)}
+    recovered = list(zip(got["angle_q6"].tolist(), got["distance_q2"].tolist(), strict=False))
     genuine = sum(1 for x in recovered if x in truth)
     assert genuine >= 600 - 3 - 15  # the damaged samples plus at most a few around each
     # the A1's check is weak (2 bits): a few false samples pass while misaligned

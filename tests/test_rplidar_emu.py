@@ -159,7 +159,7 @@ def test_independent_rplidar_library_reads_the_emulator(emulator, monkeypatch):
         lidar.stop_motor()
         lidar.disconnect()
     for scan in scans:
-        quality, angle, distance = (np.array(v) for v in zip(*scan))
+        quality, angle, distance = (np.array(v) for v in zip(*scan, strict=False))
         assert 200 <= len(scan) <= 300  # ≈ 267 returns a rotation, less dropouts
         back = np.abs(angle - 180) < 3
         assert np.median(distance[back] * np.abs(np.cos(np.radians(angle[back] - 180)))) == pytest.approx(720, abs=10)

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from linksupport import Pty, read_available, wait_for
 
 from backend import protocol as p
 from backend.control import Mode
@@ -14,7 +15,6 @@ from backend.geometry import Mount, to_odom
 from backend.links import Link, LinkState, open_link
 from backend.points import KIND_MIRRORED
 from backend.session import SILENCE_LOST_S, SILENT_PERCEPTION_PERIOD_S, RobotSession
-from linksupport import Pty, read_available, wait_for
 
 
 class HandLink(Link):
@@ -220,7 +220,7 @@ def test_a_silent_robot_costs_one_perception_update_a_second_until_it_talks_agai
     after = [t for t in runs if t > lost_at + 0.2]
     assert len(before) >= 10                      # the 10 Hz floor while the link is up
     assert 3 <= len(after) <= 5, after            # ~1 Hz while it is lost (4.3 s of it)
-    assert all(b - a >= SILENT_PERCEPTION_PERIOD_S - 0.011 for a, b in zip(after, after[1:]))
+    assert all(b - a >= SILENT_PERCEPTION_PERIOD_S - 0.011 for a, b in zip(after, after[1:], strict=False))
     runs.clear()
     feed(s, link, robot_frames([p.Heartbeat(6000, 0)], first_seq=2), t=6.01)
     for i in range(602, 631):

@@ -2,12 +2,12 @@
 and perception runs where a verdict is needed. Driven by hand with a set clock: nothing sleeps."""
 import numpy as np
 import pytest
+from test_session import HandLink, feed, robot_frames
 
 from backend import protocol as p
 from backend.geometry import Mount, to_odom
 from backend.links import LinkState
 from backend.session import RobotSession
-from test_session import HandLink, feed, robot_frames
 
 
 def connected_session(mount=None, **kw):
@@ -44,7 +44,7 @@ def test_planar_rotation_is_built_once_yet_each_chunk_keeps_its_own_pose():
         if k < 2:
             assert s.planar.get() is None            # nothing published before the last chunk
     scan = s.planar.get()
-    expected = np.concatenate([_chunk_points(mount, c, pose) for c, pose in zip(chunks, poses)])
+    expected = np.concatenate([_chunk_points(mount, c, pose) for c, pose in zip(chunks, poses, strict=False)])
     assert scan.rotation == 4 and scan.t == 0.1
     assert np.array_equal(scan.xyz, expected)        # bit for bit what chunk-by-chunk gives
     assert s.stats().planar_scans == 1 and s.stats().planar_points == 177

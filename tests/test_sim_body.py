@@ -2,13 +2,12 @@
 import math
 
 import pytest
+from simsupport import RobotProbe
 
 from backend import protocol as wire
 from backend.sim import VirtualRobot, load_scene
 from backend.sim.body import Body
 from backend.sim.scene import Box, RobotSpec, Scene, scene_from_dict
-
-from simsupport import RobotProbe
 
 
 def drive_for(gw, seconds, speed=300, turn=0):

@@ -1,16 +1,15 @@
 """The firmware model speaks docs/protocol.md: boot, config, sweep, slices, timers, safety."""
 import numpy as np
 import pytest
+from simsupport import RobotProbe, synthetic_samples
 
 from backend import protocol as wire
+from backend.board import Board
 from backend.protocol import ErrorCode, MsgType, ScanConfig, State
 from backend.sim import VirtualRobot, load_scene
-from backend.board import Board
 from backend.sim.firmware_model import FirmwareModel
 from backend.sim.servo import FixedMirror, Servo
 from backend.sim.sweep import sweep_sequence
-
-from simsupport import RobotProbe, synthetic_samples
 
 
 @pytest.fixture
@@ -258,7 +257,8 @@ def test_fixed_mirror_board_sends_slices_at_its_angle():
     assert all(s.flags & wire.SliceFlag.FIRST_OF_SWEEP for s in slices)
 
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 @settings(max_examples=60, deadline=None)

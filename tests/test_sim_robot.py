@@ -3,12 +3,11 @@ import math
 
 import numpy as np
 import pytest
+from simsupport import RobotProbe
 
 from backend import protocol as wire
 from backend.sim import VirtualRobot, load_scene
 from backend.sim.scene import scene_from_dict
-
-from simsupport import RobotProbe
 
 
 def scripted_run(seed: int, seconds: float = 3.0) -> bytes:

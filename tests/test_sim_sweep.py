@@ -2,11 +2,19 @@
 import numpy as np
 import pytest
 
-from backend.protocol import ScanConfig
 from backend.board import Board
+from backend.protocol import ScanConfig
 from backend.sim.firmware_model import clamp_config, round_to_degree
 from backend.sim.servo import Servo
-from backend.sim.sweep import BACK_AND_FORTH, INTERLACED, LINEAR, Sweep, bit_reverse, position_count, sweep_sequence
+from backend.sim.sweep import (
+    BACK_AND_FORTH,
+    INTERLACED,
+    LINEAR,
+    Sweep,
+    bit_reverse,
+    position_count,
+    sweep_sequence,
+)
 
 
 def indices(n, order):

@@ -22,8 +22,8 @@ from dataclasses import dataclass, replace
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from backend.protocol import ConfigField, ScanConfig, ScanOrder
 from backend import board
+from backend.protocol import ConfigField, ScanConfig, ScanOrder
 from widgets.status import ElidedLabel, LinesLabel, show_status
 
 PAUSE_MS = 250

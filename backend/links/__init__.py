@@ -11,6 +11,7 @@ from urllib.parse import parse_qsl, urlsplit
 
 from .base import Backoff, Link, LinkError, LinkSink, LinkState
 
+
 class LinkType(NamedTuple):
     target: str    # "module:Class", imported when a link of this type is opened
     example: str   # a URI of this type, for --help and error messages

@@ -557,7 +557,7 @@ class AvrLink(Link):
         self.rig: FirmwareRig | None = None
 
     @classmethod
-    def from_uri(cls, uri, parts, options) -> "AvrLink":
+    def from_uri(cls, uri, parts, options) -> AvrLink:
         from .sim import load_scene_option, parse_int, parse_speed
         path = (parts.netloc + parts.path) or "firmware/build/mirrorscan.elf"
         elf = check_elf(resolve_elf(path))

@@ -76,7 +76,7 @@ class ReplayLink(Link):
         self.discarded_write_bytes = 0
 
     @classmethod
-    def from_uri(cls, uri, parts, options) -> "ReplayLink":
+    def from_uri(cls, uri, parts, options) -> ReplayLink:
         path = parts.netloc + parts.path
         if not path:
             raise LinkError(f"no capture file in {uri!r} (expected replay://capture.bin)")

@@ -35,8 +35,8 @@ import numpy as np
 import serial
 
 from backend import rplidar
-from backend.rplidar import Command, ConfType, DataType, ScanMode
 from backend.board import Board
+from backend.rplidar import Command, ConfType, DataType, ScanMode
 from backend.sim.firmware_model import FirmwareModel
 from backend.sim.lidar import A1Samples
 from backend.sim.servo import FixedMirror
@@ -115,7 +115,7 @@ class RplidarLink(StreamLink):
         self._start_request = rplidar.request(Command.SCAN)
 
     @classmethod
-    def from_uri(cls, uri, parts, options) -> "RplidarLink":
+    def from_uri(cls, uri, parts, options) -> RplidarLink:
         port = port_from_uri(parts)
         if not port:
             raise LinkError(f"no serial port in {uri!r} (expected e.g. rplidar:///dev/ttyUSB0?alpha=10)")

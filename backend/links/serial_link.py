@@ -87,7 +87,7 @@ class SerialLink(StreamLink):
         self._tiocexcl_warned = False
 
     @classmethod
-    def from_uri(cls, uri, parts, options) -> "SerialLink":
+    def from_uri(cls, uri, parts, options) -> SerialLink:
         port = port_from_uri(parts)
         if not port:
             raise LinkError(f"no serial port in {uri!r} (expected e.g. serial:///dev/ttyUSB0 or serial://COM5)")

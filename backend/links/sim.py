@@ -98,7 +98,7 @@ class SimLink(Link):
         self._t = float(robot.time)
 
     @classmethod
-    def from_uri(cls, uri, parts, options) -> "SimLink":
+    def from_uri(cls, uri, parts, options) -> SimLink:
         scene_ref = options.get("scene") or (parts.netloc + parts.path) or "demo"
         seed = parse_int("seed", options.get("seed", 0))
         speed = parse_speed(options.get("speed", 1))

@@ -39,7 +39,7 @@ class TcpLink(StreamLink):
         self._peer: tuple[str, int] | None = None  # the address the first connection reached
 
     @classmethod
-    def from_uri(cls, uri, parts, options) -> "TcpLink":
+    def from_uri(cls, uri, parts, options) -> TcpLink:
         try:
             host, port = parts.hostname, parts.port
         except ValueError:
@@ -64,7 +64,7 @@ class TcpLink(StreamLink):
     def _read(self, sock) -> bytes:
         try:
             data = sock.recv(READ_MAX)
-        except (socket.timeout, BlockingIOError):
+        except (TimeoutError, BlockingIOError):
             return b""
         if not data:
             raise PeerClosed()

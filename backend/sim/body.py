@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from backend.board import MAX_SPEED_MM_S, MOTOR_PWM_MAX, WHEEL_TRACK_M
+
 from .scene import RobotSpec, Scene
 
 _MAX_SUBSTEP_S = 0.01
@@ -134,7 +135,7 @@ class Body:
         po = np.einsum("mvk,mak->mav", others, axes)
         separated = (pr.max(-1) <= po.min(-1)) | (po.max(-1) <= pr.min(-1))
         overlap = ~separated.any(axis=1)
-        return [b.name for b, hit in zip(boxes, overlap) if hit]
+        return [b.name for b, hit in zip(boxes, overlap, strict=False) if hit]
 
 
 def _corner_edge_distance(corners: np.ndarray, polygons: np.ndarray) -> np.ndarray:

@@ -21,15 +21,15 @@ mirror but are outside the window: they are sent neither as slice nor as planar 
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
+from backend import board as B
 from backend import protocol as wire
+from backend.board import Board
 from backend.protocol import ConfigField, ErrorCode, MsgType, ScanConfig, State
 
-from backend import board as B
-from backend.board import Board
 from .lidar import A1Samples
 from .servo import FixedMirror
 from .sweep import Sweep, position_count

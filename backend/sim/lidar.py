@@ -61,15 +61,15 @@ class A1Samples:
         return int(self.t.size)
 
     @classmethod
-    def empty(cls) -> "A1Samples":
+    def empty(cls) -> A1Samples:
         return cls(np.zeros(0), np.zeros(0, bool), np.zeros(0, np.uint8), np.zeros(0, np.uint16),
                    np.zeros(0, np.uint16))
 
-    def __getitem__(self, index) -> "A1Samples":
+    def __getitem__(self, index) -> A1Samples:
         return A1Samples(self.t[index], self.start_flag[index], self.quality[index], self.angle_q6[index],
                          self.distance_q2[index])
 
-    def without_low_quality(self, min_quality: int) -> "A1Samples":
+    def without_low_quality(self, min_quality: int) -> A1Samples:
         """These samples with the returns of quality below `min_quality` made no-returns
         (distance 0, quality 0), as the A1 reports a missed return; the rest unchanged."""
         weak = (self.quality < min_quality) & (self.distance_q2 > 0)
@@ -79,7 +79,7 @@ class A1Samples:
                          np.where(weak, 0, self.distance_q2).astype(np.uint16))
 
     @classmethod
-    def concatenate(cls, parts: list["A1Samples"]) -> "A1Samples":
+    def concatenate(cls, parts: list[A1Samples]) -> A1Samples:
         if not parts:
             return cls.empty()
         return cls(*(np.concatenate([getattr(p, f) for p in parts])

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from backend.board import Board
+
 from .body import Body
 from .firmware_model import FirmwareModel
 from .lidar import A1Model

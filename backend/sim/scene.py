@@ -106,7 +106,7 @@ class Scene:
         """Every solid box; `hit_id` values index this list."""
         return self._obstacles
 
-    def copy(self) -> "Scene":
+    def copy(self) -> Scene:
         """An independent copy (events applied to it leave this scene unchanged)."""
         return replace(self, walls=list(self.walls), boxes=list(self.boxes), events=list(self.events))
 
@@ -366,7 +366,7 @@ class _Reader:
         turn = 360.0 if degrees else 2 * math.pi
         yaw = self.number(d.get(yaw_key, 0.0), _join(where, yaw_key), -turn, turn)
         limit = 10.0 if degrees else math.radians(10.0)
-        calibrated = {a: self.number(d.get(k, 0.0), _join(where, k), -limit, limit) for a, k in zip(angles, angle_keys)}
+        calibrated = {a: self.number(d.get(k, 0.0), _join(where, k), -limit, limit) for a, k in zip(angles, angle_keys, strict=False)}
         if degrees:
             calibrated = {a: math.radians(v) for a, v in calibrated.items()}
         return Mount(

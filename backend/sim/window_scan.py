@@ -53,7 +53,7 @@ def scan_window(scene: Scene, seed: int = 0, *, alpha_min_deg: int = 0, alpha_ma
     cols: dict[str, list] = {k: [] for k in ("alpha", "direction", "beta", "distance", "quality")}
     planar_beta, planar_distance = [], []
     n_rot = int(per_rotation)
-    for (alpha_cmd, direction), count in zip(pairs.tolist(), counts.tolist()):
+    for (alpha_cmd, direction), count in zip(pairs.tolist(), counts.tolist(), strict=False):
         true_deg = alpha_cmd if rig is None else float(rig.true_alpha_deg(alpha_cmd, alpha_cmd, direction))
         phases = rng_phase.random(count * rotations)
         angles = ((phases[:, None] + np.arange(n_rot)) * (360.0 / per_rotation)).ravel()

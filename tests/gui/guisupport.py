@@ -3,14 +3,10 @@ pixel counting, and a virtual robot behind a pseudo-terminal (a serial link that
 
 from __future__ import annotations
 
-import os
-import threading
-import time
-
 import numpy as np
+from linksupport import PtyRobot, repoint_symlink  # noqa: F401  (PtyRobot: GUI tests use it from here)
 
 from backend.geometry import odom_to_robot
-from linksupport import PtyRobot, repoint_symlink  # noqa: F401  (PtyRobot: GUI tests use it from here)
 from widgets.view3d import BACKGROUND
 
 SIM_SPEED = 8  # simulated seconds per wall second: sweeps take ≈ 0.35 s of wall time

@@ -9,11 +9,11 @@ import sys
 
 import numpy as np
 import pytest
+from guisupport import non_background, qimage_array
 from PySide6 import QtGui, QtWidgets
 
 from app.settings import Settings
 from app.window import DEFAULT_SIZE, MainWindow
-from guisupport import non_background, qimage_array
 
 
 def test_screenshot_option_writes_the_window_with_its_gl_view(tmp_path):

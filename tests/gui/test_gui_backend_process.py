@@ -6,11 +6,11 @@ from __future__ import annotations
 import os
 import signal
 
+from guisupport import connect_sim, non_background, snapshot
 from PySide6 import QtCore
 
 from backend.control import Mode
 from backend.process import RemoteSession
-from guisupport import connect_sim, non_background, snapshot
 
 
 def test_points_takeover_and_estop_through_the_backend_process(qtbot, remote_window):

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import math
 
+from guisupport import connect_sim, snapshot
 from PySide6 import QtCore, QtWidgets
 from PySide6.QtTest import QTest
 
 from backend.control import Mode
-from guisupport import connect_sim, snapshot
 
 
 def _moved(a, b) -> float:

@@ -7,13 +7,12 @@ import math
 import sys
 
 import pytest
-from PySide6 import QtCore
+from guisupport import connect_sim, snapshot
 
 from app.gamepad import NO_SUPPORT, POLL_HZ, SEARCH_HZ, GamepadPoller, GamepadState
 from app.settings import Settings
 from app.window import DEFAULT_SIZE, MainWindow
 from backend.control import Mode
-from guisupport import connect_sim, snapshot
 
 PAD = "Fake Pad (test)"
 

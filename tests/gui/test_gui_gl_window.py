@@ -4,11 +4,11 @@ can be read, and docks still move around it (and back with Reset layout)."""
 
 from __future__ import annotations
 
+from guisupport import connect_sim, non_background, snapshot
 from PySide6 import QtCore, QtGui, QtWidgets
 from PySide6.QtTest import QTest
 
 from backend.control import Mode
-from guisupport import connect_sim, non_background, snapshot
 from widgets.view3d import NATIVE_GL_WINDOW, GLViewWindow
 
 

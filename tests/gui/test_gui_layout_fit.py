@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from guisupport import qimage_array
 from PySide6 import QtCore
 
 from app.frames import LUTS, FrameSettings
 from backend.protocol import ScanConfig
-from guisupport import qimage_array
 
 
 def _rect_in(widget, ancestor) -> QtCore.QRect:
@@ -76,7 +76,7 @@ def test_the_bars_hold_every_label_and_a_new_text_relays_out_nothing(qtbot, wind
         widgets = [w for w in bar.findChildren(QtWidgets.QWidget)
                    if w.parentWidget() is parent and w.isVisible() and not isinstance(w, QtWidgets.QSizeGrip)]
         boxes = [w.geometry() for w in widgets]
-        for w, box in zip(widgets, boxes):
+        for w, box in zip(widgets, boxes, strict=False):
             assert parent.rect().contains(box), (type(w).__name__, box)  # nothing pushed off the bar
         for i, a in enumerate(boxes):
             assert not any(a.intersects(b) for b in boxes[i + 1:]), a  # nor laid over another

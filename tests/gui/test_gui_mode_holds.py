@@ -7,11 +7,11 @@ well after every setpoint in flight has arrived (150 ms wall; the drive panel se
 from __future__ import annotations
 
 import pytest
+from guisupport import connect_sim, snapshot
 from PySide6 import QtCore
 from PySide6.QtTest import QTest
 
 from backend.control import Mode
-from guisupport import connect_sim, snapshot
 
 TRIES = 20
 SETTLE_MS = 150   # ≈ 4 keep-alive periods (25 Hz): a setpoint in flight would have flipped it by then

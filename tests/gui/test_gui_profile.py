@@ -2,9 +2,8 @@
 there reaches perception, the limits and the views."""
 from __future__ import annotations
 
-from PySide6 import QtCore
-
 from guisupport import connect_sim, snapshot
+from PySide6 import QtCore
 
 
 def test_the_robot_panel_applies_an_edited_profile(qtbot, window, tmp_path):

@@ -2,11 +2,10 @@
 PLY: driven through the real window, files read back with independent readers."""
 from __future__ import annotations
 
+from guisupport import connect_sim
 from mcap.reader import make_reader
 from plyfile import PlyData
 from PySide6 import QtCore
-
-from guisupport import connect_sim
 
 
 def topics(path):

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-
 import time
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from guisupport import connect_sim, drag_slider, robot_frame_points, snapshot
 from PySide6 import QtCore
 from PySide6.QtTest import QTest
 
 from backend.points import KIND_MIRRORED
 from backend.protocol import ScanConfig
-from guisupport import connect_sim, drag_slider, robot_frame_points, snapshot
 from widgets.scan_panel import FIELDS
 
 

@@ -56,7 +56,7 @@ def _gap(lo, hi, polygon) -> float:
     def ring(points):
         points = np.asarray(points, float)
         out = []
-        for a, b in zip(points, np.roll(points, -1, axis=0)):
+        for a, b in zip(points, np.roll(points, -1, axis=0), strict=False):
             n = max(2, int(np.hypot(*(b - a)) / 0.005))
             out.append(a + (b - a) * np.linspace(0, 1, n)[:, None])
         return np.concatenate(out)
@@ -82,7 +82,7 @@ def test_only_obstacles_near_the_path_are_boxed(qtbot, window, heading_deg, seed
     assert 1 <= shown <= 5  # … but what is drawn is the box ahead and what is beside the path
     assert window.topview.box_count == shown  # the top view draws the same ones
     near = frame.boxes_near
-    for lo, hi, n, blocking in zip(frame.boxes_lo, frame.boxes_hi, near, frame.boxes_blocking):
+    for lo, hi, n, blocking in zip(frame.boxes_lo, frame.boxes_hi, near, frame.boxes_blocking, strict=False):
         gap = _gap(lo, hi, polygon)
         assert n == (blocking or gap <= NEAR_CORRIDOR_M) or abs(gap - NEAR_CORRIDOR_M) < 0.03, (lo, hi, gap)
     assert frame.boxes_blocking.any() and near[frame.boxes_blocking].all()  # the box ahead is red

@@ -5,9 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from PySide6 import QtCore
-
 from guisupport import connect_sim, non_background, qimage_array, snapshot
+from PySide6 import QtCore
 
 
 def _render(qtbot, window):

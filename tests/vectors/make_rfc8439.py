@@ -150,7 +150,7 @@ def check() -> None:
         assert keystream(h(key), h(nonce), counter, 64).hex() == block, where
     for where, key, nonce, counter, pt, ct in ENCRYPTIONS:
         ks = keystream(h(key), h(nonce), counter, len(h(pt)))
-        assert bytes(a ^ b for a, b in zip(h(pt), ks)).hex() == ct, where
+        assert bytes(a ^ b for a, b in zip(h(pt), ks, strict=False)).hex() == ct, where
     for where, key, msg, tag in POLY:
         assert Poly1305.generate_tag(h(key), h(msg)).hex() == tag, where
     for where, key, nonce, otk in KEYGEN:
@@ -163,12 +163,12 @@ def main() -> None:
     check()
     out = {
         "source": "RFC 8439, section 2 examples and appendix A (checked with pyca cryptography)",
-        "block": [dict(zip(("where", "key", "nonce", "counter", "block"), v)) for v in BLOCKS],
-        "encrypt": [dict(zip(("where", "key", "nonce", "counter", "plaintext", "ciphertext"), v))
+        "block": [dict(zip(("where", "key", "nonce", "counter", "block"), v, strict=False)) for v in BLOCKS],
+        "encrypt": [dict(zip(("where", "key", "nonce", "counter", "plaintext", "ciphertext"), v, strict=False))
                     for v in ENCRYPTIONS],
-        "poly1305": [dict(zip(("where", "key", "message", "tag"), v)) for v in POLY],
-        "poly1305_keygen": [dict(zip(("where", "key", "nonce", "otk"), v)) for v in KEYGEN],
-        "aead": [dict(zip(("where", "key", "nonce", "aad", "plaintext", "ciphertext", "tag"), v))
+        "poly1305": [dict(zip(("where", "key", "message", "tag"), v, strict=False)) for v in POLY],
+        "poly1305_keygen": [dict(zip(("where", "key", "nonce", "otk"), v, strict=False)) for v in KEYGEN],
+        "aead": [dict(zip(("where", "key", "nonce", "aad", "plaintext", "ciphertext", "tag"), v, strict=False))
                  for v in AEAD],
     }
     path = Path(__file__).with_name("rfc8439.json")
