@@ -65,7 +65,9 @@ class SliceRecorder:
             direction.append(np.full(b.size, d, np.int8))
             beta.append(b)
             distance.append(L)
-        cat = (lambda parts, dtype=np.float64: np.concatenate(parts) if parts else np.zeros(0, dtype))
+        def cat(parts, dtype=np.float64):
+            return np.concatenate(parts) if parts else np.zeros(0, dtype)
+
         pb = cat([b for b, _ in self._planar])
         pd = cat([L for _, L in self._planar])
         far = np.abs(pb) >= math.radians(27)  # beyond the mirror's edge

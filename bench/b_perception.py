@@ -54,7 +54,7 @@ def scene_cloud(n: int, seed: int = 0):
     for lx, ly in ((1.05, -0.45), (1.95, -0.45), (1.05, 0.45), (1.95, 0.45)):
         legs.append(box_surface(counts["table"] // 16 + 1, (lx - 0.02, ly - 0.02, 0), (lx + 0.02, ly + 0.02, 0.38)))
     parts += [top, *legs]
-    for k, (cx, cy, h) in enumerate(((-1.5, 1.2, 0.3), (-2.0, -1.5, 0.6), (0.8, 2.5, 0.25), (2.8, -2.2, 1.0))):
+    for cx, cy, h in ((-1.5, 1.2, 0.3), (-2.0, -1.5, 0.6), (0.8, 2.5, 0.25), (2.8, -2.2, 1.0)):
         parts.append(box_surface(counts["boxes"] // 4 + 1, (cx - 0.2, cy - 0.2, 0), (cx + 0.2, cy + 0.2, h)))
     angle = rng.uniform(0, 2 * math.pi, counts["planar"])
     radius = np.minimum(3.9 / np.maximum(np.abs(np.cos(angle)), np.abs(np.sin(angle))), 3.9)
@@ -108,7 +108,8 @@ def run(ctx: Context) -> None:
         result = perception.update(points, (0.0, 0.0, 0.0), 10.0)
         if not result.obstacles:
             raise AssertionError(f"perception found no obstacle in the synthetic room of {n} points")
-        seconds = repeat(lambda: perception.update(points, (0.0, 0.0, 0.0), 10.0), repeats, min_time=0.0)
+        seconds = repeat(lambda perception=perception, points=points:
+                         perception.update(points, (0.0, 0.0, 0.0), 10.0), repeats, min_time=0.0)
         ms = r.metric(f"update_ms_{n // 1000}k", [s * 1000 for s in seconds], "ms")
         times.append(ms.median / 1000)
         rows.append({"points": n, "update (ms)": ms, "ns/point": ms.median * 1e6 / n,

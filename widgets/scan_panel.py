@@ -290,7 +290,7 @@ class ScanWindowPanel(QtWidgets.QWidget):
         show_status(self.summary, f"refused: {reason}", CLAMPED_STYLE)
 
     def show_state(self, requested: ScanConfig | None, applied: ScanConfig | None,
-                   clamped: ConfigField | int = ConfigField(0), pending_id: int | None = None,
+                   clamped: ConfigField | int = 0, pending_id: int | None = None,
                    applied_id: int | None = None) -> None:
         """Show the round trip of the last config: pending, applied, and what the robot changed.
 
@@ -302,7 +302,9 @@ class ScanWindowPanel(QtWidgets.QWidget):
             label = self.status.get(name)
             if label is None:
                 continue
-            fmt = (lambda v, n=name: field_text(n, v))
+            def fmt(v, n=name):
+                return field_text(n, v)
+
             if pending_id is not None:
                 show_status(label, f"pending (#{pending_id}) …", PENDING_STYLE)
             elif applied is None:

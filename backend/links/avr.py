@@ -119,8 +119,8 @@ def _parse_event(kind: int, p: bytes):
     if kind == ord("P"):
         return ServoPulse(*struct.unpack("<QI", p))
     if kind == ord("M"):
-        c, l, r = struct.unpack("<QHH", p)
-        return MotorDuty(c, l / 65535.0, r / 65535.0)
+        c, left, right = struct.unpack("<QHH", p)
+        return MotorDuty(c, left / 65535.0, right / 65535.0)
     if kind == ord("G"):
         return PinLevels(*struct.unpack("<QBB", p))
     if kind == ord("D"):

@@ -186,7 +186,7 @@ class RplidarLink(StreamLink):
         """Send `req` (twice within `timeout` if need be) and return the first `kind` event
         `accept` takes, or None."""
         parser = rplidar.HostParser()
-        for attempt in range(2):
+        for _attempt in range(2):
             port.write(req)
             deadline = time.monotonic() + timeout / 2
             while time.monotonic() < deadline and not self._stop.is_set():
@@ -262,7 +262,7 @@ class RplidarLink(StreamLink):
 
     def _start_and_wait(self, port) -> bool:
         want = self.scan_mode.answer_type
-        for attempt in range(2):
+        for _attempt in range(2):
             self._start_scan(port)
             deadline = time.monotonic() + SCAN_START_TIMEOUT_S / 2
             while time.monotonic() < deadline and not self._stop.is_set():

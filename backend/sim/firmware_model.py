@@ -49,7 +49,10 @@ def round_to_degree(cdeg: int) -> int:
     return int(math.copysign((abs(cdeg) + 50) // 100 * 100, cdeg))
 
 
-def clamp_config(requested: ScanConfig, board: Board = Board()) -> tuple[ScanConfig, ConfigField]:
+UNO_BOARD = Board()  # the default robot's limits (frozen, so one instance serves all)
+
+
+def clamp_config(requested: ScanConfig, board: Board = UNO_BOARD) -> tuple[ScanConfig, ConfigField]:
     """The config the robot applies for `requested`, and the fields it changed (`clamped`)."""
     half = board.mirror_half_width_cdeg
     b_min = min(max(requested.beta_min_cdeg, -half), half)
@@ -80,7 +83,7 @@ def _c_div(a: int, b: int) -> int:
     return q if (a >= 0) == (b > 0) else -q
 
 
-def drive_to_pwm(speed_mm_s: int, turn_mrad_s: int, board: Board = Board()) -> tuple[int, int]:
+def drive_to_pwm(speed_mm_s: int, turn_mrad_s: int, board: Board = UNO_BOARD) -> tuple[int, int]:
     """DRIVE → (left, right) PWM, in the firmware's integer arithmetic (firmware motors.c):
     clamp speed and turn, v = speed ∓ turn·track_mm/2000, pwm = v·255/MAX_SPEED rounded
     (halves away from zero) and clamped to ±255."""
@@ -123,7 +126,7 @@ class FirmwareModel:
         t0: boot time, seconds (the boot messages carry it).
     """
 
-    def __init__(self, board: Board = Board(), mirror=None, *, odometry: Callable[[], tuple] | None = None,
+    def __init__(self, board: Board = UNO_BOARD, mirror=None, *, odometry: Callable[[], tuple] | None = None,
                  battery_mv: Callable[[float], int] | None = None, loop_us: Callable[[], int] | None = None,
                  t0: float = 0.0):
         self.board = board
