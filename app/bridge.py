@@ -26,4 +26,4 @@ class Bridge(QtCore.QObject):
 
     def receive(self, signal: QtCore.SignalInstance, slot) -> None:
         """Connect ``slot`` to one of the signals above, queued (runs on the GUI thread)."""
-        signal.connect(slot, QtCore.Qt.QueuedConnection)
+        signal.connect(slot, QtCore.Qt.ConnectionType.QueuedConnection)

@@ -34,7 +34,7 @@ class RecordingControl(QtCore.QObject):
         self.action = QtGui.QAction("&Record", self)
         self.action.setCheckable(True)
         self.action.setShortcut(QtGui.QKeySequence("Ctrl+R"))
-        self.action.setShortcutContext(QtCore.Qt.ApplicationShortcut)
+        self.action.setShortcutContext(QtCore.Qt.ShortcutContext.ApplicationShortcut)
         self.action.setToolTip("Record every robot to an MCAP file (Ctrl+R); open it in Foxglove "
                                "or replay it with replay://FILE.mcap")
         self.action.triggered.connect(self._toggled)

@@ -11,7 +11,7 @@ from PySide6 import QtCore, QtGui, QtOpenGLWidgets, QtWidgets
 
 
 def grab_window(window: QtWidgets.QWidget) -> QtGui.QImage:
-    image = window.grab().toImage().convertToFormat(QtGui.QImage.Format_RGB32)
+    image = window.grab().toImage().convertToFormat(QtGui.QImage.Format.Format_RGB32)
     painter = QtGui.QPainter(image)
     try:
         views = [(w, w.grabFramebuffer) for w in window.findChildren(QtOpenGLWidgets.QOpenGLWidget)]

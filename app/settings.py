@@ -21,7 +21,7 @@ class Settings:
 
     def __init__(self, path: str | None = None):
         if path:
-            self._q = QtCore.QSettings(str(path), QtCore.QSettings.IniFormat)
+            self._q = QtCore.QSettings(str(path), QtCore.QSettings.Format.IniFormat)
         else:
             self._q = QtCore.QSettings("mirrorscan", "terminal")
 

@@ -78,9 +78,9 @@ def keys_drive(widget, key: int, manual: bool) -> bool:
       box), and elsewhere they take over, as a drive key does.
     """
     text = is_text_field(widget)
-    if key == QtCore.Qt.Key_Escape:
+    if key == QtCore.Qt.Key.Key_Escape:
         return True
-    if key == QtCore.Qt.Key_Space:
+    if key == QtCore.Qt.Key.Key_Space:
         return not text
     if text:
         return False
@@ -144,7 +144,7 @@ class MainWindow(QtWidgets.QMainWindow):
         bar.setObjectName("connection_toolbar")
         bar.setMovable(False)
         bar.addWidget(self.connection)
-        self.addToolBar(QtCore.Qt.TopToolBarArea, bar)
+        self.addToolBar(QtCore.Qt.ToolBarArea.TopToolBarArea, bar)
 
         self.scan_panel = ScanWindowPanel()
         self.telemetry = TelemetryPanel()
@@ -156,12 +156,12 @@ class MainWindow(QtWidgets.QMainWindow):
         self.docks = {}
         self._dock_areas = {}
         for key, title, widget, area in (
-            ("scan", "Scan window", self.scan_panel, QtCore.Qt.LeftDockWidgetArea),
-            ("telemetry", "Telemetry", self.telemetry, QtCore.Qt.LeftDockWidgetArea),
-            ("profile", "Robot", self.profile_panel, QtCore.Qt.RightDockWidgetArea),
-            ("drive", "Drive", self.drive, QtCore.Qt.RightDockWidgetArea),
-            ("topview", "Top view", self.topview, QtCore.Qt.RightDockWidgetArea),
-            ("log", "Event log", self.log, QtCore.Qt.BottomDockWidgetArea),
+            ("scan", "Scan window", self.scan_panel, QtCore.Qt.DockWidgetArea.LeftDockWidgetArea),
+            ("telemetry", "Telemetry", self.telemetry, QtCore.Qt.DockWidgetArea.LeftDockWidgetArea),
+            ("profile", "Robot", self.profile_panel, QtCore.Qt.DockWidgetArea.RightDockWidgetArea),
+            ("drive", "Drive", self.drive, QtCore.Qt.DockWidgetArea.RightDockWidgetArea),
+            ("topview", "Top view", self.topview, QtCore.Qt.DockWidgetArea.RightDockWidgetArea),
+            ("log", "Event log", self.log, QtCore.Qt.DockWidgetArea.BottomDockWidgetArea),
         ):
             dock = QtWidgets.QDockWidget(title, self)
             dock.setObjectName(f"dock_{key}")
@@ -169,16 +169,16 @@ class MainWindow(QtWidgets.QMainWindow):
                 scroll = QtWidgets.QScrollArea()
                 scroll.setWidgetResizable(True)
                 scroll.setWidget(widget)
-                scroll.setFrameShape(QtWidgets.QFrame.NoFrame)
-                scroll.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarAlwaysOff)
+                scroll.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
+                scroll.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
                 dock.setWidget(scroll)
             else:
                 dock.setWidget(widget)
             self.addDockWidget(area, dock)
             self.docks[key] = dock
             self._dock_areas[key] = area
-        self.setCorner(QtCore.Qt.BottomLeftCorner, QtCore.Qt.LeftDockWidgetArea)
-        self.setCorner(QtCore.Qt.BottomRightCorner, QtCore.Qt.RightDockWidgetArea)
+        self.setCorner(QtCore.Qt.Corner.BottomLeftCorner, QtCore.Qt.DockWidgetArea.LeftDockWidgetArea)
+        self.setCorner(QtCore.Qt.Corner.BottomRightCorner, QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
         self._default_layout()
         self.recording = RecordingControl(self.terminal, parent=self)
         file_menu = self.menuBar().addMenu("&File")
@@ -194,7 +194,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
         self.mode_status = QtWidgets.QLabel("IDLE")
         fix_size(self.mode_status, "MANUAL", pad_x=8, pad_y=2)  # its style: padding 2px 8px
-        self.mode_status.setAlignment(QtCore.Qt.AlignCenter)
+        self.mode_status.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
         self.link_status = ElidedLabel("not connected")  # a long robot name is cut, whole on hover
         fix_size(self.link_status, "a-robot-name-1: reconnecting … (lost 888 s)")
         self.statusBar().addPermanentWidget(self.recording.label)
@@ -207,7 +207,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self._restore()
         self.refresh_ports()
         # Start with the keys on the 3D view (not in the URI box), so the arrows drive at once.
-        self.view3d.gl_widget.setFocusPolicy(QtCore.Qt.StrongFocus)
+        self.view3d.gl_widget.setFocusPolicy(QtCore.Qt.FocusPolicy.StrongFocus)
         self.view3d.gl_widget.setFocus()
         QtWidgets.QApplication.instance().installEventFilter(self)
         QtCore.QTimer.singleShot(GAMEPAD_START_MS, self.gamepad.start)
@@ -221,10 +221,10 @@ class MainWindow(QtWidgets.QMainWindow):
             dock.show()
         self.tabifyDockWidget(self.docks["topview"], self.docks["profile"])  # a tab behind the top view
         self.docks["topview"].raise_()
-        self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Horizontal)
-        self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [430, 320], QtCore.Qt.Vertical)
-        self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Vertical)
-        self.resizeDocks([self.docks["log"]], [120], QtCore.Qt.Vertical)
+        self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Orientation.Horizontal)
+        self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [430, 320], QtCore.Qt.Orientation.Vertical)
+        self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Orientation.Vertical)
+        self.resizeDocks([self.docks["log"]], [120], QtCore.Qt.Orientation.Vertical)
 
     def _restore(self) -> None:
         geometry = self.settings.geometry()
@@ -506,13 +506,13 @@ class MainWindow(QtWidgets.QMainWindow):
         # window of its own (no widget behind it): its keys are decided there.  A popup (a
         # completer's list, a combo box's list, a menu) is a window of its own too: its keys
         # are its own, so Esc closes it and e-stops nothing.
-        if (etype in (QtCore.QEvent.KeyPress, QtCore.QEvent.KeyRelease)
+        if (etype in (QtCore.QEvent.Type.KeyPress, QtCore.QEvent.Type.KeyRelease)
                 and (obj is self.view3d.gl or isinstance(obj, QtWidgets.QWidget) and obj.window() is self)
                 and QtWidgets.QApplication.activePopupWidget() is None):
             key = event.key()
             if obj is self.view3d.gl or keys_drive(obj, key, self.drive.override_button.isChecked()):
-                return self.drive.handle_key(key, etype == QtCore.QEvent.KeyPress, event.isAutoRepeat())
-        elif etype == QtCore.QEvent.ApplicationDeactivate:
+                return self.drive.handle_key(key, etype == QtCore.QEvent.Type.KeyPress, event.isAutoRepeat())
+        elif etype == QtCore.QEvent.Type.ApplicationDeactivate:
             self.drive.release_all()
         return False
 
@@ -539,7 +539,7 @@ def make_application(argv: list[str] | None = None) -> QtWidgets.QApplication:
     """The QApplication, with GL contexts shared (a second GL view renders black otherwise)."""
     app = QtWidgets.QApplication.instance()
     if app is None:
-        QtCore.QCoreApplication.setAttribute(QtCore.Qt.AA_ShareOpenGLContexts)
+        QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
         app = QtWidgets.QApplication(argv if argv is not None else sys.argv[:1])
         app.setApplicationName("mirrorscan")
         app.setOrganizationName("mirrorscan")

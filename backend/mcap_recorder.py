@@ -30,6 +30,7 @@ import threading
 import time
 from dataclasses import asdict, fields
 from pathlib import Path
+from typing import Any
 
 import foxglove
 import numpy as np
@@ -156,7 +157,7 @@ class Publisher:
     def __init__(self, record: str | Path | None = None, serve: tuple[str, int] | None = None):
         self.context = foxglove.Context()
         self.path: Path | None = None
-        self._writer = None
+        self._writer: Any = None  # the SDK's MCAPWriter while recording
         self.server = None
         self._lock = threading.Lock()
         self._last_flush = time.monotonic()
@@ -322,11 +323,11 @@ class RobotChannels:
         self._next_tf_t = -math.inf
         self._tf_dirty = True
         self._pose = (0.0, 0.0, 0.0)
-        self._rig = None              # (mount, its base → lidar transform parts, the hinge)
+        self._rig: tuple[Any, ...] | None = None  # (mount, its base → lidar transform parts, the hinge)
         self._alpha = 0.0
         self._planar: list[p.PlanarScan] = []
         self._perception = None
-        self._mode_key = None
+        self._mode_key: tuple | None = None
         self.counts = {"points": 0, "point_messages": 0, "scans": 0, "log": 0}
         self.bytes = {RX: 0, TX: 0}
         self._unsubscribe = session.events.subscribe(self._on_event)
@@ -386,18 +387,17 @@ class RobotChannels:
             self._next_state_t = t + STATE_PERIOD_S
             self._publish_state(t)
         for m in self._decoder.feed(data):
-            kind = type(m)
-            if kind is p.ScanSlice:
+            if isinstance(m, p.ScanSlice):
                 self._alpha = m.alpha_meas_cdeg * math.pi / 18000.0
                 self._tf_dirty = True
-            elif kind is p.Odometry:
+            elif isinstance(m, p.Odometry):
                 self._pose = (m.x_mm / 1000.0, m.y_mm / 1000.0, m.heading_mrad / 1000.0)
                 self._tf_dirty = True
-            elif kind is p.PlanarScan:
+            elif isinstance(m, p.PlanarScan):
                 self._on_planar(m, t)
-            elif kind is p.Telemetry:
+            elif isinstance(m, p.Telemetry):
                 self.telemetry.log(asdict(m), log_time=ns(t))
-            elif kind is p.ConfigApplied:
+            elif isinstance(m, p.ConfigApplied):
                 self.config.log({"config_id": m.config_id, "clamped": m.clamped,
                                  "config": {n: int(getattr(m.config, n)) for n in m.config.FIELD_NAMES}},
                                 log_time=ns(t))

@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     width, height = (int(v) for v in args.size.lower().split("x"))
     from PySide6 import QtCore, QtWidgets
 
-    QtCore.QCoreApplication.setAttribute(QtCore.Qt.AA_ShareOpenGLContexts)
+    QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
     app = QtWidgets.QApplication(sys.argv[:1])
     import pyqtgraph.opengl as gl
 
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
         last[0] = now
 
     timer = QtCore.QTimer()
-    timer.setTimerType(QtCore.Qt.PreciseTimer)
+    timer.setTimerType(QtCore.Qt.TimerType.PreciseTimer)
     timer.timeout.connect(tick)
     timer.start(TICK_MS)
     data = QtCore.QTimer()

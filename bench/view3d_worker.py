@@ -122,7 +122,7 @@ def main(argv=None) -> int:
             last[0] = now
 
         timer = QtCore.QTimer()
-        timer.setTimerType(QtCore.Qt.PreciseTimer)
+        timer.setTimerType(QtCore.Qt.TimerType.PreciseTimer)
         timer.timeout.connect(tick)
         timer.start(TICK_MS)
         if not args.fresh:  # let the N points age out of perception's window (not the view's):

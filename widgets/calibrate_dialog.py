@@ -50,7 +50,7 @@ class CalibrateDialog(QtWidgets.QDialog):
         self.status = QtWidgets.QLabel("")
         self.status.setWordWrap(True)
         self.results = QtWidgets.QLabel("")
-        self.results.setTextFormat(QtCore.Qt.RichText)
+        self.results.setTextFormat(QtCore.Qt.TextFormat.RichText)
         self.results.setWordWrap(True)
         self.record_button = QtWidgets.QPushButton("Record station")
         self.fit_button = QtWidgets.QPushButton("Fit")

@@ -29,12 +29,12 @@ MODE_STYLES = {
 }
 
 _KEYS = {
-    QtCore.Qt.Key_Up: "forward", QtCore.Qt.Key_W: "forward",
-    QtCore.Qt.Key_Down: "back", QtCore.Qt.Key_S: "back",
-    QtCore.Qt.Key_Left: "left", QtCore.Qt.Key_A: "left",
-    QtCore.Qt.Key_Right: "right", QtCore.Qt.Key_D: "right",
+    QtCore.Qt.Key.Key_Up: "forward", QtCore.Qt.Key.Key_W: "forward",
+    QtCore.Qt.Key.Key_Down: "back", QtCore.Qt.Key.Key_S: "back",
+    QtCore.Qt.Key.Key_Left: "left", QtCore.Qt.Key.Key_A: "left",
+    QtCore.Qt.Key.Key_Right: "right", QtCore.Qt.Key.Key_D: "right",
 }
-ESTOP_KEYS = (QtCore.Qt.Key_Space, QtCore.Qt.Key_Escape)
+ESTOP_KEYS = (QtCore.Qt.Key.Key_Space, QtCore.Qt.Key.Key_Escape)
 
 
 class DrivePanel(QtWidgets.QWidget):
@@ -163,7 +163,7 @@ class DrivePanel(QtWidgets.QWidget):
             if pressed and not auto_repeat:
                 self.estop_requested.emit()
             return True
-        if key == QtCore.Qt.Key_M:
+        if key == QtCore.Qt.Key.Key_M:
             if pressed and not auto_repeat:
                 self.override_button.toggle()
             return True

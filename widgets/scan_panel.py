@@ -102,7 +102,7 @@ class LinkedSlider(QtWidgets.QWidget):
         super().__init__(parent)
         self._step = step
         self._lo = lo
-        self.slider = QtWidgets.QSlider(QtCore.Qt.Horizontal)
+        self.slider = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal)
         self.slider.setRange(0, round((hi - lo) / step))
         self.slider.setPageStep(max(1, round(self.slider.maximum() / 10)))
         self.spin = QtWidgets.QDoubleSpinBox()

@@ -29,7 +29,7 @@ class ElidedLabel(QtWidgets.QLabel):
     def __init__(self, text: str = "", parent=None):
         super().__init__(parent)
         self._full = ""
-        self.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Preferred)
+        self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
         self.setText(text)
 
     def text(self) -> str:  # noqa: D102 - the full text, not the elided one shown
@@ -57,7 +57,7 @@ class ElidedLabel(QtWidgets.QLabel):
         from PySide6 import QtCore
 
         room = max(0, self.contentsRect().width() - 2 * self.margin())
-        shown = self.fontMetrics().elidedText(self._full, QtCore.Qt.ElideMiddle, room) if room else self._full
+        shown = self.fontMetrics().elidedText(self._full, QtCore.Qt.TextElideMode.ElideMiddle, room) if room else self._full
         if shown != super().text():
             super().setText(shown)
         tip = self._full if shown != self._full else ""
@@ -75,7 +75,7 @@ class LinesLabel(QtWidgets.QLabel):
         self._full = ""
         self._lines = lines
         self.setWordWrap(True)
-        self.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Fixed)
+        self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Fixed)
         self.setFixedHeight(lines * self.fontMetrics().lineSpacing() + 2 * self.margin() + 2)
         self.setText(text)
 
@@ -96,7 +96,7 @@ class LinesLabel(QtWidgets.QLabel):
         width = max(1, self.contentsRect().width() - 2 * self.margin())
         fm = self.fontMetrics()
         shown = self._full
-        flags = int(QtCore.Qt.TextWordWrap | self.alignment())
+        flags = int(QtCore.Qt.TextFlag.TextWordWrap | self.alignment())
         room = QtCore.QRect(0, 0, width, 10 ** 6)
         while shown and fm.boundingRect(room, flags, shown).height() > self._lines * fm.lineSpacing():
             shown = shown[: max(0, len(shown) - max(1, len(shown) // 20) - 1)].rstrip() + "…"
@@ -116,6 +116,6 @@ def fix_size(label: QtWidgets.QLabel, widest: str, pad_x: int = 0, pad_y: int = 
     link age ticking.  A fixed-size label's new text only repaints the label.  ``pad_x`` /
     ``pad_y``: the padding its style sheet adds on each side (px)."""
     fm = label.fontMetrics()
-    label.setSizePolicy(QtWidgets.QSizePolicy.Fixed, QtWidgets.QSizePolicy.Fixed)  # not Ignored: a
+    label.setSizePolicy(QtWidgets.QSizePolicy.Policy.Fixed, QtWidgets.QSizePolicy.Policy.Fixed)  # not Ignored: a
     # layout takes an Ignored widget's size hint as 0 wide and lays the rest out over it
     label.setFixedSize(fm.horizontalAdvance(widest) + 2 * pad_x + 4, fm.height() + 2 * pad_y + 2)
