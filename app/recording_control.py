@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
@@ -13,7 +14,7 @@ from backend.gateway import Gateway
 UPDATE_MS = 500
 
 
-def human_size(n: int) -> str:
+def human_size(n: float) -> str:
     for unit in ("B", "kB", "MB", "GB"):
         if n < 1000 or unit == "GB":
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
@@ -30,7 +31,7 @@ class RecordingControl(QtCore.QObject):
         super().__init__(parent)
         self.terminal = terminal
         self.directory = Path(directory) if directory else Path.home() / "mirrorscan-recordings"
-        self.publisher = None
+        self.publisher: Any = None  # a backend Publisher, or a BackendProcess's RemotePublisher
         self.action = QtGui.QAction("&Record", self)
         self.action.setCheckable(True)
         self.action.setShortcut(QtGui.QKeySequence("Ctrl+R"))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 from PySide6 import QtCore
 
@@ -29,6 +30,9 @@ from backend.links import LinkError, LinkState
 from backend.profile import RobotProfile
 from backend.protocol import ScanConfig
 
+if TYPE_CHECKING:
+    from backend.process import BackendProcess
+
 RECONNECT_DELAYS_S = (1.0, 2.0, 4.0, 8.0)
 LINK_CHECK_MS = 500  # how often the terminal looks for links that ended
 
@@ -37,7 +41,7 @@ LINK_CHECK_MS = 500  # how often the terminal looks for links that ended
 class Robot:
     """The terminal's record of one connected robot."""
 
-    session: object  # backend.session.RobotSession
+    session: Any  # a backend.session.RobotSession, or a RemoteSession of a BackendProcess
     uri: str
     options: dict
     user_closed: bool = False
@@ -52,12 +56,12 @@ class Terminal(QtCore.QObject):
 
     robots_changed = QtCore.Signal(list, str)  # names, selected name ("" if none)
     frame_ready = QtCore.Signal(object)  # Frame of the selected robot
-    event = QtCore.Signal(str, object)  # robot name, backend Event
+    event = QtCore.Signal(str, object)  # type: ignore[assignment]  # robot name, backend Event (a signal named as QObject.event)
     message = QtCore.Signal(str, str)  # kind, one line (terminal's own messages)
 
-    def __init__(self, gateway: Gateway | None = None, parent=None):
+    def __init__(self, gateway: Gateway | BackendProcess | None = None, parent=None):
         super().__init__(parent)
-        self.gateway = gateway or Gateway()
+        self.gateway: Gateway | BackendProcess = gateway or Gateway()
         self.bridge = Bridge(self)
         self.robots: dict[str, Robot] = {}
         self.selected: str = ""

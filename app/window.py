@@ -19,6 +19,7 @@ import gc
 import math
 import sys
 import time
+from typing import cast
 
 import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
@@ -209,7 +210,7 @@ class MainWindow(QtWidgets.QMainWindow):
         # Start with the keys on the 3D view (not in the URI box), so the arrows drive at once.
         self.view3d.gl_widget.setFocusPolicy(QtCore.Qt.FocusPolicy.StrongFocus)
         self.view3d.gl_widget.setFocus()
-        QtWidgets.QApplication.instance().installEventFilter(self)
+        _application().installEventFilter(self)
         QtCore.QTimer.singleShot(GAMEPAD_START_MS, self.gamepad.start)
 
     # -- layout and settings -----------------------------------------------------------------
@@ -314,7 +315,9 @@ class MainWindow(QtWidgets.QMainWindow):
             self._show_mode("IDLE", "no robot connected")
         else:
             self.terminal.set_speed_limit(self.drive.speed_limit.value())
-            session = self.terminal.current().session
+            robot = self.terminal.current()
+            assert robot is not None  # the terminal selected it before it said so
+            session = robot.session
             self.scan_panel.set_mount(session.mount.upside_down)  # what this robot really uses
             self._show_profile(session.profile, session.mount)
 
@@ -322,7 +325,7 @@ class MainWindow(QtWidgets.QMainWindow):
         """The robot's body in the views and its profile in the Robot panel."""
         self.profile_panel.show_profile(profile)
         self.view3d.set_robot(profile.length_m, profile.width_m, profile.height_m,
-                              tuple(float(v) for v in mount.translation))
+                              (float(mount.translation[0]), float(mount.translation[1]), float(mount.translation[2])))
         self.topview.set_robot_size(profile.length_m, profile.width_m)
 
     def _profile_applied(self, profile) -> None:
@@ -518,7 +521,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def closeEvent(self, event: QtGui.QCloseEvent) -> None:
         self.save_settings()
-        QtWidgets.QApplication.instance().removeEventFilter(self)
+        _application().removeEventFilter(self)
         self.gamepad.stop()
         self.recording.close()   # the file's summary and footer, before the links close
         self.terminal.close()
@@ -535,9 +538,16 @@ def freeze_startup_heap() -> None:
     gc.freeze()
 
 
+def _application() -> QtCore.QCoreApplication:
+    """The running application (the window exists only inside one)."""
+    app = QtWidgets.QApplication.instance()
+    assert app is not None, "no QApplication"
+    return app
+
+
 def make_application(argv: list[str] | None = None) -> QtWidgets.QApplication:
     """The QApplication, with GL contexts shared (a second GL view renders black otherwise)."""
-    app = QtWidgets.QApplication.instance()
+    app = cast("QtWidgets.QApplication | None", QtWidgets.QApplication.instance())
     if app is None:
         QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
         app = QtWidgets.QApplication(argv if argv is not None else sys.argv[:1])
@@ -555,11 +565,12 @@ def run_terminal(options: TerminalOptions) -> int:
     terminal = None
     if options.backend_process:
         from backend.process import BackendProcess
-        terminal = Terminal(gateway=BackendProcess(rt_priority=options.rt_priority))
+        backend = BackendProcess(rt_priority=options.rt_priority)
+        terminal = Terminal(gateway=backend)
     window = MainWindow(terminal=terminal, settings=Settings())
     window.terminal.profile = options.profile
     if terminal is not None:
-        window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid})")
+        window.log.add(None, "info", f"backend in its own process (pid {backend.pid})")
     screenshot, quit_after = options.screenshot, options.quit_after
     if screenshot:
         window.resize(*DEFAULT_SIZE)  # docs show the default layout, not the last session's

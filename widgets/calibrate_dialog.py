@@ -36,7 +36,7 @@ class CalibrateDialog(QtWidgets.QDialog):
         self.session = session
         self.seconds = seconds
         self.stations: list = []
-        self.result = None
+        self.calibration = None
         self.refusal = ""
         self._station: LiveStation | None = None
         self._fit_thread: threading.Thread | None = None
@@ -81,7 +81,7 @@ class CalibrateDialog(QtWidgets.QDialog):
     def record_station(self) -> None:
         if self._busy:
             return
-        self.result, self.refusal = None, ""
+        self.calibration, self.refusal = None, ""
         self.results.setText("")
         self._station = LiveStation(self.session, self.seconds)
         self._station.start()
@@ -92,7 +92,7 @@ class CalibrateDialog(QtWidgets.QDialog):
     def fit(self) -> None:
         if self._busy or not self.stations:
             return
-        self.result, self.refusal = None, ""
+        self.calibration, self.refusal = None, ""
         state = self._fit_state = {"progress": (0.0, "starting"), "done": False}
         stations, mount = list(self.stations), self.session.mount
 
@@ -111,9 +111,9 @@ class CalibrateDialog(QtWidgets.QDialog):
         self._update_buttons()
 
     def apply(self) -> None:
-        if self.result is None:
+        if self.calibration is None:
             return
-        self.applied.emit(self.result.mount)
+        self.applied.emit(self.calibration.mount)
         self.status.setText("applied: the robot reconstructs with the calibrated rig from now on")
         self.apply_button.setEnabled(False)
 
@@ -143,7 +143,7 @@ class CalibrateDialog(QtWidgets.QDialog):
             self.status.setText(f"fit: {text}")
             if self._fit_state.get("done"):
                 self._fit_thread = None
-                self.result = self._fit_state.get("result")
+                self.calibration = self._fit_state.get("result")
                 self.refusal = self._fit_state.get("refusal", "")
                 self._show_result()
         if not self._busy:
@@ -157,11 +157,11 @@ class CalibrateDialog(QtWidgets.QDialog):
             for k, o in enumerate(self.stations)) or "no station recorded")
 
     def _show_result(self) -> None:
-        if self.result is None:
+        if self.calibration is None:
             self.status.setText("")
             self.results.setText(f"<span style='color:#b00'><b>Refused:</b> {html.escape(self.refusal)}</span>")
             return
-        r = self.result
+        r = self.calibration
         rows = "".join(
             f"<tr><td>{name}</td><td align='right'>{_shown(name, value)}</td>"
             f"<td align='right'>± {_shown(name, r.std[name])}</td></tr>" for name, value in r.estimates.items())
@@ -175,7 +175,7 @@ class CalibrateDialog(QtWidgets.QDialog):
         busy = self._busy
         self.record_button.setEnabled(not busy)
         self.fit_button.setEnabled(not busy and bool(self.stations))
-        self.apply_button.setEnabled(not busy and self.result is not None)
+        self.apply_button.setEnabled(not busy and self.calibration is not None)
         step = min(len(self.stations), len(STEPS) - 1)
         self.instructions.setText(f"<b>Step {step + 1} of {len(STEPS)}.</b> {STEPS[step]}")
 

@@ -38,8 +38,8 @@ def test_two_stations_fit_and_apply(qtbot, gateway):
     dialog.set_session(_session(gateway, "sim://wall-far"))  # the same rig (seed) 2.5 m from its wall
     _record(qtbot, dialog)
     qtbot.mouseClick(dialog.fit_button, Qt.LeftButton)
-    qtbot.waitUntil(lambda: dialog.result is not None or bool(dialog.refusal), timeout=60000)
-    assert dialog.result is not None, dialog.refusal
+    qtbot.waitUntil(lambda: dialog.calibration is not None or bool(dialog.refusal), timeout=60000)
+    assert dialog.calibration is not None, dialog.refusal
     assert "rms" in dialog.results.text() and "→" in dialog.results.text()
     with qtbot.waitSignal(dialog.applied) as applied:
         qtbot.mouseClick(dialog.apply_button, Qt.LeftButton)
