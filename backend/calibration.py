@@ -276,7 +276,7 @@ def _station(obs: Observations, start: dict, quality_min: int, where: str, least
     sig_p = range_sigma(pd)
     wall_fit = least_squares(lambda w: planar_residuals_m(w, pb, pd) / sig_p, [d0, 0.0], loss="soft_l1",
                              f_scale=3.0, x_scale=[0.1, 0.05])
-    wall = tuple(float(v) for v in wall_fit.x)
+    wall = (float(wall_fit.x[0]), float(wall_fit.x[1]))
     on_wall = np.abs(planar_residuals_m(wall, pb, pd)) < 0.05
     if on_wall.sum() < MIN_PLANAR:
         raise CalibrationRefused(f"{where}only {int(on_wall.sum())} planar samples lie on one straight wall "

@@ -38,6 +38,7 @@ from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 from backend.links import LinkError, LinkState
 from backend.realtime import check_priority, make_realtime
@@ -451,7 +452,7 @@ class _Backend:
         self.outbox = outbox
         self.rt_priority = rt_priority
         self.sessions: dict = {}
-        self.publisher = None   # backend.mcap_recorder.Publisher, once the terminal asks
+        self.publisher: Any = None   # backend.mcap_recorder.Publisher, once the terminal asks
 
     def connect(self, uri: str, **kwargs) -> SessionInfo:
         session = self.gateway.connect(uri, start=False, **kwargs)

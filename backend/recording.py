@@ -99,7 +99,8 @@ class CaptureWriter:
 
     def _close_quietly(self) -> None:
         try:
-            self._file.close()
+            if self._file is not None:
+                self._file.close()
         except OSError:
             pass
         self._file = None

@@ -23,7 +23,11 @@ import socket
 import threading
 import time
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from backend.geometry import Mount
+    from backend.profile import RobotProfile
 
 #: A link ticks its sink at least this often (seconds of link clock).
 TICK_S = 0.010
@@ -43,10 +47,19 @@ class LinkState(enum.Enum):
 
 
 class LinkSink(Protocol):
-    """What a link talks to (implemented by `backend.session.RobotSession`)."""
+    """What a link talks to (implemented by `backend.session.RobotSession`).
+
+    All three are called on the link's I/O thread (or a hub's), with ``t`` the link clock.
+    ``on_tick`` returns the link time at which the sink next has something due (its next
+    DRIVE, HEARTBEAT, resend or perception update), or None for "nothing in particular"
+    (then it is ticked again within TICK_S). A simulated link ticks every TICK_S and ignores
+    it; a serial/TCP stream link and a ``LinkHub`` tick the sink only then (a stream link at
+    least every IDLE_WAIT_S), so a sink that becomes due sooner because of another thread
+    asks for a tick (``Link.request_tick()``, ``hub.request_tick(link)``).
+    """
 
     def on_bytes(self, data: bytes, t: float) -> None: ...
-    def on_tick(self, t: float) -> None: ...
+    def on_tick(self, t: float) -> float | None: ...
     def on_link_state(self, state: LinkState, detail: str) -> None: ...
 
 
@@ -155,9 +168,9 @@ class Link:
     #: URI scheme handled by this class, e.g. "serial".
     scheme: str = ""
     #: Rig geometry the link knows (a simulator knows its own rig); None = use the user's.
-    mount = None
+    mount: Mount | None = None
     #: The robot's profile where the link knows it (``sim://``: from the scene), else None.
-    profile = None
+    profile: RobotProfile | None = None
     #: True if the link can run on a shared `LinkHub` instead of its own thread.
     hub_capable = False
 
