@@ -24,7 +24,7 @@ SCHEMES: dict[str, LinkType] = {
     "serial": LinkType("backend.links.serial_link:SerialLink", "serial:///dev/rfcomm0",
                        "a robot over USB serial, an HC-05 (rfcomm) or serial://COM5"),
     "tcp": LinkType("backend.links.tcp:TcpLink", "tcp://HOST:PORT", "a robot or a serial-to-TCP bridge"),
-    "rplidar": LinkType("backend.links.rplidar:RplidarLink", "rplidar:///dev/ttyUSB0",
+    "rplidar": LinkType("backend.links.rplidar_link:RplidarLink", "rplidar:///dev/ttyUSB0",
                         "a bare RPLIDAR A1 on USB (Slamtec protocol)"),
     "replay": LinkType("backend.links.replay:ReplayLink", "replay://capture.bin", "a raw capture played back"),
     "avr": LinkType("backend.links.avr:AvrLink", "avr://firmware/build/mirrorscan.elf",
