@@ -119,7 +119,8 @@ def _links_epilog() -> str:
     width = max(len(t.example) for t in SCHEMES.values())
     lines = [f"  {t.example:<{width}}  {t.what}" for t in SCHEMES.values()]
     return "\n".join(["link types (--link URI; options in the query, e.g. sim://demo?seed=2; docs/links.md):",
-                      *lines, "  a bare /dev/… or COMn is a serial port"])
+                      *lines, "  a bare /dev/… or COMn is a serial port",
+                      f"  {'zenoh://HOST:PORT/FLEET':<{width}}  the robots of a fleet on Zenoh (docs/fleet.md)"])
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -228,6 +229,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error("--goal only applies with --autonomous")
     if args.rt_priority is not None and not args.backend_process:
         parser.error("--rt-priority only applies with --backend-process")
+    if args.headless and scheme.startswith("zenoh"):
+        parser.error("--headless runs one robot's pipeline; a fleet's robots are served by mirrorscan-gateway")
     if args.headless and args.backend_process:
         parser.error("--backend-process is for the terminal; the headless run is a backend process already")
     if not args.headless:
@@ -262,6 +265,13 @@ def link_problem(link: LinkChoice) -> str | None:
     problem = link.problem()
     if problem:
         return problem
+    if scheme_of(link.uri).startswith("zenoh"):  # a fleet (backend/fleet, docs/fleet.md)
+        from backend.fleet.client import parse_uri
+        try:
+            parse_uri(link.uri)
+        except LinkError as exc:
+            return str(exc)
+        return None
     try:
         open_link(link.uri, **link.kwargs()).close()
     except LinkError as exc:
@@ -271,6 +281,10 @@ def link_problem(link: LinkChoice) -> str | None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["pair"]:  # mirrorscan pair …: keys over USB (docs/security.md)
+        from app.pair import main as pair_main
+
+        return pair_main(argv[1:])
     if argv[:1] == ["calibrate"]:  # the rig's calibration: its own arguments (app/calibrate.py)
         from app.calibrate import main as calibrate_main
 

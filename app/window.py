@@ -26,11 +26,13 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from app.frames import LUTS, FrameSettings
 from app.gamepad import GamepadPoller, open_reader
+from app.link_keys import LinkKeysControl
 from app.options import TerminalOptions
 from app.quit_signals import QuitSignals
 from app.recording_control import RecordingControl
 from app.settings import Settings
 from app.terminal import Terminal
+from backend.keystore import KeyStore
 from backend.links import LinkError, LinkState
 from backend.links.discovery import list_ports
 from backend.protocol import ErrorCode, ScanConfig
@@ -41,7 +43,7 @@ from widgets.event_words import describe
 from widgets.profile_panel import ProfilePanel
 from widgets.scan_panel import ScanWindowPanel
 from widgets.status import ElidedLabel, fix_size, show_status
-from widgets.telemetry_panel import TelemetryPanel
+from widgets.telemetry_panel import TelemetryPanel, security_text
 from widgets.topview import TopView
 from widgets.view3d import View3D
 
@@ -119,7 +121,7 @@ def colour_legend(color_by: str, settings: FrameSettings) -> tuple[np.ndarray, s
 
 class MainWindow(QtWidgets.QMainWindow):
     def __init__(self, terminal: Terminal | None = None, settings: Settings | None = None,
-                 gamepad_reader=open_reader):
+                 gamepad_reader=open_reader, keys: KeyStore | None = None):
         super().__init__()
         self.setWindowTitle("mirrorscan terminal")
         self.terminal = terminal or Terminal(parent=self)
@@ -192,6 +194,10 @@ class MainWindow(QtWidgets.QMainWindow):
         view_menu.addAction("Reset layout", self._default_layout)
         robot_menu = self.menuBar().addMenu("&Robot")
         self.calibrate_action = robot_menu.addAction("Calibrate rig…", self.open_calibration)
+        self.link_keys = LinkKeysControl(self.terminal, keys or KeyStore(), self.settings, parent=self,
+                                         ports=lambda: [p.device for p in list_ports(include_sim=False)])
+        robot_menu.addAction(self.link_keys.action)
+        self.link_keys.message.connect(lambda kind, text: self.log.add(None, kind, text))
 
         self.mode_status = QtWidgets.QLabel("IDLE")
         fix_size(self.mode_status, "MANUAL", pad_x=8, pad_y=2)  # its style: padding 2px 8px
@@ -252,6 +258,9 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def refresh_ports(self) -> None:
         choices = [(p.uri, p.description) for p in list_ports()]
+        fleet = getattr(self.terminal.gateway, "discovered_uris", None)  # a fleet terminal (backend/fleet)
+        if fleet is not None:
+            choices = [(uri, "fleet robot") for uri in fleet()] + choices
         known = {uri for uri, _ in choices}
         recent = [(uri, "recent") for uri in self.settings.recent_links() if uri not in known]
         self.connection.set_choices(recent + choices if recent else choices)
@@ -438,7 +447,8 @@ class MainWindow(QtWidgets.QMainWindow):
         snap = frame.snapshot
         style, text = link_text(snap.link_state, snap.since_last_frame_s, snap.link_detail)
         self.connection.show_state(style, text)
-        show_status(self.link_status, f"{snap.name}: {text}")
+        warn = "" if snap.stats.link_secured else "⚠ link not secured · "  # prominently (docs/security.md)
+        show_status(self.link_status, f"{snap.name}: {warn}{text}")
         self._show_config(frame.robot, snap)
         if snap.t > self._mode_event_t:  # never an older mode over one a transition showed (a
             # snapshot of the same link instant may predate it: the clock steps in 10 ms)
@@ -465,6 +475,7 @@ class MainWindow(QtWidgets.QMainWindow):
         s = snap.stats
         values = {
             "link": f"{snap.name} — {snap.link_state.value}",
+            "security": security_text(s.link_secured, s.link_accepted, s.link_refused, s.robot_refused),
             "samples": f"{s.samples_per_s:,.0f}",
             "lidar": f"{s.lidar_mode} · {s.lidar_samples_per_s:,.0f} samples/s" if s.lidar_mode else "—",
             "slices": f"{s.slices_per_s:.1f}",
@@ -563,13 +574,24 @@ def run_terminal(options: TerminalOptions) -> int:
     status = {"code": 0}
     signals = QuitSignals(lambda signum: on_quit_signal(signum))  # from here on; acted on once the loop runs
     terminal = None
-    if options.backend_process:
+    link = options.link.uri
+    fleet = link.startswith("zenoh")  # robots of a fleet on Zenoh (backend/fleet, docs/fleet.md)
+    found: list = []
+    if fleet:
+        from backend.fleet.client import FleetClient
+        fleet_client = FleetClient(link)
+        terminal = Terminal(gateway=fleet_client)
+    elif options.backend_process:
         from backend.process import BackendProcess
         backend = BackendProcess(rt_priority=options.rt_priority)
         terminal = Terminal(gateway=backend)
     window = MainWindow(terminal=terminal, settings=Settings())
     window.terminal.profile = options.profile
-    if terminal is not None:
+    if fleet:
+        found = fleet_client.robot_uris()
+        window.log.add(None, "info" if found else "error", f"fleet {fleet_client.fleet}: "
+                       f"{len(found)} robots found{'' if found else ' (is a gateway up?)'}")
+    elif terminal is not None:
         window.log.add(None, "info", f"backend in its own process (pid {backend.pid})")
     screenshot, quit_after = options.screenshot, options.quit_after
     if screenshot:
@@ -582,7 +604,8 @@ def run_terminal(options: TerminalOptions) -> int:
         window.recording.serve(options.foxglove)
     if options.record:
         window.recording.start(options.record)
-    window.connect_robot(options.link.uri, **options.link.kwargs())  # only what that link takes
+    for uri in found if fleet else [link]:
+        window.connect_robot(uri, **options.link.kwargs())  # only what that link takes
 
     def finish():
         if screenshot:
