@@ -415,9 +415,10 @@ def test_only_authorised_terminals_command(gateways, tmp_path):
 
 def test_a_fleet_uri_in_the_terminal_command_line_is_checked_without_the_fleet():
     from app.main import link_problem, parse_args
+    from app.options import link_choice
 
-    assert link_problem(parse_args(["--link", "zenoh://127.0.0.1:1/f"])) is None
-    assert "endpoints" in link_problem(parse_args(["--link", "zenoh://nohost/f"]))
+    assert link_problem(link_choice(parse_args(["--link", "zenoh://127.0.0.1:1/f"]))) is None
+    assert "endpoints" in link_problem(link_choice(parse_args(["--link", "zenoh://nohost/f"])))
 
 
 def _certificates(directory: Path) -> None:

@@ -36,9 +36,10 @@ from backend.fleet import codec, keys
 from backend.gateway import Gateway
 from backend.links import LinkError, LinkState
 from backend.perception import Corridor, Obstacle, Occupancy, PerceptionResult
-from backend.points import PointBuffer, Scan
+from backend.planar import Scan
+from backend.points import PointBuffer
 from backend.profile import ProfileError, RobotProfile
-from backend.protocol import Telemetry
+from backend.protocol import ConfigField, Telemetry
 from backend.session import (
     DEFAULT_CAPACITY,
     ConfigState,
@@ -597,11 +598,12 @@ class FleetSession:
             config=ConfigState(
                 codec.config_from_dict(config["applied"]) if config.get("applied") else None,
                 config.get("applied_id"),
-                tuple(config.get("clamped", ())),
+                ConfigField.of(config.get("clamped", ())),
                 {
                     int(k): codec.config_from_dict(v)
                     for k, v in (config.get("pending") or {}).items()
                 },
+                codec.config_from_dict(config["requested"]) if config.get("requested") else None,
             ),
             telemetry=Telemetry(**telemetry) if telemetry else None,
             robot_state=int(state.get("robot_state", 0)),

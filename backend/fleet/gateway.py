@@ -40,7 +40,7 @@ from backend.gateway import Gateway
 from backend.links import LinkError
 from backend.links.hub import LinkHub
 from backend.perception import PerceptionResult
-from backend.points import Scan
+from backend.planar import Scan
 from backend.profile import RobotProfile
 from backend.session import Event, RobotSession
 
@@ -100,7 +100,8 @@ def state_document(session: RobotSession, gateway: str, full: bool = True) -> di
         "config": {
             "applied": codec.config_to_dict(c.applied),
             "applied_id": c.applied_id,
-            "clamped": list(c.clamped),
+            "clamped": list(c.clamped.names()),
+            "requested": codec.config_to_dict(c.requested) if c.requested is not None else None,
             "pending": {str(k): codec.config_to_dict(v) for k, v in c.pending.items()},
         },
         "telemetry": None

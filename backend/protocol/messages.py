@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import struct
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
@@ -202,6 +203,14 @@ class ConfigField(enum.IntFlag):
     settle_ms = 0x20
     order = 0x40
     planar_every = 0x80
+
+    @classmethod
+    def of(cls, names: Iterable[str]) -> ConfigField:
+        """The set of the named fields (KeyError for a name that is not a field)."""
+        out = cls(0)
+        for name in names:
+            out |= cls[name]
+        return out
 
     def names(self) -> tuple[str, ...]:
         """The field names in the set, in block order."""
