@@ -19,27 +19,28 @@ import gc
 import math
 import sys
 import time
+from typing import cast
 
 import numpy as np
-
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from app.frames import LUTS, FrameSettings
 from app.gamepad import GamepadPoller, open_reader
 from app.link_keys import LinkKeysControl
+from app.options import TerminalOptions
 from app.quit_signals import QuitSignals
 from app.recording_control import RecordingControl
 from app.settings import Settings
 from app.terminal import Terminal
 from backend.keystore import KeyStore
-from backend.links import DEFAULT_URI, LinkError, LinkState
+from backend.links import LinkError, LinkState
 from backend.links.discovery import list_ports
 from backend.protocol import ErrorCode, ScanConfig
 from widgets.connection_bar import ConnectionBar
 from widgets.drive_panel import MODE_STYLES, DrivePanel
-from widgets.profile_panel import ProfilePanel
 from widgets.event_log import EventLog
 from widgets.event_words import describe
+from widgets.profile_panel import ProfilePanel
 from widgets.scan_panel import ScanWindowPanel
 from widgets.status import ElidedLabel, fix_size, show_status
 from widgets.telemetry_panel import TelemetryPanel, security_text
@@ -80,9 +81,9 @@ def keys_drive(widget, key: int, manual: bool) -> bool:
       box), and elsewhere they take over, as a drive key does.
     """
     text = is_text_field(widget)
-    if key == QtCore.Qt.Key_Escape:
+    if key == QtCore.Qt.Key.Key_Escape:
         return True
-    if key == QtCore.Qt.Key_Space:
+    if key == QtCore.Qt.Key.Key_Space:
         return not text
     if text:
         return False
@@ -146,7 +147,7 @@ class MainWindow(QtWidgets.QMainWindow):
         bar.setObjectName("connection_toolbar")
         bar.setMovable(False)
         bar.addWidget(self.connection)
-        self.addToolBar(QtCore.Qt.TopToolBarArea, bar)
+        self.addToolBar(QtCore.Qt.ToolBarArea.TopToolBarArea, bar)
 
         self.scan_panel = ScanWindowPanel()
         self.telemetry = TelemetryPanel()
@@ -158,12 +159,12 @@ class MainWindow(QtWidgets.QMainWindow):
         self.docks = {}
         self._dock_areas = {}
         for key, title, widget, area in (
-            ("scan", "Scan window", self.scan_panel, QtCore.Qt.LeftDockWidgetArea),
-            ("telemetry", "Telemetry", self.telemetry, QtCore.Qt.LeftDockWidgetArea),
-            ("profile", "Robot", self.profile_panel, QtCore.Qt.RightDockWidgetArea),
-            ("drive", "Drive", self.drive, QtCore.Qt.RightDockWidgetArea),
-            ("topview", "Top view", self.topview, QtCore.Qt.RightDockWidgetArea),
-            ("log", "Event log", self.log, QtCore.Qt.BottomDockWidgetArea),
+            ("scan", "Scan window", self.scan_panel, QtCore.Qt.DockWidgetArea.LeftDockWidgetArea),
+            ("telemetry", "Telemetry", self.telemetry, QtCore.Qt.DockWidgetArea.LeftDockWidgetArea),
+            ("profile", "Robot", self.profile_panel, QtCore.Qt.DockWidgetArea.RightDockWidgetArea),
+            ("drive", "Drive", self.drive, QtCore.Qt.DockWidgetArea.RightDockWidgetArea),
+            ("topview", "Top view", self.topview, QtCore.Qt.DockWidgetArea.RightDockWidgetArea),
+            ("log", "Event log", self.log, QtCore.Qt.DockWidgetArea.BottomDockWidgetArea),
         ):
             dock = QtWidgets.QDockWidget(title, self)
             dock.setObjectName(f"dock_{key}")
@@ -171,16 +172,16 @@ class MainWindow(QtWidgets.QMainWindow):
                 scroll = QtWidgets.QScrollArea()
                 scroll.setWidgetResizable(True)
                 scroll.setWidget(widget)
-                scroll.setFrameShape(QtWidgets.QFrame.NoFrame)
-                scroll.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarAlwaysOff)
+                scroll.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
+                scroll.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
                 dock.setWidget(scroll)
             else:
                 dock.setWidget(widget)
             self.addDockWidget(area, dock)
             self.docks[key] = dock
             self._dock_areas[key] = area
-        self.setCorner(QtCore.Qt.BottomLeftCorner, QtCore.Qt.LeftDockWidgetArea)
-        self.setCorner(QtCore.Qt.BottomRightCorner, QtCore.Qt.RightDockWidgetArea)
+        self.setCorner(QtCore.Qt.Corner.BottomLeftCorner, QtCore.Qt.DockWidgetArea.LeftDockWidgetArea)
+        self.setCorner(QtCore.Qt.Corner.BottomRightCorner, QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
         self._default_layout()
         self.recording = RecordingControl(self.terminal, parent=self)
         file_menu = self.menuBar().addMenu("&File")
@@ -200,7 +201,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
         self.mode_status = QtWidgets.QLabel("IDLE")
         fix_size(self.mode_status, "MANUAL", pad_x=8, pad_y=2)  # its style: padding 2px 8px
-        self.mode_status.setAlignment(QtCore.Qt.AlignCenter)
+        self.mode_status.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
         self.link_status = ElidedLabel("not connected")  # a long robot name is cut, whole on hover
         fix_size(self.link_status, "a-robot-name-1: reconnecting … (lost 888 s)")
         self.statusBar().addPermanentWidget(self.recording.label)
@@ -213,9 +214,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self._restore()
         self.refresh_ports()
         # Start with the keys on the 3D view (not in the URI box), so the arrows drive at once.
-        self.view3d.gl_widget.setFocusPolicy(QtCore.Qt.StrongFocus)
+        self.view3d.gl_widget.setFocusPolicy(QtCore.Qt.FocusPolicy.StrongFocus)
         self.view3d.gl_widget.setFocus()
-        QtWidgets.QApplication.instance().installEventFilter(self)
+        _application().installEventFilter(self)
         QtCore.QTimer.singleShot(GAMEPAD_START_MS, self.gamepad.start)
 
     # -- layout and settings -----------------------------------------------------------------
@@ -227,10 +228,10 @@ class MainWindow(QtWidgets.QMainWindow):
             dock.show()
         self.tabifyDockWidget(self.docks["topview"], self.docks["profile"])  # a tab behind the top view
         self.docks["topview"].raise_()
-        self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Horizontal)
-        self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [430, 320], QtCore.Qt.Vertical)
-        self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Vertical)
-        self.resizeDocks([self.docks["log"]], [120], QtCore.Qt.Vertical)
+        self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Orientation.Horizontal)
+        self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [430, 320], QtCore.Qt.Orientation.Vertical)
+        self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Orientation.Vertical)
+        self.resizeDocks([self.docks["log"]], [120], QtCore.Qt.Orientation.Vertical)
 
     def _restore(self) -> None:
         geometry = self.settings.geometry()
@@ -323,7 +324,9 @@ class MainWindow(QtWidgets.QMainWindow):
             self._show_mode("IDLE", "no robot connected")
         else:
             self.terminal.set_speed_limit(self.drive.speed_limit.value())
-            session = self.terminal.current().session
+            robot = self.terminal.current()
+            assert robot is not None  # the terminal selected it before it said so
+            session = robot.session
             self.scan_panel.set_mount(session.mount.upside_down)  # what this robot really uses
             self._show_profile(session.profile, session.mount)
 
@@ -331,7 +334,7 @@ class MainWindow(QtWidgets.QMainWindow):
         """The robot's body in the views and its profile in the Robot panel."""
         self.profile_panel.show_profile(profile)
         self.view3d.set_robot(profile.length_m, profile.width_m, profile.height_m,
-                              tuple(float(v) for v in mount.translation))
+                              (float(mount.translation[0]), float(mount.translation[1]), float(mount.translation[2])))
         self.topview.set_robot_size(profile.length_m, profile.width_m)
 
     def _profile_applied(self, profile) -> None:
@@ -461,13 +464,11 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _show_config(self, robot_name: str, snap) -> None:
         config = snap.config
-        robot = self.terminal.robots.get(robot_name)
         if config.applied is not None and self._loaded_config_for != robot_name and not config.pending:
             self._loaded_config_for = robot_name
             self.scan_panel.load(config.applied)  # start editing from what the robot runs
-        clamped = sum(1 << i for i, n in enumerate(ScanConfig.FIELD_NAMES) if n in config.clamped)
         pending_id = max(config.pending) if config.pending else None
-        self.scan_panel.show_state(robot.requested if robot else None, config.applied, clamped,
+        self.scan_panel.show_state(config.requested, config.applied, config.clamped,
                                    pending_id=pending_id, applied_id=config.applied_id)
 
     def _show_telemetry(self, snap) -> None:
@@ -519,19 +520,19 @@ class MainWindow(QtWidgets.QMainWindow):
         # window of its own (no widget behind it): its keys are decided there.  A popup (a
         # completer's list, a combo box's list, a menu) is a window of its own too: its keys
         # are its own, so Esc closes it and e-stops nothing.
-        if (etype in (QtCore.QEvent.KeyPress, QtCore.QEvent.KeyRelease)
+        if (etype in (QtCore.QEvent.Type.KeyPress, QtCore.QEvent.Type.KeyRelease)
                 and (obj is self.view3d.gl or isinstance(obj, QtWidgets.QWidget) and obj.window() is self)
                 and QtWidgets.QApplication.activePopupWidget() is None):
             key = event.key()
             if obj is self.view3d.gl or keys_drive(obj, key, self.drive.override_button.isChecked()):
-                return self.drive.handle_key(key, etype == QtCore.QEvent.KeyPress, event.isAutoRepeat())
-        elif etype == QtCore.QEvent.ApplicationDeactivate:
+                return self.drive.handle_key(key, etype == QtCore.QEvent.Type.KeyPress, event.isAutoRepeat())
+        elif etype == QtCore.QEvent.Type.ApplicationDeactivate:
             self.drive.release_all()
         return False
 
     def closeEvent(self, event: QtGui.QCloseEvent) -> None:
         self.save_settings()
-        QtWidgets.QApplication.instance().removeEventFilter(self)
+        _application().removeEventFilter(self)
         self.gamepad.stop()
         self.recording.close()   # the file's summary and footer, before the links close
         self.terminal.close()
@@ -548,11 +549,18 @@ def freeze_startup_heap() -> None:
     gc.freeze()
 
 
+def _application() -> QtCore.QCoreApplication:
+    """The running application (the window exists only inside one)."""
+    app = QtWidgets.QApplication.instance()
+    assert app is not None, "no QApplication"
+    return app
+
+
 def make_application(argv: list[str] | None = None) -> QtWidgets.QApplication:
     """The QApplication, with GL contexts shared (a second GL view renders black otherwise)."""
-    app = QtWidgets.QApplication.instance()
+    app = cast("QtWidgets.QApplication | None", QtWidgets.QApplication.instance())
     if app is None:
-        QtCore.QCoreApplication.setAttribute(QtCore.Qt.AA_ShareOpenGLContexts)
+        QtCore.QCoreApplication.setAttribute(QtCore.Qt.ApplicationAttribute.AA_ShareOpenGLContexts)
         app = QtWidgets.QApplication(argv if argv is not None else sys.argv[:1])
         app.setApplicationName("mirrorscan")
         app.setOrganizationName("mirrorscan")
@@ -560,43 +568,44 @@ def make_application(argv: list[str] | None = None) -> QtWidgets.QApplication:
     return app
 
 
-def run_terminal(args) -> int:
-    """Run the window: connect ``args.link``; ``--screenshot PATH --quit-after S`` for docs/tests."""
+def run_terminal(options: TerminalOptions) -> int:
+    """Run the window: connect ``options.link``; ``--screenshot PATH --quit-after S`` for docs/tests."""
     app = make_application()
     status = {"code": 0}
     signals = QuitSignals(lambda signum: on_quit_signal(signum))  # from here on; acted on once the loop runs
     terminal = None
-    link = getattr(args, "link", None) or DEFAULT_URI
+    link = options.link.uri
     fleet = link.startswith("zenoh")  # robots of a fleet on Zenoh (backend/fleet, docs/fleet.md)
+    found: list = []
     if fleet:
         from backend.fleet.client import FleetClient
-        terminal = Terminal(gateway=FleetClient(link))
-    elif getattr(args, "backend_process", False):
+        fleet_client = FleetClient(link)
+        terminal = Terminal(gateway=fleet_client)
+    elif options.backend_process:
         from backend.process import BackendProcess
-        terminal = Terminal(gateway=BackendProcess(rt_priority=getattr(args, "rt_priority", None)))
-    window = MainWindow(terminal=terminal, settings=Settings(getattr(args, "settings", None)))
-    window.terminal.profile = getattr(args, "robot_profile", None)
+        backend = BackendProcess(rt_priority=options.rt_priority)
+        terminal = Terminal(gateway=backend)
+    window = MainWindow(terminal=terminal, settings=Settings())
+    window.terminal.profile = options.profile
     if fleet:
-        found = terminal.gateway.robot_uris()
-        window.log.add(None, "info" if found else "error", f"fleet {terminal.gateway.fleet}: "
+        found = fleet_client.robot_uris()
+        window.log.add(None, "info" if found else "error", f"fleet {fleet_client.fleet}: "
                        f"{len(found)} robots found{'' if found else ' (is a gateway up?)'}")
     elif terminal is not None:
-        window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid})")
-    screenshot = getattr(args, "screenshot", None)
-    quit_after = getattr(args, "quit_after", None)
+        window.log.add(None, "info", f"backend in its own process (pid {backend.pid})")
+    screenshot, quit_after = options.screenshot, options.quit_after
     if screenshot:
         window.resize(*DEFAULT_SIZE)  # docs show the default layout, not the last session's
         window._default_layout()
         window.persist = False  # and a docs run must not overwrite the user's layout
     window.show()
     freeze_startup_heap()
-    if getattr(args, "foxglove", None):
-        window.recording.serve(args.foxglove)
-    if getattr(args, "record", None):
-        window.recording.start(args.record)
-    options = {k: getattr(args, k) for k in ("seed", "speed", "scene") if getattr(args, k, None) is not None}
+    if options.foxglove:
+        window.recording.serve(options.foxglove)
+    if options.record:
+        window.recording.start(options.record)
     for uri in found if fleet else [link]:
-        window.connect_robot(uri, **options)
+        window.connect_robot(uri, **options.link.kwargs())  # only what that link takes
 
     def finish():
         if screenshot:

@@ -65,7 +65,9 @@ class SliceRecorder:
             direction.append(np.full(b.size, d, np.int8))
             beta.append(b)
             distance.append(L)
-        cat = (lambda parts, dtype=np.float64: np.concatenate(parts) if parts else np.zeros(0, dtype))
+        def cat(parts, dtype=np.float64):
+            return np.concatenate(parts) if parts else np.zeros(0, dtype)
+
         pb = cat([b for b, _ in self._planar])
         pd = cat([L for _, L in self._planar])
         far = np.abs(pb) >= math.radians(27)  # beyond the mirror's edge
@@ -75,10 +77,8 @@ class SliceRecorder:
 
 def _samples(samples: bytes, beta_start_q6: int) -> tuple[np.ndarray, np.ndarray]:
     """(β rad, L m) of a message's returns (no-return samples dropped)."""
-    distance_mm, offset = p.unpack_samples(samples)
-    beta = np.radians((beta_start_q6 + p.Q6_PER_Q3 * offset.astype(np.int64)) * _Q6)
-    hit = distance_mm > 0
-    return beta[hit], distance_mm[hit] / 1000.0
+    beta_q6, distance_mm = p.unpack_returns(samples, beta_start_q6)
+    return np.radians(beta_q6 * _Q6), distance_mm / 1000.0
 
 
 class LiveStation:

@@ -30,17 +30,39 @@ import threading
 import time
 from dataclasses import asdict, fields
 from pathlib import Path
-
-import numpy as np
+from typing import Any
 
 import foxglove
-from foxglove.channels import (FrameTransformsChannel, LaserScanChannel, LogChannel,
-                               PointCloudChannel, SceneUpdateChannel)
+import numpy as np
+from foxglove.channels import (
+    FrameTransformsChannel,
+    LaserScanChannel,
+    LogChannel,
+    PointCloudChannel,
+    SceneUpdateChannel,
+)
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
-from foxglove.messages import (Color, CubePrimitive, FrameTransform, FrameTransforms, LaserScan,
-                               LinePrimitive, LinePrimitiveLineType, Log, LogLevel,
-                               PackedElementField, PackedElementFieldNumericType, Point3, PointCloud,
-                               Pose, Quaternion, SceneEntity, SceneUpdate, Timestamp, Vector3)
+from foxglove.messages import (
+    Color,
+    CubePrimitive,
+    FrameTransform,
+    FrameTransforms,
+    LaserScan,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    Log,
+    LogLevel,
+    PackedElementField,
+    PackedElementFieldNumericType,
+    Point3,
+    PointCloud,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    Timestamp,
+    Vector3,
+)
 
 from backend import protocol as p
 from backend.recording import RX, TX, CaptureError
@@ -135,7 +157,7 @@ class Publisher:
     def __init__(self, record: str | Path | None = None, serve: tuple[str, int] | None = None):
         self.context = foxglove.Context()
         self.path: Path | None = None
-        self._writer = None
+        self._writer: Any = None  # the SDK's MCAPWriter while recording
         self.server = None
         self._lock = threading.Lock()
         self._last_flush = time.monotonic()
@@ -163,7 +185,7 @@ class Publisher:
         return self._writer is not None
 
     @property
-    def robots(self) -> list["RobotChannels"]:
+    def robots(self) -> list[RobotChannels]:
         with self._lock:
             return list(self._robots)
 
@@ -183,7 +205,7 @@ class Publisher:
             for robot in self._robots:
                 self._write_header(robot)
 
-    def _write_header(self, robot: "RobotChannels") -> None:
+    def _write_header(self, robot: RobotChannels) -> None:
         """The robot's capture header (uri, name, rig …) as a metadata record: a replay
         reconstructs with the rig used live. Caller holds the lock."""
         self._writer.write_metadata(f"{METADATA_PREFIX}{robot.prefix}",
@@ -202,7 +224,7 @@ class Publisher:
             except Exception as exc:
                 self._failed(f"recording {self.path}: {' '.join(str(exc).split())}")
 
-    def attach(self, session, meta: dict | None = None, owned: bool = False) -> "RobotChannels":
+    def attach(self, session, meta: dict | None = None, owned: bool = False) -> RobotChannels:
         """Give `session` its channels and make them its capture writer. `meta` is added to
         its header. `owned`: the session's stop_capture closes the publisher too."""
         header = {"uri": session.link.uri, "name": session.name,
@@ -258,7 +280,7 @@ class Publisher:
             server.stop()
 
 
-def record_session(session, path, meta: dict | None = None) -> "RobotChannels":
+def record_session(session, path, meta: dict | None = None) -> RobotChannels:
     """`session.start_capture("run.mcap")`: a file of its own for one robot."""
     publisher = Publisher(record=path)
     return publisher.attach(session, meta, owned=True)
@@ -301,11 +323,11 @@ class RobotChannels:
         self._next_tf_t = -math.inf
         self._tf_dirty = True
         self._pose = (0.0, 0.0, 0.0)
-        self._rig = None              # (mount, its base → lidar transform parts, the hinge)
+        self._rig: tuple[Any, ...] | None = None  # (mount, its base → lidar transform parts, the hinge)
         self._alpha = 0.0
         self._planar: list[p.PlanarScan] = []
         self._perception = None
-        self._mode_key = None
+        self._mode_key: tuple | None = None
         self.counts = {"points": 0, "point_messages": 0, "scans": 0, "log": 0}
         self.bytes = {RX: 0, TX: 0}
         self._unsubscribe = session.events.subscribe(self._on_event)
@@ -365,18 +387,17 @@ class RobotChannels:
             self._next_state_t = t + STATE_PERIOD_S
             self._publish_state(t)
         for m in self._decoder.feed(data):
-            kind = type(m)
-            if kind is p.ScanSlice:
+            if isinstance(m, p.ScanSlice):
                 self._alpha = m.alpha_meas_cdeg * math.pi / 18000.0
                 self._tf_dirty = True
-            elif kind is p.Odometry:
+            elif isinstance(m, p.Odometry):
                 self._pose = (m.x_mm / 1000.0, m.y_mm / 1000.0, m.heading_mrad / 1000.0)
                 self._tf_dirty = True
-            elif kind is p.PlanarScan:
+            elif isinstance(m, p.PlanarScan):
                 self._on_planar(m, t)
-            elif kind is p.Telemetry:
+            elif isinstance(m, p.Telemetry):
                 self.telemetry.log(asdict(m), log_time=ns(t))
-            elif kind is p.ConfigApplied:
+            elif isinstance(m, p.ConfigApplied):
                 self.config.log({"config_id": m.config_id, "clamped": m.clamped,
                                  "config": {n: int(getattr(m.config, n)) for n in m.config.FIELD_NAMES}},
                                 log_time=ns(t))
@@ -393,7 +414,7 @@ class RobotChannels:
         if key != self._mode_key:
             self._mode_key = key
             self.mode.log(dict(zip(("mode", "robot_state", "estop_engaged", "speed_mm_s", "turn_mrad_s",
-                                    "reason", "link_state"), key)), log_time=ns(t))
+                                    "reason", "link_state"), key, strict=False)), log_time=ns(t))
         if perception is not None and perception is not self._perception:
             self._perception = perception
             self._publish_scene(perception)
@@ -425,18 +446,14 @@ class RobotChannels:
         if not m.flags & p.PlanarFlag.LAST_CHUNK:
             return
         chunks, self._planar = self._planar, []
-        samples = b"".join(c.samples for c in chunks)
-        distance_mm, offset = p.unpack_samples(samples)
-        counts = [len(c.samples) // p.SAMPLE_LEN for c in chunks]
-        starts = np.repeat(np.array([c.beta_start_q6 for c in chunks], np.int64), counts)
-        beta = (starts + p.Q6_PER_Q3 * offset.astype(np.int64)) * (math.pi / (180.0 * 64.0))
+        beta_q6, distance_mm, _ = p.unpack_chunks([(c.samples, c.beta_start_q6) for c in chunks])
+        beta = beta_q6 * (math.pi / (180.0 * 64.0))
         # The LIDAR's ray at β leaves along (−cos β, sin β, 0): bearing π − β in its frame.
         bins = int(round(math.tau / SCAN_BIN_RAD))
         bearing = np.mod(math.pi - beta, math.tau)
         index = np.minimum((bearing / SCAN_BIN_RAD).astype(np.int64), bins - 1)
-        hit = distance_mm > 0
         ranges = np.full(bins, np.inf)
-        np.minimum.at(ranges, index[hit], distance_mm[hit] / 1000.0)
+        np.minimum.at(ranges, index, distance_mm / 1000.0)
         self.scan.log(LaserScan(timestamp=_stamp(t), frame_id=self.frames["lidar"],
                                 pose=_IDENTITY,
                                 start_angle=0.0, end_angle=(bins - 1) * SCAN_BIN_RAD,
@@ -478,7 +495,7 @@ class RobotChannels:
             oy = y0 + s * mid[:, 0] + c * mid[:, 1]
             turn = _yaw_quat(heading)
             for o, px, py, pz, (sx, sy, sz) in zip(obstacles, ox.tolist(), oy.tolist(), mid[:, 2].tolist(),
-                                                   size.tolist()):
+                                                   size.tolist(), strict=False):
                 cubes.append(CubePrimitive(pose=Pose(position=Vector3(x=px, y=py, z=pz), orientation=turn),
                                            size=Vector3(x=sx, y=sy, z=sz),
                                            color=_BLOCKING if o.in_corridor else _OBSTACLE))
@@ -489,7 +506,7 @@ class RobotChannels:
             py = (y0 + s * polygon[:, 0] + c * polygon[:, 1]).tolist()
             lines.append(LinePrimitive(type=LinePrimitiveLineType.LineLoop, pose=_IDENTITY,
                                        thickness=2.0, scale_invariant=True,
-                                       points=[Point3(x=a, y=b, z=0.0) for a, b in zip(px, py)],
+                                       points=[Point3(x=a, y=b, z=0.0) for a, b in zip(px, py, strict=False)],
                                        color=_CORRIDOR))
         self.scene.log(SceneUpdate(entities=[
             SceneEntity(timestamp=stamp, frame_id=self.frames["odom"], id="obstacles", cubes=cubes),

@@ -24,9 +24,10 @@ import re
 import struct
 import threading
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Iterator
+from typing import BinaryIO
 
 MAGIC = b"MSCAP\r\n\x1a"
 VERSION = 1
@@ -98,7 +99,8 @@ class CaptureWriter:
 
     def _close_quietly(self) -> None:
         try:
-            self._file.close()
+            if self._file is not None:
+                self._file.close()
         except OSError:
             pass
         self._file = None

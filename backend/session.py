@@ -29,19 +29,21 @@ import math
 import random
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Callable
 
 import numpy as np
 
 from backend import protocol as p
 from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
-from backend.geometry import MoveDirection, Mount, to_odom
-from backend.perception import Perception, PerceptionResult, with_planar
+from backend.geometry import Mount, MoveDirection
 from backend.links import Link, LinkError, LinkState
 from backend.links.base import StreamLink
 from backend.loss_bursts import LossBurstDetector
-from backend.points import KIND_MIRRORED, PointBuffer, PointSet, Scan
+from backend.observers import Caller
+from backend.perception import Perception, PerceptionResult, with_planar
+from backend.planar import PlanarRotations, Scan
+from backend.points import KIND_MIRRORED, PointBuffer, PointSet
 from backend.profile import RobotProfile
 from backend.recording import RX, TX, CaptureWriter
 
@@ -64,7 +66,6 @@ _CDEG = math.pi / 18000.0       # centidegrees → radians
 _Q6 = math.pi / (180.0 * 64.0)  # 1/64 degree → radians
 _Q6_F32 = np.float32(_Q6)
 _MM_F32 = np.float32(0.001)
-_U32_LE = np.dtype("<u4")
 SECURE_SPACING_S = 0.010        # SECURE frames this far apart: the MCU opens one at a time (docs/security.md)
 _TIMER_SLACK_S = 1e-6           # link clocks advance in float steps of 0.01: 0.6 may be 0.59999…
 # Bytes a plain SCAN_SLICE frame costs besides its samples: framing (8) + slice header (10).
@@ -99,32 +100,23 @@ class EventBus:
 
     def __init__(self, keep: int = EVENTS_KEPT):
         self._lock = threading.Lock()
-        self._subscribers: list[Callable[[Event], None]] = []
+        self.subscribers: Caller[[Event]] = Caller()
         self._recent: collections.deque[Event] = collections.deque(maxlen=keep)
         self.counts: collections.Counter[str] = collections.Counter()
-        self.subscriber_failures = 0
+
+    @property
+    def subscriber_failures(self) -> int:
+        return self.subscribers.failures
 
     def subscribe(self, fn: Callable[[Event], None]) -> Callable[[], None]:
         """Call `fn(event)` for every event from now on; returns an unsubscribe function."""
-        with self._lock:
-            self._subscribers.append(fn)
-
-        def unsubscribe():
-            with self._lock:
-                if fn in self._subscribers:
-                    self._subscribers.remove(fn)
-        return unsubscribe
+        return self.subscribers.add(fn)
 
     def publish(self, event: Event) -> None:
         with self._lock:
             self._recent.append(event)
             self.counts[event.kind] += 1
-            subscribers = list(self._subscribers)
-        for fn in subscribers:
-            try:
-                fn(event)
-            except Exception:
-                self.subscriber_failures += 1
+        self.subscribers.call(event)
 
     def recent(self, kind: str | None = None) -> list[Event]:
         with self._lock:
@@ -176,8 +168,9 @@ class SessionStats:
 class ConfigState:
     applied: p.ScanConfig | None             # what the robot last said it runs
     applied_id: int | None
-    clamped: tuple[str, ...]                 # fields the robot changed in that answer
+    clamped: p.ConfigField                   # fields the robot changed in that answer
     pending: dict[int, p.ScanConfig]         # sent, not yet echoed (config_id → requested)
+    requested: p.ScanConfig | None = None    # what that answer answers (None: the robot's own)
 
 
 @dataclass(frozen=True)
@@ -201,70 +194,6 @@ class SessionSnapshot:
     stats: SessionStats
     mode: Mode = Mode.IDLE                    # the arbiter's mode
     perception: PerceptionResult | None = None  # the latest perception update
-
-
-class PlanarRotations:
-    """The latest complete 360° planar rotation, kept as the robot sent it; points on demand.
-
-    The same reading interface as `backend.points.LatestScan` (`get()` → `Scan` or None,
-    `clear()`), but the link thread only files the rotation's raw chunks (`publish`): the
-    points — one unpack, one `Mount.planar_from_samples`, `to_odom` per run of chunks that
-    arrived with the same pose — are built by the first `get()` after a new rotation, on the
-    reader's thread. A rotation nobody reads (a fleet robot between two perception updates,
-    the 6–12 rotations a second no view draws) costs no reconstruction at all. The points are
-    bit for bit those that building each chunk as it came would give.
-    """
-
-    def __init__(self):
-        self._lock = threading.Lock()
-        self._latest: Scan | None = None
-        self._raw: tuple | None = None      # (chunks, mount, t, rotation) not built yet
-
-    def publish(self, chunks: list, mount: Mount, t: float, rotation: int) -> None:
-        """A complete rotation: [(samples, beta_start_q6, pose at arrival), …] (link thread)."""
-        with self._lock:
-            self._raw = (chunks, mount, float(t), int(rotation))
-
-    def get(self) -> Scan | None:
-        with self._lock:
-            raw, self._raw = self._raw, None
-            if raw is not None:
-                self._latest = Scan(_rotation_points(raw[0], raw[1]), raw[2], raw[3])
-            return self._latest
-
-    def clear(self) -> None:
-        with self._lock:
-            self._raw = None
-            self._latest = None
-
-
-def _rotation_points(chunks: list, mount: Mount) -> np.ndarray:
-    """Odometry-frame points (read-only float32 (N, 3)) of a rotation's planar chunks."""
-    samples = chunks[0][0] if len(chunks) == 1 else b"".join([c[0] for c in chunks])
-    distance_mm, offset = p.unpack_samples(samples)
-    counts = [len(c[0]) // p.SAMPLE_LEN for c in chunks]
-    starts = np.repeat(np.array([c[1] for c in chunks], np.int32), counts)
-    beta_q6 = starts + p.Q6_PER_Q3 * offset.astype(np.int32)
-    hit = distance_mm > 0
-    beta = beta_q6[hit].astype(np.float32) * np.float32(_Q6)
-    distance = distance_mm[hit].astype(np.float32) * np.float32(0.001)
-    robot_xyz = mount.planar_from_samples(beta, distance)
-    pose = chunks[0][2]
-    if all(c[2] == pose for c in chunks):
-        xyz = to_odom(robot_xyz, *pose)
-    else:  # the pose changed during the rotation: each run of chunks with its own
-        kept = np.cumsum([0] + [int(np.count_nonzero(d)) for d in np.split(distance_mm, np.cumsum(counts)[:-1])])
-        parts, k = [], 0
-        while k < len(chunks):
-            j = k
-            while j < len(chunks) and chunks[j][2] == chunks[k][2]:
-                j += 1
-            parts.append(to_odom(robot_xyz[kept[k]:kept[j]], *chunks[k][2]))
-            k = j
-        xyz = np.concatenate(parts)
-    xyz = np.ascontiguousarray(xyz, dtype=np.float32).reshape(-1, 3)
-    xyz.flags.writeable = False
-    return xyz
 
 
 # ---------------------------------------------------------------------------------------------
@@ -343,7 +272,8 @@ class RobotSession:
         self._robot_state = 0
         self._config_applied: p.ScanConfig | None = None
         self._config_applied_id: int | None = None
-        self._config_clamped: tuple[str, ...] = ()
+        self._config_clamped = p.ConfigField(0)
+        self._config_requested: p.ScanConfig | None = None
         self._config_pending: dict[int, p.ScanConfig] = {}
         self._next_config_id = 1
         # The newest CONFIG_SET and its retransmissions: a frame lost on a noisy Bluetooth link
@@ -377,9 +307,6 @@ class RobotSession:
         self._sweep_time = 0.0
         self._planar_scans = 0
         self._perception_updates = 0
-        self._planar_chunks: list[tuple[bytes, int, tuple[float, float, float]]] = []  # the rotation being collected
-        self._planar_rotation: int | None = None
-        self._planar_t = 0.0
         self._robot_errors = 0
         self._latency_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
         self._verdict_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
@@ -755,24 +682,10 @@ class RobotSession:
             self._last_sweep_t = t
         if n == 0:
             return
-        # One unpack for both columns (as p.unpack_samples, with fewer NumPy calls): the 3-byte
-        # samples spread into little-endian 32-bit words by three byte-slice copies.
-        words = bytearray(4 * n)
-        words[0::4] = samples[0::3]
-        words[1::4] = samples[1::3]
-        words[2::4] = samples[2::3]
-        word = np.frombuffer(words, _U32_LE)
-        distance_mm = word & p.DISTANCE_MAX_MM
-        hit = distance_mm > 0
-        kept = int(np.count_nonzero(hit))
+        beta_q6, distance_mm = p.unpack_returns(samples, m.beta_start_q6)
+        kept = distance_mm.size
         if not kept:
             return
-        if kept < n:
-            word = word[hit]
-            distance_mm = distance_mm[hit]
-        beta_q6 = (word >> 14).view(np.int32)       # < 2**18: the same value as int32
-        beta_q6 *= p.Q6_PER_Q3
-        beta_q6 += m.beta_start_q6
         # the int → float32 cast then the float32 product, as .astype(float32) * float32(…)
         beta = np.multiply(beta_q6, _Q6_F32, dtype=np.float32, casting="unsafe")
         distance = np.multiply(distance_mm, _MM_F32, dtype=np.float32, casting="unsafe")
@@ -787,39 +700,28 @@ class RobotSession:
         # them into points once, when the rotation is complete — one unpack and one
         # reconstruction per rotation instead of per chunk, the same points (each chunk still
         # goes to the odometry frame with its own pose).
-        rotation = m.rotation
-        if self._planar_rotation is not None and rotation != self._planar_rotation:
-            self._publish_planar()
-        if self._planar_rotation is None:
-            self._planar_rotation, self._planar_t = rotation, t
-        self._planar_chunks.append((m.samples, m.beta_start_q6, self._pose))
-        if m.flags & _LAST_CHUNK:
-            self._publish_planar()
+        last = bool(m.flags & _LAST_CHUNK)
+        published = self.planar.add(m.samples, m.beta_start_q6, self._pose, m.rotation, t, last,
+                                    self.mount)
+        if last:
             self._planar_scans += 1
-
-    def _publish_planar(self) -> None:
-        """The collected rotation becomes the latest scan; its points are built when read."""
-        chunks, self._planar_chunks = self._planar_chunks, []
-        rotation, self._planar_rotation = self._planar_rotation, None
-        self.planar.publish(chunks, self.mount, self._planar_t, rotation)
-        if self.hub is None and self.perception_idle_period_s is None:
+        if published and self.hub is None and self.perception_idle_period_s is None:
             # the terminal's set-up: perception reads every rotation anyway, so build it now,
             # between frames, rather than inside the next slice's perception update (verdict)
             self.planar.get()
 
-    def _clear_planar(self) -> None:
-        self.planar.clear()
-        self._planar_chunks = []
-        self._planar_rotation = None
-
     def _on_config_applied(self, m: p.ConfigApplied, t: float) -> None:
-        clamped = tuple(m.clamped_fields())
+        clamped = m.clamped.names()
         with self._lock:
             unchanged = (m.config_id, m.config) == (self._config_applied_id, self._config_applied)
             requested = self._config_pending.pop(m.config_id, None)
+            if requested is not None:
+                self._config_requested = requested
+            elif m.config_id != self._config_applied_id:  # the robot's own (boot) config
+                self._config_requested = None
             self._config_applied = m.config
             self._config_applied_id = m.config_id
-            self._config_clamped = clamped
+            self._config_clamped = m.clamped
         data = {"config_id": m.config_id, "clamped": list(clamped), "config": asdict(m.config)}
         if clamped:
             self._event("config", f"config {m.config_id} applied; robot clamped {', '.join(clamped)}", **data)
@@ -878,7 +780,7 @@ class RobotSession:
         had_points = len(self.points) > 0
         self._pose = (0.0, 0.0, 0.0)
         self.points.clear()
-        self._clear_planar()
+        self.planar.clear()
         self.perception.reset()
         self._perception_result = None
         if had_points:
@@ -918,7 +820,7 @@ class RobotSession:
         self.mount = mount
         self.profile = replace(self.profile, mount=mount)
         self.points.clear()
-        self._clear_planar()
+        self.planar.clear()
         self.perception.reset()
         self._perception_result = None
         self._event("info", "mounting changed to " + ("upside down" if mount.upside_down else "upright")
@@ -1033,7 +935,7 @@ class RobotSession:
     def config_state(self) -> ConfigState:
         with self._lock:
             return ConfigState(self._config_applied, self._config_applied_id, self._config_clamped,
-                               dict(self._config_pending))
+                               dict(self._config_pending), self._config_requested)
 
     def snapshot(self, points: bool = True, max_age: float | None = None,
                  max_points: int | None = None) -> SessionSnapshot:

@@ -93,7 +93,7 @@ def run(ctx: Context) -> None:
     pct = {key: [100.0 * o["cpu_s"] / o["wall_s"] for o in outs] for key, outs in runs.items()}
     plain = r.metric("cpu_pct_without_recording", pct["plain"], "%")
     mcap = r.metric("cpu_pct_with_mcap", pct["mcap"], "%")
-    ratios = sorted(m / p for m, p in zip(pct["mcap"], pct["plain"]))
+    ratios = sorted(m / p for m, p in zip(pct["mcap"], pct["plain"], strict=False))
     ratio = r.metric("cpu_ratio_mcap_over_plain", ratios, "×")
     last = runs["mcap"][-1]
     r.exact("link_bytes_per_s", runs["plain"][-1]["bytes"] / runs["plain"][-1]["wall_s"], "B/s")

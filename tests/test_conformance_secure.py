@@ -14,7 +14,7 @@ from backend import protocol as wire
 from backend.links import open_link
 from backend.security import Endpoint
 
-from avr_support import firmware_elf  # noqa: F401  (fixture)
+from avrsupport import firmware_elf  # noqa: F401  (fixture)
 
 KEY = random.Random(1414).randbytes(32)
 OTHER = random.Random(1515).randbytes(32)

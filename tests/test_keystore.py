@@ -13,7 +13,7 @@ from backend.keystore import KeyStore, pair_robot
 from backend.links.avr import AvrHarness, UartTx
 from backend.security import parse_robot_eeprom
 
-from avr_support import firmware_elf  # noqa: F401  (fixture)
+from avrsupport import firmware_elf  # noqa: F401  (fixture)
 
 
 @pytest.fixture

@@ -83,7 +83,7 @@ messages = st.one_of(
 def chunked(data: bytes, cuts: list[int]) -> list[bytes]:
     points = sorted({c % (len(data) + 1) for c in cuts})
     edges = [0, *points, len(data)]
-    return [data[a:b] for a, b in zip(edges, edges[1:])]
+    return [data[a:b] for a, b in zip(edges, edges[1:], strict=False)]
 
 
 def feed_chunks(decoder: p.Decoder, chunks) -> list:
@@ -156,7 +156,16 @@ def test_boot_defaults():
 
 def test_clamped_bits_name_fields_in_block_order():
     applied = p.ConfigApplied(1, p.ScanConfig.DEFAULT, clamped=0b10000101)
-    assert applied.clamped_fields() == ["beta_min_cdeg", "alpha_min_cdeg", "planar_every"]
+    assert list(applied.clamped.names()) == ["beta_min_cdeg", "alpha_min_cdeg", "planar_every"]
+
+
+def test_clamped_is_one_config_field_type_from_wire_to_names():
+    # bit i of the wire's mask is field i of the block, and a parsed answer carries the type
+    assert [f.name for f in p.ConfigField] == list(p.ScanConfig.FIELD_NAMES)
+    assert [f.value for f in p.ConfigField] == [1 << i for i in range(len(p.ScanConfig.FIELD_NAMES))]
+    (parsed,) = p.decode(p.encode(p.ConfigApplied(2, p.ScanConfig.DEFAULT, 0b01001000)))
+    assert isinstance(parsed.clamped, p.ConfigField)
+    assert parsed.clamped == p.ConfigField.alpha_max_cdeg | p.ConfigField.order
 
 
 # ----------------------------------------------------------------- vectors
@@ -258,6 +267,29 @@ def test_pack_unpack_samples(pairs):
     d, o = p.unpack_samples(packed)
     assert d.dtype == np.uint16 and o.dtype == np.uint16
     assert d.tolist() == distance.tolist() and o.tolist() == offset.tolist()
+
+
+_SAMPLES = st.lists(st.tuples(st.integers(0, p.DISTANCE_MAX_MM), st.integers(0, p.OFFSET_MAX_Q3)),
+                    max_size=83)
+
+
+@given(_SAMPLES, st.integers(-11520, 11520))
+def test_unpack_returns_is_the_absolute_beta_of_the_samples_with_a_return(pairs, start):
+    packed = p.pack_samples([d for d, _ in pairs], [o for _, o in pairs])
+    beta_q6, distance_mm = p.unpack_returns(packed, start)
+    hits = [(start + 8 * o, d) for d, o in pairs if d > 0]
+    assert beta_q6.dtype == np.int32 and distance_mm.dtype == np.uint32
+    assert list(zip(beta_q6.tolist(), distance_mm.tolist(), strict=True)) == hits
+
+
+@given(st.lists(st.tuples(_SAMPLES, st.integers(-11520, 11520)), min_size=1, max_size=6))
+def test_unpack_chunks_is_unpack_returns_of_each_chunk_in_order(chunks):
+    messages = [(p.pack_samples([d for d, _ in s], [o for _, o in s]), start) for s, start in chunks]
+    beta_q6, distance_mm, kept = p.unpack_chunks(messages)
+    each = [p.unpack_returns(samples, start) for samples, start in messages]
+    assert kept == [b.size for b, _ in each]
+    assert beta_q6.tolist() == [v for b, _ in each for v in b.tolist()]
+    assert distance_mm.tolist() == [v for _, d in each for v in d.tolist()]
 
 
 def test_from_samples_rounds_to_eighth_degree_and_keeps_first_beta():

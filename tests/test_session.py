@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from linksupport import Pty, read_available, wait_for
 
 from backend import protocol as p
 from backend.control import Mode
@@ -14,7 +15,6 @@ from backend.geometry import Mount, to_odom
 from backend.links import Link, LinkState, open_link
 from backend.points import KIND_MIRRORED
 from backend.session import SILENCE_LOST_S, SILENT_PERCEPTION_PERIOD_S, RobotSession
-from linksupport import Pty, read_available, wait_for
 
 
 class HandLink(Link):
@@ -184,7 +184,8 @@ def test_config_pending_applied_and_clamped_event():
     feed(s, link, robot_frames([p.ConfigApplied(cid, applied, 0b11)]), t=0.2)
     state = s.config_state()
     assert state.pending == {} and state.applied == applied and state.applied_id == cid
-    assert state.clamped == ("beta_min_cdeg", "beta_max_cdeg")
+    assert state.clamped.names() == ("beta_min_cdeg", "beta_max_cdeg")
+    assert state.requested == wanted  # what the answer answers, kept by the session
     clamp = [e for e in events if e.kind == "config" and "clamped" in e.text]
     assert len(clamp) == 1 and clamp[0].data["clamped"] == ["beta_min_cdeg", "beta_max_cdeg"]
     assert s.set_config(wanted) == cid + 1
@@ -219,7 +220,7 @@ def test_a_silent_robot_costs_one_perception_update_a_second_until_it_talks_agai
     after = [t for t in runs if t > lost_at + 0.2]
     assert len(before) >= 10                      # the 10 Hz floor while the link is up
     assert 3 <= len(after) <= 5, after            # ~1 Hz while it is lost (4.3 s of it)
-    assert all(b - a >= SILENT_PERCEPTION_PERIOD_S - 0.011 for a, b in zip(after, after[1:]))
+    assert all(b - a >= SILENT_PERCEPTION_PERIOD_S - 0.011 for a, b in zip(after, after[1:], strict=False))
     runs.clear()
     feed(s, link, robot_frames([p.Heartbeat(6000, 0)], first_seq=2), t=6.01)
     for i in range(602, 631):

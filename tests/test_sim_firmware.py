@@ -1,21 +1,20 @@
 """The firmware model speaks docs/protocol.md: boot, config, sweep, slices, timers, safety."""
 import numpy as np
 import pytest
+from simsupport import RobotProbe, synthetic_samples
 
 from backend import protocol as wire
+from backend.board import Board
 from backend.protocol import ErrorCode, MsgType, ScanConfig, State
 from backend.sim import VirtualRobot, load_scene
-from backend.sim.board import Board
 from backend.sim.firmware_model import FirmwareModel
 from backend.sim.servo import FixedMirror, Servo
 from backend.sim.sweep import sweep_sequence
 
-from backend.sim.harness import Gateway, synthetic_samples
-
 
 @pytest.fixture
 def gw():
-    return Gateway(VirtualRobot(load_scene("demo"), seed=0))
+    return RobotProbe(VirtualRobot(load_scene("demo"), seed=0))
 
 
 def errors(messages, code):
@@ -90,7 +89,7 @@ def test_config_set_is_clamped_echoed_and_restarts_the_sweep(gw):
     applied = gw.of(wire.ConfigApplied, since)
     assert applied[0].config_id == 7
     assert applied[0].config == ScanConfig(-2500, 1000, 0, 1000, 100, 20, 1, 1)
-    assert applied[0].clamped_fields() == ["beta_min_cdeg", "alpha_max_cdeg"]
+    assert list(applied[0].clamped.names()) == ["beta_min_cdeg", "alpha_max_cdeg"]
     slices = gw.of(wire.ScanSlice, since)
     assert slices[0].step == 0 and slices[0].flags & wire.SliceFlag.FIRST_OF_SWEEP
     assert [s.step for s in slices[:12]] == [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 9]
@@ -101,7 +100,7 @@ def test_config_set_is_clamped_echoed_and_restarts_the_sweep(gw):
 
 def test_settle_rule_waits_rotations():
     """settle 1000 ms: a window is used only once 1 s has passed since the command."""
-    gw = Gateway(VirtualRobot(load_scene("demo"), seed=1))
+    gw = RobotProbe(VirtualRobot(load_scene("demo"), seed=1))
     gw.send(wire.ConfigSet(1, ScanConfig(-2000, 2000, 0, 2000, 100, 1000, 0, 1)))
     gw.run(6.0)
     slices = gw.timed(wire.ScanSlice)
@@ -258,7 +257,8 @@ def test_fixed_mirror_board_sends_slices_at_its_angle():
     assert all(s.flags & wire.SliceFlag.FIRST_OF_SWEEP for s in slices)
 
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 @settings(max_examples=60, deadline=None)

@@ -11,6 +11,7 @@ from urllib.parse import parse_qsl, urlsplit
 
 from .base import Backoff, Link, LinkError, LinkSink, LinkState
 
+
 class LinkType(NamedTuple):
     target: str    # "module:Class", imported when a link of this type is opened
     example: str   # a URI of this type, for --help and error messages
@@ -23,7 +24,7 @@ SCHEMES: dict[str, LinkType] = {
     "serial": LinkType("backend.links.serial_link:SerialLink", "serial:///dev/rfcomm0",
                        "a robot over USB serial, an HC-05 (rfcomm) or serial://COM5"),
     "tcp": LinkType("backend.links.tcp:TcpLink", "tcp://HOST:PORT", "a robot or a serial-to-TCP bridge"),
-    "rplidar": LinkType("backend.links.rplidar:RplidarLink", "rplidar:///dev/ttyUSB0",
+    "rplidar": LinkType("backend.links.rplidar_link:RplidarLink", "rplidar:///dev/ttyUSB0",
                         "a bare RPLIDAR A1 on USB (Slamtec protocol)"),
     "replay": LinkType("backend.links.replay:ReplayLink", "replay://capture.bin", "a raw capture played back"),
     "avr": LinkType("backend.links.avr:AvrLink", "avr://firmware/build/mirrorscan.elf",

@@ -31,6 +31,16 @@ from pathlib import Path
 import numpy as np
 
 from backend import rplidar
+from backend.board import (  # the board facts of firmware/mirrorscan/src/board.h
+    BATTERY_DIVIDER,
+    F_CPU,
+    LINK_BAUD,
+    MAX_SPEED_MM_S,
+    SERVO_US_AT_ALPHA0,
+    SERVO_US_PER_DEG,
+    SERVO_US_VALID,
+)
+from backend.board import MOTOR_PWM_MAX as PWM_MAX
 from backend.sim.body import Body
 from backend.sim.lidar import A1Model
 from backend.security import parse_key_options, robot_eeprom
@@ -41,17 +51,7 @@ from .base import Link, LinkError, LinkState, Pacer, WriteQueue
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SIM_DIR = REPO_ROOT / "firmware" / "sim"
 HARNESS = SIM_DIR / "build" / "avrsim"
-F_CPU = 16_000_000
 CHANNEL_VERSION = 1
-
-# Board facts (firmware/mirrorscan/src/board.h).
-SERVO_US_AT_ALPHA0 = 1000.0
-SERVO_US_PER_DEG = 10.0
-SERVO_US_VALID = (544.0, 2400.0)
-BATTERY_DIVIDER = 3.0
-LINK_BAUD = 115200
-MAX_SPEED_MM_S = 500
-PWM_MAX = 255
 
 
 class HarnessError(LinkError):
@@ -121,8 +121,8 @@ def _parse_event(kind: int, p: bytes):
     if kind == ord("P"):
         return ServoPulse(*struct.unpack("<QI", p))
     if kind == ord("M"):
-        c, l, r = struct.unpack("<QHH", p)
-        return MotorDuty(c, l / 65535.0, r / 65535.0)
+        c, left, right = struct.unpack("<QHH", p)
+        return MotorDuty(c, left / 65535.0, right / 65535.0)
     if kind == ord("G"):
         return PinLevels(*struct.unpack("<QBB", p))
     if kind == ord("D"):
@@ -588,7 +588,7 @@ class AvrLink(Link):
         self.rig: FirmwareRig | None = None
 
     @classmethod
-    def from_uri(cls, uri, parts, options) -> "AvrLink":
+    def from_uri(cls, uri, parts, options) -> AvrLink:
         from .sim import load_scene_option, parse_int, parse_speed
         path = (parts.netloc + parts.path) or "firmware/build/mirrorscan.elf"
         elf = check_elf(resolve_elf(path))

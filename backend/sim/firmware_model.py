@@ -21,16 +21,16 @@ mirror but are outside the window: they are sent neither as slice nor as planar 
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
+from backend import board as B
 from backend import protocol as wire
-from backend.protocol import ErrorCode, MsgType, ScanConfig, State
+from backend.board import Board
+from backend.protocol import ConfigField, ErrorCode, MsgType, ScanConfig, State
 from backend.security import Endpoint
 
-from . import board as B
-from .board import Board
 from .lidar import A1Samples
 from .servo import FixedMirror
 from .sweep import Sweep, position_count
@@ -50,8 +50,11 @@ def round_to_degree(cdeg: int) -> int:
     return int(math.copysign((abs(cdeg) + 50) // 100 * 100, cdeg))
 
 
-def clamp_config(requested: ScanConfig, board: Board = Board()) -> tuple[ScanConfig, int]:
-    """The config the robot applies for `requested`, and the `clamped` bit mask."""
+UNO_BOARD = Board()  # the default robot's limits (frozen, so one instance serves all)
+
+
+def clamp_config(requested: ScanConfig, board: Board = UNO_BOARD) -> tuple[ScanConfig, ConfigField]:
+    """The config the robot applies for `requested`, and the fields it changed (`clamped`)."""
     half = board.mirror_half_width_cdeg
     b_min = min(max(requested.beta_min_cdeg, -half), half)
     b_max = min(max(requested.beta_max_cdeg, -half), half)
@@ -68,10 +71,10 @@ def clamp_config(requested: ScanConfig, board: Board = Board()) -> tuple[ScanCon
     settle = min(requested.settle_ms, board.settle_max_ms)
     order = requested.order if requested.order in (0, 1, 2) else 0
     applied = ScanConfig(b_min, b_max, a_min, a_max, step, settle, order, requested.planar_every)
-    clamped = 0
-    for i, name in enumerate(ScanConfig.FIELD_NAMES):
+    clamped = ConfigField(0)
+    for name in ScanConfig.FIELD_NAMES:
         if getattr(applied, name) != getattr(requested, name):
-            clamped |= 1 << i
+            clamped |= ConfigField[name]
     return applied, clamped
 
 
@@ -81,7 +84,7 @@ def _c_div(a: int, b: int) -> int:
     return q if (a >= 0) == (b > 0) else -q
 
 
-def drive_to_pwm(speed_mm_s: int, turn_mrad_s: int, board: Board = Board()) -> tuple[int, int]:
+def drive_to_pwm(speed_mm_s: int, turn_mrad_s: int, board: Board = UNO_BOARD) -> tuple[int, int]:
     """DRIVE → (left, right) PWM, in the firmware's integer arithmetic (firmware motors.c):
     clamp speed and turn, v = speed ∓ turn·track_mm/2000, pwm = v·255/MAX_SPEED rounded
     (halves away from zero) and clamped to ±255."""
@@ -89,10 +92,10 @@ def drive_to_pwm(speed_mm_s: int, turn_mrad_s: int, board: Board = Board()) -> t
     half = _c_div(min(max(turn_mrad_s, -board.max_turn_mrad_s), board.max_turn_mrad_s) * board.wheel_track_mm, 2000)
 
     def pwm(v: int) -> int:
-        scaled = v * B.PWM_MAX
+        scaled = v * B.MOTOR_PWM_MAX
         rounded = _c_div(scaled + (board.max_speed_mm_s // 2 if scaled >= 0 else -(board.max_speed_mm_s // 2)),
                          board.max_speed_mm_s)
-        return min(max(rounded, -B.PWM_MAX), B.PWM_MAX)
+        return min(max(rounded, -B.MOTOR_PWM_MAX), B.MOTOR_PWM_MAX)
 
     return pwm(speed - half), pwm(speed + half)
 
@@ -124,7 +127,7 @@ class FirmwareModel:
         t0: boot time, seconds (the boot messages carry it).
     """
 
-    def __init__(self, board: Board = Board(), mirror=None, *, odometry: Callable[[], tuple] | None = None,
+    def __init__(self, board: Board = UNO_BOARD, mirror=None, *, odometry: Callable[[], tuple] | None = None,
                  battery_mv: Callable[[float], int] | None = None, loop_us: Callable[[], int] | None = None,
                  t0: float = 0.0, key: bytes | None = None, epoch: int = 0):
         self.board = board
@@ -335,7 +338,7 @@ class FirmwareModel:
         if self._drive_until is not None:
             due = min(due, self._drive_until)
         if not self._lidar_timed_out:
-            due = min(due, self._last_sample_t + B.LIDAR_TIMEOUT_MS / 1000)
+            due = min(due, self._last_sample_t + B.LIDAR_STALL_MS / 1000)
         return due
 
     def _fire(self, t: float) -> None:
@@ -343,7 +346,7 @@ class FirmwareModel:
         if self._drive_until is not None and t >= self._drive_until:
             self._stop_motors()
             self._send(wire.Error(ErrorCode.DRIVE_TIMEOUT, 0))
-        if not self._lidar_timed_out and t >= self._last_sample_t + B.LIDAR_TIMEOUT_MS / 1000:
+        if not self._lidar_timed_out and t >= self._last_sample_t + B.LIDAR_STALL_MS / 1000:
             self._lidar_timed_out = True
             self.lidar_resyncs += 1
             self._send(wire.Error(ErrorCode.LIDAR_TIMEOUT, 0))

@@ -2,18 +2,17 @@
 
 from __future__ import annotations
 
-
 import time
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from guisupport import connect_sim, drag_slider, robot_frame_points, snapshot
 from PySide6 import QtCore
 from PySide6.QtTest import QTest
 
 from backend.points import KIND_MIRRORED
 from backend.protocol import ScanConfig
-from guisupport import connect_sim, drag_slider, robot_frame_points, snapshot
 from widgets.scan_panel import FIELDS
 
 
@@ -74,11 +73,11 @@ def test_clamped_value_is_shown_plainly(qtbot, window):
     editor.slider.setFocus()
     QTest.keyClick(editor.slider, QtCore.Qt.Key_End)  # the slider ends at the mirror's edge …
     qtbot.waitUntil(lambda: snapshot(window).config.applied.beta_max_cdeg == 2500, timeout=10000)
-    assert "beta_max_cdeg" not in snapshot(window).config.clamped  # … so the robot takes it as is
+    assert "beta_max_cdeg" not in snapshot(window).config.clamped.names()  # … so the robot takes it as is
     # A request beyond the robot's limits (what a panel for another rig could ask) is clamped,
     # and the answer is shown next to the request, in the field and in words in the log.
     window.terminal.set_config(replace(snapshot(window).config.applied, alpha_max_cdeg=3400))
-    qtbot.waitUntil(lambda: "alpha_max_cdeg" in snapshot(window).config.clamped, timeout=10000)
+    qtbot.waitUntil(lambda: "alpha_max_cdeg" in snapshot(window).config.clamped.names(), timeout=10000)
     assert snapshot(window).config.applied.alpha_max_cdeg == 3000
     status = window.scan_panel.status["alpha_max_cdeg"]
     qtbot.waitUntil(lambda: "clamped" in status.text(), timeout=2000)
@@ -175,7 +174,7 @@ def test_typed_values_go_out_once_they_rest(qtbot):
 
 
 def test_the_ranges_are_the_robots_limits(qtbot):
-    from backend.sim import board
+    from backend import board
 
     panel, sent = _panel(qtbot)
     limits = {"beta_min_cdeg": (-board.MIRROR_HALF_WIDTH_CDEG, board.MIRROR_HALF_WIDTH_CDEG),

@@ -35,8 +35,8 @@ import numpy as np
 import serial
 
 from backend import rplidar
+from backend.board import Board
 from backend.rplidar import Command, ConfType, DataType, ScanMode
-from backend.sim.board import Board
 from backend.sim.firmware_model import FirmwareModel
 from backend.sim.lidar import A1Samples
 from backend.sim.servo import FixedMirror
@@ -115,7 +115,7 @@ class RplidarLink(StreamLink):
         self._start_request = rplidar.request(Command.SCAN)
 
     @classmethod
-    def from_uri(cls, uri, parts, options) -> "RplidarLink":
+    def from_uri(cls, uri, parts, options) -> RplidarLink:
         port = port_from_uri(parts)
         if not port:
             raise LinkError(f"no serial port in {uri!r} (expected e.g. rplidar:///dev/ttyUSB0?alpha=10)")
@@ -186,7 +186,7 @@ class RplidarLink(StreamLink):
         """Send `req` (twice within `timeout` if need be) and return the first `kind` event
         `accept` takes, or None."""
         parser = rplidar.HostParser()
-        for attempt in range(2):
+        for _attempt in range(2):
             port.write(req)
             deadline = time.monotonic() + timeout / 2
             while time.monotonic() < deadline and not self._stop.is_set():
@@ -262,7 +262,7 @@ class RplidarLink(StreamLink):
 
     def _start_and_wait(self, port) -> bool:
         want = self.scan_mode.answer_type
-        for attempt in range(2):
+        for _attempt in range(2):
             self._start_scan(port)
             deadline = time.monotonic() + SCAN_START_TIMEOUT_S / 2
             while time.monotonic() < deadline and not self._stop.is_set():
