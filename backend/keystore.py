@@ -16,8 +16,8 @@ import os
 import secrets
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from . import protocol as wire
 from .security import KEY_LEN, Endpoint
@@ -107,7 +107,7 @@ class KeyStore:
             data["robots"][name]["epoch"] = int(epoch)
             self._save(data)
 
-    def endpoint(self, name: str) -> "StoredEndpoint | None":
+    def endpoint(self, name: str) -> StoredEndpoint | None:
         """The gateway's end of ``name``'s keyed link, or None if it is not paired."""
         data = self._load()
         entry = data["robots"].get(name)

@@ -27,7 +27,6 @@ import enum
 import re
 import struct
 from dataclasses import dataclass
-from typing import Union
 
 import numpy as np
 
@@ -264,7 +263,7 @@ class ScanSamples:
         return self.distance_q2.astype(np.float32) / np.float32(4)
 
 
-HostEvent = Union[Descriptor, DeviceInfo, DeviceHealth, SampleRate, LidarConf, ScanSamples]
+HostEvent = Descriptor | DeviceInfo | DeviceHealth | SampleRate | LidarConf | ScanSamples
 
 _U32 = struct.Struct("<I")
 _INFO = struct.Struct("<BBBB16s")

@@ -117,7 +117,7 @@ def run(ctx: Context) -> None:
     linear = r.exact("linear_s", primary["linear from start (s)"], "s")
     interlaced = r.exact("interlaced_s", primary["interlaced from start (s)"], "s")
     r.exact("lower_bound_any_order_s", primary["lower bound (s)"], "s")
-    ratio = r.exact("interlaced_over_linear", interlaced.median / linear.median, "")
+    r.exact("interlaced_over_linear", interlaced.median / linear.median, "")
     r.exact("interlaced_over_linear_mean_phase",
             primary["interlaced mean (s)"] / primary["linear mean (s)"], "")
 

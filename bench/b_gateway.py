@@ -282,6 +282,7 @@ def session_ingest_ms_per_robot_s(stream: bytes, repeats: int) -> list[float]:
 def run(ctx: Context) -> None:
     try:
         import serial  # noqa: F401
+
         from backend.gateway import Gateway  # noqa: F401
     except ImportError as exc:
         raise NotAvailable(f"gateway or serial link: {exc}") from None

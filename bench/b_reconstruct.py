@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 
 import numpy as np
 
@@ -130,10 +131,10 @@ def against_numpy(ctx: Context, reconstruct, offset) -> None:
         worst = float(np.abs(out_fast - out_slow).max())
         if worst > 1e-6 * 6.0 * 2 + 2e-7:  # twice the float32 bound at 6 m (tests pin it)
             raise AssertionError(f"kernel and numpy_out_columns disagree by {worst:.2e} m at {label}")
-        fast_s, slow_s = paired(lambda: reconstruct(alpha, beta, distance, offset, out=out_fast),
-                                lambda: numpy_out_columns(alpha, beta, distance, offset, out_slow),
+        fast_s, slow_s = paired(partial(reconstruct, alpha, beta, distance, offset, out=out_fast),
+                                partial(numpy_out_columns, alpha, beta, distance, offset, out_slow),
                                 ctx.pick(5, 9), min_time=ctx.pick(0.05, 0.2), clock=time.thread_time)
-        speed = r.metric(f"vs_numpy_out_{label}", [s / f for f, s in zip(fast_s, slow_s)], "×")
+        speed = r.metric(f"vs_numpy_out_{label}", [s / f for f, s in zip(fast_s, slow_s, strict=True)], "×")
         r.metric(f"kernel_ns_per_point_{label}", [f / n * 1e9 for f in fast_s], "ns")
         r.metric(f"numpy_out_ns_per_point_{label}", [s / n * 1e9 for s in slow_s], "ns")
         share = r.metric(f"bandwidth_share_{label}",
@@ -145,7 +146,7 @@ def against_numpy(ctx: Context, reconstruct, offset) -> None:
         # before issue 18: the same call with the compiled kernels hidden (the NumPy form)
         from backend import geometry
 
-        def numpy_form():
+        def numpy_form(alpha=alpha, beta=beta, distance=distance, out_slow=out_slow):
             real = geometry.kernels
             geometry.kernels = lambda: None
             try:
@@ -153,7 +154,7 @@ def against_numpy(ctx: Context, reconstruct, offset) -> None:
             finally:
                 geometry.kernels = real
 
-        fast2_s, form_s = paired(lambda: reconstruct(alpha, beta, distance, offset, out=out_fast), numpy_form,
+        fast2_s, form_s = paired(partial(reconstruct, alpha, beta, distance, offset, out=out_fast), numpy_form,
                                  ctx.pick(3, 5), min_time=ctx.pick(0.05, 0.2), clock=time.thread_time)
         before = r.metric(f"vs_numpy_form_{label}", [b / f for f, b in zip(fast2_s, form_s, strict=True)], "×")
         rows.append({"points": label, "kernel ns/pt": float(np.median(fast_s)) / n * 1e9,
@@ -190,7 +191,7 @@ def slice_calls(ctx: Context, n_slices: int) -> None:
     fast_s, slow_s = paired(one_per_call, numpy_per_call, repeats, clock=time.thread_time)
     r.metric("slice_call_us", [s / len(calls) * 1e6 for s in fast_s], "µs")
     r.metric("slice_call_numpy_us", [s / len(calls) * 1e6 for s in slow_s], "µs")
-    r.metric("slice_call_speedup", [s / f for f, s in zip(fast_s, slow_s)], "×")
+    r.metric("slice_call_speedup", [s / f for f, s in zip(fast_s, slow_s, strict=True)], "×")
 
     robots = 100
     rot, trans, offs = mount_arrays([Mount(yaw=0.01 * i) for i in range(robots)])

@@ -112,7 +112,7 @@ def _live_figures(r, live: dict[str, list[dict]]) -> None:
     plain = r.metric("live_cpu_pct_without_server", pct["plain"], "%")
     served = r.metric("live_cpu_pct_with_foxglove_viewer", pct["foxglove"], "%")
     ratio = r.metric("live_cpu_ratio_foxglove_over_plain",
-                     sorted(f / p for f, p in zip(pct["foxglove"], pct["plain"])), "×")
+                     sorted(f / p for f, p in zip(pct["foxglove"], pct["plain"], strict=True)), "×")
     r.metric("live_points_held_at_end", [o["points_held"] for o in live["foxglove"]], "")
     out = live["foxglove"][-1]
     r.exact("live_viewer_bytes_per_s", out["viewer_bytes"] / out["wall_s"], "B/s")

@@ -15,11 +15,12 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 
+from test_secure_firmware import Gateway, _heap_start  # noqa: E402
+
 from backend import protocol as wire  # noqa: E402
 from backend.links.avr import FirmwareRig, UartTx  # noqa: E402
 from backend.security import robot_eeprom  # noqa: E402
 from backend.sim import load_scene  # noqa: E402
-from test_secure_firmware import Gateway, _heap_start  # noqa: E402
 
 
 def run(elf: str, keyed: bool) -> dict:

@@ -15,7 +15,7 @@ import pytest
 from backend.control import REFUSED, TRANSITIONS, Arbiter, Mode, Trigger
 from backend.perception import Perception
 
-I, A, M, S, E = Mode.IDLE, Mode.AUTO, Mode.MANUAL, Mode.STUCK, Mode.ESTOP
+I, A, M, S, E = Mode.IDLE, Mode.AUTO, Mode.MANUAL, Mode.STUCK, Mode.ESTOP  # noqa: E741  (table)
 R = "refused"
 T = Trigger
 #            from:   IDLE  AUTO  MANUAL STUCK ESTOP

@@ -55,7 +55,7 @@ def test_errors_in_the_child_arrive_as_the_same_exceptions(backend):
     with pytest.raises(LinkError, match="bogus"):
         backend.connect("bogus://nowhere")
     with pytest.raises(AttributeError, match="no command 'fly'"):
-        backend.connect("sim://demo", speed=8).arbiter.fly
+        _ = backend.connect("sim://demo", speed=8).arbiter.fly
     with pytest.raises(ValueError, match="unknown backend request"):
         backend.call("__init__")
     assert backend.alive  # a refused request does not take the backend down

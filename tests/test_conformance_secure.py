@@ -14,8 +14,6 @@ from backend import protocol as wire
 from backend.links import open_link
 from backend.security import Endpoint
 
-from avrsupport import firmware_elf  # noqa: F401  (fixture)
-
 KEY = random.Random(1414).randbytes(32)
 OTHER = random.Random(1515).randbytes(32)
 EPOCH = 12
@@ -142,7 +140,7 @@ def test_every_attack_is_refused_and_valid_traffic_accepted(keyed_uri):
         if k % 2 == 0:
             gw.script.append((t + 0.03, lambda g: g.sealed(wire.Heartbeat(int(g.link.clock() * 1000), 0))))
     valid = 30 + 15
-    for i, (name, make) in enumerate(_attacks(gw)):
+    for i, (_name, make) in enumerate(_attacks(gw)):
         gw.script.append((0.45 + 0.2 * i + 0.02, make))
     valid += 1  # the captured frame is a real DRIVE
     gw.run(4.0)

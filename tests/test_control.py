@@ -154,8 +154,8 @@ def test_estop_wins_and_stays_latched(arbiter, rec):
 def test_estop_from_every_mode(rec):
     for start in (Mode.IDLE, Mode.AUTO, Mode.MANUAL):
         arbiter = Arbiter(listener=rec)
-        {Mode.IDLE: lambda: None, Mode.AUTO: lambda: arbiter.engage_auto(0.0),
-         Mode.MANUAL: lambda: arbiter.take_manual(0.0)}[start]()
+        {Mode.IDLE: lambda: None, Mode.AUTO: lambda arbiter=arbiter: arbiter.engage_auto(0.0),
+         Mode.MANUAL: lambda arbiter=arbiter: arbiter.take_manual(0.0)}[start]()
         arbiter.estop(0.1)
         assert arbiter.mode is Mode.ESTOP
 

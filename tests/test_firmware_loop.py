@@ -15,7 +15,6 @@ import subprocess
 
 import numpy as np
 import pytest
-from avrsupport import firmware_elf, sketch_elf  # noqa: F401  (fixtures)
 from scenesupport import distance_to_solids, to_world
 
 from backend import protocol as wire
@@ -352,8 +351,8 @@ def test_motors_off_within_500_ms_of_the_last_drive(bench):
             sent[speed * 255 // 500] = t
     bench.run(2.5, every=tick)
     motor = bench.rig.record.motor
-    off = next(t for t, l, r in motor if l == 0 and r == 0 and t > 0.2)
-    last_pwm = [l for t, l, r in motor if t < off and l == r and l in sent][-1]
+    off = next(t for t, left, right in motor if left == 0 and right == 0 and t > 0.2)
+    last_pwm = [left for t, left, right in motor if t < off and left == right and left in sent][-1]
     t_last = sent[last_pwm]
     assert last_pwm >= 153 + 5 * 5        # most DRIVEs got through (≥ 6 of 15)
     # measured on the pins in simulated time: off 500 ms after the last DRIVE that arrived

@@ -55,7 +55,7 @@ def test_forty_robots_on_one_hub_lose_nothing_and_the_watched_one_gets_verdicts(
         wait_for(lambda: all(s.stats().bytes_received >= len(data) and s.stats().slices == n
                              for s, (data, n, _) in zip(sessions, streams, strict=False)),
                  timeout=20, what="every byte and slice of every robot")
-        for session, (data, slices, kept) in zip(sessions, streams, strict=False):
+        for session, (data, _slices, kept) in zip(sessions, streams, strict=False):
             st = session.stats()
             assert st.frames_lost == st.frames_corrupt == st.discarded_bytes == 0
             assert st.bytes_received == len(data)

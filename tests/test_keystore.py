@@ -13,8 +13,6 @@ from backend.keystore import KeyStore, pair_robot
 from backend.links.avr import AvrHarness, UartTx
 from backend.security import parse_robot_eeprom
 
-from avrsupport import firmware_elf  # noqa: F401  (fixture)
-
 
 @pytest.fixture
 def store(tmp_path, monkeypatch):

@@ -16,7 +16,7 @@ def test_last_write_before_close_is_sent():
             link.start(CollectingSink())
             conn, _ = server.accept()
             with conn:
-                wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
+                wait_for(lambda link=link: link.state is LinkState.CONNECTED, what="connected")
                 link.write(b"last words %d" % attempt)
                 link.close()
                 conn.settimeout(5.0)

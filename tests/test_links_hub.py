@@ -37,7 +37,7 @@ def test_twenty_robots_in_order_downlink_and_one_lost_port(tmp_path, hub):
     try:
         links = [_serial_on_hub(p, hub) for p in ptys]
         threads_before = len(_hub_threads())
-        wait_for(lambda: all(l.state is LinkState.CONNECTED for l, _ in links), what="all connected")
+        wait_for(lambda: all(link.state is LinkState.CONNECTED for link, _ in links), what="all connected")
         assert len(_hub_threads()) == threads_before == 1  # one thread for twenty links
         expected = [bytearray() for _ in ptys]
 
@@ -84,7 +84,7 @@ def test_twenty_robots_in_order_downlink_and_one_lost_port(tmp_path, hub):
             link.close()
         for p in ptys:
             p.close()
-    assert all(l.state is LinkState.CLOSED for l, _ in links)
+    assert all(link.state is LinkState.CLOSED for link, _ in links)
     assert hub.links == []
 
 
@@ -215,10 +215,10 @@ def test_closing_the_hub_closes_everything_and_leaks_no_thread(tmp_path):
     ptys = [Pty(tmp_path / f"robot-{i}") for i in range(3)]
     hub = LinkHub()
     links = [_serial_on_hub(p, hub) for p in ptys]
-    wait_for(lambda: all(l.state is LinkState.CONNECTED for l, _ in links), what="connected")
+    wait_for(lambda: all(link.state is LinkState.CONNECTED for link, _ in links), what="connected")
     hub.close()
     assert not hub.running
-    assert all(l.state is LinkState.CLOSED and l._handle is None for l, _ in links)
+    assert all(link.state is LinkState.CLOSED and link._handle is None for link, _ in links)
     assert set(threading.enumerate()) - before == set()
     with pytest.raises(LinkError, match="hub is closed"):
         _serial_on_hub(ptys[0], hub)

@@ -67,9 +67,9 @@ def test_a_chunk_written_at_once_reaches_the_session_in_one_call(pty):
     try:
         wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
         for i in range(20):
-            wait_for(lambda: len(sink.ticks) > 2 * i + 2, what="the link idle again")
+            wait_for(lambda i=i: len(sink.ticks) > 2 * i + 2, what="the link idle again")
             pty.write(bytes([i]) * 120)
-            wait_for(lambda: len(sink.data) == 120 * (i + 1), what="the chunk")
+            wait_for(lambda i=i: len(sink.data) == 120 * (i + 1), what="the chunk")
         sizes = [len(c) for _, c in sink.chunks]
         assert sizes.count(120) >= 18, sizes  # nearly every chunk whole (a rare split under load)
     finally:
@@ -154,9 +154,9 @@ def test_bad_uris(uri):
 def test_discovery_lists_sim_and_ports(monkeypatch):
     ports = list_ports()
     assert ports[0].uri == "sim://demo" and ports[0].kind == "sim"
-    for p in ports[1:]:
-        assert p.uri == f"serial://{p.device}" and p.device in p.description
-    assert all(open_link(p.uri) for p in ports[1:])  # every listed URI parses
+    for port in ports[1:]:
+        assert port.uri == f"serial://{port.device}" and port.device in port.description
+    assert all(open_link(port.uri) for port in ports[1:])  # every listed URI parses
 
 
 def test_discovery_finds_rfcomm(monkeypatch):

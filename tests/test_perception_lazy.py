@@ -99,7 +99,7 @@ def test_reading_obstacles_from_another_thread_during_the_verdict_runs_the_clust
         expected = snapshot(plain.update(points, pose, now))
         read = {}
 
-        def on_verdict(result):
+        def on_verdict(result, read=read):
             # A GUI thread reads the obstacles while the link thread is still in the update:
             # it waits for (or does) the clustering; the link thread must not do it again.
             reader = threading.Thread(target=lambda: read.update(obstacles=result.obstacles))

@@ -39,7 +39,9 @@ def test_driving_is_not_stuck_and_shuttling_is_no_stall():
     assert feed(watch, 0.0, 8.0, lambda t: (0.2 * t, 0.0, 0.0))[1] is None
     # forward and back every second: net displacement ~0, path driven as commanded
     watch = ProgressWatch(stuck_after_s=100, stall_window_s=1.5)
-    shuttle = lambda t: (0.2 * (t % 1.0) if int(t) % 2 == 0 else 0.2 * (1 - t % 1.0), 0.0, 0.0)
+    def shuttle(t):
+        return (0.2 * (t % 1.0) if int(t) % 2 == 0 else 0.2 * (1 - t % 1.0), 0.0, 0.0)
+
     assert feed(watch, 0.0, 8.0, shuttle)[1] is None
 
 

@@ -7,13 +7,9 @@ from __future__ import annotations
 import random
 import subprocess
 
-import pytest
-
 from backend import protocol as wire
 from backend.links.avr import AvrHarness, FirmwareRig, UartTx
 from backend.security import Endpoint, parse_robot_eeprom, robot_eeprom
-
-from avrsupport import firmware_elf  # noqa: F401  (fixture)
 
 RAM_START, RAM_END = 0x100, 0x8FF  # ATmega328P SRAM
 RAM_BYTES = RAM_END - RAM_START + 1

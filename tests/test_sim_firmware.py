@@ -1,6 +1,8 @@
 """The firmware model speaks docs/protocol.md: boot, config, sweep, slices, timers, safety."""
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from simsupport import RobotProbe, synthetic_samples
 
 from backend import protocol as wire
@@ -255,10 +257,6 @@ def test_fixed_mirror_board_sends_slices_at_its_angle():
     assert len(slices) >= 6
     assert all(s.alpha_cmd_cdeg == s.alpha_meas_cdeg == 1200 and s.step == 0 for s in slices)
     assert all(s.flags & wire.SliceFlag.FIRST_OF_SWEEP for s in slices)
-
-
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 
 @settings(max_examples=60, deadline=None)

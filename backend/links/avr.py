@@ -41,9 +41,9 @@ from backend.board import (  # the board facts of firmware/mirrorscan/src/board.
     SERVO_US_VALID,
 )
 from backend.board import MOTOR_PWM_MAX as PWM_MAX
+from backend.security import parse_key_options, robot_eeprom
 from backend.sim.body import Body
 from backend.sim.lidar import A1Model
-from backend.security import parse_key_options, robot_eeprom
 from backend.sim.servo import Servo
 
 from .base import Link, LinkError, LinkState, Pacer, WriteQueue

@@ -245,7 +245,7 @@ class FirmwareModel:
         unless it is ESTOP 1, which latches and is all it does."""
         dec, sec = self._decoder, self.security
         messages = dec.feed(data)
-        for (reason, msg_type), secure in zip(dec.rejected, dec.rejected_secured):
+        for (reason, msg_type), secure in zip(dec.rejected, dec.rejected_secured, strict=True):
             if not secure:
                 sec.reject_unsecured()
                 continue
@@ -254,7 +254,7 @@ class FirmwareModel:
                 self._last_rx_t = t
             self._send(wire.Error(ErrorCode.UNKNOWN_TYPE if reason == "unknown" else ErrorCode.BAD_LENGTH,
                                   msg_type))
-        for message, secure in zip(messages, dec.secured):
+        for message, secure in zip(messages, dec.secured, strict=True):
             if not secure:
                 if isinstance(message, wire.EStop) and message.engage:
                     self.estop_latched = True
