@@ -39,8 +39,9 @@ class QuitSignals(QtCore.QObject):
             s.setblocking(False)
         self._old_fd = signal.set_wakeup_fd(self._wake.fileno(), warn_on_full_buffer=False)
         self._old_handlers = {s: signal.signal(s, _ignore) for s in signals}
-        self._notifier = QtCore.QSocketNotifier(self._receive.fileno(), QtCore.QSocketNotifier.Type.Read, self)
-        self._notifier.activated.connect(self._drain)
+        notifier = QtCore.QSocketNotifier(self._receive.fileno(), QtCore.QSocketNotifier.Type.Read, self)
+        notifier.activated.connect(self._drain)
+        self._notifier: QtCore.QSocketNotifier | None = notifier
 
     def _drain(self, *_) -> None:
         try:

@@ -69,7 +69,8 @@ def scene_key(snapshot, settings: FrameSettings) -> tuple[tuple, tuple]:
     which also runs with no new data (on the link's ticks), lets old points go.  Counters and
     values, not object identities: a backend process's snapshot is a fresh copy each time."""
     stats, config, seen = snapshot.stats, snapshot.config, snapshot.perception
-    looked, ageing = None, ()
+    looked = None
+    ageing: tuple[int, ...] = ()
     if seen is not None:
         c = seen.corridor
         looked = (seen.newest_t, c.turn_rad_per_m, c.in_place, c.reverse, c.length_m)
@@ -116,7 +117,7 @@ class SceneGate:
             if now < self._next_look:
                 return None
             light = session.snapshot(points=False)
-            if not self._changed(light, settings):
+            if not self._changed(light, settings, self._key):
                 if now - self._built >= QUIET_AFTER_S:
                     self._next_look = now + QUIET_LOOK_S
                 if now - self._delivered < STATUS_PERIOD_S:
@@ -128,8 +129,8 @@ class SceneGate:
         snap = session.snapshot(max_age=settings.decay_s + held, max_points=settings.point_budget)
         frame = build_frame(self._name, snap, settings, session.mount, now=snap.t - held)
         self._key, self._frame, self._built_t = scene_key(snap, settings), frame, snap.t
-        t = snap.points.t if snap.points is not None else ()
-        if not len(t):
+        t = snap.points.t if snap.points is not None else None
+        if t is None or not len(t):
             self._ages_at = math.inf
         elif settings.color_by == "age":
             self._ages_at = snap.t
@@ -137,13 +138,13 @@ class SceneGate:
             self._ages_at = float(t[0]) + settings.decay_s
         return frame
 
-    def _changed(self, light, settings: FrameSettings) -> bool:
+    def _changed(self, light, settings: FrameSettings, key: tuple) -> bool:
         new, ageing = scene_key(light, settings)
-        if new != self._key[0]:
+        if new != key[0]:
             return True
         if light.link_state is not LinkState.CONNECTED or light.t < self._built_t + AGEING_REDRAW_S:
             return False
-        return ageing != self._key[1] or light.t >= self._ages_at
+        return ageing != key[1] or light.t >= self._ages_at
 
 
 def _held_s(snapshot) -> float:

@@ -37,7 +37,7 @@ class PointSet:
         """Points this set stands for: its own length, or what it was strided from."""
         return len(self) if self.strided_from is None else self.strided_from
 
-    def select(self, mask: np.ndarray) -> PointSet:
+    def select(self, mask: np.ndarray | slice) -> PointSet:
         return PointSet(self.xyz[mask], self.t[mask], self.sweep[mask], self.kind[mask])
 
     @classmethod
@@ -59,10 +59,10 @@ class PointBuffer:
         if capacity < 1:
             raise ValueError(f"capacity must be at least 1, got {capacity}")
         self.capacity = int(capacity)
-        self._xyz = np.zeros((self.capacity, 3), np.float32)
-        self._t = np.zeros(self.capacity, np.float64)
-        self._sweep = np.zeros(self.capacity, np.uint32)
-        self._kind = np.zeros(self.capacity, np.uint8)
+        self._xyz: np.ndarray = np.zeros((self.capacity, 3), np.float32)
+        self._t: np.ndarray = np.zeros(self.capacity, np.float64)
+        self._sweep: np.ndarray = np.zeros(self.capacity, np.uint32)
+        self._kind: np.ndarray = np.zeros(self.capacity, np.uint8)
         self._start = 0  # index of the oldest point
         self._len = 0
         self.appended = 0  # points ever stored (never reset: a recorder's increment, newest())
@@ -117,8 +117,11 @@ class PointBuffer:
             end = (self._start + self._len) % self.capacity or self.capacity
             begin = end - n
             if begin >= 0:   # the usual case: one slice copy per column
-                return PointSet(*(a[begin:end].copy() for a in (self._xyz, self._t, self._sweep, self._kind)))
-            return PointSet(*(np.concatenate((a[begin:], a[:end])) for a in (self._xyz, self._t, self._sweep, self._kind)))
+                xyz, t, sweep, kind = (a[begin:end].copy() for a in (self._xyz, self._t, self._sweep, self._kind))
+            else:
+                xyz, t, sweep, kind = (np.concatenate((a[begin:], a[:end]))
+                                       for a in (self._xyz, self._t, self._sweep, self._kind))
+            return PointSet(xyz, t, sweep, kind)
 
     def _ordered(self, array: np.ndarray) -> np.ndarray:
         """Copy of the stored part of ``array``, oldest first.  Caller holds the lock."""
@@ -155,14 +158,14 @@ class PointBuffer:
                 stride = -(-count // max(1, max_points))
             begin = first + (count - 1) % stride if count else n
             if then is None or not len(then):
-                points = PointSet(*(self._strided(a, begin, stride)
-                                    for a in (self._xyz, self._t, self._sweep, self._kind)),
-                                  strided_from=count if stride > 1 else None)
+                xyz, t, sweep, kinds = (self._strided(a, begin, stride)
+                                        for a in (self._xyz, self._t, self._sweep, self._kind))
+                points = PointSet(xyz, t, sweep, kinds, strided_from=count if stride > 1 else None)
             else:
-                points = PointSet(*(self._strided(a, begin, stride, tail)
-                                    for a, tail in ((self._xyz, then.xyz), (self._t, then.t),
-                                                    (self._sweep, then.sweep), (self._kind, then.kind))),
-                                  strided_from=count + len(then) if stride > 1 else None)
+                xyz, t, sweep, kinds = (self._strided(a, begin, stride, tail)
+                                        for a, tail in ((self._xyz, then.xyz), (self._t, then.t),
+                                                        (self._sweep, then.sweep), (self._kind, then.kind)))
+                points = PointSet(xyz, t, sweep, kinds, strided_from=count + len(then) if stride > 1 else None)
         if kind is not None and len(points):
             return points.select(points.kind == kind)
         return points

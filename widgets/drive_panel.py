@@ -28,7 +28,7 @@ MODE_STYLES = {
     "IDLE": "background: #3a4250; color: white;",
 }
 
-_KEYS = {
+_KEYS: dict[int, str] = {  # Qt.Key members are ints; QKeyEvent.key() returns an int
     QtCore.Qt.Key.Key_Up: "forward", QtCore.Qt.Key.Key_W: "forward",
     QtCore.Qt.Key.Key_Down: "back", QtCore.Qt.Key.Key_S: "back",
     QtCore.Qt.Key.Key_Left: "left", QtCore.Qt.Key.Key_A: "left",

@@ -286,7 +286,7 @@ class View3D(QtWidgets.QWidget):
         colours = (np.clip(np.asarray(lut, np.float32)[:, :3], 0.0, 1.0) * 255).astype(np.uint8)
         columns = colours[np.linspace(0, len(colours) - 1, LEGEND_BAR_PX).round().astype(np.intp)]
         rgb = np.ascontiguousarray(np.broadcast_to(columns[None, :, :], (10, LEGEND_BAR_PX, 3)))
-        image = QtGui.QImage(rgb.data, LEGEND_BAR_PX, 10, 3 * LEGEND_BAR_PX, QtGui.QImage.Format_RGB888)
+        image = QtGui.QImage(rgb.data, LEGEND_BAR_PX, 10, 3 * LEGEND_BAR_PX, QtGui.QImage.Format.Format_RGB888)
         self.legend_bar.setPixmap(QtGui.QPixmap.fromImage(image.copy()))
         self.legend_title.setText(title)
         self.legend_lo.setText(lo_text)

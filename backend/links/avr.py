@@ -186,6 +186,8 @@ class AvrHarness:
         args = [str(exe), "-s", f"{speed:g}", "-w", str(max(0, int(watchdog_s))), "-W", str(pwm_window), str(elf)]
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       stderr=self._stderr, bufsize=0)
+        assert self._proc.stdin is not None and self._proc.stdout is not None  # both PIPE
+        self._stdin, self._stdout = self._proc.stdin, self._proc.stdout
         self._rbuf = bytearray()
         self._wbuf = bytearray()
         self.cycle = 0
@@ -216,7 +218,7 @@ class AvrHarness:
         self._wbuf.clear()
         try:
             while view:
-                n = self._proc.stdin.write(view)
+                n = self._stdin.write(view)
                 view = view[n:]
         except (BrokenPipeError, ValueError, OSError):
             raise HarnessError(f"avrsim exited: {self._exit_reason()}") from None
@@ -273,7 +275,7 @@ class AvrHarness:
     def run_until(self, cycle: int) -> list:
         self._send("R", struct.pack("<Q", int(cycle)))
         self._flush()
-        events = []
+        events: list[Event] = []
         while True:
             kind, p = self._read_frame()
             if kind == ord("E"):
@@ -297,7 +299,7 @@ class AvrHarness:
     # -- channel input
     def _read_frame(self) -> tuple[int, bytes]:
         while len(self._rbuf) < 3 or len(self._rbuf) < 3 + int.from_bytes(self._rbuf[1:3], "little"):
-            chunk = self._proc.stdout.read(65536)
+            chunk = self._stdout.read(65536)
             if not chunk:
                 raise HarnessError(f"avrsim exited: {self._exit_reason()}")
             self._rbuf += chunk
@@ -328,7 +330,7 @@ class AvrHarness:
                 self._wbuf.clear()
                 self._send("Q")
                 self._flush()
-                p.stdin.close()
+                self._stdin.close()
             except (HarnessError, OSError):
                 pass
             try:
@@ -467,7 +469,7 @@ class FirmwareRig:
         self._duty = (0.0, 0.0)
         self._dir = (False, False)
         self.motoctl = False
-        self._battery_sent = None
+        self._battery_sent: int | None = None
         self._pending_a1: list[tuple[float, bytes]] = []
         self._uplink = bytearray()
         self.harness = AvrHarness(elf, speed=0, watchdog_s=watchdog_s)
@@ -618,6 +620,7 @@ class AvrLink(Link):
 
     def _run(self) -> None:
         rig = self.rig
+        assert rig is not None  # _open made it
         self._set_state(LinkState.CONNECTED, f"firmware {self.elf.name} on simavr, scene {self.scene.name}")
         try:
             while not self._should_stop():

@@ -48,8 +48,10 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable, Iterator
+from typing import Any
 
-from .base import TICK_S, LinkError, LinkState, StreamLink
+from .base import TICK_S, LinkError, LinkSink, LinkState, StreamLink
 
 #: A non-blocking TCP connect that has not completed after this long counts as failed.
 CONNECT_TIMEOUT_S = 3.0
@@ -73,13 +75,13 @@ class _Slot:
         self.fd: int | None = None        # registered with the selector while not None
         self.events = 0
         self.pending = b""                # taken from the write queue, not yet taken by the OS
-        self.connecting = None            # a handle whose non-blocking connect is in progress
+        self.connecting: Any = None       # a handle whose non-blocking connect is in progress
         self.connect_deadline = 0.0       # … which counts as failed at this time
-        self.delays = None                # back-off iterator while the link is down
+        self.delays: Iterator[float] | None = None  # back-off iterator while the link is down
         self.alive = True                 # False once detached: its timers are ignored
         self.next_tick = 0.0              # when the live tick timer is due (older entries are stale)
-        self.read = None                  # link._hub_read bound to the open handle, while connected
-        self.sink = link._sink
+        self.read: Callable[[], bytes] | None = None  # link._hub_read bound to the open handle
+        self.sink: LinkSink | None = link._sink
 
 
 class LinkHub:
@@ -90,9 +92,10 @@ class LinkHub:
             raise ValueError("tick_period_s must be positive")
         self.tick_period_s = float(tick_period_s)
         self._selector = selectors.DefaultSelector()
-        self._wake_r, self._wake_w = os.pipe()
+        self._wake_r, wake_w = os.pipe()
+        self._wake_w: int | None = wake_w
         os.set_blocking(self._wake_r, False)
-        os.set_blocking(self._wake_w, False)
+        os.set_blocking(wake_w, False)
         self._selector.register(self._wake_r, selectors.EVENT_READ, None)
         self._lock = threading.Lock()
         self._requests: list[tuple[str, StreamLink, threading.Event | None]] = []
@@ -226,20 +229,24 @@ class LinkHub:
             self._selector.close()
             with self._lock:
                 os.close(self._wake_r)
-                os.close(self._wake_w)
+                if self._wake_w is not None:
+                    os.close(self._wake_w)
                 self._wake_w = None
 
     def _read_ready(self, slot: _Slot) -> None:
         """A connected port has bytes: read them and hand them to the sink, now."""
+        read = slot.read
+        if read is None:  # the select loop calls this only while connected
+            return
         try:
-            data = slot.read()
+            data = read()
         except slot.link.stream_errors as exc:
             self._guard(slot, self._lost, slot, exc)
             return
         except Exception as exc:  # not a stream error: a bug, reported as a sink's would be
             self._fail(slot, exc)
             return
-        if data:
+        if data and slot.sink is not None:
             try:
                 slot.sink.on_bytes(data, slot.link.clock())
             except Exception as exc:
@@ -267,7 +274,8 @@ class LinkHub:
                 self._add(link)
             else:
                 self._drop(self._slots.get(link))
-                done.set()
+                if done is not None:  # a detach always carries its event
+                    done.set()
 
     def _add(self, link: StreamLink) -> None:
         slot = _Slot(link)
@@ -462,11 +470,12 @@ class LinkHub:
         link._out.discard()
         slot.pending = b""
         link._set_state(LinkState.LOST, f"lost {link.describe()}: {link.reason(exc)}")
-        slot.delays = link.backoff.delays()
-        self._at(time.monotonic() + next(slot.delays), self._try_connect, slot)
+        slot.delays = delays = link.backoff.delays()
+        self._at(time.monotonic() + next(delays), self._try_connect, slot)
 
     def _retry_later(self, slot: _Slot, detail: str) -> None:
         slot.link.detail = detail
+        assert slot.delays is not None  # retries happen only while the link is down
         self._at(time.monotonic() + next(slot.delays), self._try_connect, slot)
 
     def _try_connect(self, slot: _Slot) -> None:

@@ -203,16 +203,20 @@ class RplidarLink(StreamLink):
     def _scan_modes(self, port) -> tuple[tuple[ScanMode, ...], int | None]:
         """The device's scan modes and its typical one, from GET_LIDAR_CONF (() if it has none)."""
         count = self._conf(port, ConfType.SCAN_MODE_COUNT)
-        if count is None:
+        n_modes = None if count is None else count.integer()
+        if n_modes is None:
             return (), None
         modes = []
-        for i in range(min(count.integer(), MAX_CONF_MODES)):
-            entries = [self._conf(port, t, i) for t in (ConfType.SCAN_MODE_US_PER_SAMPLE, ConfType.SCAN_MODE_MAX_DISTANCE,
-                                                        ConfType.SCAN_MODE_ANS_TYPE, ConfType.SCAN_MODE_NAME)]
-            if None in entries or not entries[0].q8():
+        for i in range(min(n_modes, MAX_CONF_MODES)):
+            us, dist, ans, name = (self._conf(port, t, i) for t in (ConfType.SCAN_MODE_US_PER_SAMPLE, ConfType.SCAN_MODE_MAX_DISTANCE,
+                                                                    ConfType.SCAN_MODE_ANS_TYPE, ConfType.SCAN_MODE_NAME))
+            if us is None or dist is None or ans is None or name is None:
                 continue
-            us, dist, ans, name = entries
-            modes.append(ScanMode(i, name.text() or f"mode {i}", us.q8(), dist.q8(), ans.integer()))
+            # _conf returns only answers with data, so these are never None; the check narrows
+            us_q8, dist_q8, ans_type = us.q8(), dist.q8(), ans.integer()
+            if not us_q8 or dist_q8 is None or ans_type is None:
+                continue
+            modes.append(ScanMode(i, name.text() or f"mode {i}", us_q8, dist_q8, ans_type))
         typical = self._conf(port, ConfType.SCAN_MODE_TYPICAL)
         return tuple(modes), None if typical is None else typical.integer()
 
@@ -237,7 +241,7 @@ class RplidarLink(StreamLink):
         if best is None and usable:
             best = min(usable, key=lambda m: m.us_per_sample)
         if best is None:
-            why = "no scan modes from GET_LIDAR_CONF" if firmware >= (1, 24) else f"firmware {self.device.firmware} has no scan modes"
+            why = "no scan modes from GET_LIDAR_CONF" if firmware >= (1, 24) else f"firmware {self.device.firmware if self.device else '?'} has no scan modes"
             return legacy, rplidar.express_scan_request(0), why
         if best.answer_type == DataType.SCAN:
             return best, scan, ""
@@ -252,6 +256,7 @@ class RplidarLink(StreamLink):
         """Start the chosen scan and wait for its descriptor; fall back to SCAN if it does not come."""
         if self._start_and_wait(port):
             return
+        assert self.scan_mode is not None  # chosen by _choose_scan before any start
         if self.scan_mode.answer_type != DataType.SCAN:
             self.fallback = f"{self.scan_mode.name} did not start"
             self.scan_mode, self._start_request = STANDARD, rplidar.request(Command.SCAN)
@@ -261,6 +266,7 @@ class RplidarLink(StreamLink):
         raise LinkError(f"the RPLIDAR on {self.port} does not start scanning")
 
     def _start_and_wait(self, port) -> bool:
+        assert self.scan_mode is not None
         want = self.scan_mode.answer_type
         for _attempt in range(2):
             self._start_scan(port)

@@ -16,6 +16,7 @@ error** is per point, |x − D| in mm, reported as p50 and p95 (the A1's noise i
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -117,7 +118,7 @@ class AccuracyMap:
                 "per_distance": self.per_distance}
 
 
-def accuracy_map(mount_for: callable | Mount, *, wall_distances=(1.0, 2.0, 3.0), box_gap_m: float = 0.5,
+def accuracy_map(mount_for: Callable[..., Mount] | Mount, *, wall_distances=(1.0, 2.0, 3.0), box_gap_m: float = 0.5,
                  rig_errors="typical", seed: int = 0, sweeps: int = 4, alpha_max_deg: int = 20,
                  beta_half_deg: float = 20.0) -> AccuracyMap:
     """Run the experiment at each wall distance (a box `box_gap_m` in front of each) and keep,

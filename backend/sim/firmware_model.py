@@ -244,6 +244,7 @@ class FirmwareModel:
         """The firmware's admit() (app.c): a plain frame is refused (counted "unsecured")
         unless it is ESTOP 1, which latches and is all it does."""
         dec, sec = self._decoder, self.security
+        assert sec is not None  # keyed only when the robot has a key
         messages = dec.feed(data)
         for (reason, msg_type), secure in zip(dec.rejected, dec.rejected_secured, strict=True):
             if not secure:
@@ -384,6 +385,7 @@ class FirmwareModel:
         ))
 
     def _send_odometry(self, t: float) -> None:
+        assert self.odometry is not None  # both callers check
         x, y, heading = self.odometry()
         self._send(wire.Odometry(
             time_ms=self._ms(t),
@@ -434,7 +436,7 @@ class FirmwareModel:
                 self._rotation_piece(piece_beta[rising], distance[a:b][rising], s.t[a:b][rising])
 
     def _begin_rotation(self) -> None:
-        self._beta_max = -_Q6_HALF_TURN
+        self._beta_max: int = -_Q6_HALF_TURN
         self._phase = 0
         self._use_window = False
         every = self.config.planar_every
