@@ -210,7 +210,7 @@ def screenshot_problem(path: str) -> str | None:
     from PySide6.QtGui import QImageWriter  # only for a screenshot; no display needed
 
     suffix = Path(path).suffix.lower().lstrip(".")
-    known = sorted(f.data().decode() for f in QImageWriter.supportedImageFormats())
+    known = sorted(bytes(f.data()).decode() for f in QImageWriter.supportedImageFormats())
     if suffix not in known:
         what = f"unknown image type {'.' + suffix!r}" if suffix else "no suffix to name the image type"
         return f"{what} (Qt writes: {', '.join('.' + k for k in known)})"

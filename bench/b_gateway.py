@@ -42,6 +42,7 @@ import subprocess
 import sys
 import time
 import tty
+from typing import Any
 
 import numpy as np
 
@@ -177,6 +178,7 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
                 for share in shares]
     try:
         for child in children:
+            assert child.stdin is not None and child.stdout is not None and child.stderr is not None  # PIPE
             line = child.stdout.readline()
             if line.strip() != "ready":
                 raise RuntimeError(f"gateway worker did not start: {child.stderr.read()[-300:]}")
@@ -189,6 +191,7 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
             fleet.drain()
             time.sleep(0.05)
         for child in children:  # all stop at once, then each is read
+            assert child.stdin is not None
             child.stdin.write("stop\n")
             child.stdin.flush()
         robots, cpu_s, wall_s = [], 0.0, 0.0
@@ -201,7 +204,7 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
             robots += part["robots"]
             cpu_s += part["cpu_s"]
             wall_s = max(wall_s, part["wall_s"])
-        result = {"robots": robots, "cpu_s": cpu_s, "wall_s": wall_s}
+        result: dict[str, Any] = {"robots": robots, "cpu_s": cpu_s, "wall_s": wall_s}
     finally:
         for child in children:
             if child.poll() is None:

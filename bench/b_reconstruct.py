@@ -223,13 +223,14 @@ def run(ctx: Context) -> None:
     alpha, beta, distance = sweep_samples(n_slices)
     n_fast = beta.size
     out = np.empty(beta.shape + (3,), np.float32)
-    flat = [np.broadcast_to(alpha, beta.shape).ravel(), beta.ravel(), distance.ravel()]
-    slow_in = [v[:n_slow].tolist() for v in flat]
+    flat = (np.broadcast_to(alpha, beta.shape).ravel(), beta.ravel(), distance.ravel())
+    a_slow, b_slow, d_slow = (v[:n_slow].tolist() for v in flat)
+    slow_in = (a_slow, b_slow, d_slow)
 
     # The comparison is only fair if all three compute the same points.
-    fast_check = reconstruct(*(v[:1000] for v in flat), offset)
+    fast_check = reconstruct(flat[0][:1000], flat[1][:1000], flat[2][:1000], offset)
     for name, fn in (("paper", paper_per_point), ("closed form", closed_form_per_point)):
-        worst = float(np.abs(np.asarray(fn(*(v[:1000] for v in slow_in), offset)) - fast_check).max())
+        worst = float(np.abs(np.asarray(fn(a_slow[:1000], b_slow[:1000], d_slow[:1000], offset)) - fast_check).max())
         if worst > 1e-5:
             raise AssertionError(f"reconstruct and the {name} baseline disagree by {worst:.2e} m")
     r.note(f"reconstruct (float32) agrees with both per-point baselines (float64) to {worst * 1e6:.2f} µm")

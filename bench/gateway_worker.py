@@ -33,6 +33,7 @@ import selectors
 import sys
 import threading
 import time
+from typing import Any
 
 TICK_S = 0.010
 
@@ -93,7 +94,7 @@ def main(argv=None) -> int:
     from backend.links import LinkState
     from bench.timed import TimedGateway, instrument
 
-    gateway_options = {}
+    gateway_options: dict[str, Any] = {}
     if "--hub" in args:
         from backend.links.hub import LinkHub
 

@@ -35,6 +35,7 @@ def main(argv: list[str]) -> int:
     if publisher is not None and publisher.port is not None:
         viewer = subprocess.Popen([sys.executable, "-m", "bench.foxglove_client", str(publisher.port)],
                                   stdout=subprocess.PIPE, text=True)
+        assert viewer.stdout is not None  # PIPE
         line = viewer.stdout.readline()
         if not line.startswith("subscribed"):
             raise SystemExit(f"the Foxglove viewer did not subscribe: {line!r}")

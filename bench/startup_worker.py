@@ -27,6 +27,7 @@ def emit_and_quit() -> None:
 
     print(json.dumps(MARKS), flush=True)
     app = QtWidgets.QApplication.instance()
+    assert isinstance(app, QtWidgets.QApplication)  # main() made it
     for w in app.topLevelWidgets():
         w.close()
     app.quit()

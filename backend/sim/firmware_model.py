@@ -127,6 +127,8 @@ class FirmwareModel:
         t0: boot time, seconds (the boot messages carry it).
     """
 
+    _beta_max: int  # the highest β sent in this rotation (set by _begin_rotation)
+
     def __init__(self, board: Board = UNO_BOARD, mirror=None, *, odometry: Callable[[], tuple] | None = None,
                  battery_mv: Callable[[float], int] | None = None, loop_us: Callable[[], int] | None = None,
                  t0: float = 0.0, key: bytes | None = None, epoch: int = 0):
@@ -436,7 +438,7 @@ class FirmwareModel:
                 self._rotation_piece(piece_beta[rising], distance[a:b][rising], s.t[a:b][rising])
 
     def _begin_rotation(self) -> None:
-        self._beta_max: int = -_Q6_HALF_TURN
+        self._beta_max = -_Q6_HALF_TURN
         self._phase = 0
         self._use_window = False
         every = self.config.planar_every

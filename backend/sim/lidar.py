@@ -201,9 +201,10 @@ class A1Model:
         if parallax_deg is not None:
             if self._parallax is None:
                 self._parallax = np.full(PARALLAX_BINS, float(parallax_deg(np.array([2.0]))[0]))
+            parallax = self._parallax  # updated in place below
             turret = angles
             bins = (turret * (PARALLAX_BINS / 360.0)).astype(np.int64) % PARALLAX_BINS
-            guess = self._parallax[bins]
+            guess = parallax[bins]
             angles = np.remainder(turret - guess, 360.0)
         path, cos_inc = self._cast(angles, alpha, scene, mount, pose)
         if parallax_deg is not None:
@@ -213,7 +214,7 @@ class A1Model:
                 angles[redo] = np.remainder(turret[redo] - found[redo], 360.0)
                 path[redo], cos_inc[redo] = self._cast(angles[redo], alpha[redo], scene, mount, pose)
                 found[redo] = parallax_deg(np.where(np.isfinite(path[redo]), path[redo], 0.0))
-            self._parallax[bins] = found
+            parallax[bins] = found
 
         distance_q2, quality = self.measure(path, cos_inc)
 
