@@ -94,40 +94,17 @@ class Tracker:
         first_seen = np.full(n_new, float(now))
         claimed = None
         if n_new and n_tracks:
-            # Gap between the boxes per axis (0 where they overlap), cluster × track; the gap
-            # in x alone rules out most pairs (with a little slack for rounding: the exact
-            # test on the full gap follows).
             md = params.match_distance_m
-            gx = np.maximum(
-                lo[:, None, 0] - tracks.hi[None, :, 0], tracks.lo[None, :, 0] - hi[:, None, 0]
-            )
-            rows, cols = np.nonzero(gx <= md * (1 + 1e-9) + 1e-12)
-            gx = gx[rows, cols]
-            gy = np.maximum(lo[rows, 1] - tracks.hi[cols, 1], tracks.lo[cols, 1] - hi[rows, 1])
-            np.maximum(gx, 0.0, out=gx)
-            np.maximum(gy, 0.0, out=gy)
-            gx *= gx
-            gy *= gy
-            gx += gy
-            gap = np.sqrt(gx, out=gx)
-            close = (gap <= md).nonzero()[0]
-            rows, cols, gap = rows[close], cols[close], gap[close]
+            rows, cols, gap, ordered = _close_pairs(lo, hi, tracks.lo, tracks.hi, md)
             if len(rows):
                 dx = centroid[rows, 0] - tracks.centroid[cols, 0]
                 dy = centroid[rows, 1] - tracks.centroid[cols, 1]
                 cost = gap + 1e-3 * np.sqrt(dx * dx + dy * dy)
-                by_cost = cost.argsort(kind="stable")
-                track_ids, track_first = tracks.ids.tolist(), tracks.first_seen.tolist()
-                new_ids, new_first = ids.tolist(), first_seen.tolist()
-                taken = [False] * n_tracks
-                for r, k in zip(rows[by_cost].tolist(), cols[by_cost].tolist(), strict=True):
-                    if new_ids[r] == 0 and not taken[k]:
-                        new_ids[r] = track_ids[k]
-                        new_first[r] = track_first[k]
-                        taken[k] = True
-                ids = np.array(new_ids, np.int64)
-                first_seen = np.array(new_first, np.float64)
-                claimed = np.array(taken, bool)
+                won_r, won_c = _greedy_match(rows, cols, cost, n_new, n_tracks, ordered)
+                ids[won_r] = tracks.ids[won_c]
+                first_seen[won_r] = tracks.first_seen[won_c]
+                claimed = np.zeros(n_tracks, bool)
+                claimed[won_c] = True
         fresh = (ids == 0).nonzero()[0]
         if len(fresh):
             ids[fresh] = np.arange(self.next_id, self.next_id + len(fresh))
@@ -144,3 +121,151 @@ class Tracker:
         alive = self.tracks.last_update >= now - params.forget_after_s
         if not _ALL(alive):
             self.tracks = self.tracks.select(alive)
+
+
+_GREEDY_LOOP_PAIRS = 200  # up to this many candidate pairs, a plain loop is quicker
+_MATRIX_PAIRS = 1 << 15  # up to this many cluster × track pairs, screen them all at once
+_SCREEN_MARGIN = 1e-6  # m: boxes are widened this much more than the exact test needs
+_MIN_CELL_M = 0.25  # the screening grid's cell: at least this, and twice match_distance_m
+
+
+def _cell_ranges(lo: np.ndarray, hi: np.ndarray, grow: float, cell: float) -> np.ndarray:
+    """(K, 4) int64: first and last grid cell in x and y each box (K, 2) widened by
+    ``grow`` on every side touches."""
+    first = np.floor((lo - grow) / cell).astype(np.int64)
+    last = np.floor((hi + grow) / cell).astype(np.int64)
+    return np.concatenate((first, last), axis=1)
+
+
+def _cells(ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(box, cell x, cell y) of every grid cell each box of :func:`_cell_ranges` touches."""
+    nx = ranges[:, 2] - ranges[:, 0] + 1
+    box = np.repeat(np.arange(len(ranges)), nx)
+    cx = np.arange(len(box)) - np.repeat(np.cumsum(nx) - nx, nx) + ranges[box, 0]
+    ny = (ranges[:, 3] - ranges[:, 1] + 1)[box]
+    row = np.repeat(np.arange(len(box)), ny)  # one per (box, cell x)
+    cy = np.arange(len(row)) - np.repeat(np.cumsum(ny) - ny, ny) + ranges[box[row], 1]
+    return box[row], cx[row], cy
+
+
+def _close_pairs(
+    lo: np.ndarray, hi: np.ndarray, track_lo: np.ndarray, track_hi: np.ndarray, md: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """(cluster, track, gap, ordered) of the box pairs (K, 2) whose gap is within ``md``;
+    ``ordered``: they come in cluster, then track order (small sets)."""
+    ordered = len(lo) * len(track_lo) <= _MATRIX_PAIRS
+    if ordered:
+        rows, cols = _screen_matrix(lo, hi, track_lo, track_hi, md)
+    else:
+        rows, cols = _screen_grid(lo, hi, track_lo, track_hi, md)
+    gx = np.maximum(lo[rows, 0] - track_hi[cols, 0], track_lo[cols, 0] - hi[rows, 0])
+    gy = np.maximum(lo[rows, 1] - track_hi[cols, 1], track_lo[cols, 1] - hi[rows, 1])
+    np.maximum(gx, 0.0, out=gx)
+    np.maximum(gy, 0.0, out=gy)
+    gx *= gx
+    gy *= gy
+    gx += gy
+    gap = np.sqrt(gx, out=gx)
+    close = (gap <= md).nonzero()[0]
+    return rows[close], cols[close], gap[close], ordered
+
+
+def _screen_matrix(
+    lo: np.ndarray, hi: np.ndarray, track_lo: np.ndarray, track_hi: np.ndarray, md: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate pairs (cluster, track) for :func:`_close_pairs`: the gap in x alone, over
+    every pair at once (few calls: quickest for small sets)."""
+    gx = np.maximum(lo[:, None, 0] - track_hi[None, :, 0], track_lo[None, :, 0] - hi[:, None, 0])
+    rows, cols = np.nonzero(gx <= md + _SCREEN_MARGIN)
+    return rows, cols
+
+
+def _screen_grid(
+    lo: np.ndarray, hi: np.ndarray, track_lo: np.ndarray, track_hi: np.ndarray, md: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate pairs (cluster, track) for :func:`_close_pairs`, for large sets.
+
+    A grid screens the pairs instead of a cluster × track matrix: boxes widened by half of
+    ``md`` that come within ``md`` of each other share a cell, so only boxes sharing one are
+    candidates — each pair once, at the lowest cell both touch (no duplicates to sort out).
+    """
+    grow, cell = md / 2 + _SCREEN_MARGIN, max(_MIN_CELL_M, 2 * md)
+    c_range = _cell_ranges(lo, hi, grow, cell)
+    t_range = _cell_ranges(track_lo, track_hi, grow, cell)
+    c_box, c_x, c_y = _cells(c_range)
+    t_box, t_x, t_y = _cells(t_range)
+    # Join on the cell: the tracks' cells sorted by key, each cluster cell's run of equals.
+    span = int(max(c_y.max(), t_y.max())) - int(min(c_y.min(), t_y.min())) + 1
+    c_key = c_x * span + c_y
+    t_key = t_x * span + t_y
+    order = np.argsort(t_key, kind="stable")
+    t_sorted = t_key[order]
+    start = np.searchsorted(t_sorted, c_key, "left")
+    count = np.searchsorted(t_sorted, c_key, "right") - start
+    at = np.repeat(np.arange(len(c_key)), count)
+    rows = c_box[at]
+    cols = t_box[order[np.arange(len(at)) - np.repeat(np.cumsum(count) - count, count) + start[at]]]
+    # Keep a pair only at the lowest cell both boxes touch.
+    first = c_x[at] == np.maximum(c_range[rows, 0], t_range[cols, 0])
+    first &= c_y[at] == np.maximum(c_range[rows, 1], t_range[cols, 1])
+    return rows[first], cols[first]
+
+
+def _greedy_match(
+    rows: np.ndarray,
+    cols: np.ndarray,
+    cost: np.ndarray,
+    n_rows: int,
+    n_cols: int,
+    ordered: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (rows, cols) a greedy matching takes: cheapest first (equal costs: lower
+    row, then lower column first), each row and each column at most once.  ``ordered``: the
+    pairs come in (row, column) order.
+
+    In bulk: a pair that comes first both among its row's and among its column's remaining
+    pairs is one the greedy loop takes (nothing before it competes for either end), so each
+    round takes all such pairs and drops the pairs their rows and columns rule out.  A chain
+    of pairs each undercutting the next takes a round a link, and a round costs as much as a
+    plain loop over a few hundred pairs: from ``_GREEDY_LOOP_PAIRS`` pairs left, the loop
+    finishes.
+    """
+    # Pairs already in (row, column) order need only a stable sort by cost.
+    order = cost.argsort(kind="stable") if ordered else np.lexsort((cols, rows, cost))
+    r, c = rows[order], cols[order]
+    taken_r, taken_c = [], []
+    if len(r) > _GREEDY_LOOP_PAIRS:
+        rank = np.arange(len(r))
+        row_done = np.zeros(n_rows, bool)
+        col_done = np.zeros(n_cols, bool)
+        none = len(r)
+        while len(r) > _GREEDY_LOOP_PAIRS:
+            first_r = np.full(n_rows, none)
+            np.minimum.at(first_r, r, rank)
+            first_c = np.full(n_cols, none)
+            np.minimum.at(first_c, c, rank)
+            win = first_r[r] == rank
+            win &= first_c[c] == rank
+            wr, wc = r[win], c[win]
+            taken_r.append(wr)
+            taken_c.append(wc)
+            row_done[wr] = True
+            col_done[wc] = True
+            left = ~row_done[r]
+            left &= ~col_done[c]
+            r, c, rank = r[left], c[left], rank[left]
+    # The pairs left touch no row or column taken so far: the plain loop from scratch.
+    done_r: set[int] = set()
+    done_c: set[int] = set()
+    tail_r, tail_c = [], []
+    for i, k in zip(r.tolist(), c.tolist(), strict=True):
+        if i not in done_r and k not in done_c:
+            done_r.add(i)
+            done_c.add(k)
+            tail_r.append(i)
+            tail_c.append(k)
+    if not taken_r:
+        return np.array(tail_r, np.intp), np.array(tail_c, np.intp)
+    taken_r.append(np.array(tail_r, np.intp))
+    taken_c.append(np.array(tail_c, np.intp))
+    return np.concatenate(taken_r), np.concatenate(taken_c)
