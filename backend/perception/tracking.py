@@ -97,8 +97,8 @@ class Tracker:
             md = params.match_distance_m
             rows, cols, gap, ordered = _close_pairs(lo, hi, tracks.lo, tracks.hi, md)
             if len(rows):
-                dx = centroid[rows, 0] - tracks.centroid[cols, 0]
-                dy = centroid[rows, 1] - tracks.centroid[cols, 1]
+                dx = centroid[:, 0][rows] - tracks.centroid[:, 0][cols]  # 1-D gathers
+                dy = centroid[:, 1][rows] - tracks.centroid[:, 1][cols]
                 cost = gap + 1e-3 * np.sqrt(dx * dx + dy * dy)
                 won_r, won_c = _greedy_match(rows, cols, cost, n_new, n_tracks, ordered)
                 ids[won_r] = tracks.ids[won_c]
@@ -123,29 +123,41 @@ class Tracker:
             self.tracks = self.tracks.select(alive)
 
 
-_GREEDY_LOOP_PAIRS = 200  # up to this many candidate pairs, a plain loop is quicker
+_GREEDY_LOOP_PAIRS = 64  # up to this many candidate pairs, a plain loop is quicker
 _MATRIX_PAIRS = 1 << 15  # up to this many cluster × track pairs, screen them all at once
 _SCREEN_MARGIN = 1e-6  # m: boxes are widened this much more than the exact test needs
 _MIN_CELL_M = 0.25  # the screening grid's cell: at least this, and twice match_distance_m
 
 
-def _cell_ranges(lo: np.ndarray, hi: np.ndarray, grow: float, cell: float) -> np.ndarray:
-    """(K, 4) int64: first and last grid cell in x and y each box (K, 2) widened by
-    ``grow`` on every side touches."""
-    first = np.floor((lo - grow) / cell).astype(np.int64)
-    last = np.floor((hi + grow) / cell).astype(np.int64)
-    return np.concatenate((first, last), axis=1)
+Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+"""Boxes as four 1-D columns: low x, low y, high x, high y (1-D gathers: 2-D fancy indexing
+``a[rows, 0]`` measured ≈ 17× slower than ``column[rows]`` on this NumPy build)."""
 
 
-def _cells(ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _columns(lo: np.ndarray, hi: np.ndarray) -> Columns:
+    return lo[:, 0].copy(), lo[:, 1].copy(), hi[:, 0].copy(), hi[:, 1].copy()
+
+
+def _cell_ranges(box: Columns, grow: float, cell: float) -> Columns:
+    """First x, first y, last x, last y grid cell (int64) each box widened by ``grow`` on
+    every side touches."""
+    return tuple(  # type: ignore[return-value]
+        np.floor((v + d) / cell).astype(np.int64)
+        for v, d in zip(box, (-grow, -grow, grow, grow), strict=True)
+    )
+
+
+def _cells(ranges: Columns) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(box, cell x, cell y) of every grid cell each box of :func:`_cell_ranges` touches."""
-    nx = ranges[:, 2] - ranges[:, 0] + 1
-    box = np.repeat(np.arange(len(ranges)), nx)
-    cx = np.arange(len(box)) - np.repeat(np.cumsum(nx) - nx, nx) + ranges[box, 0]
-    ny = (ranges[:, 3] - ranges[:, 1] + 1)[box]
+    first_x, first_y, last_x, last_y = ranges
+    nx = last_x - first_x + 1
+    box = np.repeat(np.arange(len(nx)), nx)
+    cx = np.arange(len(box)) - np.repeat(np.cumsum(nx) - nx, nx) + first_x[box]
+    ny = (last_y - first_y + 1)[box]
     row = np.repeat(np.arange(len(box)), ny)  # one per (box, cell x)
-    cy = np.arange(len(row)) - np.repeat(np.cumsum(ny) - ny, ny) + ranges[box[row], 1]
-    return box[row], cx[row], cy
+    box = box[row]
+    cy = np.arange(len(row)) - np.repeat(np.cumsum(ny) - ny, ny) + first_y[box]
+    return box, cx[row], cy
 
 
 def _close_pairs(
@@ -153,13 +165,14 @@ def _close_pairs(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
     """(cluster, track, gap, ordered) of the box pairs (K, 2) whose gap is within ``md``;
     ``ordered``: they come in cluster, then track order (small sets)."""
+    c, t = _columns(lo, hi), _columns(track_lo, track_hi)
     ordered = len(lo) * len(track_lo) <= _MATRIX_PAIRS
     if ordered:
-        rows, cols = _screen_matrix(lo, hi, track_lo, track_hi, md)
+        rows, cols, gx = _screen_matrix(c, t, md)
     else:
-        rows, cols = _screen_grid(lo, hi, track_lo, track_hi, md)
-    gx = np.maximum(lo[rows, 0] - track_hi[cols, 0], track_lo[cols, 0] - hi[rows, 0])
-    gy = np.maximum(lo[rows, 1] - track_hi[cols, 1], track_lo[cols, 1] - hi[rows, 1])
+        rows, cols = _screen_grid(c, t, md)
+        gx = np.maximum(c[0][rows] - t[2][cols], t[0][cols] - c[2][rows])
+    gy = np.maximum(c[1][rows] - t[3][cols], t[1][cols] - c[3][rows])
     np.maximum(gx, 0.0, out=gx)
     np.maximum(gy, 0.0, out=gy)
     gx *= gx
@@ -170,19 +183,16 @@ def _close_pairs(
     return rows[close], cols[close], gap[close], ordered
 
 
-def _screen_matrix(
-    lo: np.ndarray, hi: np.ndarray, track_lo: np.ndarray, track_hi: np.ndarray, md: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Candidate pairs (cluster, track) for :func:`_close_pairs`: the gap in x alone, over
-    every pair at once (few calls: quickest for small sets)."""
-    gx = np.maximum(lo[:, None, 0] - track_hi[None, :, 0], track_lo[None, :, 0] - hi[:, None, 0])
+def _screen_matrix(c: Columns, t: Columns, md: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Candidate pairs (cluster, track) for :func:`_close_pairs` and their gap in x: that
+    gap alone screens every pair at once (few calls: quickest for small sets)."""
+    gx = np.subtract.outer(c[0], t[2])
+    np.maximum(gx, np.subtract.outer(-c[2], -t[0]), out=gx)  # t_lo - c_hi, exactly
     rows, cols = np.nonzero(gx <= md + _SCREEN_MARGIN)
-    return rows, cols
+    return rows, cols, gx.ravel()[rows * len(t[0]) + cols]
 
 
-def _screen_grid(
-    lo: np.ndarray, hi: np.ndarray, track_lo: np.ndarray, track_hi: np.ndarray, md: float
-) -> tuple[np.ndarray, np.ndarray]:
+def _screen_grid(c: Columns, t: Columns, md: float) -> tuple[np.ndarray, np.ndarray]:
     """Candidate pairs (cluster, track) for :func:`_close_pairs`, for large sets.
 
     A grid screens the pairs instead of a cluster × track matrix: boxes widened by half of
@@ -190,8 +200,7 @@ def _screen_grid(
     candidates — each pair once, at the lowest cell both touch (no duplicates to sort out).
     """
     grow, cell = md / 2 + _SCREEN_MARGIN, max(_MIN_CELL_M, 2 * md)
-    c_range = _cell_ranges(lo, hi, grow, cell)
-    t_range = _cell_ranges(track_lo, track_hi, grow, cell)
+    c_range, t_range = _cell_ranges(c, grow, cell), _cell_ranges(t, grow, cell)
     c_box, c_x, c_y = _cells(c_range)
     t_box, t_x, t_y = _cells(t_range)
     # Join on the cell: the tracks' cells sorted by key, each cluster cell's run of equals.
@@ -206,8 +215,8 @@ def _screen_grid(
     rows = c_box[at]
     cols = t_box[order[np.arange(len(at)) - np.repeat(np.cumsum(count) - count, count) + start[at]]]
     # Keep a pair only at the lowest cell both boxes touch.
-    first = c_x[at] == np.maximum(c_range[rows, 0], t_range[cols, 0])
-    first &= c_y[at] == np.maximum(c_range[rows, 1], t_range[cols, 1])
+    first = c_x[at] == np.maximum(c_range[0][rows], t_range[0][cols])
+    first &= c_y[at] == np.maximum(c_range[1][rows], t_range[1][cols])
     return rows[first], cols[first]
 
 
@@ -227,7 +236,7 @@ def _greedy_match(
     pairs is one the greedy loop takes (nothing before it competes for either end), so each
     round takes all such pairs and drops the pairs their rows and columns rule out.  A chain
     of pairs each undercutting the next takes a round a link, and a round costs as much as a
-    plain loop over a few hundred pairs: from ``_GREEDY_LOOP_PAIRS`` pairs left, the loop
+    plain loop over some 60 pairs: from ``_GREEDY_LOOP_PAIRS`` pairs left, the loop
     finishes.
     """
     # Pairs already in (row, column) order need only a stable sort by cost.
@@ -255,13 +264,11 @@ def _greedy_match(
             left &= ~col_done[c]
             r, c, rank = r[left], c[left], rank[left]
     # The pairs left touch no row or column taken so far: the plain loop from scratch.
-    done_r: set[int] = set()
-    done_c: set[int] = set()
+    free_r, free_c = [True] * n_rows, [True] * n_cols
     tail_r, tail_c = [], []
     for i, k in zip(r.tolist(), c.tolist(), strict=True):
-        if i not in done_r and k not in done_c:
-            done_r.add(i)
-            done_c.add(k)
+        if free_r[i] and free_c[k]:
+            free_r[i] = free_c[k] = False
             tail_r.append(i)
             tail_c.append(k)
     if not taken_r:
