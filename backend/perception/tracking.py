@@ -93,8 +93,8 @@ class Tracker:
         ids = np.zeros(n_new, np.int64)
         first_seen = np.full(n_new, float(now))
         claimed = None
-        if n_new and n_tracks:
-            md = params.match_distance_m
+        md = params.match_distance_m
+        if n_new and n_tracks and md >= 0:  # (a gap is never negative)
             rows, cols, gap, ordered = _close_pairs(lo, hi, tracks.lo, tracks.hi, md)
             if len(rows):
                 dx = centroid[:, 0][rows] - tracks.centroid[:, 0][cols]  # 1-D gathers
