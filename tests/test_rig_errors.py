@@ -96,8 +96,11 @@ def test_calibrated_mount_undoes_the_errors_it_models(seed):
         length = rng.uniform(0.5, 6.0, 200)
         true_alpha = math.radians(float(rig.true_alpha_deg(alpha_deg, alpha_deg, direction)))
         hit, path, reflected = rig.mirror_rays(nominal.mirror, np.full(200, true_alpha), beta)
-        assert hit.all()
-        incident = np.stack((-np.cos(beta), np.sin(beta), np.zeros(200)), axis=-1)
+        # a yawed or rolled finite mirror can miss the rays at the window's very edge (a real
+        # rig then sees no mirrored sample there): keep the rays that hit (enough of them to test)
+        assert hit.sum() >= 40
+        beta, length, path, reflected = beta[hit], length[hit], path[hit], reflected[hit]
+        incident = np.stack((-np.cos(beta), np.sin(beta), np.zeros(len(beta))), axis=-1)
         truth = nominal.to_robot(path[:, None] * incident + (length - path)[:, None] * reflected)
         ours = calibrated.points_from_samples(math.radians(alpha_deg), beta, length, direction=direction)
         pose = (0.3, -0.2, 0.4)
