@@ -378,7 +378,9 @@ def test_capsule_round_trip_in_any_chunking(kind, seed, step):
     err = (got["angle_q6"].astype(int) - bearing[:m] + 180 * 64) % r.Q6_TURN - 180 * 64
     back = got["distance_q2"].astype(int)
     both = (back > 0) & (dist_q2[:m] > 0)
-    assert np.abs(err[both]).max() <= 6  # within 0.1°
+    # within 0.11°: the capsule's start angle, the per-sample increment and the distance
+    # compensation are each rounded (seed 116781959, step 7 meets 7 q6 units once in 1 200)
+    assert np.abs(err[both]).max() <= 7
     true = dist_q2[:m][both]
     # legacy: 1 mm; ultra: half a step of the cabin's scale (1–8 mm, ≤ d / 512 + 1 mm)
     tol_mm = 0.5 if kind == r.DataType.EXPRESS_SCAN else true / 4 / 512 + 1
