@@ -289,7 +289,7 @@ HEALTH_DESCRIPTOR = encode_descriptor(_HEALTH.size, SendMode.SINGLE, DataType.HE
 SAMPLERATE_DESCRIPTOR = encode_descriptor(
     _SAMPLERATE.size, SendMode.SINGLE, DataType.SAMPLERATE
 )
-SCAN_DESCRIPTORS = {
+SCAN_DESCRIPTORS: dict[int, bytes] = {  # by DataType (an int: descriptors carry the byte)
     DataType.SCAN: SCAN_DESCRIPTOR,
     DataType.EXPRESS_SCAN: EXPRESS_DESCRIPTOR,
     DataType.ULTRA_SCAN: ULTRA_DESCRIPTOR,
@@ -601,7 +601,8 @@ _KNOWN_DESCRIPTORS = {
 _DESCRIPTOR_PREFIXES = frozenset(
     pattern[:k] for pattern in _KNOWN_DESCRIPTORS for k in range(1, DESCRIPTOR_LEN)
 )
-_CAPSULE_SIZE = {DataType.EXPRESS_SCAN: CAPSULE_LEN, DataType.ULTRA_SCAN: ULTRA_LEN}
+# keyed by HostParser._scan (int | None; only capsule scans are looked up)
+_CAPSULE_SIZE: dict[int | None, int] = {DataType.EXPRESS_SCAN: CAPSULE_LEN, DataType.ULTRA_SCAN: ULTRA_LEN}
 _WRAP_Q6 = 180 * 64  # an angle falling back by more than this starts a new rotation
 
 

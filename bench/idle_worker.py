@@ -166,9 +166,13 @@ def main(argv=None) -> int:
         out["streaming"] = measure(args.seconds)
         if not spin(args.seconds + 10, lambda: robot.silent_since is not None):
             raise RuntimeError("the robot did not finish sending")
-        spin(max(0.0, robot.silent_since + 2.0 - time.monotonic()))
+        silent_since = robot.silent_since
+        assert silent_since is not None  # spin waited for it
+        spin(max(0.0, silent_since + 2.0 - time.monotonic()))
         out["idle"] = measure(args.seconds)
-        out["idle"]["link_state"] = terminal.current().session.link_state.value
+        current = terminal.current()
+        assert current is not None  # connected above
+        out["idle"]["link_state"] = current.session.link_state.value
         out["points_drawn"] = window.view3d.point_count
         out["gl_size"] = f"{window.view3d.gl.width()}x{window.view3d.gl.height()}"
     except Exception as exc:  # the parent reports it as "failed: …"

@@ -104,7 +104,9 @@ def main(argv=None) -> int:
         window.connect_robot(uri)
         if not spin(15, lambda: terminal.current() is not None):
             raise RuntimeError(f"the terminal did not connect {uri}")
-        session = terminal.current().session
+        current = terminal.current()
+        assert current is not None  # spin waited for it
+        session = current.session
         xyz, _, sweep, kind = scene_cloud(args.points)
         injected_t = session.link.clock()
         session.points.append(xyz, injected_t, sweep=0, kind=kind)
