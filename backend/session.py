@@ -13,7 +13,11 @@ gets its heartbeats at the right simulated times): HEARTBEAT every 200 ms; perce
 (`backend.perception`) over the rolling store and the latest planar scan at 10 Hz; DRIVE at
 20 Hz from the session's `arbiter` (`backend.control`, the one place of takeover arbitration)
 in every mode but IDLE, zero speed included, and for 0.5 s after an IDLE stop — so the robot's
-own 500 ms watchdog stops it when the gateway or the link dies.
+own 500 ms watchdog stops it when the gateway or the link dies. Between two of those ticks, a
+verdict that makes the command react — slower, a stop, a new block — sends its DRIVE at once,
+on the verdict's thread, before the clustering behind the obstacle boxes runs (`_react`;
+at least DRIVE_REACT_GAP_S and two frame times at the link's baud after the previous DRIVE).
+The 20 Hz stream stays the keep-alive, on its own cadence.
 
 On a `LinkHub` (one I/O thread for a fleet) the session is ticked only when `on_tick` said
 something is due, and its perception updates wait for `hub.when_idle` (no port with bytes
@@ -48,6 +52,7 @@ from backend.recording import RX, TX, CaptureWriter
 HEARTBEAT_PERIOD_S = 0.200
 DRIVE_PERIOD_S = 0.050          # 20 Hz, inside the protocol's 10–25 Hz
 DRIVE_ZERO_TAIL_S = 0.5         # keep sending the stop this long after the setpoint returns to zero
+DRIVE_REACT_GAP_S = 0.010       # a reacting DRIVE (see _react) comes at least this long after the last DRIVE
 PERCEPTION_PERIOD_S = 0.100     # perception runs at least this often (link clock) …
 PERCEPTION_MIN_GAP_S = 0.050    # … and on every slice batch, but not closer together than this
 ESTOP_REPEAT_S = 0.5            # ESTOP is repeated this often until the robot reports it latched
@@ -261,6 +266,25 @@ def _rotation_points(chunks: list, mount: Mount) -> np.ndarray:
     return xyz
 
 
+def _reacts(sent: DriveCommand, new: DriveCommand) -> bool:
+    """Does `new` answer a verdict in a way that should not wait for the next tick: slower than
+    what the robot was last told, a stop, or a new block? (Speeding up waits for the tick.)"""
+    if new.is_stop:
+        return not sent.is_stop
+    if abs(new.speed_mm_s) < abs(sent.speed_mm_s):
+        return True
+    return new.note.startswith("blocked") and new.note != sent.note
+
+
+def _drive_airtime_s(link, frames: int) -> float:
+    """Seconds `frames` DRIVE frames take on the link's wire at its baud (10 bits a byte);
+    0 for a link without one (simulator, TCP)."""
+    baud = getattr(link, "baud", None)
+    if not isinstance(baud, (int, float)) or baud <= 0:
+        return 0.0
+    return frames * (p.PLAIN_OVERHEAD + 5) * 10.0 / baud
+
+
 # ---------------------------------------------------------------------------------------------
 # The session
 # ---------------------------------------------------------------------------------------------
@@ -343,6 +367,12 @@ class RobotSession:
         self._planar_set: tuple | None = None   # (Scan, sweeps, PointSet): perception's planar part
         self._drive = DriveCommand(0, 0, Mode.IDLE)
         self._last_active_drive_t: float | None = None    # last DRIVE sent outside IDLE-at-rest
+        #: False: DRIVE only on the 20 Hz tick (a verdict's reaction waits for it) — for comparisons
+        self.drive_reactions = True
+        self._wire_drive: DriveCommand | None = None      # what the last DRIVE on the wire said
+        self._last_drive_sent_t = -math.inf
+        self._reaction_due: float | None = None           # a rate-limited reaction, link time
+        self._drive_gap_s = max(DRIVE_REACT_GAP_S, _drive_airtime_s(link, 2))
         self._estop = False
         self._estop_sent_t = -math.inf
         self._next_heartbeat_t = 0.0
@@ -491,6 +521,35 @@ class RobotSession:
         behind `result.obstacles` follows on this thread (Perception.update)."""
         self._perception_result = result
         self._verdict_published = time.perf_counter()
+        if self.drive_reactions:
+            self._react(result.t)
+
+    def _react(self, t: float) -> None:
+        """A new verdict: if it makes the command react (slower, a stop, a new block), the
+        DRIVE goes out now rather than on the next 20 Hz tick — rate-limited, never on data the
+        arbiter finds stale (its gap rule and perception timeout apply to this command too)."""
+        if (self.arbiter.mode is not Mode.AUTO or self._wire_drive is None
+                or self._link_state is not LinkState.CONNECTED or self._silent):
+            return
+        due = self._last_drive_sent_t + self._drive_gap_s
+        if t + _TIMER_SLACK_S < due:
+            self._reaction_due = due    # on_tick sends it then, unless a keep-alive came first
+            self._tick_soon()
+            return
+        self._reaction_due = None
+        command = self.drive_setpoint(t)
+        with self._lock:
+            new = self._drive
+        if command is not None and _reacts(self._wire_drive, new):
+            self._send_drive(command, new, t)
+            flush = getattr(self.link, "flush_now", None)
+            if flush is not None:   # on the link's own thread: out now, not after this update
+                flush()
+
+    def _send_drive(self, command: tuple[int, int, int], drive: DriveCommand, t: float) -> None:
+        self._send(p.Drive(*command))
+        self._wire_drive = drive
+        self._last_drive_sent_t = t
 
     def drive_setpoint(self, t: float) -> tuple[int, int, int] | None:
         """The (speed_mm_s, turn_mrad_s, mode) to send at link time t, or None to send nothing.
@@ -633,12 +692,19 @@ class RobotSession:
             self._next_heartbeat_t = max(self._next_heartbeat_t + HEARTBEAT_PERIOD_S, t)
             self._repeat_estop(t)
         if t + _TIMER_SLACK_S >= self._next_drive_t:
+            self._reaction_due = None   # this DRIVE carries the newest verdict anyway
             command = self.drive_setpoint(t)
             if command is not None:
-                self._send(p.Drive(*command))
+                with self._lock:
+                    drive = self._drive
+                self._send_drive(command, drive, t)
+            else:
+                self._wire_drive = None
             # asked once a period even when there is nothing to send (IDLE at rest); a mode
             # change resets the timer, so a takeover still goes out on the next tick
             self._next_drive_t = max(self._next_drive_t + DRIVE_PERIOD_S, t)
+        elif self._reaction_due is not None and t + _TIMER_SLACK_S >= self._reaction_due:
+            self._react(t)
         self._retry_config(t)
         last = self._last_frame_t
         if (not self._silent and self._link_state is LinkState.CONNECTED and last is not None
@@ -647,6 +713,8 @@ class RobotSession:
             self._event("link", f"no frame from the robot for {SILENCE_LOST_S:.1f} s", t=t)
             self.arbiter.link_lost(t, "robot silent")
         due = min(self._next_heartbeat_t, self._next_drive_t, self._next_perception_t)
+        if self._reaction_due is not None:
+            due = min(due, self._reaction_due)
         retry = self._config_retry
         if retry is not None:
             due = min(due, retry[2] + CONFIG_RETRY_S)

@@ -379,6 +379,22 @@ class StreamLink(Link):
             if hub is not None:
                 hub.flush_soon(self)
 
+    def flush_now(self) -> None:
+        """Called from a sink call on the link's own I/O thread: send what is queued now instead
+        of after the sink returns (a reacting DRIVE must not wait for the rest of a perception
+        update). Elsewhere — another thread, a hub, no stream — it does nothing: the I/O loop
+        sends the queue on its next turn as always. A stream error here drops the bytes; the
+        loop's next read meets the same error and reports the link lost."""
+        if self._hub is not None or self._thread is not threading.current_thread():
+            return
+        handle = self._handle
+        out = self._out.take()
+        if out and handle is not None:
+            try:
+                self._send(handle, out)
+            except self.stream_errors:
+                self._out.dropped_bytes += len(out)
+
     @property
     def dropped_write_bytes(self) -> int:
         return self._out.dropped_bytes
