@@ -693,8 +693,9 @@ class RobotSession:
             self._repeat_estop(t)
         if t + _TIMER_SLACK_S >= self._next_drive_t:
             self._reaction_due = None   # this DRIVE carries the newest verdict anyway
-            command = self.drive_setpoint(t)
-            if command is not None:
+            if t - self._last_drive_sent_t < self._drive_gap_s - _TIMER_SLACK_S:
+                pass                    # a reaction went out just now: it stands in for this one
+            elif (command := self.drive_setpoint(t)) is not None:
                 with self._lock:
                     drive = self._drive
                 self._send_drive(command, drive, t)
