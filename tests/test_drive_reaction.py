@@ -83,7 +83,7 @@ class Robot:
     def frames(self, near_mm: int | None) -> bytes:
         k = self.rotation
         self.rotation += 1
-        msgs: list[object] = [
+        msgs: list[p.Message] = [
             p.Odometry(
                 int(self.link.t * 1000),
                 int(self.x_mm),
