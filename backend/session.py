@@ -53,6 +53,7 @@ HEARTBEAT_PERIOD_S = 0.200
 DRIVE_PERIOD_S = 0.050          # 20 Hz, inside the protocol's 10–25 Hz
 DRIVE_ZERO_TAIL_S = 0.5         # keep sending the stop this long after the setpoint returns to zero
 DRIVE_REACT_GAP_S = 0.010       # a reacting DRIVE (see _react) comes at least this long after the last DRIVE
+DRIVE_REACT_TURN_MRAD_S = 50    # a turn this far from the last DRIVE's is a new arc (steering round something)
 PERCEPTION_PERIOD_S = 0.100     # perception runs at least this often (link clock) …
 PERCEPTION_MIN_GAP_S = 0.050    # … and on every slice batch, but not closer together than this
 ESTOP_REPEAT_S = 0.5            # ESTOP is repeated this often until the robot reports it latched
@@ -268,10 +269,13 @@ def _rotation_points(chunks: list, mount: Mount) -> np.ndarray:
 
 def _reacts(sent: DriveCommand, new: DriveCommand) -> bool:
     """Does `new` answer a verdict in a way that should not wait for the next tick: slower than
-    what the robot was last told, a stop, or a new block? (Speeding up waits for the tick.)"""
+    what the robot was last told, a stop, a new block, or a new arc (steering round something)?
+    Speeding up waits for the tick."""
     if new.is_stop:
         return not sent.is_stop
     if abs(new.speed_mm_s) < abs(sent.speed_mm_s):
+        return True
+    if abs(new.turn_mrad_s - sent.turn_mrad_s) >= DRIVE_REACT_TURN_MRAD_S:
         return True
     return new.note.startswith("blocked") and new.note != sent.note
 

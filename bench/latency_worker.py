@@ -30,136 +30,111 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
+import subprocess
 import sys
 import tempfile
 import threading
 import time
 import tty
+from pathlib import Path
 
-from bench.streams import capture, frame_spans
+_ROOT = str(Path(__file__).resolve().parent.parent)   # so the robot process imports this tree
 
-SLICE_TYPE = 0x10
-PREFILL_S = 6.0   # robot stream fed untimed first, so the store holds two sweeps
-STREAM_S = 30.0   # then this much more of it, repeated as needed
-
-
-class Feeder:
-    """Writes a robot stream into the pty master, one timed slice frame at a time."""
-
-    def __init__(self, master: int, stream: bytes):
-        self.master = master
-        spans = frame_spans(stream)
-        self.frames = [(stream[a:b], stream[a + 3] == SLICE_TYPE) for a, b in spans]
-        self.pos = 0
-        self.rng = random.Random(5)
-
-    def write(self, data: bytes) -> float:
-        view = memoryview(data)
-        while view:
-            n = os.write(self.master, view)
-            view = view[n:]
-        return time.perf_counter()
-
-    def prefill(self, n_frames: int) -> None:
-        end = min(n_frames, len(self.frames))
-        while self.pos < end:
-            self.write(self.frames[self.pos][0])
-            self.pos += 1
-            time.sleep(0.0005)
-
-    def timed_slices(self, session, count: int) -> list[tuple[float, int]]:
-        """(write time, slice number) for `count` slices.  In this process each slice is
-        waited for until stored; in a backend process (a RemoteSession) asking would load
-        the process being timed, so slices are numbered on from the count before the first,
-        and `latencies` checks that none was lost."""
-        remote = hasattr(session, "fetch")
-        number = session.fetch("slice_count") if remote else None
-        written = []
-        while len(written) < count:
-            if self.pos >= len(self.frames):
-                self.pos = 0  # the stream repeats; seq jumps once (counted as lost, harmless)
-            frame, is_slice = self.frames[self.pos]
-            self.pos += 1
-            if not is_slice:
-                self.write(frame)
-                continue
-            time.sleep(0.003)
-            if remote:
-                number += 1
-                written.append((self.write(frame), number))
-            else:
-                session.slice_stored.clear()
-                expected = session.slice_count + 1
-                t_written = self.write(frame)
-                if session.slice_stored.wait(1.0):
-                    written.append((t_written, expected))
-            time.sleep(self.rng.uniform(0.125, 0.135))  # + the 3 ms above: one slice a rotation
-        time.sleep(0.25)  # let the scheduled perception catch up with the last slices
-        return written
+SLICES_PER_TRIAL_MAX = 14   # a drive trial: the teleport rotation, ≤ 12 clear ones, the obstacle
 
 
-def stamps(session) -> tuple[list[float], list[tuple[int, float]], list[tuple[int, float]]]:
-    """The TimedSession's (stored_at, verdicts, updates) — here, or fetched from the backend
-    process (time.perf_counter is the system-wide monotonic clock, so the stamps compare)."""
+def stamps(session) -> dict:
+    """The TimedSession's stamps — here, or fetched from the backend process
+    (time.perf_counter is the system-wide monotonic clock, so the stamps compare)."""
+    names = ("stored_at", "verdicts", "updates", "drives_sent")
     if hasattr(session, "fetch"):
-        return session.fetch("stored_at"), session.fetch("verdicts"), session.fetch("updates")
-    return list(session.stored_at), list(session.verdicts), list(session.updates)
+        return {name: session.fetch(name) for name in names}
+    return {name: list(getattr(session, name)) for name in names}
 
 
-def latencies(session, written) -> tuple[list[float], list[float], list[float]]:
-    """ms from each slice's write to: its points stored; the verdict of the first perception
-    update that includes it; that update's end (obstacle boxes and tracks)."""
-    points, verdict, obstacles = [], [], []
-    stored_at, verdicts, updates = stamps(session)
-    if written and len(stored_at) < written[-1][1]:
-        raise RuntimeError(f"{written[-1][1]} slices written, {len(stored_at)} stored")
-    for t_written, k in written:
-        stored = stored_at[k - 1]
-        points.append((stored - t_written) * 1000)
-        for stamps_of, out in ((verdicts, verdict), (updates, obstacles)):
-            done = next((t for included, t in stamps_of if included >= k and t >= stored), None)
+def first_after(pairs, k: int, t0: float):
+    """The first stamp of (slices included, t) pairs that includes slice k and is after t0."""
+    return next((t for included, t in pairs if included >= k and t >= t0), None)
+
+
+def latencies(robot: dict, got: dict) -> dict:
+    """ms from each timed slice's write (the robot's stamp before `os.write`) to: its points
+    stored; the first verdict including it; that update's end; and, for the drive trials'
+    obstacle slices, the first DRIVE on the wire computed from a verdict including it."""
+    stored_at, verdicts, updates = got["stored_at"], got["verdicts"], got["updates"]
+    if len(stored_at) < robot["slices"]:
+        raise RuntimeError(f"{robot['slices']} slices written, {len(stored_at)} stored")
+    out: dict = {key: [] for key in ("points_ms", "verdict_ms", "obstacles_ms", "write_us",
+                                     "drive_verdict_ms", "drive_ms", "drive_sent_ms", "drive_slower")}
+    drive_slices = {}
+    for k, before, after, phase in robot["timed"]:
+        out["write_us"].append((after - before) * 1e6)
+        if phase == "drive":
+            drive_slices[k] = before
+            done = first_after(verdicts, k, before)
             if done is not None:
-                out.append((done - t_written) * 1000)
-    return points, verdict, obstacles
+                out["drive_verdict_ms"].append((done - before) * 1000)
+            continue
+        out["points_ms"].append((stored_at[k - 1] - before) * 1000)
+        for pairs, key in ((verdicts, "verdict_ms"), (updates, "obstacles_ms")):
+            done = first_after(pairs, k, stored_at[k - 1])
+            if done is not None:
+                out[key].append((done - before) * 1000)
+    wire = robot["drives"]   # (t read, seq, speed, turn, mode)
+    for k, speed_before in robot["trials"]:
+        before = drive_slices[k]
+        sent = next(((seq, t) for seq, t, included in got["drives_sent"] if included >= k and t >= before), None)
+        if sent is None:
+            continue
+        seq, t_sent = sent
+        read = next((d for d in wire if d[1] == seq and d[0] >= t_sent), None)
+        if read is None:
+            continue
+        out["drive_ms"].append((read[0] - before) * 1000)
+        out["drive_sent_ms"].append((t_sent - before) * 1000)   # the session's stamp: DRIVE handed to the OS
+        out["drive_slower"].append(bool(abs(read[2]) < abs(speed_before) or (read[2] == 0 == read[3])))
+    return out
 
 
-def drain(master: int, stop: threading.Event) -> None:
-    """Read (and drop) what the session sends to the robot, so its writes never block."""
-    import select
-    while not stop.is_set():
-        ready, _, _ = select.select([master], [], [], 0.05)
-        if ready:
-            try:
-                os.read(master, 4096)
-            except OSError:
-                return
-
-
-def measure(slices: int, gateway_connect) -> dict:
+def measure(slices: int, trials: int, gateway_connect) -> dict:
     master, slave = os.openpty()
     tty.setraw(slave)
     port = os.ttyname(slave)
-    stop = threading.Event()
-    threading.Thread(target=drain, args=(master, stop), daemon=True).start()
-    stream, source = capture(PREFILL_S + STREAM_S)
-    feeder = Feeder(master, stream)
     session = gateway_connect(f"serial://{port}")
+    robot = None
     try:
         deadline = time.monotonic() + 5
         while session.link.state.value != "connected" and time.monotonic() < deadline:
             time.sleep(0.01)
-        feeder.prefill(int(len(feeder.frames) * PREFILL_S / (PREFILL_S + STREAM_S)))
-        time.sleep(0.2)
-        points, verdict, obstacles = latencies(session, feeder.timed_slices(session, slices))
+        robot = subprocess.Popen([sys.executable, "-m", "bench.latency_robot", str(master), "--slices",
+                                  str(slices), "--trials", str(trials)], pass_fds=(master,),
+                                 stdout=subprocess.PIPE, text=True, cwd=_ROOT)
+        assert robot.stdout is not None
+        line = robot.stdout.readline()
+        if line.strip() != "phase drive":
+            raise RuntimeError(f"the robot process said {line.strip()!r} (exit {robot.wait()})")
+        session.arbiter.engage_auto(session.link.clock())
+        lines = [line for line in robot.stdout.read().splitlines() if line.startswith("{")]
+        robot.wait(30)
+        if not lines:
+            raise RuntimeError(f"the robot process printed nothing (exit {robot.returncode})")
+        result = json.loads(lines[-1])
+        if "error" in result:
+            raise RuntimeError(f"the robot process: {result['error']}")
         snap = session.snapshot(points=True)
-        return {
-            "source": source, "port": port, "points_ms": points, "verdict_ms": verdict, "obstacles_ms": obstacles,
+        out = latencies(result, stamps(session))
+        out.update({
+            "source": result["source"], "port": port, "trials": len(result["trials"]),
+            "trials_moving": sum(1 for _, v in result["trials"] if v > 0),
+            "mode_at_end": snap.mode.value,
             "store_points": len(snap.points) if snap.points is not None else 0,
             "frames_lost": snap.stats.frames_lost, "frames_corrupt": snap.stats.frames_corrupt,
-        }
+        })
+        return out
     finally:
-        stop.set()
+        if robot is not None and robot.poll() is None:
+            robot.kill()
+            robot.wait()
         session.stop()
         os.close(master)
         os.close(slave)
@@ -168,6 +143,9 @@ def measure(slices: int, gateway_connect) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--slices", type=int, default=200)
+    ap.add_argument("--trials", type=int, default=30, help="drive trials (an obstacle each) after the slices")
+    ap.add_argument("--no-reactions", action="store_true",
+                    help="DRIVE on the 20 Hz tick only (the session before reacting DRIVEs): a baseline")
     ap.add_argument("--gui", action="store_true")
     ap.add_argument("--backend-process", action="store_true",
                     help="with --gui: the terminal's backend in its own process (mirrorscan --backend-process)")
@@ -176,8 +154,8 @@ def main(argv=None) -> int:
     from bench.timed import TimedGateway
 
     if not args.gui:
-        with TimedGateway() as gateway:
-            result = measure(args.slices, gateway.connect)
+        with TimedGateway(drive_reactions=not args.no_reactions) as gateway:
+            result = measure(args.slices, args.trials, gateway.connect)
         print(json.dumps(result))
         return 0
 
@@ -215,7 +193,7 @@ def main(argv=None) -> int:
     def work():
         try:
             frames_before = window.frames_drawn
-            out.update(measure(args.slices, connect))
+            out.update(measure(args.slices, args.trials, connect))
             out["gui_frames_drawn"] = window.frames_drawn - frames_before
         except Exception as exc:  # reported to the parent, which says "failed: …"
             out["error"] = f"{type(exc).__name__}: {exc}"

@@ -20,8 +20,11 @@ class TimedSession(RobotSession):
     The session runs perception inside `on_bytes` right after a batch that brought slices,
     so a slice is stamped *stored* when that update starts (its points are in the store by
     then), or when `on_bytes` returns if no update ran.  Each update is stamped twice: when
-    its verdict (the corridor part the arbiter reads) is published, and when it ends (the
-    clustering and tracking behind the obstacle boxes done).
+    its verdict (the corridor part the arbiter reads) is published — the session's own stamp,
+    taken before a reacting DRIVE goes out — and when it ends (the clustering and tracking
+    behind the obstacle boxes done).  Each DRIVE sent is logged with its frame's seq and the
+    slices the verdict it was computed from included, so the robot's side of the bench can
+    tell which DRIVE on the wire first carried a slice's verdict.
     """
 
     def _bench_init(self) -> None:
@@ -29,6 +32,8 @@ class TimedSession(RobotSession):
         self.stored_at: list[float] = []            # when slice k (1-based: index k-1) was stored
         self.verdicts: list[tuple[int, float]] = []  # (slices included, verdict published)
         self.updates: list[tuple[int, float]] = []  # (slices included, end of the update)
+        self.drives_sent: list[tuple[int, float, int]] = []  # (frame seq, sent at, slices in its verdict)
+        self._bench_verdict_slices = 0               # slices in the verdict the arbiter reads
         self.perception_enabled = True              # False: ingest only (no obstacle verdicts)
         self._bench_included = 0                    # slices in the update being run
         self._bench_in_bytes = False
@@ -64,8 +69,14 @@ class TimedSession(RobotSession):
         return result
 
     def _publish_verdict(self, result):
-        super()._publish_verdict(result)
-        self.verdicts.append((self._bench_included, time.perf_counter()))
+        self._bench_verdict_slices = self._bench_included
+        super()._publish_verdict(result)   # a reacting DRIVE goes out in here
+        self.verdicts.append((self._bench_included, self._verdict_published))
+
+    def _send_drive(self, command, drive, t):
+        seq = self._encoder.seq
+        super()._send_drive(command, drive, t)
+        self.drives_sent.append((seq, time.perf_counter(), self._bench_verdict_slices))
 
 
 def instrument(session: RobotSession) -> TimedSession:
@@ -79,10 +90,12 @@ def instrument(session: RobotSession) -> TimedSession:
 class TimedGateway(Gateway):
     """A Gateway whose sessions stamp; `capacity` overrides the store size of every session."""
 
-    def __init__(self, capacity: int | None = None, perception: bool = True, **gateway_options):
+    def __init__(self, capacity: int | None = None, perception: bool = True, drive_reactions: bool = True,
+                 **gateway_options):
         super().__init__(**gateway_options)  # e.g. hub=LinkHub(), perception_period_s=1.0
         self._capacity = capacity
         self._perception = perception
+        self._drive_reactions = drive_reactions   # False: DRIVE on the 20 Hz tick only (the old way)
 
     def connect(self, uri, **kwargs):
         start = kwargs.pop("start", True)
@@ -90,6 +103,7 @@ class TimedGateway(Gateway):
             kwargs["capacity"] = self._capacity
         session = instrument(super().connect(uri, start=False, **kwargs))
         session.perception_enabled = self._perception
+        session.drive_reactions = self._drive_reactions
         if start:
             session.start()
         return session

@@ -18,7 +18,7 @@ from backend import protocol as p
 from backend.control import COMMAND_GAP_S, Mode
 from backend.links import Link, LinkState
 from backend.links.base import StreamLink
-from backend.session import DRIVE_PERIOD_S, DRIVE_REACT_GAP_S, RobotSession
+from backend.session import DRIVE_PERIOD_S, DRIVE_REACT_GAP_S, DRIVE_REACT_TURN_MRAD_S, RobotSession
 
 ROTATION_S = 0.133  # one slice a rotation, the A1 at 7.5 Hz
 WALL_MM = 3500
@@ -197,7 +197,7 @@ def test_the_rate_limit_follows_a_slow_links_baud():
 def test_keepalive_cadence_and_spacing_hold_through_reactions(seed):
     """Random obstacle slices: the 20 Hz keep-alive stays on its grid (a reaction less than the
     rate limit before a keep-alive stands in for it), no two DRIVEs closer than the rate limit,
-    and a reaction is slower, a stop or a new turn — never only faster."""
+    and a reaction is slower, a stop or a new arc — never only faster."""
     robot = Robot(seed)
     t = robot.cruise()
     start = len(robot.log)
@@ -226,7 +226,7 @@ def test_keepalive_cadence_and_spacing_hold_through_reactions(seed):
         assert (
             abs(d.speed_mm_s) < abs(before.speed_mm_s)
             or (d.speed_mm_s == 0 == d.turn_mrad_s)
-            or d.turn_mrad_s != before.turn_mrad_s
+            or abs(d.turn_mrad_s - before.turn_mrad_s) >= DRIVE_REACT_TURN_MRAD_S - 1
         )
 
 
