@@ -2,7 +2,8 @@
 
     mirrorscan                                   the terminal (GUI) on the built-in virtual robot
     mirrorscan --link serial:///dev/rfcomm0      the terminal on a real robot
-    mirrorscan --backend-process --rt-priority 20   links, perception, control in their own process
+    mirrorscan --rt-priority 20                  the backend's link threads at real-time priority
+    mirrorscan --in-process                      links, perception, control in the window's process
     mirrorscan --headless --link sim://demo --duration 20 --speed max --report /tmp/out.json
     mirrorscan calibrate --link sim://wall-near --link sim://wall-far --out rig.json   (app/calibrate.py)
 
@@ -156,11 +157,16 @@ def build_parser() -> argparse.ArgumentParser:
                           "the image type (.png, .jpg, .webp, .bmp …)")
     gui.add_argument("--quit-after", type=_quit_after, metavar="S",
                      help="close the terminal after S wall-clock seconds (with --screenshot: when to take it; default 5)")
-    gui.add_argument("--backend-process", action="store_true",
-                     help="run links, perception and control in a process of their own (backend/process.py), "
-                          "so the window's drawing does not share their interpreter (POSIX)")
+    where = gui.add_mutually_exclusive_group()
+    where.add_argument("--backend-process", action="store_true", default=None,
+                       help="run links, perception and control in a process of their own (backend/process.py), "
+                            "so the window's drawing does not share their interpreter: the default on "
+                            "Linux and macOS, unless --record or --foxglove is given")
+    where.add_argument("--in-process", action="store_true",
+                       help="run links, perception and control in the window's process (the default on "
+                            "Windows): what recording (Ctrl+R), Foxglove and the rig calibration dialog need")
     gui.add_argument("--rt-priority", type=_rt_priority, metavar="N",
-                     help="with --backend-process: run each link's I/O thread at real-time priority N "
+                     help="run each link's I/O thread in the backend process at real-time priority N "
                           "(SCHED_FIFO 1-99; needs root, CAP_SYS_NICE or ulimit -r N)")
     auto = parser.add_argument_group("autonomous driving (backend.control)")
     auto.add_argument("--autonomous", action="store_true",
@@ -209,6 +215,17 @@ def screenshot_problem(path: str) -> str | None:
     return output_problem(path)
 
 
+def backend_in_own_process(args) -> bool:
+    """Where the terminal runs its backend: in a process of its own by default where the OS can
+    pass it the sockets (POSIX), so the window's drawing never holds the interpreter lock the
+    link thread needs (docs/performance.md, "Latency"); in the window's process with
+    --in-process, for --record / --foxglove (they record from the sessions in this process),
+    for the headless run, and on Windows."""
+    if args.headless or args.in_process or args.record or args.foxglove:
+        return False
+    return bool(args.backend_process) or os.name == "posix"
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -219,12 +236,16 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error("--speed only applies to sim://, avr:// and replay:// links")
     if args.goal is not None and not args.autonomous:
         parser.error("--goal only applies with --autonomous")
-    if args.rt_priority is not None and not args.backend_process:
-        parser.error("--rt-priority only applies with --backend-process")
     if args.backend_process and (args.record or args.foxglove):
         parser.error("--record and --foxglove need the backend in the terminal's process (not --backend-process)")
-    if args.headless and args.backend_process:
-        parser.error("--backend-process is for the terminal; the headless run is a backend process already")
+    if args.headless and (args.backend_process or args.in_process):
+        parser.error(f"{'--backend-process' if args.backend_process else '--in-process'} is for the terminal; "
+                     "the headless run is a backend process already")
+    args.backend_process = backend_in_own_process(args)
+    if args.rt_priority is not None and not args.backend_process:
+        why = ("--in-process" if args.in_process else "--record / --foxglove" if args.record or args.foxglove
+               else "--headless" if args.headless else "this OS")
+        parser.error(f"--rt-priority needs the backend in its own process, and {why} keeps it in the terminal's")
     if not args.headless:
         stray = [f"--{name}" for name in ("duration", "report", "capture", "points", "autonomous", "goal")
                  if getattr(args, name)]

@@ -45,7 +45,8 @@ class RecordingControl(QtCore.QObject):
         self.local = isinstance(terminal.gateway, Gateway)
         if not self.local:
             self.action.setEnabled(False)
-            self.action.setToolTip("Recording needs the backend in this process (not --backend-process)")
+            self.action.setToolTip("Recording needs the backend in this process: start the terminal "
+                                   "with --in-process (or with --record FILE.mcap)")
         terminal.session_hooks.append(self._new_session)
 
     # -- the file ---------------------------------------------------------------------------
@@ -88,7 +89,7 @@ class RecordingControl(QtCore.QObject):
         """Start the live Foxglove server (read-only) for every robot."""
         from backend.recording import CaptureError
         if not self.local:
-            self.message.emit("error", "the Foxglove server needs the backend in this process")
+            self.message.emit("error", "the Foxglove server needs the backend in this process (--in-process)")
             return False
         try:
             publisher = self._publisher(serve=address)

@@ -346,7 +346,8 @@ class MainWindow(QtWidgets.QMainWindow):
 
         robot = self.terminal.current()
         if robot is None or not isinstance(robot.session, RobotSession):
-            why = "no robot connected" if robot is None else "not available with --backend-process"
+            why = ("no robot connected" if robot is None
+                   else "needs the backend in this process: start the terminal with --in-process")
             self.log.add(None, "info", f"calibrate rig: {why}")
             return None
         dialog = self.calibration_dialog = CalibrateDialog(robot.session, self)
@@ -554,14 +555,20 @@ def run_terminal(args) -> int:
     app = make_application()
     status = {"code": 0}
     signals = QuitSignals(lambda signum: on_quit_signal(signum))  # from here on; acted on once the loop runs
-    terminal = None
-    if getattr(args, "backend_process", False):
+    terminal, unavailable = None, None
+    if getattr(args, "backend_process", False):   # the default on POSIX (app/main.py)
         from backend.process import BackendProcess
-        terminal = Terminal(gateway=BackendProcess(rt_priority=getattr(args, "rt_priority", None)))
+        try:
+            terminal = Terminal(gateway=BackendProcess(rt_priority=getattr(args, "rt_priority", None)))
+        except LinkError as exc:   # no child to be had: the backend runs here, as --in-process
+            unavailable = str(exc)
     window = MainWindow(terminal=terminal, settings=Settings(getattr(args, "settings", None)))
     window.terminal.profile = getattr(args, "robot_profile", None)
     if terminal is not None:
-        window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid})")
+        window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid}); "
+                                     "recording and rig calibration need --in-process")
+    elif unavailable:
+        window.log.add(None, "error", f"backend process not started ({unavailable}): running it in this process")
     screenshot = getattr(args, "screenshot", None)
     quit_after = getattr(args, "quit_after", None)
     if screenshot:

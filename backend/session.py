@@ -15,9 +15,11 @@ gets its heartbeats at the right simulated times): HEARTBEAT every 200 ms; perce
 in every mode but IDLE, zero speed included, and for 0.5 s after an IDLE stop — so the robot's
 own 500 ms watchdog stops it when the gateway or the link dies. Between two of those ticks, a
 verdict that makes the command react — slower, a stop, a new block — sends its DRIVE at once,
-on the verdict's thread, before the clustering behind the obstacle boxes runs (`_react`;
-at least DRIVE_REACT_GAP_S and two frame times at the link's baud after the previous DRIVE).
-The 20 Hz stream stays the keep-alive, on its own cadence.
+on the verdict's thread, before the clustering behind the obstacle boxes runs (`_react`).
+Rate limits: a reaction comes at least one DRIVE frame's time on the wire (at the link's baud)
+after the previous DRIVE and DRIVE_REACT_GAP_S after the previous reaction; a keep-alive due
+less than DRIVE_REACT_GAP_S after a reaction is left out (the reaction said it). The 20 Hz
+stream stays the keep-alive, on its own cadence.
 
 On a `LinkHub` (one I/O thread for a fleet) the session is ticked only when `on_tick` said
 something is due, and its perception updates wait for `hub.when_idle` (no port with bytes
@@ -52,7 +54,7 @@ from backend.recording import RX, TX, CaptureWriter
 HEARTBEAT_PERIOD_S = 0.200
 DRIVE_PERIOD_S = 0.050          # 20 Hz, inside the protocol's 10–25 Hz
 DRIVE_ZERO_TAIL_S = 0.5         # keep sending the stop this long after the setpoint returns to zero
-DRIVE_REACT_GAP_S = 0.010       # a reacting DRIVE (see _react) comes at least this long after the last DRIVE
+DRIVE_REACT_GAP_S = 0.010       # reacting DRIVEs (see _react) at least this far apart, and from the next keep-alive
 DRIVE_REACT_TURN_MRAD_S = 50    # a turn this far from the last DRIVE's is a new arc (steering round something)
 PERCEPTION_PERIOD_S = 0.100     # perception runs at least this often (link clock) …
 PERCEPTION_MIN_GAP_S = 0.050    # … and on every slice batch, but not closer together than this
@@ -280,13 +282,13 @@ def _reacts(sent: DriveCommand, new: DriveCommand) -> bool:
     return new.note.startswith("blocked") and new.note != sent.note
 
 
-def _drive_airtime_s(link, frames: int) -> float:
-    """Seconds `frames` DRIVE frames take on the link's wire at its baud (10 bits a byte);
-    0 for a link without one (simulator, TCP)."""
+def _drive_airtime_s(link) -> float:
+    """Seconds a DRIVE frame takes on the link's wire at its baud (10 bits a byte); 0 for a
+    link without one (simulator, TCP): a reaction never queues behind the previous DRIVE."""
     baud = getattr(link, "baud", None)
     if not isinstance(baud, (int, float)) or baud <= 0:
         return 0.0
-    return frames * (p.PLAIN_OVERHEAD + 5) * 10.0 / baud
+    return (p.PLAIN_OVERHEAD + 5) * 10.0 / baud
 
 
 # ---------------------------------------------------------------------------------------------
@@ -375,8 +377,9 @@ class RobotSession:
         self.drive_reactions = True
         self._wire_drive: DriveCommand | None = None      # what the last DRIVE on the wire said
         self._last_drive_sent_t = -math.inf
+        self._last_reaction_t = -math.inf
         self._reaction_due: float | None = None           # a rate-limited reaction, link time
-        self._drive_gap_s = max(DRIVE_REACT_GAP_S, _drive_airtime_s(link, 2))
+        self._drive_airtime_s = _drive_airtime_s(link)   # one DRIVE frame on the wire (0: no baud)
         self._estop = False
         self._estop_sent_t = -math.inf
         self._next_heartbeat_t = 0.0
@@ -535,7 +538,7 @@ class RobotSession:
         if (self.arbiter.mode is not Mode.AUTO or self._wire_drive is None
                 or self._link_state is not LinkState.CONNECTED or self._silent):
             return
-        due = self._last_drive_sent_t + self._drive_gap_s
+        due = max(self._last_drive_sent_t + self._drive_airtime_s, self._last_reaction_t + DRIVE_REACT_GAP_S)
         if t + _TIMER_SLACK_S < due:
             self._reaction_due = due    # on_tick sends it then, unless a keep-alive came first
             self._tick_soon()
@@ -546,6 +549,7 @@ class RobotSession:
             new = self._drive
         if command is not None and _reacts(self._wire_drive, new):
             self._send_drive(command, new, t)
+            self._last_reaction_t = t
             flush = getattr(self.link, "flush_now", None)
             if flush is not None:   # on the link's own thread: out now, not after this update
                 flush()
@@ -697,7 +701,7 @@ class RobotSession:
             self._repeat_estop(t)
         if t + _TIMER_SLACK_S >= self._next_drive_t:
             self._reaction_due = None   # this DRIVE carries the newest verdict anyway
-            if t - self._last_drive_sent_t < self._drive_gap_s - _TIMER_SLACK_S:
+            if t - self._last_reaction_t < DRIVE_REACT_GAP_S - _TIMER_SLACK_S:
                 pass                    # a reaction went out just now: it stands in for this one
             elif (command := self.drive_setpoint(t)) is not None:
                 with self._lock:

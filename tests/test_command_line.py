@@ -175,3 +175,16 @@ def test_terminal_without_a_usable_display_exits_2_in_one_line(env, what, tmp_pa
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and what in lines[0] and "--headless" in lines[0], result.stderr
+
+
+@pytest.mark.parametrize("argv,own_process", [
+    ([], os.name == "posix"),                      # the default where the OS allows it
+    (["--backend-process"], True),
+    (["--in-process"], False),
+    (["--record", "run.mcap"], False),              # recording reads the sessions in this process
+    (["--foxglove", "8765"], False),
+    (["--headless", "--duration", "1"], False),
+])
+def test_where_the_backend_runs(argv, own_process, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert parse_args(argv).backend_process is own_process

@@ -168,36 +168,61 @@ def test_without_reactions_the_same_slice_waits_for_the_tick():
     assert after[0][0] == "keepalive" and after[0][1].speed_mm_s < cruising  # up to 50 ms later
 
 
-def test_a_reaction_inside_the_rate_limit_goes_out_when_the_gap_has_passed():
-    robot = Robot(2)
-    t = robot.cruise()
+def _just_after_a_keepalive(robot: Robot, t: float) -> float:
     robot.ticks_until(t)
     robot.ticks_until(robot.session._next_drive_t + 0.001)  # up to just after a keep-alive
-    last_drive_t = robot.last_drive_t
-    early = round(last_drive_t + 0.004, 6)  # 4 ms after a keep-alive
+    return robot.last_drive_t
+
+
+def test_a_reaction_right_after_a_keepalive_goes_out_at_once():
+    robot = Robot(2)  # a link without a baud rate (simulator, TCP): nothing to wait for
+    last = _just_after_a_keepalive(robot, robot.cruise())
     cruising = robot.speed
-    assert robot.rotate(early, near_mm=600) == []  # held back by the rate limit …
-    robot.ticks_until(last_drive_t + DRIVE_REACT_GAP_S + 0.0005)
-    robot.ticks_until(last_drive_t + DRIVE_REACT_GAP_S + 0.0105)
-    after = [(t_, d) for t_, _, d in robot.log if t_ > last_drive_t]
-    assert (
-        after and abs(after[0][0] - (last_drive_t + DRIVE_REACT_GAP_S)) < 1e-6
-    )  # … then sent at once
+    drives = robot.rotate(round(last + 0.002, 6), near_mm=600)
+    assert len(drives) == 1 and drives[0].speed_mm_s < cruising
+
+
+@pytest.mark.parametrize("baud", [9600, 115200])
+def test_on_a_serial_link_a_reaction_waits_for_the_keepalive_to_be_on_the_wire(baud):
+    robot = Robot(2, baud=baud)
+    airtime = (p.PLAIN_OVERHEAD + 5) * 10 / baud  # 13.5 ms at 9600 baud, 1.1 ms at 115200
+    last = _just_after_a_keepalive(robot, robot.cruise())
+    cruising = robot.speed
+    early = round(last + 0.0009, 6)
+    assert robot.rotate(early, near_mm=600) == []  # held back …
+    assert robot.session.on_tick(early) <= last + airtime + 1e-6  # … a hub would tick it then
+    robot.ticks_until(last + DRIVE_PERIOD_S - 0.001)
+    after = [(t_, d) for t_, _, d in robot.log if t_ > last]
+    assert len(after) == 1 and last + airtime <= after[0][0] < last + airtime + 0.0101  # next tick
     assert after[0][1].speed_mm_s < cruising
-    assert robot.session.on_tick(robot.next_tick) <= robot.next_tick + DRIVE_PERIOD_S
 
 
-def test_the_rate_limit_follows_a_slow_links_baud():
-    robot = Robot(3, baud=9600)  # a 13-byte DRIVE takes 13.5 ms on the wire at 9600 baud
-    assert robot.session._drive_gap_s == pytest.approx(2 * 13 * 10 / 9600)
-    assert Robot(3, baud=115200).session._drive_gap_s == DRIVE_REACT_GAP_S
+def test_reactions_are_the_gap_apart_and_the_next_keepalive_is_left_out():
+    robot = Robot(6)
+    last = _just_after_a_keepalive(robot, robot.cruise())
+    t1 = round(last + 0.015, 6)
+    first = robot.rotate(t1, near_mm=900)
+    assert len(first) == 1  # the first reaction
+    t2 = round(t1 + 0.004, 6)  # a second verdict 4 ms later, with the obstacle nearer
+    robot.link.t = t2
+    robot.session.on_bytes(robot.frames(near_mm=500), t2)
+    robot.session.update_perception(t2)
+    assert robot._take(t2, "bytes") == []  # held back by DRIVE_REACT_GAP_S …
+    robot.ticks_until(last + 2 * DRIVE_PERIOD_S + 0.001)
+    after = [(t_, source, d) for t_, source, d in robot.log if t_ > t1]
+    assert after[0][0] == pytest.approx(t1 + DRIVE_REACT_GAP_S, abs=0.0101)  # … then the next tick
+    assert after[0][2].speed_mm_s < first[0].speed_mm_s
+    # the keep-alive due at last + 50 ms is more than the gap after both: it goes out as usual
+    assert [t_ for t_, source, _ in after if source == "keepalive"][0] == pytest.approx(
+        last + DRIVE_PERIOD_S
+    )
 
 
 @pytest.mark.parametrize("seed", range(4))
 def test_keepalive_cadence_and_spacing_hold_through_reactions(seed):
-    """Random obstacle slices: the 20 Hz keep-alive stays on its grid (a reaction less than the
-    rate limit before a keep-alive stands in for it), no two DRIVEs closer than the rate limit,
-    and a reaction is slower, a stop or a new arc — never only faster."""
+    """Random obstacle slices: the 20 Hz keep-alive stays on its grid (a reaction less than
+    DRIVE_REACT_GAP_S before a keep-alive stands in for it), reactions are that far apart, and
+    a reaction is slower, a stop or a new arc — never only faster."""
     robot = Robot(seed)
     t = robot.cruise()
     start = len(robot.log)
@@ -212,13 +237,14 @@ def test_keepalive_cadence_and_spacing_hold_through_reactions(seed):
     assert len(keepalives) > 50 and np.allclose(slots, np.round(slots)), (
         "a keep-alive moved off its grid"
     )
-    sent_at = [t_ for t_, _, _ in robot.log]
+    reacted_at = [t_ for t_, source, _ in robot.log if source != "keepalive"]
     for slot in sorted(set(range(int(round(slots[-1])))) - set(np.round(slots).astype(int))):
-        due = keepalives[0] + slot * DRIVE_PERIOD_S  # skipped only where a reaction just went out
-        assert any(0 <= due - t_ < DRIVE_REACT_GAP_S for t_ in sent_at), (
+        due = keepalives[0] + slot * DRIVE_PERIOD_S  # left out only where a reaction just went out
+        assert any(0 <= due - t_ < DRIVE_REACT_GAP_S for t_ in reacted_at), (
             f"keep-alive at {due:.3f} s missing"
         )
-    assert min(np.diff(sent_at)) >= DRIVE_REACT_GAP_S - 1e-6
+    assert min(np.diff(reacted_at)) >= DRIVE_REACT_GAP_S - 1e-6
+    assert not any(0 < k - r < DRIVE_REACT_GAP_S - 1e-6 for k in keepalives for r in reacted_at)
     reactions = [(i, d) for i, (t_, source, d) in enumerate(robot.log) if source != "keepalive"]
     assert reactions, "no reaction in 30 rotations with obstacles"
     for i, d in reactions:

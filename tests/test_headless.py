@@ -178,7 +178,10 @@ def test_headless_needs_a_duration(capsys):
 
 
 @pytest.mark.parametrize("argv,what", [
-    (["--rt-priority", "20"], "only applies with --backend-process"),
+    (["--in-process", "--rt-priority", "20"], "needs the backend in its own process, and --in-process"),
+    (["--record", "run.mcap", "--rt-priority", "20"], "needs the backend in its own process, and --record"),
+    (["--in-process", "--backend-process"], "not allowed with argument"),
+    (["--headless", "--duration", "1", "--in-process"], "is for the terminal"),
     (["--backend-process", "--rt-priority", "0"], "must be 1…99, got 0"),
     (["--backend-process", "--rt-priority", "high"], "not a whole number"),
     (["--headless", "--duration", "1", "--backend-process"], "is for the terminal"),
