@@ -27,6 +27,7 @@ perception processes, so no obstacle of an earlier trial is in range — then cl
 until the robot is told ≥ 100 mm/s, then one slice showing an obstacle 0.5–0.9 m straight
 ahead. The odometry follows the DRIVEs read (closed loop: no stall). Prints one JSON line.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,10 +44,10 @@ import numpy as np
 from backend import protocol as p
 from bench.streams import capture
 
-PREFILL_S = 6.0       # robot stream fed untimed first, so the store holds two sweeps
-STREAM_S = 30.0       # then this much more of it, repeated as needed
+PREFILL_S = 6.0  # robot stream fed untimed first, so the store holds two sweeps
+STREAM_S = 30.0  # then this much more of it, repeated as needed
 TELEPORT_MM = 20_000  # each drive trial starts this far on (perception's square is ±4 m)
-MOVING_MM_S = 100     # a trial's obstacle comes once the robot is told at least this
+MOVING_MM_S = 100  # a trial's obstacle comes once the robot is told at least this
 DRIVE = int(p.MsgType.DRIVE)
 
 
@@ -134,7 +135,9 @@ class Robot:
             self.y += last[2] * dt * np.sin(self.heading)
         self.pose_t = now
         wrapped = (self.heading + np.pi) % (2 * np.pi) - np.pi
-        return p.Odometry(int(now * 1000) & 0xFFFFFFFF, int(self.x), int(self.y), int(round(wrapped * 1000)))
+        return p.Odometry(
+            int(now * 1000) & 0xFFFFFFFF, int(self.x), int(self.y), int(round(wrapped * 1000))
+        )
 
     def _next(self):
         if self.pos >= len(self.messages):
@@ -144,7 +147,7 @@ class Robot:
         return m
 
     def rotation(self, phase: str | None, near_mm: int | None = None, paced: bool = True) -> None:
-        """Everything up to the next slice (written 3 ms ahead), then the slice; timed if `phase`."""
+        """Everything up to the next slice (3 ms ahead), then the slice; timed if `phase`."""
         ahead = []
         while True:
             m = self._next()
@@ -211,8 +214,17 @@ def main(argv=None) -> int:
         trials.append((robot.slices, last[2] if last else 0))
     time.sleep(0.3)
     wire.stop.set()
-    print(json.dumps({"source": robot.source, "slices": robot.slices, "timed": robot.timed,
-                      "trials": trials, "drives": wire.drives}))
+    print(
+        json.dumps(
+            {
+                "source": robot.source,
+                "slices": robot.slices,
+                "timed": robot.timed,
+                "trials": trials,
+                "drives": wire.drives,
+            }
+        )
+    )
     return 0
 
 

@@ -1,30 +1,33 @@
 """Child process of the latency benchmark: a real serial:// session on a pty, timed per slice.
 
-    python -m bench.latency_worker --slices 200 [--gui]
+    python -m bench.latency_worker --slices 150 --trials 40 [--no-reactions] [--gui [--in-process]]
 
-Prints one JSON line: per-slice latencies in ms, measured from the moment `os.write` of a
-slice frame's last byte to the pty's master side returns, to
+Opens a pty, connects a stamping session (bench/timed.py) to its slave side, and starts the
+robot's side (bench/latency_robot.py: a process of its own, writing the virtual robot's
+uplink into the master side and reading the DRIVEs back). When the robot says ``phase drive``
+this process engages AUTO. Prints one JSON line: per-slice latencies in ms, from the robot's
+stamp right before the `os.write` of a slice frame (see bench/latency_robot.py for why before)
+to
 
-* ``points``: the session has decoded the frame and stored the slice's 3D points (on the
-  link's thread; bench/timed.py says how it is stamped);
+* ``points``: the session has decoded the frame and stored the slice's 3D points;
 * ``verdict``: the first perception update that includes the slice has published its
   verdict — the corridor part the arbiter reads (clearance, blocking columns) — with the
-  session's own schedule;
-* ``obstacles``: that update has finished (clusters, boxes, tracks: what ``verdict`` timed
-  before 2026-12-13 05:00 UTC, when the verdict was published at the end), with the
-  session's own schedule (today: right after a batch with slices, at most every 50 ms, and a
-  100 ms tick as a floor).
+  session's own schedule (right after a batch with slices, at most every 50 ms, and a 100 ms
+  tick as a floor);
+* ``obstacles``: that update has finished (clusters, boxes, tracks);
+* ``drive`` (the drive trials' obstacle slices): the robot read the last byte of the first
+  DRIVE computed from a verdict that includes the slice — matched by frame seq with the
+  session's log of DRIVEs sent; ``drive_sent`` is the session's own stamp of handing it to the
+  link, ``drive_verdict`` the verdict of those slices.
 
 With ``--gui`` the terminal's main window (app.window.MainWindow) shows the robot live on the
-GUI thread while this runs — by default the terminal embeds the backend in one process, so
-its drawing competes with the link thread for the interpreter; with ``--backend-process``
-(and ``--rt-priority N``) the backend runs in a child process, as ``mirrorscan
---backend-process`` runs it, and the stamps are fetched from there at the end.  The feeder writes the virtual robot's
-uplink frame by frame: other frames are written 3 ms ahead of each slice so that every timed
-write carries exactly one slice frame; slices come at the A1's real cadence, one per
-rotation (133 ms at 7.5 Hz, ± 5 ms), so the session's perception schedule meets the data
-rate it meets on a robot.
+GUI thread while this runs, with the backend where the terminal puts it by default — in a
+child process where the OS allows it (the stamps are fetched from there at the end) — or,
+with ``--in-process``, in this process, where its drawing competes with the link thread for
+the interpreter. ``--no-reactions`` turns the reacting DRIVE off (the command waits for the
+20 Hz tick): the baseline.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,9 +41,9 @@ import time
 import tty
 from pathlib import Path
 
-_ROOT = str(Path(__file__).resolve().parent.parent)   # so the robot process imports this tree
+_ROOT = str(Path(__file__).resolve().parent.parent)  # so the robot process imports this tree
 
-SLICES_PER_TRIAL_MAX = 14   # a drive trial: the teleport rotation, ≤ 12 clear ones, the obstacle
+SLICES_PER_TRIAL_MAX = 14  # a drive trial: the teleport rotation, ≤ 12 clear ones, the obstacle
 
 
 def stamps(session) -> dict:
@@ -64,8 +67,19 @@ def latencies(robot: dict, got: dict) -> dict:
     stored_at, verdicts, updates = got["stored_at"], got["verdicts"], got["updates"]
     if len(stored_at) < robot["slices"]:
         raise RuntimeError(f"{robot['slices']} slices written, {len(stored_at)} stored")
-    out: dict = {key: [] for key in ("points_ms", "verdict_ms", "obstacles_ms", "write_us",
-                                     "drive_verdict_ms", "drive_ms", "drive_sent_ms", "drive_slower")}
+    out: dict = {
+        key: []
+        for key in (
+            "points_ms",
+            "verdict_ms",
+            "obstacles_ms",
+            "write_us",
+            "drive_verdict_ms",
+            "drive_ms",
+            "drive_sent_ms",
+            "drive_slower",
+        )
+    }
     drive_slices = {}
     for k, before, after, phase in robot["timed"]:
         out["write_us"].append((after - before) * 1e6)
@@ -80,10 +94,13 @@ def latencies(robot: dict, got: dict) -> dict:
             done = first_after(pairs, k, stored_at[k - 1])
             if done is not None:
                 out[key].append((done - before) * 1000)
-    wire = robot["drives"]   # (t read, seq, speed, turn, mode)
+    wire = robot["drives"]  # (t read, seq, speed, turn, mode)
     for k, speed_before in robot["trials"]:
         before = drive_slices[k]
-        sent = next(((seq, t) for seq, t, included in got["drives_sent"] if included >= k and t >= before), None)
+        sent = next(
+            ((seq, t) for seq, t, included in got["drives_sent"] if included >= k and t >= before),
+            None,
+        )
         if sent is None:
             continue
         seq, t_sent = sent
@@ -91,8 +108,12 @@ def latencies(robot: dict, got: dict) -> dict:
         if read is None:
             continue
         out["drive_ms"].append((read[0] - before) * 1000)
-        out["drive_sent_ms"].append((t_sent - before) * 1000)   # the session's stamp: DRIVE handed to the OS
-        out["drive_slower"].append(bool(abs(read[2]) < abs(speed_before) or (read[2] == 0 == read[3])))
+        out["drive_sent_ms"].append(
+            (t_sent - before) * 1000
+        )  # the session's stamp: DRIVE handed to the OS
+        out["drive_slower"].append(
+            bool(abs(read[2]) < abs(speed_before) or (read[2] == 0 == read[3]))
+        )
     return out
 
 
@@ -106,9 +127,22 @@ def measure(slices: int, trials: int, gateway_connect) -> dict:
         deadline = time.monotonic() + 5
         while session.link.state.value != "connected" and time.monotonic() < deadline:
             time.sleep(0.01)
-        robot = subprocess.Popen([sys.executable, "-m", "bench.latency_robot", str(master), "--slices",
-                                  str(slices), "--trials", str(trials)], pass_fds=(master,),
-                                 stdout=subprocess.PIPE, text=True, cwd=_ROOT)
+        robot = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "bench.latency_robot",
+                str(master),
+                "--slices",
+                str(slices),
+                "--trials",
+                str(trials),
+            ],
+            pass_fds=(master,),
+            stdout=subprocess.PIPE,
+            text=True,
+            cwd=_ROOT,
+        )
         assert robot.stdout is not None
         line = robot.stdout.readline()
         if line.strip() != "phase drive":
@@ -123,13 +157,18 @@ def measure(slices: int, trials: int, gateway_connect) -> dict:
             raise RuntimeError(f"the robot process: {result['error']}")
         snap = session.snapshot(points=True)
         out = latencies(result, stamps(session))
-        out.update({
-            "source": result["source"], "port": port, "trials": len(result["trials"]),
-            "trials_moving": sum(1 for _, v in result["trials"] if v > 0),
-            "mode_at_end": snap.mode.value,
-            "store_points": len(snap.points) if snap.points is not None else 0,
-            "frames_lost": snap.stats.frames_lost, "frames_corrupt": snap.stats.frames_corrupt,
-        })
+        out.update(
+            {
+                "source": result["source"],
+                "port": port,
+                "trials": len(result["trials"]),
+                "trials_moving": sum(1 for _, v in result["trials"] if v > 0),
+                "mode_at_end": snap.mode.value,
+                "store_points": len(snap.points) if snap.points is not None else 0,
+                "frames_lost": snap.stats.frames_lost,
+                "frames_corrupt": snap.stats.frames_corrupt,
+            }
+        )
         return out
     finally:
         if robot is not None and robot.poll() is None:
@@ -143,13 +182,22 @@ def measure(slices: int, trials: int, gateway_connect) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--slices", type=int, default=200)
-    ap.add_argument("--trials", type=int, default=30, help="drive trials (an obstacle each) after the slices")
-    ap.add_argument("--no-reactions", action="store_true",
-                    help="DRIVE on the 20 Hz tick only (the session before reacting DRIVEs): a baseline")
+    ap.add_argument(
+        "--trials", type=int, default=30, help="drive trials (an obstacle each) after the slices"
+    )
+    ap.add_argument(
+        "--no-reactions",
+        action="store_true",
+        help="DRIVE on the 20 Hz tick only (the session before reacting DRIVEs): a baseline",
+    )
     ap.add_argument("--gui", action="store_true")
-    ap.add_argument("--backend-process", action="store_true",
-                    help="with --gui: the terminal's backend in its own process (mirrorscan --backend-process)")
-    ap.add_argument("--rt-priority", type=int, help="with --backend-process: as mirrorscan --rt-priority")
+    ap.add_argument(
+        "--in-process",
+        action="store_true",
+        help="with --gui: the backend in the window's process (mirrorscan --in-process); the "
+        "default is the terminal's: its own process where the OS allows it",
+    )
+    ap.add_argument("--rt-priority", type=int, help="with --gui: as mirrorscan --rt-priority")
     args = ap.parse_args(argv)
     from bench.timed import TimedGateway
 
@@ -168,11 +216,16 @@ def main(argv=None) -> int:
     app = make_application()
     settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
     settings_file.close()
-    if args.backend_process:
+    if not args.in_process and os.name == "posix":  # as app.main.backend_in_own_process
         from backend.process import BackendProcess
-        gateway = BackendProcess(gateway_factory="bench.timed:TimedGateway", rt_priority=args.rt_priority)
+
+        gateway = BackendProcess(
+            gateway_factory="bench.timed:TimedGateway",
+            rt_priority=args.rt_priority,
+            drive_reactions=not args.no_reactions,
+        )
     else:
-        gateway = TimedGateway()
+        gateway = TimedGateway(drive_reactions=not args.no_reactions)
     terminal = Terminal(gateway=gateway)
     window = MainWindow(terminal=terminal, settings=Settings(settings_file.name))
     window.persist = False
