@@ -161,10 +161,10 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--backend-process", action="store_true", default=None,
                        help="run links, perception and control in a process of their own (backend/process.py), "
                             "so the window's drawing does not share their interpreter: the default on "
-                            "Linux and macOS, unless --record or --foxglove is given")
+                            "Linux and macOS")
     where.add_argument("--in-process", action="store_true",
                        help="run links, perception and control in the window's process (the default on "
-                            "Windows): what recording (Ctrl+R), Foxglove and the rig calibration dialog need")
+                            "Windows): what the rig calibration dialog needs")
     gui.add_argument("--rt-priority", type=_rt_priority, metavar="N",
                      help="run each link's I/O thread in the backend process at real-time priority N "
                           "(SCHED_FIFO 1-99; needs root, CAP_SYS_NICE or ulimit -r N)")
@@ -219,9 +219,8 @@ def backend_in_own_process(args) -> bool:
     """Where the terminal runs its backend: in a process of its own by default where the OS can
     pass it the sockets (POSIX), so the window's drawing never holds the interpreter lock the
     link thread needs (docs/performance.md, "Latency"); in the window's process with
-    --in-process, for --record / --foxglove (they record from the sessions in this process),
-    for the headless run, and on Windows."""
-    if args.headless or args.in_process or args.record or args.foxglove:
+    --in-process, for the headless run, and on Windows."""
+    if args.headless or args.in_process:
         return False
     return bool(args.backend_process) or os.name == "posix"
 
@@ -236,15 +235,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error("--speed only applies to sim://, avr:// and replay:// links")
     if args.goal is not None and not args.autonomous:
         parser.error("--goal only applies with --autonomous")
-    if args.backend_process and (args.record or args.foxglove):
-        parser.error("--record and --foxglove need the backend in the terminal's process (not --backend-process)")
     if args.headless and (args.backend_process or args.in_process):
         parser.error(f"{'--backend-process' if args.backend_process else '--in-process'} is for the terminal; "
                      "the headless run is a backend process already")
     args.backend_process = backend_in_own_process(args)
     if args.rt_priority is not None and not args.backend_process:
-        why = ("--in-process" if args.in_process else "--record / --foxglove" if args.record or args.foxglove
-               else "--headless" if args.headless else "this OS")
+        why = "--in-process" if args.in_process else "--headless" if args.headless else "this OS"
         parser.error(f"--rt-priority needs the backend in its own process, and {why} keeps it in the terminal's")
     if not args.headless:
         stray = [f"--{name}" for name in ("duration", "report", "capture", "points", "autonomous", "goal")

@@ -566,7 +566,7 @@ def run_terminal(args) -> int:
     window.terminal.profile = getattr(args, "robot_profile", None)
     if terminal is not None:
         window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid}); "
-                                     "recording and rig calibration need --in-process")
+                                     "the rig calibration dialog needs --in-process")
     elif unavailable:
         window.log.add(None, "error", f"backend process not started ({unavailable}): running it in this process")
     screenshot = getattr(args, "screenshot", None)

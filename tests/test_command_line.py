@@ -181,8 +181,8 @@ def test_terminal_without_a_usable_display_exits_2_in_one_line(env, what, tmp_pa
     ([], os.name == "posix"),                      # the default where the OS allows it
     (["--backend-process"], True),
     (["--in-process"], False),
-    (["--record", "run.mcap"], False),              # recording reads the sessions in this process
-    (["--foxglove", "8765"], False),
+    (["--record", "run.mcap"], os.name == "posix"),  # recorded in the backend's process then
+    (["--in-process", "--foxglove", "8765"], False),
     (["--headless", "--duration", "1"], False),
 ])
 def test_where_the_backend_runs(argv, own_process, tmp_path, monkeypatch):

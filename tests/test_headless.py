@@ -179,7 +179,6 @@ def test_headless_needs_a_duration(capsys):
 
 @pytest.mark.parametrize("argv,what", [
     (["--in-process", "--rt-priority", "20"], "needs the backend in its own process, and --in-process"),
-    (["--record", "run.mcap", "--rt-priority", "20"], "needs the backend in its own process, and --record"),
     (["--in-process", "--backend-process"], "not allowed with argument"),
     (["--headless", "--duration", "1", "--in-process"], "is for the terminal"),
     (["--backend-process", "--rt-priority", "0"], "must be 1…99, got 0"),
