@@ -115,8 +115,8 @@ def run(ctx: Context) -> None:
         raise NotAvailable(f"serial link or session: {exc}") from None
     r = ctx.result
     runs = ctx.pick(1, 3)
-    slices = ctx.pick(40, 150)  # at 133 ms a slice: 5 s / 20 s a run
-    trials = ctx.pick(15, 40)  # ≤ 14 rotations each, most take 3–5: ~ 8 s / 25 s a run
+    slices = ctx.pick(40, 100)  # at 133 ms a slice: 5 s / 13 s a run
+    trials = ctx.pick(15, 30)  # ≤ 14 rotations each, most take 3–5: ~ 8 s / 16 s a run
     variants = list(VARIANTS[:2])
     try:
         gui_command([])

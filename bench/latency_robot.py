@@ -31,6 +31,7 @@ ahead. The odometry follows the DRIVEs read (closed loop: no stall). Prints one 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import random
@@ -108,7 +109,10 @@ class Robot:
         self.master = master
         self.wire = wire
         stream, self.source = capture(PREFILL_S + STREAM_S)
-        self.messages = p.decode(stream)
+        # The capture's robot had no gateway: its state says "gateway link lost" after 1 s and
+        # its ERRORs report that. This robot has one (the session), so neither goes out.
+        self.messages = [_linked(m) for m in p.decode(stream) if not isinstance(m, p.Error)]
+        self.parent = os.getppid()
         self.pos = 0
         self.encoder = p.Encoder()
         self.rng = random.Random(seed)
@@ -140,6 +144,8 @@ class Robot:
         )
 
     def _next(self):
+        if os.getppid() != self.parent:  # the worker is gone (a timeout killed it): stop too
+            raise SystemExit("latency robot: the worker is gone")
         if self.pos >= len(self.messages):
             self.pos = 0  # the stream repeats (its rotation numbers jump once: harmless)
         m = self.messages[self.pos]
@@ -169,6 +175,13 @@ class Robot:
     def teleport(self) -> None:
         self.x += TELEPORT_MM * np.cos(self.heading)
         self.y += TELEPORT_MM * np.sin(self.heading)
+
+
+def _linked(m):
+    """`m` with the "gateway link lost" state bit cleared (HEARTBEAT, TELEMETRY)."""
+    if isinstance(m, (p.Heartbeat, p.Telemetry)) and m.state & p.State.LINK_LOST:
+        return dataclasses.replace(m, state=m.state & ~int(p.State.LINK_LOST))
+    return m
 
 
 def obstacle_slice(m: p.ScanSlice, near_mm: int) -> p.ScanSlice:
