@@ -54,8 +54,8 @@ from backend.recording import RX, TX, CaptureWriter
 HEARTBEAT_PERIOD_S = 0.200
 DRIVE_PERIOD_S = 0.050          # 20 Hz, inside the protocol's 10–25 Hz
 DRIVE_ZERO_TAIL_S = 0.5         # keep sending the stop this long after the setpoint returns to zero
-DRIVE_REACT_GAP_S = 0.010       # reacting DRIVEs (see _react) at least this far apart, and from the next keep-alive
-DRIVE_REACT_TURN_MRAD_S = 50    # a turn this far from the last DRIVE's is a new arc (steering round something)
+DRIVE_REACT_GAP_S = 0.010       # reacting DRIVEs (_react) this far apart, and from the next keep-alive
+DRIVE_REACT_TURN_MRAD_S = 50    # a turn this far off the last DRIVE's is a new arc (steering round)
 PERCEPTION_PERIOD_S = 0.100     # perception runs at least this often (link clock) …
 PERCEPTION_MIN_GAP_S = 0.050    # … and on every slice batch, but not closer together than this
 ESTOP_REPEAT_S = 0.5            # ESTOP is repeated this often until the robot reports it latched
@@ -543,7 +543,8 @@ class RobotSession:
         if (self.arbiter.mode is not Mode.AUTO or self._wire_drive is None
                 or self._link_state is not LinkState.CONNECTED or self._silent):
             return
-        due = max(self._last_drive_sent_t + self._drive_airtime_s, self._last_reaction_t + DRIVE_REACT_GAP_S)
+        due = max(self._last_drive_sent_t + self._drive_airtime_s,
+                  self._last_reaction_t + DRIVE_REACT_GAP_S)
         if t + _TIMER_SLACK_S < due:
             self._reaction_due = due    # on_tick sends it then, unless a keep-alive came first
             self._tick_soon()

@@ -32,8 +32,9 @@ class TimedSession(RobotSession):
         self.stored_at: list[float] = []            # when slice k (1-based: index k-1) was stored
         self.verdicts: list[tuple[int, float]] = []  # (slices included, verdict published)
         self.updates: list[tuple[int, float]] = []  # (slices included, end of the update)
-        self.drives_sent: list[tuple[int, float, int]] = []  # (frame seq, sent at, slices in its verdict)
-        self._bench_verdict_slices = 0               # slices in the verdict the arbiter reads
+        # (frame seq, sent at, slices in the verdict it was computed from)
+        self.drives_sent: list[tuple[int, float, int]] = []
+        self._bench_verdict_slices = 0  # slices in the verdict the arbiter reads
         self.perception_enabled = True              # False: ingest only (no obstacle verdicts)
         self._bench_included = 0                    # slices in the update being run
         self._bench_in_bytes = False
@@ -90,12 +91,12 @@ def instrument(session: RobotSession) -> TimedSession:
 class TimedGateway(Gateway):
     """A Gateway whose sessions stamp; `capacity` overrides the store size of every session."""
 
-    def __init__(self, capacity: int | None = None, perception: bool = True, drive_reactions: bool = True,
-                 **gateway_options):
+    def __init__(self, capacity: int | None = None, perception: bool = True,
+                 drive_reactions: bool = True, **gateway_options):
         super().__init__(**gateway_options)  # e.g. hub=LinkHub(), perception_period_s=1.0
         self._capacity = capacity
         self._perception = perception
-        self._drive_reactions = drive_reactions   # False: DRIVE on the 20 Hz tick only (the old way)
+        self._drive_reactions = drive_reactions  # False: DRIVE on the 20 Hz tick only (the old way)
 
     def connect(self, uri, **kwargs):
         start = kwargs.pop("start", True)
