@@ -113,7 +113,8 @@ def _links_epilog() -> str:
     width = max(len(t.example) for t in SCHEMES.values())
     lines = [f"  {t.example:<{width}}  {t.what}" for t in SCHEMES.values()]
     return "\n".join(["link types (--link URI; options in the query, e.g. sim://demo?seed=2; docs/links.md):",
-                      *lines, "  a bare /dev/… or COMn is a serial port"])
+                      *lines, "  a bare /dev/… or COMn is a serial port",
+                      f"  {'zenoh://HOST:PORT/FLEET':<{width}}  the robots of a fleet on Zenoh (docs/fleet.md)"])
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -242,6 +243,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     if args.rt_priority is not None and not args.backend_process:
         why = "--in-process" if args.in_process else "--headless" if args.headless else "this OS"
         parser.error(f"--rt-priority needs the backend in its own process, and {why} keeps it in the terminal's")
+    if args.headless and scheme.startswith("zenoh"):
+        parser.error("--headless runs one robot's pipeline; a fleet's robots are served by mirrorscan-gateway")
     if not args.headless:
         stray = [f"--{name}" for name in ("duration", "report", "capture", "points", "autonomous", "goal")
                  if getattr(args, name)]
@@ -272,6 +275,13 @@ def link_problem(args) -> str | None:
     from backend.headless import UsageError, link_options
     from backend.links import LinkError, open_link
 
+    if scheme_of(args.link or "").startswith("zenoh"):  # a fleet (backend/fleet, docs/fleet.md)
+        from backend.fleet.client import parse_uri
+        try:
+            parse_uri(args.link)
+        except LinkError as exc:
+            return str(exc)
+        return None
     try:
         open_link(args.link or DEFAULT_URI, **link_options(args)).close()
     except (LinkError, UsageError) as exc:
@@ -281,6 +291,10 @@ def link_problem(args) -> str | None:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["pair"]:  # mirrorscan pair …: keys over USB (docs/security.md)
+        from app.pair import main as pair_main
+
+        return pair_main(argv[1:])
     if argv[:1] == ["calibrate"]:  # the rig's calibration: its own arguments (app/calibrate.py)
         from app.calibrate import main as calibrate_main
 

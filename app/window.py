@@ -26,10 +26,12 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from app.frames import LUTS, FrameSettings
 from app.gamepad import GamepadPoller, open_reader
+from app.link_keys import LinkKeysControl
 from app.quit_signals import QuitSignals
 from app.recording_control import RecordingControl
 from app.settings import Settings
 from app.terminal import Terminal
+from backend.keystore import KeyStore
 from backend.links import DEFAULT_URI, LinkError, LinkState
 from backend.links.discovery import list_ports
 from backend.protocol import ErrorCode, ScanConfig
@@ -40,7 +42,7 @@ from widgets.event_log import EventLog
 from widgets.event_words import describe
 from widgets.scan_panel import ScanWindowPanel
 from widgets.status import ElidedLabel, fix_size, show_status
-from widgets.telemetry_panel import TelemetryPanel
+from widgets.telemetry_panel import TelemetryPanel, security_text
 from widgets.topview import TopView
 from widgets.view3d import View3D
 
@@ -118,7 +120,7 @@ def colour_legend(color_by: str, settings: FrameSettings) -> tuple[np.ndarray, s
 
 class MainWindow(QtWidgets.QMainWindow):
     def __init__(self, terminal: Terminal | None = None, settings: Settings | None = None,
-                 gamepad_reader=open_reader):
+                 gamepad_reader=open_reader, keys: KeyStore | None = None):
         super().__init__()
         self.setWindowTitle("mirrorscan terminal")
         self.terminal = terminal or Terminal(parent=self)
@@ -191,6 +193,10 @@ class MainWindow(QtWidgets.QMainWindow):
         view_menu.addAction("Reset layout", self._default_layout)
         robot_menu = self.menuBar().addMenu("&Robot")
         self.calibrate_action = robot_menu.addAction("Calibrate rig…", self.open_calibration)
+        self.link_keys = LinkKeysControl(self.terminal, keys or KeyStore(), self.settings, parent=self,
+                                         ports=lambda: [p.device for p in list_ports(include_sim=False)])
+        robot_menu.addAction(self.link_keys.action)
+        self.link_keys.message.connect(lambda kind, text: self.log.add(None, kind, text))
 
         self.mode_status = QtWidgets.QLabel("IDLE")
         fix_size(self.mode_status, "MANUAL", pad_x=8, pad_y=2)  # its style: padding 2px 8px
@@ -251,6 +257,9 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def refresh_ports(self) -> None:
         choices = [(p.uri, p.description) for p in list_ports()]
+        fleet = getattr(self.terminal.gateway, "discovered_uris", None)  # a fleet terminal (backend/fleet)
+        if fleet is not None:
+            choices = [(uri, "fleet robot") for uri in fleet()] + choices
         known = {uri for uri, _ in choices}
         recent = [(uri, "recent") for uri in self.settings.recent_links() if uri not in known]
         self.connection.set_choices(recent + choices if recent else choices)
@@ -436,7 +445,8 @@ class MainWindow(QtWidgets.QMainWindow):
         snap = frame.snapshot
         style, text = link_text(snap.link_state, snap.since_last_frame_s, snap.link_detail)
         self.connection.show_state(style, text)
-        show_status(self.link_status, f"{snap.name}: {text}")
+        warn = "" if snap.stats.link_secured else "⚠ link not secured · "  # prominently (docs/security.md)
+        show_status(self.link_status, f"{snap.name}: {warn}{text}")
         self._show_config(frame.robot, snap)
         if snap.t > self._mode_event_t:  # never an older mode over one a transition showed (a
             # snapshot of the same link instant may predate it: the clock steps in 10 ms)
@@ -465,6 +475,7 @@ class MainWindow(QtWidgets.QMainWindow):
         s = snap.stats
         values = {
             "link": f"{snap.name} — {snap.link_state.value}",
+            "security": security_text(s.link_secured, s.link_accepted, s.link_refused, s.robot_refused),
             "samples": f"{s.samples_per_s:,.0f}",
             "lidar": f"{s.lidar_mode} · {s.lidar_samples_per_s:,.0f} samples/s" if s.lidar_mode else "—",
             "slices": f"{s.slices_per_s:.1f}",
@@ -556,7 +567,12 @@ def run_terminal(args) -> int:
     status = {"code": 0}
     signals = QuitSignals(lambda signum: on_quit_signal(signum))  # from here on; acted on once the loop runs
     terminal, unavailable = None, None
-    if getattr(args, "backend_process", False):   # the default on POSIX (app/main.py)
+    link = getattr(args, "link", None) or DEFAULT_URI
+    fleet = link.startswith("zenoh")  # robots of a fleet on Zenoh (backend/fleet, docs/fleet.md)
+    if fleet:
+        from backend.fleet.client import FleetClient
+        terminal = Terminal(gateway=FleetClient(link))
+    elif getattr(args, "backend_process", False):   # the default on POSIX (app/main.py)
         from backend.process import BackendProcess
         try:
             terminal = Terminal(gateway=BackendProcess(rt_priority=getattr(args, "rt_priority", None)))
@@ -564,7 +580,11 @@ def run_terminal(args) -> int:
             unavailable = str(exc)
     window = MainWindow(terminal=terminal, settings=Settings(getattr(args, "settings", None)))
     window.terminal.profile = getattr(args, "robot_profile", None)
-    if terminal is not None:
+    if fleet:
+        found = terminal.gateway.robot_uris()
+        window.log.add(None, "info" if found else "error", f"fleet {terminal.gateway.fleet}: "
+                       f"{len(found)} robots found{'' if found else ' (is a gateway up?)'}")
+    elif terminal is not None:
         window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid}); "
                                      "the rig calibration dialog needs --in-process")
     elif unavailable:
@@ -582,7 +602,8 @@ def run_terminal(args) -> int:
     if getattr(args, "record", None):
         window.recording.start(args.record)
     options = {k: getattr(args, k) for k in ("seed", "speed", "scene") if getattr(args, k, None) is not None}
-    window.connect_robot(getattr(args, "link", None) or DEFAULT_URI, **options)
+    for uri in found if fleet else [link]:
+        window.connect_robot(uri, **options)
 
     def finish():
         if screenshot:

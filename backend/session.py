@@ -44,7 +44,7 @@ from backend import protocol as p
 from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
 from backend.geometry import MoveDirection, Mount, to_odom
 from backend.perception import Perception, PerceptionResult, with_planar
-from backend.links import Link, LinkState
+from backend.links import Link, LinkError, LinkState
 from backend.links.base import StreamLink
 from backend.loss_bursts import LossBurstDetector
 from backend.points import KIND_MIRRORED, PointBuffer, PointSet, Scan
@@ -73,6 +73,7 @@ _Q6 = math.pi / (180.0 * 64.0)  # 1/64 degree → radians
 _Q6_F32 = np.float32(_Q6)
 _MM_F32 = np.float32(0.001)
 _U32_LE = np.dtype("<u4")
+SECURE_SPACING_S = 0.010        # SECURE frames this far apart: the MCU opens one at a time (docs/security.md)
 _TIMER_SLACK_S = 1e-6           # link clocks advance in float steps of 0.01: 0.6 may be 0.59999…
 # Bytes a plain SCAN_SLICE frame costs besides its samples: framing (8) + slice header (10).
 _SLICE_FRAME_OVERHEAD = p.PLAIN_OVERHEAD + p.ScanSlice._HEADER.size
@@ -170,6 +171,10 @@ class SessionStats:
     since_last_frame_s: float = math.inf
     lidar_mode: str = ""             # the scan mode of a link that reads a LIDAR itself (rplidar://)
     lidar_samples_per_s: float = 0.0  # the samples per second that link decodes
+    link_secured: bool = False       # the robot is paired: "link not secured" otherwise
+    link_accepted: int = 0           # authenticated frames from the robot
+    link_refused: dict = field(default_factory=dict)  # frames refused, by reason (security.REASONS)
+    robot_refused: dict = field(default_factory=dict)  # the robot's own count of our frames it refused (LINK_SECURITY)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -303,7 +308,7 @@ class RobotSession:
                  capacity: int = DEFAULT_CAPACITY, *, hub=None,
                  perception_period_s: float = PERCEPTION_PERIOD_S,
                  perception_idle_period_s: float | None = None, profile: RobotProfile | None = None,
-                 default_profile: RobotProfile | None = None):
+                 default_profile: RobotProfile | None = None, keys=None, refuse_unsecured: bool = False):
         """`hub`: a `backend.links.hub.LinkHub` to start the link on instead of its own thread.
         `perception_period_s`: perception runs at least this often, and on new slices at most
         twice per period (default 0.1 s: 10–20 Hz); a fleet gateway may take e.g. 1 s.
@@ -315,7 +320,11 @@ class RobotSession:
         so they never sit in front of another robot's bytes.
         `profile`: the robot's size, rig, limits and clearance; else the link's own (the
         simulator's scene), else `default_profile` (the terminal's settings), else the demo
-        robot's. `mount` overrides its rig."""
+        robot's. `mount` overrides its rig.
+        `keys`: a `backend.keystore.KeyStore`; if it holds a key for this robot (by name) the
+        link is secured (docs/security.md): commands sealed, uplink opened, plain frames of a
+        keyed robot refused (scans excepted: the firmware sends them plain).
+        `refuse_unsecured`: `start()` refuses a robot without a key (LinkError, one line)."""
         if not perception_period_s > 0:
             raise ValueError("perception_period_s must be positive")
         if perception_idle_period_s is not None and not perception_idle_period_s > 0:
@@ -338,7 +347,11 @@ class RobotSession:
 
         self._new_mount: Mount | None = None   # set_mount() → switched on the link thread
         self._new_profile: RobotProfile | None = None   # set_profile() → likewise
-        self._decoder = p.Decoder()
+        self.link_security = keys.endpoint(self.name) if keys is not None else None
+        self.refuse_unsecured = refuse_unsecured
+        self._secure_queue: collections.deque = collections.deque()  # commands waiting for SECURE_SPACING_S
+        self._secure_next_t = -math.inf
+        self._decoder = p.Decoder(open_secure=self.link_security.open if self.link_security else None)
         # a port another program also reads loses frames in bursts (serial, tcp bridges)
         self._loss_bursts = LossBurstDetector() if isinstance(link, StreamLink) else None
         self._encoder = p.Encoder()
@@ -356,6 +369,7 @@ class RobotSession:
         self._pose = (0.0, 0.0, 0.0)
         self._alpha_move = MoveDirection()  # the servo's last move, for a calibrated dead-band
         self._telemetry: p.Telemetry | None = None
+        self._robot_link: p.LinkSecurity | None = None   # the robot's counts of the downlink
         self._robot_state = 0
         self._config_applied: p.ScanConfig | None = None
         self._config_applied_id: int | None = None
@@ -416,6 +430,7 @@ class RobotSession:
             p.ConfigApplied: self._on_config_applied,
             p.Heartbeat: self._on_heartbeat,
             p.Telemetry: self._on_telemetry,
+            p.LinkSecurity: self._on_link_security,
             p.Odometry: self._on_odometry,
             p.Error: self._on_error,
         }
@@ -423,6 +438,9 @@ class RobotSession:
     # -- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
         """Open the link and start its thread, or put it on the hub (LinkError if it cannot be opened)."""
+        if self.refuse_unsecured and self.link_security is None:
+            raise LinkError(f"refused: {self.name} is not paired (link not secured); pair it "
+                            f"(Robot → Link keys…, or mirrorscan pair) or allow unsecured robots")
         if self.hub is not None:
             self.link.start(self, hub=self.hub)
         else:
@@ -616,6 +634,11 @@ class RobotSession:
         self._now = t
         self._switch_mount()
         messages = self._decoder.feed(data)
+        if self.link_security is not None:  # a keyed robot: its plain frames are not its own
+            kept = [m for m, s in zip(messages, self._decoder.secured) if s or isinstance(m, (p.ScanSlice, p.PlanarScan))]
+            for _ in range(len(messages) - len(kept)):
+                self.link_security.reject_unsecured()
+            messages = kept
         if self._decoder.gaps and self._loss_bursts is not None:
             self._on_gaps(self._decoder.gaps, t)
         if not messages:
@@ -697,6 +720,7 @@ class RobotSession:
         (a `LinkHub` ticks the session then instead of every period; a link thread ignores it)."""
         self._now = t
         self._switch_mount()
+        self._send_spaced(t)
         if t + _TIMER_SLACK_S >= self._next_perception_t:  # the floor, when no slices come
             if self.hub is not None:
                 self._next_perception_t = math.inf  # until the deferred update has run
@@ -732,6 +756,8 @@ class RobotSession:
         due = min(self._next_heartbeat_t, self._next_drive_t, self._next_perception_t)
         if self._reaction_due is not None:
             due = min(due, self._reaction_due)
+        if self._secure_queue:
+            due = min(due, self._secure_next_t)
         retry = self._config_retry
         if retry is not None:
             due = min(due, retry[2] + CONFIG_RETRY_S)
@@ -888,6 +914,10 @@ class RobotSession:
             self._telemetry = m
         self._set_robot_state(m.state, t)
 
+    def _on_link_security(self, m: p.LinkSecurity, t: float) -> None:
+        with self._lock:
+            self._robot_link = m
+
     def _on_odometry(self, m: p.Odometry, t: float) -> None:
         self._pose = (m.x_mm / 1000.0, m.y_mm / 1000.0, m.heading_mrad / 1000.0)
         last, self._odometry = self._odometry, m
@@ -991,11 +1021,36 @@ class RobotSession:
     # -- output -----------------------------------------------------------------------------
     def _send(self, message) -> None:
         with self._send_lock:
-            frame = self._encoder.encode(message)
-            self.link.write(frame)
-            capture = self._capture
-            if capture is not None and not capture.write(TX, self.link.clock(), frame):
-                self._capture_failed(capture)
+            queued = False
+            if self.link_security is not None:  # SECURE frames spaced (docs/security.md "Spacing")
+                now = self.link.clock()
+                if (self._secure_queue or now < self._secure_next_t) and not isinstance(message, p.EStop):
+                    if isinstance(message, (p.Drive, p.Heartbeat)):  # the newest one only: never a stale DRIVE
+                        kept = [m for m in self._secure_queue if type(m) is not type(message)]
+                        self._secure_queue = collections.deque(kept)
+                    self._secure_queue.append(message)  # a tick at _secure_next_t sends it
+                    queued = True
+                else:
+                    self._secure_next_t = now + SECURE_SPACING_S
+            if not queued:
+                self._write(message)
+                return
+        self._tick_soon()  # a sleeping link learns the new due time
+
+    def _send_spaced(self, t: float) -> None:
+        with self._send_lock:
+            if self._secure_queue and t + _TIMER_SLACK_S >= self._secure_next_t:
+                self._secure_next_t = t + SECURE_SPACING_S
+                self._write(self._secure_queue.popleft())
+
+    def _write(self, message) -> None:  # under _send_lock
+        if self.link_security is not None:
+            message = self.link_security.seal(message, self._encoder.seq)
+        frame = self._encoder.encode(message)
+        self.link.write(frame)
+        capture = self._capture
+        if capture is not None and not capture.write(TX, self.link.clock(), frame):
+            self._capture_failed(capture)
 
     def _event(self, kind: str, text: str, t: float | None = None, **data) -> None:
         self.events.publish(Event(self.link.clock() if t is None else t, kind, text, data))
@@ -1007,6 +1062,7 @@ class RobotSession:
             latency = np.array(self._latency_ms, dtype=float)
             verdict = np.array(self._verdict_ms, dtype=float)
             rate = list(self._rate)
+            robot_link = self._robot_link
         p50, p99 = np.percentile(latency, [50, 99]) if len(latency) else (0.0, 0.0)
         v50, v99 = np.percentile(verdict, [50, 99]) if len(verdict) else (0.0, 0.0)
         now = self._now
@@ -1031,6 +1087,12 @@ class RobotSession:
             loss_bursts=0 if self._loss_bursts is None else self._loss_bursts.bursts,
             since_last_frame_s=math.inf if last is None else max(0.0, now - last),
             lidar_mode=lidar.mode if lidar else "", lidar_samples_per_s=lidar.samples_per_s if lidar else 0.0,
+            link_secured=self.link_security is not None,
+            link_accepted=self.link_security.stats.accepted if self.link_security else 0,
+            link_refused={k: v for k, v in self.link_security.stats.as_dict().items() if k != "accepted"}
+            if self.link_security else {},
+            robot_refused={} if robot_link is None else {
+                k: getattr(robot_link, k) for k in ("bad_tag", "replayed", "too_old", "unsecured")},
         )
 
     @property

@@ -2,7 +2,8 @@
 
     sim://demo                      the demo room (default)
     sim:///path/to/scene.json       any scene file (sim://relative/scene.json works too)
-    options: seed=N (default 0), speed=X (1 = real time, 20 = 20x, "max" or 0 = as fast as
+    options: key=<64 hex digits> (and epoch=N): the robot is paired with that link key
+             (docs/security.md); seed=N (default 0), speed=X (1 = real time, 20 = 20x, "max" or 0 = as fast as
              the machine goes), autostart=0|1 (0: the simulated clock waits for `resume()`),
              rig_errors=typical|none (the rig's error preset, backend/sim/rig_errors.py)
 
@@ -106,8 +107,10 @@ class SimLink(Link):
         scene = load_scene_option(scene_ref)
         if "rig_errors" in options:  # a real rig's errors on the virtual one (backend/sim/rig_errors.py)
             scene = with_rig_errors(scene, options["rig_errors"])
+        from backend.security import parse_key_options
         from backend.sim import VirtualRobot
-        robot = VirtualRobot(scene, seed=seed)
+        key, epoch = parse_key_options(options)  # key=<64 hex>: the robot's EEPROM holds it
+        robot = VirtualRobot(scene, seed=seed, key=key, epoch=epoch)
         name = Path(scene_ref).stem if scene_ref != "demo" else "demo"
         return cls(uri, robot, name, speed=speed, autostart=autostart)
 
