@@ -490,3 +490,31 @@ def test_tls_endpoints_with_the_fleet_ca(gateways, tmp_path):
         session.arbiter.estop(0.0, reason="over TLS")
         assert wait_until(lambda: session.snapshot(points=False).mode.name == "ESTOP", 10.0)
         assert not stranger.robots() and not list(stranger.zenoh.info.peers_zid())
+
+
+def test_a_keyed_fleet_robot_gets_the_key_store_and_is_never_served_unsecured(tmp_path):
+    """`key = FILE` names a key store (as `mirrorscan pair` writes it); a store without the
+    robot's key means the gateway does not serve that robot rather than serve it unsecured."""
+    from backend.fleet.gateway import FleetGateway
+    from backend.gateway import Gateway
+    from backend.keystore import KeyStore
+
+    store = tmp_path / "link-keys.json"
+    KeyStore(store).store("other-robot", bytes(range(32)))
+    path = tmp_path / "fleet.toml"
+    path.write_text('fleet = "f"\nlisten = ["tcp/127.0.0.1:0"]\n'
+                    f'[[robot]]\nname = "r"\nlink = "sim://demo"\nkey = "{store}"\n')
+    seen = []
+
+    class Recording(Gateway):
+        def connect(self, uri, **options):
+            seen.append(options)
+            return super().connect(uri, **options)
+
+    fleet = FleetGateway(FleetConfig.load(path), Recording())
+    try:
+        assert "r" not in fleet.served and "r" in fleet._waiting
+        assert isinstance(seen[0]["keys"], KeyStore) and seen[0]["keys"].path == store
+        assert seen[0]["refuse_unsecured"] is True
+    finally:
+        fleet.close()

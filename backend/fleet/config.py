@@ -22,7 +22,6 @@ are explicit. A problem is one line (FleetConfigError) naming the file and the f
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import socket
 import tomllib
@@ -203,12 +202,9 @@ def _robot(entry, base: Path, where: str) -> RobotEntry:
             raise FleetConfigError(f"{where} ({name}): {exc}") from None
     key = None
     if entry.get("key") is not None:
+        # a key store file (backend.keystore, as `mirrorscan pair` writes it) holding this
+        # robot's key under its name; the gateway then refuses to serve it unsecured
         key = (base / str(entry["key"])).resolve()
-        if importlib.util.find_spec("backend.keystore") is None:
-            # Never serve a robot unsecured that its entry says is secured.
-            raise FleetConfigError(
-                f"{where} ({name}): key: this build has no secure link key store"
-            )
         if not key.is_file():
             raise FleetConfigError(f"{where} ({name}): key: no such file {str(key)!r}")
     return RobotEntry(name, link, profile, key)

@@ -271,7 +271,11 @@ class FleetGateway:
 
     # -- robots ------------------------------------------------------------------------------
     def _open(self, entry: RobotEntry) -> None:
-        options: dict[str, Any] = {"key": str(entry.key)} if entry.key is not None else {}
+        options: dict[str, Any] = {}
+        if entry.key is not None:   # a keyed robot: sealed commands, never served unsecured
+            from backend.keystore import KeyStore
+
+            options = {"keys": KeyStore(entry.key), "refuse_unsecured": True}
         try:
             session = self.gateway.connect(
                 entry.link, name=entry.name, profile=entry.profile, **options
