@@ -14,7 +14,7 @@
     name = "rover-1"                    # one key chunk (backend.fleet.keys)
     link = "sim://demo?seed=1"          # any link URI (docs/links.md)
     profile = "rover.toml"              # optional robot profile (docs/perception-control.md)
-    key = "keys/rover-1.key"            # optional: the robot's link key (secure link)
+    key = "link-keys.json"              # optional: a key store with its link key (secure link)
 
 Zenoh's multicast scouting is off unless the Zenoh config turns it on: a fleet's endpoints
 are explicit. A problem is one line (FleetConfigError) naming the file and the field.
