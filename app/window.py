@@ -358,7 +358,8 @@ class MainWindow(QtWidgets.QMainWindow):
 
         robot = self.terminal.current()
         if robot is None or not isinstance(robot.session, RobotSession):
-            why = "no robot connected" if robot is None else "not available with --backend-process"
+            why = ("no robot connected" if robot is None
+                   else "needs the backend in this process: start the terminal with --in-process")
             self.log.add(None, "info", f"calibrate rig: {why}")
             return None
         dialog = self.calibration_dialog = CalibrateDialog(robot.session, self)
@@ -573,7 +574,7 @@ def run_terminal(options: TerminalOptions) -> int:
     app = make_application()
     status = {"code": 0}
     signals = QuitSignals(lambda signum: on_quit_signal(signum))  # from here on; acted on once the loop runs
-    terminal = None
+    terminal, unavailable = None, None
     link = options.link.uri
     fleet = link.startswith("zenoh")  # robots of a fleet on Zenoh (backend/fleet, docs/fleet.md)
     found: list = []
@@ -581,10 +582,12 @@ def run_terminal(options: TerminalOptions) -> int:
         from backend.fleet.client import FleetClient
         fleet_client = FleetClient(link)
         terminal = Terminal(gateway=fleet_client)
-    elif options.backend_process:
+    elif options.backend_process:   # the default on POSIX (app/main.py)
         from backend.process import BackendProcess
-        backend = BackendProcess(rt_priority=options.rt_priority)
-        terminal = Terminal(gateway=backend)
+        try:
+            terminal = Terminal(gateway=BackendProcess(rt_priority=options.rt_priority))
+        except LinkError as exc:   # no child to be had: the backend runs here, as --in-process
+            unavailable = str(exc)
     window = MainWindow(terminal=terminal, settings=Settings())
     window.terminal.profile = options.profile
     if fleet:
@@ -592,7 +595,10 @@ def run_terminal(options: TerminalOptions) -> int:
         window.log.add(None, "info" if found else "error", f"fleet {fleet_client.fleet}: "
                        f"{len(found)} robots found{'' if found else ' (is a gateway up?)'}")
     elif terminal is not None:
-        window.log.add(None, "info", f"backend in its own process (pid {backend.pid})")
+        window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid}); "
+                                     "the rig calibration dialog needs --in-process")
+    elif unavailable:
+        window.log.add(None, "error", f"backend process not started ({unavailable}): running it in this process")
     screenshot, quit_after = options.screenshot, options.quit_after
     if screenshot:
         window.resize(*DEFAULT_SIZE)  # docs show the default layout, not the last session's

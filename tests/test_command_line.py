@@ -194,3 +194,16 @@ def test_typed_options_pass_each_link_only_the_options_it_takes():
     assert (run.uri, run.duration, run.link_options, run.autonomous) == ("sim://demo", 2.0, {"seed": 1}, False)
     window = terminal_options(parse_args(["--quit-after", "3", "--backend-process"]))
     assert (window.quit_after, window.backend_process, window.link.uri) == (3.0, True, "sim://demo")
+
+
+@pytest.mark.parametrize("argv,own_process", [
+    ([], os.name == "posix"),                      # the default where the OS allows it
+    (["--backend-process"], True),
+    (["--in-process"], False),
+    (["--record", "run.mcap"], os.name == "posix"),  # recorded in the backend's process then
+    (["--in-process", "--foxglove", "8765"], False),
+    (["--headless", "--duration", "1"], False),
+])
+def test_where_the_backend_runs(argv, own_process, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert parse_args(argv).backend_process is own_process
