@@ -6,6 +6,16 @@ import pytest
 from avrsupport import firmware_elf, sketch_elf  # noqa: F401  (fixtures for every module)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Load (or fail to load) the reconstruction kernels before any test runs: otherwise the
+    background loader thread starts inside whichever test reconstructs first, and the tests
+    that check a run leaves no thread behind would see it (backend/reconstruct_kernel.py)."""
+    from backend import reconstruct_kernel
+
+    reconstruct_kernel.load(timeout=120)
+
+
 @pytest.fixture
 def emulator():
     """Start `python -m backend.sim.rplidar_emu`; yield (process, pty path); stop it."""
