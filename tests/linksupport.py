@@ -1,13 +1,18 @@
 """Test helpers for links: a sink that records what a link delivers, a pty you can close, and
-a virtual robot behind a pty (a serial robot in another thread, on its own clock)."""
+a virtual robot behind a pty (a serial robot in another thread, on its own clock), and
+`LinkScript`, a scripted gateway on a link (tests/test_conformance*.py)."""
 from __future__ import annotations
 
+import heapq
+import itertools
+import math
 import os
 import select
 import threading
 import time
 
-from backend.links import LinkState
+from backend import protocol as wire
+from backend.links import LinkState, open_link
 
 
 class CollectingSink:
@@ -185,3 +190,79 @@ class PtyRobot:
         for p in (self.path, self.path + ".tmp"):
             if os.path.lexists(p):
                 os.unlink(p)
+
+
+class LinkScript:
+    """A test-side script on a link, in the gateway's place: sends at link-clock times (from the
+    link's own tick, so simulated time and the script agree) and logs (t, message) received."""
+
+    def __init__(self, uri: str):
+        self.link = open_link(uri, speed="max")
+        self.encoder = wire.Encoder()
+        self.decoder = wire.Decoder()
+        self.log: list[tuple[float, object]] = []
+        self.states: list[LinkState] = []
+        self._script: list = []
+        self._order = itertools.count()
+
+    # -- script
+    def at(self, t: float, *messages) -> None:
+        """Send `messages` when the link clock reaches t (encoded then, so `seq` runs in order)."""
+        heapq.heappush(self._script, (t, next(self._order), messages))
+
+    def at_call(self, t: float, make) -> None:
+        """At t, send what make(self) returns (a message, a list of them, raw bytes, or None)."""
+        heapq.heappush(self._script, (t, next(self._order), make))
+
+    def at_raw(self, t: float, data: bytes) -> None:
+        """Send raw bytes (garbage, hand-made frames) when the link clock reaches t."""
+        heapq.heappush(self._script, (t, next(self._order), data))
+
+    def every(self, start: float, stop: float, period: float, make) -> float | None:
+        """Send make(t) every `period` from `start` to before `stop`; returns the last time."""
+        times = [start + i * period for i in range(math.ceil((stop - start) / period - 1e-9))]
+        for t in times:
+            self.at(t, make(t))
+        return times[-1] if times else None
+
+    def heartbeats(self, start: float, stop: float) -> None:
+        self.every(start, stop, 0.2, lambda t: wire.Heartbeat(int(t * 1000), 0))
+
+    def run(self, duration: float, timeout: float = 180) -> LinkScript:
+        self.link.stop_at = self.link.clock() + duration
+        self.link.start(self)
+        try:
+            assert self.link.wait(timeout=timeout), "link did not reach its end time"
+        finally:
+            self.link.close()
+        return self
+
+    # -- sink (link thread)
+    def on_bytes(self, data: bytes, t: float) -> None:
+        self.log += [(t, m) for m in self.decoder.feed(data)]
+
+    def on_tick(self, t: float) -> None:
+        while self._script and self._script[0][0] <= t:
+            _, _, what = heapq.heappop(self._script)
+            if callable(what):
+                what = what(self)
+                if what is None:
+                    what = ()
+                elif not isinstance(what, (bytes, list, tuple)):  # one message
+                    what = (what,)
+            raw = what if isinstance(what, bytes) else b"".join(self.encoder.encode(m) for m in what)
+            if raw:
+                self.link.write(raw)
+
+    def on_link_state(self, state: LinkState, detail: str) -> None:
+        self.states.append(state)
+
+    # -- queries
+    def of(self, cls, t0: float = 0.0, t1: float = float("inf")) -> list:
+        return [m for t, m in self.log if isinstance(m, cls) and t0 <= t < t1]
+
+    def timed(self, cls) -> list[tuple[float, object]]:
+        return [(t, m) for t, m in self.log if isinstance(m, cls)]
+
+    def errors(self, code: int) -> list[tuple[float, wire.Error]]:
+        return [(t, m) for t, m in self.timed(wire.Error) if m.code == code]

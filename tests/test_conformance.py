@@ -14,15 +14,11 @@ repeat (CONFIG_SET until acknowledged, DRIVE at 10 Hz, HEARTBEAT at 5 Hz).
 """
 from __future__ import annotations
 
-import heapq
-import itertools
-import math
-
 import pytest
 from avrsupport import firmware_elf  # noqa: F401  (fixture)
+from linksupport import LinkScript
 
 from backend import protocol as wire
-from backend.links import LinkState, open_link
 from backend.protocol import ErrorCode, ScanConfig, State
 
 
@@ -32,79 +28,6 @@ def robot_uri(request):
         return "sim://demo?seed=1"
     elf = request.getfixturevalue("firmware_elf")
     return f"avr://{elf}?seed=1"
-
-
-class LinkScript:
-    """A test-side script on a link, in the gateway's place: sends at link-clock times (from the
-    link's own tick, so simulated time and the script agree) and logs (t, message) received."""
-
-    def __init__(self, uri: str):
-        self.link = open_link(uri, speed="max")
-        self.encoder = wire.Encoder()
-        self.decoder = wire.Decoder()
-        self.log: list[tuple[float, object]] = []
-        self.states: list[LinkState] = []
-        self._script: list = []
-        self._order = itertools.count()
-
-    # -- script
-    def at(self, t: float, *messages) -> None:
-        """Send `messages` when the link clock reaches t (encoded then, so `seq` runs in order)."""
-        heapq.heappush(self._script, (t, next(self._order), messages))
-
-    def at_call(self, t: float, make) -> None:
-        """At t, send what make(self) returns (a message, a list of them, or None: nothing)."""
-        heapq.heappush(self._script, (t, next(self._order), make))
-
-    def at_raw(self, t: float, data: bytes) -> None:
-        """Send raw bytes (garbage, hand-made frames) when the link clock reaches t."""
-        heapq.heappush(self._script, (t, next(self._order), data))
-
-    def every(self, start: float, stop: float, period: float, make) -> float | None:
-        """Send make(t) every `period` from `start` to before `stop`; returns the last time."""
-        times = [start + i * period for i in range(math.ceil((stop - start) / period - 1e-9))]
-        for t in times:
-            self.at(t, make(t))
-        return times[-1] if times else None
-
-    def heartbeats(self, start: float, stop: float) -> None:
-        self.every(start, stop, 0.2, lambda t: wire.Heartbeat(int(t * 1000), 0))
-
-    def run(self, duration: float) -> LinkScript:
-        self.link.stop_at = self.link.clock() + duration
-        self.link.start(self)
-        try:
-            assert self.link.wait(timeout=180), "link did not reach its end time"
-        finally:
-            self.link.close()
-        return self
-
-    # -- sink (link thread)
-    def on_bytes(self, data: bytes, t: float) -> None:
-        self.log += [(t, m) for m in self.decoder.feed(data)]
-
-    def on_tick(self, t: float) -> None:
-        while self._script and self._script[0][0] <= t:
-            _, _, what = heapq.heappop(self._script)
-            if callable(what):
-                what = what(self)
-                what = () if what is None else what if isinstance(what, (list, tuple)) else (what,)
-            raw = what if isinstance(what, bytes) else b"".join(self.encoder.encode(m) for m in what)
-            if raw:
-                self.link.write(raw)
-
-    def on_link_state(self, state: LinkState, detail: str) -> None:
-        self.states.append(state)
-
-    # -- queries
-    def of(self, cls, t0: float = 0.0, t1: float = float("inf")) -> list:
-        return [m for t, m in self.log if isinstance(m, cls) and t0 <= t < t1]
-
-    def timed(self, cls) -> list[tuple[float, object]]:
-        return [(t, m) for t, m in self.log if isinstance(m, cls)]
-
-    def errors(self, code: int) -> list[tuple[float, wire.Error]]:
-        return [(t, m) for t, m in self.timed(wire.Error) if m.code == code]
 
 
 def send_config_until_acked(gw: LinkScript, t: float, config_id: int, cfg: ScanConfig, tries: int = 20):

@@ -9,9 +9,9 @@ from __future__ import annotations
 import random
 
 import pytest
+from linksupport import LinkScript
 
 from backend import protocol as wire
-from backend.links import open_link
 from backend.security import Endpoint
 
 KEY = random.Random(1414).randbytes(32)
@@ -28,45 +28,21 @@ def keyed_uri(request):
     return f"avr://{request.getfixturevalue('firmware_elf')}?{opts}"
 
 
-class KeyedGateway:
-    """Sends a script of raw frames at link-clock times; decodes the uplink under the key."""
+class KeyedGateway(LinkScript):
+    """The scripted gateway (`LinkScript`) with the robot's key: decodes the uplink under it;
+    `sealed(message)` is a SECURE frame of the next counter."""
 
     def __init__(self, uri: str):
-        self.link = open_link(uri, speed="max")
+        super().__init__(uri)
         self.end = Endpoint(KEY, "gateway", epoch=EPOCH)
         self.decoder = wire.Decoder(open_secure=self.end.open)
-        self.encoder = wire.Encoder()
-        self.script: list[tuple[float, object]] = []
-        self.log: list[tuple[float, object]] = []
 
     def sealed(self, message) -> bytes:
         return self.encoder.encode(self.end.seal(message, self.encoder.seq))
 
-    def run(self, duration: float):
-        self.script.sort(key=lambda e: e[0])
-        self.link.stop_at = self.link.clock() + duration
-        self.link.start(self)
-        try:
-            assert self.link.wait(timeout=240)
-        finally:
-            self.link.close()
+    def run(self, duration: float, timeout: float = 240) -> KeyedGateway:
+        super().run(duration, timeout)
         return self
-
-    def on_bytes(self, data: bytes, t: float) -> None:
-        self.log += [(t, m) for m in self.decoder.feed(data)]
-
-    def on_tick(self, t: float) -> None:
-        while self.script and self.script[0][0] <= t:
-            _, what = self.script.pop(0)
-            data = what(self) if callable(what) else what
-            if data:
-                self.link.write(data)
-
-    def on_link_state(self, state, detail: str) -> None:
-        pass
-
-    def of(self, cls) -> list:
-        return [m for _, m in self.log if isinstance(m, cls)]
 
 
 def _reseal_raw(frame: bytes, mutate) -> bytes:
@@ -136,12 +112,12 @@ def test_every_attack_is_refused_and_valid_traffic_accepted(keyed_uri):
     # the session's rate: DRIVE at 10 Hz (HEARTBEAT at 5 Hz); attacks in between, >= 20 ms apart
     for k in range(30):
         t = 0.4 + 0.1 * k
-        gw.script.append((t, lambda g: g.sealed(wire.Drive(FAST, 0, wire.DriveMode.MANUAL))))
+        gw.at_call(t, lambda g: g.sealed(wire.Drive(FAST, 0, wire.DriveMode.MANUAL)))
         if k % 2 == 0:
-            gw.script.append((t + 0.03, lambda g: g.sealed(wire.Heartbeat(int(g.link.clock() * 1000), 0))))
+            gw.at_call(t + 0.03, lambda g: g.sealed(wire.Heartbeat(int(g.link.clock() * 1000), 0)))
     valid = 30 + 15
     for i, (_name, make) in enumerate(_attacks(gw)):
-        gw.script.append((0.45 + 0.2 * i + 0.02, make))
+        gw.at_call(0.45 + 0.2 * i + 0.02, make)
     valid += 1  # the captured frame is a real DRIVE
     gw.run(4.0)
     sec = gw.of(wire.LinkSecurity)[-1]
@@ -164,7 +140,7 @@ def test_an_attacker_who_can_write_to_the_port_cannot_move_the_robot(keyed_uri):
     gw = KeyedGateway(keyed_uri)
     attacks = [make for name, make in _attacks(gw) if name not in ("capture", "replayed", "keep_old", "reordered")]
     for k in range(40):
-        gw.script.append((0.3 + 0.05 * k, attacks[k % len(attacks)]))
+        gw.at_call(0.3 + 0.05 * k, attacks[k % len(attacks)])
     gw.run(2.8)
     tel = gw.of(wire.Telemetry)
     assert tel and all(t.motor_left == 0 and t.motor_right == 0 for t in tel)
@@ -176,10 +152,10 @@ def test_an_attacker_who_can_write_to_the_port_cannot_move_the_robot(keyed_uri):
 def test_an_unauthenticated_estop_stops_but_never_releases(keyed_uri):
     gw = KeyedGateway(keyed_uri)
     for k in range(25):
-        gw.script.append((0.3 + 0.1 * k, lambda g: g.sealed(wire.Drive(FAST, 0, wire.DriveMode.MANUAL))))
-    gw.script.append((1.0, lambda g: g.encoder.encode(wire.EStop(1))))       # anyone may stop it
-    gw.script.append((1.52, lambda g: g.encoder.encode(wire.EStop(0))))      # nobody unkeyed may release
-    gw.script.append((2.02, lambda g: g.sealed(wire.EStop(0))))              # the gateway may
+        gw.at_call(0.3 + 0.1 * k, lambda g: g.sealed(wire.Drive(FAST, 0, wire.DriveMode.MANUAL)))
+    gw.at_call(1.0, lambda g: g.encoder.encode(wire.EStop(1)))        # anyone may stop it
+    gw.at_call(1.52, lambda g: g.encoder.encode(wire.EStop(0)))       # nobody unkeyed may release
+    gw.at_call(2.02, lambda g: g.sealed(wire.EStop(0)))               # the gateway may
     gw.run(3.0)
     timed = [(t, m) for t, m in gw.log if isinstance(m, wire.Heartbeat)]
     latched = [t for t, m in timed if m.state & wire.State.ESTOP_LATCHED]
