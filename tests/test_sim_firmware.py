@@ -288,3 +288,58 @@ def test_any_sample_stream_gives_valid_frames(angles, distances, cuts, alpha):
     for m in msgs:
         if isinstance(m, (wire.ScanSlice, wire.PlanarScan)):
             assert np.all(np.diff(m.beta_q6()) >= 0)
+
+
+def _planar_rotation_sizes(msgs) -> dict[int, int]:
+    sizes: dict[int, int] = {}
+    for m in msgs:
+        if isinstance(m, wire.PlanarScan):
+            sizes[m.rotation] = sizes.get(m.rotation, 0) + m.n_samples
+    return sizes
+
+
+def test_a_late_sample_after_the_seam_does_not_end_a_rotation():
+    """β −179.9°, then a sample of the rotation just ended (+179°), then −179.2°: the late one
+    is dropped, not taken as a rise that the next sample's fall would end."""
+    mcu = FirmwareModel(Board.fixed_mirror(None, has_motors=False, has_odometry=False), FixedMirror(0.0))
+    s = synthetic_samples(0.0, 1.0, 2000, 7.5)
+    past = s.angle_q6 > 180 * 64  # β = angle here: β < 0 past the A1's 180°
+    seams = np.flatnonzero(past[1:] & ~past[:-1]) + 1  # the first sample of each rotation
+    s.angle_q6[seams + 1] = 179 * 64  # the second one comes from before the seam
+    mcu.run(s, 1.0)
+    sizes = _planar_rotation_sizes(wire.decode(mcu.take_output()))
+    inner = [sizes[r] for r in sorted(sizes)[1:-1]]
+    assert len(inner) >= 5 and min(inner) >= 260, sizes
+    assert mcu.samples_out_of_order >= len(inner)
+
+
+@pytest.mark.parametrize("seed", [2, 3, 9, 12])  # seeds whose seams held late capsule samples
+def test_capsule_scan_rotations_are_whole_under_any_read_timing(seed):
+    """An emulated A1 in its typical (ultra capsule) mode, read at random times in random
+    chunks as a serial port delivers it: every rotation but the first and last holds a whole
+    turn (≈ 1060 samples), none the 2–4 a late sample across the seam used to leave."""
+    from backend import rplidar
+    from backend.sim.lidar import A1Samples
+    from backend.sim.rplidar_emu import EmulatedA1
+
+    rng = np.random.default_rng(seed)
+    emu = EmulatedA1(load_scene("demo"), seed=seed)
+    parser = rplidar.HostParser()
+    mcu = FirmwareModel(Board.fixed_mirror(None, has_motors=False, has_odometry=False), FixedMirror(0.0))
+    pending = bytearray(emu.receive(rplidar.request(rplidar.Command.EXPRESS_SCAN, bytes([1, 0, 0, 0, 0])), 0.0))
+    t = last = 0.0
+    while t < 2.5:
+        t += rng.uniform(0.001, 0.03)
+        pending += emu.poll(t)
+        k = int(rng.integers(1, 300))
+        batches = [e for e in parser.feed(bytes(pending[:k])) if isinstance(e, rplidar.ScanSamples)]
+        del pending[:k]
+        n = sum(len(b) for b in batches)
+        if n:
+            cat = lambda name: np.concatenate([getattr(b, name) for b in batches])  # noqa: E731
+            mcu.run(A1Samples(np.linspace(last, t, n + 1)[1:], cat("start_flag"), cat("quality"),
+                              cat("angle_q6"), cat("distance_q2")), t)
+            last = t
+    sizes = _planar_rotation_sizes(wire.decode(mcu.take_output()))
+    inner = [sizes[r] for r in sorted(sizes)[1:-1]]
+    assert len(inner) >= 12 and min(inner) >= 950, sizes

@@ -15,7 +15,10 @@ motors (:meth:`Board.fixed_mirror`), so a bare A1 on USB speaks our protocol too
 Rotations are counted by the firmware, not by the A1's start flag: a rotation runs from β =
 −180° to +180° (the side opposite the mirror) and begins where β falls back by more than 90°,
 so the horizontal window around β = 0 never straddles a rotation boundary.  A sample whose β
-falls back less than that is dropped (counted in `samples_out_of_order`).  Samples between the window and the mirror's edge hit the
+falls back less than that is dropped (counted in `samples_out_of_order`), and so is one more
+than 270° above the last sample kept: a sample of the rotation just ended that arrives after
+the seam (in capsule modes the A1's distance-dependent angle corrections reorder samples by up
+to ~30°, and jitter can too) — taken as rising, it would end a rotation of one sample.  Samples between the window and the mirror's edge hit the
 mirror but are outside the window: they are sent neither as slice nor as planar samples.
 """
 from __future__ import annotations
@@ -38,7 +41,27 @@ from .sweep import Sweep, position_count
 _Q6_HALF_TURN = 180 * 64
 _Q6_TURN = 360 * 64
 _WRAP_DROP_Q6 = 90 * 64  # β falling back by more than this starts a new rotation
+_LATE_RISE_Q6 = 270 * 64  # β rising by more than this is a late sample of the last rotation
 _MAX_SPAN_Q6 = wire.OFFSET_MAX_Q3 * wire.Q6_PER_Q3 + wire.Q6_PER_Q3 // 2 - 1  # offset still ≤ 1023 after rounding
+
+
+def _not_late(beta: np.ndarray, prev: int | None) -> np.ndarray:
+    """Which samples are not late ones of the previous rotation: more than 270° above the last
+    sample kept (``prev`` before the first). A dropped sample does not become the last kept, so
+    from the first late one on (at most once a rotation, at the seam) this walks the samples."""
+    before = np.concatenate(([beta[0] if prev is None else prev], beta[:-1]))
+    late = np.flatnonzero(beta > before + _LATE_RISE_Q6)
+    keep = np.ones(beta.size, dtype=bool)
+    if late.size:
+        first = int(late[0])
+        last = int(before[first])
+        for i in range(first, beta.size):
+            b = int(beta[i])
+            if b > last + _LATE_RISE_Q6:
+                keep[i] = False
+            else:
+                last = b
+    return keep
 
 
 # ---------------------------------------------------------------------------------------------
@@ -419,6 +442,12 @@ class FirmwareModel:
         self._lidar_timed_out = False
         beta = beta_q6_of(s.angle_q6, self.board.mirror_azimuth_q6)
         distance = np.minimum((s.distance_q2.astype(np.int32) + 2) // 4, wire.DISTANCE_MAX_MM)
+        keep = _not_late(beta, self._prev_beta)
+        if not keep.all():
+            self.samples_out_of_order += int((~keep).sum())
+            s, beta, distance = s[keep], beta[keep], distance[keep]
+            if len(s) == 0:
+                return
         prev = np.concatenate(([beta[0] if self._prev_beta is None else self._prev_beta], beta[:-1]))
         wraps = np.flatnonzero(beta < prev - _WRAP_DROP_Q6)
         self._prev_beta = int(beta[-1])

@@ -359,6 +359,33 @@ static void test_garbage_run_before_the_window(void)
     }
 }
 
+#define Q6_HALF_TURN 11520
+
+static void test_late_sample_at_the_seam(void)
+{
+    /* each turn's second sample comes from before the seam (+179 deg, jitter): it is dropped,
+     * so 10 turns make 10 rotations, not 20 with a two-sample one between each */
+    const uint32_t spr = 267;
+    scan_config c;
+    uint32_t i;
+    config_defaults(&c);
+    start(&c);
+    for (i = 0; i < 10 * spr + 5; i++) {
+        rplidar_sample s;
+        int32_t beta = -Q6_HALF_TURN + 1 + (int32_t)((i % spr) * 23040u / spr);
+        if (i % spr == 1)
+            beta = 179 * 64;
+        s.angle_q6 = (uint16_t)((beta + 23040 + MIRROR_AZIMUTH_Q6) % 23040);
+        s.distance_q2 = 4 * 1000;
+        s.quality = 15;
+        s.start = 0;
+        scan_feed(&sc, &s, a1_t_us / 1000);
+        drain();
+        a1_t_us += 133333u / spr;
+    }
+    CHECK_EQ(sc.rotation, 10);
+}
+
 void test_scan(void)
 {
     test_default_rotations();
@@ -369,4 +396,5 @@ void test_scan(void)
     test_reconfigure_mid_window();
     test_lost_window_repeats_position();
     test_garbage_run_before_the_window();
+    test_late_sample_at_the_seam();
 }

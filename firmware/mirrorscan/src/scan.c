@@ -13,6 +13,8 @@
 #define SPAN_MAX_Q6 (SCAN_OFFSET_MAX_Q3 * 8 + 3)
 /* a sample this far before the window's start is not the A1's jitter at its edge */
 #define BEFORE_WINDOW_MARGIN_Q6 64
+/* a sample this far above the last one kept is a late one of the rotation just ended */
+#define LATE_RISE_Q6 (Q6_HALF + Q6_HALF / 2)
 
 int16_t scan_beta_q6(uint16_t angle_q6)
 {
@@ -217,6 +219,10 @@ void scan_feed(scanner *s, const rplidar_sample *sample, uint32_t now_ms)
     if (mm > DISTANCE_MAX_MM)
         mm = DISTANCE_MAX_MM;
 
+    /* jitter at the seam: -179.9, then +179.9 from before it, then -179.8; taken as a rise,
+       the late sample would end a rotation one sample long, so it is dropped */
+    if (s->have_prev && (int32_t)beta > (int32_t)s->prev_beta_q6 + LATE_RISE_Q6)
+        return;
     /* a rotation runs from beta -180 to +180: falling back by half a turn starts one */
     if (s->have_prev && (int32_t)beta < (int32_t)s->prev_beta_q6 - Q6_HALF)
         end_rotation(s, now_ms);
