@@ -73,6 +73,9 @@ STATE_PERIOD_S = 0.5          # … obstacles, corridor and mode this often (a s
                               # obstacle clustering each time: 2 Hz keeps recording cheap)
 TF_PERIOD_S = 0.1             # link clock: frame tree at most this often
 SCAN_BIN_RAD = math.radians(1.0)   # LaserScan bearing bins (the planar samples are not evenly spaced)
+SCAN_BINS = int(round(math.tau / SCAN_BIN_RAD))
+_Q6_RAD = math.pi / (180.0 * 64.0)           # 1/64 degree → radians
+_LAST_CHUNK = int(p.PlanarFlag.LAST_CHUNK)   # a plain int: IntFlag's & costs microseconds
 RAW_ENCODING = "mirrorscan.link-bytes"   # the message is the bytes as they crossed the link
 RAW_SCHEMA = "mirrorscan.LinkBytes"
 DEFAULT_FOXGLOVE_HOST = "127.0.0.1"
@@ -312,7 +315,6 @@ class RobotChannels:
         self.telemetry = foxglove.Channel(f"/{prefix}/telemetry", schema=TELEMETRY_SCHEMA, context=ctx)
         self.mode = foxglove.Channel(f"/{prefix}/mode", schema=MODE_SCHEMA, context=ctx)
         self.config = foxglove.Channel(f"/{prefix}/config", schema=CONFIG_SCHEMA, context=ctx)
-        self._decoder = p.Decoder()   # our own: the session's handlers stay untouched
         self._derived = True          # False after a failure in the derived channels
         self._write_lock = threading.Lock()
         self._closed = False
@@ -342,16 +344,24 @@ class RobotChannels:
             t = max(float(t), self._last_t)   # two threads (link, GUI) may race by a hair
             self._last_t = t
             self.bytes[direction] += len(data)
-            (self.rx if direction == RX else self.tx).log(bytes(data), log_time=ns(t))
-            if direction == RX and self._derived:
-                try:
-                    self._on_rx(data, t)
-                except Exception as exc:  # a bug here must not stop the link: keep the raw bytes
-                    self._derived = False
-                    self.report(f"recording {self.path or '(live)'}: only raw bytes from now on "
-                                f"({type(exc).__name__}: {exc})")
+            channel = self.rx if direction == RX else self.tx
+            if channel.has_sinks():
+                channel.log(bytes(data), log_time=ns(t))
         self.publisher.maybe_flush()
         return True
+
+    def on_messages(self, messages: list, t: float) -> None:
+        """The messages the session decoded from the bytes it received at `t`, after its own
+        handlers ran (link thread): the derived channels come from these."""
+        with self._write_lock:
+            if self._closed or not self._derived:
+                return
+            try:
+                self._on_rx(messages, max(float(t), self._last_t))
+            except Exception as exc:  # a bug here must not stop the link: keep the raw bytes
+                self._derived = False
+                self.report(f"recording {self.path or '(live)'}: only raw bytes from now on "
+                            f"({type(exc).__name__}: {exc})")
 
     @property
     def path(self) -> Path | None:
@@ -378,15 +388,15 @@ class RobotChannels:
         self.publisher.maybe_flush()
 
     # -- derived channels (link thread) -------------------------------------------------------
-    def _on_rx(self, data: bytes, t: float) -> None:
-        # State first: what the session did with the *previous* bytes is complete now.
+    def _on_rx(self, messages: list, t: float) -> None:
+        # The session has handled these messages: its state (points, verdict) includes them.
         if t >= self._next_points_t:
             self._next_points_t = t + POINTS_PERIOD_S
             self._publish_points(t)
         if t >= self._next_state_t:
             self._next_state_t = t + STATE_PERIOD_S
             self._publish_state(t)
-        for m in self._decoder.feed(data):
+        for m in messages:
             if isinstance(m, p.ScanSlice):
                 self._alpha = m.alpha_meas_cdeg * math.pi / 18000.0
                 self._tf_dirty = True
@@ -395,13 +405,13 @@ class RobotChannels:
                 self._tf_dirty = True
             elif isinstance(m, p.PlanarScan):
                 self._on_planar(m, t)
-            elif isinstance(m, p.Telemetry):
+            elif isinstance(m, p.Telemetry) and self.telemetry.has_sinks():
                 self.telemetry.log(asdict(m), log_time=ns(t))
             elif isinstance(m, p.ConfigApplied):
                 self.config.log({"config_id": m.config_id, "clamped": m.clamped,
                                  "config": {n: int(getattr(m.config, n)) for n in m.config.FIELD_NAMES}},
                                 log_time=ns(t))
-        if self._tf_dirty and t >= self._next_tf_t:
+        if self._tf_dirty and t >= self._next_tf_t and self.tf.has_sinks():
             self._next_tf_t = t + TF_PERIOD_S
             self._tf_dirty = False
             self._publish_tf(t)
@@ -411,11 +421,11 @@ class RobotChannels:
         self._publish_points(t)
         key = (mode.value, robot_state, estop, drive.speed_mm_s, drive.turn_mrad_s, drive.note,
                self.session.link_state.value)
-        if key != self._mode_key:
+        if key != self._mode_key and self.mode.has_sinks():   # (a new subscriber gets it next)
             self._mode_key = key
             self.mode.log(dict(zip(("mode", "robot_state", "estop_engaged", "speed_mm_s", "turn_mrad_s",
                                     "reason", "link_state"), key, strict=False)), log_time=ns(t))
-        if perception is not None and perception is not self._perception:
+        if perception is not None and perception is not self._perception and self.scene.has_sinks():
             self._perception = perception
             self._publish_scene(perception)
 
@@ -425,6 +435,8 @@ class RobotChannels:
         if new <= 0:
             return
         self._points_seen = total
+        if not self.points.has_sinks():   # nobody to send them to: skip them
+            return
         cloud = self.session.points.newest(new)
         n = len(cloud)
         if n == 0:
@@ -443,20 +455,20 @@ class RobotChannels:
         if self._planar and m.rotation != self._planar[0].rotation:
             self._planar = []   # the rest of a rotation was lost: start over
         self._planar.append(m)
-        if not m.flags & p.PlanarFlag.LAST_CHUNK:
+        if not m.flags & _LAST_CHUNK:
             return
         chunks, self._planar = self._planar, []
+        if not self.scan.has_sinks():   # a live viewer that shows no scan, and no file
+            return
         beta_q6, distance_mm, _ = p.unpack_chunks([(c.samples, c.beta_start_q6) for c in chunks])
-        beta = beta_q6 * (math.pi / (180.0 * 64.0))
         # The LIDAR's ray at β leaves along (−cos β, sin β, 0): bearing π − β in its frame.
-        bins = int(round(math.tau / SCAN_BIN_RAD))
-        bearing = np.mod(math.pi - beta, math.tau)
-        index = np.minimum((bearing / SCAN_BIN_RAD).astype(np.int64), bins - 1)
-        ranges = np.full(bins, np.inf)
+        bearing = np.mod(math.pi - beta_q6 * _Q6_RAD, math.tau)
+        index = np.minimum((bearing / SCAN_BIN_RAD).astype(np.intp), SCAN_BINS - 1)
+        ranges = np.full(SCAN_BINS, np.inf)
         np.minimum.at(ranges, index, distance_mm / 1000.0)
         self.scan.log(LaserScan(timestamp=_stamp(t), frame_id=self.frames["lidar"],
                                 pose=_IDENTITY,
-                                start_angle=0.0, end_angle=(bins - 1) * SCAN_BIN_RAD,
+                                start_angle=0.0, end_angle=(SCAN_BINS - 1) * SCAN_BIN_RAD,
                                 ranges=ranges.tolist(), intensities=[]), log_time=ns(t))
         self.counts["scans"] += 1
 
@@ -514,7 +526,7 @@ class RobotChannels:
         ]), log_time=ns(result.t))
 
     def _on_event(self, event) -> None:
-        if self._closed:
+        if self._closed or not self.log.has_sinks():
             return
         self.log.log(Log(timestamp=_stamp(event.t), level=_LOG_LEVEL.get(event.kind, LogLevel.Info),
                          message=event.text, name=f"{self.prefix}/{event.kind}", file="", line=0),

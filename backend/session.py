@@ -379,7 +379,9 @@ class RobotSession:
 
     def start_capture(self, path, meta: dict | None = None) -> None:
         """Record every byte received and sent from now on (backend.recording format; a path
-        ending in .mcap, or a writer such as backend.mcap_recorder's, records to MCAP)."""
+        ending in .mcap, or a writer such as backend.mcap_recorder's, records to MCAP). A writer
+        with `on_messages(messages, t)` also gets each batch of decoded messages, after the
+        session's own handlers (so it needs no decoder of its own)."""
         # The rig goes into the header so a replay reconstructs with the geometry used live.
         rig = {f.name: getattr(self.mount, f.name) for f in fields(self.mount) if f.init}
         meta = {"uri": self.link.uri, "name": self.name, "mount": rig,
@@ -581,6 +583,9 @@ class RobotSession:
             handler = self._handlers.get(type(message))
             if handler is not None:
                 handler(message, t)
+        shared = getattr(capture, "on_messages", None)   # a recorder deriving channels from them
+        if shared is not None:
+            shared(messages, t)
         if self._slices != slices_before:
             latency_ms = (time.perf_counter() - entered) * 1000.0
             with self._lock:
