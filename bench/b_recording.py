@@ -13,9 +13,10 @@ figures are medians.
 
 Live part: the same stream at the same rate into a store that already holds 100 k points (a
 terminal that has streamed for minutes), with `--serve` — the SDK's WebSocket server and
-bench/foxglove_client.py (its own process) subscribed to every channel before the replay
-starts — against the same run without the server. The points channel carries each stored
-point once, so its cost follows the point rate, not the store's size.
+bench/foxglove_client.py (its own process) subscribed before the replay starts, to the points
+channel (the goal's case: a 3D panel on the points) or to every channel — against the same
+run without the server. The points channel carries each stored point once, so its cost
+follows the point rate, not the store's size.
 """
 from __future__ import annotations
 
@@ -82,11 +83,12 @@ def run(ctx: Context) -> None:
         # the live part: the same stream at the full link rate into a store that already holds
         # LIVE_POINTS points (older than perception's age, as in a terminal that has streamed
         # for minutes), with and without a viewer subscribed to every channel
-        live: dict[str, list[dict]] = {"plain": [], "foxglove": []}
+        live: dict[str, list[dict]] = {"plain": [], "foxglove": [], "every": []}
+        serve = {"plain": [], "foxglove": ["--serve", "--view", "/points"], "every": ["--serve"]}
         for k in range(repeats):
             for key in live:
                 ctx.log(f"live {key}, repeat {k + 1}/{repeats}")
-                extra = ["--serve"] if key == "foxglove" else []
+                extra = serve[key]
                 live[key].append(_child([str(capture), f"{speed:.4f}", "--prefill", str(LIVE_POINTS),
                                          *extra]))
     _live_figures(r, live)
@@ -111,15 +113,20 @@ def _live_figures(r, live: dict[str, list[dict]]) -> None:
     pct = {key: [100.0 * o["cpu_s"] / o["wall_s"] for o in outs] for key, outs in live.items()}
     plain = r.metric("live_cpu_pct_without_server", pct["plain"], "%")
     served = r.metric("live_cpu_pct_with_foxglove_viewer", pct["foxglove"], "%")
+    every = r.metric("live_cpu_pct_with_viewer_of_every_channel", pct["every"], "%")
     ratio = r.metric("live_cpu_ratio_foxglove_over_plain",
                      sorted(f / p for f, p in zip(pct["foxglove"], pct["plain"], strict=True)), "×")
+    r.metric("live_cpu_ratio_every_channel_over_plain",
+             sorted(f / p for f, p in zip(pct["every"], pct["plain"], strict=True)), "×")
     r.metric("live_points_held_at_end", [o["points_held"] for o in live["foxglove"]], "")
-    out = live["foxglove"][-1]
-    r.exact("live_viewer_bytes_per_s", out["viewer_bytes"] / out["wall_s"], "B/s")
-    r.exact("live_viewer_messages_per_s", out["viewer_messages"] / out["wall_s"], "/s")
+    for key, what in (("foxglove", "points"), ("every", "every_channel")):
+        out = live[key][-1]
+        r.exact(f"live_viewer_{what}_bytes_per_s", out["viewer_bytes"] / out["wall_s"], "B/s")
+        r.exact(f"live_viewer_{what}_messages_per_s", out["viewer_messages"] / out["wall_s"], "/s")
     r.table("live Foxglove cost at 100 k points", [
         {"variant": "without the server", "CPU % of a core": plain},
-        {"variant": "--foxglove, a viewer subscribed to every channel", "CPU % of a core": served},
+        {"variant": "--foxglove, a viewer subscribed to the points", "CPU % of a core": served},
+        {"variant": "--foxglove, a viewer subscribed to every channel", "CPU % of a core": every},
     ])
     r.note(f"live: the same stream at the full link rate into a store already holding {LIVE_POINTS} "
            f"points; {len(live['plain'])} repeats alternated; the viewer runs in a process of its own "

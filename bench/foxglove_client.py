@@ -1,8 +1,8 @@
 """A Foxglove viewer stand-in for bench/b_recording.py: subscribes to every channel the
-server advertises and counts what arrives, in a process of its own (its CPU is not the
-robot's).
+server advertises (or those whose topic ends with SUFFIX, as a layout subscribes to its
+panels' topics) and counts what arrives, in a process of its own (its CPU is not the robot's).
 
-    python -m bench.foxglove_client PORT
+    python -m bench.foxglove_client PORT [SUFFIX]
 
 Prints ``subscribed N`` once it has subscribed to N channels, then on SIGTERM one JSON line
 with the messages and bytes received.
@@ -18,7 +18,7 @@ SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 MESSAGE_DATA = 0x01
 
 
-async def watch(port: int, counts: dict, stop: asyncio.Event) -> None:
+async def watch(port: int, counts: dict, stop: asyncio.Event, suffix: str = "") -> None:
     import websockets
 
     async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS,
@@ -40,7 +40,8 @@ async def watch(port: int, counts: dict, stop: asyncio.Event) -> None:
                 continue
             message = json.loads(frame)
             if message.get("op") == "advertise":
-                new = [c["id"] for c in message["channels"] if c["id"] not in subscribed]
+                new = [c["id"] for c in message["channels"]
+                       if c["id"] not in subscribed and c["topic"].endswith(suffix)]
                 subscribed.update(new)
                 await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
                     {"id": channel, "channelId": channel} for channel in new]}))
@@ -53,7 +54,7 @@ def main(argv: list[str]) -> int:
     async def run() -> None:
         stop = asyncio.Event()
         asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
-        await watch(port, counts, stop)
+        await watch(port, counts, stop, argv[1] if len(argv) > 1 else "")
 
     asyncio.run(run())
     print(json.dumps(counts), flush=True)
