@@ -62,6 +62,21 @@ def test_a_client_subscribes_and_gets_points():
     assert np.isfinite(xyz["x"]).all() and (np.abs(xyz["x"]) < 20).all()
 
 
+def test_only_the_channels_a_viewer_subscribed_to_are_built():
+    # no recording, one viewer on the points: the scan (say) is never built or sent
+    publisher = Publisher(serve=("127.0.0.1", 0))
+    session = RobotSession(open_link("sim://demo", seed=2, speed=1), name="live")
+    try:
+        robot = publisher.attach(session)
+        session.start()
+        asyncio.run(first_points(publisher.port))
+    finally:
+        session.stop()
+        publisher.close()
+    assert robot.counts["point_messages"] >= 1 and robot.counts["points"] > 0
+    assert session.stats().planar_scans > 0 and robot.counts["scans"] == 0
+
+
 def test_the_server_binds_loopback_by_default():
     from app.main import parse_args
 
