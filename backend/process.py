@@ -34,6 +34,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -356,15 +357,22 @@ class RemotePublisher:
     """The terminal's handle on a `backend.mcap_recorder.Publisher` that lives in the backend
     process with the sessions it records, so recording costs the terminal nothing: what
     app/recording_control.py reads of a Publisher, each a request to the child. The child
-    gives every session (and every robot connected later) its channels itself."""
+    gives every session (and every robot connected later) its channels itself. The status
+    reads of one status-bar update share one request (`STATUS_TTL_S`)."""
+
+    STATUS_TTL_S = 0.1
 
     def __init__(self, backend: BackendProcess, serve: tuple[str, int] | None = None):
         self._backend = backend
         self.port: int | None = backend.call("publisher_open", serve)
         self.server = self.port    # truthy while the live server runs (as Publisher.server)
+        self._cached: tuple[float, dict] | None = None   # (time.monotonic(), status)
 
     def _status(self) -> dict:
-        return self._backend.call("publisher_status")
+        now = time.monotonic()
+        if self._cached is None or now - self._cached[0] > self.STATUS_TTL_S:
+            self._cached = (now, self._backend.call("publisher_status"))
+        return self._cached[1]
 
     @property
     def recording(self) -> bool:
@@ -387,15 +395,18 @@ class RemotePublisher:
         return int(self._status()["size"])
 
     def start_recording(self, path) -> None:
+        self._cached = None
         self._backend.call("publisher_start_recording", str(path))
 
     def stop_recording(self) -> None:
+        self._cached = None
         self._backend.call("publisher_stop_recording")
 
     def attach(self, session, meta: dict | None = None) -> None:
         """Nothing to do here: the child attaches each session it opens."""
 
     def close(self) -> None:
+        self._cached = None
         try:
             self._backend.call("publisher_close")
         except BackendGone:
