@@ -4,7 +4,9 @@ A `Publisher` is one foxglove-sdk `Context` with its sinks — an MCAP file (`re
 WebSocket server (`serve=`), or both. `Publisher.attach(session)` gives the robot its channels
 under its own prefix (`/<robot>/…`, frames `<robot>/odom` …) and becomes the session's capture
 writer (`RobotSession.start_capture`), so it sees every byte received and sent on the link
-thread, exactly where the MSCAP writer does. From those bytes and the session's state it logs:
+thread, exactly where the MSCAP writer does, and then the messages the session decoded from
+them (`on_messages`). From those and the session's state it logs, each channel only while
+some sink (the file, a subscribed viewer) wants it:
 
     /<r>/link/rx, /<r>/link/tx   the raw link bytes, link-clock log times (replay://run.mcap)
     /<r>/points                  foxglove.PointCloud: the session's new 3D points (x y z time sweep)
@@ -28,7 +30,7 @@ import math
 import re
 import threading
 import time
-from dataclasses import asdict, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -72,9 +74,10 @@ POINTS_PERIOD_S = 0.1         # link clock: new points go out this often …
 STATE_PERIOD_S = 0.5          # … obstacles, corridor and mode this often (a snapshot and the
                               # obstacle clustering each time: 2 Hz keeps recording cheap)
 TF_PERIOD_S = 0.1             # link clock: frame tree at most this often
-SCAN_BIN_RAD = math.radians(1.0)   # LaserScan bearing bins (the planar samples are not evenly spaced)
-SCAN_BINS = int(round(math.tau / SCAN_BIN_RAD))
-_Q6_RAD = math.pi / (180.0 * 64.0)           # 1/64 degree → radians
+SCAN_BIN_DEG = 1                   # LaserScan bearing bins (the planar samples are not evenly spaced)
+SCAN_BIN_RAD = math.radians(SCAN_BIN_DEG)
+SCAN_BINS = 360 // SCAN_BIN_DEG
+_HALF_TURN_Q6, _BIN_Q6 = 180 * 64, SCAN_BIN_DEG * 64   # β comes in 1/64 degree
 _LAST_CHUNK = int(p.PlanarFlag.LAST_CHUNK)   # a plain int: IntFlag's & costs microseconds
 RAW_ENCODING = "mirrorscan.link-bytes"   # the message is the bytes as they crossed the link
 RAW_SCHEMA = "mirrorscan.LinkBytes"
@@ -106,8 +109,8 @@ def _json_schema(title: str, props: dict) -> dict:
     return {"title": title, "type": "object", "properties": props}
 
 
-TELEMETRY_SCHEMA = _json_schema("mirrorscan.Telemetry", {
-    f.name: {"type": "integer"} for f in fields(p.Telemetry)})
+_TELEMETRY_FIELDS = tuple(f.name for f in fields(p.Telemetry))
+TELEMETRY_SCHEMA = _json_schema("mirrorscan.Telemetry", {name: {"type": "integer"} for name in _TELEMETRY_FIELDS})
 MODE_SCHEMA = _json_schema("mirrorscan.Mode", {
     "mode": {"type": "string"}, "robot_state": {"type": "integer"}, "estop_engaged": {"type": "boolean"},
     "speed_mm_s": {"type": "integer"}, "turn_mrad_s": {"type": "integer"}, "reason": {"type": "string"},
@@ -406,7 +409,7 @@ class RobotChannels:
             elif isinstance(m, p.PlanarScan):
                 self._on_planar(m, t)
             elif isinstance(m, p.Telemetry) and self.telemetry.has_sinks():
-                self.telemetry.log(asdict(m), log_time=ns(t))
+                self.telemetry.log({k: getattr(m, k) for k in _TELEMETRY_FIELDS}, log_time=ns(t))
             elif isinstance(m, p.ConfigApplied):
                 self.config.log({"config_id": m.config_id, "clamped": m.clamped,
                                  "config": {n: int(getattr(m.config, n)) for n in m.config.FIELD_NAMES}},
@@ -461,9 +464,9 @@ class RobotChannels:
         if not self.scan.has_sinks():   # a live viewer that shows no scan, and no file
             return
         beta_q6, distance_mm, _ = p.unpack_chunks([(c.samples, c.beta_start_q6) for c in chunks])
-        # The LIDAR's ray at β leaves along (−cos β, sin β, 0): bearing π − β in its frame.
-        bearing = np.mod(math.pi - beta_q6 * _Q6_RAD, math.tau)
-        index = np.minimum((bearing / SCAN_BIN_RAD).astype(np.intp), SCAN_BINS - 1)
+        # The LIDAR's ray at β leaves along (−cos β, sin β, 0): bearing π − β in its frame;
+        # in whole 1/64 degrees, so the bin of a sample is exact integer arithmetic.
+        index = np.remainder(_HALF_TURN_Q6 - beta_q6, 2 * _HALF_TURN_Q6) // _BIN_Q6
         ranges = np.full(SCAN_BINS, np.inf)
         np.minimum.at(ranges, index, distance_mm / 1000.0)
         self.scan.log(LaserScan(timestamp=_stamp(t), frame_id=self.frames["lidar"],
