@@ -70,6 +70,8 @@ from backend import protocol as p
 from backend.recording import RX, TX, CaptureError
 
 FLUSH_PERIOD_S = 0.5          # wall seconds: what a SIGKILL can cost at most
+ZSTD_LEVEL = 1                # zstd's fastest: ~40 % less compression CPU than its default (3)
+                              # for ~15 % larger files
 POINTS_PERIOD_S = 0.1         # link clock: new points go out this often …
 STATE_PERIOD_S = 0.5          # … obstacles, corridor and mode this often (a snapshot and the
                               # obstacle clustering each time: 2 Hz keeps recording cheap)
@@ -197,7 +199,8 @@ class Publisher:
 
     def start_recording(self, path: str | Path) -> None:
         """Record every channel to a new MCAP file from now on (CaptureError, one line)."""
-        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0)
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0,
+                                   compression_level=ZSTD_LEVEL)
         with self._lock:
             if self._writer is not None:
                 raise CaptureError(f"already recording to {self.path}")
@@ -347,9 +350,11 @@ class RobotChannels:
             t = max(float(t), self._last_t)   # two threads (link, GUI) may race by a hair
             self._last_t = t
             self.bytes[direction] += len(data)
-            channel = self.rx if direction == RX else self.tx
+            # the SDK's channel itself (`base`): its Python wrapper looks up the encoding
+            # and type-checks every message, a cost on each of the link's chunks
+            channel = (self.rx if direction == RX else self.tx).base
             if channel.has_sinks():
-                channel.log(bytes(data), log_time=ns(t))
+                channel.log(bytes(data), ns(t))
         self.publisher.maybe_flush()
         return True
 
