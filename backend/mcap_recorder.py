@@ -70,8 +70,6 @@ from backend import protocol as p
 from backend.recording import RX, TX, CaptureError
 
 FLUSH_PERIOD_S = 0.5          # wall seconds: what a SIGKILL can cost at most
-ZSTD_LEVEL = 1                # zstd's fastest: ~40 % less compression CPU than its default (3)
-                              # for ~15 % larger files
 POINTS_PERIOD_S = 0.1         # link clock: new points go out this often …
 STATE_PERIOD_S = 0.5          # … obstacles, corridor and mode this often (a snapshot and the
                               # obstacle clustering each time: 2 Hz keeps recording cheap)
@@ -199,8 +197,7 @@ class Publisher:
 
     def start_recording(self, path: str | Path) -> None:
         """Record every channel to a new MCAP file from now on (CaptureError, one line)."""
-        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0,
-                                   compression_level=ZSTD_LEVEL)
+        options = MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_threads=0)
         with self._lock:
             if self._writer is not None:
                 raise CaptureError(f"already recording to {self.path}")
