@@ -12,14 +12,14 @@ from PySide6 import QtCore
 
 
 class Bridge(QtCore.QObject):
-    event = QtCore.Signal(str, object)  # robot name, backend Event
+    robot_event = QtCore.Signal(str, object)  # robot name, backend Event
     frame = QtCore.Signal(object)  # app.frames.Frame
     connected = QtCore.Signal(str, object)  # uri, session (or None) — from the connect worker
     connect_failed = QtCore.Signal(str, str)  # uri, one-line reason
     message = QtCore.Signal(str, str)  # kind, one line (e.g. a display frame that failed)
 
     def post_event(self, robot: str, event) -> None:
-        self.event.emit(robot, event)
+        self.robot_event.emit(robot, event)
 
     def post_frame(self, frame) -> None:
         self.frame.emit(frame)

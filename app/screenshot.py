@@ -7,19 +7,23 @@ framebuffer is grabbed and painted over its place in the window grab.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from PySide6 import QtCore, QtGui, QtOpenGLWidgets, QtWidgets
+
+from widgets.view3d import View3D
 
 
 def grab_window(window: QtWidgets.QWidget) -> QtGui.QImage:
     image = window.grab().toImage().convertToFormat(QtGui.QImage.Format.Format_RGB32)
     painter = QtGui.QPainter(image)
     try:
+        views: list[tuple[QtWidgets.QWidget, Callable[[], QtGui.QImage]]]
         views = [(w, w.grabFramebuffer) for w in window.findChildren(QtOpenGLWidgets.QOpenGLWidget)]
         # A GL view in its own native window (a QOpenGLWindow in a window container): the
         # container is where it sits, the view's grab_image() has its pixels.
-        views += [(v.gl_widget, v.grab_image) for v in window.findChildren(QtWidgets.QWidget)
-                  if hasattr(v, "grab_image") and not isinstance(getattr(v, "gl_widget", None),
-                                                                   (type(None), QtOpenGLWidgets.QOpenGLWidget))]
+        views += [(v.gl_widget, v.grab_image) for v in window.findChildren(View3D)
+                  if not isinstance(v.gl_widget, QtOpenGLWidgets.QOpenGLWidget)]
         for area, grab in views:
             if not area.isVisible() or area.width() == 0 or area.height() == 0:
                 continue

@@ -75,9 +75,12 @@ class Settings:
             self._q.setValue(f"view/{key}", value)
 
     def speed_limit(self, default: int) -> int:
+        value = self._q.value("drive/speed_limit", default)  # int, or str from an ini file
+        if not isinstance(value, (int, float, str)):
+            return default
         try:
-            return int(self._q.value("drive/speed_limit", default))
-        except (TypeError, ValueError):
+            return int(value)
+        except ValueError:
             return default
 
     def set_speed_limit(self, value: int) -> None:

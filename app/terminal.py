@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 from PySide6 import QtCore
 
@@ -30,11 +30,24 @@ from backend.links import LinkError, LinkState
 from backend.profile import RobotProfile
 from backend.protocol import ScanConfig
 
-if TYPE_CHECKING:
-    from backend.process import BackendProcess
-
 RECONNECT_DELAYS_S = (1.0, 2.0, 4.0, 8.0)
 LINK_CHECK_MS = 500  # how often the terminal looks for links that ended
+
+
+class RobotGateway(Protocol):
+    """Where the terminal opens its robots: backend.gateway.Gateway (in this process),
+    backend.process.BackendProcess (in a child process) or backend.fleet.client.FleetClient.
+    Sessions are Any: a RobotSession, a RemoteSession or a FleetSession (see Robot)."""
+
+    def connect(self, uri: str, *, name: str | None = ..., start: bool = ...,
+                **options: Any) -> Any: ...
+
+    def disconnect(self, session: Any) -> None: ...
+
+    @property
+    def sessions(self) -> list[Any]: ...
+
+    def close(self) -> None: ...
 
 
 @dataclass
@@ -56,12 +69,12 @@ class Terminal(QtCore.QObject):
 
     robots_changed = QtCore.Signal(list, str)  # names, selected name ("" if none)
     frame_ready = QtCore.Signal(object)  # Frame of the selected robot
-    event = QtCore.Signal(str, object)  # type: ignore[assignment]  # robot name, backend Event (a signal named as QObject.event)
+    robot_event = QtCore.Signal(str, object)  # robot name, backend Event
     message = QtCore.Signal(str, str)  # kind, one line (terminal's own messages)
 
-    def __init__(self, gateway: Gateway | BackendProcess | None = None, parent=None):
+    def __init__(self, gateway: RobotGateway | None = None, parent=None):
         super().__init__(parent)
-        self.gateway: Gateway | BackendProcess = gateway or Gateway()
+        self.gateway: RobotGateway = gateway or Gateway()
         self.bridge = Bridge(self)
         self.robots: dict[str, Robot] = {}
         self.selected: str = ""
@@ -95,7 +108,7 @@ class Terminal(QtCore.QObject):
         self._draw_timer.setSingleShot(True)
         self._draw_timer.setInterval(0)
         self._draw_timer.timeout.connect(self._draw_pending)
-        self.bridge.receive(self.bridge.event, self._on_event)
+        self.bridge.receive(self.bridge.robot_event, self._on_event)
         self.bridge.receive(self.bridge.frame, self._on_frame)
         self.bridge.receive(self.bridge.connected, self._on_connected)
         self.bridge.receive(self.bridge.connect_failed, self._on_connect_failed)
@@ -225,7 +238,7 @@ class Terminal(QtCore.QObject):
             pump.consumed()
 
     def _on_event(self, name: str, event) -> None:
-        self.event.emit(name, event)
+        self.robot_event.emit(name, event)
 
     # -- auto-reconnect ----------------------------------------------------------------------
     def _check_links(self) -> None:

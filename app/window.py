@@ -276,7 +276,7 @@ class MainWindow(QtWidgets.QMainWindow):
         c.auto_reconnect_changed.connect(lambda on: setattr(t, "auto_reconnect", bool(on)))
         t.robots_changed.connect(self._robots_changed)
         t.frame_ready.connect(self.show_frame)
-        t.event.connect(self._on_event)
+        t.robot_event.connect(self._on_event)
         t.message.connect(lambda kind, text: self.log.add(None, kind, text))
 
         self.profile_panel.profile_applied.connect(self._profile_applied)
@@ -574,7 +574,7 @@ def run_terminal(options: TerminalOptions) -> int:
     app = make_application()
     status = {"code": 0}
     signals = QuitSignals(lambda signum: on_quit_signal(signum))  # from here on; acted on once the loop runs
-    terminal, unavailable = None, None
+    terminal, unavailable, backend_process = None, None, None
     link = options.link.uri
     fleet = link.startswith("zenoh")  # robots of a fleet on Zenoh (backend/fleet, docs/fleet.md)
     found: list = []
@@ -585,7 +585,8 @@ def run_terminal(options: TerminalOptions) -> int:
     elif options.backend_process:   # the default on POSIX (app/main.py)
         from backend.process import BackendProcess
         try:
-            terminal = Terminal(gateway=BackendProcess(rt_priority=options.rt_priority))
+            backend_process = BackendProcess(rt_priority=options.rt_priority)
+            terminal = Terminal(gateway=backend_process)
         except LinkError as exc:   # no child to be had: the backend runs here, as --in-process
             unavailable = str(exc)
     window = MainWindow(terminal=terminal, settings=Settings())
@@ -594,8 +595,8 @@ def run_terminal(options: TerminalOptions) -> int:
         found = fleet_client.robot_uris()
         window.log.add(None, "info" if found else "error", f"fleet {fleet_client.fleet}: "
                        f"{len(found)} robots found{'' if found else ' (is a gateway up?)'}")
-    elif terminal is not None:
-        window.log.add(None, "info", f"backend in its own process (pid {terminal.gateway.pid}); "
+    elif backend_process is not None:
+        window.log.add(None, "info", f"backend in its own process (pid {backend_process.pid}); "
                                      "the rig calibration dialog needs --in-process")
     elif unavailable:
         window.log.add(None, "error", f"backend process not started ({unavailable}): running it in this process")

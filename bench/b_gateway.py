@@ -46,6 +46,8 @@ from typing import Any
 
 import numpy as np
 
+from backend.links.base import Link
+
 from .harness import Context, NotAvailable, percentiles
 from .streams import capture, frame_spans
 
@@ -253,11 +255,11 @@ def meets_criteria(res: dict, p99_limit: float, perception_hz: tuple[float, floa
             and res["p99_ms"] <= p99_limit and kept)
 
 
-class _NullLink:
-    """Just enough of a Link for a session fed by hand (no thread, no transport)."""
+class _NullLink(Link):
+    """A Link for a session fed by hand (never started: no thread, no transport)."""
 
-    uri = "bench://null"
-    mount = None
+    def __init__(self) -> None:
+        super().__init__("bench://null")
 
     def write(self, data: bytes) -> None:
         pass

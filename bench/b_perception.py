@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
+from typing import Any
 
 import numpy as np
 
@@ -133,7 +135,7 @@ def matcher_case(points, repeats: int):
     perception = Perception()
     perception.update(points, (0.0, 0.0, 0.0), 10.0)
     tracker = perception._tracker
-    captured = {}
+    captured: dict[str, Any] = {}
     bulk_match = tracker.match
 
     def capture(*args):
@@ -201,8 +203,8 @@ def run(ctx: Context) -> None:
         result = perception.update(points, (0.0, 0.0, 0.0), 10.0)
         if not result.obstacles:
             raise AssertionError(f"perception found no obstacle in the synthetic room of {n} points")
-        seconds = repeat(lambda perception=perception, points=points:
-                         perception.update(points, (0.0, 0.0, 0.0), 10.0), repeats, min_time=0.0)
+        seconds = repeat(partial(perception.update, points, (0.0, 0.0, 0.0), 10.0), repeats,
+                         min_time=0.0)
         ms = r.metric(f"update_ms_{size_label(n)}", [s * 1000 for s in seconds], "ms")
         times.append(ms.median / 1000)
         rows.append({"points": n, "update (ms)": ms, "ns/point": ms.median * 1e6 / n,

@@ -20,8 +20,10 @@ MESSAGE_DATA = 0x01
 
 async def watch(port: int, counts: dict, stop: asyncio.Event) -> None:
     import websockets
+    from websockets.typing import Subprotocol
 
-    async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS,
+    async with websockets.connect(f"ws://127.0.0.1:{port}",
+                                  subprotocols=[Subprotocol(p) for p in SUBPROTOCOLS],
                                   max_size=None) as ws:
         subscribed: set[int] = set()
         announced = False

@@ -35,19 +35,22 @@ import threading
 import time
 from typing import Any
 
+from backend.links.base import Link
+
 TICK_S = 0.010
 
 
-class PortLink:
-    """Just enough of a Link for a session driven by the selector loop: writes and a clock."""
-
-    mount = None
+class PortLink(Link):
+    """A Link whose reads are the selector loop's (no thread of its own): writes and a clock."""
 
     def __init__(self, port: str):
-        self.uri = f"serial://{port}"
+        super().__init__(f"serial://{port}")
         self.port = port
         self.fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        self.running = True
+
+    @property
+    def running(self) -> bool:  # the selector loop reads it until close()
+        return not self._stop.is_set()
 
     def write(self, data: bytes) -> None:
         try:
@@ -58,7 +61,7 @@ class PortLink:
     def clock(self) -> float:
         return time.monotonic()
 
-    def close(self) -> None:
+    def _close_transport(self) -> None:
         os.close(self.fd)
 
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from unittest import mock
 
 MARKS: dict[str, float] = {}
 TIMEOUT_S = 20.0
@@ -63,7 +64,7 @@ def terminal() -> int:
 
     class FirstPaint(QtCore.QObject):
         def eventFilter(self, obj, event):
-            if event.type() == QtCore.QEvent.Paint and "shown" not in MARKS:
+            if event.type() == QtCore.QEvent.Type.Paint and "shown" not in MARKS:
                 MARKS["shown"] = time.perf_counter()
             return False
 
@@ -85,9 +86,10 @@ def terminal() -> int:
         if len(frame.xyz):
             self._bench_points_pending = True
 
-    app_window.MainWindow.__init__ = init
-    app_window.MainWindow.show_frame = show_frame
-    return int(app_main.main([]) or 0)
+    # Patched on the class, so the bench starts the unmodified entry point (app.main).
+    with (mock.patch.object(app_window.MainWindow, "__init__", init),
+          mock.patch.object(app_window.MainWindow, "show_frame", show_frame)):
+        return int(app_main.main([]) or 0)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import cast
 
 from backend.gateway import Gateway
 from backend.session import RobotSession
@@ -82,10 +83,12 @@ class TimedSession(RobotSession):
 
 def instrument(session: RobotSession) -> TimedSession:
     """The same session object, now stamping (its class swapped for the stamping subclass)."""
-    if not isinstance(session, TimedSession):
-        session.__class__ = TimedSession
-        session._bench_init()
-    return session
+    if isinstance(session, TimedSession):
+        return session
+    session.__class__ = TimedSession
+    timed = cast(TimedSession, session)  # mypy cannot follow a __class__ assignment
+    timed._bench_init()
+    return timed
 
 
 class TimedGateway(Gateway):

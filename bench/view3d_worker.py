@@ -50,7 +50,11 @@ def spin(seconds: float, until=None) -> bool:
     QtCore.QTimer.singleShot(int(seconds * 1000), loop.quit)
     poll = QtCore.QTimer()
     if until is not None:
-        poll.timeout.connect(lambda: until() and loop.quit())
+        def check() -> None:
+            if until():
+                loop.quit()
+
+        poll.timeout.connect(check)
         poll.start(10)
     loop.exec()
     poll.stop()
@@ -84,7 +88,7 @@ def main(argv=None) -> int:
     counter = itertools.count()
     app.scene.scene_key = lambda snapshot, settings: ((next(counter),), ())  # draw every frame
 
-    app = make_application()
+    qt_app = make_application()  # noqa: F841  (held: the window needs a live QApplication)
     settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
     settings_file.close()
     capture_file = tempfile.NamedTemporaryFile(suffix=".mscap", delete=False)

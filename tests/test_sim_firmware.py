@@ -336,7 +336,9 @@ def test_capsule_scan_rotations_are_whole_under_any_read_timing(seed):
         del pending[:k]
         n = sum(len(b) for b in batches)
         if n:
-            cat = lambda name: np.concatenate([getattr(b, name) for b in batches])  # noqa: E731
+            def cat(name, batches=batches):
+                return np.concatenate([getattr(b, name) for b in batches])
+
             mcu.run(A1Samples(np.linspace(last, t, n + 1)[1:], cat("start_flag"), cat("quality"),
                               cat("angle_q6"), cat("distance_q2")), t)
             last = t

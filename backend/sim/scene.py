@@ -14,6 +14,7 @@ import json
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -281,7 +282,7 @@ class _Reader:
     def __init__(self, label: str):
         self.label = label
 
-    def fail(self, where: str, what: str):
+    def fail(self, where: str, what: str) -> NoReturn:
         raise SceneError(f"{self.label}: {where}: {what}" if where else f"{self.label}: {what}")
 
     def obj(self, v, where, required, optional) -> dict:
@@ -325,18 +326,22 @@ class _Reader:
             self.fail(where, f"expected {n} numbers")
         return tuple(self.number(x, f"{where}[{i}]", lo=lo, lo_open=lo_open) for i, x in enumerate(v))
 
+    def pair(self, v, where, lo=-math.inf, lo_open=False) -> tuple[float, float]:
+        a, b = self.numbers(v, where, 2, lo=lo, lo_open=lo_open)
+        return a, b
+
     def box(self, v, where) -> Box:
         d = self.obj(v, where, required=("name", "center", "size", "z"), optional=("yaw_deg",))
         name = self.string(d["name"], _join(where, "name"))
         if not name:
             self.fail(_join(where, "name"), "must not be empty")
-        z = self.numbers(d["z"], _join(where, "z"), 2)
+        z = self.pair(d["z"], _join(where, "z"))
         if z[1] <= z[0]:
             self.fail(_join(where, "z"), f"top {z[1]} must be above bottom {z[0]}")
         return Box(
             name=name,
-            center=self.numbers(d["center"], _join(where, "center"), 2),
-            size=self.numbers(d["size"], _join(where, "size"), 2, lo=0.0, lo_open=True),
+            center=self.pair(d["center"], _join(where, "center")),
+            size=self.pair(d["size"], _join(where, "size"), lo=0.0, lo_open=True),
             z=z,
             yaw=math.radians(self.number(d.get("yaw_deg", 0.0), _join(where, "yaw_deg"))),
         )
@@ -347,7 +352,7 @@ class _Reader:
         start = self.numbers(d["start"], _join(where, "start"), 3) if "start" in d else None
         return RobotSpec(
             start=(start[0], start[1], math.radians(start[2])) if start else default.start,
-            footprint=self.numbers(d["footprint"], _join(where, "footprint"), 2, lo=0.0, lo_open=True)
+            footprint=self.pair(d["footprint"], _join(where, "footprint"), lo=0.0, lo_open=True)
             if "footprint" in d else default.footprint,
             height=self.number(d.get("height", default.height), _join(where, "height"), lo=0.0, lo_open=True),
         )
