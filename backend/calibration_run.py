@@ -109,7 +109,7 @@ class LiveStation:
 
     def progress(self) -> tuple[float, str]:
         r = self.recorder
-        if not r.recording:
+        if not r.recording or r.started_t is None:  # recording: started_t is set
             return 0.0, "waiting for the robot to start the calibration scan"
         return min(1.0, (r.last_t - r.started_t) / self.seconds), f"{r.slices} slices recorded"
 

@@ -30,12 +30,13 @@ from __future__ import annotations
 import os
 import threading
 from types import SimpleNamespace
+from typing import Any
 
 MAX_POLY_BETA = 1.0
 """Largest |β| (radians) for which sin and cos are the polynomials (cos β ≥ 0.54 there)."""
 
 _lock = threading.Lock()
-_state: dict = {"kernels": None, "thread": None, "error": None}
+_state: dict[str, Any] = {"kernels": None, "thread": None, "error": None}
 
 
 def _after_fork_in_child() -> None:
@@ -57,10 +58,9 @@ def kernels():
         return k
     with _lock:
         if _state["thread"] is None and _state["kernels"] is None and _state["error"] is None:
-            _state["thread"] = threading.Thread(
-                target=_load_quietly, name="numba-kernels", daemon=True
-            )
-            _state["thread"].start()
+            thread = threading.Thread(target=_load_quietly, name="numba-kernels", daemon=True)
+            _state["thread"] = thread
+            thread.start()
     return _state["kernels"]
 
 

@@ -148,10 +148,9 @@ def matcher_case(points, repeats: int):
     del tracker.match
     centroid, lo, hi, pose, _, params = captured["args"]
     tracks, md = captured["tracks"], params.match_distance_m
-    odom = _footprints_to_odom(centroid, lo, hi, pose)
+    c, lo2, hi2 = _footprints_to_odom(centroid, lo, hi, pose)
 
     def bulk():
-        c, lo2, hi2 = odom
         rows, cols, gap, ordered = _close_pairs(lo2, hi2, tracks.lo, tracks.hi, md)
         dx = c[rows, 0] - tracks.centroid[cols, 0]
         dy = c[rows, 1] - tracks.centroid[cols, 1]
@@ -159,7 +158,7 @@ def matcher_case(points, repeats: int):
         return _greedy_match(rows, cols, cost, len(c), len(tracks.ids), ordered)
 
     def plain():
-        return plain_match(*odom, tracks, md)
+        return plain_match(c, lo2, hi2, tracks, md)
 
     won_r, won_c = bulk()
     expected = plain()

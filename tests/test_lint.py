@@ -1,9 +1,11 @@
-"""The lint configured in pyproject.toml ([tool.ruff]) holds over the Python sources.
+"""The lint and the types configured in pyproject.toml ([tool.ruff], [tool.mypy]) hold over the
+Python sources.
 
 E501 is left out until the long lines are wrapped (see the comment in pyproject.toml).
 """
 
 import importlib.util
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -34,5 +36,20 @@ def test_ruff_check_is_clean():
         capture_output=True,
         text=True,
         timeout=120,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+# Remove once the session facade is merged: backend/session.py still has mypy findings there.
+@pytest.mark.xfail(strict=False, reason="backend/session.py is being rewritten on another branch")
+@pytest.mark.skipif(importlib.util.find_spec("mypy") is None, reason="mypy not installed")
+def test_mypy_is_clean():
+    # The files and the level are [tool.mypy]'s; no cache, so a stale one cannot hide a finding.
+    proc = subprocess.run(
+        [sys.executable, "-m", "mypy", "--no-incremental", "--cache-dir", os.devnull],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -34,14 +34,17 @@ class ConnectionBar(QtWidgets.QWidget):
         self.uri = QtWidgets.QComboBox()
         self.uri.setEditable(True)
         self.uri.setMinimumWidth(260)
-        self.uri.setInsertPolicy(QtWidgets.QComboBox.NoInsert)
+        self.uri.setInsertPolicy(QtWidgets.QComboBox.InsertPolicy.NoInsert)
         self.uri.setToolTip("Link URI: sim://demo, serial:///dev/rfcomm0, COM5, tcp://host:port …")
-        self.uri.lineEdit().returnPressed.connect(self._connect_clicked)
+        line_edit = self.uri.lineEdit()
+        assert line_edit is not None  # an editable combo box has one
+        line_edit.returnPressed.connect(self._connect_clicked)
         # Suggestions in a list under the box, matched and filled in by the URI alone: inline
         # completion wrote the "— description" of a choice into what the user was typing.
         completer = self.uri.completer()
-        completer.setCompletionMode(QtWidgets.QCompleter.PopupCompletion)
-        completer.setCompletionRole(QtCore.Qt.UserRole)
+        assert completer is not None  # made with the line edit
+        completer.setCompletionMode(QtWidgets.QCompleter.CompletionMode.PopupCompletion)
+        completer.setCompletionRole(QtCore.Qt.ItemDataRole.UserRole)
         self.refresh_button = QtWidgets.QToolButton()
         self.refresh_button.setText("⟳")
         self.refresh_button.setToolTip("Look for serial ports and Bluetooth (rfcomm) devices again")

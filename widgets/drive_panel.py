@@ -53,7 +53,7 @@ class DrivePanel(QtWidgets.QWidget):
         self._mode = "IDLE"
 
         self.mode_label = QtWidgets.QLabel("IDLE")
-        self.mode_label.setAlignment(QtCore.Qt.AlignCenter)
+        self.mode_label.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
         self.mode_label.setMinimumHeight(34)
         font = self.mode_label.font()
         font.setPointSize(font.pointSize() + 5)
@@ -62,7 +62,7 @@ class DrivePanel(QtWidgets.QWidget):
         # Fixed heights: the reason and gamepad texts change length with the mode and the pad;
         # the buttons below them must not move (a click aimed at Reset must land on it).
         self.reason_label = LinesLabel("", lines=2)
-        self.reason_label.setAlignment(QtCore.Qt.AlignCenter)
+        self.reason_label.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
 
         self.override_button = QtWidgets.QPushButton("Manual override")
         self.override_button.setCheckable(True)
@@ -79,17 +79,17 @@ class DrivePanel(QtWidgets.QWidget):
             b = QtWidgets.QToolButton()
             b.setText(text)
             b.setMinimumSize(40, 32)
-            b.setFocusPolicy(QtCore.Qt.NoFocus)
+            b.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
             b.pressed.connect(lambda n=name: self._hold(n, True))
             b.released.connect(lambda n=name: self._hold(n, False))
             arrows.addWidget(b, r, c)
             self.arrow_buttons[name] = b
 
-        self.speed_limit = QtWidgets.QSlider(QtCore.Qt.Horizontal)
+        self.speed_limit = QtWidgets.QSlider(QtCore.Qt.Orientation.Horizontal)
         self.speed_limit.setRange(50, 500)
         self.speed_limit.setSingleStep(10)
         self.speed_limit.setValue(200)
-        self.speed_limit.setFocusPolicy(QtCore.Qt.NoFocus)  # arrow keys belong to driving
+        self.speed_limit.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)  # arrow keys belong to driving
         self.speed_label = QtWidgets.QLabel()
         self.speed_limit.valueChanged.connect(self._limit_changed)
         self._limit_changed(self.speed_limit.value())
@@ -100,7 +100,7 @@ class DrivePanel(QtWidgets.QWidget):
             "QPushButton { background: #d01818; color: white; font-size: 20px; font-weight: bold;"
             " border-radius: 6px; } QPushButton:pressed { background: #900; }")
         self.estop_button.setToolTip("Emergency stop (Space or Esc); latched until reset")
-        self.estop_button.setFocusPolicy(QtCore.Qt.NoFocus)
+        self.estop_button.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
         self.estop_button.clicked.connect(self.estop_requested)
         self.reset_button = QtWidgets.QPushButton("Reset e-stop")
         self.reset_button.setEnabled(False)

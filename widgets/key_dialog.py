@@ -33,9 +33,9 @@ class LinkKeysDialog(QtWidgets.QDialog):
         self.setWindowTitle("Link keys")
         self.table = QtWidgets.QTableWidget(0, 3)
         self.table.setHorizontalHeaderLabels(["Robot", "Key", "Link"])
-        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectRows)
-        self.table.setSelectionMode(QtWidgets.QAbstractItemView.SingleSelection)
-        self.table.setEditTriggers(QtWidgets.QAbstractItemView.NoEditTriggers)
+        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
+        self.table.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.SingleSelection)
+        self.table.setEditTriggers(QtWidgets.QAbstractItemView.EditTrigger.NoEditTriggers)
         self.table.horizontalHeader().setStretchLastSection(True)
         self.table.verticalHeader().hide()
         self.table.itemSelectionChanged.connect(self._row_selected)
@@ -89,10 +89,12 @@ class LinkKeysDialog(QtWidgets.QDialog):
                 self.table.setItem(i, j, item)
 
     def row_texts(self) -> list[tuple[str, str, str]]:
-        return [
-            tuple(self.table.item(i, j).text() for j in range(3))
-            for i in range(self.table.rowCount())
-        ]
+        return [(self._cell(i, 0), self._cell(i, 1), self._cell(i, 2))
+                for i in range(self.table.rowCount())]
+
+    def _cell(self, row: int, column: int) -> str:
+        item = self.table.item(row, column)
+        return item.text() if item is not None else ""
 
     def set_ports(self, ports: list[str]) -> None:
         current = self.port.currentText()
@@ -112,7 +114,7 @@ class LinkKeysDialog(QtWidgets.QDialog):
     def _row_selected(self) -> None:
         rows = self.table.selectionModel().selectedRows()
         if rows:
-            self.name.setText(self.table.item(rows[0].row(), 0).text())
+            self.name.setText(self._cell(rows[0].row(), 0))
 
     def _pair_clicked(self) -> None:
         name, port = self.name.text().strip(), self.port.currentText().strip()

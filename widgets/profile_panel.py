@@ -8,6 +8,7 @@ profile file.  A value the profile refuses is shown in red with the reason, and 
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 from PySide6 import QtCore, QtWidgets
 
@@ -78,7 +79,8 @@ class ProfilePanel(QtWidgets.QWidget):
 
     def edited_profile(self) -> RobotProfile:
         """The profile as the fields say (ProfileError if it cannot be used)."""
-        top = {k: spin.value() for k, spin in self.spins.items() if "." not in k}
+        # Keyword fields by name: their types are the dataclass's to check (ValueError below).
+        top: dict[str, Any] = {k: spin.value() for k, spin in self.spins.items() if "." not in k}
         limits = {k.split(".", 1)[1]: spin.value() for k, spin in self.spins.items() if k.startswith("limits.")}
         try:
             return replace(self._profile, limits=replace(self._profile.limits, **limits), **top)

@@ -62,7 +62,7 @@ class TelemetryPanel(QtWidgets.QWidget):
         self.titles: dict[str, QtWidgets.QLabel] = {}
         for row, (key, title) in enumerate(ROWS):
             value = ElidedLabel("—")  # a long robot name must not widen the dock
-            value.setTextInteractionFlags(QtCore.Qt.TextSelectableByMouse)
+            value.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
             self.titles[key] = QtWidgets.QLabel(title)
             grid.addWidget(self.titles[key], row, 0)
             grid.addWidget(value, row, 1)
@@ -87,7 +87,7 @@ class TelemetryPanel(QtWidgets.QWidget):
         self.legend = QtWidgets.QLabel(
             "&nbsp;&nbsp;&nbsp;".join(f'<span style="color: rgb{rgb}">━━</span> {html.escape(name)}'
                                       for name, rgb in (("samples/s ÷ 100", SAMPLES_RGB), ("slices/s", SLICES_RGB))))
-        self.legend.setTextFormat(QtCore.Qt.RichText)
+        self.legend.setTextFormat(QtCore.Qt.TextFormat.RichText)
         font = self.legend.font()
         font.setPointSizeF(max(6.0, font.pointSizeF() - 1))
         self.legend.setFont(font)

@@ -126,8 +126,8 @@ class View3D(QtWidgets.QWidget):
         # The GL area covers the whole widget: without these, every GL frame also repaints the
         # raster area beneath it (this widget and the main window, ≈ 500 × 570 px) and uploads it
         # again for the window's composition — measured 106 raster repaints in 4 s at 30 fps.
-        self.gl_widget.setAttribute(QtCore.Qt.WA_OpaquePaintEvent)
-        self.gl_widget.setAttribute(QtCore.Qt.WA_NoSystemBackground)
+        self.gl_widget.setAttribute(QtCore.Qt.WidgetAttribute.WA_OpaquePaintEvent)
+        self.gl_widget.setAttribute(QtCore.Qt.WidgetAttribute.WA_NoSystemBackground)
 
         self._grid = gl.GLGridItem()
         self._grid.setSize(12, 12)
@@ -196,14 +196,18 @@ class View3D(QtWidgets.QWidget):
         # instead of forcing the window wider.  Prefixes instead of labels keep it short.
         row = QtWidgets.QToolBar("3D view options")
         row.setIconSize(QtCore.QSize(16, 16))
-        for prefix, w in (("decay ", self._decay), ("size ", self._size), ("max ", self._budget)):
-            w.setPrefix(prefix)
-        for w in (self._color_by, self._decay, self._size, self._budget, self._show_grid, self._show_axes):
-            row.addWidget(w)
+        for prefix, box in (("decay ", self._decay), ("size ", self._size), ("max ", self._budget)):
+            box.setPrefix(prefix)
+        for widget in (self._color_by, self._decay, self._size, self._budget, self._show_grid,
+                       self._show_axes):
+            row.addWidget(widget)
         row.addSeparator()
         self.preset_buttons = {}
         for name in CAMERA_PRESETS:
-            action = row.addAction(name.capitalize(), lambda n=name: self.set_camera(n))
+            def preset(n: str = name) -> None:
+                self.set_camera(n)
+
+            action = row.addAction(name.capitalize(), preset)
             action.setToolTip(f"Camera preset: {name}")
             self.preset_buttons[name] = row.widgetForAction(action)
         row.addSeparator()
@@ -221,8 +225,8 @@ class View3D(QtWidgets.QWidget):
         self.legend_title, self.legend_lo, self.legend_hi = (QtWidgets.QLabel() for _ in range(3))
         self.legend_bar = QtWidgets.QLabel()
         self.legend_bar.setFixedSize(LEGEND_BAR_PX, 10)
-        for w in (self.legend_title, self.legend_lo, self.legend_bar, self.legend_hi):
-            strip.addWidget(w)
+        for label in (self.legend_title, self.legend_lo, self.legend_bar, self.legend_hi):
+            strip.addWidget(label)
         strip.addStretch(1)
         self._all_boxes = QtWidgets.QCheckBox("All obstacle boxes")
         self._all_boxes.setToolTip("Off: boxes only for what is in or near the drive corridor (red: in it);\n"
@@ -269,7 +273,10 @@ class View3D(QtWidgets.QWidget):
                 value = float(options[key]) / scale
             except (KeyError, TypeError, ValueError):
                 continue
-            box.setValue(int(value) if isinstance(box, QtWidgets.QSpinBox) else value)
+            if isinstance(box, QtWidgets.QSpinBox):
+                box.setValue(int(value))
+            else:
+                box.setValue(value)
         for key, check in (("grid", self._show_grid), ("axes", self._show_axes), ("all_boxes", self._all_boxes)):
             if key in options:
                 check.setChecked(str(options[key]).lower() in ("1", "true"))
