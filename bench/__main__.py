@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from . import claims, report
-from .harness import machine
+from .measure import machine
 from .suite import BENCHMARKS, run_one, select
 
 

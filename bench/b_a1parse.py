@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from .harness import Context, NotAvailable, paired
+from .measure import Context, NotAvailable, paired
 
 READ_SIZES = (64, 4096)
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .harness import Context, NotAvailable
+from .measure import Context, NotAvailable
 
 
 def run(ctx: Context) -> None:

@@ -18,7 +18,7 @@ keeps ≥ 50 % of the unsecured decode rate, and one core opens ≥ 100 robots' 
 
 from __future__ import annotations
 
-from .harness import Context, NotAvailable, paired
+from .measure import Context, NotAvailable, paired
 from .streams import capture
 
 READ_SIZE = 4096

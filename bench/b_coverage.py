@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 
-from .harness import Context, NotAvailable
+from .measure import Context, NotAvailable
 
 BAND_STEPS = 4
 ORDERS = {"linear": 0, "back-and-forth": 1, "interlaced": 2}

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from .b_view3d import child
 from .display import terminal_display
-from .harness import Context
+from .measure import Context
 
 IDLE_GOAL_PCT = 5.0
 

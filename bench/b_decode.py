@@ -14,7 +14,7 @@ robots' worth of bytes one core decodes (before reconstruction and perception).
 """
 from __future__ import annotations
 
-from .harness import Context, NotAvailable, repeat
+from .measure import Context, NotAvailable, repeat
 from .streams import capture, corrupt, frame_spans
 
 READ_SIZE = 4096

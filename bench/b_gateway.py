@@ -48,7 +48,7 @@ import numpy as np
 
 from backend.links.base import Link
 
-from .harness import Context, NotAvailable, percentiles
+from .measure import Context, NotAvailable, percentiles
 from .streams import capture, frame_spans
 
 LINK_BYTES_PER_S = 11_520

@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from .display import gui_command, gui_env
-from .harness import Context, NotAvailable
+from .measure import Context, NotAvailable
 
 PAPER_PROCESSING_MS = 7.42
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .harness import Context, NotAvailable, paired, repeat
+from .measure import Context, NotAvailable, paired, repeat
 
 PAPER_PROCESSING_MS = 7.42
 

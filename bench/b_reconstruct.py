@@ -33,7 +33,7 @@ from functools import partial
 
 import numpy as np
 
-from .harness import Context, NotAvailable, paired, repeat
+from .measure import Context, NotAvailable, paired, repeat
 
 SLICE_SAMPLES = 30
 

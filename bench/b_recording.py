@@ -25,7 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .harness import Context, NotAvailable
+from .measure import Context, NotAvailable
 
 LINK_BYTES_S = 11_520       # 115 200 baud, 8N1
 GOAL_EXTRA = 0.10           # ≤ 10 % more CPU per robot

@@ -16,7 +16,7 @@ import sys
 import time
 
 from .display import gui_command, gui_env, terminal_display
-from .harness import Context
+from .measure import Context
 
 
 def launch(extra: list[str]) -> dict:

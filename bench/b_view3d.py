@@ -22,7 +22,7 @@ import subprocess
 import sys
 
 from .display import gui_command, gui_env, terminal_display
-from .harness import Context
+from .measure import Context
 
 VARIANTS = [  # (key, store points, point budget: None = the terminal's default, 0 = no LOD)
     ("10k", 10_000, None),

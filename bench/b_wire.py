@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .harness import Context, NotAvailable
+from .measure import Context, NotAvailable
 from .streams import SAMPLES_PER_ROTATION, capture
 
 LINK_BYTES_PER_S = 11_520

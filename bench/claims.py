@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .harness import Result, fmt
+from .measure import Result, fmt
 
 EPYC = (
     "AMD EPYC, 2 cores, Mesa llvmpipe (2026-12-13 04:58 UTC, "

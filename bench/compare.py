@@ -13,7 +13,7 @@ import argparse
 import json
 import sys
 
-from .harness import Stat
+from .measure import Stat
 from .report import machine_line
 
 

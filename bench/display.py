@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 import shutil
 
-from .harness import NotAvailable
+from .measure import NotAvailable
 
 XVFB_SCREEN = "-screen 0 1280x900x24"
 

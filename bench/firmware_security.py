@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 
-from test_secure_firmware import Gateway, _heap_start  # noqa: E402
+from test_secure_firmware import GatewayEnd, _heap_start  # noqa: E402
 
 from backend import protocol as wire  # noqa: E402
 from backend.links.avr import FirmwareRig, UartTx  # noqa: E402
@@ -26,7 +26,7 @@ from backend.sim import load_scene  # noqa: E402
 def run(elf: str, keyed: bool) -> dict:
     key = random.Random(7).randbytes(32)
     rig = FirmwareRig(elf, load_scene("demo"), seed=3, eeprom=robot_eeprom(key, 41) if keyed else None)
-    gw = Gateway(key, epoch=41)
+    gw = GatewayEnd(key, epoch=41)
     try:
         gw.feed([UartTx(0, rig.step(1.0))])
         count = lambda: sum(m.n_samples for m in gw.of(wire.ScanSlice) + gw.of(wire.PlanarScan))  # noqa: E731

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from .harness import Goal, Result, Stat, fmt
+from .measure import Goal, Result, Stat, fmt
 
 BEGIN_MARK = "<!-- bench:begin -->"
 END_MARK = "<!-- bench:end -->"

@@ -12,7 +12,7 @@ import os
 import time
 import traceback
 
-from .harness import Context, NotAvailable, Result
+from .measure import Context, NotAvailable, Result
 
 # name → (module, title)
 BENCHMARKS: dict[str, tuple[str, str]] = {

@@ -9,7 +9,7 @@ import types
 import pytest
 
 from bench import report, suite
-from bench.harness import NotAvailable, Stat
+from bench.measure import NotAvailable, Stat
 
 QUICK_SET = "reconstruct,decode,wire,coverage"
 
@@ -110,7 +110,7 @@ def test_stat_is_a_median_with_its_spread():
 
 
 def _machine():
-    from bench.harness import machine
+    from bench.measure import machine
     return machine()
 
 
@@ -146,7 +146,7 @@ def test_a_saved_run_renders_the_same_markdown(quick_run, tmp_path):
     (999_600, "1 M"), (1_200_000, "1.2 M"), (52_100_000, "52.1 M"), (3.4e9, "3.4 G"), (-65_500, "-65.5 k"),
 ])
 def test_fmt_scales_k_m_g_by_powers_of_a_thousand(value, text):
-    from bench.harness import fmt
+    from bench.measure import fmt
 
     assert fmt(value) == text
 
@@ -174,7 +174,7 @@ def fmt_value(value: float) -> str:
 
 def test_claims_are_printed_next_to_this_runs_figures():
     from bench import claims
-    from bench.harness import Result
+    from bench.measure import Result
 
     r = Result("latency", "t")
     r.metric("verdict_p99_ms", [0.9, 1.0, 1.1], "ms")

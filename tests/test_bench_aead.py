@@ -4,7 +4,7 @@ unsecured rate of the same run and a ratio per repeat). No timing is asserted.""
 from __future__ import annotations
 
 from bench import b_aead
-from bench.harness import Context, Result
+from bench.measure import Context, Result
 
 
 def test_aead_bench_reports_rates_and_ratios_per_repeat():

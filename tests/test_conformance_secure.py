@@ -28,7 +28,7 @@ def keyed_uri(request):
     return f"avr://{request.getfixturevalue('firmware_elf')}?{opts}"
 
 
-class KeyedGateway(LinkScript):
+class KeyedLinkScript(LinkScript):
     """The scripted gateway (`LinkScript`) with the robot's key: decodes the uplink under it;
     `sealed(message)` is a SECURE frame of the next counter."""
 
@@ -40,7 +40,7 @@ class KeyedGateway(LinkScript):
     def sealed(self, message) -> bytes:
         return self.encoder.encode(self.end.seal(message, self.encoder.seq))
 
-    def run(self, duration: float, timeout: float = 240) -> KeyedGateway:
+    def run(self, duration: float, timeout: float = 240) -> KeyedLinkScript:
         super().run(duration, timeout)
         return self
 
@@ -53,7 +53,7 @@ def _reseal_raw(frame: bytes, mutate) -> bytes:
     return wire.raw_frame(typ, seq, bytes(body), ver, length)
 
 
-def _attacks(gw: KeyedGateway) -> list:
+def _attacks(gw: KeyedLinkScript) -> list:
     """(name, make(gw) -> bytes) of every attack; each asks for ATTACK_SPEED."""
     drive = wire.Drive(ATTACK_SPEED, 0, wire.DriveMode.MANUAL)
     rnd = random.Random(3)
@@ -107,7 +107,7 @@ ATTACKS = 12  # frames the robot must refuse (capture and keep_old are not attac
 
 
 def test_every_attack_is_refused_and_valid_traffic_accepted(keyed_uri):
-    gw = KeyedGateway(keyed_uri)
+    gw = KeyedLinkScript(keyed_uri)
     valid = 0
     # the session's rate: DRIVE at 10 Hz (HEARTBEAT at 5 Hz); attacks in between, >= 20 ms apart
     for k in range(30):
@@ -137,7 +137,7 @@ def test_every_attack_is_refused_and_valid_traffic_accepted(keyed_uri):
 
 
 def test_an_attacker_who_can_write_to_the_port_cannot_move_the_robot(keyed_uri):
-    gw = KeyedGateway(keyed_uri)
+    gw = KeyedLinkScript(keyed_uri)
     attacks = [make for name, make in _attacks(gw) if name not in ("capture", "replayed", "keep_old", "reordered")]
     for k in range(40):
         gw.at_call(0.3 + 0.05 * k, attacks[k % len(attacks)])
@@ -150,7 +150,7 @@ def test_an_attacker_who_can_write_to_the_port_cannot_move_the_robot(keyed_uri):
 
 
 def test_an_unauthenticated_estop_stops_but_never_releases(keyed_uri):
-    gw = KeyedGateway(keyed_uri)
+    gw = KeyedLinkScript(keyed_uri)
     for k in range(25):
         gw.at_call(0.3 + 0.1 * k, lambda g: g.sealed(wire.Drive(FAST, 0, wire.DriveMode.MANUAL)))
     gw.at_call(1.0, lambda g: g.encoder.encode(wire.EStop(1)))        # anyone may stop it

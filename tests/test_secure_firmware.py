@@ -15,9 +15,9 @@ RAM_START, RAM_END = 0x100, 0x8FF  # ATmega328P SRAM
 RAM_BYTES = RAM_END - RAM_START + 1
 
 
-class Gateway:
-    """A gateway endpoint with its decoder; records the (epoch, counter) of each uplink
-    frame that authenticated."""
+class GatewayEnd:
+    """The gateway's end of a keyed link (an `Endpoint` in the "gateway" role) and its
+    decoder; records the (epoch, counter) of each uplink frame that authenticated."""
 
     def __init__(self, key: bytes, **kw):
         self.end = Endpoint(key, "gateway", **kw)
@@ -46,7 +46,7 @@ class Gateway:
 
 def test_every_reset_is_a_new_epoch_and_no_uplink_nonce_repeats(firmware_elf):
     key = random.Random(14).randbytes(32)
-    gw = Gateway(key)
+    gw = GatewayEnd(key)
     h = AvrHarness(firmware_elf)
     try:
         h.eeprom_write(0, robot_eeprom(key, 0))
@@ -93,7 +93,7 @@ def test_secure_commands_at_full_load_all_open_and_leave_a_fifth_of_the_ram(firm
 
     key = random.Random(7).randbytes(32)
     rig = FirmwareRig(firmware_elf, load_scene("demo"), seed=3, eeprom=robot_eeprom(key, 41))
-    gw = Gateway(key, epoch=41)
+    gw = GatewayEnd(key, epoch=41)
     sent = 0
     try:
         gw.feed([UartTx(0, rig.step(0.3))])
@@ -146,7 +146,7 @@ def test_pairing_works_over_usb_in_the_boot_window_and_never_over_the_radio(firm
                   start_cycle=h.cycle)  # a broken copy, then a good one
         h.run_for(0.1)
         assert parse_robot_eeprom(h.memory()[1]) == (key, 1)
-        gw = Gateway(key)
+        gw = GatewayEnd(key)
         gw.feed(h.run_for(0.5))
         assert len(gw.nonces) >= 3 and gw.end.stats.rejected.total() == 0
         assert plain.feed(b"") == [] and not [m for m in gw.log if isinstance(m, wire.Heartbeat)] == []
@@ -188,7 +188,7 @@ def test_secure_frames_back_to_back_overflow_the_ring_and_spaced_ones_do_not(fir
     def run(gap_s: float) -> tuple[int, int]:
         key = random.Random(8).randbytes(32)
         rig = FirmwareRig(firmware_elf, load_scene("demo"), seed=4, eeprom=robot_eeprom(key, 3))
-        gw = Gateway(key, epoch=3)
+        gw = GatewayEnd(key, epoch=3)
         try:
             gw.feed([UartTx(0, rig.step(0.3))])
             frames = [gw.sealed(wire.Drive(100 + k, 0, wire.DriveMode.MANUAL)) for k in range(6)]
