@@ -18,10 +18,13 @@ from backend.calibration_run import LiveStation
 
 STATION_SECONDS = 10.0
 POLL_MS = 100
-STEPS = ("Park the robot facing a flat, plain wall about <b>0.8 m</b> away (nothing in front of it, "
-         "the wall at least 30° wide to each side) and press <i>Record station</i>.",
-         "Move the robot straight back to about <b>2.5 m</b> from the same wall and record again.",
-         "Press <i>Fit</i>. (More stations are allowed; one alone cannot tell |OH| from the servo's gain.)")
+STEPS = (
+    "Park the robot facing a flat, plain wall about <b>0.8 m</b> away (nothing in front of it, "
+    "the wall at least 30° wide to each side) and press <i>Record station</i>.",
+    "Move the robot straight back to about <b>2.5 m</b> from the same wall and record again.",
+    "Press <i>Fit</i>. (More stations are allowed; one alone cannot tell |OH| from the servo's "
+    "gain.)",
+)
 
 
 class CalibrateDialog(QtWidgets.QDialog):
@@ -85,7 +88,9 @@ class CalibrateDialog(QtWidgets.QDialog):
         self.results.setText("")
         self._station = LiveStation(self.session, self.seconds)
         self._station.start()
-        self.status.setText(f"station {len(self.stations) + 1}: sending the calibration scan (α 0…30°)")
+        self.status.setText(
+            f"station {len(self.stations) + 1}: sending the calibration scan (α 0…30°)"
+        )
         self._timer.start()
         self._update_buttons()
 
@@ -98,7 +103,11 @@ class CalibrateDialog(QtWidgets.QDialog):
 
         def work():
             try:
-                state["result"] = calibrate(stations, mount, progress=lambda f, text: state.__setitem__("progress", (f, text)))
+                state["result"] = calibrate(
+                    stations,
+                    mount,
+                    progress=lambda f, text: state.__setitem__("progress", (f, text)),
+                )
             except CalibrationRefused as exc:
                 state["refusal"] = str(exc)
             except Exception as exc:  # a bug must show as a message, not kill the dialog
@@ -120,7 +129,9 @@ class CalibrateDialog(QtWidgets.QDialog):
     # -- polling ---------------------------------------------------------------------------
     @property
     def _busy(self) -> bool:
-        return self._station is not None or (self._fit_thread is not None and not self._fit_state.get("done"))
+        return self._station is not None or (
+            self._fit_thread is not None and not self._fit_state.get("done")
+        )
 
     def _poll(self) -> None:
         if self._station is not None:
@@ -132,7 +143,10 @@ class CalibrateDialog(QtWidgets.QDialog):
                 obs = self._station.finish()
                 self._station = None
                 if stalled:
-                    self.status.setText("the robot did not start the calibration scan: is it connected and scanning?")
+                    self.status.setText(
+                        "the robot did not start the calibration scan: "
+                        "is it connected and scanning?"
+                    )
                 else:
                     self.stations.append(obs)
                     self.status.setText(f"station {len(self.stations)} recorded")
@@ -159,12 +173,16 @@ class CalibrateDialog(QtWidgets.QDialog):
     def _show_result(self) -> None:
         if self.calibration is None:
             self.status.setText("")
-            self.results.setText(f"<span style='color:#b00'><b>Refused:</b> {html.escape(self.refusal)}</span>")
+            self.results.setText(
+                f"<span style='color:#b00'><b>Refused:</b> {html.escape(self.refusal)}</span>"
+            )
             return
         r = self.calibration
         rows = "".join(
             f"<tr><td>{name}</td><td align='right'>{_shown(name, value)}</td>"
-            f"<td align='right'>± {_shown(name, r.std[name])}</td></tr>" for name, value in r.estimates.items())
+            f"<td align='right'>± {_shown(name, r.std[name])}</td></tr>"
+            for name, value in r.estimates.items()
+        )
         self.status.setText("fit done")
         self.results.setText(
             f"<b>Off the wall:</b> rms {r.rms_before_mm:.1f} mm → {r.rms_after_mm:.1f} mm, "

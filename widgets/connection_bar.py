@@ -62,7 +62,8 @@ class ConnectionBar(QtWidgets.QWidget):
         self.robot.setToolTip("Connected robots: the one selected is shown and driven")
         self.robot.currentTextChanged.connect(self._robot_changed)
         self.state = ElidedLabel("not connected")
-        fix_size(self.state, "reconnecting … (lost 888 s)")  # a new text must not relayout the window
+        # a new text must not relayout the window
+        fix_size(self.state, "reconnecting … (lost 888 s)")
 
         layout = QtWidgets.QHBoxLayout(self)
         layout.setContentsMargins(4, 2, 4, 2)

@@ -89,7 +89,8 @@ class DrivePanel(QtWidgets.QWidget):
         self.speed_limit.setRange(50, 500)
         self.speed_limit.setSingleStep(10)
         self.speed_limit.setValue(200)
-        self.speed_limit.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)  # arrow keys belong to driving
+        # arrow keys belong to driving
+        self.speed_limit.setFocusPolicy(QtCore.Qt.FocusPolicy.NoFocus)
         self.speed_label = QtWidgets.QLabel()
         self.speed_limit.valueChanged.connect(self._limit_changed)
         self._limit_changed(self.speed_limit.value())
@@ -106,8 +107,11 @@ class DrivePanel(QtWidgets.QWidget):
         self.reset_button.setEnabled(False)
         self.reset_button.clicked.connect(self.estop_reset_requested)
         self.drive_label = QtWidgets.QLabel("command: —")
-        self.gamepad_label = LinesLabel("Gamepad: none", lines=2)  # "no gamepad support (pip install …)"
-        self.gamepad_label.setToolTip("Left stick drives; B = e-stop, A = manual override, Start = reset e-stop")
+        # "no gamepad support (pip install …)"
+        self.gamepad_label = LinesLabel("Gamepad: none", lines=2)
+        self.gamepad_label.setToolTip(
+            "Left stick drives; B = e-stop, A = manual override, Start = reset e-stop"
+        )
 
         layout = QtWidgets.QVBoxLayout(self)
         layout.setContentsMargins(6, 6, 6, 6)

@@ -40,7 +40,9 @@ class EventLog(QtWidgets.QPlainTextEdit):
         if len(self._lines) > MAX_LINES:
             del self._lines[: len(self._lines) - MAX_LINES]
         colour = KIND_COLOURS.get(kind, "#c8ccd4")
-        self.appendHtml(f'<span style="color:{colour}; white-space:pre-wrap">{html.escape(line)}</span>')
+        self.appendHtml(
+            f'<span style="color:{colour}; white-space:pre-wrap">{html.escape(line)}</span>'
+        )
 
     def lines(self) -> list[str]:
         return list(self._lines)

@@ -16,7 +16,8 @@ _RESET_CAUSES = ((0x08, "watchdog reset"), (0x04, "brown-out: the supply voltage
 
 _ERRORS = {
     ErrorCode.BAD_FRAME: "the robot received a damaged frame ({detail} so far)",
-    ErrorCode.UNKNOWN_TYPE: "the robot does not know message type {detail}: firmware older than the terminal?",
+    ErrorCode.UNKNOWN_TYPE: "the robot does not know message type {detail}: "
+                            "firmware older than the terminal?",
     ErrorCode.BAD_LENGTH: "the robot received a message of the wrong length (type {detail})",
     ErrorCode.LIDAR_TIMEOUT: "the LIDAR sent nothing for a second: the robot restarts it",
     ErrorCode.LIDAR_HEALTH: "the LIDAR reports a fault (its code {detail})",
@@ -30,8 +31,10 @@ def describe(kind: str, text: str, data: dict | None) -> str:
     data = data or {}
     if kind == "config" and data.get("clamped"):
         config = data.get("config") or {}
-        parts = [f"{field_words(n)} to {field_text(n, config[n])}" if n in config else field_words(n)
-                 for n in data["clamped"]]
+        parts = [
+            f"{field_words(n)} to {field_text(n, config[n])}" if n in config else field_words(n)
+            for n in data["clamped"]
+        ]
         return f"config {data.get('config_id')} applied; robot clamped " + ", ".join(parts)
     code = data.get("code")
     if code == ErrorCode.RESET:

@@ -19,13 +19,39 @@ from widgets.status import show_status
 _FIELDS = (
     ("length_m", "Length", "m", 2, 0.05, 3.0, 0.01, "footprint along the heading"),
     ("width_m", "Width", "m", 2, 0.05, 3.0, 0.01, "footprint across"),
-    ("height_m", "Height", "m", 2, 0.05, 3.0, 0.01, "top of the robot, rig included: what it fits under"),
-    ("min_clearance_m", "Min. clearance", "m", 2, 0.0, 1.0, 0.01,
-     "AUTO keeps at least this between the footprint and anything seen"),
+    (
+        "height_m",
+        "Height",
+        "m",
+        2,
+        0.05,
+        3.0,
+        0.01,
+        "top of the robot, rig included: what it fits under",
+    ),
+    (
+        "min_clearance_m",
+        "Min. clearance",
+        "m",
+        2,
+        0.0,
+        1.0,
+        0.01,
+        "AUTO keeps at least this between the footprint and anything seen",
+    ),
     ("limits.max_speed_mm_s", "Max. speed", "mm/s", 0, 10, 500, 10, "every mode's speed limit"),
     ("limits.max_accel_mm_s2", "Max. accel.", "mm/s²", 0, 50, 5000, 50, "speeding up"),
     ("limits.max_decel_mm_s2", "Max. braking", "mm/s²", 0, 50, 10000, 50, "slowing down"),
-    ("limits.max_turn_mrad_s", "Max. turn rate", "mrad/s", 0, 100, 2000, 50, "every mode's turn limit"),
+    (
+        "limits.max_turn_mrad_s",
+        "Max. turn rate",
+        "mrad/s",
+        0,
+        100,
+        2000,
+        50,
+        "every mode's turn limit",
+    ),
 )
 
 
@@ -74,14 +100,21 @@ class ProfilePanel(QtWidgets.QWidget):
             spin.blockSignals(True)
             spin.setValue(float(_get(profile, key)))
             spin.blockSignals(False)
-        show_status(self.status, f"{profile.length_m:.2f} × {profile.width_m:.2f} × {profile.height_m:.2f} m, "
-                                 f"keeps {profile.min_clearance_m:.2f} m")
+        show_status(
+            self.status,
+            f"{profile.length_m:.2f} × {profile.width_m:.2f} × {profile.height_m:.2f} m, "
+            f"keeps {profile.min_clearance_m:.2f} m",
+        )
 
     def edited_profile(self) -> RobotProfile:
         """The profile as the fields say (ProfileError if it cannot be used)."""
         # Keyword fields by name: their types are the dataclass's to check (ValueError below).
         top: dict[str, Any] = {k: spin.value() for k, spin in self.spins.items() if "." not in k}
-        limits = {k.split(".", 1)[1]: spin.value() for k, spin in self.spins.items() if k.startswith("limits.")}
+        limits = {
+            k.split(".", 1)[1]: spin.value()
+            for k, spin in self.spins.items()
+            if k.startswith("limits.")
+        }
         try:
             return replace(self._profile, limits=replace(self._profile.limits, **limits), **top)
         except ValueError as e:

@@ -60,10 +60,23 @@ FIELDS = (
     _Field("beta_max_cdeg", "β max", -_BETA, _BETA, 0.5, 100, "°", 1, "the window's β max edge"),
     _Field("alpha_min_cdeg", "Tilt α min", *_ALPHA, 1.0, 100, "°", 0, "the window's bottom"),
     _Field("alpha_max_cdeg", "Tilt α max", *_ALPHA, 1.0, 100, "°", 0, "the window's top"),
-    _Field("alpha_step_cdeg", "Tilt step", board.ALPHA_STEP_MIN_CDEG / 100, 10.0, 1.0, 100, "°", 0,
-           "the tilt step"),
-    _Field("settle_ms", "Settle", 0.0, float(board.SETTLE_MAX_MS), 5.0, 1, " ms", 0, "the settle time"),
-    _Field("planar_every", "Planar every", 0.0, 20.0, 1.0, 1, " rot", 0, "the planar scan interval"),
+    _Field(
+        "alpha_step_cdeg",
+        "Tilt step",
+        board.ALPHA_STEP_MIN_CDEG / 100,
+        10.0,
+        1.0,
+        100,
+        "°",
+        0,
+        "the tilt step",
+    ),
+    _Field(
+        "settle_ms", "Settle", 0.0, float(board.SETTLE_MAX_MS), 5.0, 1, " ms", 0, "the settle time"
+    ),
+    _Field(
+        "planar_every", "Planar every", 0.0, 20.0, 1.0, 1, " rot", 0, "the planar scan interval"
+    ),
 )
 """The robot's limits (β within the mirror, α the servo's travel, whole-degree steps, settle);
 a robot with other limits (a fixed mirror) still clamps, and the panel shows that."""
@@ -98,7 +111,9 @@ class LinkedSlider(QtWidgets.QWidget):
     value_changed = QtCore.Signal(float)
     released = QtCore.Signal()
 
-    def __init__(self, lo: float, hi: float, step: float, suffix: str = "", decimals: int = 0, parent=None):
+    def __init__(
+        self, lo: float, hi: float, step: float, suffix: str = "", decimals: int = 0, parent=None
+    ):
         super().__init__(parent)
         self._step = step
         self._lo = lo
@@ -155,7 +170,8 @@ class LinkedSlider(QtWidgets.QWidget):
 
 
 class ScanWindowPanel(QtWidgets.QWidget):
-    """Edit the scan window; emits :attr:`config_requested` (rate-limited) with a full ScanConfig."""
+    """Edit the scan window; emits :attr:`config_requested` (rate-limited) with a full
+    ScanConfig."""
 
     config_requested = QtCore.Signal(object)  # ScanConfig
     mount_requested = QtCore.Signal(bool)  # upside_down
@@ -223,7 +239,9 @@ class ScanWindowPanel(QtWidgets.QWidget):
         row += 1
 
         self.vertical_label = QtWidgets.QLabel("")
-        self.vertical_label.setToolTip("Elevation range of the reflected fan: twice the mirror tilt")
+        self.vertical_label.setToolTip(
+            "Elevation range of the reflected fan: twice the mirror tilt"
+        )
         form.addWidget(QtWidgets.QLabel("Vertical window"), row, 0)
         form.addWidget(self.vertical_label, row, 1)
         row += 1
@@ -266,7 +284,9 @@ class ScanWindowPanel(QtWidgets.QWidget):
 
     def _update_vertical(self) -> None:
         c = self._requested
-        self.vertical_label.setText(f"{2 * c.alpha_min_cdeg / 100:.0f}° … {2 * c.alpha_max_cdeg / 100:.0f}° elevation")
+        self.vertical_label.setText(
+            f"{2 * c.alpha_min_cdeg / 100:.0f}° … {2 * c.alpha_max_cdeg / 100:.0f}° elevation"
+        )
 
     # -- incoming ----------------------------------------------------------------------------
     def load(self, config: ScanConfig) -> None:
@@ -312,16 +332,24 @@ class ScanWindowPanel(QtWidgets.QWidget):
             elif ConfigField[name] in clamped:
                 asked = getattr(requested, name) if requested is not None else None
                 asked_text = f" (asked {fmt(asked)})" if asked is not None else ""
-                show_status(label, f"robot clamped to {fmt(getattr(applied, name))}{asked_text}", CLAMPED_STYLE)
+                show_status(
+                    label,
+                    f"robot clamped to {fmt(getattr(applied, name))}{asked_text}",
+                    CLAMPED_STYLE,
+                )
             else:
                 show_status(label, f"applied {fmt(getattr(applied, name))}", APPLIED_STYLE)
         if refused:
             show_status(self.summary, f"refused: {refused}", CLAMPED_STYLE)
         elif pending_id is not None:
-            show_status(self.summary, f"config #{pending_id} sent, waiting for the robot", PENDING_STYLE)
+            show_status(
+                self.summary, f"config #{pending_id} sent, waiting for the robot", PENDING_STYLE
+            )
         elif applied is not None:
             changed = [field_words(n) for n in clamped.names()]
-            text = f"robot applied config #{applied_id}" if applied_id is not None else "robot config"
+            text = (
+                f"robot applied config #{applied_id}" if applied_id is not None else "robot config"
+            )
             if changed:
                 show_status(self.summary, text + " — clamped " + ", ".join(changed), CLAMPED_STYLE)
             else:

@@ -29,7 +29,9 @@ class ElidedLabel(QtWidgets.QLabel):
     def __init__(self, text: str = "", parent=None):
         super().__init__(parent)
         self._full = ""
-        self.setSizePolicy(QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred)
+        self.setSizePolicy(
+            QtWidgets.QSizePolicy.Policy.Ignored, QtWidgets.QSizePolicy.Policy.Preferred
+        )
         self.setText(text)
 
     def text(self) -> str:  # noqa: D102 - the full text, not the elided one shown
@@ -46,7 +48,12 @@ class ElidedLabel(QtWidgets.QLabel):
 
     def sizeHint(self):  # noqa: N802
         hint = super().sizeHint()
-        hint.setWidth(min(hint.width(), self.fontMetrics().horizontalAdvance(self._full) + 2 * self.margin() + 2))
+        hint.setWidth(
+            min(
+                hint.width(),
+                self.fontMetrics().horizontalAdvance(self._full) + 2 * self.margin() + 2,
+            )
+        )
         return hint
 
     def resizeEvent(self, event) -> None:  # noqa: N802
@@ -57,7 +64,11 @@ class ElidedLabel(QtWidgets.QLabel):
         from PySide6 import QtCore
 
         room = max(0, self.contentsRect().width() - 2 * self.margin())
-        shown = self.fontMetrics().elidedText(self._full, QtCore.Qt.TextElideMode.ElideMiddle, room) if room else self._full
+        shown = (
+            self.fontMetrics().elidedText(self._full, QtCore.Qt.TextElideMode.ElideMiddle, room)
+            if room
+            else self._full
+        )
         if shown != super().text():
             super().setText(shown)
         tip = self._full if shown != self._full else ""
@@ -98,7 +109,9 @@ class LinesLabel(QtWidgets.QLabel):
         shown = self._full
         flags = int(QtCore.Qt.TextFlag.TextWordWrap | self.alignment())
         room = QtCore.QRect(0, 0, width, 10 ** 6)
-        while shown and fm.boundingRect(room, flags, shown).height() > self._lines * fm.lineSpacing():
+        while (
+            shown and fm.boundingRect(room, flags, shown).height() > self._lines * fm.lineSpacing()
+        ):
             shown = shown[: max(0, len(shown) - max(1, len(shown) // 20) - 1)].rstrip() + "…"
             if shown == "…":
                 break
@@ -116,6 +129,7 @@ def fix_size(label: QtWidgets.QLabel, widest: str, pad_x: int = 0, pad_y: int = 
     link age ticking.  A fixed-size label's new text only repaints the label.  ``pad_x`` /
     ``pad_y``: the padding its style sheet adds on each side (px)."""
     fm = label.fontMetrics()
-    label.setSizePolicy(QtWidgets.QSizePolicy.Policy.Fixed, QtWidgets.QSizePolicy.Policy.Fixed)  # not Ignored: a
-    # layout takes an Ignored widget's size hint as 0 wide and lays the rest out over it
+    # Not Ignored: a layout takes an Ignored widget's size hint as 0 wide and lays the rest out
+    # over it.
+    label.setSizePolicy(QtWidgets.QSizePolicy.Policy.Fixed, QtWidgets.QSizePolicy.Policy.Fixed)
     label.setFixedSize(fm.horizontalAdvance(widest) + 2 * pad_x + 4, fm.height() + 2 * pad_y + 2)

@@ -39,7 +39,9 @@ def _by_reason(counts: dict) -> str:
     return f"{total:,} refused" + (f" ({reasons})" if reasons else "")
 
 
-def security_text(secured: bool, accepted: int, refused: dict, robot_refused: dict | None = None) -> str:
+def security_text(
+    secured: bool, accepted: int, refused: dict, robot_refused: dict | None = None
+) -> str:
     """The "Link security" row: a lock and the frames refused by reason — ours of the robot's
     frames, and the robot's of ours (its LINK_SECURITY) — or the warning."""
     if not secured:
@@ -80,13 +82,18 @@ class TelemetryPanel(QtWidgets.QWidget):
         self.plot.getPlotItem().getViewBox().disableAutoRange()
         self._y_top = 0.0
         self._plotted_t = -float("inf")
-        self._samples_curve = self.plot.plot(name="samples/s ÷ 100", pen=pg.mkPen(SAMPLES_RGB, width=1.5))
+        self._samples_curve = self.plot.plot(
+            name="samples/s ÷ 100", pen=pg.mkPen(SAMPLES_RGB, width=1.5)
+        )
         self._slices_curve = self.plot.plot(name="slices/s", pen=pg.mkPen(SLICES_RGB, width=1.5))
         # The legend is a line above the plot, not an overlay on it: drawn inside, it covered
         # the curves it explains.
         self.legend = QtWidgets.QLabel(
-            "&nbsp;&nbsp;&nbsp;".join(f'<span style="color: rgb{rgb}">━━</span> {html.escape(name)}'
-                                      for name, rgb in (("samples/s ÷ 100", SAMPLES_RGB), ("slices/s", SLICES_RGB))))
+            "&nbsp;&nbsp;&nbsp;".join(
+                f'<span style="color: rgb{rgb}">━━</span> {html.escape(name)}'
+                for name, rgb in (("samples/s ÷ 100", SAMPLES_RGB), ("slices/s", SLICES_RGB))
+            )
+        )
         self.legend.setTextFormat(QtCore.Qt.TextFormat.RichText)
         font = self.legend.font()
         font.setPointSizeF(max(6.0, font.pointSizeF() - 1))

@@ -3,7 +3,8 @@
 Robot frame (x forward drawn up, y left drawn left), metres.  The plot's horizontal axis *is*
 robot y, inverted (+y on the left), so its ticks read y: a box at y = +1.2 sits over "1.2",
 left of the robot.  The occupancy grid is an ``ImageItem`` (one texture, cheap at any point
-count); only the planar scan (a few hundred points a rotation) is a scatter.  Like the 3D view it only draws float32 arrays it is given.
+count); only the planar scan (a few hundred points a rotation) is a scatter.  Like the 3D view
+it only draws float32 arrays it is given.
 """
 
 from __future__ import annotations
@@ -78,7 +79,9 @@ class TopView(pg.PlotWidget):
         self._scan.setData(x=xy[:, 1], y=xy[:, 0])
         self.scan_count = len(xy)
 
-    def set_occupancy(self, grid: np.ndarray | None, origin_xy=(0.0, 0.0), resolution_m: float = 0.05) -> None:
+    def set_occupancy(
+        self, grid: np.ndarray | None, origin_xy=(0.0, 0.0), resolution_m: float = 0.05
+    ) -> None:
         """Occupancy grid ``grid[iy, ix]`` (uint8 cell classes) in the robot frame.
 
         ``origin_xy`` is the robot-frame (x, y) of the corner of cell [0, 0].

@@ -75,7 +75,20 @@ CAMERA_PRESETS = {
 }
 
 _BOX_EDGES = np.array(
-    [(0, 1), (1, 3), (3, 2), (2, 0), (4, 5), (5, 7), (7, 6), (6, 4), (0, 4), (1, 5), (2, 6), (3, 7)],
+    [
+        (0, 1),
+        (1, 3),
+        (3, 2),
+        (2, 0),
+        (4, 5),
+        (5, 7),
+        (7, 6),
+        (6, 4),
+        (0, 4),
+        (1, 5),
+        (2, 6),
+        (3, 7),
+    ],
     dtype=np.intp,
 )
 _F32 = np.float32
@@ -93,7 +106,9 @@ def box_edge_segments(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 def _box_mesh(size: tuple[float, float, float], centre: tuple[float, float, float]) -> gl.MeshData:
     sx, sy, sz = size
     cx, cy, cz = centre
-    v = np.array([(x, y, z) for z in (-0.5, 0.5) for y in (-0.5, 0.5) for x in (-0.5, 0.5)], dtype=_F32)
+    v = np.array(
+        [(x, y, z) for z in (-0.5, 0.5) for y in (-0.5, 0.5) for x in (-0.5, 0.5)], dtype=_F32
+    )
     v = v * np.array([sx, sy, sz], _F32) + np.array([cx, cy, cz], _F32)
     faces = np.array([
         (0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
@@ -109,7 +124,8 @@ class View3D(QtWidgets.QWidget):
     """The user froze (True) or unfroze the display; the robot and its data keep running."""
 
     options_changed = QtCore.Signal(dict)
-    """Emitted with :meth:`options` (colour mode, decay, point size, point budget …) on any change."""
+    """Emitted with :meth:`options` (colour mode, decay, point size, point budget …) on any
+    change."""
 
     def __init__(self, parent=None):
         super().__init__(parent)
@@ -118,7 +134,9 @@ class View3D(QtWidgets.QWidget):
         if NATIVE_GL_WINDOW:
             self.gl = GLViewWindow()
             self.gl_widget = QtWidgets.QWidget.createWindowContainer(self.gl, self)
-            _CONTAINERS[:] = [c for c in _CONTAINERS if shiboken6.Shiboken.isValid(c)] + [self.gl_widget]
+            _CONTAINERS[:] = [c for c in _CONTAINERS if shiboken6.Shiboken.isValid(c)] + [
+                self.gl_widget
+            ]
         else:
             self.gl = self.gl_widget = gl.GLViewWidget()
         self.gl.setBackgroundColor(QtGui.QColor(*BACKGROUND))
@@ -145,16 +163,33 @@ class View3D(QtWidgets.QWidget):
         self._planar = gl.GLScatterPlotItem(pos=np.zeros((0, 3), _F32), size=2.0, pxMode=True,
                                             color=(0.45, 0.85, 1.0, 0.9))
         self._planar.setGLOptions("opaque")
-        self._boxes = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=2.0, antialias=True)
+        self._boxes = gl.GLLinePlotItem(
+            pos=np.zeros((0, 3), _F32), mode="lines", width=2.0, antialias=True
+        )
         self._boxes.setGLOptions("opaque")
         self._corridor = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=2.0,
                                            color=(0.2, 0.95, 0.45, 0.9), antialias=True)
         self._frustum = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=1.0,
                                           color=(1.0, 0.85, 0.2, 0.7), antialias=True)
-        self._frustum_pending = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=1.0,
-                                                  color=(0.75, 0.75, 0.8, 0.45), antialias=True)
-        for item in (self._grid, self._axes, self._lidar, self._points, self._planar,
-                     self._boxes, self._corridor, self._frustum, self._frustum_pending, self._robot):
+        self._frustum_pending = gl.GLLinePlotItem(
+            pos=np.zeros((0, 3), _F32),
+            mode="lines",
+            width=1.0,
+            color=(0.75, 0.75, 0.8, 0.45),
+            antialias=True,
+        )
+        for item in (
+            self._grid,
+            self._axes,
+            self._lidar,
+            self._points,
+            self._planar,
+            self._boxes,
+            self._corridor,
+            self._frustum,
+            self._frustum_pending,
+            self._robot,
+        ):
             self.gl.addItem(item)
         self.point_count = 0
         self.box_count = 0
@@ -189,8 +224,10 @@ class View3D(QtWidgets.QWidget):
         # Not in the option row (no room at 1280 px): the window puts it in its status bar.
         self.count_label = ElidedLabel("no points shown")
         fix_size(self.count_label, "100,000 of 1,000,000 points shown · last 600 s")
-        self.count_label.setToolTip("3D points drawn in the view: those of the decay window (\"last 20 s\"),\n"
-                                    "thinned to the level of detail (\"100,000 of 412,000\")")
+        self.count_label.setToolTip(
+            '3D points drawn in the view: those of the decay window ("last 20 s"),\n'
+            'thinned to the level of detail ("100,000 of 412,000")'
+        )
 
         # A tool bar, not a plain row: on a narrow window its last items fold into a "»" menu
         # instead of forcing the window wider.  Prefixes instead of labels keep it short.
@@ -229,9 +266,11 @@ class View3D(QtWidgets.QWidget):
             strip.addWidget(label)
         strip.addStretch(1)
         self._all_boxes = QtWidgets.QCheckBox("All obstacle boxes")
-        self._all_boxes.setToolTip("Off: boxes only for what is in or near the drive corridor (red: in it);\n"
-                                   "walls and things away from the path are shown by their points.\n"
-                                   "On: a box for every obstacle perception reports.")
+        self._all_boxes.setToolTip(
+            "Off: boxes only for what is in or near the drive corridor (red: in it);\n"
+            "walls and things away from the path are shown by their points.\n"
+            "On: a box for every obstacle perception reports."
+        )
         strip.addWidget(self._all_boxes)
 
         layout = QtWidgets.QVBoxLayout(self)
@@ -277,7 +316,11 @@ class View3D(QtWidgets.QWidget):
                 box.setValue(int(value))
             else:
                 box.setValue(value)
-        for key, check in (("grid", self._show_grid), ("axes", self._show_axes), ("all_boxes", self._all_boxes)):
+        for key, check in (
+            ("grid", self._show_grid),
+            ("axes", self._show_axes),
+            ("all_boxes", self._all_boxes),
+        ):
             if key in options:
                 check.setChecked(str(options[key]).lower() in ("1", "true"))
 
@@ -293,7 +336,9 @@ class View3D(QtWidgets.QWidget):
         colours = (np.clip(np.asarray(lut, np.float32)[:, :3], 0.0, 1.0) * 255).astype(np.uint8)
         columns = colours[np.linspace(0, len(colours) - 1, LEGEND_BAR_PX).round().astype(np.intp)]
         rgb = np.ascontiguousarray(np.broadcast_to(columns[None, :, :], (10, LEGEND_BAR_PX, 3)))
-        image = QtGui.QImage(rgb.data, LEGEND_BAR_PX, 10, 3 * LEGEND_BAR_PX, QtGui.QImage.Format.Format_RGB888)
+        image = QtGui.QImage(
+            rgb.data, LEGEND_BAR_PX, 10, 3 * LEGEND_BAR_PX, QtGui.QImage.Format.Format_RGB888
+        )
         self.legend_bar.setPixmap(QtGui.QPixmap.fromImage(image.copy()))
         self.legend_title.setText(title)
         self.legend_lo.setText(lo_text)
@@ -327,7 +372,9 @@ class View3D(QtWidgets.QWidget):
         self._boxes.setData(pos=segments, color=colors if len(colors) else (1.0, 0.3, 0.2, 1.0))
         self.box_count = len(np.asarray(lo).reshape(-1, 3))
 
-    def set_corridor(self, polygon: np.ndarray | None, z_min: float = 0.0, z_max: float = 0.0) -> None:
+    def set_corridor(
+        self, polygon: np.ndarray | None, z_min: float = 0.0, z_max: float = 0.0
+    ) -> None:
         """The drive corridor: its (K, 2) footprint outline drawn at z_min and z_max, with posts."""
         if polygon is None or len(polygon) < 2:
             self._corridor.setData(pos=np.zeros((0, 3), _F32))
