@@ -35,7 +35,11 @@ def display_problem(environ: Mapping[str, str] | None = None) -> str | None:
     env = os.environ if environ is None else environ
     if sys.platform in ("win32", "darwin"):
         return None
-    asked = [name.split(":", 1)[0].strip() for name in env.get("QT_QPA_PLATFORM", "").split(";") if name.strip()]
+    asked = [
+        name.split(":", 1)[0].strip()
+        for name in env.get("QT_QPA_PLATFORM", "").split(";")
+        if name.strip()
+    ]
     if asked and not any(name in _X11 + _WAYLAND for name in asked):
         return None
     x_wanted = not asked or any(name in _X11 for name in asked)
@@ -55,7 +59,10 @@ def display_problem(environ: Mapping[str, str] | None = None) -> str | None:
             return None
         problems.append(problem)
     missing = "WAYLAND_DISPLAY" if wayland_wanted else "DISPLAY"
-    return "; ".join(problems) or f"QT_QPA_PLATFORM={env.get('QT_QPA_PLATFORM')} but {missing} is not set"
+    return (
+        "; ".join(problems)
+        or f"QT_QPA_PLATFORM={env.get('QT_QPA_PLATFORM')} but {missing} is not set"
+    )
 
 
 def x_display_problem(display: str) -> str | None:

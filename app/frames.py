@@ -52,7 +52,8 @@ class Frame:
     total_points: int  # points in the decay window before decimation
     planar: np.ndarray | None  # (K, 3) latest 360° planar scan
     frustum: np.ndarray | None  # (S, 3) segment end points of the applied scan window
-    frustum_pending: np.ndarray | None  # the newest requested window, while the robot has not applied it
+    # the newest requested window, while the robot has not applied it
+    frustum_pending: np.ndarray | None
     boxes_lo: np.ndarray  # (M, 3) obstacle boxes' lower corners (robot frame of the perception)
     boxes_hi: np.ndarray  # (M, 3) upper corners
     boxes_blocking: np.ndarray  # (M,) bool: the obstacle is in the drive corridor
@@ -73,7 +74,15 @@ def _lut(anchors: list[tuple[float, float, float]]) -> np.ndarray:
 
 LUTS = {
     # blue (floor) → cyan → green → yellow → red (high)
-    "height": _lut([(0.15, 0.25, 0.95), (0.1, 0.8, 0.95), (0.2, 0.9, 0.3), (0.98, 0.9, 0.15), (0.95, 0.2, 0.15)]),
+    "height": _lut(
+        [
+            (0.15, 0.25, 0.95),
+            (0.1, 0.8, 0.95),
+            (0.2, 0.9, 0.3),
+            (0.98, 0.9, 0.15),
+            (0.95, 0.2, 0.15),
+        ]
+    ),
     # near = warm, far = cool
     "range": _lut([(1.0, 0.35, 0.2), (1.0, 0.85, 0.2), (0.3, 0.9, 0.5), (0.3, 0.55, 1.0)]),
     # newest bright white-cyan → oldest dim blue
@@ -81,7 +90,9 @@ LUTS = {
 }
 
 
-def colour_points(xyz: np.ndarray, t: np.ndarray, now: float, settings: FrameSettings) -> np.ndarray:
+def colour_points(
+    xyz: np.ndarray, t: np.ndarray, now: float, settings: FrameSettings
+) -> np.ndarray:
     """One RGBA colour per point from its height, horizontal range or age."""
     if settings.color_by == "range":
         value = np.hypot(xyz[:, 0], xyz[:, 1]) / _F32(settings.range_max_m)
@@ -126,7 +137,9 @@ def scan_frustum(config: ScanConfig, mount: Mount, reach_m: float = FRUSTUM_REAC
         segments.append(np.stack([mirror[[end, end]], np.stack([far_lo[end], far_hi[end]])], 1))
     alphas = np.linspace(a0, a1, 7)
     for end in (0, -1):  # the far corners' vertical arcs
-        arc = np.stack([mount.points_from_samples(np.radians(a), beta[[end]], reach_m)[0] for a in alphas])
+        arc = np.stack(
+            [mount.points_from_samples(np.radians(a), beta[[end]], reach_m)[0] for a in alphas]
+        )
         segments.append(np.stack([arc[:-1], arc[1:]], 1))
     return np.concatenate(segments).reshape(-1, 3).astype(_F32)
 
@@ -162,8 +175,12 @@ def near_corridor(lo: np.ndarray, hi: np.ndarray, polygon: np.ndarray | None,
     k = np.repeat(np.arange(len(ring)), steps)
     f = (np.arange(len(k)) - np.repeat(np.cumsum(steps) - steps, steps)) / np.repeat(steps, steps)
     outline = ring[k] + edges[k] * f[:, None]  # (P, 2)
-    dx = np.maximum(np.maximum(lo[:, None, 0] - outline[None, :, 0], outline[None, :, 0] - hi[:, None, 0]), 0.0)
-    dy = np.maximum(np.maximum(lo[:, None, 1] - outline[None, :, 1], outline[None, :, 1] - hi[:, None, 1]), 0.0)
+    dx = np.maximum(
+        np.maximum(lo[:, None, 0] - outline[None, :, 0], outline[None, :, 0] - hi[:, None, 0]), 0.0
+    )
+    dy = np.maximum(
+        np.maximum(lo[:, None, 1] - outline[None, :, 1], outline[None, :, 1] - hi[:, None, 1]), 0.0
+    )
     near = (dx * dx + dy * dy).min(axis=1) <= margin_m * margin_m
     inside = _inside(ring, (lo[:, :2] + hi[:, :2]) / 2)  # a small box well inside the corridor
     return near | inside
@@ -267,5 +284,16 @@ class FramePump:
             self._deliver(frame)
 
 
-__all__ = ["Frame", "FrameSettings", "FramePump", "build_points", "colour_points", "decimate",
-           "near_corridor", "obstacle_boxes", "scan_frustum", "DEFAULT_POINT_BUDGET", "NEAR_CORRIDOR_M"]
+__all__ = [
+    "Frame",
+    "FrameSettings",
+    "FramePump",
+    "build_points",
+    "colour_points",
+    "decimate",
+    "near_corridor",
+    "obstacle_boxes",
+    "scan_frustum",
+    "DEFAULT_POINT_BUDGET",
+    "NEAR_CORRIDOR_M",
+]

@@ -88,7 +88,8 @@ class GamepadState:
     name: str
     x: float = 0.0  # left stick, SDL convention (see stick_to_setpoint)
     y: float = 0.0
-    buttons: frozenset[str] = field(default_factory=frozenset)  # "a", "b", "x", "y", "start", "back"
+    # "a", "b", "x", "y", "start", "back"
+    buttons: frozenset[str] = field(default_factory=frozenset)
 
 
 class GamepadReader(Protocol):
@@ -124,8 +125,9 @@ class PygameReader:
 
     pygame's event pump (which also does SDL's hot-plug detection) needs its video subsystem,
     so that is initialised with SDL's *dummy* driver: no window, no connection to the display.
-    SDL's signal handlers are turned off (it would take SIGTERM) so signals stay the terminal's.  A joystick
-    SDL has no game-controller mapping for is named but not used (its axes mean nothing known).
+    SDL's signal handlers are turned off (it would take SIGTERM) so signals stay the terminal's.
+    A joystick SDL has no game-controller mapping for is named but not used (its axes mean nothing
+    known).
     """
 
     _AXIS_MAX = 32767.0
@@ -149,9 +151,14 @@ class PygameReader:
         self._controller = controller
         self._hotplug = {pygame.CONTROLLERDEVICEADDED, pygame.CONTROLLERDEVICEREMOVED,
                          pygame.JOYDEVICEADDED, pygame.JOYDEVICEREMOVED}
-        self._buttons = {"a": pygame.CONTROLLER_BUTTON_A, "b": pygame.CONTROLLER_BUTTON_B,
-                         "x": pygame.CONTROLLER_BUTTON_X, "y": pygame.CONTROLLER_BUTTON_Y,
-                         "start": pygame.CONTROLLER_BUTTON_START, "back": pygame.CONTROLLER_BUTTON_BACK}
+        self._buttons = {
+            "a": pygame.CONTROLLER_BUTTON_A,
+            "b": pygame.CONTROLLER_BUTTON_B,
+            "x": pygame.CONTROLLER_BUTTON_X,
+            "y": pygame.CONTROLLER_BUTTON_Y,
+            "start": pygame.CONTROLLER_BUTTON_START,
+            "back": pygame.CONTROLLER_BUTTON_BACK,
+        }
         self._pad = None  # the open pygame._sdl2.controller.Controller
         self._unmapped = ""  # name of a joystick without a controller mapping
         self._scan()
@@ -176,7 +183,11 @@ class PygameReader:
             self._scan()
         pad = self._pad
         if pad is None:
-            return GamepadState(f"{self._unmapped} (not a known game controller)") if self._unmapped else None
+            return (
+                GamepadState(f"{self._unmapped} (not a known game controller)")
+                if self._unmapped
+                else None
+            )
         axis = self._pygame
         x = pad.get_axis(axis.CONTROLLER_AXIS_LEFTX) / self._AXIS_MAX
         y = pad.get_axis(axis.CONTROLLER_AXIS_LEFTY) / self._AXIS_MAX

@@ -5,7 +5,8 @@
     mirrorscan --rt-priority 20                  the backend's link threads at real-time priority
     mirrorscan --in-process                      links, perception, control in the window's process
     mirrorscan --headless --link sim://demo --duration 20 --speed max --report /tmp/out.json
-    mirrorscan calibrate --link sim://wall-near --link sim://wall-far --out rig.json   (app/calibrate.py)
+    mirrorscan calibrate --link sim://wall-near --link sim://wall-far --out rig.json
+                                                 the rig's calibration (app/calibrate.py)
 
 All arguments are defined in `build_parser()` (one place: add new flags there). Everything
 the user typed is checked before anything starts — values, output paths, the link URI, the
@@ -64,7 +65,9 @@ def _speed(text: str) -> float | str:
         value = math.nan
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(
-            f"expected a factor > 0 (1 = real time, 20 = 20× faster) or 'max' (as fast as possible), got {text!r}")
+            "expected a factor > 0 (1 = real time, 20 = 20× faster) or 'max' (as fast as "
+            f"possible), got {text!r}"
+        )
     return value
 
 
@@ -119,9 +122,15 @@ def _links_epilog() -> str:
     """The link types, from the link registry (backend.links.SCHEMES)."""
     width = max(len(t.example) for t in SCHEMES.values())
     lines = [f"  {t.example:<{width}}  {t.what}" for t in SCHEMES.values()]
-    return "\n".join(["link types (--link URI; options in the query, e.g. sim://demo?seed=2; docs/links.md):",
-                      *lines, "  a bare /dev/… or COMn is a serial port",
-                      f"  {'zenoh://HOST:PORT/FLEET':<{width}}  the robots of a fleet on Zenoh (docs/fleet.md)"])
+    return "\n".join(
+        [
+            "link types (--link URI; options in the query, e.g. sim://demo?seed=2; docs/links.md):",
+            *lines,
+            "  a bare /dev/… or COMn is a serial port",
+            f"  {'zenoh://HOST:PORT/FLEET':<{width}}  "
+            "the robots of a fleet on Zenoh (docs/fleet.md)",
+        ]
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -137,49 +146,89 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the robot's size, rig, limits and minimum clearance (TOML; "
                              "docs/perception-control.md); default: the scene's robot for sim://, "
                              "else the profile last applied in the window, else the demo robot's")
-    parser.add_argument("--duration", type=_seconds, metavar="S",
-                        help="headless: run this many link-clock seconds (simulated seconds for sim://); "
-                             "a replay:// runs to the end of its capture without it")
+    parser.add_argument(
+        "--duration",
+        type=_seconds,
+        metavar="S",
+        help="headless: run this many link-clock seconds (simulated seconds for sim://); "
+        "a replay:// runs to the end of its capture without it",
+    )
     sim = parser.add_argument_group("virtual robot (sim://) and replay")
-    sim.add_argument("--scene", metavar="FILE", help="scene file for sim:// (default: the demo room)")
-    sim.add_argument("--seed", type=int, metavar="N", help="random seed of the simulation (default 0)")
+    sim.add_argument(
+        "--scene", metavar="FILE", help="scene file for sim:// (default: the demo room)"
+    )
+    sim.add_argument(
+        "--seed", type=int, metavar="N", help="random seed of the simulation (default 0)"
+    )
     sim.add_argument("--speed", type=_speed, metavar="X",
                      help="simulated/replayed seconds per wall second: 1 = real time (default), "
                           "20 = 20× faster, or max = as fast as possible")
     out = parser.add_argument_group("headless output")
     out.add_argument("--report", metavar="FILE", help="write a JSON summary of the run")
     out.add_argument("--capture", metavar="FILE", help="record the raw link bytes (replay with replay://FILE)")
-    out.add_argument("--points", metavar="FILE",
-                     help="save the final 3D points (odometry frame): FILE.ply (binary PLY: x y z t sweep) "
-                          "or FILE.npy (xyz array)")
+    out.add_argument(
+        "--points",
+        metavar="FILE",
+        help="save the final 3D points (odometry frame): FILE.ply (binary PLY: x y z t sweep) "
+        "or FILE.npy (xyz array)",
+    )
     live = parser.add_argument_group("recording and live view (docs/recording.md)")
-    live.add_argument("--record", metavar="FILE.mcap",
-                      help="record to MCAP: points, scan, frames, obstacles, telemetry, events and the raw "
-                           "link bytes (replay with replay://FILE.mcap, open in Foxglove)")
-    live.add_argument("--foxglove", type=_foxglove_address, metavar="[HOST:]PORT",
-                      help="serve the same channels live to Foxglove (WebSocket, read-only; host 127.0.0.1 "
-                           "unless given)")
+    live.add_argument(
+        "--record",
+        metavar="FILE.mcap",
+        help="record to MCAP: points, scan, frames, obstacles, telemetry, events and the raw "
+        "link bytes (replay with replay://FILE.mcap, open in Foxglove)",
+    )
+    live.add_argument(
+        "--foxglove",
+        type=_foxglove_address,
+        metavar="[HOST:]PORT",
+        help="serve the same channels live to Foxglove (WebSocket, read-only; host 127.0.0.1 "
+        "unless given)",
+    )
     gui = parser.add_argument_group("terminal (GUI)")
-    gui.add_argument("--screenshot", metavar="FILE",
-                     help="save a screenshot of the window (GL view included) and exit; the suffix picks "
-                          "the image type (.png, .jpg, .webp, .bmp …)")
-    gui.add_argument("--quit-after", type=_quit_after, metavar="S",
-                     help="close the terminal after S wall-clock seconds (with --screenshot: when to take it; default 5)")
+    gui.add_argument(
+        "--screenshot",
+        metavar="FILE",
+        help="save a screenshot of the window (GL view included) and exit; the suffix picks "
+        "the image type (.png, .jpg, .webp, .bmp …)",
+    )
+    gui.add_argument(
+        "--quit-after",
+        type=_quit_after,
+        metavar="S",
+        help="close the terminal after S wall-clock seconds "
+        "(with --screenshot: when to take it; default 5)",
+    )
     where = gui.add_mutually_exclusive_group()
-    where.add_argument("--backend-process", action="store_true", default=None,
-                       help="run links, perception and control in a process of their own (backend/process.py), "
-                            "so the window's drawing does not share their interpreter: the default on "
-                            "Linux and macOS")
-    where.add_argument("--in-process", action="store_true",
-                       help="run links, perception and control in the window's process (the default on "
-                            "Windows): what the rig calibration dialog needs")
-    gui.add_argument("--rt-priority", type=_rt_priority, metavar="N",
-                     help="run each link's I/O thread in the backend process at real-time priority N "
-                          "(SCHED_FIFO 1-99; needs root, CAP_SYS_NICE or ulimit -r N)")
+    where.add_argument(
+        "--backend-process",
+        action="store_true",
+        default=None,
+        help="run links, perception and control in a process of their own (backend/process.py), "
+        "so the window's drawing does not share their interpreter: the default on "
+        "Linux and macOS",
+    )
+    where.add_argument(
+        "--in-process",
+        action="store_true",
+        help="run links, perception and control in the window's process (the default on "
+        "Windows): what the rig calibration dialog needs",
+    )
+    gui.add_argument(
+        "--rt-priority",
+        type=_rt_priority,
+        metavar="N",
+        help="run each link's I/O thread in the backend process at real-time priority N "
+        "(SCHED_FIFO 1-99; needs root, CAP_SYS_NICE or ulimit -r N)",
+    )
     auto = parser.add_argument_group("autonomous driving (backend.control)")
-    auto.add_argument("--autonomous", action="store_true",
-                      help="headless: drive in AUTO from the start (reactive avoidance); the report gains "
-                           "collisions, clearance, distance, mode transitions, obstacles, detection latency")
+    auto.add_argument(
+        "--autonomous",
+        action="store_true",
+        help="headless: drive in AUTO from the start (reactive avoidance); the report gains "
+        "collisions, clearance, distance, mode transitions, obstacles, detection latency",
+    )
     auto.add_argument("--goal", type=_goal_xy, metavar="X,Y",
                       help="with --autonomous: stop at this point, metres in the odometry frame "
                            "(x ahead of the start pose); default: keep heading along +x")
@@ -218,7 +267,9 @@ def screenshot_problem(path: str) -> str | None:
     suffix = Path(path).suffix.lower().lstrip(".")
     known = sorted(bytes(f.data()).decode() for f in QImageWriter.supportedImageFormats())
     if suffix not in known:
-        what = f"unknown image type {'.' + suffix!r}" if suffix else "no suffix to name the image type"
+        what = (
+            f"unknown image type {'.' + suffix!r}" if suffix else "no suffix to name the image type"
+        )
         return f"{what} (Qt writes: {', '.join('.' + k for k in known)})"
     return output_problem(path)
 
@@ -238,34 +289,56 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     scheme = scheme_of(args.link or DEFAULT_URI)
     if args.headless and args.duration is None and scheme != "replay":
-        parser.error("--headless needs --duration S (only a replay:// ends by itself, at the end of its capture)")
+        parser.error(
+            "--headless needs --duration S "
+            "(only a replay:// ends by itself, at the end of its capture)"
+        )
     if args.speed is not None and scheme not in SPEED_SCHEMES:
         parser.error("--speed only applies to sim://, avr:// and replay:// links")
     if args.goal is not None and not args.autonomous:
         parser.error("--goal only applies with --autonomous")
     if args.headless and (args.backend_process or args.in_process):
-        parser.error(f"{'--backend-process' if args.backend_process else '--in-process'} is for the terminal; "
-                     "the headless run is a backend process already")
+        parser.error(
+            f"{'--backend-process' if args.backend_process else '--in-process'} "
+            "is for the terminal; "
+            "the headless run is a backend process already"
+        )
     args.backend_process = backend_in_own_process(args)
     if args.rt_priority is not None and not args.backend_process:
         why = "--in-process" if args.in_process else "--headless" if args.headless else "this OS"
-        parser.error(f"--rt-priority needs the backend in its own process, and {why} keeps it in the terminal's")
+        parser.error(
+            "--rt-priority needs the backend in its own process, "
+            f"and {why} keeps it in the terminal's"
+        )
     if args.headless and scheme.startswith("zenoh"):
-        parser.error("--headless runs one robot's pipeline; a fleet's robots are served by mirrorscan-gateway")
+        parser.error(
+            "--headless runs one robot's pipeline; "
+            "a fleet's robots are served by mirrorscan-gateway"
+        )
     if not args.headless:
-        stray = [f"--{name}" for name in ("duration", "report", "capture", "points", "autonomous", "goal")
-                 if getattr(args, name)]
+        stray = [
+            f"--{name}"
+            for name in ("duration", "report", "capture", "points", "autonomous", "goal")
+            if getattr(args, name)
+        ]
         if stray:
-            parser.error(f"{', '.join(stray)} only appl{'y' if len(stray) > 1 else 'ies'} with --headless")
+            parser.error(
+                f"{', '.join(stray)} only appl{'y' if len(stray) > 1 else 'ies'} with --headless"
+            )
     if args.capture and args.record:
-        parser.error("--capture and --record: choose one (the MCAP recording holds the raw link bytes too)")
+        parser.error(
+            "--capture and --record: choose one (the MCAP recording holds the raw link bytes too)"
+        )
     if args.record and not args.record.lower().endswith(".mcap"):
         parser.error(f"--record {args.record}: the file must end in .mcap")
     for name in ("report", "capture", "points", "record"):
         path = getattr(args, name)
         if path:
-            problem = output_problem(path if name != "points" or path.lower().endswith((".npy", ".ply"))
-                                     else path + ".npy")
+            problem = output_problem(
+                path
+                if name != "points" or path.lower().endswith((".npy", ".ply"))
+                else path + ".npy"
+            )
             if problem:
                 parser.error(f"--{name} {path}: {problem}")
     if args.screenshot:
@@ -333,8 +406,11 @@ def _terminal(options: TerminalOptions) -> int:
         return 2
     problem = display_problem()
     if problem:
-        print(f"mirrorscan: the terminal cannot start: {problem}; use --headless, or run under xvfb-run",
-              file=sys.stderr)
+        print(
+            f"mirrorscan: the terminal cannot start: {problem}; "
+            "use --headless, or run under xvfb-run",
+            file=sys.stderr,
+        )
         return 2
     try:
         from app.window import run_terminal

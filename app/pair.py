@@ -21,7 +21,9 @@ def main(argv) -> int:
     ap = argparse.ArgumentParser(prog="mirrorscan pair", description=__doc__.split("\n\n")[0])
     ap.add_argument("name", nargs="?", help="the robot's name in the terminal")
     ap.add_argument("--port", help="the robot's USB serial port (e.g. /dev/ttyACM0)")
-    ap.add_argument("--forget", action="store_true", help="forget the key (on the robot too with --port)")
+    ap.add_argument(
+        "--forget", action="store_true", help="forget the key (on the robot too with --port)"
+    )
     ap.add_argument("--list", action="store_true", help="list the paired robots")
     args = ap.parse_args(argv)
     store = KeyStore()

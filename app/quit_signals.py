@@ -30,7 +30,9 @@ class QuitSignals(QtCore.QObject):
     """While alive (until :meth:`close`), each of `signals` calls ``on_signal(signal.Signals)``
     from the Qt event loop.  Must be created on the main thread (Python's rule for signals)."""
 
-    def __init__(self, on_signal: Callable[[signal.Signals], None], signals=QUIT_SIGNALS, parent=None):
+    def __init__(
+        self, on_signal: Callable[[signal.Signals], None], signals=QUIT_SIGNALS, parent=None
+    ):
         super().__init__(parent)
         self._on_signal = on_signal
         self._signals = {int(s) for s in signals}
@@ -39,7 +41,9 @@ class QuitSignals(QtCore.QObject):
             s.setblocking(False)
         self._old_fd = signal.set_wakeup_fd(self._wake.fileno(), warn_on_full_buffer=False)
         self._old_handlers = {s: signal.signal(s, _ignore) for s in signals}
-        notifier = QtCore.QSocketNotifier(self._receive.fileno(), QtCore.QSocketNotifier.Type.Read, self)
+        notifier = QtCore.QSocketNotifier(
+            self._receive.fileno(), QtCore.QSocketNotifier.Type.Read, self
+        )
         notifier.activated.connect(self._drain)
         self._notifier: QtCore.QSocketNotifier | None = notifier
 

@@ -77,7 +77,9 @@ class RecordingControl(QtCore.QObject):
             return
         path = self.publisher.path
         self.publisher.stop_recording()
-        self.message.emit("info", f"recording saved: {path} ({human_size(self.publisher.size_bytes())})")
+        self.message.emit(
+            "info", f"recording saved: {path} ({human_size(self.publisher.size_bytes())})"
+        )
         if self.publisher.server is None:
             self.publisher.close()
             self.publisher = None
@@ -134,7 +136,9 @@ class RecordingControl(QtCore.QObject):
             self.label.setToolTip("")
             return
         elapsed = int(time.monotonic() - (self.publisher.recording_started or time.monotonic()))
-        self.label.setText(f"● REC {elapsed // 60}:{elapsed % 60:02d} · {human_size(self.publisher.size_bytes())}")
+        self.label.setText(
+            f"● REC {elapsed // 60}:{elapsed % 60:02d} · {human_size(self.publisher.size_bytes())}"
+        )
         self.label.setStyleSheet("color: #e53935; font-weight: bold")
         self.label.setToolTip(str(self.publisher.path))
 
@@ -156,8 +160,12 @@ class RecordingControl(QtCore.QObject):
         return True
 
     def ask_export_points(self, parent) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(parent, "Export points", str(self.directory / "points.ply"),
-                                                        "PLY point cloud (*.ply);;NumPy array (*.npy)")
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(
+            parent,
+            "Export points",
+            str(self.directory / "points.ply"),
+            "PLY point cloud (*.ply);;NumPy array (*.npy)",
+        )
         if path:
             self.export_points(path)
 

@@ -42,8 +42,13 @@ def build_frame(robot: str, snapshot, settings: FrameSettings, mount: Mount,
     frustum_pending = scan_frustum(pending, mount) if pending is not None else None
     perception = snapshot.perception
     lo, hi, blocking = obstacle_boxes(perception.obstacles if perception is not None else ())
-    near = near_corridor(lo, hi, perception.corridor.polygon if perception is not None else None) | blocking
-    return Frame(robot, xyz, rgba, total, planar, frustum, frustum_pending, lo, hi, blocking, snapshot, near)
+    near = (
+        near_corridor(lo, hi, perception.corridor.polygon if perception is not None else None)
+        | blocking
+    )
+    return Frame(
+        robot, xyz, rgba, total, planar, frustum, frustum_pending, lo, hi, blocking, snapshot, near
+    )
 
 
 AGEING_REDRAW_S = 1.0

@@ -127,11 +127,20 @@ class Terminal(QtCore.QObject):
         def work():
             session = None
             try:
-                session = self.gateway.connect(uri, mount=mount, profile=profile, default_profile=default_profile,
-                                               start=False, keys=self.keys, refuse_unsecured=self.refuse_unsecured,
-                                               **options)
+                session = self.gateway.connect(
+                    uri,
+                    mount=mount,
+                    profile=profile,
+                    default_profile=default_profile,
+                    start=False,
+                    keys=self.keys,
+                    refuse_unsecured=self.refuse_unsecured,
+                    **options,
+                )
                 # Subscribe before the link starts, so the log misses nothing (boot config …).
-                session.events.subscribe(lambda event, n=session.name: self.bridge.post_event(n, event))
+                session.events.subscribe(
+                    lambda event, n=session.name: self.bridge.post_event(n, event)
+                )
                 for hook in list(self.session_hooks):
                     hook(session)
                 session.start()
@@ -260,7 +269,9 @@ class Terminal(QtCore.QObject):
                     self._stop_pump()
                 self.gateway.disconnect(robot.session)
                 self._robots_after_removal()
-                self._schedule_reconnect(robot.uri, robot.options, 0, f"{robot.name}: link closed ({detail})")
+                self._schedule_reconnect(
+                    robot.uri, robot.options, 0, f"{robot.name}: link closed ({detail})"
+                )
 
     def _schedule_reconnect(self, uri: str, options: dict, attempt: int, why: str) -> None:
         delay = RECONNECT_DELAYS_S[min(attempt, len(RECONNECT_DELAYS_S) - 1)]
@@ -336,7 +347,8 @@ class Terminal(QtCore.QObject):
         """E-stop every connected robot, not only the selected one: the operator means all."""
         for robot in self.robots.values():
             robot.session.arbiter.estop(robot.session.link.clock(), reason="operator (terminal)")
-        estop_all = getattr(self.gateway, "estop_all", None)  # a fleet: its robots not open here too
+        # a fleet: its robots not open here too
+        estop_all = getattr(self.gateway, "estop_all", None)
         if estop_all is not None:
             estop_all("operator (terminal): e-stop all")
 

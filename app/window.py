@@ -180,8 +180,12 @@ class MainWindow(QtWidgets.QMainWindow):
             self.addDockWidget(area, dock)
             self.docks[key] = dock
             self._dock_areas[key] = area
-        self.setCorner(QtCore.Qt.Corner.BottomLeftCorner, QtCore.Qt.DockWidgetArea.LeftDockWidgetArea)
-        self.setCorner(QtCore.Qt.Corner.BottomRightCorner, QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
+        self.setCorner(
+            QtCore.Qt.Corner.BottomLeftCorner, QtCore.Qt.DockWidgetArea.LeftDockWidgetArea
+        )
+        self.setCorner(
+            QtCore.Qt.Corner.BottomRightCorner, QtCore.Qt.DockWidgetArea.RightDockWidgetArea
+        )
         self._default_layout()
         self.recording = RecordingControl(self.terminal, parent=self)
         file_menu = self.menuBar().addMenu("&File")
@@ -194,8 +198,13 @@ class MainWindow(QtWidgets.QMainWindow):
         view_menu.addAction("Reset layout", self._default_layout)
         robot_menu = self.menuBar().addMenu("&Robot")
         self.calibrate_action = robot_menu.addAction("Calibrate rig…", self.open_calibration)
-        self.link_keys = LinkKeysControl(self.terminal, keys or KeyStore(), self.settings, parent=self,
-                                         ports=lambda: [p.device for p in list_ports(include_sim=False)])
+        self.link_keys = LinkKeysControl(
+            self.terminal,
+            keys or KeyStore(),
+            self.settings,
+            parent=self,
+            ports=lambda: [p.device for p in list_ports(include_sim=False)],
+        )
         robot_menu.addAction(self.link_keys.action)
         self.link_keys.message.connect(lambda kind, text: self.log.add(None, kind, text))
 
@@ -226,11 +235,20 @@ class MainWindow(QtWidgets.QMainWindow):
             if self.dockWidgetArea(dock) != self._dock_areas[key]:  # moved to another side
                 self.addDockWidget(self._dock_areas[key], dock)
             dock.show()
-        self.tabifyDockWidget(self.docks["topview"], self.docks["profile"])  # a tab behind the top view
+        # a tab behind the top view
+        self.tabifyDockWidget(self.docks["topview"], self.docks["profile"])
         self.docks["topview"].raise_()
-        self.resizeDocks([self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Orientation.Horizontal)
-        self.resizeDocks([self.docks["scan"], self.docks["telemetry"]], [430, 320], QtCore.Qt.Orientation.Vertical)
-        self.resizeDocks([self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Orientation.Vertical)
+        self.resizeDocks(
+            [self.docks["scan"], self.docks["drive"]], [300, 280], QtCore.Qt.Orientation.Horizontal
+        )
+        self.resizeDocks(
+            [self.docks["scan"], self.docks["telemetry"]],
+            [430, 320],
+            QtCore.Qt.Orientation.Vertical,
+        )
+        self.resizeDocks(
+            [self.docks["drive"], self.docks["topview"]], [360, 390], QtCore.Qt.Orientation.Vertical
+        )
         self.resizeDocks([self.docks["log"]], [120], QtCore.Qt.Orientation.Vertical)
 
     def _restore(self) -> None:
@@ -258,7 +276,8 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def refresh_ports(self) -> None:
         choices = [(p.uri, p.description) for p in list_ports()]
-        fleet = getattr(self.terminal.gateway, "discovered_uris", None)  # a fleet terminal (backend/fleet)
+        # a fleet terminal (backend/fleet)
+        fleet = getattr(self.terminal.gateway, "discovered_uris", None)
         if fleet is not None:
             choices = [(uri, "fleet robot") for uri in fleet()] + choices
         known = {uri for uri, _ in choices}
@@ -304,7 +323,8 @@ class MainWindow(QtWidgets.QMainWindow):
         g.device_changed.connect(lambda text: self.log.add(None, "info", f"gamepad: {text}"))
 
     def connect_robot(self, uri: str, **options) -> None:
-        self.connection.uri.setEditText(uri)  # the box names what is being connected, not a stale recent link
+        # the box names what is being connected, not a stale recent link
+        self.connection.uri.setEditText(uri)
         self.terminal.connect_robot(uri, **options)
 
     def _robots_changed(self, names: list, selected: str) -> None:
@@ -315,7 +335,8 @@ class MainWindow(QtWidgets.QMainWindow):
             self._last_telemetry_t = -math.inf
             self._last_bytes = None
             self.telemetry.clear()
-            if selected:  # remembered once it connected: a mistyped or dead URI is not offered again
+            # remembered once it connected: a mistyped or dead URI is not offered again
+            if selected:
                 self.settings.remember_link(self.terminal.robots[selected].uri)
         if not selected:
             self.connection.show_state("closed", "not connected")
@@ -333,14 +354,22 @@ class MainWindow(QtWidgets.QMainWindow):
     def _show_profile(self, profile, mount) -> None:
         """The robot's body in the views and its profile in the Robot panel."""
         self.profile_panel.show_profile(profile)
-        self.view3d.set_robot(profile.length_m, profile.width_m, profile.height_m,
-                              (float(mount.translation[0]), float(mount.translation[1]), float(mount.translation[2])))
+        self.view3d.set_robot(
+            profile.length_m,
+            profile.width_m,
+            profile.height_m,
+            (float(mount.translation[0]), float(mount.translation[1]), float(mount.translation[2])),
+        )
         self.topview.set_robot_size(profile.length_m, profile.width_m)
 
     def _profile_applied(self, profile) -> None:
         robot = self.terminal.current()
         if robot is None:
-            self.log.add(None, "info", "no robot connected: the profile applies to robots connected from now on")
+            self.log.add(
+                None,
+                "info",
+                "no robot connected: the profile applies to robots connected from now on",
+            )
         else:
             self.terminal.set_profile(profile)
             self._show_profile(profile, robot.session.mount)
@@ -363,7 +392,9 @@ class MainWindow(QtWidgets.QMainWindow):
             self.log.add(None, "info", f"calibrate rig: {why}")
             return None
         dialog = self.calibration_dialog = CalibrateDialog(robot.session, self)
-        dialog.applied.connect(lambda mount: self._profile_applied(replace(robot.session.profile, mount=mount)))
+        dialog.applied.connect(
+            lambda mount: self._profile_applied(replace(robot.session.profile, mount=mount))
+        )
         dialog.show()
         return dialog
 
@@ -379,9 +410,12 @@ class MainWindow(QtWidgets.QMainWindow):
     def _view_options(self, options: dict) -> None:
         self.terminal.set_view_options(color_by=options["color_by"], decay_s=options["decay_s"],
                                        point_budget=options["point_budget"])
-        self.view3d.set_colour_scale(*colour_legend(options["color_by"], self.terminal.frame_settings))
+        self.view3d.set_colour_scale(
+            *colour_legend(options["color_by"], self.terminal.frame_settings)
+        )
         frame = self._scene_frame
-        if frame is not None and not self.frozen:  # "All obstacle boxes" shows at once, new data or not
+        # "All obstacle boxes" shows at once, new data or not
+        if frame is not None and not self.frozen:
             self._view3d_boxes(frame)
             self._topview_boxes(frame)
 
@@ -399,7 +433,8 @@ class MainWindow(QtWidgets.QMainWindow):
         window's (low-priority) update request, so both views usually reach the screen in one
         composition of the window (measured: about 1 in 3 top-view frames still takes two)."""
         new = frame.xyz is not self._scene_xyz  # app.scene.SceneGate hands on the same arrays
-        if not new and not self._topview_stale:  # when nothing changed: nothing to upload or repaint
+        # when nothing changed: nothing to upload or repaint
+        if not new and not self._topview_stale:
             return
         snap = frame.snapshot
         perception = snap.perception
@@ -442,13 +477,16 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _topview_boxes(self, frame) -> None:
         shown = self._boxes_shown(frame)
-        self.topview.set_boxes(frame.boxes_lo[shown], frame.boxes_hi[shown], frame.boxes_blocking[shown])
+        self.topview.set_boxes(
+            frame.boxes_lo[shown], frame.boxes_hi[shown], frame.boxes_blocking[shown]
+        )
 
     def _show_status(self, frame) -> None:
         snap = frame.snapshot
         style, text = link_text(snap.link_state, snap.since_last_frame_s, snap.link_detail)
         self.connection.show_state(style, text)
-        warn = "" if snap.stats.link_secured else "⚠ link not secured · "  # prominently (docs/security.md)
+        # prominently (docs/security.md)
+        warn = "" if snap.stats.link_secured else "⚠ link not secured · "
         show_status(self.link_status, f"{snap.name}: {warn}{text}")
         self._show_config(frame.robot, snap)
         if snap.t > self._mode_event_t:  # never an older mode over one a transition showed (a
@@ -461,11 +499,19 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _show_mode(self, mode: str, reason: str = "") -> None:
         self.drive.show_mode(mode, reason)
-        show_status(self.mode_status, mode, MODE_STYLES.get(mode, MODE_STYLES["IDLE"]) + " padding: 2px 8px;")
+        show_status(
+            self.mode_status,
+            mode,
+            MODE_STYLES.get(mode, MODE_STYLES["IDLE"]) + " padding: 2px 8px;",
+        )
 
     def _show_config(self, robot_name: str, snap) -> None:
         config = snap.config
-        if config.applied is not None and self._loaded_config_for != robot_name and not config.pending:
+        if (
+            config.applied is not None
+            and self._loaded_config_for != robot_name
+            and not config.pending
+        ):
             self._loaded_config_for = robot_name
             self.scan_panel.load(config.applied)  # start editing from what the robot runs
         pending_id = max(config.pending) if config.pending else None
@@ -476,14 +522,19 @@ class MainWindow(QtWidgets.QMainWindow):
         s = snap.stats
         values = {
             "link": f"{snap.name} — {snap.link_state.value}",
-            "security": security_text(s.link_secured, s.link_accepted, s.link_refused, s.robot_refused),
+            "security": security_text(
+                s.link_secured, s.link_accepted, s.link_refused, s.robot_refused
+            ),
             "samples": f"{s.samples_per_s:,.0f}",
-            "lidar": f"{s.lidar_mode} · {s.lidar_samples_per_s:,.0f} samples/s" if s.lidar_mode else "—",
+            "lidar": f"{s.lidar_mode} · {s.lidar_samples_per_s:,.0f} samples/s"
+            if s.lidar_mode
+            else "—",
             "slices": f"{s.slices_per_s:.1f}",
             "sweep": f"{s.sweep_time_s:.2f} s" if s.sweep_time_s else "—",
             "frames": f"{s.frames_lost} / {s.frames_corrupt}  (of {s.frames:,})",
             "latency": f"{s.latency_ms_p50:.2f} / {s.latency_ms_p99:.2f} ms",
-            "points": f"{s.points:,} since connecting",  # all of them; the status bar counts those shown
+            # all of them; the status bar counts those shown
+            "points": f"{s.points:,} since connecting",
         }
         if self._last_bytes is not None and snap.t > self._last_bytes[0]:
             rate = (s.bytes_received - self._last_bytes[1]) / (snap.t - self._last_bytes[0])
@@ -521,12 +572,20 @@ class MainWindow(QtWidgets.QMainWindow):
         # window of its own (no widget behind it): its keys are decided there.  A popup (a
         # completer's list, a combo box's list, a menu) is a window of its own too: its keys
         # are its own, so Esc closes it and e-stops nothing.
-        if (etype in (QtCore.QEvent.Type.KeyPress, QtCore.QEvent.Type.KeyRelease)
-                and (obj is self.view3d.gl or isinstance(obj, QtWidgets.QWidget) and obj.window() is self)
-                and QtWidgets.QApplication.activePopupWidget() is None):
+        if (
+            etype in (QtCore.QEvent.Type.KeyPress, QtCore.QEvent.Type.KeyRelease)
+            and (
+                obj is self.view3d.gl or isinstance(obj, QtWidgets.QWidget) and obj.window() is self
+            )
+            and QtWidgets.QApplication.activePopupWidget() is None
+        ):
             key = event.key()
-            if obj is self.view3d.gl or keys_drive(obj, key, self.drive.override_button.isChecked()):
-                return self.drive.handle_key(key, etype == QtCore.QEvent.Type.KeyPress, event.isAutoRepeat())
+            if obj is self.view3d.gl or keys_drive(
+                obj, key, self.drive.override_button.isChecked()
+            ):
+                return self.drive.handle_key(
+                    key, etype == QtCore.QEvent.Type.KeyPress, event.isAutoRepeat()
+                )
         elif etype == QtCore.QEvent.Type.ApplicationDeactivate:
             self.drive.release_all()
         return False
@@ -570,10 +629,12 @@ def make_application(argv: list[str] | None = None) -> QtWidgets.QApplication:
 
 
 def run_terminal(options: TerminalOptions) -> int:
-    """Run the window: connect ``options.link``; ``--screenshot PATH --quit-after S`` for docs/tests."""
+    """Run the window: connect ``options.link``; ``--screenshot PATH --quit-after S`` for
+    docs/tests."""
     app = make_application()
     status = {"code": 0}
-    signals = QuitSignals(lambda signum: on_quit_signal(signum))  # from here on; acted on once the loop runs
+    # from here on; acted on once the loop runs
+    signals = QuitSignals(lambda signum: on_quit_signal(signum))
     terminal, unavailable, backend_process = None, None, None
     link = options.link.uri
     fleet = link.startswith("zenoh")  # robots of a fleet on Zenoh (backend/fleet, docs/fleet.md)
@@ -599,7 +660,11 @@ def run_terminal(options: TerminalOptions) -> int:
         window.log.add(None, "info", f"backend in its own process (pid {backend_process.pid}); "
                                      "the rig calibration dialog needs --in-process")
     elif unavailable:
-        window.log.add(None, "error", f"backend process not started ({unavailable}): running it in this process")
+        window.log.add(
+            None,
+            "error",
+            f"backend process not started ({unavailable}): running it in this process",
+        )
     screenshot, quit_after = options.screenshot, options.quit_after
     if screenshot:
         window.resize(*DEFAULT_SIZE)  # docs show the default layout, not the last session's
@@ -630,16 +695,21 @@ def run_terminal(options: TerminalOptions) -> int:
         if status.get("signal"):
             return  # already closing
         status["signal"] = signum.name
-        for session in window.terminal.gateway.sessions:  # also one whose connect has not reached the window yet
+        # also one whose connect has not reached the window yet
+        for session in window.terminal.gateway.sessions:
             try:
-                session.arbiter.estop(session.link.clock(), reason=f"{signum.name}: the terminal is closing")
+                session.arbiter.estop(
+                    session.link.clock(), reason=f"{signum.name}: the terminal is closing"
+                )
             except LinkError:  # a backend process that is gone: its links are closed already
                 pass
         window.close()
         app.quit()
 
     if quit_after is not None or screenshot:
-        QtCore.QTimer.singleShot(int(1000 * float(quit_after if quit_after is not None else 5.0)), finish)
+        QtCore.QTimer.singleShot(
+            int(1000 * float(quit_after if quit_after is not None else 5.0)), finish
+        )
     try:
         app.exec()
     finally:
