@@ -26,11 +26,17 @@ def parse_args(argv):
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.split("\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="benchmarks: " + ", ".join(BENCHMARKS))
-    ap.add_argument("--quick", action="store_true", help="small sizes and few repeats (under a minute)")
+    ap.add_argument(
+        "--quick", action="store_true", help="small sizes and few repeats (under a minute)"
+    )
     ap.add_argument("--only", metavar="NAMES", help="comma-separated benchmarks to run")
     ap.add_argument("--json", metavar="FILE", help="write the results as JSON")
-    ap.add_argument("--markdown", metavar="FILE", help="write the results as Markdown (spliced between "
-                    f"{report.BEGIN_MARK} and {report.END_MARK} if FILE has them)")
+    ap.add_argument(
+        "--markdown",
+        metavar="FILE",
+        help="write the results as Markdown (spliced between "
+        f"{report.BEGIN_MARK} and {report.END_MARK} if FILE has them)",
+    )
     ap.add_argument("--list", action="store_true", help="list the benchmarks and exit")
     return ap.parse_args(argv)
 
@@ -52,7 +58,9 @@ def main(argv=None) -> int:
     results = []
     for name in names:
         print(f"bench: {name} …", flush=True)
-        result = run_one(name, args.quick, log=lambda text, n=name: print(f"  [{n}] {text}", flush=True))
+        result = run_one(
+            name, args.quick, log=lambda text, n=name: print(f"  [{n}] {text}", flush=True)
+        )
         results.append(result)
     print()
     print(report.text(results, info, args.quick))
@@ -60,14 +68,20 @@ def main(argv=None) -> int:
         print(line)
     try:
         if args.json:
-            Path(args.json).write_text(report.to_json(results, info, args.quick, when) + "\n", encoding="utf-8")
+            Path(args.json).write_text(
+                report.to_json(results, info, args.quick, when) + "\n", encoding="utf-8"
+            )
         if args.markdown:
             path = Path(args.markdown)
             generated = report.markdown(results, info, args.quick, when)
             old = path.read_text(encoding="utf-8") if path.exists() else ""
-            path.write_text(report.splice(old, generated) if old else generated + "\n", encoding="utf-8")
+            path.write_text(
+                report.splice(old, generated) if old else generated + "\n", encoding="utf-8"
+            )
     except OSError as exc:
-        print(f"bench: cannot write results: {exc.strerror or exc} ({exc.filename})", file=sys.stderr)
+        print(
+            f"bench: cannot write results: {exc.strerror or exc} ({exc.filename})", file=sys.stderr
+        )
         return 1
     return 1 if any(r.status == "failed" for r in results) else 0
 

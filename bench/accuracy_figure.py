@@ -68,18 +68,40 @@ def draw(before, after, path: str, title: str) -> None:
         p.setPen(QColor("black"))
         p.drawRect(QRectF(x0, y0, panel_w, panel_h))
         p.drawText(QRectF(x0 - 40, y0 - 52, panel_w + 80, 16), Qt.AlignmentFlag.AlignHCenter, label)
-        p.drawText(QRectF(x0 - 40, y0 - 36, panel_w + 80, 16), Qt.AlignmentFlag.AlignHCenter,
-                   f"accuracy: worst {amap.worst * 100:.2f} %, median {np.nanmedian(amap.accuracy) * 100:.2f} %")
-        p.drawText(QRectF(x0 - 40, y0 - 20, panel_w + 80, 16), Qt.AlignmentFlag.AlignHCenter,
-                   f"|error| per point: p50 {amap.error_mm(50):.1f} mm, p95 {amap.error_mm(95):.1f} mm")
+        p.drawText(
+            QRectF(x0 - 40, y0 - 36, panel_w + 80, 16),
+            Qt.AlignmentFlag.AlignHCenter,
+            f"accuracy: worst {amap.worst * 100:.2f} %, median "
+            f"{np.nanmedian(amap.accuracy) * 100:.2f} %",
+        )
+        p.drawText(
+            QRectF(x0 - 40, y0 - 20, panel_w + 80, 16),
+            Qt.AlignmentFlag.AlignHCenter,
+            f"|error| per point: p50 {amap.error_mm(50):.1f} mm, p95 {amap.error_mm(95):.1f} mm",
+        )
         for j in range(0, n_beta + 1, 2):
-            beta = amap.beta_deg[0] - (amap.beta_deg[1] - amap.beta_deg[0]) / 2 + j * (amap.beta_deg[1] - amap.beta_deg[0])
-            p.drawText(QRectF(x0 + j * CELL_W - 20, y0 + panel_h + 4, 40, 14), Qt.AlignmentFlag.AlignHCenter, f"{beta:g}°")
-        p.drawText(QRectF(x0, y0 + panel_h + 20, panel_w, 14), Qt.AlignmentFlag.AlignHCenter, "β (LIDAR angle)")
+            beta = (
+                amap.beta_deg[0]
+                - (amap.beta_deg[1] - amap.beta_deg[0]) / 2
+                + j * (amap.beta_deg[1] - amap.beta_deg[0])
+            )
+            p.drawText(
+                QRectF(x0 + j * CELL_W - 20, y0 + panel_h + 4, 40, 14),
+                Qt.AlignmentFlag.AlignHCenter,
+                f"{beta:g}°",
+            )
+        p.drawText(
+            QRectF(x0, y0 + panel_h + 20, panel_w, 14),
+            Qt.AlignmentFlag.AlignHCenter,
+            "β (LIDAR angle)",
+        )
         for i in range(0, n_alpha, 5):
             y = y0 + (n_alpha - 1 - i) * CELL_H
-            p.drawText(QRectF(x0 - 40, y, 34, CELL_H), Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter,
-                       f"{amap.alpha_deg[i]:g}°")
+            p.drawText(
+                QRectF(x0 - 40, y, 34, CELL_H),
+                Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter,
+                f"{amap.alpha_deg[i]:g}°",
+            )
         p.save()
         p.translate(x0 - 52, y0 + panel_h / 2)
         p.rotate(-90)
@@ -94,13 +116,26 @@ def draw(before, after, path: str, title: str) -> None:
         p.fillRect(QRectF(bx, by + row, bw, 1), QColor(int(c[0]), int(c[1]), int(c[2])))
     p.setPen(QColor("black"))
     p.drawRect(QRectF(bx, by, bw, bh))
-    for v, text in ((1.0, "100 %"), (0.995, "99.5 % paper best"), (0.98, "98 %"), (0.96, "96 % paper worst"),
-                    (0.95, "≤ 95 %")):
+    for v, text in (
+        (1.0, "100 %"),
+        (0.995, "99.5 % paper best"),
+        (0.98, "98 %"),
+        (0.96, "96 % paper worst"),
+        (0.95, "≤ 95 %"),
+    ):
         y = by + (HIGH - v) / (HIGH - LOW) * bh
         p.drawLine(int(bx + bw), int(y), int(bx + bw + 4), int(y))
-        p.drawText(QRectF(bx + bw + 6, y - 7, 160, 14), Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignVCenter, text)
-    p.drawText(QRectF(MARGIN_L, height - 30, width - MARGIN_L, 16), Qt.AlignmentFlag.AlignLeft,
-               "cells below 99.5 % are hatched; grey: no point. Accuracy = 1 − |mean measured − true| / true distance.")
+        p.drawText(
+            QRectF(bx + bw + 6, y - 7, 160, 14),
+            Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignVCenter,
+            text,
+        )
+    p.drawText(
+        QRectF(MARGIN_L, height - 30, width - MARGIN_L, 16),
+        Qt.AlignmentFlag.AlignLeft,
+        "cells below 99.5 % are hatched; grey: no point. Accuracy = 1 − |mean measured − true| / "
+        "true distance.",
+    )
     p.end()
     if not image.save(path):
         raise OSError(f"could not write {path}")
@@ -116,10 +151,17 @@ def main(argv=None) -> int:
     from backend.sim.accuracy import experiment
 
     result = experiment(args.seed, sweeps=args.sweeps)
-    draw(result["before"], result["after"], args.out,
-         f"Accuracy over the scan window — virtual rig with the 'typical' errors, seed {args.seed}, "
-         f"walls at 1/2/3 m + a box, {args.sweeps} sweeps")
-    print(f"{args.out}: before worst {result['before'].worst:.4f}, after worst {result['after'].worst:.4f}")
+    draw(
+        result["before"],
+        result["after"],
+        args.out,
+        f"Accuracy over the scan window — virtual rig with the 'typical' errors, seed {args.seed}, "
+        f"walls at 1/2/3 m + a box, {args.sweeps} sweeps",
+    )
+    print(
+        f"{args.out}: before worst {result['before'].worst:.4f}, after worst "
+        f"{result['after'].worst:.4f}"
+    )
     return 0
 
 

@@ -31,11 +31,20 @@ def run(ctx: Context) -> None:
         before, after, cal = result["before"], result["after"], result["calibration"]
         worst_before.append(before.worst)
         worst_after.append(after.worst)
-        rows.append({"seed": seed, "worst before (%)": before.worst * 100,
-            "median before (%)": float(np.nanmedian(before.accuracy)) * 100, "worst after (%)": after.worst * 100,
-            "p50 before (mm)": before.error_mm(50), "p95 before (mm)": before.error_mm(95),
-            "p50 after (mm)": after.error_mm(50), "p95 after (mm)": after.error_mm(95),
-            "calibration rms before→after (mm)": f"{cal.rms_before_mm:.1f} → {cal.rms_after_mm:.1f}"})
+        rows.append(
+            {
+                "seed": seed,
+                "worst before (%)": before.worst * 100,
+                "median before (%)": float(np.nanmedian(before.accuracy)) * 100,
+                "worst after (%)": after.worst * 100,
+                "p50 before (mm)": before.error_mm(50),
+                "p95 before (mm)": before.error_mm(95),
+                "p50 after (mm)": after.error_mm(50),
+                "p95 after (mm)": after.error_mm(95),
+                "calibration rms before→after (mm)": f"{cal.rms_before_mm:.1f} → "
+                                                     f"{cal.rms_after_mm:.1f}",
+            }
+        )
         ctx.log(f"seed {seed}: worst {before.worst:.4f} → {after.worst:.4f}")
     r.table("accuracy over the window (worst cell over walls at 1/2/3 m + box)", rows)
     r.exact("paper_worst", PAPER_ACCURACY[0], "")
@@ -43,6 +52,14 @@ def run(ctx: Context) -> None:
     r.exact("worst_before", min(worst_before), "")
     r.exact("worst_after", min(worst_after), "")
     r.exact("abs_error_after_p95_mm", max(row["p95 after (mm)"] for row in rows), "mm")
-    r.note(f"{sweeps} sweeps per distance, seeds {list(seeds)}; the paper: {PAPER_ACCURACY[0] * 100:g}–"
-           f"{PAPER_ACCURACY[1] * 100:g} %")
-    r.goal("after calibration ≥ 99.5 % in every cell (the paper's best, everywhere)", min(worst_after), 0.995, True)
+    r.note(
+        f"{sweeps} sweeps per distance, seeds {list(seeds)}; the paper: "
+        f"{PAPER_ACCURACY[0] * 100:g}–"
+        f"{PAPER_ACCURACY[1] * 100:g} %"
+    )
+    r.goal(
+        "after calibration ≥ 99.5 % in every cell (the paper's best, everywhere)",
+        min(worst_after),
+        0.995,
+        True,
+    )

@@ -58,7 +58,9 @@ def simulate(order: int, seconds: float, band: int):
     robot = VirtualRobot(load_scene("demo"), seed=3)
     config = p.ScanConfig.DEFAULT
     n = (config.alpha_max_cdeg - config.alpha_min_cdeg) // config.alpha_step_cdeg + 1
-    cfg = p.ScanConfig(**{**{f: getattr(config, f) for f in p.ScanConfig.FIELD_NAMES}, "order": order})
+    cfg = p.ScanConfig(
+        **{**{f: getattr(config, f) for f in p.ScanConfig.FIELD_NAMES}, "order": order}
+    )
     decoder = p.Decoder()
     robot.receive(p.encode(p.ConfigSet(9, cfg)))
     applied = False
@@ -97,13 +99,20 @@ def run(ctx: Context) -> None:
     window = (config.beta_max_cdeg - config.beta_min_cdeg) / 100
     per_slice = rotations_per_slice(hz, window, config.settle_ms)
     period = 1.0 / hz
-    r.note(f"N = {n} positions, A1 at {hz:g} Hz ({period * 1000:.1f} ms/rotation), {window:g}° window, "
-           f"settle {config.settle_ms} ms → {per_slice} rotation(s) per slice")
+    r.note(
+        f"N = {n} positions, A1 at {hz:g} Hz ({period * 1000:.1f} ms/rotation), {window:g}° "
+        "window, "
+        f"settle {config.settle_ms} ms → {per_slice} rotation(s) per slice"
+    )
 
     sequences = {name: [i for i, _ in sweep_sequence(n, order)] for name, order in ORDERS.items()}
     rows = []
     for band in (1, 2, 4, 8):
-        row = {"band (steps)": band, "bands": -(-n // band), "lower bound (s)": -(-n // band) * per_slice * period}
+        row = {
+            "band (steps)": band,
+            "bands": -(-n // band),
+            "lower bound (s)": -(-n // band) * per_slice * period,
+        }
         for name, seq in sequences.items():
             from_start = slices_to_cover(seq, n, band) * per_slice * period
             phases = [slices_to_cover(seq, n, band, s) for s in range(len(seq))]
@@ -128,8 +137,11 @@ def run(ctx: Context) -> None:
             rotations, sim_period = simulate(ORDERS[name], seconds, BAND_STEPS)
             measured[name] = rotations * sim_period
             r.exact(f"virtual_robot_{name}_s", measured[name], "s")
-        r.note(f"virtual robot (simulated clock): linear {measured['linear']:.2f} s, interlaced "
-               f"{measured['interlaced']:.2f} s vs computed {linear.median:.2f} s / {interlaced.median:.2f} s")
+        r.note(
+            f"virtual robot (simulated clock): linear {measured['linear']:.2f} s, interlaced "
+            f"{measured['interlaced']:.2f} s vs computed {linear.median:.2f} s / "
+            f"{interlaced.median:.2f} s"
+        )
     except ImportError as exc:
         r.note(f"virtual robot confirmation not available: {exc}")
 
@@ -137,7 +149,18 @@ def run(ctx: Context) -> None:
     # in fewer than 6 slices, so 6/21 = 0.286 of linear is the floor at bands of 4 steps.  The
     # goal now is that floor itself.
     bound = primary["lower bound (s)"]
-    r.goal(f"interlaced reaches the lower bound of any order (bands of {BAND_STEPS} steps, from a sweep "
-           f"start; {bound / linear.median:.3f} of linear)", interlaced.median / bound, 1.0, False, "of bound")
-    r.note(f"the lower bound of any order is {-(-n // BAND_STEPS)} slices for {-(-n // BAND_STEPS)} bands, "
-           f"{bound / linear.median:.3f} of linear's {n}: the retired goal of ≤ 1/4 of linear was below it")
+    r.goal(
+        f"interlaced reaches the lower bound of any order (bands of {BAND_STEPS} steps, from a "
+        "sweep "
+        f"start; {bound / linear.median:.3f} of linear)",
+        interlaced.median / bound,
+        1.0,
+        False,
+        "of bound",
+    )
+    r.note(
+        f"the lower bound of any order is {-(-n // BAND_STEPS)} slices for {-(-n // BAND_STEPS)} "
+        "bands, "
+        f"{bound / linear.median:.3f} of linear's {n}: the retired goal of ≤ 1/4 of linear was "
+        "below it"
+    )

@@ -37,22 +37,39 @@ def run(ctx: Context) -> None:
             scenes = r.metric(f"{phase}_scenes_per_s{'' if key == 'gated' else '_always_draw'}",
                               [o[phase]["scenes_per_s"] for o in outs], "/s")
             middle = sorted(outs, key=lambda o: o[phase]["terminal_cpu_pct"])[len(outs) // 2][phase]
-            rows.append({"variant": "terminal" if key == "gated" else "baseline: draw every frame",
-                         "phase": phase, "CPU % of a core": cpu, "scenes drawn /s": scenes,
-                         "busiest threads (median run)": ", ".join(
-                             f"{name} {pct:g}" for name, pct in list(middle["threads_cpu_pct"].items())[:4])})
+            rows.append(
+                {
+                    "variant": "terminal" if key == "gated" else "baseline: draw every frame",
+                    "phase": phase,
+                    "CPU % of a core": cpu,
+                    "scenes drawn /s": scenes,
+                    "busiest threads (median run)": ", ".join(
+                        f"{name} {pct:g}"
+                        for name, pct in list(middle["threads_cpu_pct"].items())[:4]
+                    ),
+                }
+            )
     r.table("terminal CPU", rows)
     for part in ("display", "link"):
         r.metric(f"idle_{part}_cpu_pct", [o["idle"][f"{part}_cpu_pct"] for o in runs["gated"]], "%")
-        r.metric(f"streaming_{part}_cpu_pct", [o["streaming"][f"{part}_cpu_pct"] for o in runs["gated"]], "%")
+        r.metric(
+            f"streaming_{part}_cpu_pct",
+            [o["streaming"][f"{part}_cpu_pct"] for o in runs["gated"]],
+            "%",
+        )
     idle, base = r.metrics["idle_cpu_pct"].median, r.metrics["idle_cpu_pct_always_draw"].median
     if idle > 0:
         r.exact("idle_cpu_baseline_over_terminal", base / idle, "×")
-    r.note(f"display: {display}; GL area {runs['gated'][0].get('gl_size')} px in the 1280×800 window, "
-           f"{runs['gated'][0].get('points_drawn')} points drawn (the demo room, 20 s decay); idle = connected, "
-           f"nothing received for ≥ 2 s (link LOST)")
+    r.note(
+        f"display: {display}; GL area {runs['gated'][0].get('gl_size')} px in the 1280×800 window, "
+        f"{runs['gated'][0].get('points_drawn')} points drawn (the demo room, 20 s decay); idle = "
+        "connected, "
+        f"nothing received for ≥ 2 s (link LOST)"
+    )
     r.goal(f"idle (nothing new) ≤ {IDLE_GOAL_PCT:g} % of a core", idle, IDLE_GOAL_PCT, False, "%")
     r.goal(f"idle, drawing threads (GUI, frame pump, rasteriser) ≤ {IDLE_GOAL_PCT:g} % of a core",
            r.metrics["idle_display_cpu_pct"].median, IDLE_GOAL_PCT, False, "%")
-    r.note("display = GUI thread + frame pump + llvmpipe threads; link = the link thread (decoding, "
-           "the session's timers, and perception: 1 Hz on a silent robot's ageing store)")
+    r.note(
+        "display = GUI thread + frame pump + llvmpipe threads; link = the link thread (decoding, "
+        "the session's timers, and perception: 1 Hz on a silent robot's ageing store)"
+    )

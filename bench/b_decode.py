@@ -46,7 +46,9 @@ def run(ctx: Context) -> None:
     r.metric("clean_MB_per_s", [len(stream) / s / 1e6 for s in clean_s], "MB/s")
     r.metric("clean_samples_per_s", [samples / s for s in clean_s], "samples/s")
     r.metric("clean_frames_per_s", [len(messages) / s for s in clean_s], "frames/s")
-    links = r.metric("clean_vs_one_link", [len(stream) / s / LINK_BYTES_PER_S for s in clean_s], "× 11.52 kB/s")
+    links = r.metric(
+        "clean_vs_one_link", [len(stream) / s / LINK_BYTES_PER_S for s in clean_s], "× 11.52 kB/s"
+    )
 
     bad, positions = corrupt(stream, 0.01, seed=7)
     spans = frame_spans(stream)
@@ -65,16 +67,24 @@ def run(ctx: Context) -> None:
     made_up = sum(1 for m in got if m not in sent_set)
     bad_s = repeat(lambda: feed_all(p.Decoder, bad), repeats)
     r.metric("corrupt_MB_per_s", [len(bad) / s / 1e6 for s in bad_s], "MB/s")
-    r.metric("corrupt_samples_per_s (recovered)",
-             [sum(m.n_samples for m in got if isinstance(m, (p.ScanSlice, p.PlanarScan))) / s for s in bad_s],
-             "samples/s")
+    r.metric(
+        "corrupt_samples_per_s (recovered)",
+        [
+            sum(m.n_samples for m in got if isinstance(m, (p.ScanSlice, p.PlanarScan))) / s
+            for s in bad_s
+        ],
+        "samples/s",
+    )
     r.metric("corrupt_vs_clean_speed", [c / b for c, b in zip(clean_s, bad_s, strict=False)], "×")
     r.exact("frames_hit_by_corruption", len(hit) / len(spans) * 100, "%")
     share = r.exact("recovered_intact_frames", recovered / max(1, len(intact)) * 100, "%")
     r.exact("made_up_frames", made_up, "frames")
     st = decoder.stats
-    r.note(f"corrupt stream: {positions.size} bytes changed; decoder counted {st.bad_frames} bad frames, "
-           f"{st.discarded_bytes} discarded bytes, {st.lost_frames} lost by seq")
+    r.note(
+        f"corrupt stream: {positions.size} bytes changed; decoder counted {st.bad_frames} bad "
+        "frames, "
+        f"{st.discarded_bytes} discarded bytes, {st.lost_frames} lost by seq"
+    )
 
     r.goal("decodes ≥ 100 robots' links on one core", links.median, 100, True, "×")
     r.goal("recovers every intact frame of the 1 % corrupt stream", share.median, 100, True, "%")

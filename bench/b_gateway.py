@@ -172,15 +172,37 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
     `processes` > 1: that many gateway processes, each serving a contiguous share of the
     robots (one per core: each has its own interpreter lock)."""
     fleet = Fleet(n, frames, seconds, rate, phases)
-    options = (["--ingest-only"] if ingest_only else []) + (["--selector"] if selector else []) + list(worker_options)
-    shares = [part.tolist() for part in np.array_split(np.arange(n), max(1, min(processes, n)))] if n else [[]]
-    children = [subprocess.Popen([*prefix, sys.executable, "-m", "bench.gateway_worker", *options,
-                                  *(fleet.ports[i] for i in share)],
-                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-                for share in shares]
+    options = (
+        (["--ingest-only"] if ingest_only else [])
+        + (["--selector"] if selector else [])
+        + list(worker_options)
+    )
+    shares = (
+        [part.tolist() for part in np.array_split(np.arange(n), max(1, min(processes, n)))]
+        if n
+        else [[]]
+    )
+    children = [
+        subprocess.Popen(
+            [
+                *prefix,
+                sys.executable,
+                "-m",
+                "bench.gateway_worker",
+                *options,
+                *(fleet.ports[i] for i in share),
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for share in shares
+    ]
     try:
         for child in children:
-            assert child.stdin is not None and child.stdout is not None and child.stderr is not None  # PIPE
+            # PIPE
+            assert child.stdin is not None and child.stdout is not None and child.stderr is not None
             line = child.stdout.readline()
             if line.strip() != "ready":
                 raise RuntimeError(f"gateway worker did not start: {child.stderr.read()[-300:]}")
@@ -201,7 +223,9 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
             out, err = child.communicate(timeout=60)
             lines = [x for x in out.splitlines() if x.startswith("{")]
             if not lines:
-                raise RuntimeError(f"gateway worker gave no result: {err.strip().splitlines()[-1:]}")
+                raise RuntimeError(
+                    f"gateway worker gave no result: {err.strip().splitlines()[-1:]}"
+                )
             part = json.loads(lines[-1])
             robots += part["robots"]
             cpu_s += part["cpu_s"]
@@ -227,16 +251,23 @@ def run_fleet(n: int, frames: list[bytes], seconds: float, ingest_only: bool = F
         latencies.extend(((stored[:k] - written[:k]) * 1000).tolist())
     p50, p99 = percentiles(latencies, (50, 99))
     overrun = int((fleet.max_backlog > BACKLOG_LIMIT).sum())
-    return {"robots": n, "p50_ms": p50, "p99_ms": p99, "frames_lost": lost, "slices_missing": missing,
-            "robots_overrun": overrun, "max_backlog": int(fleet.max_backlog.max()) if n else 0,
-            "slices": len(latencies),
-            "perception_hz_min": float(rates[watched:].min()) if n > watched else float("nan"),
-            "perception_hz_watched_min": float(rates[:watched].min()) if watched else float("nan"),
-            # CPU of the gateway process per robot per streamed second (its idle second of
-            # draining is included, so this slightly overstates the streaming cost).
-            "cpu_ms_per_robot_s": result["cpu_s"] * 1000 / max(1, n) / seconds,
-            # this process (the feeder writing all N ptys) shares the 2 cores with the gateway
-            "feeder_cpu_ms_per_robot_s": feeder_cpu * 1000 / max(1, n) / seconds}
+    return {
+        "robots": n,
+        "p50_ms": p50,
+        "p99_ms": p99,
+        "frames_lost": lost,
+        "slices_missing": missing,
+        "robots_overrun": overrun,
+        "max_backlog": int(fleet.max_backlog.max()) if n else 0,
+        "slices": len(latencies),
+        "perception_hz_min": float(rates[watched:].min()) if n > watched else float("nan"),
+        "perception_hz_watched_min": float(rates[:watched].min()) if watched else float("nan"),
+        # CPU of the gateway process per robot per streamed second (its idle second of
+        # draining is included, so this slightly overstates the streaming cost).
+        "cpu_ms_per_robot_s": result["cpu_s"] * 1000 / max(1, n) / seconds,
+        # this process (the feeder writing all N ptys) shares the 2 cores with the gateway
+        "feeder_cpu_ms_per_robot_s": feeder_cpu * 1000 / max(1, n) / seconds,
+    }
 
 
 def _watch_count(worker_options) -> int:
@@ -244,13 +275,19 @@ def _watch_count(worker_options) -> int:
     return next((int(o.split("=", 1)[1]) for o in worker_options if o.startswith("--watch=")), 0)
 
 
-def meets_criteria(res: dict, p99_limit: float, perception_hz: tuple[float, float] = (0.0, 0.0)) -> bool:
+def meets_criteria(
+    res: dict, p99_limit: float, perception_hz: tuple[float, float] = (0.0, 0.0)
+) -> bool:
     """Zero loss (no gap, no corrupt frame, no missing slice, no overrun), p99 within the limit,
     and every robot got at least the perception rate its set-up promises: `perception_hz` =
     (for every robot not watched, for the watched ones)."""
-    kept = all(not hz or not (got < hz)
-               for got, hz in ((res.get("perception_hz_min", float("nan")), perception_hz[0]),
-                               (res.get("perception_hz_watched_min", float("nan")), perception_hz[1])))
+    kept = all(
+        not hz or not (got < hz)
+        for got, hz in (
+            (res.get("perception_hz_min", float("nan")), perception_hz[0]),
+            (res.get("perception_hz_watched_min", float("nan")), perception_hz[1]),
+        )
+    )
     return (res["frames_lost"] == 0 and res["slices_missing"] == 0 and res["robots_overrun"] == 0
             and res["p99_ms"] <= p99_limit and kept)
 
@@ -300,21 +337,32 @@ def run(ctx: Context) -> None:
     # Where a robot's CPU goes: the same N robots idle, ingesting only, and in full.
     n_cost = ctx.pick(5, 10)
     costs = {}
-    for label, ingest_only, rate in (("idle_link", True, 0), ("idle_link_with_perception", False, 0),
-                                     ("ingest_only", True, LINK_BYTES_PER_S), ("full", False, LINK_BYTES_PER_S)):
+    for label, ingest_only, rate in (
+        ("idle_link", True, 0),
+        ("idle_link_with_perception", False, 0),
+        ("ingest_only", True, LINK_BYTES_PER_S),
+        ("full", False, LINK_BYTES_PER_S),
+    ):
         ctx.log(f"cost per robot: {label}, {n_cost} robots")
         runs = [run_fleet(n_cost, frames, seconds, ingest_only, rate=rate)["cpu_ms_per_robot_s"]
                 for _ in range(ctx.pick(1, 2))]
         costs[label] = r.metric(f"cpu_ms_per_robot_s_{label}", runs, "ms/s").median
-    r.metric("cpu_ms_per_robot_s_session_on_bytes_only", session_ingest_ms_per_robot_s(stream, ctx.pick(3, 5)),
-             "ms/s")
+    r.metric(
+        "cpu_ms_per_robot_s_session_on_bytes_only",
+        session_ingest_ms_per_robot_s(stream, ctx.pick(3, 5)),
+        "ms/s",
+    )
     projected = r.exact("projected_max_robots_one_core", 1000.0 / costs["full"], "robots")
-    r.note(f"per robot at full link rate: {costs['full']:.1f} ms of CPU per second in full — of which an idle "
-           f"link (thread polling every 5 ms, 10 ms ticks) {costs['idle_link']:.1f}, perception on an idle "
-           f"store {costs['idle_link_with_perception'] - costs['idle_link']:.1f}, ingest "
-           f"{costs['ingest_only'] - costs['idle_link']:.1f}, perception on live data "
-           f"{costs['full'] - costs['ingest_only']:.1f}; one interpreter lock ≈ one core → ≈ "
-           f"{projected.median:.0f} robots at most")
+    r.note(
+        f"per robot at full link rate: {costs['full']:.1f} ms of CPU per second in full — of which "
+        "an idle "
+        f"link (thread polling every 5 ms, 10 ms ticks) {costs['idle_link']:.1f}, perception on an "
+        "idle "
+        f"store {costs['idle_link_with_perception'] - costs['idle_link']:.1f}, ingest "
+        f"{costs['ingest_only'] - costs['idle_link']:.1f}, perception on live data "
+        f"{costs['full'] - costs['ingest_only']:.1f}; one interpreter lock ≈ one core → ≈ "
+        f"{projected.median:.0f} robots at most"
+    )
 
     steps = ctx.pick([1, 5, 10], [1, 5, 10, 20, 30, 50, 75, 100, 125, 150])
     # name: (ingest only, one selector thread instead of a thread per link, worker options,
@@ -322,15 +370,27 @@ def run(ctx: Context) -> None:
     #        the promised 1 / period, which covers a run's first and last partial periods)
     full_rate, floor_1hz = PERCEPTION_KEPT / 0.1, PERCEPTION_KEPT / 1.0
     modes = {
-        "full": (False, False, (), (full_rate, 0)), "ingest_only": (True, False, (), (0, 0)),
-        "selector_full": (False, True, (), (full_rate, 0)), "selector_ingest_only": (True, True, (), (0, 0)),
+        "full": (False, False, (), (full_rate, 0)),
+        "ingest_only": (True, False, (), (0, 0)),
+        "selector_full": (False, True, (), (full_rate, 0)),
+        "selector_ingest_only": (True, True, (), (0, 0)),
         # the shipped shared-I/O gateway: Gateway(hub=LinkHub(...)), backend/links/hub.py
         "hub_ingest_only": (True, False, HUB_OPTIONS, (0, 0)),
-        "hub_perception_1hz": (False, False, HUB_OPTIONS + ("--perception-period=1.0",), (floor_1hz, 0)),
+        "hub_perception_1hz": (
+            False,
+            False,
+            HUB_OPTIONS + ("--perception-period=1.0",),
+            (floor_1hz, 0),
+        ),
         "hub_full": (False, False, HUB_OPTIONS, (full_rate, 0)),
-        # perception on demand: full rate for the 5 robots a viewer watches, a 1 s floor for the rest
-        "hub_on_demand": (False, False, HUB_OPTIONS + ("--perception-idle-period=1.0", "--watch=5"),
-                          (floor_1hz, full_rate)),
+        # perception on demand: full rate for the 5 robots a viewer watches, a 1 s floor for the
+        # rest
+        "hub_on_demand": (
+            False,
+            False,
+            HUB_OPTIONS + ("--perception-idle-period=1.0", "--watch=5"),
+            (floor_1hz, full_rate),
+        ),
         # one hub gateway process per core (issue 18): the robots split between them
         "hub_full_per_core": (False, False, HUB_OPTIONS, (full_rate, 0)),
     }
@@ -340,9 +400,19 @@ def run(ctx: Context) -> None:
         best[mode] = 0
         processes = per_core if mode.endswith("_per_core") else 1
         for n in steps:
-            ctx.log(f"{mode}: {n} robots for {seconds:g} s" + (f" in {processes} processes" if processes > 1 else ""))
-            res = run_fleet(n, frames, seconds, ingest_only, selector, worker_options=worker_options,
-                            processes=processes)
+            ctx.log(
+                f"{mode}: {n} robots for {seconds:g} s"
+                + (f" in {processes} processes" if processes > 1 else "")
+            )
+            res = run_fleet(
+                n,
+                frames,
+                seconds,
+                ingest_only,
+                selector,
+                worker_options=worker_options,
+                processes=processes,
+            )
             met = meets_criteria(res, p99_limit, perception_hz)
             rows.append({"mode": mode, **res, "meets all": met})
             if not met:
@@ -355,28 +425,50 @@ def run(ctx: Context) -> None:
         ctx.log(f"hub_ingest_only in lock-step: {lockstep_n} robots")
         res = run_fleet(lockstep_n, frames, seconds, True, worker_options=HUB_OPTIONS, phases=1)
         r.exact("hub_ingest_only_lockstep_p99_ms", res["p99_ms"], "ms")
-        r.note(f"lock-step (all {lockstep_n} robots' chunks written in the same instant, hub, ingest only): "
-               f"p99 {res['p99_ms']:.2f} ms, {'meets' if meets_criteria(res, p99_limit) else 'misses'} the criteria")
+        r.note(
+            f"lock-step (all {lockstep_n} robots' chunks written in the same instant, hub, ingest "
+            "only): "
+            f"p99 {res['p99_ms']:.2f} ms, "
+            f"{'meets' if meets_criteria(res, p99_limit) else 'misses'} the criteria"
+        )
     for mode in best:
         r.exact(f"max_robots_{mode}", best[mode], "robots")
     if best.get("hub_full"):
-        scale = r.exact("per_core_over_one_process_full", best["hub_full_per_core"] / best["hub_full"], "×")
-        r.goal(f"{per_core} gateway processes (one per core) serve ≥ {per_core}× the robots with full perception "
-               f"of one (hub, 10–20 Hz)", scale.median, per_core, True, "×")
+        scale = r.exact(
+            "per_core_over_one_process_full", best["hub_full_per_core"] / best["hub_full"], "×"
+        )
+        r.goal(
+            f"{per_core} gateway processes (one per core) serve ≥ {per_core}× the robots with full "
+            "perception "
+            f"of one (hub, 10–20 Hz)",
+            scale.median,
+            per_core,
+            True,
+            "×",
+        )
     budget = 1000.0 * per_core / max(1, best.get("hub_full_per_core", 0) or 1)
-    r.note(f"per-robot CPU budget with full perception: {costs['full']:.1f} ms of CPU per robot-second measured "
-           f"(cpu_ms_per_robot_s_full, thread per link); the {per_core} cores give "
-           f"{1000.0 * per_core:.0f} ms per second, so the per-core best of {best.get('hub_full_per_core', 0)} robots "
-           f"leaves each {budget:.0f} ms/s of wall-clock CPU (gateway + this feeder + other load)")
+    r.note(
+        f"per-robot CPU budget with full perception: {costs['full']:.1f} ms of CPU per "
+        "robot-second measured "
+        f"(cpu_ms_per_robot_s_full, thread per link); the {per_core} cores give "
+        f"{1000.0 * per_core:.0f} ms per second, so the per-core best of "
+        f"{best.get('hub_full_per_core', 0)} robots "
+        f"leaves each {budget:.0f} ms/s of wall-clock CPU (gateway + this feeder + other load)"
+    )
     full_rows = [row for row in rows if row["mode"] == "full"]
     at_best = next((row for row in full_rows if row["robots"] == best["full"]), None)
     if at_best:
         r.exact("p99_ms_at_max", at_best["p99_ms"], "ms")
         r.exact("p50_ms_at_max", at_best["p50_ms"], "ms")
-    r.note(f"streams: {source}, paced at {LINK_BYTES_PER_S} B/s per robot in {TICK_S * 1000:.0f} ms chunks, "
-           f"{PHASES} chunk phases 1 ms apart, {seconds:g} s per step; criteria: zero loss, p99 ≤ {p99_limit:g} ms "
-           f"and every robot's perception at ≥ {PERCEPTION_KEPT:.0%} of its set-up's rate (10 Hz full, 1 Hz "
-           f"floor; perception_hz_* columns: the slowest robot); the largest N stepped that met all")
+    r.note(
+        f"streams: {source}, paced at {LINK_BYTES_PER_S} B/s per robot in {TICK_S * 1000:.0f} ms "
+        "chunks, "
+        f"{PHASES} chunk phases 1 ms apart, {seconds:g} s per step; criteria: zero loss, p99 ≤ "
+        f"{p99_limit:g} ms "
+        f"and every robot's perception at ≥ {PERCEPTION_KEPT:.0%} of its set-up's rate (10 Hz "
+        "full, 1 Hz "
+        f"floor; perception_hz_* columns: the slowest robot); the largest N stepped that met all"
+    )
     # The goal is for a gateway as shipped: perception on (every 100 ms, 1 s on the hub, or on
     # demand with a 1 s floor);
     # the ingest-only and bare-selector modes are the bench's own probes of where time goes.
@@ -386,8 +478,15 @@ def run(ctx: Context) -> None:
         "full": "Gateway(), a thread per link, perception 10–20 Hz",
         "hub_full": "Gateway(hub=LinkHub(tick_period_s=0.02)), perception 10–20 Hz",
         "hub_perception_1hz": "Gateway(hub=LinkHub(tick_period_s=0.02), perception_period_s=1.0)",
-        "hub_on_demand": "Gateway(hub=LinkHub(tick_period_s=0.02), perception_idle_period_s=1.0), 5 watched",
+        "hub_on_demand": "Gateway(hub=LinkHub(tick_period_s=0.02), perception_idle_period_s=1.0), "
+                         "5 watched",
     }
-    r.goal(f"≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms, perception kept (best shipped set-up: {top}: "
-           f"{described[top]})",
-           best[top], 100, True, "robots")
+    r.goal(
+        "≥ 100 robots at full link rate, zero loss, p99 ≤ 5 ms, perception kept (best shipped "
+        f"set-up: {top}: "
+        f"{described[top]})",
+        best[top],
+        100,
+        True,
+        "robots",
+    )

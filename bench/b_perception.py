@@ -63,13 +63,21 @@ def scene_cloud(n: int, seed: int = 0):
     top = rng.uniform([1.0, -0.5, 0.38], [2.0, 0.5, 0.40], (counts["table"] * 3 // 4, 3))
     legs = []
     for lx, ly in ((1.05, -0.45), (1.95, -0.45), (1.05, 0.45), (1.95, 0.45)):
-        legs.append(box_surface(counts["table"] // 16 + 1, (lx - 0.02, ly - 0.02, 0), (lx + 0.02, ly + 0.02, 0.38)))
+        legs.append(
+            box_surface(
+                counts["table"] // 16 + 1, (lx - 0.02, ly - 0.02, 0), (lx + 0.02, ly + 0.02, 0.38)
+            )
+        )
     parts += [top, *legs]
     for cx, cy, h in ((-1.5, 1.2, 0.3), (-2.0, -1.5, 0.6), (0.8, 2.5, 0.25), (2.8, -2.2, 1.0)):
-        parts.append(box_surface(counts["boxes"] // 4 + 1, (cx - 0.2, cy - 0.2, 0), (cx + 0.2, cy + 0.2, h)))
+        parts.append(
+            box_surface(counts["boxes"] // 4 + 1, (cx - 0.2, cy - 0.2, 0), (cx + 0.2, cy + 0.2, h))
+        )
     angle = rng.uniform(0, 2 * math.pi, counts["planar"])
     radius = np.minimum(3.9 / np.maximum(np.abs(np.cos(angle)), np.abs(np.sin(angle))), 3.9)
-    parts.append(np.column_stack((radius * np.cos(angle), radius * np.sin(angle), np.full(angle.size, 0.15))))
+    parts.append(
+        np.column_stack((radius * np.cos(angle), radius * np.sin(angle), np.full(angle.size, 0.15)))
+    )
     xyz = np.concatenate(parts)[:n]
     xyz += rng.normal(0, 0.01, xyz.shape)
     xyz = xyz.astype(np.float32)
@@ -201,7 +209,9 @@ def run(ctx: Context) -> None:
         perception = Perception()
         result = perception.update(points, (0.0, 0.0, 0.0), 10.0)
         if not result.obstacles:
-            raise AssertionError(f"perception found no obstacle in the synthetic room of {n} points")
+            raise AssertionError(
+                f"perception found no obstacle in the synthetic room of {n} points"
+            )
         seconds = repeat(partial(perception.update, points, (0.0, 0.0, 0.0), 10.0), repeats,
                          min_time=0.0)
         ms = r.metric(f"update_ms_{size_label(n)}", [s * 1000 for s in seconds], "ms")
@@ -219,8 +229,13 @@ def run(ctx: Context) -> None:
     r.note(f"time ∝ points^{slope:.2f} (1 = linear) between {sizes[k10]} and {sizes[-1]} points")
     at_100k = r.metrics["update_ms_100k"].median
     r.goal("update at 100 k points within one A1 rotation (133 ms)", at_100k, 133.0, False, "ms")
-    r.goal("update at 10 k points ≤ the paper's 7.42 ms per scan", r.metrics["update_ms_10k"].median,
-           PAPER_PROCESSING_MS, False, "ms")
+    r.goal(
+        "update at 10 k points ≤ the paper's 7.42 ms per scan",
+        r.metrics["update_ms_10k"].median,
+        PAPER_PROCESSING_MS,
+        False,
+        "ms",
+    )
     if "session_store_update_ms" in r.metrics:
         r.goal("update of the session's store ≤ 2 ms (the latency budget)",
                r.metrics["session_store_update_ms"].median, 2.0, False, "ms")

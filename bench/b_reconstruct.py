@@ -67,7 +67,9 @@ def paper_per_point(alpha, beta, distance, offset):
         rz = m20 * ix + m21 * iy + m22 * iz
         to_mirror = offset / math.cos(b)
         rest = length - to_mirror
-        out.append((to_mirror * ix + rest * rx, to_mirror * iy + rest * ry, to_mirror * iz + rest * rz))
+        out.append(
+            (to_mirror * ix + rest * rx, to_mirror * iy + rest * ry, to_mirror * iz + rest * rz)
+        )
     return out
 
 
@@ -105,7 +107,9 @@ def memory_bandwidth(ctx: Context, n_bytes: int = 160_000_000) -> list[float]:
     """Bytes read + written per second by np.copyto of a large float32 array, per repeat."""
     src = np.ones(n_bytes // 8, np.float32)
     dst = np.empty_like(src)
-    seconds = repeat(lambda: np.copyto(dst, src), ctx.pick(3, 5), min_time=0.2, clock=time.thread_time)
+    seconds = repeat(
+        lambda: np.copyto(dst, src), ctx.pick(3, 5), min_time=0.2, clock=time.thread_time
+    )
     return [2 * src.nbytes / s for s in seconds]
 
 
@@ -115,10 +119,19 @@ def against_numpy(ctx: Context, reconstruct, offset) -> None:
 
     r = ctx.result
     compiled = reconstruct_kernel.load(timeout=600)
-    r.note("kernel: " + ("compiled (numba), backend/_numba_kernels.py" if compiled is not None else
-                         f"NumPy form — compiled kernel unavailable: {reconstruct_kernel.unavailable_reason()}"))
-    r.note("kernel vs NumPy, slice calls and batches are timed in CPU time of the measuring thread "
-           "(time.thread_time): time the OS gave to other processes on this shared machine is left out")
+    r.note(
+        "kernel: "
+        + (
+            "compiled (numba), backend/_numba_kernels.py"
+            if compiled is not None
+            else "NumPy form — compiled kernel unavailable: "
+                 f"{reconstruct_kernel.unavailable_reason()}"
+        )
+    )
+    r.note(
+        "kernel vs NumPy, slice calls and batches are timed in CPU time of the measuring thread "
+        "(time.thread_time): time the OS gave to other processes on this shared machine is left out"
+    )
     bandwidth = r.metric("memory_bandwidth_B_per_s", memory_bandwidth(ctx), "B/s")
     rows = []
     for label, n_slices in (("30k", 1_000), ("1M", 33_334), ("10M", 333_334))[: ctx.pick(2, 3)]:
@@ -130,11 +143,19 @@ def against_numpy(ctx: Context, reconstruct, offset) -> None:
         numpy_out_columns(alpha, beta, distance, offset, out_slow)
         worst = float(np.abs(out_fast - out_slow).max())
         if worst > 1e-6 * 6.0 * 2 + 2e-7:  # twice the float32 bound at 6 m (tests pin it)
-            raise AssertionError(f"kernel and numpy_out_columns disagree by {worst:.2e} m at {label}")
-        fast_s, slow_s = paired(partial(reconstruct, alpha, beta, distance, offset, out=out_fast),
-                                partial(numpy_out_columns, alpha, beta, distance, offset, out_slow),
-                                ctx.pick(5, 9), min_time=ctx.pick(0.05, 0.2), clock=time.thread_time)
-        speed = r.metric(f"vs_numpy_out_{label}", [s / f for f, s in zip(fast_s, slow_s, strict=True)], "×")
+            raise AssertionError(
+                f"kernel and numpy_out_columns disagree by {worst:.2e} m at {label}"
+            )
+        fast_s, slow_s = paired(
+            partial(reconstruct, alpha, beta, distance, offset, out=out_fast),
+            partial(numpy_out_columns, alpha, beta, distance, offset, out_slow),
+            ctx.pick(5, 9),
+            min_time=ctx.pick(0.05, 0.2),
+            clock=time.thread_time,
+        )
+        speed = r.metric(
+            f"vs_numpy_out_{label}", [s / f for f, s in zip(fast_s, slow_s, strict=True)], "×"
+        )
         r.metric(f"kernel_ns_per_point_{label}", [f / n * 1e9 for f in fast_s], "ns")
         r.metric(f"numpy_out_ns_per_point_{label}", [s / n * 1e9 for s in slow_s], "ns")
         share = r.metric(f"bandwidth_share_{label}",
@@ -154,13 +175,28 @@ def against_numpy(ctx: Context, reconstruct, offset) -> None:
             finally:
                 geometry.kernels = real
 
-        fast2_s, form_s = paired(partial(reconstruct, alpha, beta, distance, offset, out=out_fast), numpy_form,
-                                 ctx.pick(3, 5), min_time=ctx.pick(0.05, 0.2), clock=time.thread_time)
-        before = r.metric(f"vs_numpy_form_{label}", [b / f for f, b in zip(fast2_s, form_s, strict=True)], "×")
-        rows.append({"points": label, "kernel ns/pt": float(np.median(fast_s)) / n * 1e9,
-                     "NumPy form (before) ns/pt": float(np.median(form_s)) / n * 1e9, "vs NumPy form": before,
-                     "numpy out= ns/pt": float(np.median(slow_s)) / n * 1e9, "speed-up": speed,
-                     "bandwidth share": share.median, "max |Δ| µm": worst * 1e6})
+        fast2_s, form_s = paired(
+            partial(reconstruct, alpha, beta, distance, offset, out=out_fast),
+            numpy_form,
+            ctx.pick(3, 5),
+            min_time=ctx.pick(0.05, 0.2),
+            clock=time.thread_time,
+        )
+        before = r.metric(
+            f"vs_numpy_form_{label}", [b / f for f, b in zip(fast2_s, form_s, strict=True)], "×"
+        )
+        rows.append(
+            {
+                "points": label,
+                "kernel ns/pt": float(np.median(fast_s)) / n * 1e9,
+                "NumPy form (before) ns/pt": float(np.median(form_s)) / n * 1e9,
+                "vs NumPy form": before,
+                "numpy out= ns/pt": float(np.median(slow_s)) / n * 1e9,
+                "speed-up": speed,
+                "bandwidth share": share.median,
+                "max |Δ| µm": worst * 1e6,
+            }
+        )
     r.table("kernel_vs_numpy_out", rows)
 
 
@@ -201,11 +237,20 @@ def slice_calls(ctx: Context, n_slices: int) -> None:
     d_all = distance[:robots].reshape(-1).copy()
     a_all = alpha[:robots, 0].astype(np.float64)
     poses = np.tile(np.array(pose), (robots, 1))
-    batch_s = repeat(lambda: odom_points_batch(a_all, starts, b_all, d_all, poses, rot, trans, offs), repeats,
-                     clock=time.thread_time)
+    batch_s = repeat(
+        lambda: odom_points_batch(a_all, starts, b_all, d_all, poses, rot, trans, offs),
+        repeats,
+        clock=time.thread_time,
+    )
     per = r.metric("batch_100_robots_us_per_slice", [s / robots * 1e6 for s in batch_s], "µs")
     best = min(r.metrics["slice_call_us"].median, per.median)
-    r.goal("one 30-sample slice ≤ 5 µs (single call, or per slice in a 100-robot batch)", best, 5, False, "µs")
+    r.goal(
+        "one 30-sample slice ≤ 5 µs (single call, or per slice in a 100-robot batch)",
+        best,
+        5,
+        False,
+        "µs",
+    )
 
 
 def run(ctx: Context) -> None:
@@ -230,14 +275,23 @@ def run(ctx: Context) -> None:
     # The comparison is only fair if all three compute the same points.
     fast_check = reconstruct(flat[0][:1000], flat[1][:1000], flat[2][:1000], offset)
     for name, fn in (("paper", paper_per_point), ("closed form", closed_form_per_point)):
-        worst = float(np.abs(np.asarray(fn(a_slow[:1000], b_slow[:1000], d_slow[:1000], offset)) - fast_check).max())
+        worst = float(
+            np.abs(
+                np.asarray(fn(a_slow[:1000], b_slow[:1000], d_slow[:1000], offset)) - fast_check
+            ).max()
+        )
         if worst > 1e-5:
             raise AssertionError(f"reconstruct and the {name} baseline disagree by {worst:.2e} m")
-    r.note(f"reconstruct (float32) agrees with both per-point baselines (float64) to {worst * 1e6:.2f} µm")
+    r.note(
+        "reconstruct (float32) agrees with both per-point baselines (float64) to "
+        f"{worst * 1e6:.2f} µm"
+    )
 
     ctx.log(f"{n_fast} points vectorised vs {n_slow} per point, {repeats} repeats")
     fast = lambda: reconstruct(alpha, beta, distance, offset, out=out)  # noqa: E731
-    fast_s, paper_s = paired(fast, lambda: paper_per_point(*slow_in, offset), repeats, clock=time.thread_time)
+    fast_s, paper_s = paired(
+        fast, lambda: paper_per_point(*slow_in, offset), repeats, clock=time.thread_time
+    )
     fast2_s, closed_s = paired(fast, lambda: closed_form_per_point(*slow_in, offset), repeats,
                                clock=time.thread_time)
     fast_rate = [n_fast / s for s in fast_s + fast2_s]
@@ -245,13 +299,26 @@ def run(ctx: Context) -> None:
     r.metric("reconstruct_ns_per_point", [1e9 / v for v in fast_rate], "ns")
     r.metric("baseline_paper_points_per_s", [n_slow / s for s in paper_s], "points/s")
     r.metric("baseline_closed_form_points_per_s", [n_slow / s for s in closed_s], "points/s")
-    vs_paper = r.metric("speedup_vs_paper", [(n_fast / f) / (n_slow / s) for f, s in zip(fast_s, paper_s, strict=False)], "×")
-    vs_closed = r.metric("speedup_vs_closed_form",
-                         [(n_fast / f) / (n_slow / s) for f, s in zip(fast2_s, closed_s, strict=False)], "×")
+    vs_paper = r.metric(
+        "speedup_vs_paper",
+        [(n_fast / f) / (n_slow / s) for f, s in zip(fast_s, paper_s, strict=False)],
+        "×",
+    )
+    vs_closed = r.metric(
+        "speedup_vs_closed_form",
+        [(n_fast / f) / (n_slow / s) for f, s in zip(fast2_s, closed_s, strict=False)],
+        "×",
+    )
 
     # α per sample: what a caller gets who flattens the sweep first.
-    per_sample_alpha = [n_fast / s for s in repeat(lambda: reconstruct(*flat, offset, out=out.reshape(-1, 3)),
-                                                    repeats, clock=time.thread_time)]
+    per_sample_alpha = [
+        n_fast / s
+        for s in repeat(
+            lambda: reconstruct(*flat, offset, out=out.reshape(-1, 3)),
+            repeats,
+            clock=time.thread_time,
+        )
+    ]
     r.metric("alpha_per_sample_points_per_s", per_sample_alpha, "points/s")
 
     slice_calls(ctx, n_slices)
@@ -265,9 +332,15 @@ def run(ctx: Context) -> None:
             mount.points_from_samples(a, b, d)
 
     per_slice_s = repeat(per_slice, repeats, clock=time.thread_time)
-    r.metric("per_slice_points_per_s (30/call)", [len(slices) * SLICE_SAMPLES / s for s in per_slice_s], "points/s")
+    r.metric(
+        "per_slice_points_per_s (30/call)",
+        [len(slices) * SLICE_SAMPLES / s for s in per_slice_s],
+        "points/s",
+    )
     r.metric("per_slice_call_us", [s / len(slices) * 1e6 for s in per_slice_s], "µs")
 
     r.goal("speed-up vs the paper's formula per point ≥ 100×", vs_paper.median, 100, True, "×")
-    r.goal("speed-up vs the closed form per point ≥ 100× (stricter)", vs_closed.median, 100, True, "×")
+    r.goal(
+        "speed-up vs the closed form per point ≥ 100× (stricter)", vs_closed.median, 100, True, "×"
+    )
     r.goal("throughput ≥ 50 M points/s (one core)", speed.median, 50e6, True, "points/s")

@@ -87,8 +87,9 @@ def run(ctx: Context) -> None:
             for key in live:
                 ctx.log(f"live {key}, repeat {k + 1}/{repeats}")
                 extra = ["--serve"] if key == "foxglove" else []
-                live[key].append(_child([str(capture), f"{speed:.4f}", "--prefill", str(LIVE_POINTS),
-                                         *extra]))
+                live[key].append(
+                    _child([str(capture), f"{speed:.4f}", "--prefill", str(LIVE_POINTS), *extra])
+                )
     _live_figures(r, live)
     pct = {key: [100.0 * o["cpu_s"] / o["wall_s"] for o in outs] for key, outs in runs.items()}
     plain = r.metric("cpu_pct_without_recording", pct["plain"], "%")
@@ -102,9 +103,14 @@ def run(ctx: Context) -> None:
         {"variant": "without recording", "CPU % of a core": plain},
         {"variant": "with --record FILE.mcap", "CPU % of a core": mcap},
     ])
-    r.note(f"one robot per process, replay:// of the demo uplink at {speed:.2f}× = {LINK_BYTES_S} B/s, "
-           f"{span:.0f} s per run, {repeats} repeats alternated; ratio = per-repeat pairs, median")
-    r.goal(f"recording ≤ {GOAL_EXTRA:.0%} more CPU per robot", ratio.median, 1 + GOAL_EXTRA, False, "×")
+    r.note(
+        f"one robot per process, replay:// of the demo uplink at {speed:.2f}× = {LINK_BYTES_S} "
+        "B/s, "
+        f"{span:.0f} s per run, {repeats} repeats alternated; ratio = per-repeat pairs, median"
+    )
+    r.goal(
+        f"recording ≤ {GOAL_EXTRA:.0%} more CPU per robot", ratio.median, 1 + GOAL_EXTRA, False, "×"
+    )
 
 
 def _live_figures(r, live: dict[str, list[dict]]) -> None:
@@ -121,8 +127,10 @@ def _live_figures(r, live: dict[str, list[dict]]) -> None:
         {"variant": "without the server", "CPU % of a core": plain},
         {"variant": "--foxglove, a viewer subscribed to every channel", "CPU % of a core": served},
     ])
-    r.note(f"live: the same stream at the full link rate into a store already holding {LIVE_POINTS} "
-           f"points; {len(live['plain'])} repeats alternated; the viewer runs in a process of its own "
-           "and gets every new point once (the points channel carries each stored point once)")
+    r.note(
+        f"live: the same stream at the full link rate into a store already holding {LIVE_POINTS} "
+        f"points; {len(live['plain'])} repeats alternated; the viewer runs in a process of its own "
+        "and gets every new point once (the points channel carries each stored point once)"
+    )
     r.goal(f"live Foxglove at {LIVE_POINTS // 1000} k points ≤ {GOAL_EXTRA:.0%} more CPU",
            ratio.median, 1 + GOAL_EXTRA, False, "×")

@@ -50,6 +50,8 @@ def run(ctx: Context) -> None:
     if not points:
         raise RuntimeError("the terminal never showed live points within 20 s")
     p = r.metric("first_points_s", points, "s")
-    r.note(f"display: {display}; the clock starts before xvfb-run, so an X server start is included")
+    r.note(
+        f"display: {display}; the clock starts before xvfb-run, so an X server start is included"
+    )
     r.goal("launch → window shown ≤ 3 s", s.median, 3.0, False, "s")
     r.goal("launch → first live points on screen ≤ 3 s", p.median, 3.0, False, "s")

@@ -44,16 +44,25 @@ def run(ctx: Context) -> None:
                      "samples/s at 115200": round(LINK_BYTES_PER_S / per_sample),
                      "vs paper": f"{PAPER_BYTES_PER_SAMPLE / per_sample:.2f}×"})
         r.exact(f"bytes_per_sample_{window}deg", per_sample, "B")
-    rows.append({"window": "paper (2 floats)", "samples/slice": "—", "frame bytes": "—",
-                 "bytes/sample": PAPER_BYTES_PER_SAMPLE,
-                 "samples/s at 115200": LINK_BYTES_PER_S // PAPER_BYTES_PER_SAMPLE, "vs paper": "1×"})
+    rows.append(
+        {
+            "window": "paper (2 floats)",
+            "samples/slice": "—",
+            "frame bytes": "—",
+            "bytes/sample": PAPER_BYTES_PER_SAMPLE,
+            "samples/s at 115200": LINK_BYTES_PER_S // PAPER_BYTES_PER_SAMPLE,
+            "vs paper": "1×",
+        }
+    )
     r.table("slices", rows)
 
     # The planar rotation: 267 − 30 samples outside the default window in chunks of ≤ 83.
     planar_n = SAMPLES_PER_ROTATION - 30
     chunks = np.array_split(np.arange(planar_n), -(-planar_n // p.PLANAR_SCAN_MAX_SAMPLES))
-    planar_bytes = sum(len(p.encode(p.PlanarScan.from_samples(0, k, 0, c * 80, np.full(c.size, 1000))))
-                       for k, c in enumerate(chunks))
+    planar_bytes = sum(
+        len(p.encode(p.PlanarScan.from_samples(0, k, 0, c * 80, np.full(c.size, 1000))))
+        for k, c in enumerate(chunks)
+    )
     r.exact("planar_bytes_per_sample", planar_bytes / planar_n, "B")
 
     default = r.metrics["bytes_per_sample_40deg"].median

@@ -27,36 +27,70 @@ BEGIN, END = "<!-- clearance:begin -->", "<!-- clearance:end -->"
 def run_seed(seed: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         report = Path(tmp) / "auto.json"
-        subprocess.run([sys.executable, "-m", "app.main", *COMMAND, "--seed", str(seed), "--report", str(report)],
-                       check=True, capture_output=True, text=True, timeout=600)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "app.main",
+                *COMMAND,
+                "--seed",
+                str(seed),
+                "--report",
+                str(report),
+            ],
+            check=True,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         data = json.loads(report.read_text())
     auto = data["autonomy"]
     reached = any(t["reason"] == "goal reached" for t in auto["transitions"])
-    return {"seed": seed, "min_clearance_m": auto["min_clearance_m"], "seen_m": auto["min_seen_clearance_m"],
-            "collisions": auto["collision_count"], "goal": reached, "final_mode": auto["final_mode"],
-            "stuck": auto["stuck"], "distance_m": auto["distance_m"]}
+    return {
+        "seed": seed,
+        "min_clearance_m": auto["min_clearance_m"],
+        "seen_m": auto["min_seen_clearance_m"],
+        "collisions": auto["collision_count"],
+        "goal": reached,
+        "final_mode": auto["final_mode"],
+        "stuck": auto["stuck"],
+        "distance_m": auto["distance_m"],
+    }
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| seed | true min clearance (m) | seen (m) | collisions | goal reached | final mode | distance (m) |",
-             "|---:|---:|---:|---:|:---:|:---|---:|"]
+    lines = [
+        "| seed | true min clearance (m) | seen (m) | collisions | goal reached | final mode | "
+        "distance (m) |",
+        "|---:|---:|---:|---:|:---:|:---|---:|",
+    ]
     for r in rows:
-        lines.append(f"| {r['seed']} | {r['min_clearance_m']} | {r['seen_m']} | {r['collisions']} | "
-                     f"{'yes' if r['goal'] else 'no'} | {r['final_mode']}{' (' + r['stuck'] + ')' if r['stuck'] else ''} "
-                     f"| {r['distance_m']} |")
+        lines.append(
+            f"| {r['seed']} | {r['min_clearance_m']} | {r['seen_m']} | {r['collisions']} | "
+            f"{'yes' if r['goal'] else 'no'} | "
+            f"{r['final_mode']}{' (' + r['stuck'] + ')' if r['stuck'] else ''} "
+            f"| {r['distance_m']} |"
+        )
     worst = min(r["min_clearance_m"] for r in rows if r["min_clearance_m"] is not None)
     lines.append("")
-    lines.append(f"Worst over seeds {rows[0]['seed']}–{rows[-1]['seed']}: **{worst:.3f} m** "
-                 f"(`mirrorscan {' '.join(COMMAND)} --seed N`; `python -m bench.clearance`, "
-                 f"{time.strftime('%Y-%m-%d', time.gmtime())}, Python {platform.python_version()} on {platform.machine()}; "
-                 f"simulated time, deterministic per seed: the figures do not depend on the machine).")
+    lines.append(
+        f"Worst over seeds {rows[0]['seed']}–{rows[-1]['seed']}: **{worst:.3f} m** "
+        f"(`mirrorscan {' '.join(COMMAND)} --seed N`; `python -m bench.clearance`, "
+        f"{time.strftime('%Y-%m-%d', time.gmtime())}, Python {platform.python_version()} on "
+        f"{platform.machine()}; "
+        f"simulated time, deterministic per seed: the figures do not depend on the machine)."
+    )
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m bench.clearance", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m bench.clearance", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--seeds", default="0-9", help="a range A-B (default 0-9)")
-    parser.add_argument("--markdown", type=Path, help="update the table between the markers in this file")
+    parser.add_argument(
+        "--markdown", type=Path, help="update the table between the markers in this file"
+    )
     args = parser.parse_args(argv)
     m = re.fullmatch(r"(\d+)-(\d+)", args.seeds)
     if not m or int(m[1]) > int(m[2]):

@@ -25,7 +25,9 @@ from backend.sim import load_scene  # noqa: E402
 
 def run(elf: str, keyed: bool) -> dict:
     key = random.Random(7).randbytes(32)
-    rig = FirmwareRig(elf, load_scene("demo"), seed=3, eeprom=robot_eeprom(key, 41) if keyed else None)
+    rig = FirmwareRig(
+        elf, load_scene("demo"), seed=3, eeprom=robot_eeprom(key, 41) if keyed else None
+    )
     gw = GatewayEnd(key, epoch=41)
     try:
         gw.feed([UartTx(0, rig.step(1.0))])
@@ -39,9 +41,13 @@ def run(elf: str, keyed: bool) -> dict:
     finally:
         rig.close()
     tel = gw.of(wire.Telemetry)
-    return {"samples_per_s": (count() - n0) / 5.0, "loop_us_max": max(t.loop_us_max for t in tel[2:]),
-            "lidar_bytes_lost": tel[-1].lidar_bytes_lost, "deepest_stack": 0x8FF - lowest_sp,
-            "ram_free": lowest_sp + 1 - _heap_start(elf)}
+    return {
+        "samples_per_s": (count() - n0) / 5.0,
+        "loop_us_max": max(t.loop_us_max for t in tel[2:]),
+        "lidar_bytes_lost": tel[-1].lidar_bytes_lost,
+        "deepest_stack": 0x8FF - lowest_sp,
+        "ram_free": lowest_sp + 1 - _heap_start(elf),
+    }
 
 
 def main() -> None:

@@ -126,7 +126,9 @@ def main(argv=None) -> int:
             for s in sessions[:int(values.get("watch", 0))]:
                 s.want_perception()  # as a viewer showing these robots' obstacles would
             deadline = time.monotonic() + 30
-            while time.monotonic() < deadline and not all(s.link.state is LinkState.CONNECTED for s in sessions):
+            while time.monotonic() < deadline and not all(
+                s.link.state is LinkState.CONNECTED for s in sessions
+            ):
                 time.sleep(0.01)
         print("ready", flush=True)
         cpu_start, wall_start = time.process_time(), time.perf_counter()
@@ -135,10 +137,18 @@ def main(argv=None) -> int:
         out = []
         for s in sessions:
             st = s.stats()
-            out.append({"port": getattr(s.link, "port", s.name), "stored_at": s.stored_at, "frames": st.frames,
-                        "frames_lost": st.frames_lost, "frames_corrupt": st.frames_corrupt,
-                        "discarded_bytes": st.discarded_bytes, "bytes": st.bytes_received,
-                        "perception_updates": st.perception_updates})
+            out.append(
+                {
+                    "port": getattr(s.link, "port", s.name),
+                    "stored_at": s.stored_at,
+                    "frames": st.frames,
+                    "frames_lost": st.frames_lost,
+                    "frames_corrupt": st.frames_corrupt,
+                    "discarded_bytes": st.discarded_bytes,
+                    "bytes": st.bytes_received,
+                    "perception_updates": st.perception_updates,
+                }
+            )
         print(json.dumps({"robots": out, "cpu_s": cpu_s, "wall_s": wall_s}), flush=True)
     finally:
         stop.set()

@@ -2,10 +2,10 @@
 
     python -m bench.gl_baseline_worker --points 100000 [--size 700x500] [--seconds 4]
 
-The cheapest way to draw N points with the same toolkit, at the size of the terminal's GL
-area (the parent passes it) and with the same 30 Hz data updates: what the terminal's frame rate is compared
-with.  Measures like bench/view3d_worker.py (frameSwapped per second; lateness of a 5 ms
-timer) and prints one JSON line.
+The cheapest way to draw N points with the same toolkit, at the size of the terminal's GL area (the
+parent passes it) and with the same 30 Hz data updates: what the terminal's frame rate is compared
+with.  Measures like bench/view3d_worker.py (frameSwapped per second; lateness of a 5 ms timer) and
+prints one JSON line.
 """
 from __future__ import annotations
 

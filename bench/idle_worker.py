@@ -1,4 +1,5 @@
-"""Child process of the CPU benchmark: the terminal's window on a robot that streams, then falls silent.
+"""Child process of the CPU benchmark: the terminal's window on a robot that streams, then falls
+silent.
 
     python -m bench.idle_worker [--seconds 4] [--always-draw]
 
@@ -98,20 +99,28 @@ def thread_ticks() -> dict[str, int]:
     return ticks
 
 
-def thread_shares(before: dict, after: dict, elapsed: float, floor: float = 0.5) -> dict[str, float]:
+def thread_shares(
+    before: dict, after: dict, elapsed: float, floor: float = 0.5
+) -> dict[str, float]:
     """Per thread name (threads of one name summed), % of one core, those ≥ ``floor``."""
     hz = os.sysconf("SC_CLK_TCK")
     shares: dict[str, float] = {}
     for key, ticks in after.items():
         name = key.rsplit("/", 1)[0].split(" ")[0]  # "link tcp://…" → "link"
         shares[name] = shares.get(name, 0.0) + 100 * (ticks - before.get(key, 0)) / hz / elapsed
-    return {name: round(pct, 1) for name, pct in sorted(shares.items(), key=lambda kv: -kv[1]) if pct >= floor}
+    return {
+        name: round(pct, 1)
+        for name, pct in sorted(shares.items(), key=lambda kv: -kv[1])
+        if pct >= floor
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=4.0)
-    ap.add_argument("--always-draw", action="store_true", help="baseline: draw every frame, as before the gate")
+    ap.add_argument(
+        "--always-draw", action="store_true", help="baseline: draw every frame, as before the gate"
+    )
     args = ap.parse_args(argv)
 
     import app.scene
@@ -138,7 +147,11 @@ def main(argv=None) -> int:
     def measure(seconds: float) -> dict:
         scenes, frames = window.scenes_drawn, window.frames_drawn
         threads = thread_ticks()
-        start, thread_cpu, process_cpu = time.perf_counter(), time.thread_time(), time.process_time()
+        start, thread_cpu, process_cpu = (
+            time.perf_counter(),
+            time.thread_time(),
+            time.process_time(),
+        )
         spin(seconds)
         elapsed = time.perf_counter() - start
         process_pct = 100 * (time.process_time() - process_cpu) / elapsed
@@ -147,7 +160,11 @@ def main(argv=None) -> int:
                                       {k: v for k, v in after.items() if k.startswith("paced")},
                                       elapsed, floor=0.0).values())
         every = thread_shares(threads, after, elapsed, floor=0.0)
-        display = sum(pct for name, pct in every.items() if name in ("GUI", "frame") or name.startswith("llvmpipe"))
+        display = sum(
+            pct
+            for name, pct in every.items()
+            if name in ("GUI", "frame") or name.startswith("llvmpipe")
+        )
         return {"terminal_cpu_pct": process_pct - robot_pct,
                 "display_cpu_pct": display,
                 "link_cpu_pct": every.get("link", 0.0),

@@ -48,7 +48,15 @@ class Stat:
         if not values:
             raise ValueError("a statistic of no samples")
         q1, q3 = (np.percentile(values, [25, 75]) if len(values) > 1 else (values[0], values[0]))
-        return cls(statistics.median(values), float(q1), float(q3), values[0], values[-1], len(values), unit)
+        return cls(
+            statistics.median(values),
+            float(q1),
+            float(q3),
+            values[0],
+            values[-1],
+            len(values),
+            unit,
+        )
 
     @classmethod
     def exact(cls, value: float, unit: str) -> Stat:
@@ -124,8 +132,13 @@ def repeat(fn: Callable[[], object], repeats: int, min_time: float = 0.05,
     return [time_call(fn, number, clock) for _ in range(repeats)]
 
 
-def paired(fast: Callable[[], object], slow: Callable[[], object], repeats: int,
-           min_time: float = 0.05, clock: Clock = time.perf_counter) -> tuple[list[float], list[float]]:
+def paired(
+    fast: Callable[[], object],
+    slow: Callable[[], object],
+    repeats: int,
+    min_time: float = 0.05,
+    clock: Clock = time.perf_counter,
+) -> tuple[list[float], list[float]]:
     """Interleaved timing of two functions: (fast seconds, slow seconds) per repeat.
 
     Each repeat times one then the other back to back, so a burst of load from another
@@ -157,7 +170,9 @@ class Goal:
     def met(self) -> bool:
         if not math.isfinite(self.measured):
             return False
-        return self.measured >= self.target if self.higher_is_better else self.measured <= self.target
+        return (
+            self.measured >= self.target if self.higher_is_better else self.measured <= self.target
+        )
 
     def as_dict(self) -> dict:
         return {"text": self.text, "measured": self.measured, "target": self.target,
@@ -190,7 +205,9 @@ class Result:
         self.metrics[key] = stat
         return stat
 
-    def goal(self, text: str, measured: float, target: float, higher_is_better: bool, unit: str = "") -> Goal:
+    def goal(
+        self, text: str, measured: float, target: float, higher_is_better: bool, unit: str = ""
+    ) -> Goal:
         g = Goal(text, float(measured), float(target), higher_is_better, unit)
         self.goals.append(g)
         return g
@@ -203,8 +220,13 @@ class Result:
 
     def as_dict(self) -> dict:
         return {
-            "name": self.name, "title": self.title, "status": self.status, "reason": self.reason,
-            "seconds": round(self.seconds, 3), "load_before": self.load_before, "load_after": self.load_after,
+            "name": self.name,
+            "title": self.title,
+            "status": self.status,
+            "reason": self.reason,
+            "seconds": round(self.seconds, 3),
+            "load_before": self.load_before,
+            "load_after": self.load_after,
             "metrics": {k: v.as_dict() for k, v in self.metrics.items()},
             "goals": [g.as_dict() for g in self.goals],
             "notes": list(self.notes),
@@ -280,8 +302,12 @@ def source_commit() -> str:
     try:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"],
                               capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
     except (OSError, subprocess.TimeoutExpired):
         return "unknown"
     if head.returncode != 0:

@@ -1,6 +1,6 @@
 """Summarise a py-spy raw profile: where each thread spends its samples.
 
-    py-spy record -f raw -o prof.txt --subprocesses -- .venv/bin/python -m bench --quick --only latency
+    py-spy record -f raw -o prof.txt --subprocesses -- python -m bench --quick --only latency
     python -m bench.pyspy_summary prof.txt [--top 25] [--match backend/]
 
 For every thread (named by the outermost frame that says what it runs: a link loop, the

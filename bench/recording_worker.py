@@ -3,9 +3,10 @@ recording (bench/b_recording.py runs one of these per variant and repeat).
 
     python -m bench.recording_worker CAPTURE SPEED [--record FILE.mcap] [--serve] [--prefill N]
 
-`--prefill N`: N points in the store before the replay starts (older than perception's age:
-a terminal that has been streaming for a while). `--serve`: the live Foxglove server instead, with a viewer (bench/foxglove_client.py, a
-process of its own) subscribed to every channel before the replay starts.
+`--prefill N`: N points in the store before the replay starts (older than perception's age: a
+terminal that has been streaming for a while). `--serve`: the live Foxglove server instead, with a
+viewer (bench/foxglove_client.py, a process of its own) subscribed to every channel before the
+replay starts.
 
 Prints one JSON line: CPU seconds of this process (all threads) from the link's start to its
 end, wall seconds, bytes received, the recording's size, the points the store held at the end
@@ -33,8 +34,11 @@ def main(argv: list[str]) -> int:
         publisher = Publisher(record=record, serve=("127.0.0.1", 0) if "--serve" in argv else None)
         publisher.attach(session)
     if publisher is not None and publisher.port is not None:
-        viewer = subprocess.Popen([sys.executable, "-m", "bench.foxglove_client", str(publisher.port)],
-                                  stdout=subprocess.PIPE, text=True)
+        viewer = subprocess.Popen(
+            [sys.executable, "-m", "bench.foxglove_client", str(publisher.port)],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         assert viewer.stdout is not None  # PIPE
         line = viewer.stdout.readline()
         if not line.startswith("subscribed"):

@@ -23,9 +23,15 @@ def _goal_line(g) -> str:
 
 
 def text(results: list[Result], machine: dict, quick: bool) -> str:
-    lines = [f"mirrorscan bench ({'quick' if quick else 'full'} run)", "machine: " + machine_line(machine), ""]
+    lines = [
+        f"mirrorscan bench ({'quick' if quick else 'full'} run)",
+        "machine: " + machine_line(machine),
+        "",
+    ]
     for r in results:
-        lines.append(f"== {r.name}: {r.title} ({r.seconds:.1f} s, load {r.load_before} → {r.load_after})")
+        lines.append(
+            f"== {r.name}: {r.title} ({r.seconds:.1f} s, load {r.load_before} → {r.load_after})"
+        )
         if r.status != "ok":
             lines.append(f"   {r.status}: {r.reason}")
         for key, stat in r.metrics.items():
@@ -68,11 +74,18 @@ def markdown(results: list[Result], machine: dict, quick: bool, when: str) -> st
         out += ["| benchmark | goal | measured | met |", "|---|---|---|---|"]
         for r, g in goals:
             unit = f" {g.unit}" if g.unit else ""
-            out.append(f"| {r.name} | {g.text} | {fmt(g.measured)}{unit} | {'yes' if g.met else '**no**'} |")
+            out.append(
+                f"| {r.name} | {g.text} | {fmt(g.measured)}{unit} | {'yes' if g.met else '**no**'} "
+                "|"
+            )
         out.append("")
     for r in results:
-        out += [f"### {r.name} — {r.title}", "",
-                f"{r.seconds:.0f} s; machine load (1-min average) {r.load_before} → {r.load_after}.", ""]
+        out += [
+            f"### {r.name} — {r.title}",
+            "",
+            f"{r.seconds:.0f} s; machine load (1-min average) {r.load_before} → {r.load_after}.",
+            "",
+        ]
         if r.status != "ok":
             out += [f"*{r.status}: {r.reason}*", ""]
         if r.metrics:
@@ -122,13 +135,27 @@ def from_json(doc: dict) -> tuple[list[Result], dict, bool, str]:
     """A saved run (`--json`) back as (results, machine, quick, when) for `markdown`/`text`."""
     results = []
     for d in doc["benchmarks"].values():
-        results.append(Result(
-            d["name"], d["title"], d["status"], d["reason"],
-            metrics={k: _stat_or_value(v) for k, v in d["metrics"].items()},
-            goals=[Goal(g["text"], g["measured"], g["target"], g["higher_is_better"], g["unit"]) for g in d["goals"]],
-            notes=list(d["notes"]),
-            tables={k: [{c: _stat_or_value(v) for c, v in row.items()} for row in rows] for k, rows in d["tables"].items()},
-            seconds=d["seconds"], load_before=d["load_before"], load_after=d["load_after"]))
+        results.append(
+            Result(
+                d["name"],
+                d["title"],
+                d["status"],
+                d["reason"],
+                metrics={k: _stat_or_value(v) for k, v in d["metrics"].items()},
+                goals=[
+                    Goal(g["text"], g["measured"], g["target"], g["higher_is_better"], g["unit"])
+                    for g in d["goals"]
+                ],
+                notes=list(d["notes"]),
+                tables={
+                    k: [{c: _stat_or_value(v) for c, v in row.items()} for row in rows]
+                    for k, rows in d["tables"].items()
+                },
+                seconds=d["seconds"],
+                load_before=d["load_before"],
+                load_after=d["load_after"],
+            )
+        )
     return results, doc["machine"], doc["quick"], doc["when"]
 
 

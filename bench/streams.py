@@ -65,8 +65,17 @@ def synthetic_slices(n_rotations: int, seed: int = 0, window_samples: int = WIND
         distance = rng.uniform(300, 6000, window_samples).astype(np.int64)
         distance[rng.random(window_samples) < 0.015] = 0  # no-returns, as the A1 drops them
         beta_q6 = np.round((beta + rng.normal(0, 0.05, window_samples)) * 64).astype(np.int64)
-        out.append(p.ScanSlice.from_samples(rotation & 0xFFFF, step, int(first), step * 100, step * 100,
-                                            np.sort(beta_q6), distance))
+        out.append(
+            p.ScanSlice.from_samples(
+                rotation & 0xFFFF,
+                step,
+                int(first),
+                step * 100,
+                step * 100,
+                np.sort(beta_q6),
+                distance,
+            )
+        )
     return out
 
 
@@ -121,7 +130,8 @@ def frame_spans(stream: bytes) -> list[tuple[int, int]]:
 
 
 def corrupt(stream: bytes, fraction: float, seed: int = 0) -> tuple[bytes, np.ndarray]:
-    """A copy with `fraction` of the bytes replaced by different random values; (copy, positions)."""
+    """A copy with `fraction` of the bytes replaced by different random values; (copy,
+    positions)."""
     rng = np.random.default_rng(seed)
     data = np.frombuffer(stream, np.uint8).copy()
     positions = np.sort(rng.choice(data.size, int(round(data.size * fraction)), replace=False))

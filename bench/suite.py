@@ -16,20 +16,38 @@ from .measure import Context, NotAvailable, Result
 
 # name → (module, title)
 BENCHMARKS: dict[str, tuple[str, str]] = {
-    "reconstruct": ("bench.b_reconstruct", "Reconstruction throughput vs the paper's formula per point"),
-    "a1parse": ("bench.b_a1parse", "A1 host parser vs the PyPI rplidar library, 64-byte and 4 KB reads"),
+    "reconstruct": (
+        "bench.b_reconstruct",
+        "Reconstruction throughput vs the paper's formula per point",
+    ),
+    "a1parse": (
+        "bench.b_a1parse",
+        "A1 host parser vs the PyPI rplidar library, 64-byte and 4 KB reads",
+    ),
     "decode": ("bench.b_decode", "Wire decode throughput, clean and with 1 % corruption"),
     "wire": ("bench.b_wire", "Bytes on the wire per sample vs the paper's 8"),
-    "latency": ("bench.b_latency", "End-to-end latency: slice frame on a pty → points and obstacle verdict"),
+    "latency": (
+        "bench.b_latency",
+        "End-to-end latency: slice frame on a pty → points and obstacle verdict",
+    ),
     "perception": ("bench.b_perception", "Obstacle extraction time per sweep vs point count"),
-    "coverage": ("bench.b_coverage", "Time until every vertical band is seen: linear vs interlaced"),
+    "coverage": (
+        "bench.b_coverage",
+        "Time until every vertical band is seen: linear vs interlaced",
+    ),
     "view3d": ("bench.b_view3d", "3D view frame rate and GUI-thread stall while streaming (Xvfb)"),
     "cpu": ("bench.b_cpu", "Terminal CPU while streaming and while nothing changes (Xvfb)"),
     "startup": ("bench.b_startup", "Terminal start-up: launch → window shown → first live points"),
     "aead": ("bench.b_aead", "Keyed link in the gateway: frames/s opened and sealed vs unsecured"),
     "gateway": ("bench.b_gateway", "Gateway scale: robots at full link rate per gateway process"),
-    "recording": ("bench.b_recording", "MCAP recording cost: CPU per robot at full link rate, with vs without"),
-    "accuracy": ("bench.b_accuracy", "Accuracy over the scan window vs the paper's 96–99.5 %, before/after calibration"),
+    "recording": (
+        "bench.b_recording",
+        "MCAP recording cost: CPU per robot at full link rate, with vs without",
+    ),
+    "accuracy": (
+        "bench.b_accuracy",
+        "Accuracy over the scan window vs the paper's 96–99.5 %, before/after calibration",
+    ),
 }
 
 QUICK_DEFAULT = ("reconstruct", "decode", "wire", "latency", "perception", "coverage")
@@ -42,7 +60,9 @@ def select(only: str | None, quick: bool) -> list[str]:
         names = [n.strip() for n in only.split(",") if n.strip()]
         unknown = [n for n in names if n not in BENCHMARKS]
         if unknown:
-            raise ValueError(f"unknown benchmark {', '.join(unknown)} (known: {', '.join(BENCHMARKS)})")
+            raise ValueError(
+                f"unknown benchmark {', '.join(unknown)} (known: {', '.join(BENCHMARKS)})"
+            )
         return names
     return list(QUICK_DEFAULT if quick else BENCHMARKS)
 

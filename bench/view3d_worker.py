@@ -67,8 +67,11 @@ def main(argv=None) -> int:
     ap.add_argument("--budget", type=int, default=None)
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--sim", action="store_true", help="run the virtual robot in this process")
-    ap.add_argument("--fresh", action="store_true",
-                    help="measure while the N points are still in perception's window (the pre-02:00 set-up)")
+    ap.add_argument(
+        "--fresh",
+        action="store_true",
+        help="measure while the N points are still in perception's window (the pre-02:00 set-up)",
+    )
     args = ap.parse_args(argv)
 
     import itertools
@@ -135,11 +138,17 @@ def main(argv=None) -> int:
             # on the link clock, which lags the wall clock while perception chews a big window
             aged = injected_t + session.perception.params.max_age_s + 0.5
             if not spin(60, lambda: session.link.clock() >= aged):
-                raise RuntimeError("the injected points did not age out of perception's window in 60 s")
+                raise RuntimeError(
+                    "the injected points did not age out of perception's window in 60 s"
+                )
         spin(1.0)  # warm-up: first uploads, shader compiles
         swaps[0], gaps[:] = 0, []
         last[0] = time.perf_counter()
-        start, thread_cpu, process_cpu = time.perf_counter(), time.thread_time(), time.process_time()
+        start, thread_cpu, process_cpu = (
+            time.perf_counter(),
+            time.thread_time(),
+            time.process_time(),
+        )
         spin(args.seconds)
         elapsed = time.perf_counter() - start
         thread_cpu, process_cpu = time.thread_time() - thread_cpu, time.process_time() - process_cpu
