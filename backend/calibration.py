@@ -29,14 +29,22 @@ import numpy as np
 from backend.geometry import Mount, _mirror_turn
 from backend.rplidar import QUALITY_MIN as A1_QUALITY_MIN
 
-PARAMS = ("tilt_bias", "servo_scale", "servo_hysteresis", "mirror_offset", "mirror_yaw", "mirror_roll")
+PARAMS = (
+    "tilt_bias",
+    "servo_scale",
+    "servo_hysteresis",
+    "mirror_offset",
+    "mirror_yaw",
+    "mirror_roll",
+)
 ANGLE_PARAMS = {"tilt_bias", "servo_hysteresis", "mirror_yaw", "mirror_roll"}  # radians in Mount
 TOLERANCE = {  # the standard error a parameter must reach to count as determined (Mount units)
     "tilt_bias": math.radians(0.05), "servo_scale": 0.003, "servo_hysteresis": math.radians(0.05),
     "mirror_offset": 0.002, "mirror_yaw": math.radians(0.3), "mirror_roll": math.radians(0.3),
 }
 QUALITY_MIN = A1_QUALITY_MIN
-"""Mirrored samples below this A1 quality are left out, when the data carry it (docs/geometry.md §9)."""
+"""Mirrored samples below this A1 quality are left out, when the data carry it
+(docs/geometry.md §9)."""
 MIN_MIRRORED = 300
 MIN_PLANAR = 40
 PLANAR_KEPT = 400   # planar samples per station used in the fit
@@ -80,8 +88,14 @@ class Observations:
         return cached
 
     def select(self, keep: np.ndarray) -> Observations:
-        return replace(self, alpha=self.alpha[keep], direction=self.direction[keep], beta=self.beta[keep],
-                       distance=self.distance[keep], quality=None if self.quality is None else self.quality[keep])
+        return replace(
+            self,
+            alpha=self.alpha[keep],
+            direction=self.direction[keep],
+            beta=self.beta[keep],
+            distance=self.distance[keep],
+            quality=None if self.quality is None else self.quality[keep],
+        )
 
 
 @dataclass
@@ -109,9 +123,16 @@ class Calibration:
             "std": {_key(k): show(k, v) for k, v in self.std.items()},
             "fixed": list(self.fixed),
             "walls": [{"distance_m": d, "bearing_deg": math.degrees(b)} for d, b in self.walls],
-            "residual_mm": {"rms_before": self.rms_before_mm, "rms_after": self.rms_after_mm,
-                            "p95_before": self.p95_before_mm, "p95_after": self.p95_after_mm},
-            "samples": {"used": self.samples_used, "dropped_low_quality": self.samples_dropped_quality},
+            "residual_mm": {
+                "rms_before": self.rms_before_mm,
+                "rms_after": self.rms_after_mm,
+                "p95_before": self.p95_before_mm,
+                "p95_after": self.p95_after_mm,
+            },
+            "samples": {
+                "used": self.samples_used,
+                "dropped_low_quality": self.samples_dropped_quality,
+            },
         }
 
 
@@ -121,9 +142,16 @@ def _key(name: str) -> str:
 
 def rig_dict(mount: Mount) -> dict:
     """The mount as a profile's [rig] table / a scene's "rig" (degrees)."""
-    out = {"mirror_offset": mount.mirror_offset, "mirror_half_width_deg": mount.mirror_half_width_deg,
-           "height": mount.height, "upside_down": mount.upside_down, "yaw_deg": math.degrees(mount.yaw),
-           "x": mount.x, "y": mount.y, "servo_scale": mount.servo_scale}
+    out = {
+        "mirror_offset": mount.mirror_offset,
+        "mirror_half_width_deg": mount.mirror_half_width_deg,
+        "height": mount.height,
+        "upside_down": mount.upside_down,
+        "yaw_deg": math.degrees(mount.yaw),
+        "x": mount.x,
+        "y": mount.y,
+        "servo_scale": mount.servo_scale,
+    }
     out.update({_key(k): math.degrees(getattr(mount, k)) for k in sorted(ANGLE_PARAMS)})
     return out
 
@@ -135,7 +163,11 @@ def rig_dict(mount: Mount) -> dict:
 def lidar_points(values: dict, obs: Observations) -> np.ndarray:
     """LIDAR-frame points (N, 3) of the mirrored samples for rig parameters `values` (Mount
     units), vectorised over samples with their own α (Mount.reconstruct_general per sample)."""
-    alpha = values["tilt_bias"] + values["servo_scale"] * obs.alpha - np.sign(obs.direction) * values["servo_hysteresis"]
+    alpha = (
+        values["tilt_bias"]
+        + values["servo_scale"] * obs.alpha
+        - np.sign(obs.direction) * values["servo_hysteresis"]
+    )
     turn = _mirror_turn(values["mirror_yaw"], values["mirror_roll"])
     normal = np.stack((-np.sin(alpha), np.zeros_like(alpha), -np.cos(alpha)), axis=-1) @ turn.T
     incident = np.stack((-np.cos(obs.beta), np.sin(obs.beta), np.zeros_like(obs.beta)), axis=-1)
@@ -146,7 +178,8 @@ def lidar_points(values: dict, obs: Observations) -> np.ndarray:
 
 
 def range_sigma(distance) -> np.ndarray:
-    """The A1's range noise σ(L) (datasheet: 0.5 mm to 1.5 m, 0.5 % beyond), plus the wire's 1 mm step."""
+    """The A1's range noise σ(L) (datasheet: 0.5 mm to 1.5 m, 0.5 % beyond), plus the wire's 1 mm
+    step."""
     d = np.asarray(distance, dtype=np.float64)
     return np.hypot(np.where(d <= 1.5, 0.0005, 0.005 * d), 0.001 / math.sqrt(12))
 
@@ -157,7 +190,11 @@ def wall_residuals_m(values: dict, wall: tuple[float, float], obs: Observations)
     evaluates this a few hundred times)."""
     distance, bearing = wall
     cb, sb = obs.trig()
-    alpha = values["tilt_bias"] + values["servo_scale"] * obs.alpha - np.sign(obs.direction) * values["servo_hysteresis"]
+    alpha = (
+        values["tilt_bias"]
+        + values["servo_scale"] * obs.alpha
+        - np.sign(obs.direction) * values["servo_hysteresis"]
+    )
     turn = _mirror_turn(values["mirror_yaw"], values["mirror_roll"])
     sa, ca = np.sin(alpha), np.cos(alpha)
     nx = -sa * turn[0, 0] - ca * turn[0, 2]  # n = −sin α·T[:, 0] − cos α·T[:, 2]
@@ -209,7 +246,9 @@ def calibrate(stations, mount: Mount | None = None, *, fixed=(), quality_min: in
         dropped_quality += dropped
     n_free = len(free)
     scale = np.array([TOLERANCE[p] for p in free] + [0.001, math.radians(0.1)] * len(kept))
-    before = np.concatenate([wall_residuals_m(start, w, o) for o, w in zip(kept, walls, strict=False)])
+    before = np.concatenate(
+        [wall_residuals_m(start, w, o) for o, w in zip(kept, walls, strict=False)]
+    )
 
     def unpack(x):
         values = dict(start)
@@ -221,7 +260,10 @@ def calibrate(stations, mount: Mount | None = None, *, fixed=(), quality_min: in
         parts = []
         for o, w in zip(kept, station_walls, strict=False):
             parts.append(wall_residuals_m(values, w, o) / range_sigma(o.distance))
-            parts.append(planar_residuals_m(w, o.planar_beta, o.planar_distance) / range_sigma(o.planar_distance))
+            parts.append(
+                planar_residuals_m(w, o.planar_beta, o.planar_distance)
+                / range_sigma(o.planar_distance)
+            )
         return np.concatenate(parts)
 
     x0 = np.array([start[p] for p in free] + [v for w in walls for v in w])
@@ -230,18 +272,32 @@ def calibrate(stations, mount: Mount | None = None, *, fixed=(), quality_min: in
     fit = least_squares(residuals, x0, loss="soft_l1", f_scale=3.0, x_scale=scale, method="trf")
     # Once more without what is still off the plane (a box in front, a door frame).
     values, station_walls = unpack(fit.x)
-    masks = [np.abs(wall_residuals_m(values, w, o) / range_sigma(o.distance)) < 8.0 for o, w in zip(kept, station_walls, strict=False)]
+    masks = [
+        np.abs(wall_residuals_m(values, w, o) / range_sigma(o.distance)) < 8.0
+        for o, w in zip(kept, station_walls, strict=False)
+    ]
     if any(not m.all() for m in masks) and all(m.sum() >= MIN_MIRRORED // len(kept) for m in masks):
-        before = np.concatenate([b[m] for b, m in zip(np.split(before, np.cumsum([len(o) for o in kept])[:-1]), masks, strict=False)])
+        before = np.concatenate(
+            [
+                b[m]
+                for b, m in zip(
+                    np.split(before, np.cumsum([len(o) for o in kept])[:-1]), masks, strict=False
+                )
+            ]
+        )
         kept = [o.select(m) for o, m in zip(kept, masks, strict=False)]
         step(0.6, f"refitting without {n_used - sum(len(o) for o in kept)} samples off the wall")
-        fit = least_squares(residuals, fit.x, loss="soft_l1", f_scale=3.0, x_scale=scale, method="trf")
+        fit = least_squares(
+            residuals, fit.x, loss="soft_l1", f_scale=3.0, x_scale=scale, method="trf"
+        )
 
     step(0.85, "checking what the data determine")
     values, station_walls = unpack(fit.x)
     n_residuals = sum(len(o) + o.planar_beta.size for o in kept)
     _check_determined(fit, free, scale, n_residuals)
-    after = np.concatenate([wall_residuals_m(values, w, o) for o, w in zip(kept, station_walls, strict=False)])
+    after = np.concatenate(
+        [wall_residuals_m(values, w, o) for o, w in zip(kept, station_walls, strict=False)]
+    )
     try:
         calibrated = replace(mount, **{p: values[p] for p in free})
     except ValueError as exc:
@@ -264,31 +320,46 @@ def _station(obs: Observations, start: dict, quality_min: int, where: str, least
     low_quality = np.zeros(len(obs), bool) if obs.quality is None else obs.quality < quality_min
     obs = obs.select(~low_quality)
     if np.unique(np.round(np.degrees(obs.alpha))).size < 5:
-        raise CalibrationRefused(f"{where}fewer than 5 mirror positions in the data: the tilt parameters need a sweep")
+        raise CalibrationRefused(
+            f"{where}fewer than 5 mirror positions in the data: the tilt parameters need a sweep"
+        )
     if len(obs) < MIN_MIRRORED:
-        raise CalibrationRefused(f"{where}only {len(obs)} mirrored samples (need {MIN_MIRRORED}): scan longer, "
-                                 f"or face a wall nearer than 4 m")
+        raise CalibrationRefused(
+            f"{where}only {len(obs)} mirrored samples (need {MIN_MIRRORED}): scan longer, "
+            f"or face a wall nearer than 4 m"
+        )
     pb, pd = obs.planar_beta, obs.planar_distance
     if pb.size < MIN_PLANAR:
-        raise CalibrationRefused(f"{where}only {pb.size} planar samples beyond the mirror (need {MIN_PLANAR}): "
-                                 f"the wall must reach at least 30° to each side")
+        raise CalibrationRefused(
+            f"{where}only {pb.size} planar samples beyond the mirror (need {MIN_PLANAR}): "
+            f"the wall must reach at least 30° to each side"
+        )
     d0 = float(np.median(pd * np.cos(pb)))
     sig_p = range_sigma(pd)
-    wall_fit = least_squares(lambda w: planar_residuals_m(w, pb, pd) / sig_p, [d0, 0.0], loss="soft_l1",
-                             f_scale=3.0, x_scale=[0.1, 0.05])
+    wall_fit = least_squares(
+        lambda w: planar_residuals_m(w, pb, pd) / sig_p,
+        [d0, 0.0],
+        loss="soft_l1",
+        f_scale=3.0,
+        x_scale=[0.1, 0.05],
+    )
     wall = (float(wall_fit.x[0]), float(wall_fit.x[1]))
     on_wall = np.abs(planar_residuals_m(wall, pb, pd)) < 0.05
     if on_wall.sum() < MIN_PLANAR:
-        raise CalibrationRefused(f"{where}only {int(on_wall.sum())} planar samples lie on one straight wall "
-                                 f"(need {MIN_PLANAR}): face a flat wall that reaches 30° to each side")
+        raise CalibrationRefused(
+            f"{where}only {int(on_wall.sum())} planar samples lie on one straight wall "
+            f"(need {MIN_PLANAR}): face a flat wall that reaches 30° to each side"
+        )
     # they fix only D and φ: a few hundred, spread over the rotation, are plenty (and faster)
     pick = np.flatnonzero(on_wall)[::max(1, int(on_wall.sum()) // PLANAR_KEPT)]
     obs = replace(obs, planar_beta=pb[pick], planar_distance=pd[pick])
     with np.errstate(invalid="ignore", divide="ignore"):
         near = np.abs(wall_residuals_m(start, wall, obs)) < GATE_M
     if near.sum() < MIN_MIRRORED:
-        raise CalibrationRefused(f"{where}only {int(near.sum())} mirrored samples near the wall (need {MIN_MIRRORED}): "
-                                 f"the wall must fill the scan window (tall and wide, nothing in front)")
+        raise CalibrationRefused(
+            f"{where}only {int(near.sum())} mirrored samples near the wall (need {MIN_MIRRORED}): "
+            f"the wall must fill the scan window (tall and wide, nothing in front)"
+        )
     return obs.select(near), wall, int(low_quality.sum())
 
 
@@ -309,7 +380,10 @@ def _covariance(fit, n_residuals: int) -> np.ndarray:
 
 def _std_errors(fit, free, n_residuals) -> dict[str, float]:
     cov = _covariance(fit, n_residuals)
-    return {p: float(math.sqrt(cov[i, i])) if np.isfinite(cov[i, i]) else math.inf for i, p in enumerate(free)}
+    return {
+        p: float(math.sqrt(cov[i, i])) if np.isfinite(cov[i, i]) else math.inf
+        for i, p in enumerate(free)
+    }
 
 
 def _check_determined(fit, free, scale, n_residuals) -> None:
@@ -324,28 +398,38 @@ def _check_determined(fit, free, scale, n_residuals) -> None:
     if s[-1] < s[0] * RANK_RATIO * 1e3:
         null = vt[-1]
         names = [p for p, v in zip(free, null, strict=False) if abs(v) > 0.2]
-        raise CalibrationRefused(f"{' and '.join(names)} cannot be told apart in these data "
-                                 f"(Jacobian rank {int(np.sum(s > s[0] * RANK_RATIO * 1e3))} of {len(free)}; "
-                                 f"{_hint(names[0])}); fix one of them (--fix NAME) or change the scan")
+        raise CalibrationRefused(
+            f"{' and '.join(names)} cannot be told apart in these data "
+            f"(Jacobian rank {int(np.sum(s > s[0] * RANK_RATIO * 1e3))} of {len(free)}; "
+            f"{_hint(names[0])}); fix one of them (--fix NAME) or change the scan"
+        )
     std = _std_errors(fit, free, n_residuals)
-    loose = sorted((p for p in free if not std[p] <= TOLERANCE[p]), key=lambda p: -std[p] / TOLERANCE[p])
+    loose = sorted(
+        (p for p in free if not std[p] <= TOLERANCE[p]), key=lambda p: -std[p] / TOLERANCE[p]
+    )
     if loose:
         def shown(p):
             if p in ANGLE_PARAMS:
-                return f"{p} ±{math.degrees(std[p]):.3g}° (needs ≤ {math.degrees(TOLERANCE[p]):.3g}°)"
+                return (
+                    f"{p} ±{math.degrees(std[p]):.3g}° (needs ≤ {math.degrees(TOLERANCE[p]):.3g}°)"
+                )
             return f"{p} ±{std[p]:.3g} (needs ≤ {TOLERANCE[p]:.3g})"
         worst = loose[0]  # the one furthest off drags the others with it: its hint first
-        raise CalibrationRefused(f"not determined well enough: {', '.join(shown(p) for p in loose)}; "
-                                 f"{_hint(worst)}, or fix it (--fix {worst})")
+        raise CalibrationRefused(
+            f"not determined well enough: {', '.join(shown(p) for p in loose)}; "
+            f"{_hint(worst)}, or fix it (--fix {worst})"
+        )
 
 
 def _hint(param: str) -> str:
     return {
-        "servo_hysteresis": "the mirror must move both up and down: use the interlaced or back-and-forth order",
+        "servo_hysteresis": "the mirror must move both up and down: use the interlaced or "
+                            "back-and-forth order",
         "tilt_bias": "sweep a wider α range",
         "servo_scale": "sweep a wider α range",
-        "mirror_offset": "add a station at another distance from the wall (at one distance |OH| and the "
-                         "servo's gain look alike)",
+        "mirror_offset": "add a station at another distance from the wall (at one distance |OH| "
+                         "and the "
+        "servo's gain look alike)",
         "mirror_yaw": "use the full β window and a nearer wall",
         "mirror_roll": "use the full β window and a nearer wall",
     }.get(param, "scan longer")

@@ -48,7 +48,8 @@ class Mode(enum.Enum):
     IDLE = "IDLE"
     AUTO = "AUTO"
     MANUAL = "MANUAL"
-    STUCK = "STUCK"   # AUTO gave up (no progress, or stalled): holding still until the operator acts
+    # AUTO gave up (no progress, or stalled): holding still until the operator acts
+    STUCK = "STUCK"
     ESTOP = "ESTOP"
 
 
@@ -224,7 +225,8 @@ class Arbiter:
     def _entered(self, now: float, old: Mode, new: Mode) -> None:
         """What entering a mode resets."""
         if new is Mode.MANUAL:
-            self._setpoint, self._setpoint_t = (0.0, 0.0), now  # hold still until the first setpoint
+            # hold still until the first setpoint
+            self._setpoint, self._setpoint_t = (0.0, 0.0), now
             self._stale_reported = False
         elif new is Mode.AUTO:
             self.policy.reset()
@@ -249,7 +251,9 @@ class Arbiter:
         """The operator takes over (button, M, a key press, a stick leaving rest): MANUAL,
         holding still until the first setpoint.  Refused during e-stop."""
         with self._lock:
-            ok = self._fire(now, Trigger.TAKE_MANUAL, reason or f"operator took over from {self._mode.value}")
+            ok = self._fire(
+                now, Trigger.TAKE_MANUAL, reason or f"operator took over from {self._mode.value}"
+            )
         self._flush()
         return ok
 
@@ -265,7 +269,10 @@ class Arbiter:
                 ok = False
             else:
                 lim = self.limits
-                self._setpoint = (_clamp(speed_mm_s, self._max_speed()), _clamp(turn_mrad_s, lim.max_turn_mrad_s))
+                self._setpoint = (
+                    _clamp(speed_mm_s, self._max_speed()),
+                    _clamp(turn_mrad_s, lim.max_turn_mrad_s),
+                )
                 self._setpoint_t = now
                 if self._stale_reported:
                     self._emit(now, "control", "manual input resumed", {})
@@ -324,7 +331,9 @@ class Arbiter:
         if max_accel_mm_s2 is not None:
             changes["max_accel_mm_s2"] = max_accel_mm_s2
         with self._lock:
-            self.limits = Limits(**{**self.limits.__dict__, **{k: float(v) for k, v in changes.items()}})
+            self.limits = Limits(
+                **{**self.limits.__dict__, **{k: float(v) for k, v in changes.items()}}
+            )
             return self.limits
 
     def set_speed_cap(self, max_speed_mm_s: float) -> None:
@@ -378,17 +387,29 @@ class Arbiter:
         if gap <= COMMAND_GAP_S:
             return min(max(gap, 0.0), 0.1)
         reported = self._robot_motion
-        if gap >= ROBOT_DRIVE_TIMEOUT_S or reported is None or now - reported[0] > ROBOT_MOTION_FRESH_S + gap:
-            self._speed = self._turn = 0.0   # the robot's watchdog has stopped it (or we do not know)
+        if (
+            gap >= ROBOT_DRIVE_TIMEOUT_S
+            or reported is None
+            or now - reported[0] > ROBOT_MOTION_FRESH_S + gap
+        ):
+            # the robot's watchdog has stopped it (or we do not know)
+            self._speed = self._turn = 0.0
         else:
             self._speed, self._turn = reported[1], reported[2]
         if gap >= ROBOT_DRIVE_TIMEOUT_S and self._mode in (Mode.AUTO, Mode.MANUAL):
-            self._emit(now, "error", f"no command for {gap:.1f} s (the gateway stalled): the robot's "
-                       f"watchdog stopped it; {self._mode.value} needs the operator again", {"gap_s": gap})
+            self._emit(
+                now,
+                "error",
+                f"no command for {gap:.1f} s (the gateway stalled): the robot's "
+                f"watchdog stopped it; {self._mode.value} needs the operator again",
+                {"gap_s": gap},
+            )
             self._fire(now, Trigger.COMMAND_GAP, f"no command for {gap:.1f} s")
         return 0.05
 
-    def _target(self, now: float, perception: PerceptionResult | None) -> tuple[tuple[float, float], str]:
+    def _target(
+        self, now: float, perception: PerceptionResult | None
+    ) -> tuple[tuple[float, float], str]:
         mode = self._mode
         if mode is Mode.ESTOP:
             return (0.0, 0.0), "e-stop latched"
@@ -400,14 +421,22 @@ class Arbiter:
             if now - self._setpoint_t > self.manual_timeout_s:
                 if not self._stale_reported:
                     self._stale_reported = True
-                    self._emit(now, "control",
-                               f"manual input stale (none for {self.manual_timeout_s * 1000:.0f} ms): stopping",
-                               {"age_s": float(now - self._setpoint_t)})
+                    self._emit(
+                        now,
+                        "control",
+                        f"manual input stale (none for {self.manual_timeout_s * 1000:.0f} ms): "
+                        "stopping",
+                        {"age_s": float(now - self._setpoint_t)},
+                    )
                 return (0.0, 0.0), "manual input stale: stopped"
             return self._setpoint, "manual"
         # AUTO
         timeout = self.policy.params.perception_timeout_s
-        if perception is None or now - perception.t > timeout or now - perception.newest_t > timeout:
+        if (
+            perception is None
+            or now - perception.t > timeout
+            or now - perception.newest_t > timeout
+        ):
             if not self._perception_stale_reported:
                 self._perception_stale_reported = True
                 self._emit(now, "control", "AUTO holding: no fresh perception or sensor data", {})

@@ -64,13 +64,17 @@ def _output(shape: tuple[int, ...], out: np.ndarray | None) -> np.ndarray:
     if out is None:
         return np.empty(shape + (3,), dtype=_F32)
     if out.dtype != _F32 or out.shape != shape + (3,):
-        raise ValueError(f"out must be float32 of shape {shape + (3,)}, got {out.dtype} {out.shape}")
+        raise ValueError(
+            f"out must be float32 of shape {shape + (3,)}, got {out.dtype} {out.shape}"
+        )
     return out
 
 
 def _times_distance(trig: np.ndarray, distance: np.ndarray) -> np.ndarray:
     """trig·L, in place when the fresh trig array already has the product's shape."""
-    if isinstance(trig, np.ndarray) and trig.shape == np.broadcast_shapes(trig.shape, distance.shape):
+    if isinstance(trig, np.ndarray) and trig.shape == np.broadcast_shapes(
+        trig.shape, distance.shape
+    ):
         trig *= distance
         return trig
     return trig * distance
@@ -167,7 +171,9 @@ def _tilt_group(alpha_shape: tuple[int, ...], shape: tuple[int, ...]) -> int | N
     return math.prod(shape[k:])
 
 
-def reconstruct(alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_OFFSET, *, out=None) -> np.ndarray:
+def reconstruct(
+    alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_OFFSET, *, out=None
+) -> np.ndarray:
     """3D points in the LIDAR frame from mirrored samples (corrected form of the paper's Eq. 5).
 
     P = (|OH|/cos β)·I + (L − |OH|/cos β)·R with I = (−cos β, sin β, 0) and
@@ -204,7 +210,9 @@ def _planar_kernel(beta, distance, out, rotation=None, translation=None):
     return _write_affine(out, t, [(length_cos, -a[:, 0]), (length_sin, a[:, 1])])
 
 
-def reconstruct_as_printed(alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_OFFSET) -> np.ndarray:
+def reconstruct_as_printed(
+    alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_OFFSET
+) -> np.ndarray:
     """The paper's Eq. 2/4 and Eq. 5 *as printed* — wrong; kept only so tests pin the erratum.
 
     As printed the reflection matrix has 1 + 2 sin²α in its top-left (1 − 2 sin²α = cos 2α is
@@ -217,7 +225,9 @@ def reconstruct_as_printed(alpha, beta, distance, mirror_offset=DEFAULT_MIRROR_O
     to_mirror = np.asarray(mirror_offset, dtype=np.float64) * np.tan(b)
     incident = np.stack(np.broadcast_arrays(-np.cos(b), np.sin(b), np.zeros_like(b)), axis=-1)
     reflected = np.stack(
-        np.broadcast_arrays(-(1.0 + 2.0 * np.sin(a) ** 2) * np.cos(b), np.sin(b), np.sin(2 * a) * np.cos(b)),
+        np.broadcast_arrays(
+            -(1.0 + 2.0 * np.sin(a) ** 2) * np.cos(b), np.sin(b), np.sin(2 * a) * np.cos(b)
+        ),
         axis=-1,
     )
     return to_mirror[..., None] * incident + (length - to_mirror)[..., None] * reflected
@@ -247,14 +257,18 @@ class MirrorModel:
     """
 
     offset: float = DEFAULT_MIRROR_OFFSET
-    half_width: float = DEFAULT_MIRROR_OFFSET * math.tan(math.radians(DEFAULT_MIRROR_HALF_WIDTH_DEG))
+    half_width: float = DEFAULT_MIRROR_OFFSET * math.tan(
+        math.radians(DEFAULT_MIRROR_HALF_WIDTH_DEG)
+    )
     hinge_height: float = 0.0
     half_height: float = math.inf
 
     @classmethod
     def from_half_width_angle(cls, offset: float, half_width_deg: float, **kwargs) -> MirrorModel:
         """The mirror whose edges are seen from the LIDAR at ±half_width_deg of β."""
-        return cls(offset=offset, half_width=offset * math.tan(math.radians(half_width_deg)), **kwargs)
+        return cls(
+            offset=offset, half_width=offset * math.tan(math.radians(half_width_deg)), **kwargs
+        )
 
     @property
     def max_beta(self) -> float:
@@ -371,20 +385,35 @@ class Mount:
     _translation64: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        values = (self.mirror_offset, self.mirror_half_width_deg, self.height, self.yaw, self.x, self.y,
-                  self.tilt_bias, self.servo_scale, self.servo_hysteresis, self.mirror_yaw, self.mirror_roll)
+        values = (
+            self.mirror_offset,
+            self.mirror_half_width_deg,
+            self.height,
+            self.yaw,
+            self.x,
+            self.y,
+            self.tilt_bias,
+            self.servo_scale,
+            self.servo_hysteresis,
+            self.mirror_yaw,
+            self.mirror_roll,
+        )
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"mount values must be finite numbers, got {values}")
         if self.mirror_offset <= 0:
             raise ValueError(f"mirror_offset must be > 0 m, got {self.mirror_offset}")
         if not 0 <= self.mirror_half_width_deg < 90:
-            raise ValueError(f"mirror_half_width_deg must be in [0, 90), got {self.mirror_half_width_deg}")
+            raise ValueError(
+                f"mirror_half_width_deg must be in [0, 90), got {self.mirror_half_width_deg}"
+            )
         if not 0.5 <= self.servo_scale <= 1.5:
             raise ValueError(f"servo_scale must be in 0.5 … 1.5, got {self.servo_scale}")
         limit = math.radians(10.0)
         for name in ("tilt_bias", "servo_hysteresis", "mirror_yaw", "mirror_roll"):
             if abs(getattr(self, name)) > limit:
-                raise ValueError(f"{name} must be within ±10° (in radians), got {getattr(self, name)}")
+                raise ValueError(
+                    f"{name} must be within ±10° (in radians), got {getattr(self, name)}"
+                )
         # LIDAR → rig upright: the β = 0 ray (LIDAR −x) is robot +x, so turn 180° about z.
         # Upside down: additionally 180° about the look axis, (x, y, z) → (x, −y, −z).
         flip = np.diag([-1.0, 1.0, -1.0]) if self.upside_down else np.diag([-1.0, -1.0, 1.0])
@@ -412,12 +441,18 @@ class Mount:
         :class:`MoveDirection`."""
         if self.servo_is_nominal:
             return alpha_rad
-        return self.tilt_bias + self.servo_scale * alpha_rad - float(np.sign(direction)) * self.servo_hysteresis
+        return (
+            self.tilt_bias
+            + self.servo_scale * alpha_rad
+            - float(np.sign(direction)) * self.servo_hysteresis
+        )
 
     def mirror_normal(self, alpha_true) -> tuple[np.ndarray, np.ndarray]:
         """(hinge centre H, mirror normal n) in the LIDAR frame at true tilt α (one value)."""
         n0 = np.array([-math.sin(alpha_true), 0.0, -math.cos(alpha_true)])
-        return np.array([-self.mirror_offset, 0.0, 0.0]), _mirror_turn(self.mirror_yaw, self.mirror_roll) @ n0
+        return np.array([-self.mirror_offset, 0.0, 0.0]), _mirror_turn(
+            self.mirror_yaw, self.mirror_roll
+        ) @ n0
 
     def reconstruct_general(self, alpha_true, beta_rad, distance_m) -> np.ndarray:
         """LIDAR-frame points (float64) for a turned mirror: ray–plane hit, reflection, rest
@@ -428,7 +463,9 @@ class Mount:
         incident = np.stack((-np.cos(beta), np.sin(beta), np.zeros_like(beta)), axis=-1)
         n_dot_i = incident @ n
         with np.errstate(divide="ignore", invalid="ignore"):
-            path = np.where(np.abs(n_dot_i) < 1e-12, self.mirror_offset / np.cos(beta), (n @ hinge) / n_dot_i)
+            path = np.where(
+                np.abs(n_dot_i) < 1e-12, self.mirror_offset / np.cos(beta), (n @ hinge) / n_dot_i
+            )
         reflected = incident - 2.0 * n_dot_i[..., None] * n
         return path[..., None] * incident + (length - path)[..., None] * reflected
 
@@ -458,7 +495,9 @@ class Mount:
         out += self.translation.astype(_F32)
         return out.astype(_F32, copy=False)
 
-    def points_from_samples(self, alpha_rad, beta_rad, distance_m, *, out=None, direction: int = 0) -> np.ndarray:
+    def points_from_samples(
+        self, alpha_rad, beta_rad, distance_m, *, out=None, direction: int = 0
+    ) -> np.ndarray:
         """Mirrored samples straight to robot-frame points (float32), in one vectorised pass.
 
         `alpha_rad` is the reported tilt; a calibrated servo model maps it to the true one
@@ -483,8 +522,14 @@ class Mount:
         result[...] = points
         return result
 
-    def odom_points_from_samples(self, alpha_rad: float, beta_rad, distance_m,
-                                 pose: tuple[float, float, float], direction: int = 0) -> np.ndarray:
+    def odom_points_from_samples(
+        self,
+        alpha_rad: float,
+        beta_rad,
+        distance_m,
+        pose: tuple[float, float, float],
+        direction: int = 0,
+    ) -> np.ndarray:
         """One slice's mirrored samples straight to odometry-frame points (N × 3 float32).
 
         The session's hot path: the same points as ``to_odom(points_from_samples(...), *pose)``
@@ -500,8 +545,17 @@ class Mount:
         x, y, heading = pose
         compiled = kernels()
         if compiled is not None and beta_rad.dtype == _F32 and distance_m.dtype == _F32:
-            return compiled.odom_slice(float(alpha_rad), float(x), float(y), float(heading), self._rotation,
-                                       self._translation64, float(self.mirror_offset), beta_rad, distance_m)
+            return compiled.odom_slice(
+                float(alpha_rad),
+                float(x),
+                float(y),
+                float(heading),
+                self._rotation,
+                self._translation64,
+                float(self.mirror_offset),
+                beta_rad,
+                distance_m,
+            )
         ch, sh = math.cos(heading), math.sin(heading)
         r = self._rotation
         # odometry ← robot ← LIDAR: A = Rz(heading)·R, t = Rz(heading)·t_mount + (x, y, 0)
@@ -539,7 +593,10 @@ class Mount:
         """
         beta = np.asarray(beta_rad)
         shape = np.broadcast_shapes(np.shape(alpha_rad), beta.shape, np.shape(distance_m))
-        beta, distance = np.broadcast_to(beta, shape), np.broadcast_to(np.asarray(distance_m), shape)
+        beta, distance = (
+            np.broadcast_to(beta, shape),
+            np.broadcast_to(np.asarray(distance_m), shape),
+        )
         on_mirror = self.reflects(beta)
         points = self.planar_from_samples(beta, distance)
         if on_mirror.any():
@@ -591,7 +648,9 @@ def odom_points_batch(alpha_rad, starts, beta_rad, distance_m, poses, rotations,
     out = np.empty((beta.shape[0], 3), _F32)
     compiled = kernels()
     if compiled is not None:
-        compiled.odom_batch(alpha, starts, beta, distance, poses, rotations, translations, offsets, out)
+        compiled.odom_batch(
+            alpha, starts, beta, distance, poses, rotations, translations, offsets, out
+        )
         return out
     for s in range(n_slices):  # the NumPy form, slice by slice
         lo, hi = starts[s], starts[s + 1]

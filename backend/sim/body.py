@@ -1,12 +1,12 @@
 """The differential-drive robot body: wheels, pose integration, collisions with the scene.
 
-The firmware model drives two motors with PWM −255…255; each wheel's speed follows its PWM
-(linear, MAX_SPEED_MM_S at 255, as the firmware maps it) through a first-order lag (`motor_tau_s`).  The pose
-integrates the unicycle model exactly over each sub-step.  The footprint is a rectangle
-(length along the heading, width across) tested against every box whose z-range overlaps
-[0, robot height] — a table top at 0.40–0.45 m blocks a 0.5 m robot, its legs only where the
-footprint meets them.  A move that would overlap an obstacle is not made (the robot is blocked,
-its wheels slip) and the contact is recorded once, as (t, obstacle name), when it begins.
+The firmware model drives two motors with PWM −255…255; each wheel's speed follows its PWM (linear,
+MAX_SPEED_MM_S at 255, as the firmware maps it) through a first-order lag (`motor_tau_s`).  The pose
+integrates the unicycle model exactly over each sub-step.  The footprint is a rectangle (length
+along the heading, width across) tested against every box whose z-range overlaps [0, robot height] —
+a table top at 0.40–0.45 m blocks a 0.5 m robot, its legs only where the footprint meets them.  A
+move that would overlap an obstacle is not made (the robot is blocked, its wheels slip) and the
+contact is recorded once, as (t, obstacle name), when it begins.
 """
 from __future__ import annotations
 
@@ -24,8 +24,15 @@ _MAX_SUBSTEP_S = 0.01
 class Body:
     """The robot's body in the world: `pose`, `collisions`, `distance_travelled`."""
 
-    def __init__(self, scene: Scene, spec: RobotSpec | None = None, *, wheel_track_m: float = WHEEL_TRACK_M,
-                 wheel_max_mm_s: float = MAX_SPEED_MM_S, motor_tau_s: float = 0.05):
+    def __init__(
+        self,
+        scene: Scene,
+        spec: RobotSpec | None = None,
+        *,
+        wheel_track_m: float = WHEEL_TRACK_M,
+        wheel_max_mm_s: float = MAX_SPEED_MM_S,
+        motor_tau_s: float = 0.05,
+    ):
         self.scene = scene
         self.spec = spec or scene.robot
         self.wheel_track_m = wheel_track_m
@@ -112,7 +119,11 @@ class Body:
         others = np.stack([b.corners() for b in boxes])  # (M, 4, 2)
         mine = np.broadcast_to(robot, others.shape)
         # Two convex polygons apart: the nearest pair is a corner of one and an edge of the other.
-        return float(min(_corner_edge_distance(mine, others).min(), _corner_edge_distance(others, mine).min()))
+        return float(
+            min(
+                _corner_edge_distance(mine, others).min(), _corner_edge_distance(others, mine).min()
+            )
+        )
 
     def overlapping(self, x: float, y: float, heading: float) -> list[str]:
         """Names of the obstacles the footprint at this pose overlaps (separating-axis test)."""
@@ -121,16 +132,31 @@ class Body:
             return []
         length, width = self.spec.footprint
         c, s = math.cos(heading), math.sin(heading)
-        robot = np.array([[length / 2, width / 2], [-length / 2, width / 2],
-                          [-length / 2, -width / 2], [length / 2, -width / 2]]) @ np.array([[c, s], [-s, c]])
+        robot = np.array(
+            [
+                [length / 2, width / 2],
+                [-length / 2, width / 2],
+                [-length / 2, -width / 2],
+                [length / 2, -width / 2],
+            ]
+        ) @ np.array([[c, s], [-s, c]])
         robot = robot + (x, y)  # (4, 2)
         others = np.stack([b.corners() for b in boxes])  # (M, 4, 2)
         yaws = np.array([b.yaw for b in boxes])
         # Candidate axes: the robot's two edge normals and each box's two.
-        axes = np.concatenate([
-            np.broadcast_to(np.array([[c, s], [-s, c]]), (len(boxes), 2, 2)),
-            np.stack([np.stack([np.cos(yaws), np.sin(yaws)], 1), np.stack([-np.sin(yaws), np.cos(yaws)], 1)], 1),
-        ], axis=1)  # (M, 4, 2)
+        axes = np.concatenate(
+            [
+                np.broadcast_to(np.array([[c, s], [-s, c]]), (len(boxes), 2, 2)),
+                np.stack(
+                    [
+                        np.stack([np.cos(yaws), np.sin(yaws)], 1),
+                        np.stack([-np.sin(yaws), np.cos(yaws)], 1),
+                    ],
+                    1,
+                ),
+            ],
+            axis=1,
+        )  # (M, 4, 2)
         pr = np.einsum("vk,mak->mav", robot, axes)  # (M, axes, 4 corners)
         po = np.einsum("mvk,mak->mav", others, axes)
         separated = (pr.max(-1) <= po.min(-1)) | (po.max(-1) <= pr.min(-1))

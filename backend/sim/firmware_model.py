@@ -12,14 +12,15 @@ robot drives it with the A1 model and a servo; the `rplidar://` link drives it w
 (parsed by backend.rplidar), a :class:`~backend.sim.servo.FixedMirror` and a board without
 motors (:meth:`Board.fixed_mirror`), so a bare A1 on USB speaks our protocol too.
 
-Rotations are counted by the firmware, not by the A1's start flag: a rotation runs from β =
-−180° to +180° (the side opposite the mirror) and begins where β falls back by more than 90°,
-so the horizontal window around β = 0 never straddles a rotation boundary.  A sample whose β
-falls back less than that is dropped (counted in `samples_out_of_order`), and so is one more
-than 270° above the last sample kept: a sample of the rotation just ended that arrives after
-the seam (in capsule modes the A1's distance-dependent angle corrections reorder samples by up
-to ~30°, and jitter can too) — taken as rising, it would end a rotation of one sample.  Samples between the window and the mirror's edge hit the
-mirror but are outside the window: they are sent neither as slice nor as planar samples.
+Rotations are counted by the firmware, not by the A1's start flag: a rotation runs from β = −180° to
++180° (the side opposite the mirror) and begins where β falls back by more than 90°, so the
+horizontal window around β = 0 never straddles a rotation boundary.  A sample whose β falls back
+less than that is dropped (counted in `samples_out_of_order`), and so is one more than 270° above
+the last sample kept: a sample of the rotation just ended that arrives after the seam (in capsule
+modes the A1's distance-dependent angle corrections reorder samples by up to ~30°, and jitter can
+too) — taken as rising, it would end a rotation of one sample.  Samples between the window and the
+mirror's edge hit the mirror but are outside the window: they are sent neither as slice nor as
+planar samples.
 """
 from __future__ import annotations
 
@@ -42,7 +43,8 @@ _Q6_HALF_TURN = 180 * 64
 _Q6_TURN = 360 * 64
 _WRAP_DROP_Q6 = 90 * 64  # β falling back by more than this starts a new rotation
 _LATE_RISE_Q6 = 270 * 64  # β rising by more than this is a late sample of the last rotation
-_MAX_SPAN_Q6 = wire.OFFSET_MAX_Q3 * wire.Q6_PER_Q3 + wire.Q6_PER_Q3 // 2 - 1  # offset still ≤ 1023 after rounding
+# offset still ≤ 1023 after rounding
+_MAX_SPAN_Q6 = wire.OFFSET_MAX_Q3 * wire.Q6_PER_Q3 + wire.Q6_PER_Q3 // 2 - 1
 
 
 def _not_late(beta: np.ndarray, prev: int | None) -> np.ndarray:
@@ -112,12 +114,17 @@ def drive_to_pwm(speed_mm_s: int, turn_mrad_s: int, board: Board = UNO_BOARD) ->
     clamp speed and turn, v = speed ∓ turn·track_mm/2000, pwm = v·255/MAX_SPEED rounded
     (halves away from zero) and clamped to ±255."""
     speed = min(max(speed_mm_s, -board.max_speed_mm_s), board.max_speed_mm_s)
-    half = _c_div(min(max(turn_mrad_s, -board.max_turn_mrad_s), board.max_turn_mrad_s) * board.wheel_track_mm, 2000)
+    half = _c_div(
+        min(max(turn_mrad_s, -board.max_turn_mrad_s), board.max_turn_mrad_s) * board.wheel_track_mm,
+        2000,
+    )
 
     def pwm(v: int) -> int:
         scaled = v * B.MOTOR_PWM_MAX
-        rounded = _c_div(scaled + (board.max_speed_mm_s // 2 if scaled >= 0 else -(board.max_speed_mm_s // 2)),
-                         board.max_speed_mm_s)
+        rounded = _c_div(
+            scaled + (board.max_speed_mm_s // 2 if scaled >= 0 else -(board.max_speed_mm_s // 2)),
+            board.max_speed_mm_s,
+        )
         return min(max(rounded, -B.MOTOR_PWM_MAX), B.MOTOR_PWM_MAX)
 
     return pwm(speed - half), pwm(speed + half)
@@ -152,11 +159,22 @@ class FirmwareModel:
 
     _beta_max: int  # the highest β sent in this rotation (set by _begin_rotation)
 
-    def __init__(self, board: Board = UNO_BOARD, mirror=None, *, odometry: Callable[[], tuple] | None = None,
-                 battery_mv: Callable[[float], int] | None = None, loop_us: Callable[[], int] | None = None,
-                 t0: float = 0.0, key: bytes | None = None, epoch: int = 0):
+    def __init__(
+        self,
+        board: Board = UNO_BOARD,
+        mirror=None,
+        *,
+        odometry: Callable[[], tuple] | None = None,
+        battery_mv: Callable[[float], int] | None = None,
+        loop_us: Callable[[], int] | None = None,
+        t0: float = 0.0,
+        key: bytes | None = None,
+        epoch: int = 0,
+    ):
         self.board = board
-        self.mirror = mirror if mirror is not None else FixedMirror(board.alpha_limit_min_cdeg / 100)
+        self.mirror = (
+            mirror if mirror is not None else FixedMirror(board.alpha_limit_min_cdeg / 100)
+        )
         self.odometry = odometry if board.has_odometry else None
         self._battery_mv = battery_mv or (lambda t: 8100)
         self._loop_us = loop_us or (lambda: 1200)
@@ -219,7 +237,8 @@ class FirmwareModel:
 
     def _send(self, message) -> None:
         if self.security is not None and not isinstance(message, (wire.ScanSlice, wire.PlanarScan)):
-            message = self.security.seal(message, self._encoder.seq)  # scans go plain (SECURE_SCANS 0)
+            # scans go plain (SECURE_SCANS 0)
+            message = self.security.seal(message, self._encoder.seq)
         self._out += self._encoder.encode(message)
 
     def state(self, t: float | None = None) -> int:
@@ -278,8 +297,12 @@ class FirmwareModel:
             if reason == "unknown":
                 self._rx_ok_keyed += 1
                 self._last_rx_t = t
-            self._send(wire.Error(ErrorCode.UNKNOWN_TYPE if reason == "unknown" else ErrorCode.BAD_LENGTH,
-                                  msg_type))
+            self._send(
+                wire.Error(
+                    ErrorCode.UNKNOWN_TYPE if reason == "unknown" else ErrorCode.BAD_LENGTH,
+                    msg_type,
+                )
+            )
         for message, secure in zip(messages, dec.secured, strict=True):
             if not secure:
                 if isinstance(message, wire.EStop) and message.engage:
@@ -298,9 +321,15 @@ class FirmwareModel:
             return None
         r = self.security.stats.rejected
         bad_tag = r["bad_tag"] + r["old_epoch"] + r["reflected"] + r["other_robot"] + r["malformed"]
-        return wire.LinkSecurity(1, self.security.epoch & 0xFFFFFFFF, self.security.stats.accepted & 0xFFFF,
-                                 bad_tag & 0xFFFF, r["replayed"] & 0xFFFF, r["too_old"] & 0xFFFF,
-                                 r["unsecured"] & 0xFFFF)
+        return wire.LinkSecurity(
+            1,
+            self.security.epoch & 0xFFFFFFFF,
+            self.security.stats.accepted & 0xFFFF,
+            bad_tag & 0xFFFF,
+            r["replayed"] & 0xFFFF,
+            r["too_old"] & 0xFFFF,
+            r["unsecured"] & 0xFFFF,
+        )
 
     def _handle(self, m, t: float) -> None:
         if isinstance(m, wire.Drive):
@@ -334,7 +363,9 @@ class FirmwareModel:
         if self.estop_latched:
             return
         if self.board.has_motors:
-            self.motor_left, self.motor_right = drive_to_pwm(m.speed_mm_s, m.turn_mrad_s, self.board)
+            self.motor_left, self.motor_right = drive_to_pwm(
+                m.speed_mm_s, m.turn_mrad_s, self.board
+            )
         self._drive_until = t + B.DRIVE_TIMEOUT_MS / 1000
 
     def _stop_motors(self) -> None:
@@ -394,20 +425,28 @@ class FirmwareModel:
 
     def _send_telemetry(self, t: float) -> None:
         s = self._decoder.stats
-        self._send(wire.Telemetry(
-            uptime_ms=self._ms(t),
-            battery_mv=int(self._battery_mv(t)) & 0xFFFF,
-            loop_us_max=int(self._loop_us()) & 0xFFFF,
-            rotations=self.rotations & 0xFFFF,
-            lidar_bytes_lost=self.lidar_bytes_lost & 0xFFFF,
-            lidar_resyncs=self.lidar_resyncs & 0xFFFF,
-            rx_ok=(self._rx_ok_keyed if self.security else s.frames + s.unknown_frames) & 0xFFFF,
-            rx_bad=(s.bad_frames + s.discarded_bytes + s.secure_frames_unverified
-                    + (sum(self.security.stats.rejected.values()) if self.security else 0)) & 0xFFFF,
-            motor_left=self.motor_left,
-            motor_right=self.motor_right,
-            state=self.state(t),
-        ))
+        self._send(
+            wire.Telemetry(
+                uptime_ms=self._ms(t),
+                battery_mv=int(self._battery_mv(t)) & 0xFFFF,
+                loop_us_max=int(self._loop_us()) & 0xFFFF,
+                rotations=self.rotations & 0xFFFF,
+                lidar_bytes_lost=self.lidar_bytes_lost & 0xFFFF,
+                lidar_resyncs=self.lidar_resyncs & 0xFFFF,
+                rx_ok=(self._rx_ok_keyed if self.security else s.frames + s.unknown_frames)
+                & 0xFFFF,
+                rx_bad=(
+                    s.bad_frames
+                    + s.discarded_bytes
+                    + s.secure_frames_unverified
+                    + (sum(self.security.stats.rejected.values()) if self.security else 0)
+                )
+                & 0xFFFF,
+                motor_left=self.motor_left,
+                motor_right=self.motor_right,
+                state=self.state(t),
+            )
+        )
 
     def _send_odometry(self, t: float) -> None:
         assert self.odometry is not None  # both callers check
@@ -422,7 +461,9 @@ class FirmwareModel:
     # -- scanning --------------------------------------------------------------------------
     def _restart_sweep(self, t: float) -> None:
         c = self.config
-        self._sweep = Sweep(position_count(c.alpha_min_cdeg, c.alpha_max_cdeg, c.alpha_step_cdeg), c.order)
+        self._sweep = Sweep(
+            position_count(c.alpha_min_cdeg, c.alpha_max_cdeg, c.alpha_step_cdeg), c.order
+        )
         self._command_position(t)
         if self._phase == 1:  # the window in progress was measured for the old config
             self._slice.clear()
@@ -448,7 +489,9 @@ class FirmwareModel:
             s, beta, distance = s[keep], beta[keep], distance[keep]
             if len(s) == 0:
                 return
-        prev = np.concatenate(([beta[0] if self._prev_beta is None else self._prev_beta], beta[:-1]))
+        prev = np.concatenate(
+            ([beta[0] if self._prev_beta is None else self._prev_beta], beta[:-1])
+        )
         wraps = np.flatnonzero(beta < prev - _WRAP_DROP_Q6)
         self._prev_beta = int(beta[-1])
         bounds = [0, *wraps.tolist(), len(beta)]
@@ -489,7 +532,11 @@ class FirmwareModel:
             self._add_planar(beta, distance)
             return
         c = self.config
-        raw = np.where(beta < cdeg_to_q6(c.beta_min_cdeg), 0, np.where(beta <= cdeg_to_q6(c.beta_max_cdeg), 1, 2))
+        raw = np.where(
+            beta < cdeg_to_q6(c.beta_min_cdeg),
+            0,
+            np.where(beta <= cdeg_to_q6(c.beta_max_cdeg), 1, 2),
+        )
         phase = np.maximum.accumulate(np.maximum(raw, self._phase))
         planar = np.abs(beta) > cdeg_to_q6(self.board.mirror_half_width_cdeg)
         before, inside = phase == 0, phase == 1
@@ -523,7 +570,10 @@ class FirmwareModel:
         self._slice.append(np.stack((beta.astype(np.float64), distance.astype(np.float64), t)))
         buf = np.concatenate(self._slice, axis=1)
         for _ in range(len(beta) + 1):
-            j = min(wire.SCAN_SLICE_MAX_SAMPLES, int(np.searchsorted(buf[0], buf[0, 0] + _MAX_SPAN_Q6, side="right")))
+            j = min(
+                wire.SCAN_SLICE_MAX_SAMPLES,
+                int(np.searchsorted(buf[0], buf[0, 0] + _MAX_SPAN_Q6, side="right")),
+            )
             if j >= buf.shape[1]:
                 break
             self._emit_slice(buf[:, :j], more=True)  # a sample that does not fit: more follow
@@ -535,7 +585,8 @@ class FirmwareModel:
         if not self._use_window:
             return  # not settled when the window began: measure this position once more
         if not self._window_got:
-            return  # no sample arrived in the window (LIDAR data lost): once more, or the sweep skips it
+            # no sample arrived in the window (LIDAR data lost): once more, or the sweep skips it
+            return
         if self._slice:
             buf = np.concatenate(self._slice, axis=1)
             if buf.shape[1]:
@@ -563,7 +614,10 @@ class FirmwareModel:
         self._planar.append(np.stack((beta, distance)).astype(np.int64))
         buf = np.concatenate(self._planar, axis=1)
         for _ in range(beta.size + 1):
-            j = min(wire.PLANAR_SCAN_MAX_SAMPLES, int(np.searchsorted(buf[0], buf[0, 0] + _MAX_SPAN_Q6, side="right")))
+            j = min(
+                wire.PLANAR_SCAN_MAX_SAMPLES,
+                int(np.searchsorted(buf[0], buf[0, 0] + _MAX_SPAN_Q6, side="right")),
+            )
             if j >= buf.shape[1]:
                 break
             self._emit_planar(buf[:, :j], last=False)
@@ -579,7 +633,11 @@ class FirmwareModel:
 
     def _emit_planar(self, buf: np.ndarray, last: bool) -> None:
         flags = wire.PlanarFlag.LAST_CHUNK if last else 0
-        self._send(wire.PlanarScan.from_samples(self._rotation, self._planar_chunk, int(flags), buf[0], buf[1]))
+        self._send(
+            wire.PlanarScan.from_samples(
+                self._rotation, self._planar_chunk, int(flags), buf[0], buf[1]
+            )
+        )
         self._planar_chunk += 1
 
 

@@ -66,8 +66,13 @@ class A1Samples:
                    np.zeros(0, np.uint16))
 
     def __getitem__(self, index) -> A1Samples:
-        return A1Samples(self.t[index], self.start_flag[index], self.quality[index], self.angle_q6[index],
-                         self.distance_q2[index])
+        return A1Samples(
+            self.t[index],
+            self.start_flag[index],
+            self.quality[index],
+            self.angle_q6[index],
+            self.distance_q2[index],
+        )
 
     def without_low_quality(self, min_quality: int) -> A1Samples:
         """These samples with the returns of quality below `min_quality` made no-returns
@@ -75,8 +80,13 @@ class A1Samples:
         weak = (self.quality < min_quality) & (self.distance_q2 > 0)
         if not weak.any():
             return self
-        return A1Samples(self.t, self.start_flag, np.where(weak, 0, self.quality).astype(np.uint8), self.angle_q6,
-                         np.where(weak, 0, self.distance_q2).astype(np.uint16))
+        return A1Samples(
+            self.t,
+            self.start_flag,
+            np.where(weak, 0, self.quality).astype(np.uint8),
+            self.angle_q6,
+            np.where(weak, 0, self.distance_q2).astype(np.uint16),
+        )
 
     @classmethod
     def concatenate(cls, parts: list[A1Samples]) -> A1Samples:
@@ -86,7 +96,9 @@ class A1Samples:
                      for f in ("t", "start_flag", "quality", "angle_q6", "distance_q2")))
 
 
-def world_transform(mount: Mount, pose: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+def world_transform(
+    mount: Mount, pose: tuple[float, float, float]
+) -> tuple[np.ndarray, np.ndarray]:
     """(rotation, translation) taking LIDAR-frame vectors to the world for a robot at `pose`."""
     x, y, heading = pose
     c, s = math.cos(heading), math.sin(heading)
@@ -113,9 +125,16 @@ def mirror_rays(mirror: MirrorModel, alpha_rad: np.ndarray, beta_rad: np.ndarray
     grazing = np.abs(n_dot_i) < 1e-12
     t = np.where(grazing, mirror.offset / np.cos(beta_rad), t)
     point = t[..., None] * incident
-    across_dir = np.stack((np.cos(alpha_rad), np.zeros_like(alpha_rad), -np.sin(alpha_rad)), axis=-1)
+    across_dir = np.stack(
+        (np.cos(alpha_rad), np.zeros_like(alpha_rad), -np.sin(alpha_rad)), axis=-1
+    )
     across = np.einsum("...k,...k->...", point - hinge, across_dir)
-    hit = np.isfinite(t) & (t > 0) & (np.abs(point[..., 1]) <= mirror.half_width) & (np.abs(across) <= mirror.half_height)
+    hit = (
+        np.isfinite(t)
+        & (t > 0)
+        & (np.abs(point[..., 1]) <= mirror.half_width)
+        & (np.abs(across) <= mirror.half_height)
+    )
     reflected = incident - 2.0 * n_dot_i[..., None] * n
     return hit, t, reflected
 
@@ -212,7 +231,9 @@ class A1Model:
             redo = np.abs(found - guess) > PARALLAX_TOLERANCE_DEG
             if redo.any():
                 angles[redo] = np.remainder(turret[redo] - found[redo], 360.0)
-                path[redo], cos_inc[redo] = self._cast(angles[redo], alpha[redo], scene, mount, pose)
+                path[redo], cos_inc[redo] = self._cast(
+                    angles[redo], alpha[redo], scene, mount, pose
+                )
                 found[redo] = parallax_deg(np.where(np.isfinite(path[redo]), path[redo], 0.0))
             parallax[bins] = found
 
@@ -233,12 +254,21 @@ class A1Model:
         grazing_cos = math.cos(math.radians(GRAZING_START_DEG))
         p_drop = spec.dropout_rate + np.clip((grazing_cos - cos_inc) / grazing_cos, 0.0, 1.0)
         with np.errstate(invalid="ignore"):
-            dropped = (~np.isfinite(path)) | (path > RANGE_MAX_M) | (path < RANGE_MIN_M) | (self._rng_drop.random(n) < p_drop)
+            dropped = (
+                (~np.isfinite(path))
+                | (path > RANGE_MAX_M)
+                | (path < RANGE_MIN_M)
+                | (self._rng_drop.random(n) < p_drop)
+            )
         finite = np.where(dropped, 1.0, path)
         sigma = spec.range_noise * np.where(finite <= 1.5, 0.0005, 0.005 * finite)
         measured = finite + sigma * self._rng_range.standard_normal(n)
-        distance_q2 = np.where(dropped, 0, np.clip(np.round(measured * 4000.0), 1, 0xFFFF)).astype(np.uint16)
-        quality = np.where(dropped, 0, np.clip(np.round(10 + 37 * cos_inc * (1 - finite / RANGE_MAX_M)), 1, 47))
+        distance_q2 = np.where(dropped, 0, np.clip(np.round(measured * 4000.0), 1, 0xFFFF)).astype(
+            np.uint16
+        )
+        quality = np.where(
+            dropped, 0, np.clip(np.round(10 + 37 * cos_inc * (1 - finite / RANGE_MAX_M)), 1, 47)
+        )
         return distance_q2, quality
 
     def cast(self, angles_deg, alpha_rad, scene: Scene, mount: Mount, pose=(0.0, 0.0, 0.0)):

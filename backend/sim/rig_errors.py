@@ -49,9 +49,16 @@ PRESETS: dict[str, RigErrors] = {
     "none": RigErrors(),
     # A hobby build: the horn one spline tooth-fraction off, an SG90's gain and ≈ 1° dead-band,
     # the mirror glued 1.5 mm off its drawing and half a degree askew, a 0.05 mm bow.
-    "typical": RigErrors(tilt_offset_deg=1.2, servo_scale=1.03, servo_deadband_deg=1.0, servo_jitter_deg=0.02,
-                         mirror_offset_error_m=0.0015, mirror_yaw_deg=0.6, mirror_roll_deg=-0.5,
-                         mirror_bow_m=0.00005),
+    "typical": RigErrors(
+        tilt_offset_deg=1.2,
+        servo_scale=1.03,
+        servo_deadband_deg=1.0,
+        servo_jitter_deg=0.02,
+        mirror_offset_error_m=0.0015,
+        mirror_yaw_deg=0.6,
+        mirror_roll_deg=-0.5,
+        mirror_bow_m=0.00005,
+    ),
 }
 """Named error sets a scene (``"rig_errors": "typical"``) or a sim:// link (``?rig_errors=typical``)
 turns on."""
@@ -102,9 +109,16 @@ class PerturbedRig:
 def rig_errors_from_dict(data, fail) -> RigErrors:
     """A preset name, or an object of RigErrors fields with an optional "preset" to start from.
     `fail(where, what)` raises the caller's error; bounds keep the model physical."""
-    bounds = {"tilt_offset_deg": (-10.0, 10.0), "servo_scale": (0.8, 1.2), "servo_deadband_deg": (0.0, 5.0),
-              "servo_jitter_deg": (0.0, 2.0), "mirror_offset_error_m": (-0.02, 0.02),
-              "mirror_yaw_deg": (-10.0, 10.0), "mirror_roll_deg": (-10.0, 10.0), "mirror_bow_m": (-0.001, 0.001)}
+    bounds = {
+        "tilt_offset_deg": (-10.0, 10.0),
+        "servo_scale": (0.8, 1.2),
+        "servo_deadband_deg": (0.0, 5.0),
+        "servo_jitter_deg": (0.0, 2.0),
+        "mirror_offset_error_m": (-0.02, 0.02),
+        "mirror_yaw_deg": (-10.0, 10.0),
+        "mirror_roll_deg": (-10.0, 10.0),
+        "mirror_bow_m": (-0.001, 0.001),
+    }
     if isinstance(data, str):
         if data not in PRESETS:
             fail("", f"unknown preset {data!r} (presets: {', '.join(PRESETS)})")

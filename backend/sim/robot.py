@@ -34,7 +34,8 @@ MAX_STEP_S = 0.05
 
 
 class VirtualRobot:
-    """One simulated robot in `scene` (a private copy: scripted events do not touch the caller's)."""
+    """One simulated robot in `scene` (a private copy: scripted events do not touch the
+    caller's)."""
 
     def __init__(self, scene: Scene, seed: int = 0, board: Board | None = None, *,
                  key: bytes | None = None, epoch: int = 0):
@@ -43,19 +44,35 @@ class VirtualRobot:
         self.mount = self.scene.mount
         self.time = 0.0
         self._events = sorted(self.scene.events, key=lambda e: e.t)
-        rng_lidar, rng_servo, rng_mcu = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
+        rng_lidar, rng_servo, rng_mcu = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)
+        )
         self._rng_mcu = rng_mcu
         errors = self.scene.rig_errors
-        # the rig's error table is drawn from the servo's stream (unused before: other streams stay put)
+        # the rig's error table is drawn from the servo's stream (unused before: other streams
+        # stay put)
         self.rig = None if errors is None else PerturbedRig(errors, rng_servo)
         self.lidar = A1Model(self.scene.lidar, rng_lidar, self.rig)
         azimuth_q6 = int(round(self.scene.lidar.azimuth_deg * 64)) % (360 * 64)
-        board = board or Board(mirror_azimuth_q6=azimuth_q6,
-                               mirror_half_width_cdeg=int(round(self.mount.mirror_half_width_deg * 100)))
-        self.body = Body(self.scene, wheel_track_m=board.wheel_track_mm / 1000, wheel_max_mm_s=board.max_speed_mm_s)
+        board = board or Board(
+            mirror_azimuth_q6=azimuth_q6,
+            mirror_half_width_cdeg=int(round(self.mount.mirror_half_width_deg * 100)),
+        )
+        self.body = Body(
+            self.scene,
+            wheel_track_m=board.wheel_track_mm / 1000,
+            wheel_max_mm_s=board.max_speed_mm_s,
+        )
         self.servo = Servo(board.alpha_limit_min_cdeg / 100)
-        self.firmware = FirmwareModel(board, self.servo, odometry=self._odometry, battery_mv=self._battery_mv,
-                                      loop_us=self._loop_us, key=key, epoch=epoch)
+        self.firmware = FirmwareModel(
+            board,
+            self.servo,
+            odometry=self._odometry,
+            battery_mv=self._battery_mv,
+            loop_us=self._loop_us,
+            key=key,
+            epoch=epoch,
+        )
         self._pending = bytearray(self.firmware.take_output())  # boot messages go out with step 1
 
     # -- API -------------------------------------------------------------------------------
@@ -71,7 +88,9 @@ class VirtualRobot:
         while self._events and self._events[0].t <= t1:
             self.scene.apply_event(self._events.pop(0))
         self.body.step(t0, dt, self.firmware.motor_left, self.firmware.motor_right)
-        samples = self.lidar.advance(t1, self.scene, self.mount, self.body.pose, self._mirror_tilt_at)
+        samples = self.lidar.advance(
+            t1, self.scene, self.mount, self.body.pose, self._mirror_tilt_at
+        )
         self.firmware.run(samples, t1)
         self.time = t1
         out = bytes(self._pending) + self.firmware.take_output()

@@ -77,17 +77,32 @@ def _mode(i, name, us, answer_type):
 
 FIRMWARES = {
     "1.15": A1Firmware((1, 15), _BASE),
-    "1.24": A1Firmware((1, 24), _LATER, (_mode(0, "Standard", 500, DataType.SCAN),
-                                         _mode(1, "Express", 250, DataType.EXPRESS_SCAN),
-                                         _mode(2, "Boost", 125, DataType.ULTRA_SCAN)), typical=2),
-    "1.29": A1Firmware((1, 29), _LATER, (_mode(0, "Standard", 500, DataType.SCAN),
-                                         _mode(1, "Sensitivity", 126, DataType.ULTRA_SCAN)), typical=1),
+    "1.24": A1Firmware(
+        (1, 24),
+        _LATER,
+        (
+            _mode(0, "Standard", 500, DataType.SCAN),
+            _mode(1, "Express", 250, DataType.EXPRESS_SCAN),
+            _mode(2, "Boost", 125, DataType.ULTRA_SCAN),
+        ),
+        typical=2,
+    ),
+    "1.29": A1Firmware(
+        (1, 29),
+        _LATER,
+        (
+            _mode(0, "Standard", 500, DataType.SCAN),
+            _mode(1, "Sensitivity", 126, DataType.ULTRA_SCAN),
+        ),
+        typical=1,
+    ),
 }
 LEGACY_EXPRESS = _mode(0, "Express (legacy)", LEGACY_EXPRESS_US, DataType.EXPRESS_SCAN)
 
 
 def boot_banner(version: tuple[int, int] = (1, 29)) -> bytes:
-    return f"RP LIDAR System.\r\nFirmware Ver {version[0]}.{version[1]:02d} - rtm, HW Ver {A1_HARDWARE}\r\nModel: 18\r\n".encode()
+    return (f"RP LIDAR System.\r\nFirmware Ver {version[0]}.{version[1]:02d} - rtm, "
+            f"HW Ver {A1_HARDWARE}\r\nModel: 18\r\n").encode()
 
 
 BOOT_BANNER = boot_banner()
@@ -97,8 +112,14 @@ class EmulatedA1:
     """The device side of an A1, sans-I/O: `receive(data, t)` → reply bytes, `poll(t)` → what
     it sends up to time t (scan data while scanning, a boot banner when due)."""
 
-    def __init__(self, scene: Scene, seed: int = 0, alpha_deg: float = 0.0, rotation_hz: float | None = None,
-                 firmware: str = "1.29"):
+    def __init__(
+        self,
+        scene: Scene,
+        seed: int = 0,
+        alpha_deg: float = 0.0,
+        rotation_hz: float | None = None,
+        firmware: str = "1.29",
+    ):
         if firmware not in FIRMWARES:
             raise ValueError(f"firmware {firmware!r}: expected one of {', '.join(FIRMWARES)}")
         spec = scene.lidar if rotation_hz is None else replace(scene.lidar, rotation_hz=rotation_hz)
@@ -108,8 +129,10 @@ class EmulatedA1:
         self.parser = rplidar.DeviceParser()
         self.firmware = FIRMWARES[firmware]
         standard_us = 1e6 / spec.sample_rate_hz
-        self.modes = tuple(replace(m, us_per_sample=standard_us) if m.answer_type == DataType.SCAN else m
-                           for m in self.firmware.modes)
+        self.modes = tuple(
+            replace(m, us_per_sample=standard_us) if m.answer_type == DataType.SCAN else m
+            for m in self.firmware.modes
+        )
         self.standard = _mode(0, "Standard", standard_us, DataType.SCAN)
         self.scan: ScanMode | None = None  # the scan in progress
         self.samples_sent = 0
@@ -161,7 +184,9 @@ class EmulatedA1:
         if cmd == Command.GET_INFO:
             return rplidar.INFO_DESCRIPTOR + rplidar.encode_info(self.info)
         if cmd == Command.GET_HEALTH:
-            return rplidar.HEALTH_DESCRIPTOR + rplidar.encode_health(rplidar.DeviceHealth(rplidar.HealthStatus.GOOD, 0))
+            return rplidar.HEALTH_DESCRIPTOR + rplidar.encode_health(
+                rplidar.DeviceHealth(rplidar.HealthStatus.GOOD, 0)
+            )
         if cmd == Command.GET_SAMPLERATE:
             rate = rplidar.SampleRate(round(self.standard.us_per_sample), LEGACY_EXPRESS_US)
             return rplidar.SAMPLERATE_DESCRIPTOR + rplidar.encode_samplerate(rate)
@@ -233,8 +258,14 @@ class EmulatedA1:
         if self.scan is None or t < self._t + MEASURE_STEP_S:
             return b""
         parallax = None if self._writer is None else rplidar.angle_offset_deg
-        s = self.model.advance(t, self.scene, self.scene.mount, self.scene.robot.start,
-                               lambda times: np.full(np.shape(times), self.alpha_deg), parallax_deg=parallax)
+        s = self.model.advance(
+            t,
+            self.scene,
+            self.scene.mount,
+            self.scene.robot.start,
+            lambda times: np.full(np.shape(times), self.alpha_deg),
+            parallax_deg=parallax,
+        )
         self._t = t
         self.samples_sent += len(s)
         if self._writer is not None:
@@ -243,12 +274,23 @@ class EmulatedA1:
 
 
 def _parse_args(argv):
-    p = argparse.ArgumentParser(prog="mirrorscan-rplidar-emu",
-                                description="An RPLIDAR A1 on a pseudo-terminal, measuring a mirrorscan scene.")
-    p.add_argument("--scene", default="demo", help="built-in scene name or scene file (default: demo)")
+    p = argparse.ArgumentParser(
+        prog="mirrorscan-rplidar-emu",
+        description="An RPLIDAR A1 on a pseudo-terminal, measuring a mirrorscan scene.",
+    )
+    p.add_argument(
+        "--scene", default="demo", help="built-in scene name or scene file (default: demo)"
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--alpha", type=float, default=0.0, help="fixed mirror tilt in degrees (default 0)")
-    p.add_argument("--rate-hz", type=float, default=None, help="rotation rate, 5.5–10 Hz (default: the scene's, 7.5)")
+    p.add_argument(
+        "--alpha", type=float, default=0.0, help="fixed mirror tilt in degrees (default 0)"
+    )
+    p.add_argument(
+        "--rate-hz",
+        type=float,
+        default=None,
+        help="rotation rate, 5.5–10 Hz (default: the scene's, 7.5)",
+    )
     p.add_argument("--firmware", default="1.29", choices=sorted(FIRMWARES),
                    help="firmware to emulate: 1.29 (default), 1.24, or 1.15 (SCAN only)")
     args = p.parse_args(argv)

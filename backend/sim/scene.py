@@ -109,7 +109,9 @@ class Scene:
 
     def copy(self) -> Scene:
         """An independent copy (events applied to it leave this scene unchanged)."""
-        return replace(self, walls=list(self.walls), boxes=list(self.boxes), events=list(self.events))
+        return replace(
+            self, walls=list(self.walls), boxes=list(self.boxes), events=list(self.events)
+        )
 
     def add_box(self, box: Box) -> None:
         if any(b.name == box.name for b in self._obstacles):
@@ -134,8 +136,12 @@ class Scene:
     def _rebuild(self) -> None:
         boxes = self.walls + self.boxes
         self._obstacles = boxes
-        self._center = np.array([[b.center[0], b.center[1], (b.z[0] + b.z[1]) / 2] for b in boxes]).reshape(-1, 3)
-        self._half = np.array([[b.size[0] / 2, b.size[1] / 2, (b.z[1] - b.z[0]) / 2] for b in boxes]).reshape(-1, 3)
+        self._center = np.array(
+            [[b.center[0], b.center[1], (b.z[0] + b.z[1]) / 2] for b in boxes]
+        ).reshape(-1, 3)
+        self._half = np.array(
+            [[b.size[0] / 2, b.size[1] / 2, (b.z[1] - b.z[0]) / 2] for b in boxes]
+        ).reshape(-1, 3)
         self._cos = np.cos([b.yaw for b in boxes]).reshape(-1)
         self._sin = np.sin([b.yaw for b in boxes]).reshape(-1)
 
@@ -191,7 +197,10 @@ class Scene:
         c, s = self._cos[None, :], self._sin[None, :]
         rel = o[:, None, :] - self._center[None, :, :]  # (N, M, 3)
         # World → box frame: rotate by −yaw about z.
-        lo = np.stack((c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1], rel[..., 2]), axis=-1)
+        lo = np.stack(
+            (c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1], rel[..., 2]),
+            axis=-1,
+        )
         dx, dy = d[:, None, 0], d[:, None, 1]
         dz = np.broadcast_to(d[:, None, 2], rel.shape[:2])
         ld = np.stack((c * dx + s * dy, -s * dx + c * dy, dz), axis=-1)
@@ -224,7 +233,11 @@ def load_scene(name_or_path: str | Path) -> Scene:
     """A built-in scene by name ("demo") or a scene file by path.  Raises SceneError."""
     text = str(name_or_path)
     path = Path(text)
-    if not text.endswith(".json") and path.parent == Path(".") and (SCENES_DIR / f"{text}.json").exists():
+    if (
+        not text.endswith(".json")
+        and path.parent == Path(".")
+        and (SCENES_DIR / f"{text}.json").exists()
+    ):
         path = SCENES_DIR / f"{text}.json"
     label = path.name
     try:
@@ -237,7 +250,9 @@ def load_scene(name_or_path: str | Path) -> Scene:
     try:
         data = json.loads(raw)
     except json.JSONDecodeError as exc:
-        raise SceneError(f"{label}: not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
+        raise SceneError(
+            f"{label}: not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
+        ) from None
     return scene_from_dict(data, label)
 
 
@@ -250,7 +265,9 @@ def scene_from_dict(data, label: str = "scene") -> Scene:
     walls = [r.box(b, f"walls[{i}]") for i, b in enumerate(r.array(top.get("walls", []), "walls"))]
     boxes = [r.box(b, f"boxes[{i}]") for i, b in enumerate(r.array(top.get("boxes", []), "boxes"))]
     seen: set[str] = set()
-    for where, box in [(f"walls[{i}]", b) for i, b in enumerate(walls)] + [(f"boxes[{i}]", b) for i, b in enumerate(boxes)]:
+    for where, box in [(f"walls[{i}]", b) for i, b in enumerate(walls)] + [
+        (f"boxes[{i}]", b) for i, b in enumerate(boxes)
+    ]:
         if box.name in seen:
             raise SceneError(f"{label}: {where}.name: {box.name!r} is used twice")
         seen.add(box.name)
@@ -263,7 +280,10 @@ def scene_from_dict(data, label: str = "scene") -> Scene:
         robot=r.robot(top.get("robot", {}), "robot"),
         mount=r.rig(top.get("rig", {}), "rig"),
         lidar=r.lidar(top.get("lidar", {}), "lidar"),
-        events=[r.event(e, f"events[{i}]") for i, e in enumerate(r.array(top.get("events", []), "events"))],
+        events=[
+            r.event(e, f"events[{i}]")
+            for i, e in enumerate(r.array(top.get("events", []), "events"))
+        ],
         rig_errors=r.rig_errors(top["rig_errors"], "rig_errors") if "rig_errors" in top else None,
     )
     return scene
@@ -317,14 +337,22 @@ class _Reader:
             self.fail(where, "expected a number")
         if v < lo or v > hi or (lo_open and v == lo):
             bound = f"> {lo}" if lo_open else f">= {lo}"
-            rng = bound if hi == math.inf else f"{bound} and <= {hi}" if lo_open else f"within {lo}…{hi}"
+            rng = (
+                bound
+                if hi == math.inf
+                else f"{bound} and <= {hi}"
+                if lo_open
+                else f"within {lo}…{hi}"
+            )
             self.fail(where, f"{v} out of range (expected {rng})")
         return float(v)
 
     def numbers(self, v, where, n: int, lo=-math.inf, lo_open=False) -> tuple[float, ...]:
         if not isinstance(v, list) or len(v) != n:
             self.fail(where, f"expected {n} numbers")
-        return tuple(self.number(x, f"{where}[{i}]", lo=lo, lo_open=lo_open) for i, x in enumerate(v))
+        return tuple(
+            self.number(x, f"{where}[{i}]", lo=lo, lo_open=lo_open) for i, x in enumerate(v)
+        )
 
     def pair(self, v, where, lo=-math.inf, lo_open=False) -> tuple[float, float]:
         a, b = self.numbers(v, where, 2, lo=lo, lo_open=lo_open)
@@ -353,8 +381,11 @@ class _Reader:
         return RobotSpec(
             start=(start[0], start[1], math.radians(start[2])) if start else default.start,
             footprint=self.pair(d["footprint"], _join(where, "footprint"), lo=0.0, lo_open=True)
-            if "footprint" in d else default.footprint,
-            height=self.number(d.get("height", default.height), _join(where, "height"), lo=0.0, lo_open=True),
+            if "footprint" in d
+            else default.footprint,
+            height=self.number(
+                d.get("height", default.height), _join(where, "height"), lo=0.0, lo_open=True
+            ),
         )
 
     def rig(self, v, where, yaw_key: str = "yaw_deg") -> Mount:
@@ -362,51 +393,116 @@ class _Reader:
         ≤ 5 from the robot's origin, a yaw of at most one turn. `yaw_key` "yaw" takes radians
         (a Mount's own field names, as a capture's header has them)."""
         degrees = yaw_key == "yaw_deg"
-        angles = ("tilt_bias", "servo_hysteresis", "mirror_yaw", "mirror_roll")  # calibrated (docs/geometry.md §7)
+        # calibrated (docs/geometry.md §7)
+        angles = ("tilt_bias", "servo_hysteresis", "mirror_yaw", "mirror_roll")
         angle_keys = [a + "_deg" if degrees else a for a in angles]
-        d = self.obj(v, where, required=(), optional=("mirror_offset", "mirror_half_width_deg", "height",
-                                                       "upside_down", yaw_key, "x", "y", "servo_scale",
-                                                       *angle_keys))
+        d = self.obj(
+            v,
+            where,
+            required=(),
+            optional=(
+                "mirror_offset",
+                "mirror_half_width_deg",
+                "height",
+                "upside_down",
+                yaw_key,
+                "x",
+                "y",
+                "servo_scale",
+                *angle_keys,
+            ),
+        )
         m = Mount()
         turn = 360.0 if degrees else 2 * math.pi
         yaw = self.number(d.get(yaw_key, 0.0), _join(where, yaw_key), -turn, turn)
         limit = 10.0 if degrees else math.radians(10.0)
-        calibrated = {a: self.number(d.get(k, 0.0), _join(where, k), -limit, limit) for a, k in zip(angles, angle_keys, strict=False)}
+        calibrated = {
+            a: self.number(d.get(k, 0.0), _join(where, k), -limit, limit)
+            for a, k in zip(angles, angle_keys, strict=False)
+        }
         if degrees:
             calibrated = {a: math.radians(v) for a, v in calibrated.items()}
         return Mount(
-            servo_scale=self.number(d.get("servo_scale", 1.0), _join(where, "servo_scale"), 0.5, 1.5),
+            servo_scale=self.number(
+                d.get("servo_scale", 1.0), _join(where, "servo_scale"), 0.5, 1.5
+            ),
             **calibrated,
-            mirror_offset=self.number(d.get("mirror_offset", m.mirror_offset), _join(where, "mirror_offset"),
-                                      lo=0.0, hi=1.0, lo_open=True),
-            mirror_half_width_deg=self.number(d.get("mirror_half_width_deg", m.mirror_half_width_deg),
-                                              _join(where, "mirror_half_width_deg"), lo=0.0, hi=80.0),
-            height=self.number(d.get("height", m.height), _join(where, "height"), lo=0.0, hi=5.0, lo_open=True),
-            upside_down=self.boolean(d.get("upside_down", m.upside_down), _join(where, "upside_down")),
+            mirror_offset=self.number(
+                d.get("mirror_offset", m.mirror_offset),
+                _join(where, "mirror_offset"),
+                lo=0.0,
+                hi=1.0,
+                lo_open=True,
+            ),
+            mirror_half_width_deg=self.number(
+                d.get("mirror_half_width_deg", m.mirror_half_width_deg),
+                _join(where, "mirror_half_width_deg"),
+                lo=0.0,
+                hi=80.0,
+            ),
+            height=self.number(
+                d.get("height", m.height), _join(where, "height"), lo=0.0, hi=5.0, lo_open=True
+            ),
+            upside_down=self.boolean(
+                d.get("upside_down", m.upside_down), _join(where, "upside_down")
+            ),
             yaw=math.radians(yaw) if yaw_key == "yaw_deg" else yaw,
             x=self.number(d.get("x", m.x), _join(where, "x"), -5.0, 5.0),
             y=self.number(d.get("y", m.y), _join(where, "y"), -5.0, 5.0),
         )
 
     def rig_errors(self, v, where) -> RigErrors:
-        return rig_errors_from_dict(v, lambda key, what: self.fail(_join(where, key) if key else where, what))
+        return rig_errors_from_dict(
+            v, lambda key, what: self.fail(_join(where, key) if key else where, what)
+        )
 
     def lidar(self, v, where) -> LidarSpec:
-        d = self.obj(v, where, required=(), optional=("rotation_hz", "sample_rate_hz", "rotation_jitter",
-                                                       "angle_jitter_deg", "dropout_rate", "azimuth_deg",
-                                                       "range_noise"))
+        d = self.obj(
+            v,
+            where,
+            required=(),
+            optional=(
+                "rotation_hz",
+                "sample_rate_hz",
+                "rotation_jitter",
+                "angle_jitter_deg",
+                "dropout_rate",
+                "azimuth_deg",
+                "range_noise",
+            ),
+        )
         s = LidarSpec()
         return LidarSpec(
-            rotation_hz=self.number(d.get("rotation_hz", s.rotation_hz), _join(where, "rotation_hz"), 5.5, 10.0),
-            sample_rate_hz=self.number(d.get("sample_rate_hz", s.sample_rate_hz), _join(where, "sample_rate_hz"),
-                                       500.0, 8000.0),
-            rotation_jitter=self.number(d.get("rotation_jitter", s.rotation_jitter), _join(where, "rotation_jitter"),
-                                        0.0, 0.1),
-            angle_jitter_deg=self.number(d.get("angle_jitter_deg", s.angle_jitter_deg),
-                                         _join(where, "angle_jitter_deg"), 0.0, 1.0),
-            dropout_rate=self.number(d.get("dropout_rate", s.dropout_rate), _join(where, "dropout_rate"), 0.0, 0.5),
-            azimuth_deg=self.number(d.get("azimuth_deg", s.azimuth_deg), _join(where, "azimuth_deg"), -180.0, 360.0),
-            range_noise=self.number(d.get("range_noise", s.range_noise), _join(where, "range_noise"), 0.0, 10.0),
+            rotation_hz=self.number(
+                d.get("rotation_hz", s.rotation_hz), _join(where, "rotation_hz"), 5.5, 10.0
+            ),
+            sample_rate_hz=self.number(
+                d.get("sample_rate_hz", s.sample_rate_hz),
+                _join(where, "sample_rate_hz"),
+                500.0,
+                8000.0,
+            ),
+            rotation_jitter=self.number(
+                d.get("rotation_jitter", s.rotation_jitter),
+                _join(where, "rotation_jitter"),
+                0.0,
+                0.1,
+            ),
+            angle_jitter_deg=self.number(
+                d.get("angle_jitter_deg", s.angle_jitter_deg),
+                _join(where, "angle_jitter_deg"),
+                0.0,
+                1.0,
+            ),
+            dropout_rate=self.number(
+                d.get("dropout_rate", s.dropout_rate), _join(where, "dropout_rate"), 0.0, 0.5
+            ),
+            azimuth_deg=self.number(
+                d.get("azimuth_deg", s.azimuth_deg), _join(where, "azimuth_deg"), -180.0, 360.0
+            ),
+            range_noise=self.number(
+                d.get("range_noise", s.range_noise), _join(where, "range_noise"), 0.0, 10.0
+            ),
         )
 
     def event(self, v, where) -> Event:

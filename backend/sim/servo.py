@@ -35,8 +35,16 @@ class _Move:
 class Servo:
     """A position servo commanded in whole degrees; `angle_at(t)` gives the horn's angle."""
 
-    def __init__(self, angle_deg: float = 0.0, *, slew_deg_s: float = 600.0, overshoot: float = 0.05,
-                 overshoot_max_deg: float = 0.6, settle_tau_s: float = 0.008, ring_hz: float = 30.0):
+    def __init__(
+        self,
+        angle_deg: float = 0.0,
+        *,
+        slew_deg_s: float = 600.0,
+        overshoot: float = 0.05,
+        overshoot_max_deg: float = 0.6,
+        settle_tau_s: float = 0.008,
+        ring_hz: float = 30.0,
+    ):
         self.slew_deg_s = slew_deg_s
         self.overshoot = overshoot
         self.overshoot_max_deg = overshoot_max_deg
@@ -84,7 +92,9 @@ class Servo:
         out = np.zeros(t.shape)
         for move in self._moves:
             if math.isfinite(move.t):
-                out = np.where(t >= move.t, math.copysign(1.0, move.target_deg - move.start_deg), out)
+                out = np.where(
+                    t >= move.t, math.copysign(1.0, move.target_deg - move.start_deg), out
+                )
         return out
 
     def target_at(self, t) -> np.ndarray:

@@ -30,14 +30,18 @@ def scan_window(scene: Scene, seed: int = 0, *, alpha_min_deg: int = 0, alpha_ma
                 order: int = INTERLACED, rig_seed: int | None = None) -> Observations:
     """Observations of `sweeps` sweeps over α = alpha_min … alpha_max (1° steps). `rig_seed`
     (default `seed`) draws the rig's fixed errors: the same for every station of one robot."""
-    rng_lidar, rng_servo, rng_phase = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
+    rng_lidar, rng_servo, rng_phase = (
+        np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)
+    )
     if rig_seed is not None:
         rng_servo = np.random.default_rng(np.random.SeedSequence(rig_seed).spawn(3)[1])
     rig = None if scene.rig_errors is None else PerturbedRig(scene.rig_errors, rng_servo)
     lidar = A1Model(scene.lidar, rng_lidar, rig)
     spec = scene.lidar
     per_rotation = spec.sample_rate_hz / spec.rotation_hz
-    positions = [alpha_min_deg + i for i, _ in sweep_sequence(alpha_max_deg - alpha_min_deg + 1, order)]
+    positions = [
+        alpha_min_deg + i for i, _ in sweep_sequence(alpha_max_deg - alpha_min_deg + 1, order)
+    ]
     pose = scene.robot.start
     # (position, direction of the move there) for every slice, in sweep order; the rotations of
     # one pair are measured in one vectorised cast (the order of slices matters only through
@@ -54,7 +58,9 @@ def scan_window(scene: Scene, seed: int = 0, *, alpha_min_deg: int = 0, alpha_ma
     planar_beta, planar_distance = [], []
     n_rot = int(per_rotation)
     for (alpha_cmd, direction), count in zip(pairs.tolist(), counts.tolist(), strict=False):
-        true_deg = alpha_cmd if rig is None else float(rig.true_alpha_deg(alpha_cmd, alpha_cmd, direction))
+        true_deg = (
+            alpha_cmd if rig is None else float(rig.true_alpha_deg(alpha_cmd, alpha_cmd, direction))
+        )
         phases = rng_phase.random(count * rotations)
         angles = ((phases[:, None] + np.arange(n_rot)) * (360.0 / per_rotation)).ravel()
         angles = np.remainder(angles + spec.azimuth_deg, 360.0)
@@ -75,7 +81,12 @@ def scan_window(scene: Scene, seed: int = 0, *, alpha_min_deg: int = 0, alpha_ma
         cols["quality"].append(quality[window].astype(np.uint8))
         planar_beta.append(np.radians(beta_deg[planar]))
         planar_distance.append(distance_m[planar])
-    return Observations(alpha=np.concatenate(cols["alpha"]), direction=np.concatenate(cols["direction"]),
-                        beta=np.concatenate(cols["beta"]), distance=np.concatenate(cols["distance"]),
-                        quality=np.concatenate(cols["quality"]), planar_beta=np.concatenate(planar_beta),
-                        planar_distance=np.concatenate(planar_distance))
+    return Observations(
+        alpha=np.concatenate(cols["alpha"]),
+        direction=np.concatenate(cols["direction"]),
+        beta=np.concatenate(cols["beta"]),
+        distance=np.concatenate(cols["distance"]),
+        quality=np.concatenate(cols["quality"]),
+        planar_beta=np.concatenate(planar_beta),
+        planar_distance=np.concatenate(planar_distance),
+    )
