@@ -16,12 +16,17 @@ SKETCH = REPO / "firmware" / "sim" / "build" / "testsketch.elf"
 
 
 def have_avr_toolchain() -> bool:
-    return all(shutil.which(t) for t in ("avr-gcc", "make", "gcc")) and Path("/usr/include/simavr/sim_avr.h").exists()
+    return (
+        all(shutil.which(t) for t in ("avr-gcc", "make", "gcc"))
+        and Path("/usr/include/simavr/sim_avr.h").exists()
+    )
 
 
 def _make(*args: str) -> None:
     r = subprocess.run(["make", *args], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, f"make {' '.join(args)} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
+    assert r.returncode == 0, (
+        f"make {' '.join(args)} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
+    )
 
 
 def _private_copy(src: Path, tmp_path_factory) -> Path:

@@ -250,7 +250,9 @@ class LinkScript:
                     what = ()
                 elif not isinstance(what, (bytes, list, tuple)):  # one message
                     what = (what,)
-            raw = what if isinstance(what, bytes) else b"".join(self.encoder.encode(m) for m in what)
+            raw = (
+                what if isinstance(what, bytes) else b"".join(self.encoder.encode(m) for m in what)
+            )
             if raw:
                 self.link.write(raw)
 

@@ -15,10 +15,30 @@ HEIGHT = 2.0
 
 def _walls(length: float, width: float) -> list[dict]:
     return [
-        {"name": "wall south", "center": [length / 2, -WALL / 2], "size": [length + 2 * WALL, WALL], "z": [0, HEIGHT]},
-        {"name": "wall north", "center": [length / 2, width + WALL / 2], "size": [length + 2 * WALL, WALL], "z": [0, HEIGHT]},
-        {"name": "wall west", "center": [-WALL / 2, width / 2], "size": [WALL, width], "z": [0, HEIGHT]},
-        {"name": "wall east", "center": [length + WALL / 2, width / 2], "size": [WALL, width], "z": [0, HEIGHT]},
+        {
+            "name": "wall south",
+            "center": [length / 2, -WALL / 2],
+            "size": [length + 2 * WALL, WALL],
+            "z": [0, HEIGHT],
+        },
+        {
+            "name": "wall north",
+            "center": [length / 2, width + WALL / 2],
+            "size": [length + 2 * WALL, WALL],
+            "z": [0, HEIGHT],
+        },
+        {
+            "name": "wall west",
+            "center": [-WALL / 2, width / 2],
+            "size": [WALL, width],
+            "z": [0, HEIGHT],
+        },
+        {
+            "name": "wall east",
+            "center": [length + WALL / 2, width / 2],
+            "size": [WALL, width],
+            "z": [0, HEIGHT],
+        },
     ]
 
 
@@ -30,8 +50,14 @@ def _robot(rng: random.Random, start, *, width=None, height=None) -> dict:
 
 
 def _scene(name, length, width, boxes, robot) -> dict:
-    return {"name": name, "floor": True, "walls": _walls(length, width), "boxes": boxes, "robot": robot,
-            "rig": {"height": round(min(0.15, robot["height"] - 0.05), 3)}}
+    return {
+        "name": name,
+        "floor": True,
+        "walls": _walls(length, width),
+        "boxes": boxes,
+        "robot": robot,
+        "rig": {"height": round(min(0.15, robot["height"] - 0.05), 3)},
+    }
 
 
 def clutter(rng: random.Random) -> tuple[dict, dict]:
@@ -45,9 +71,15 @@ def clutter(rng: random.Random) -> tuple[dict, dict]:
             cx, cy = rng.uniform(1.6, length - 1.4), rng.uniform(0.5, width - 0.5)
             if all(math.hypot(cx - b["center"][0], cy - b["center"][1]) > 1.0 for b in boxes):
                 break
-        boxes.append({"name": f"box {i}", "center": [round(cx, 3), round(cy, 3)],
-                      "size": [round(rng.uniform(0.15, 0.6), 3), round(rng.uniform(0.15, 0.6), 3)],
-                      "z": [0.0, round(rng.uniform(0.2, 1.0), 3)], "yaw_deg": round(rng.uniform(0, 90), 1)})
+        boxes.append(
+            {
+                "name": f"box {i}",
+                "center": [round(cx, 3), round(cy, 3)],
+                "size": [round(rng.uniform(0.15, 0.6), 3), round(rng.uniform(0.15, 0.6), 3)],
+                "z": [0.0, round(rng.uniform(0.2, 1.0), 3)],
+                "yaw_deg": round(rng.uniform(0, 90), 1),
+            }
+        )
     scene = _scene("clutter", length, width, boxes, _robot(rng, start))
     return scene, {"goal": goal}
 
@@ -57,15 +89,31 @@ def gap(rng: random.Random, *, passable: bool) -> tuple[dict, dict]:
     its clearance on both sides."""
     length, width = rng.uniform(4.0, 5.5), rng.uniform(2.5, 3.5)
     robot_width = rng.uniform(0.3, 0.56)
-    g = (robot_width + 2 * 0.10 + rng.uniform(0.25, 0.45)) if passable else robot_width * rng.uniform(0.6, 0.95)
+    g = (
+        (robot_width + 2 * 0.10 + rng.uniform(0.25, 0.45))
+        if passable
+        else robot_width * rng.uniform(0.6, 0.95)
+    )
     x = rng.uniform(2.0, length - 1.6)
     centre = width / 2 + rng.uniform(-0.3, 0.3)
     lo, hi = centre - g / 2, centre + g / 2
-    boxes = [{"name": "wall left of gap", "center": [x, (hi + width) / 2], "size": [0.1, width - hi], "z": [0, HEIGHT]},
-             {"name": "wall right of gap", "center": [x, lo / 2], "size": [0.1, lo], "z": [0, HEIGHT]}]
+    boxes = [
+        {
+            "name": "wall left of gap",
+            "center": [x, (hi + width) / 2],
+            "size": [0.1, width - hi],
+            "z": [0, HEIGHT],
+        },
+        {"name": "wall right of gap", "center": [x, lo / 2], "size": [0.1, lo], "z": [0, HEIGHT]},
+    ]
     start = (0.6, centre + rng.uniform(-0.2, 0.2), 0.0)
     scene = _scene("gap", length, width, boxes, _robot(rng, start, width=robot_width))
-    return scene, {"goal": (length - 0.6, centre), "gap_m": g, "wall_x": x, "robot_width": robot_width}
+    return scene, {
+        "goal": (length - 0.6, centre),
+        "gap_m": g,
+        "wall_x": x,
+        "robot_width": robot_width,
+    }
 
 
 def table(rng: random.Random, *, fits_under: bool) -> tuple[dict, dict]:
@@ -77,15 +125,24 @@ def table(rng: random.Random, *, fits_under: bool) -> tuple[dict, dict]:
     (docs/perception-control.md, "Limits")."""
     length, width = rng.uniform(4.5, 6.0), rng.uniform(1.3, 1.7)
     underside = rng.uniform(0.35, 0.75) if fits_under else rng.uniform(0.3, 0.55)
-    height = (underside - rng.uniform(0.12, 0.2)) if fits_under else underside + rng.uniform(0.05, 0.15)
+    height = (
+        (underside - rng.uniform(0.12, 0.2)) if fits_under else underside + rng.uniform(0.05, 0.15)
+    )
     height = max(height, 0.2)
     x0, x1 = rng.uniform(1.8, 2.4), None
     x1 = x0 + rng.uniform(0.6, 1.0)
     legs = [(x0, 0.05), (x0, width - 0.05), (x1, 0.05), (x1, width - 0.05)]
     boxes = [{"name": "table top", "center": [(x0 + x1) / 2, width / 2], "size": [x1 - x0, width],
               "z": [round(underside, 3), round(underside + 0.04, 3)]}]
-    boxes += [{"name": f"table leg {i}", "center": [round(lx, 3), round(ly, 3)], "size": [0.05, 0.05],
-               "z": [0.0, round(underside, 3)]} for i, (lx, ly) in enumerate(legs)]
+    boxes += [
+        {
+            "name": f"table leg {i}",
+            "center": [round(lx, 3), round(ly, 3)],
+            "size": [0.05, 0.05],
+            "z": [0.0, round(underside, 3)],
+        }
+        for i, (lx, ly) in enumerate(legs)
+    ]
     start = (0.6, width / 2, 0.0)
     robot = _robot(rng, start, width=rng.uniform(0.25, min(0.4, width - 0.5)), height=height)
     scene = _scene("table", length, width, boxes, robot)

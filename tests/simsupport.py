@@ -37,7 +37,9 @@ class RobotProbe:
         return [(t, m) for t, m in self.log if isinstance(m, cls)]
 
 
-def synthetic_samples(t0: float, t1: float, rate_hz: float, rotation_hz: float, distance_m: float = 2.0) -> A1Samples:
+def synthetic_samples(
+    t0: float, t1: float, rate_hz: float, rotation_hz: float, distance_m: float = 2.0
+) -> A1Samples:
     """Evenly spaced A1 samples (no noise) between t0 and t1, rotation 0° at t = 0."""
     k = np.arange(np.ceil(t0 * rate_hz), np.ceil(t1 * rate_hz))
     t = k / rate_hz
@@ -46,5 +48,10 @@ def synthetic_samples(t0: float, t1: float, rate_hz: float, rotation_hz: float, 
     start = np.r_[True, np.diff(np.floor(turns)) > 0] if t.size else np.zeros(0, bool)
     if t.size and t0 > 0:
         start[0] = np.floor(turns[0]) > np.floor((k[0] - 1) / rate_hz * rotation_hz)
-    return A1Samples(t, start, np.full(t.size, 30, np.uint8), np.round(angle * 64).astype(np.uint16) % 23040,
-                     np.full(t.size, int(distance_m * 4000), np.uint16))
+    return A1Samples(
+        t,
+        start,
+        np.full(t.size, 30, np.uint8),
+        np.round(angle * 64).astype(np.uint16) % 23040,
+        np.full(t.size, int(distance_m * 4000), np.uint16),
+    )

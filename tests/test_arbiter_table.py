@@ -38,7 +38,9 @@ def test_the_table_covers_every_mode_and_trigger():
     assert set(EXPECTED) == set(Trigger)
     for trigger, outcomes in EXPECTED.items():
         for mode, want in zip(FROM, outcomes, strict=False):
-            got = "refused" if (mode, trigger) in REFUSED else TRANSITIONS.get((mode, trigger), mode)
+            got = (
+                "refused" if (mode, trigger) in REFUSED else TRANSITIONS.get((mode, trigger), mode)
+            )
             assert got == want, f"{mode.value} + {trigger.value}"
 
 
@@ -65,8 +67,13 @@ def enter(arbiter: Arbiter, mode: Mode, t: float) -> None:
 
 def fire(arbiter: Arbiter, mode: Mode, trigger: Trigger, t: float) -> bool:
     """Raise `trigger` the public way; False where the request was refused."""
-    requests = {T.TAKE_MANUAL: arbiter.take_manual, T.ENGAGE_AUTO: arbiter.engage_auto, T.STOP: arbiter.stop,
-                T.RESET_ESTOP: arbiter.reset_estop, T.LINK_LOST: arbiter.link_lost}
+    requests = {
+        T.TAKE_MANUAL: arbiter.take_manual,
+        T.ENGAGE_AUTO: arbiter.engage_auto,
+        T.STOP: arbiter.stop,
+        T.RESET_ESTOP: arbiter.reset_estop,
+        T.LINK_LOST: arbiter.link_lost,
+    }
     if trigger in requests:
         return requests[trigger](t) is not False or trigger is T.RESET_ESTOP
     if trigger is T.ESTOP:

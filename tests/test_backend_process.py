@@ -19,7 +19,8 @@ from backend.protocol import ScanConfig
 
 
 def wait_for(predicate, timeout=15.0, what="condition"):
-    return linksupport.wait_for(predicate, timeout, what)  # a child process starts and streams in seconds
+    # a child process starts and streams in seconds
+    return linksupport.wait_for(predicate, timeout, what)
 
 
 @pytest.fixture
@@ -35,11 +36,16 @@ def test_session_streams_points_events_and_obeys_commands(backend):
     session.events.subscribe(events.append)  # before start, as the terminal does: nothing missed
     session.start()
     assert backend.sessions == [session] and session.name == "sim://demo"
-    snap = wait_for(lambda: (s := session.snapshot()).points is not None and len(s.points) > 200 and s,
-                    what="points from the child")
+    snap = wait_for(
+        lambda: (s := session.snapshot()).points is not None and len(s.points) > 200 and s,
+        what="points from the child",
+    )
     assert snap.link_state is LinkState.CONNECTED and snap.perception is not None
     assert session.link.running and session.link_state is LinkState.CONNECTED
-    wait_for(lambda: any(e.kind == "link" and e.text.startswith("connected") for e in events), what="connected event")
+    wait_for(
+        lambda: any(e.kind == "link" and e.text.startswith("connected") for e in events),
+        what="connected event",
+    )
     assert session.perception.params.robot_length_m > 0 and session.mount.translation is not None
 
     session.arbiter.take_manual(session.link.clock())
@@ -47,7 +53,9 @@ def test_session_streams_points_events_and_obeys_commands(backend):
     config = ScanConfig(**{**{f: getattr(ScanConfig.DEFAULT, f) for f in ScanConfig.FIELD_NAMES},
                            "alpha_max_cdeg": 1000})
     config_id = session.set_config(config)
-    wait_for(lambda: session.snapshot(points=False).config.applied_id == config_id, what="config applied")
+    wait_for(
+        lambda: session.snapshot(points=False).config.applied_id == config_id, what="config applied"
+    )
     assert session.snapshot(points=False).config.applied.alpha_max_cdeg == 1000
 
 
@@ -68,7 +76,10 @@ def test_a_dead_backend_is_reported_commands_are_refused_and_connect_starts_a_ne
     session.events.subscribe(events.append)
     os.kill(backend.pid, signal.SIGKILL)
 
-    wait_for(lambda: any("exited (code -9)" in e.text for e in events), what="the exit reported as an event")
+    wait_for(
+        lambda: any("exited (code -9)" in e.text for e in events),
+        what="the exit reported as an event",
+    )
     assert session.link_state is LinkState.CLOSED and not session.link.running
     last = session.snapshot()  # the last picture, marked closed with the reason
     assert last.link_state is LinkState.CLOSED and "exited (code -9)" in last.link_detail
@@ -94,8 +105,13 @@ def test_the_backend_ends_when_its_terminal_dies(tmp_path):
         time.sleep(0.5)
         os._exit(0)   # no close(): the terminal crashed
     """)
-    parent = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
-                            cwd=os.path.dirname(os.path.dirname(__file__)))
+    parent = subprocess.run(
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=os.path.dirname(os.path.dirname(__file__)),
+    )
     child = int(parent.stdout.split()[0])
 
     def gone():
@@ -163,8 +179,12 @@ def test_robots_reconnecting_at_once_after_a_crash_share_one_new_backend(backend
     os.kill(backend.pid, signal.SIGKILL)
     wait_for(lambda: not backend.alive, what="the child to be seen dead")
     sessions = []
-    workers = [threading.Thread(target=lambda n=n: sessions.append(backend.connect("sim://demo", name=f"r{n}", speed=8)))
-               for n in range(2)]
+    workers = [
+        threading.Thread(
+            target=lambda n=n: sessions.append(backend.connect("sim://demo", name=f"r{n}", speed=8))
+        )
+        for n in range(2)
+    ]
     for w in workers:
         w.start()
     for w in workers:

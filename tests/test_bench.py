@@ -19,7 +19,9 @@ def quick_run(tmp_path_factory):
     """One `python -m bench --quick --only …` run shared by the tests below."""
     out = tmp_path_factory.mktemp("bench")
     json_path, md_path = out / "bench.json", out / "perf.md"
-    md_path.write_text(f"# Perf\n\nprose stays\n\n{report.BEGIN_MARK}\nold\n{report.END_MARK}\n\ntail stays\n")
+    md_path.write_text(
+        f"# Perf\n\nprose stays\n\n{report.BEGIN_MARK}\nold\n{report.END_MARK}\n\ntail stays\n"
+    )
     proc = subprocess.run(
         [sys.executable, "-m", "bench", "--quick", "--only", QUICK_SET, "--json", str(json_path),
          "--markdown", str(md_path)],
@@ -57,12 +59,20 @@ def test_documented_fields_are_present(quick_run):
     _, doc, _ = quick_run
     b = doc["benchmarks"]
     rec = b["reconstruct"]["metrics"]
-    assert {"reconstruct_points_per_s", "baseline_paper_points_per_s", "speedup_vs_paper"} <= set(rec)
+    assert {"reconstruct_points_per_s", "baseline_paper_points_per_s", "speedup_vs_paper"} <= set(
+        rec
+    )
     assert rec["speedup_vs_paper"]["n"] >= 3          # a ratio per repeat, not one number
     dec = b["decode"]["metrics"]
-    assert {"clean_MB_per_s", "clean_samples_per_s", "corrupt_MB_per_s", "recovered_intact_frames"} <= set(dec)
+    assert {
+        "clean_MB_per_s",
+        "clean_samples_per_s",
+        "corrupt_MB_per_s",
+        "recovered_intact_frames",
+    } <= set(dec)
     wire = b["wire"]["metrics"]
-    assert wire["bytes_per_sample_40deg"]["median"] == pytest.approx(108 / 30)  # docs/protocol.md §5
+    # docs/protocol.md §5
+    assert wire["bytes_per_sample_40deg"]["median"] == pytest.approx(108 / 30)
     assert wire["paper_samples_per_s_at_115200"]["median"] == 1440
     cov = b["coverage"]["metrics"]
     assert cov["interlaced_s"]["median"] < cov["linear_s"]["median"]
@@ -141,10 +151,21 @@ def test_a_saved_run_renders_the_same_markdown(quick_run, tmp_path):
     assert report.main([str(saved), "--markdown", str(target)]) == 1
 
 
-@pytest.mark.parametrize("value, text", [
-    (0.734, "0.734"), (4096, "4096"), (10_000, "10 k"), (65_500, "65.5 k"), (655_000, "655 k"),
-    (999_600, "1 M"), (1_200_000, "1.2 M"), (52_100_000, "52.1 M"), (3.4e9, "3.4 G"), (-65_500, "-65.5 k"),
-])
+@pytest.mark.parametrize(
+    "value, text",
+    [
+        (0.734, "0.734"),
+        (4096, "4096"),
+        (10_000, "10 k"),
+        (65_500, "65.5 k"),
+        (655_000, "655 k"),
+        (999_600, "1 M"),
+        (1_200_000, "1.2 M"),
+        (52_100_000, "52.1 M"),
+        (3.4e9, "3.4 G"),
+        (-65_500, "-65.5 k"),
+    ],
+)
 def test_fmt_scales_k_m_g_by_powers_of_a_thousand(value, text):
     from bench.measure import fmt
 
@@ -157,7 +178,9 @@ def test_readme_figures_are_the_benchs_claims_with_their_machine():
 
     from bench import claims
 
-    readme = " ".join(Path(__file__).resolve().parent.parent.joinpath("README.md").read_text().split())
+    readme = " ".join(
+        Path(__file__).resolve().parent.parent.joinpath("README.md").read_text().split()
+    )
     machines = {claims.EPYC: "AMD EPYC", claims.XEON: "Intel Xeon"}
     for c in claims.CLAIMS:
         text = " ".join(c.readme_text.split())
@@ -180,7 +203,12 @@ def test_claims_are_printed_next_to_this_runs_figures():
     r.metric("verdict_p99_ms", [0.9, 1.0, 1.1], "ms")
     lines = claims.compare([r])
     line = next(x for x in lines if "verdict_p99_ms" in x)
-    assert "README 1.06 ms" in line and "this run 1 ms" in line and "holds here" in line and "EPYC" in line
+    assert (
+        "README 1.06 ms" in line
+        and "this run 1 ms" in line
+        and "holds here" in line
+        and "EPYC" in line
+    )
     r.metrics["verdict_p99_ms"] = Stat.of([3.0], "ms")
     assert "does NOT hold here" in next(x for x in claims.compare([r]) if "verdict_p99_ms" in x)
     assert claims.compare([]) == []

@@ -12,13 +12,25 @@ from backend.profile import RobotProfile
 
 def test_calibrate_two_stations_writes_a_rig_the_profile_reads(tmp_path, capsys):
     out = tmp_path / "rig.toml"
-    rc = main(["calibrate", "--link", "sim://wall-near", "--link", "sim://wall-far", "--duration", "6",
-               "--out", str(out)])
+    rc = main(
+        [
+            "calibrate",
+            "--link",
+            "sim://wall-near",
+            "--link",
+            "sim://wall-far",
+            "--duration",
+            "6",
+            "--out",
+            str(out),
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 0, err
     assert "station 2:" in err and "→" in err
     mount = RobotProfile.load(out).mount  # the [rig] table as written
-    assert math.degrees(mount.tilt_bias) == pytest.approx(1.2, abs=0.15)   # the 'typical' preset's values
+    # the 'typical' preset's values
+    assert math.degrees(mount.tilt_bias) == pytest.approx(1.2, abs=0.15)
     assert mount.servo_scale == pytest.approx(1.03, abs=0.008)
     assert math.degrees(mount.servo_hysteresis) == pytest.approx(0.5, abs=0.08)
     assert math.degrees(mount.mirror_roll) == pytest.approx(-0.5, abs=0.25)
@@ -33,11 +45,20 @@ def test_one_station_is_refused_with_the_reason_and_writes_nothing(tmp_path, cap
     assert not out.exists()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--link", "sim://wall-near", "--out", "/nonexistent/dir/rig.json"], "--out /nonexistent/dir/rig.json: no such directory"),
-    (["--link", "sim://wall-near", "--out", "x.json", "--fix", "wobble"], "invalid choice: 'wobble'"),
-    (["--out", "x.json"], "the following arguments are required: --link"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (
+            ["--link", "sim://wall-near", "--out", "/nonexistent/dir/rig.json"],
+            "--out /nonexistent/dir/rig.json: no such directory",
+        ),
+        (
+            ["--link", "sim://wall-near", "--out", "x.json", "--fix", "wobble"],
+            "invalid choice: 'wobble'",
+        ),
+        (["--out", "x.json"], "the following arguments are required: --link"),
+    ],
+)
 def test_bad_arguments_are_one_line_and_exit_2(argv, message, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["calibrate", *argv])
@@ -61,8 +82,24 @@ def test_json_output_carries_the_rig_and_the_fit(tmp_path):
     write_result(str(path), cal)
     doc = json.loads(path.read_text())
     mount = RobotProfile.from_dict({"rig": doc["rig"]}).mount
-    for name in ("tilt_bias", "servo_scale", "servo_hysteresis", "mirror_offset", "mirror_yaw", "mirror_roll"):
+    for name in (
+        "tilt_bias",
+        "servo_scale",
+        "servo_hysteresis",
+        "mirror_offset",
+        "mirror_yaw",
+        "mirror_roll",
+    ):
         assert getattr(mount, name) == pytest.approx(getattr(cal.mount, name), rel=1e-12)
-    assert set(doc["calibration"]["estimates"]) == {"tilt_bias_deg", "servo_scale", "servo_hysteresis_deg",
-                                                    "mirror_offset", "mirror_yaw_deg", "mirror_roll_deg"}
-    assert doc["calibration"]["residual_mm"]["rms_after"] < doc["calibration"]["residual_mm"]["rms_before"]
+    assert set(doc["calibration"]["estimates"]) == {
+        "tilt_bias_deg",
+        "servo_scale",
+        "servo_hysteresis_deg",
+        "mirror_offset",
+        "mirror_yaw_deg",
+        "mirror_roll_deg",
+    }
+    assert (
+        doc["calibration"]["residual_mm"]["rms_after"]
+        < doc["calibration"]["residual_mm"]["rms_before"]
+    )

@@ -23,28 +23,53 @@ from backend.sim.window_scan import scan_window
 
 # What each estimate must come within (Mount units). |OH| is the weakest: at the window's
 # tilts it moves a point by only (1 − cos 2α)·δ|OH| (docs/geometry.md §8).
-TOLERANCE = {"tilt_bias": math.radians(0.1), "servo_scale": 0.006, "servo_hysteresis": math.radians(0.05),
-             "mirror_offset": 0.008, "mirror_yaw": math.radians(0.3), "mirror_roll": math.radians(0.15)}
+TOLERANCE = {
+    "tilt_bias": math.radians(0.1),
+    "servo_scale": 0.006,
+    "servo_hysteresis": math.radians(0.05),
+    "mirror_offset": 0.008,
+    "mirror_yaw": math.radians(0.3),
+    "mirror_roll": math.radians(0.15),
+}
 
 
 def random_rig(rng: np.random.Generator) -> RigErrors:
     """A rig nobody designed: each error drawn around the 'typical' size, either sign."""
-    return RigErrors(tilt_offset_deg=rng.uniform(-2, 2), servo_scale=rng.uniform(0.96, 1.04),
-                     servo_deadband_deg=rng.uniform(0.4, 1.4), servo_jitter_deg=0.02,
-                     mirror_offset_error_m=rng.uniform(-0.003, 0.003), mirror_yaw_deg=rng.uniform(-1, 1),
-                     mirror_roll_deg=rng.uniform(-1, 1), mirror_bow_m=rng.uniform(-5e-5, 5e-5))
+    return RigErrors(
+        tilt_offset_deg=rng.uniform(-2, 2),
+        servo_scale=rng.uniform(0.96, 1.04),
+        servo_deadband_deg=rng.uniform(0.4, 1.4),
+        servo_jitter_deg=0.02,
+        mirror_offset_error_m=rng.uniform(-0.003, 0.003),
+        mirror_yaw_deg=rng.uniform(-1, 1),
+        mirror_roll_deg=rng.uniform(-1, 1),
+        mirror_bow_m=rng.uniform(-5e-5, 5e-5),
+    )
 
 
 def truth(errors: RigErrors, nominal: Mount = Mount()) -> dict:
-    return {"tilt_bias": math.radians(errors.tilt_offset_deg), "servo_scale": errors.servo_scale,
-            "servo_hysteresis": math.radians(errors.servo_deadband_deg / 2),
-            "mirror_offset": nominal.mirror_offset + errors.mirror_offset_error_m,
-            "mirror_yaw": math.radians(errors.mirror_yaw_deg), "mirror_roll": math.radians(errors.mirror_roll_deg)}
+    return {
+        "tilt_bias": math.radians(errors.tilt_offset_deg),
+        "servo_scale": errors.servo_scale,
+        "servo_hysteresis": math.radians(errors.servo_deadband_deg / 2),
+        "mirror_offset": nominal.mirror_offset + errors.mirror_offset_error_m,
+        "mirror_yaw": math.radians(errors.mirror_yaw_deg),
+        "mirror_roll": math.radians(errors.mirror_roll_deg),
+    }
 
 
 def stations(errors, seed, distances, **kw):
-    return [scan_window(target_scene(d, rig_errors=errors)[0], seed=seed * 10 + k, rig_seed=seed, sweeps=2,
-                        alpha_max_deg=30, **kw) for k, d in enumerate(distances)]
+    return [
+        scan_window(
+            target_scene(d, rig_errors=errors)[0],
+            seed=seed * 10 + k,
+            rig_seed=seed,
+            sweeps=2,
+            alpha_max_deg=30,
+            **kw,
+        )
+        for k, d in enumerate(distances)
+    ]
 
 
 def _as_dict(errors: RigErrors) -> dict:
@@ -59,7 +84,11 @@ def test_calibration_recovers_injected_parameters(seed):
     cal = calibrate(stations(_as_dict(errors), seed, (near, far)))
     expected = truth(errors)
     for name, value in expected.items():
-        assert abs(cal.estimates[name] - value) <= TOLERANCE[name], (name, cal.estimates[name], value)
+        assert abs(cal.estimates[name] - value) <= TOLERANCE[name], (
+            name,
+            cal.estimates[name],
+            value,
+        )
     assert cal.rms_after_mm < cal.rms_before_mm / 2
     for name in cal.std:  # the stated uncertainty is no wider than what the tolerance allows
         assert cal.std[name] < TOLERANCE[name]
@@ -93,7 +122,9 @@ def test_one_station_cannot_tell_the_mirror_offset_from_the_servo_gain():
     # |OH| held at the drawing's value (and the yaw, weak from 2 m alone): the rest is found
     cal = calibrate(data, fixed=("mirror_offset", "mirror_yaw"))
     assert cal.mount.mirror_offset == Mount().mirror_offset and "mirror_offset" not in cal.estimates
-    assert abs(cal.estimates["servo_hysteresis"] - math.radians(0.5)) < TOLERANCE["servo_hysteresis"]
+    assert (
+        abs(cal.estimates["servo_hysteresis"] - math.radians(0.5)) < TOLERANCE["servo_hysteresis"]
+    )
 
 
 def test_moves_in_one_direction_only_leave_the_dead_band_undetermined():
@@ -103,11 +134,22 @@ def test_moves_in_one_direction_only_leave_the_dead_band_undetermined():
         calibrate(one_way)
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda o: o.select(np.arange(len(o)) % 20 == 0), r"only \d+ mirrored samples \(need 300\)"),
-    (lambda o: replace(o, planar_beta=o.planar_beta[:5], planar_distance=o.planar_distance[:5]), "planar samples"),
-    (lambda o: o.select(np.round(np.degrees(o.alpha)) < 3), "fewer than 5 mirror positions"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (
+            lambda o: o.select(np.arange(len(o)) % 20 == 0),
+            r"only \d+ mirrored samples \(need 300\)",
+        ),
+        (
+            lambda o: replace(
+                o, planar_beta=o.planar_beta[:5], planar_distance=o.planar_distance[:5]
+            ),
+            "planar samples",
+        ),
+        (lambda o: o.select(np.round(np.degrees(o.alpha)) < 3), "fewer than 5 mirror positions"),
+    ],
+)
 def test_data_that_cannot_calibrate_are_refused_with_the_reason(change, message):
     data = stations("typical", 6, (0.8,))
     with pytest.raises(CalibrationRefused, match=message):
@@ -117,15 +159,27 @@ def test_data_that_cannot_calibrate_are_refused_with_the_reason(change, message)
 def test_the_fit_uses_the_same_model_as_the_calibrated_mount():
     rng = np.random.default_rng(0)
     n = 300
-    obs = Observations(alpha=np.repeat(np.radians([4.0, 17.0]), n // 2), direction=np.repeat([1, -1], n // 2).astype(np.int8),
-                       beta=rng.uniform(-0.35, 0.35, n), distance=rng.uniform(0.8, 4, n))
-    mount = Mount(tilt_bias=0.02, servo_scale=1.03, servo_hysteresis=0.008, mirror_offset=0.053, mirror_yaw=0.01,
-                  mirror_roll=-0.012)
+    obs = Observations(
+        alpha=np.repeat(np.radians([4.0, 17.0]), n // 2),
+        direction=np.repeat([1, -1], n // 2).astype(np.int8),
+        beta=rng.uniform(-0.35, 0.35, n),
+        distance=rng.uniform(0.8, 4, n),
+    )
+    mount = Mount(
+        tilt_bias=0.02,
+        servo_scale=1.03,
+        servo_hysteresis=0.008,
+        mirror_offset=0.053,
+        mirror_yaw=0.01,
+        mirror_roll=-0.012,
+    )
     values = {k: getattr(mount, k) for k in truth(RigErrors())}
     ours = lidar_points(values, obs)
     for alpha, direction in ((math.radians(4.0), 1), (math.radians(17.0), -1)):
         sel = (obs.alpha == alpha) & (obs.direction == direction)
-        robot = mount.points_from_samples(alpha, obs.beta[sel], obs.distance[sel], direction=direction)
+        robot = mount.points_from_samples(
+            alpha, obs.beta[sel], obs.distance[sel], direction=direction
+        )
         np.testing.assert_allclose(robot, mount.to_robot(ours[sel]), atol=2e-5)
     wall = (1.7, 0.03)
     w = np.array([-math.cos(wall[1]), math.sin(wall[1]), 0.0])
@@ -140,8 +194,11 @@ def test_accuracy_is_the_papers_definition_on_a_known_bias():
     from backend.sim.accuracy import target_scene as targets
 
     scene, tgts = targets(2.0, rig_errors=None)
-    obs = scan_window(replace(scene, lidar=replace(scene.lidar, range_noise=0.0, angle_jitter_deg=0.0)), seed=1,
-                      sweeps=1)
+    obs = scan_window(
+        replace(scene, lidar=replace(scene.lidar, range_noise=0.0, angle_jitter_deg=0.0)),
+        seed=1,
+        sweeps=1,
+    )
     short = replace(Mount(), mirror_offset=0.04)
     rel = {}
     for mount in (Mount(), short):
@@ -150,7 +207,9 @@ def test_accuracy_is_the_papers_definition_on_a_known_bias():
         assert (index == 0).mean() > 0.99
         for alpha_deg in (5, 12, 20):
             sel = (np.rint(np.degrees(obs.alpha)) == alpha_deg) & (index == 0)
-            rel[mount.mirror_offset, alpha_deg] = np.mean((points[sel, 0] - true_d[sel]) / true_d[sel])
+            rel[mount.mirror_offset, alpha_deg] = np.mean(
+                (points[sel, 0] - true_d[sel]) / true_d[sel]
+            )
     for alpha_deg in (5, 12, 20):
         expected = -(1 - math.cos(math.radians(2 * alpha_deg))) * 0.010 / 2.0
         assert rel[0.04, alpha_deg] - rel[0.05, alpha_deg] == pytest.approx(expected, rel=0.02)

@@ -30,7 +30,9 @@ def _frames(rng: random.Random, enc: p.Encoder, n: int) -> bytes:
     out = []
     for _ in range(n):
         if rng.random() < 0.3:
-            out.append(enc.encode(p.Odometry(rng.randrange(1 << 32), rng.randrange(-999, 999), 0, 0)))
+            out.append(
+                enc.encode(p.Odometry(rng.randrange(1 << 32), rng.randrange(-999, 999), 0, 0))
+            )
         else:  # random sample bytes: a chunk's data is full of 'R' and 'T' look-alikes
             samples = rng.randbytes(3 * rng.randrange(1, 60))
             out.append(enc.encode(p.ScanSlice(0, 0, 0, 0, 0, 0, samples)))
@@ -63,10 +65,13 @@ def _spans(chunks, start):
 
 
 damage_ops = st.tuples(
-    st.lists(st.tuples(st.floats(0, 1, exclude_max=True), st.integers(0, 7)), max_size=5),   # bit flips
+    # bit flips
+    st.lists(st.tuples(st.floats(0, 1, exclude_max=True), st.integers(0, 7)), max_size=5),
     st.sampled_from(["none", "truncate", "insert", "delete"]),
-    st.floats(0, 1, exclude_max=True), st.floats(0, 1, exclude_max=True),                    # where, how much
-    st.binary(min_size=1, max_size=400),                                                     # the garbage
+    st.floats(0, 1, exclude_max=True),
+    st.floats(0, 1, exclude_max=True),  # where, how much
+    # the garbage
+    st.binary(min_size=1, max_size=400),
 )
 
 
@@ -97,7 +102,9 @@ def _damage(raw: bytes, start: int, spans, ops):
 
 @settings(max_examples=150, deadline=None)
 @given(st.integers(0, 10_000), damage_ops)
-def test_damage_anywhere_after_the_header_skips_only_the_chunks_it_touched(tmp_path_factory, seed, ops):
+def test_damage_anywhere_after_the_header_skips_only_the_chunks_it_touched(
+    tmp_path_factory, seed, ops
+):
     path = tmp_path_factory.mktemp("cap") / "c.bin"
     chunks, raw, start = _write_capture(path, seed, n_chunks=30)
     damaged, touched = _damage(raw, start, _spans(chunks, start), ops)
@@ -129,10 +136,13 @@ def test_a_replay_recovers_every_frame_of_the_undamaged_chunks(tmp_path, seed):
     link.start(sink)
     assert link.wait(10)
     link.close()
-    intact = b"".join(d for i, (direction, _, d) in enumerate(chunks) if direction == RX and i not in touched)
+    intact = b"".join(
+        d for i, (direction, _, d) in enumerate(chunks) if direction == RX and i not in touched
+    )
     assert p.decode(bytes(sink.data)) == p.decode(intact)
     assert len(p.decode(intact)) > 50 and touched
-    assert link.skipped_bytes >= sum(OVERHEAD + len(chunks[i][2]) for i in touched) - 400  # a deletion shrinks them
+    # a deletion shrinks them
+    assert link.skipped_bytes >= sum(OVERHEAD + len(chunks[i][2]) for i in touched) - 400
 
 
 # -- the command line: a damaged replay says so and exits 3 -------------------------------------
@@ -152,8 +162,19 @@ def sim_capture(tmp_path_factory):
 
 def _replay(tmp_path, capture, capsys):
     report = tmp_path / "r.json"
-    code = main(["--headless", "--link", f"replay://{capture}", "--speed", "max", "--duration", "100",
-                 "--report", str(report)])
+    code = main(
+        [
+            "--headless",
+            "--link",
+            f"replay://{capture}",
+            "--speed",
+            "max",
+            "--duration",
+            "100",
+            "--report",
+            str(report),
+        ]
+    )
     err = capsys.readouterr().err
     return code, (json.loads(report.read_text()) if report.exists() else None), err
 
@@ -163,7 +184,9 @@ def test_an_intact_replay_exits_0_with_nothing_skipped(tmp_path, sim_capture, ca
     assert code == 0 and report["capture_skipped_bytes"] == 0 and "damaged" not in err
 
 
-def test_a_damaged_replay_finishes_reports_the_skipped_bytes_and_exits_3(tmp_path, sim_capture, capsys):
+def test_a_damaged_replay_finishes_reports_the_skipped_bytes_and_exits_3(
+    tmp_path, sim_capture, capsys
+):
     code, clean, _ = _replay(tmp_path, sim_capture, capsys)
     raw = bytearray(sim_capture.read_bytes())
     damaged = tmp_path / "damaged.bin"
@@ -194,22 +217,30 @@ def _capture_with_meta(path, meta):
     return path
 
 
-@pytest.mark.parametrize("mount, message", [
-    ({"mirror_offset": 1e300}, r"mount\.mirror_offset: 1e\+300 out of range \(expected > 0\.0 and <= 1\.0\)"),
-    ({"mirror_offset": 0}, r"mount\.mirror_offset: 0 out of range"),
-    ({"height": float("nan")}, r"mount\.height: expected a number"),
-    ({"x": 1e9}, r"mount\.x: 1000000000\.0 out of range \(expected within -5\.0…5\.0\)"),
-    ({"yaw": 100.0}, r"mount\.yaw: 100\.0 out of range"),
-    ({"mirror_half_width_deg": 85}, r"mount\.mirror_half_width_deg: 85 out of range"),
-    ({"upside_down": "no"}, r"mount\.upside_down: expected true or false"),
-    ({"mirror_offset": "0.05"}, r"mount\.mirror_offset: expected a number"),
-    ({"tilt": 3}, r"mount\.tilt: unknown field"),
-    ("upright", r"mount: expected an object"),
-    (None, r"mount: expected an object"),
-])
+@pytest.mark.parametrize(
+    "mount, message",
+    [
+        (
+            {"mirror_offset": 1e300},
+            r"mount\.mirror_offset: 1e\+300 out of range \(expected > 0\.0 and <= 1\.0\)",
+        ),
+        ({"mirror_offset": 0}, r"mount\.mirror_offset: 0 out of range"),
+        ({"height": float("nan")}, r"mount\.height: expected a number"),
+        ({"x": 1e9}, r"mount\.x: 1000000000\.0 out of range \(expected within -5\.0…5\.0\)"),
+        ({"yaw": 100.0}, r"mount\.yaw: 100\.0 out of range"),
+        ({"mirror_half_width_deg": 85}, r"mount\.mirror_half_width_deg: 85 out of range"),
+        ({"upside_down": "no"}, r"mount\.upside_down: expected true or false"),
+        ({"mirror_offset": "0.05"}, r"mount\.mirror_offset: expected a number"),
+        ({"tilt": 3}, r"mount\.tilt: unknown field"),
+        ("upright", r"mount: expected an object"),
+        (None, r"mount: expected an object"),
+    ],
+)
 def test_a_bad_rig_in_the_header_is_one_line_never_the_default(tmp_path, mount, message):
     path = _capture_with_meta(tmp_path / "c.bin", {"uri": "sim://demo", "mount": mount})
-    with pytest.raises(LinkError, match=rf"^unusable rig in capture: {path} header: {message}") as err:
+    with pytest.raises(
+        LinkError, match=rf"^unusable rig in capture: {path} header: {message}"
+    ) as err:
         open_link(f"replay://{path}")
     assert "\n" not in str(err.value)
 
@@ -222,22 +253,44 @@ def test_the_command_line_refuses_a_bad_rig_with_exit_2(tmp_path, capsys):
 
 
 def test_a_sessions_rig_comes_back_and_no_rig_means_the_users(tmp_path):
-    mount = Mount(mirror_offset=0.07, mirror_half_width_deg=30, height=0.3, upside_down=True, yaw=-0.5, x=0.1, y=-0.2)
+    mount = Mount(
+        mirror_offset=0.07,
+        mirror_half_width_deg=30,
+        height=0.3,
+        upside_down=True,
+        yaw=-0.5,
+        x=0.1,
+        y=-0.2,
+    )
     session = RobotSession(open_link("sim://demo", speed="max"), mount=mount)
     session.start_capture(tmp_path / "s.bin")
     session.stop_capture()
     assert open_link(f"replay://{tmp_path / 's.bin'}").mount == mount
-    assert open_link(f"replay://{_capture_with_meta(tmp_path / 'n.bin', {'uri': 'x'})}").mount is None
+    assert (
+        open_link(f"replay://{_capture_with_meta(tmp_path / 'n.bin', {'uri': 'x'})}").mount is None
+    )
 
 
 @settings(max_examples=100, deadline=None)
 @given(st.floats(1e-3, 1.0), st.floats(0, 80), st.floats(1e-3, 5.0), st.booleans(),
        st.floats(-2 * math.pi, 2 * math.pi), st.floats(-5, 5), st.floats(-5, 5))
-def test_every_rig_the_check_accepts_gives_finite_points(offset, half_width, height, upside_down, yaw, x, y):
+def test_every_rig_the_check_accepts_gives_finite_points(
+    offset, half_width, height, upside_down, yaw, x, y
+):
     from backend.sim.scene import mount_from_fields
 
-    mount = mount_from_fields({"mirror_offset": offset, "mirror_half_width_deg": half_width, "height": height,
-                               "upside_down": upside_down, "yaw": yaw, "x": x, "y": y}, "t")
+    mount = mount_from_fields(
+        {
+            "mirror_offset": offset,
+            "mirror_half_width_deg": half_width,
+            "height": height,
+            "upside_down": upside_down,
+            "yaw": yaw,
+            "x": x,
+            "y": y,
+        },
+        "t",
+    )
     beta = np.linspace(-math.radians(half_width), math.radians(half_width), 50, dtype=np.float32)
     distance = np.linspace(0.15, 12.0, 50, dtype=np.float32)  # the A1's range
     for alpha in (-0.5, 0.0, 0.5):

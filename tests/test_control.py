@@ -37,7 +37,9 @@ def run(arbiter, t0, seconds, perception=None):
 
 def free_space(t, pose=(0.0, 0.0, 0.0)):
     """A fresh update that sees only a wall far behind the robot."""
-    far_behind = np.array([[pose[0] - 3.0, pose[1] + y, 0.15] for y in (-0.5, 0.0, 0.5)], np.float32)
+    far_behind = np.array(
+        [[pose[0] - 3.0, pose[1] + y, 0.15] for y in (-0.5, 0.0, 0.5)], np.float32
+    )
     return Perception().update(far_behind, pose, now=t)
 
 
@@ -142,7 +144,8 @@ def test_estop_wins_and_stays_latched(arbiter, rec):
     assert not arbiter.stop(t + 0.1)
     _, cmds = run(arbiter, t + 0.1, 5.0, free_space(t))
     assert all(c.is_stop and c.mode is Mode.ESTOP for c in cmds)
-    assert len(rec.texts("control")) == 3  # each refused request is reported (a setpoint is no request)
+    # each refused request is reported (a setpoint is no request)
+    assert len(rec.texts("control")) == 3
     assert arbiter.reset_estop(t + 6.0)
     assert arbiter.mode is Mode.IDLE  # released into IDLE, not back into motion
     assert arbiter.command(t + 6.05).is_stop
@@ -260,9 +263,18 @@ def closed_loop(world: np.ndarray, goal_x: float, seconds: float, params=Percept
     relevant = world[(world[:, 2] >= params.floor_z_m) & (world[:, 2] <= params.robot_height_m)]
     for step in range(int(seconds / PERIOD)):
         t = step * PERIOD
-        cmd = arbiter.command(t, perception.update(world, (x, y, heading), t,
-                                                   motion=(arbiter.last_command.speed_mm_s / 1000,
-                                                           arbiter.last_command.turn_mrad_s / 1000)))
+        cmd = arbiter.command(
+            t,
+            perception.update(
+                world,
+                (x, y, heading),
+                t,
+                motion=(
+                    arbiter.last_command.speed_mm_s / 1000,
+                    arbiter.last_command.turn_mrad_s / 1000,
+                ),
+            ),
+        )
         v, w = cmd.speed_mm_s / 1000, cmd.turn_mrad_s / 1000
         heading += w * PERIOD
         x += v * math.cos(heading) * PERIOD
@@ -279,11 +291,15 @@ def closed_loop(world: np.ndarray, goal_x: float, seconds: float, params=Percept
 
 def test_closed_loop_passes_under_nothing_and_around_the_table():
     rng = np.random.default_rng(5)
-    top = (np.array([1.5, -0.45, 0.40]) + rng.random((3000, 3)) * [0.6, 0.9, 0.05]).astype(np.float32)
+    top = (np.array([1.5, -0.45, 0.40]) + rng.random((3000, 3)) * [0.6, 0.9, 0.05]).astype(
+        np.float32
+    )
     legs = np.vstack([(np.array([lx, ly, 0.0]) + rng.random((200, 3)) * [0.04, 0.04, 0.40])
                       for lx in (1.5, 2.06) for ly in (-0.45, 0.41)]).astype(np.float32)
     walls = np.vstack((wall(4.0, -2.0, 2.0).copy(), ))
-    side = np.vstack([w[:, [1, 0, 2]] * [1, 1, 1] for w in (wall(2.0, -0.5, 4.0), wall(-2.0, -0.5, 4.0))])
+    side = np.vstack(
+        [w[:, [1, 0, 2]] * [1, 1, 1] for w in (wall(2.0, -0.5, 4.0), wall(-2.0, -0.5, 4.0))]
+    )
     world = np.vstack((top, legs, walls, side)).astype(np.float32)
     poses, closest, arbiter = closed_loop(world, goal_x=3.3, seconds=40.0)
     assert arbiter.mode is Mode.IDLE  # reached the goal behind the table
@@ -328,7 +344,12 @@ def test_a_setpoint_that_is_not_a_number_is_ignored(arbiter, rec):
 def test_too_close_to_turn_it_backs_out_straight():
     # Walls hugging the front and both sides of the body; nothing behind.
     # Sides 0.26 m off the axis: inside the 0.33 m turning disc, outside the 0.225 m corridor.
-    sides = np.vstack([np.c_[np.arange(-0.2, 0.3, 0.025), np.full(20, y), np.full(20, 0.2)] for y in (-0.26, 0.26)])
+    sides = np.vstack(
+        [
+            np.c_[np.arange(-0.2, 0.3, 0.025), np.full(20, y), np.full(20, 0.2)]
+            for y in (-0.26, 0.26)
+        ]
+    )
     points = np.vstack((wall(0.30, -0.4, 0.4), sides)).astype(np.float32)
     arbiter = Arbiter()
     arbiter.engage_auto(0.0)

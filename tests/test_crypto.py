@@ -94,7 +94,9 @@ def vector_cases() -> list[tuple[str, tuple[str, bytes], bytes]]:
                       req_xor(h(v["key"]), h(v["nonce"]), v["counter"], h(v["ciphertext"])),
                       h(v["plaintext"])))
     for v in VECTORS["poly1305"]:
-        cases.append((f"poly1305 {v['where']}", req_poly(h(v["key"]), h(v["message"])), h(v["tag"])))
+        cases.append(
+            (f"poly1305 {v['where']}", req_poly(h(v["key"]), h(v["message"])), h(v["tag"]))
+        )
     for v in VECTORS["poly1305_keygen"]:
         cases.append((f"keygen {v['where']}", req_keygen(h(v["key"]), h(v["nonce"])), h(v["otk"])))
     for v in VECTORS["aead"]:
@@ -113,7 +115,9 @@ def test_the_vector_file_holds_every_function_and_agrees_with_cryptography():
     for v in VECTORS["poly1305"]:
         assert Poly1305.generate_tag(h(v["key"]), h(v["message"])) == h(v["tag"])
     for v in VECTORS["aead"]:
-        sealed = ChaCha20Poly1305(h(v["key"])).encrypt(h(v["nonce"]), h(v["plaintext"]), h(v["aad"]))
+        sealed = ChaCha20Poly1305(h(v["key"])).encrypt(
+            h(v["nonce"]), h(v["plaintext"]), h(v["aad"])
+        )
         assert sealed == h(v["ciphertext"]) + h(v["tag"])
 
 

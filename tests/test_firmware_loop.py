@@ -34,7 +34,8 @@ from backend.links.avr import (
 from backend.protocol import ErrorCode, ScanConfig, State
 from backend.sim import load_scene
 
-# ----------------------------------------------------------------------------- the harness on its sketch
+# ------------------------------------------------------------------------ the harness on its sketch
+
 
 def test_harness_carries_every_channel_of_the_sketch(sketch_elf):
     with AvrHarness(sketch_elf, watchdog_s=60) as h:
@@ -96,7 +97,9 @@ def test_a_stopped_mcu_is_a_one_line_harness_error(sketch_elf, tmp_path):
     src.write_text("#include <avr/interrupt.h>\n#include <avr/sleep.h>\n"
                    "int main(void) { cli(); sleep_enable(); sleep_cpu(); for (;;) ; }\n")
     elf = tmp_path / "stop.elf"
-    subprocess.run(["avr-gcc", "-mmcu=atmega328p", "-Os", "-o", str(elf), str(src)], check=True, timeout=60)
+    subprocess.run(
+        ["avr-gcc", "-mmcu=atmega328p", "-Os", "-o", str(elf), str(src)], check=True, timeout=60
+    )
     h = AvrHarness(elf, watchdog_s=30)
     try:
         with pytest.raises(HarnessError, match="MCU stopped") as exc:
@@ -117,7 +120,8 @@ def test_harness_exits_cleanly(sketch_elf, how):
             proc.stdin.close()
         else:
             proc.send_signal(signal.SIGTERM)
-            proc.stdin.write(b"R\x08\x00" + (10**9).to_bytes(8, "little"))  # a long run, interrupted
+            # a long run, interrupted
+            proc.stdin.write(b"R\x08\x00" + (10**9).to_bytes(8, "little"))
             proc.stdin.flush()
         assert proc.wait(timeout=10) == 0
     finally:
@@ -131,11 +135,18 @@ def test_harness_exits_cleanly(sketch_elf, how):
                 pass
 
 
-@pytest.mark.parametrize("name, content, what", [
-    ("nothing.elf", None, "not found"),
-    ("text.elf", b"not an elf at all\n", "not an AVR ELF"),
-    ("x86.elf", b"\x7fELF\x02\x01\x01" + bytes(11) + (62).to_bytes(2, "little") + bytes(40), "not an AVR ELF"),
-])
+@pytest.mark.parametrize(
+    "name, content, what",
+    [
+        ("nothing.elf", None, "not found"),
+        ("text.elf", b"not an elf at all\n", "not an AVR ELF"),
+        (
+            "x86.elf",
+            b"\x7fELF\x02\x01\x01" + bytes(11) + (62).to_bytes(2, "little") + bytes(40),
+            "not an AVR ELF",
+        ),
+    ],
+)
 def test_bad_elf_is_one_line_link_error(tmp_path, name, content, what):
     if content is not None:
         (tmp_path / name).write_bytes(content)
@@ -172,7 +183,9 @@ class Bench:
     def timed(self, cls) -> list:
         return [(t, m) for t, m in self.log if isinstance(m, cls)]
 
-    def configure(self, config_id: int, cfg: ScanConfig, timeout: float = 3.0) -> tuple[float, wire.ConfigApplied]:
+    def configure(
+        self, config_id: int, cfg: ScanConfig, timeout: float = 3.0
+    ) -> tuple[float, wire.ConfigApplied]:
         """CONFIG_SET, repeated every 0.15 s until acknowledged (a frame may be corrupted on the
         SoftwareSerial downlink, as on a real Uno); returns (time, CONFIG_APPLIED)."""
         for _ in range(int(timeout / 0.15)):
@@ -215,7 +228,9 @@ def test_headless_run_on_the_avr_link(firmware_elf, tmp_path):
     r = json.loads(report.read_text())
     assert r["frames"] > 200 and r["slices"] > 30 and r["planar_scans"] > 30
     assert r["frames_lost"] == 0 and r["frames_corrupt"] == 0 and r["discarded_bytes"] == 0
-    assert r["config_applied"]["beta_min_cdeg"] == -2000 and r["duration_s"] == pytest.approx(6.0, abs=0.02)
+    assert r["config_applied"]["beta_min_cdeg"] == -2000 and r["duration_s"] == pytest.approx(
+        6.0, abs=0.02
+    )
     assert len(np.load(points)) == r["points_kept"] > 500   # the virtual robot gives ≈ 700 here
 
 
@@ -239,15 +254,23 @@ def _points(bench: Bench, t0: float = 0.0) -> np.ndarray:
 def test_frames_decode_and_reconstruct_the_demo_scene(bench):
     bench.run(6.0)   # the boot configuration; nothing on the downlink
     assert bench.decoder.stats.frames > 200
-    assert bench.decoder.stats.bad_frames == bench.decoder.stats.discarded_bytes == bench.decoder.stats.lost_frames == 0
+    assert (
+        bench.decoder.stats.bad_frames
+        == bench.decoder.stats.discarded_bytes
+        == bench.decoder.stats.lost_frames
+        == 0
+    )
     assert len(bench.of(wire.ScanSlice)) > 40 and len(bench.of(wire.PlanarScan)) > 40
     scene = bench.rig.scene
     world = _points(bench)
     assert len(world) > 1000
     assert np.percentile(distance_to_solids(world, scene), 99) < 0.08
     top = next(b for b in scene.boxes if b.name == "table top")
-    on_top = ((np.abs(world[:, 0] - top.center[0]) < top.size[0] / 2) & (np.abs(world[:, 1] - top.center[1]) < top.size[1] / 2)
-              & (np.abs(world[:, 2] - top.z[0]) < 0.05))
+    on_top = (
+        (np.abs(world[:, 0] - top.center[0]) < top.size[0] / 2)
+        & (np.abs(world[:, 1] - top.center[1]) < top.size[1] / 2)
+        & (np.abs(world[:, 2] - top.z[0]) < 0.05)
+    )
     assert on_top.sum() > 10   # the low table's top, which the planar scan cannot see
 
 
@@ -265,7 +288,11 @@ def test_slices_hold_only_window_samples_while_the_gateway_talks(bench):
     assert slices
     for s in slices:   # boot window: beta ±20°
         beta = s.beta_q6() / 64.0
-        assert beta.min() >= -20.0 - BETA_TOL_DEG and beta.max() <= 20.0 + BETA_TOL_DEG, (s.rotation, beta.min(), beta.max())
+        assert beta.min() >= -20.0 - BETA_TOL_DEG and beta.max() <= 20.0 + BETA_TOL_DEG, (
+            s.rotation,
+            beta.min(),
+            beta.max(),
+        )
 
 
 def test_boot_talks_to_the_a1_and_reports_battery(bench):
@@ -281,11 +308,13 @@ def test_boot_talks_to_the_a1_and_reports_battery(bench):
 
 def test_window_change_is_applied_acknowledged_clamped_and_obeyed(bench):
     bench.run(0.3, every=bench.heartbeat_every())
-    requested = ScanConfig(-900, 900, 500, 4000, 500, 20, 0, 0)  # alpha_max beyond the servo's limit
+    # alpha_max beyond the servo's limit
+    requested = ScanConfig(-900, 900, 500, 4000, 500, 20, 0, 0)
     t_ack, ack = bench.configure(9, requested)
     assert ack.config == ScanConfig(-900, 900, 500, 3000, 500, 20, 0, 0)
     assert ack.clamped == 1 << 3                                 # alpha_max only
-    bench.run(2.5)   # quiet downlink: see test_slices_hold_only_window_samples_while_the_gateway_talks
+    # quiet downlink: see test_slices_hold_only_window_samples_while_the_gateway_talks
+    bench.run(2.5)
     slices = [m for t, m in bench.timed(wire.ScanSlice) if t > t_ack + 0.2]
     assert len(slices) > 10
     for s in slices:
@@ -309,7 +338,8 @@ def _plateaus(pulses, t0):
 def test_interlaced_order_is_what_the_servo_does(bench):
     bench.run(0.3, every=bench.heartbeat_every())
     t_ack, _ = bench.configure(5, ScanConfig(-1000, 1000, 0, 700, 100, 20, 2, 0))  # N = 8, B = 3
-    bench.run(3.2)   # quiet downlink: see test_sweep_skips_no_position_while_the_downlink_costs_lidar_bytes
+    # quiet downlink: see test_sweep_skips_no_position_while_the_downlink_costs_lidar_bytes
+    bench.run(3.2)
     plateaus = _plateaus(bench.rig.record.servo_pulses, t_ack)
     order = [0, 4, 2, 6, 1, 5, 3, 7]  # bit-reversed 0…7
     expected = [1000 + 10 * order[i % 8] for i in range(len(plateaus))]

@@ -19,7 +19,9 @@ def sp(x, y, deadzone=DZ, limit=LIMIT, turn=TURN):
     return stick_to_setpoint(x, y, deadzone, limit, turn)
 
 
-@pytest.mark.parametrize("x, y", [(0, 0), (0.1, 0), (0, -0.14), (0.1, 0.1), (-0.106, 0.106), (0.15, 0)])
+@pytest.mark.parametrize(
+    "x, y", [(0, 0), (0.1, 0), (0, -0.14), (0.1, 0.1), (-0.106, 0.106), (0.15, 0)]
+)
 def test_inside_the_dead_zone_is_idle(x, y):
     assert sp(x, y) is None  # a resting, drifting stick never takes over
 
@@ -49,7 +51,8 @@ def test_linear_from_the_dead_zone_edge():
 def test_corners_and_out_of_range_input_are_clamped():
     speed, turn = sp(-1, -1)  # a square gate's corner: deflection √2
     assert 0 < speed <= LIMIT and 0 < turn <= TURN
-    assert math.isclose(speed / LIMIT, turn / TURN, rel_tol=0.01)  # direction kept, not per-axis clipped
+    # direction kept, not per-axis clipped
+    assert math.isclose(speed / LIMIT, turn / TURN, rel_tol=0.01)
     assert sp(0, -5) == (LIMIT, 0)
     assert sp(7, 0) == (0, -TURN)
 
@@ -84,4 +87,5 @@ def test_always_within_limits_and_signs_follow_the_stick(x, y, deadzone, limit, 
     speed, rate = result
     assert isinstance(speed, int) and isinstance(rate, int)
     assert -limit <= speed <= limit and -turn <= rate <= turn
-    assert speed * y <= 0 and rate * x <= 0  # forward (y < 0) never backs up; left never turns right
+    # forward (y < 0) never backs up; left never turns right
+    assert speed * y <= 0 and rate * x <= 0

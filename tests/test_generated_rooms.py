@@ -31,7 +31,9 @@ def drive(scene_dict, facts, seconds):
     gx, gy = facts["goal"]
     run.arbiter.set_auto(goal_xy=(gx - x0, gy - y0))
     run.arbiter.engage_auto(0.0)
-    run.advance(seconds, until=lambda r: r.arbiter.mode is not Mode.AUTO or bool(r.robot.body.collisions))
+    run.advance(
+        seconds, until=lambda r: r.arbiter.mode is not Mode.AUTO or bool(r.robot.body.collisions)
+    )
     return run, run.monitor.report()
 
 
@@ -64,7 +66,9 @@ def test_a_table_the_robot_fits_under_it_passes_under(seed):
     assert any(t["reason"] == "goal reached" for t in report["transitions"])
     x0, x1 = facts["table_x"]
     track = run.world_track()
-    assert (track[:, 1] > x1).any() and np.all(np.abs(track[:, 2] - scene["robot"]["start"][1]) < 0.5)
+    assert (track[:, 1] > x1).any() and np.all(
+        np.abs(track[:, 2] - scene["robot"]["start"][1]) < 0.5
+    )
 
 
 @pytest.mark.parametrize("seed", SEEDS)

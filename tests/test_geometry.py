@@ -30,7 +30,9 @@ def corrected_formula_f64(alpha, beta, length, offset=OH):
     a, b, L = np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (alpha, beta, length)))
     k = offset / np.cos(b)
     incident = np.stack((-np.cos(b), np.sin(b), np.zeros_like(b)), axis=-1)
-    reflected = np.stack((-np.cos(2 * a) * np.cos(b), np.sin(b), np.sin(2 * a) * np.cos(b)), axis=-1)
+    reflected = np.stack(
+        (-np.cos(2 * a) * np.cos(b), np.sin(b), np.sin(2 * a) * np.cos(b)), axis=-1
+    )
     return k[..., None] * incident + (L - k)[..., None] * reflected
 
 
@@ -46,7 +48,8 @@ def random_samples(n, seed=0, max_beta_deg=25.0):
 # --- hand-worked cases ----------------------------------------------------------------------
 
 def test_flat_mirror_at_beta_zero_gives_the_planar_point():
-    """α = 0: the mirror lies in the scan plane, the ray grazes it, the point is L straight ahead."""
+    """α = 0: the mirror lies in the scan plane, the ray grazes it, the point is L straight
+    ahead."""
     np.testing.assert_allclose(reconstruct(0.0, 0.0, 2.0), [-2.0, 0.0, 0.0], atol=1e-6)
     points, hit = WIDE_MIRROR.trace(0.0, 0.0, 2.0)
     np.testing.assert_allclose(points, [-2.0, 0.0, 0.0], atol=1e-12)
@@ -125,7 +128,9 @@ def test_float32_error_bound():
     alpha, beta, length = random_samples(200_000, seed=2)
     fast = reconstruct(alpha, beta, length)
     assert fast.dtype == np.float32
-    err = np.linalg.norm(fast.astype(np.float64) - corrected_formula_f64(alpha, beta, length), axis=1)
+    err = np.linalg.norm(
+        fast.astype(np.float64) - corrected_formula_f64(alpha, beta, length), axis=1
+    )
     assert err.max() <= 1e-6 * length.max()
     assert np.all(err <= 1e-6 * length + 1e-7)
 
@@ -133,14 +138,20 @@ def test_float32_error_bound():
 def test_reflected_ray_is_a_unit_vector_and_obeys_the_law_of_reflection():
     alpha, beta, length = random_samples(1000, seed=3)
     traced, _ = MirrorModel().trace(alpha, beta, length)
-    hit_point = (OH / np.cos(beta))[:, None] * np.stack((-np.cos(beta), np.sin(beta), 0 * beta), axis=1)
+    hit_point = (OH / np.cos(beta))[:, None] * np.stack(
+        (-np.cos(beta), np.sin(beta), 0 * beta), axis=1
+    )
     outgoing = traced - hit_point
     outgoing /= np.linalg.norm(outgoing, axis=1, keepdims=True)
     incident = hit_point / np.linalg.norm(hit_point, axis=1, keepdims=True)
     n = MirrorModel.normal(alpha)
     # angle of incidence = angle of reflection; n, I and R coplanar
-    np.testing.assert_allclose(np.einsum("ij,ij->i", incident, n), -np.einsum("ij,ij->i", outgoing, n), atol=1e-9)
-    np.testing.assert_allclose(np.einsum("ij,ij->i", np.cross(incident, outgoing), n), 0.0, atol=1e-9)
+    np.testing.assert_allclose(
+        np.einsum("ij,ij->i", incident, n), -np.einsum("ij,ij->i", outgoing, n), atol=1e-9
+    )
+    np.testing.assert_allclose(
+        np.einsum("ij,ij->i", np.cross(incident, outgoing), n), 0.0, atol=1e-9
+    )
 
 
 # --- the mirror's width -------------------------------------------------------------------
@@ -166,12 +177,15 @@ def test_rays_behind_the_lidar_and_returns_before_the_mirror_miss():
 
 def test_hinge_above_the_scan_plane_with_a_short_mirror():
     """With the hinge 2 cm up and the mirror at 45°, the β = 0 ray hits 2 cm before the hinge
-    line's foot (x = −|OH| + 0.02), 2·√2 cm from the hinge; a mirror reaching ±2 cm across misses."""
+    line's foot (x = −|OH| + 0.02), 2·√2 cm from the hinge; a mirror reaching ±2 cm across
+    misses."""
     high = MirrorModel(offset=OH, half_width=1.0, hinge_height=0.02)
     points, hit = high.trace(45 * DEG, 0.0, 1.0)
     assert hit
     np.testing.assert_allclose(points, [-(OH - 0.02), 0.0, 1.0 - (OH - 0.02)], atol=1e-12)
-    _, hit = MirrorModel(offset=OH, half_width=1.0, hinge_height=0.02, half_height=0.02).trace(45 * DEG, 0.0, 1.0)
+    _, hit = MirrorModel(offset=OH, half_width=1.0, hinge_height=0.02, half_height=0.02).trace(
+        45 * DEG, 0.0, 1.0
+    )
     assert not hit
 
 
@@ -180,20 +194,26 @@ def test_hinge_above_the_scan_plane_with_a_short_mirror():
 def test_printed_formula_reflects_into_a_non_unit_vector():
     """The printed top-left 1 + 2 sin²α makes |R| > 1; at α = 10° |R| ≈ 1.114."""
     alpha = 10 * DEG
-    printed_r = reconstruct_as_printed(alpha, 0.0, 1.0 + OH, OH) - reconstruct_as_printed(alpha, 0.0, OH, OH)
+    printed_r = reconstruct_as_printed(alpha, 0.0, 1.0 + OH, OH) - reconstruct_as_printed(
+        alpha, 0.0, OH, OH
+    )
     assert np.linalg.norm(printed_r) == pytest.approx(1.1141, abs=1e-3)
     correct_r = reconstruct(alpha, 0.0, 1.0 + OH) - reconstruct(alpha, 0.0, OH)
     assert np.linalg.norm(correct_r) == pytest.approx(1.0, abs=1e-6)
 
 
 def test_printed_formula_is_off_by_centimetres_at_typical_values():
-    alpha, beta, length = np.meshgrid(np.arange(5, 21, 5) * DEG, np.arange(-20, 21, 5) * DEG, [1.0, 2.0, 4.0])
+    alpha, beta, length = np.meshgrid(
+        np.arange(5, 21, 5) * DEG, np.arange(-20, 21, 5) * DEG, [1.0, 2.0, 4.0]
+    )
     correct, _ = MirrorModel().trace(alpha, beta, length)
     printed = reconstruct_as_printed(alpha, beta, length)
     err = np.linalg.norm(printed - correct, axis=-1)
     assert err.min() > 0.01  # every one is off by more than 1 cm
     # α = 10°, β = 10°, L = 2 m: ≈ 23 cm
-    one = np.linalg.norm(reconstruct_as_printed(10 * DEG, 10 * DEG, 2.0) - reconstruct(10 * DEG, 10 * DEG, 2.0))
+    one = np.linalg.norm(
+        reconstruct_as_printed(10 * DEG, 10 * DEG, 2.0) - reconstruct(10 * DEG, 10 * DEG, 2.0)
+    )
     assert one == pytest.approx(0.2345, abs=0.002)
 
 
@@ -245,18 +265,28 @@ def test_upright_mount_reflects_forward_and_up():
     """Yaw 0: the β = 0 ray goes along robot +x; reflected it rises 2α; the LIDAR is 0.15 m up."""
     mount = Mount()
     p = mount.points_from_samples(20 * DEG, 0.0, 1.0 + OH)
-    np.testing.assert_allclose(p, [OH + math.cos(40 * DEG), 0.0, 0.15 + math.sin(40 * DEG)], atol=1e-6)
+    np.testing.assert_allclose(
+        p, [OH + math.cos(40 * DEG), 0.0, 0.15 + math.sin(40 * DEG)], atol=1e-6
+    )
     np.testing.assert_allclose(mount.planar_from_samples(0.0, 2.0), [2.0, 0.0, 0.15], atol=1e-6)
 
 
 def test_mount_fused_paths_equal_to_robot_of_lidar_points():
     alpha, beta, length = random_samples(5000, seed=5)
-    for mount in (Mount(), Mount(yaw=0.7, x=0.1, y=-0.05, height=0.3), Mount(upside_down=True, yaw=-2.0)):
+    for mount in (
+        Mount(),
+        Mount(yaw=0.7, x=0.1, y=-0.05, height=0.3),
+        Mount(upside_down=True, yaw=-2.0),
+    ):
         np.testing.assert_allclose(
-            mount.points_from_samples(alpha, beta, length), mount.to_robot(reconstruct(alpha, beta, length)), atol=1e-5
+            mount.points_from_samples(alpha, beta, length),
+            mount.to_robot(reconstruct(alpha, beta, length)),
+            atol=1e-5,
         )
         np.testing.assert_allclose(
-            mount.planar_from_samples(beta, length), mount.to_robot(planar_points(beta, length)), atol=1e-5
+            mount.planar_from_samples(beta, length),
+            mount.to_robot(planar_points(beta, length)),
+            atol=1e-5,
         )
 
 
@@ -280,7 +310,9 @@ def test_yaw_rotates_and_offset_and_height_add():
     np.testing.assert_allclose(moved[:, 1], base[:, 0] - 0.1, atol=1e-5)
     np.testing.assert_allclose(moved[:, 2], base[:, 2] + 0.25, atol=1e-5)
     # yaw 90°: the mirror looks left, the β = 0 planar ray goes along robot +y
-    np.testing.assert_allclose(Mount(yaw=90 * DEG, height=0).planar_from_samples(0.0, 1.0), [0, 1, 0], atol=1e-6)
+    np.testing.assert_allclose(
+        Mount(yaw=90 * DEG, height=0).planar_from_samples(0.0, 1.0), [0, 1, 0], atol=1e-6
+    )
 
 
 def test_samples_to_robot_splits_mirrored_and_planar():
@@ -289,7 +321,9 @@ def test_samples_to_robot_splits_mirrored_and_planar():
     points, kind = mount.samples_to_robot(15 * DEG, beta, 2.0)
     on = np.abs(beta) <= 25 * DEG + 1e-12
     np.testing.assert_array_equal(kind, np.where(on, 0, 1))
-    np.testing.assert_allclose(points[on], mount.points_from_samples(15 * DEG, beta[on], 2.0), atol=1e-6)
+    np.testing.assert_allclose(
+        points[on], mount.points_from_samples(15 * DEG, beta[on], 2.0), atol=1e-6
+    )
     np.testing.assert_allclose(points[~on], mount.planar_from_samples(beta[~on], 2.0), atol=1e-6)
     # agrees with the general model mapped to the robot frame
     traced, hit = mount.mirror.trace(15 * DEG, beta, 2.0)
@@ -317,7 +351,9 @@ def test_meet_gives_the_contact_path_and_a_unit_reflection_for_ray_casters():
     np.testing.assert_array_equal(hit, [True, True, False, False])
     np.testing.assert_allclose(path[:2], OH / np.cos(beta[:2]), atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(reflected, axis=-1), 1.0, atol=1e-12)
-    np.testing.assert_allclose(reflected[0], [-math.cos(60 * DEG), 0.0, math.sin(60 * DEG)], atol=1e-12)
+    np.testing.assert_allclose(
+        reflected[0], [-math.cos(60 * DEG), 0.0, math.sin(60 * DEG)], atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("kwargs", [
@@ -331,7 +367,9 @@ def test_mount_rejects_impossible_values_with_a_clear_message(kwargs):
 
 def _f32_ulps_apart(a, b, scale):
     """|a − b| in units of float32's spacing at ``scale`` (the coordinates' magnitude)."""
-    return np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64)) / np.spacing(np.float32(scale))
+    return np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64)) / np.spacing(
+        np.float32(scale)
+    )
 
 
 def _odom_points_float64(mount, alpha, beta, distance, pose):
@@ -342,8 +380,14 @@ def _odom_points_float64(mount, alpha, beta, distance, pose):
                       m * math.sin(2 * alpha)], axis=1)
     robot = lidar @ mount.rotation.T + mount.translation
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.stack([c * robot[:, 0] - s * robot[:, 1] + pose[0], s * robot[:, 0] + c * robot[:, 1] + pose[1],
-                     robot[:, 2]], axis=1)
+    return np.stack(
+        [
+            c * robot[:, 0] - s * robot[:, 1] + pose[0],
+            s * robot[:, 0] + c * robot[:, 1] + pose[1],
+            robot[:, 2],
+        ],
+        axis=1,
+    )
 
 
 def test_odom_points_from_samples_equal_the_two_step_path_within_float32_rounding():
@@ -351,14 +395,22 @@ def test_odom_points_from_samples_equal_the_two_step_path_within_float32_roundin
     # to_odom(points_from_samples(...)) and against a float64 reference: both float32 paths
     # stay within a few float32 steps of the exact value, the fused one no worse than the old.
     rng = np.random.default_rng(11)
-    mounts = (Mount(), Mount(yaw=0.7, x=0.1, y=-0.05, height=0.3), Mount(upside_down=True, yaw=-2.0),
-              Mount(mirror_offset=0.06, height=0.2, yaw=0.1, x=0.05))
+    mounts = (
+        Mount(),
+        Mount(yaw=0.7, x=0.1, y=-0.05, height=0.3),
+        Mount(upside_down=True, yaw=-2.0),
+        Mount(mirror_offset=0.06, height=0.2, yaw=0.1, x=0.05),
+    )
     for mount in mounts:
         for _ in range(40):
             alpha = float(rng.uniform(0.0, math.radians(30)))
             beta = rng.uniform(-0.44, 0.44, 30).astype(np.float32)
             distance = rng.uniform(0.08, 12.0, 30).astype(np.float32)
-            pose = (float(rng.uniform(-50, 50)), float(rng.uniform(-50, 50)), float(rng.uniform(-7, 7)))
+            pose = (
+                float(rng.uniform(-50, 50)),
+                float(rng.uniform(-50, 50)),
+                float(rng.uniform(-7, 7)),
+            )
             fused = mount.odom_points_from_samples(alpha, beta, distance, pose)
             two_step = to_odom(mount.points_from_samples(alpha, beta, distance), *pose)
             exact = _odom_points_float64(mount, alpha, beta, distance, pose)
@@ -372,6 +424,8 @@ def test_odom_points_from_samples_at_the_origin_pose_are_the_robot_points():
     alpha, beta, length = random_samples(3000, seed=9)
     mount = Mount(yaw=0.3, x=0.02, y=0.01, height=0.25)
     for a in (0.0, 0.2, 0.5):
-        fused = mount.odom_points_from_samples(a, beta.astype(np.float32), length.astype(np.float32), (0.0, 0.0, 0.0))
+        fused = mount.odom_points_from_samples(
+            a, beta.astype(np.float32), length.astype(np.float32), (0.0, 0.0, 0.0)
+        )
         robot = mount.points_from_samples(a, beta.astype(np.float32), length.astype(np.float32))
         assert _f32_ulps_apart(fused, robot, max(float(np.abs(robot).max()), 1.0)).max() <= 4

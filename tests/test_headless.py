@@ -23,8 +23,20 @@ def demo_run(tmp_path_factory):
     """One 20-simulated-second headless run of the demo scene, shared by the tests below."""
     d = tmp_path_factory.mktemp("run")
     files = {k: d / n for k, n in (("report", "r.json"), ("capture", "c.bin"), ("points", "p.npy"))}
-    rc = main(["--headless", "--link", "sim://demo", "--duration", "20", "--speed", "max", "--seed", "3",
-               *(x for k, f in files.items() for x in (f"--{k}", str(f)))])
+    rc = main(
+        [
+            "--headless",
+            "--link",
+            "sim://demo",
+            "--duration",
+            "20",
+            "--speed",
+            "max",
+            "--seed",
+            "3",
+            *(x for k, f in files.items() for x in (f"--{k}", str(f))),
+        ]
+    )
     assert rc == 0
     return {"report": json.loads(files["report"].read_text()), "points": np.load(files["points"]),
             "capture": files["capture"]}
@@ -61,8 +73,11 @@ def test_every_point_lies_on_a_surface_and_the_table_top_is_seen(demo_run):
     world = to_world(demo_run["points"], scene.robot.start)
     assert np.percentile(distance_to_solids(world, scene), 99) < 0.08
     top = next(b for b in scene.boxes if b.name == "table top")
-    on_top = ((np.abs(world[:, 0] - top.center[0]) < top.size[0] / 2) & (np.abs(world[:, 1] - top.center[1]) < top.size[1] / 2)
-              & (np.abs(world[:, 2] - top.z[0]) < 0.05))
+    on_top = (
+        (np.abs(world[:, 0] - top.center[0]) < top.size[0] / 2)
+        & (np.abs(world[:, 1] - top.center[1]) < top.size[1] / 2)
+        & (np.abs(world[:, 2] - top.z[0]) < 0.05)
+    )
     assert on_top.sum() > 10
 
 
@@ -78,7 +93,11 @@ def test_report_fields_are_present_and_sane(demo_run):
     assert 2.0 < r["sweep_time_s"] < 4.0
     assert 150 < r["planar_points"] < 400
     assert r["config_applied"]["beta_min_cdeg"] == p.ScanConfig.DEFAULT.beta_min_cdeg
-    assert [e["text"].split(":")[0] for e in r["link_events"]] == ["connecting", "connected", "closed"]
+    assert [e["text"].split(":")[0] for e in r["link_events"]] == [
+        "connecting",
+        "connected",
+        "closed",
+    ]
 
 
 def test_capture_replays_to_the_same_frames_and_points(demo_run, tmp_path):
@@ -164,8 +183,12 @@ def test_bad_input_exits_2_with_one_line(argv, what, tmp_path, capsys):
 
 
 def test_console_script_bad_uri_exit_code():
-    proc = subprocess.run([sys.executable, "-m", "app.main", "--headless", "--link", "nope://x", "--duration", "1"],
-                          capture_output=True, text=True, timeout=60)
+    proc = subprocess.run(
+        [sys.executable, "-m", "app.main", "--headless", "--link", "nope://x", "--duration", "1"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "unknown link type" in proc.stderr
     assert "Traceback" not in proc.stderr
@@ -177,14 +200,20 @@ def test_headless_needs_a_duration(capsys):
     assert exit_.value.code == 2 and "--duration" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("argv,what", [
-    (["--in-process", "--rt-priority", "20"], "needs the backend in its own process, and --in-process"),
-    (["--in-process", "--backend-process"], "not allowed with argument"),
-    (["--headless", "--duration", "1", "--in-process"], "is for the terminal"),
-    (["--backend-process", "--rt-priority", "0"], "must be 1…99, got 0"),
-    (["--backend-process", "--rt-priority", "high"], "not a whole number"),
-    (["--headless", "--duration", "1", "--backend-process"], "is for the terminal"),
-])
+@pytest.mark.parametrize(
+    "argv,what",
+    [
+        (
+            ["--in-process", "--rt-priority", "20"],
+            "needs the backend in its own process, and --in-process",
+        ),
+        (["--in-process", "--backend-process"], "not allowed with argument"),
+        (["--headless", "--duration", "1", "--in-process"], "is for the terminal"),
+        (["--backend-process", "--rt-priority", "0"], "must be 1…99, got 0"),
+        (["--backend-process", "--rt-priority", "high"], "not a whole number"),
+        (["--headless", "--duration", "1", "--backend-process"], "is for the terminal"),
+    ],
+)
 def test_backend_process_options_are_checked(argv, what, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(argv)

@@ -24,13 +24,22 @@ def robot_stream(robot: int) -> tuple[bytes, int, int]:
             dist[rng.random(30) < 0.1] = 0
             kept += int(np.count_nonzero(dist))
             beta = np.arange(-15 * 64, 15 * 64, 64)
-            out.append(enc.encode(p.ScanSlice.from_samples(r, step, int(r == 0 and step == 0), 100 * step,
-                                                           100 * step, beta, dist)))
+            out.append(
+                enc.encode(
+                    p.ScanSlice.from_samples(
+                        r, step, int(r == 0 and step == 0), 100 * step, 100 * step, beta, dist
+                    )
+                )
+            )
             slices += 1
         for chunk in range(4):
             beta = np.arange((30 + 80 * chunk) * 64, (30 + 80 * chunk + 60) * 64, 64)
             flags = p.PlanarFlag.LAST_CHUNK if chunk == 3 else 0
-            out.append(enc.encode(p.PlanarScan.from_samples(r, chunk, flags, beta, np.full(60, 1500 + robot))))
+            out.append(
+                enc.encode(
+                    p.PlanarScan.from_samples(r, chunk, flags, beta, np.full(60, 1500 + robot))
+                )
+            )
         out.append(enc.encode(p.Odometry(r * 133, 10 * r, 0, 0)))
     return b"".join(out), slices, kept
 
@@ -40,7 +49,9 @@ def test_forty_robots_on_one_hub_lose_nothing_and_the_watched_one_gets_verdicts(
     gateway = Gateway(hub=LinkHub(tick_period_s=0.02), perception_idle_period_s=1.0)
     try:
         sessions = [gateway.connect(f"serial://{pty.link_path}") for pty in ptys]
-        wait_for(lambda: all(s.link.state is LinkState.CONNECTED for s in sessions), what="all connected")
+        wait_for(
+            lambda: all(s.link.state is LinkState.CONNECTED for s in sessions), what="all connected"
+        )
         release = sessions[0].want_perception()
         assert sessions[0].perception_needed and not sessions[1].perception_needed
         streams = [robot_stream(i) for i in range(ROBOTS)]
@@ -61,7 +72,9 @@ def test_forty_robots_on_one_hub_lose_nothing_and_the_watched_one_gets_verdicts(
             assert st.bytes_received == len(data)
             assert st.points == kept and len(session.points) == kept
             assert st.planar_scans == ROTATIONS and st.planar_points == 240
-        wait_for(lambda: sessions[0].snapshot(points=False).perception is not None, what="a verdict")
+        wait_for(
+            lambda: sessions[0].snapshot(points=False).perception is not None, what="a verdict"
+        )
         assert len(gateway.hub.links) == ROBOTS
         release()
     finally:

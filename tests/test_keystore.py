@@ -66,7 +66,9 @@ def test_pairing_over_usb_then_forgetting(firmware_elf, store):
         store.store("bench", key)
         assert parse_robot_eeprom(h.memory()[1]) == (key, epoch + 1)
         assert pair_robot(write, read, bytes(32), clock=clock) == 0
-        assert not parse_robot_eeprom(h.memory()[1])[0] or not any(parse_robot_eeprom(h.memory()[1])[0])
+        assert not parse_robot_eeprom(h.memory()[1])[0] or not any(
+            parse_robot_eeprom(h.memory()[1])[0]
+        )
     finally:
         h.close()
 
@@ -77,7 +79,9 @@ def test_session_uses_the_robots_key_and_reports_it(store):
 
     key = ks.generate_key()
     store.store("keyed", key)
-    secured = RobotSession(open_link(f"sim://demo?seed=2&key={key.hex()}", speed="max"), name="keyed", keys=store)
+    secured = RobotSession(
+        open_link(f"sim://demo?seed=2&key={key.hex()}", speed="max"), name="keyed", keys=store
+    )
     plain = RobotSession(open_link("sim://demo?seed=2", speed="max"), name="plain", keys=store)
     for s in (secured, plain):
         s.link.stop_at = 1.5

@@ -37,7 +37,10 @@ def test_twenty_robots_in_order_downlink_and_one_lost_port(tmp_path, hub):
     try:
         links = [_serial_on_hub(p, hub) for p in ptys]
         threads_before = len(_hub_threads())
-        wait_for(lambda: all(link.state is LinkState.CONNECTED for link, _ in links), what="all connected")
+        wait_for(
+            lambda: all(link.state is LinkState.CONNECTED for link, _ in links),
+            what="all connected",
+        )
         assert len(_hub_threads()) == threads_before == 1  # one thread for twenty links
         expected = [bytearray() for _ in ptys]
 
@@ -51,8 +54,12 @@ def test_twenty_robots_in_order_downlink_and_one_lost_port(tmp_path, hub):
 
         for k in range(5):
             send_round(k)
-        wait_for(lambda: all(bytes(s.data) == bytes(e) for (_, s), e in zip(links, expected, strict=False)),
-                 what="every robot's bytes, in order")
+        wait_for(
+            lambda: all(
+                bytes(s.data) == bytes(e) for (_, s), e in zip(links, expected, strict=False)
+            ),
+            what="every robot's bytes, in order",
+        )
         for i, (link, _) in enumerate(links):
             link.write(b"down %02d" % i)
         for i, p in enumerate(ptys):
@@ -70,12 +77,17 @@ def test_twenty_robots_in_order_downlink_and_one_lost_port(tmp_path, hub):
         wait_for(lambda: victim_sink.state_names()[-1] == "connected", what="reconnected")
         assert victim_sink.state_names()[-4:] == ["connected", "lost", "reconnecting", "connected"]
         assert victim.reconnects == 1
-        assert read_available(ptys[7].master, timeout=0.2) == b""  # the write while down was dropped
+        # the write while down was dropped
+        assert read_available(ptys[7].master, timeout=0.2) == b""
         expected[7] = bytearray(victim_sink.data)  # it missed what came while it was gone
         for k in range(10, 13):
             send_round(k)
-        wait_for(lambda: all(bytes(s.data) == bytes(e) for (_, s), e in zip(links, expected, strict=False)),
-                 what="every robot's bytes after the loss")
+        wait_for(
+            lambda: all(
+                bytes(s.data) == bytes(e) for (_, s), e in zip(links, expected, strict=False)
+            ),
+            what="every robot's bytes after the loss",
+        )
         for i, (_, sink) in enumerate(links):
             if i != 7:
                 assert sink.state_names() == ["connecting", "connected"], (i, sink.state_names())
@@ -181,7 +193,9 @@ def test_tcp_refused_reconnects_retry_without_blocking_others(tmp_path, hub):
         time.sleep(0.1)  # several refused attempts
         assert "refused" in link.detail.lower()
         pty.write(b"still flowing")
-        wait_for(lambda: bytes(serial_sink.data) == b"still flowing", what="the other robot's bytes")
+        wait_for(
+            lambda: bytes(serial_sink.data) == b"still flowing", what="the other robot's bytes"
+        )
         serial_link.close()
     finally:
         link.close()

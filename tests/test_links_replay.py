@@ -83,8 +83,10 @@ def test_bit_flip_is_found_by_checksum(tmp_path):
     chunks = write_sample(tmp_path / "again.bin")
     assert got == chunks[:1] + chunks[2:]
     assert reader.skipped_bytes == _CHUNK + len(b"cmd")
-    assert reader.damage[0].text(path) == (f"{path}: damaged at byte {header + first_chunk}: checksum mismatch "
-                                           f"({_CHUNK + 3} bytes skipped)")
+    assert reader.damage[0].text(path) == (
+        f"{path}: damaged at byte {header + first_chunk}: checksum mismatch "
+        f"({_CHUNK + 3} bytes skipped)"
+    )
 
 
 def test_not_a_capture(tmp_path):
@@ -109,7 +111,11 @@ def test_replay_link_delivers_received_bytes_at_recorded_times(tmp_path):
     assert sink.ticks == sorted(sink.ticks) and sink.ticks[-1] >= 1.25
     gaps = [b - a for a, b in zip(sink.ticks, sink.ticks[1:], strict=False)]
     assert max(gaps) <= 0.0100001
-    assert [s for s, _ in sink.states] == [LinkState.CONNECTING, LinkState.CONNECTED, LinkState.CLOSED]
+    assert [s for s, _ in sink.states] == [
+        LinkState.CONNECTING,
+        LinkState.CONNECTED,
+        LinkState.CLOSED,
+    ]
     assert sink.states[-1][1] == "end of capture"
 
 
@@ -124,16 +130,29 @@ def test_replay_of_damaged_capture_reports_lost_and_goes_on(tmp_path):
     sink = CollectingSink()
     link.start(sink)
     assert link.wait(5.0)
-    assert bytes(sink.data) == b"".join(d for direction, _, d in chunks if direction == RX and d != b"same time")
+    assert bytes(sink.data) == b"".join(
+        d for direction, _, d in chunks if direction == RX and d != b"same time"
+    )
     lost = [d for s, d in sink.states if s is LinkState.LOST]
     skipped = _CHUNK + len(b"same time")
-    assert len(lost) == 1 and "checksum mismatch" in lost[0] and f"({skipped} bytes skipped)" in lost[0]
-    assert [s for s, _ in sink.states] == [LinkState.CONNECTING, LinkState.CONNECTED, LinkState.LOST,
-                                           LinkState.CONNECTED, LinkState.CLOSED]
+    assert (
+        len(lost) == 1
+        and "checksum mismatch" in lost[0]
+        and f"({skipped} bytes skipped)" in lost[0]
+    )
+    assert [s for s, _ in sink.states] == [
+        LinkState.CONNECTING,
+        LinkState.CONNECTED,
+        LinkState.LOST,
+        LinkState.CONNECTED,
+        LinkState.CLOSED,
+    ]
     assert sink.states[-1][1] == f"end of capture ({skipped} damaged bytes skipped)"
     assert link.skipped_bytes == skipped
-    assert link.damage_summary() == (f"{path} is damaged: skipped {skipped} bytes in 1 place (first at byte "
-                                     f"{at - 11}: checksum mismatch); the rest was replayed")
+    assert link.damage_summary() == (
+        f"{path} is damaged: skipped {skipped} bytes in 1 place (first at byte "
+        f"{at - 11}: checksum mismatch); the rest was replayed"
+    )
 
 
 def test_replay_stop_at(tmp_path):
@@ -147,8 +166,14 @@ def test_replay_stop_at(tmp_path):
     assert b"late" not in sink.data and sink.states[-1][1] == "end time reached"
 
 
-@pytest.mark.parametrize("uri,what", [("replay://", "no capture file"), ("replay:///nonexistent.bin", "cannot read"),
-                                      ("replay:///etc/hostname", "not a mirrorscan capture")])
+@pytest.mark.parametrize(
+    "uri,what",
+    [
+        ("replay://", "no capture file"),
+        ("replay:///nonexistent.bin", "cannot read"),
+        ("replay:///etc/hostname", "not a mirrorscan capture"),
+    ],
+)
 def test_bad_replay_uris(uri, what):
     with pytest.raises(LinkError, match=what):
         open_link(uri)

@@ -117,7 +117,10 @@ def test_a_port_in_use_is_refused(pty):
     try:
         with pytest.raises(LinkError) as err:
             open_link(f"serial://{pty.link_path}").start(CollectingSink())
-        assert str(err.value) == f"cannot open serial port {pty.link_path}: the port is in use by another program"
+        assert (
+            str(err.value)
+            == f"cannot open serial port {pty.link_path}: the port is in use by another program"
+        )
         assert first.state is LinkState.CONNECTED
     finally:
         first.close()
@@ -144,7 +147,9 @@ def test_uri_forms(uri, port):
     assert link.baud == (57600 if "57600" in uri else 115200)
 
 
-@pytest.mark.parametrize("uri", ["serial://", "serial:///dev/ttyUSB0?baud=fast", "bogus://x", "hello"])
+@pytest.mark.parametrize(
+    "uri", ["serial://", "serial:///dev/ttyUSB0?baud=fast", "bogus://x", "hello"]
+)
 def test_bad_uris(uri):
     with pytest.raises(LinkError) as err:
         open_link(uri)
@@ -163,8 +168,10 @@ def test_discovery_finds_rfcomm(monkeypatch):
     import glob as glob_module
 
     real_glob = glob_module.glob
-    monkeypatch.setattr("backend.links.discovery.glob.glob",
-                        lambda pattern: ["/dev/rfcomm0"] if "rfcomm" in pattern else real_glob(pattern))
+    monkeypatch.setattr(
+        "backend.links.discovery.glob.glob",
+        lambda pattern: ["/dev/rfcomm0"] if "rfcomm" in pattern else real_glob(pattern),
+    )
     bt = [p for p in list_ports(include_sim=False) if p.device == "/dev/rfcomm0"]
     assert len(bt) == 1 and bt[0].kind == "bluetooth" and bt[0].uri == "serial:///dev/rfcomm0"
 
@@ -184,8 +191,11 @@ def _exclusive_flag(fd) -> int:
 def _open_as_nobody(device) -> str:
     """open() the device from a process with uid/gid 65534 and no groups: 'ok' or the errno.
     Non-root, that process is bound by TIOCEXCL as any other program would be."""
-    code = (f"import os\ntry:\n    os.close(os.open({device!r}, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK))\n"
-            f"    print('ok')\nexcept OSError as e:\n    print(e.errno)")
+    code = (
+        f"import os\ntry:\n    os.close(os.open({device!r}, os.O_RDWR | os.O_NOCTTY | "
+        "os.O_NONBLOCK))\n"
+        f"    print('ok')\nexcept OSError as e:\n    print(e.errno)"
+    )
     if os.geteuid() != 0:  # we are not root: no need to drop anything
         command = [sys.executable, "-I", "-c", code]
     else:
@@ -239,25 +249,41 @@ def test_a_port_the_kernel_refuses_as_busy_is_reported_as_in_use(monkeypatch, tm
     port.write_bytes(b"")
 
     def busy(name, *args, **kwargs):
-        raise serial.SerialException(errno.EBUSY, f"could not open port {name}: [Errno 16] Device or resource busy")
+        raise serial.SerialException(
+            errno.EBUSY, f"could not open port {name}: [Errno 16] Device or resource busy"
+        )
 
     monkeypatch.setattr("backend.links.serial_link.serial.Serial", busy)
     with pytest.raises(LinkError) as err:
         open_link(f"serial://{port}").start(CollectingSink())
-    assert str(err.value) == f"cannot open serial port {port}: the port is in use by another program"
+    assert (
+        str(err.value) == f"cannot open serial port {port}: the port is in use by another program"
+    )
 
 
-@pytest.mark.parametrize("exc", [
-    serial.SerialException("Could not exclusively lock port /dev/ttyUSB0: [Errno 11] Resource temporarily unavailable"),
-    serial.SerialException(errno.EBUSY, "could not open port /dev/ttyUSB0: [Errno 16] Device or resource busy"),
-    serial.SerialException("could not open port 'COM5': PermissionError(13, 'Access is denied.', None, 5)"),
-])
+@pytest.mark.parametrize(
+    "exc",
+    [
+        serial.SerialException(
+            "Could not exclusively lock port /dev/ttyUSB0: [Errno 11] Resource temporarily "
+            "unavailable"
+        ),
+        serial.SerialException(
+            errno.EBUSY, "could not open port /dev/ttyUSB0: [Errno 16] Device or resource busy"
+        ),
+        serial.SerialException(
+            "could not open port 'COM5': PermissionError(13, 'Access is denied.', None, 5)"
+        ),
+    ],
+)
 def test_every_way_of_saying_busy_reads_the_same(exc):
     assert serial_port_reason(exc) == "the port is in use by another program"
 
 
 @pytest.mark.skipif(os.name != "posix", reason="TIOCEXCL is POSIX")
-def test_a_driver_refusing_tiocexcl_is_one_warning_and_the_port_still_works(pty, monkeypatch, caplog):
+def test_a_driver_refusing_tiocexcl_is_one_warning_and_the_port_still_works(
+    pty, monkeypatch, caplog
+):
     import backend.links.serial_link as serial_link
 
     real_ioctl = fcntl.ioctl
@@ -275,7 +301,9 @@ def test_a_driver_refusing_tiocexcl_is_one_warning_and_the_port_still_works(pty,
         wait_for(lambda: bytes(sink.data) == b"still flows", what="bytes")
         pty.vanish()  # a reconnect does not repeat the warning
         pty.open_new()
-        wait_for(lambda: link.reconnects == 1 and link.state is LinkState.CONNECTED, what="reconnected")
+        wait_for(
+            lambda: link.reconnects == 1 and link.state is LinkState.CONNECTED, what="reconnected"
+        )
     finally:
         link.close()
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]

@@ -88,8 +88,15 @@ def test_paused_until_resumed():
     assert link.wait(5.0) and link.clock() == pytest.approx(0.05)
 
 
-@pytest.mark.parametrize("uri,what", [("sim://demo?speed=fast!", "bad speed"), ("sim://demo?seed=x", "bad seed"),
-                                      ("sim://demo?speed=-1", "bad speed"), ("sim://demo?autostart=maybe", "autostart")])
+@pytest.mark.parametrize(
+    "uri,what",
+    [
+        ("sim://demo?speed=fast!", "bad speed"),
+        ("sim://demo?seed=x", "bad seed"),
+        ("sim://demo?speed=-1", "bad speed"),
+        ("sim://demo?autostart=maybe", "autostart"),
+    ],
+)
 def test_bad_options(uri, what):
     with pytest.raises(LinkError, match=what):
         open_link(uri)

@@ -24,7 +24,11 @@ def test_suspended_gateway_wakes_without_a_lurch(tmp_path):
         session = backend.connect(f"serial://{tmp_path / 'robot'}", speed=1)
         events = []
         session.events.subscribe(events.append)
-        wait_for(lambda: session.snapshot(points=False).perception is not None, timeout=20, what="perception")
+        wait_for(
+            lambda: session.snapshot(points=False).perception is not None,
+            timeout=20,
+            what="perception",
+        )
         session.arbiter.engage_auto(session.link.clock())
         firmware = robot.robot.firmware
         wait_for(lambda: firmware.motor_left > 60 and firmware.motor_right > 60, timeout=20,
@@ -44,11 +48,16 @@ def test_suspended_gateway_wakes_without_a_lurch(tmp_path):
             peak = max(peak, abs(firmware.motor_left), abs(firmware.motor_right))
             time.sleep(0.005)
         assert peak == 0, f"the motors lurched to PWM {peak} after the gateway woke"
-        snap = wait_for(lambda: (s := session.snapshot(points=False)).mode is Mode.IDLE and s, timeout=5,
-                        what="AUTO handing back to the operator")
+        snap = wait_for(
+            lambda: (s := session.snapshot(points=False)).mode is Mode.IDLE and s,
+            timeout=5,
+            what="AUTO handing back to the operator",
+        )
         assert snap.drive.is_stop
         texts = [e.text for e in events]
-        assert any("no command for" in t or "watchdog" in t or "gateway link lost" in t for t in texts), texts[-10:]
+        assert any(
+            "no command for" in t or "watchdog" in t or "gateway link lost" in t for t in texts
+        ), texts[-10:]
     finally:
         backend.close()
         robot.close()

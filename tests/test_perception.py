@@ -130,7 +130,9 @@ def test_two_boxes_are_two_obstacles_with_their_bounds():
     r = p.update(np.vstack((a, b)), (0.0, 0.0, 0.0), now=1.0)
     assert len(r.obstacles) == 2
     by_y = sorted(r.obstacles, key=lambda o: o.centroid[1])
-    assert by_y[0].lo[0] == pytest.approx(1.0, abs=0.01) and by_y[0].hi[1] == pytest.approx(-0.7, abs=0.01)
+    assert by_y[0].lo[0] == pytest.approx(1.0, abs=0.01) and by_y[0].hi[1] == pytest.approx(
+        -0.7, abs=0.01
+    )
     assert by_y[1].hi[2] == pytest.approx(0.5, abs=0.01)
     assert by_y[0].lo[2] >= p.params.floor_z_m  # floor band removed from the bounds
     assert sum(o.count for o in r.obstacles) < 800  # the floor part is not counted
@@ -219,7 +221,9 @@ def test_top_above_the_robot_is_overhead_not_blocking():
 def test_sparse_voxels_are_noise_when_asked():
     speck = np.array([[1.0, 0.0, 0.2]], np.float32)
     solid = box_points((1.5, -0.1, 0.1), (1.6, 0.1, 0.3), 500)
-    r = Perception(PerceptionParams(min_voxel_points=2)).update(np.vstack((speck, solid)), (0, 0, 0), 0.0)
+    r = Perception(PerceptionParams(min_voxel_points=2)).update(
+        np.vstack((speck, solid)), (0, 0, 0), 0.0
+    )
     assert r.clearance_m == pytest.approx(1.5 - 0.175, abs=0.03)
     r1 = Perception().update(np.vstack((speck, solid)), (0, 0, 0), 0.0)
     assert r1.clearance_m < 1.0  # a single point blocks when every voxel counts
@@ -310,7 +314,11 @@ def test_corridor_follows_the_turn():
     # A post on the left arc of radius 1 m, a quarter turn ahead.
     angle = math.pi / 4
     post_xy = (radius * math.sin(angle), radius * (1 - math.cos(angle)))
-    post = box_points((post_xy[0] - 0.02, post_xy[1] - 0.02, 0.1), (post_xy[0] + 0.02, post_xy[1] + 0.02, 0.3), 200)
+    post = box_points(
+        (post_xy[0] - 0.02, post_xy[1] - 0.02, 0.1),
+        (post_xy[0] + 0.02, post_xy[1] + 0.02, 0.3),
+        200,
+    )
     p = Perception(params)
     turning = p.update(post, (0, 0, 0), now=0.0, motion=(0.2, 0.2 / radius))
     straight = p.update(post, (0, 0, 0), now=0.1, motion=(0.2, 0.0))

@@ -72,7 +72,10 @@ class Reference:
         floor = z < p.floor_z_m
         solid = ~floor & (z <= p.max_z_m)
         if p.ignore_own_footprint:
-            solid &= ~((np.abs(xyz[:, 0]) <= p.robot_length_m / 2) & (np.abs(xyz[:, 1]) <= p.robot_width_m / 2))
+            solid &= ~(
+                (np.abs(xyz[:, 0]) <= p.robot_length_m / 2)
+                & (np.abs(xyz[:, 1]) <= p.robot_width_m / 2)
+            )
         # 3. voxels: a dict of index triple -> the points' indices, in store order
         solid_xyz, solid_t = xyz[solid], t[solid]
         ijk = np.floor(solid_xyz / np.float32(p.voxel_m)).astype(np.int64).tolist()
@@ -99,7 +102,9 @@ class Reference:
                         and abs(y) <= planning.robot_width_m / 2:
                     inside = False
             else:
-                inside = math.isfinite(path_travel([(-x if reverse else x, y)], [curvature], planning)[0, 0])
+                inside = math.isfinite(
+                    path_travel([(-x if reverse else x, y)], [curvature], planning)[0, 0]
+                )
             if inside:
                 hit_columns.add((i, j))
         if not columns:
@@ -202,21 +207,45 @@ class Reference:
             if "id" not in o:
                 o["id"], o["first_seen"] = self.next_id, float(now)
                 self.next_id += 1
-        self.tracks = [dict(id=o["id"], centroid=o["odom"], lo=o["box"][:2], hi=o["box"][2:],
-                            first_seen=o["first_seen"], last_update=float(now)) for o in obstacles] + \
-                      [tr for k, tr in enumerate(self.tracks) if k not in claimed]
+        self.tracks = [
+            dict(
+                id=o["id"],
+                centroid=o["odom"],
+                lo=o["box"][:2],
+                hi=o["box"][2:],
+                first_seen=o["first_seen"],
+                last_update=float(now),
+            )
+            for o in obstacles
+        ] + [tr for k, tr in enumerate(self.tracks) if k not in claimed]
 
 
 def assert_matches_reference(result, ref: dict, where=""):
     assert len(result.obstacles) == len(ref["obstacles"]), where
     for o, r in zip(result.obstacles, ref["obstacles"], strict=False):
-        assert (o.id, o.lo, o.hi, o.count, o.first_seen, o.last_seen, o.in_corridor) == \
-               (r["id"], r["lo"], r["hi"], r["count"], r["first_seen"], r["last_seen"], r["in_corridor"]), where
+        assert (o.id, o.lo, o.hi, o.count, o.first_seen, o.last_seen, o.in_corridor) == (
+            r["id"],
+            r["lo"],
+            r["hi"],
+            r["count"],
+            r["first_seen"],
+            r["last_seen"],
+            r["in_corridor"],
+        ), where
         assert o.centroid == pytest.approx(r["centroid"], rel=1e-12, abs=1e-12), where
     assert result.clearance_m == ref["clearance"], where
-    assert result.blocking_xy.dtype == np.float32 and np.array_equal(result.blocking_xy, ref["blocking_xy"]), where
-    assert np.array_equal(result.occupancy.grid, ref["grid"]) and result.occupancy.origin_xy == ref["origin"], where
-    assert (result.newest_t, result.n_points, result.n_voxels) == (ref["newest_t"], ref["n_points"], ref["n_voxels"]), where
+    assert result.blocking_xy.dtype == np.float32 and np.array_equal(
+        result.blocking_xy, ref["blocking_xy"]
+    ), where
+    assert (
+        np.array_equal(result.occupancy.grid, ref["grid"])
+        and result.occupancy.origin_xy == ref["origin"]
+    ), where
+    assert (result.newest_t, result.n_points, result.n_voxels) == (
+        ref["newest_t"],
+        ref["n_points"],
+        ref["n_voxels"],
+    ), where
 
 
 def assert_same_result(a, b):
@@ -271,7 +300,9 @@ PARAMS = {
     "touching voxels": PerceptionParams(cluster_cell_voxels=1),
     "never split": PerceptionParams(max_obstacle_extent_m=0),
     "own rig counts": PerceptionParams(ignore_own_footprint=False),
-    "loose tracks": PerceptionParams(match_distance_m=0.4, max_obstacle_extent_m=0.6, min_obstacle_points=1),
+    "loose tracks": PerceptionParams(
+        match_distance_m=0.4, max_obstacle_extent_m=0.6, min_obstacle_points=1
+    ),
 }
 
 
@@ -338,10 +369,15 @@ def test_every_code_path_gives_the_same_result(scene, monkeypatch):
     for name, knobs in PATHS.items():
         for knob, value in knobs.items():
             monkeypatch.setattr(perception, knob, value)
-        for params in (PerceptionParams(), PerceptionParams(min_voxel_points=2, cluster_cell_voxels=1)):
+        for params in (
+            PerceptionParams(),
+            PerceptionParams(min_voxel_points=2, cluster_cell_voxels=1),
+        ):
             fast = Perception(params)
             results.setdefault(name, []).extend(
-                fast.update(points, pose, 10.0 + 0.3 * k, MOTIONS[k]) for k, pose in enumerate(DRIVE[:4]))
+                fast.update(points, pose, 10.0 + 0.3 * k, MOTIONS[k])
+                for k, pose in enumerate(DRIVE[:4])
+            )
     for name in ("radix", "dense grid"):
         for a, b in zip(results["small"], results[name], strict=False):
             assert_same_result(a, b)
@@ -362,7 +398,9 @@ def test_sort_helpers_equal_numpy():
     rng = np.random.default_rng(9)
     for n, bound in ((1, 5), (17, 3), (5000, 1 << 16), (5000, 70_000), (20_000, 1 << 32)):
         values = rng.integers(0, bound, n)
-        assert np.array_equal(perception._radix_argsort(values, bound), np.argsort(values, kind="stable"))
+        assert np.array_equal(
+            perception._radix_argsort(values, bound), np.argsort(values, kind="stable")
+        )
         distinct, inverse, member = perception._unique_inverse(values)
         expected, expected_inverse = np.unique(values, return_inverse=True)
         assert np.array_equal(distinct, expected) and np.array_equal(inverse, expected_inverse)

@@ -164,7 +164,9 @@ def test_scalar_and_array_columns_store_the_same_across_wraps_and_overflow():
         xyz = rng.normal(size=(n, 3)).astype(np.float32)
         t, sweep, kind = 0.5 * k, k + 1, k % 2
         scalar.append(xyz, t, sweep=sweep, kind=kind)
-        arrays.append(xyz, np.full(n, t), sweep=np.full(n, sweep, np.uint32), kind=np.full(n, kind, np.uint8))
+        arrays.append(
+            xyz, np.full(n, t), sweep=np.full(n, sweep, np.uint32), kind=np.full(n, kind, np.uint8)
+        )
         a, b = scalar.snapshot(), arrays.snapshot()
         assert len(a) == len(b) == min(50, len(a))
         for name in ("xyz", "t", "sweep", "kind"):
@@ -182,11 +184,23 @@ def test_snapshot_then_equals_concatenating_the_two_sets():
     extra = PointSet(rng.normal(size=(6, 3)).astype(np.float32), np.full(6, 2.5),
                      np.full(6, 9, np.uint32), np.full(6, KIND_PLANAR, np.uint8))
     for k in range(9):
-        buf.append(rng.normal(size=(11, 3)).astype(np.float32), 0.5 * k, sweep=k, kind=KIND_MIRRORED)
-        for kwargs in ({}, {"max_age": 1.2, "now": 0.5 * k}, {"kind": KIND_PLANAR}, {"max_age": 0.0, "now": 99.0}):
+        buf.append(
+            rng.normal(size=(11, 3)).astype(np.float32), 0.5 * k, sweep=k, kind=KIND_MIRRORED
+        )
+        for kwargs in (
+            {},
+            {"max_age": 1.2, "now": 0.5 * k},
+            {"kind": KIND_PLANAR},
+            {"max_age": 0.0, "now": 99.0},
+        ):
             got = buf.snapshot(then=extra, **kwargs)
             plain = buf.snapshot(**{a: v for a, v in kwargs.items() if a != "kind"})
-            want = PointSet(*(np.concatenate((getattr(plain, f), getattr(extra, f))) for f in ("xyz", "t", "sweep", "kind")))
+            want = PointSet(
+                *(
+                    np.concatenate((getattr(plain, f), getattr(extra, f)))
+                    for f in ("xyz", "t", "sweep", "kind")
+                )
+            )
             if "kind" in kwargs:
                 want = want.select(want.kind == kwargs["kind"])
             for f in ("xyz", "t", "sweep", "kind"):

@@ -7,8 +7,12 @@ from backend.points import PointBuffer
 
 
 @settings(max_examples=60, deadline=None)
-@given(capacity=st.integers(1, 40), batches=st.lists(st.integers(0, 60), max_size=12), n=st.integers(0, 80),
-       seed=st.integers(0, 2**16))
+@given(
+    capacity=st.integers(1, 40),
+    batches=st.lists(st.integers(0, 60), max_size=12),
+    n=st.integers(0, 80),
+    seed=st.integers(0, 2**16),
+)
 def test_newest_is_the_tail_of_the_snapshot(capacity, batches, n, seed):
     rng = np.random.default_rng(seed)
     buf = PointBuffer(capacity)
@@ -16,7 +20,8 @@ def test_newest_is_the_tail_of_the_snapshot(capacity, batches, n, seed):
     for size in batches:
         buf.append(rng.normal(size=(size, 3)).astype(np.float32), t + np.arange(size), sweep=int(t))
         t += size
-    assert buf.appended == sum(min(b, capacity) for b in batches)  # an oversize batch keeps its newest
+    # an oversize batch keeps its newest
+    assert buf.appended == sum(min(b, capacity) for b in batches)
     whole = buf.snapshot()
     tail = buf.newest(n)
     keep = min(n, len(whole))

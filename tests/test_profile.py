@@ -46,7 +46,9 @@ def test_a_profile_file_sets_the_body_limits_clearance_and_rig(tmp_path):
     # the corridor is the footprint grown by the clearance; the band reaches the robot's top
     assert params.half_width_m == pytest.approx(0.56 / 2 + 0.12)
     assert params.corridor_z[1] == pytest.approx(0.30 + params.height_margin_m)
-    assert prof.auto_params().min_clearance_m == 0.12 and prof.auto_params().cruise_speed_mm_s <= 250
+    assert (
+        prof.auto_params().min_clearance_m == 0.12 and prof.auto_params().cruise_speed_mm_s <= 250
+    )
     assert RobotProfile.from_dict(prof.as_dict()) == prof   # settings round trip
 
 
@@ -68,7 +70,9 @@ def test_bad_profiles_are_one_line_naming_the_file_and_field(tmp_path, text, mes
     path.write_text(text)
     with pytest.raises(ProfileError) as info:
         RobotProfile.load(path)
-    assert message in str(info.value) and str(path) in str(info.value) and "\n" not in str(info.value)
+    assert (
+        message in str(info.value) and str(path) in str(info.value) and "\n" not in str(info.value)
+    )
 
 
 def test_missing_and_binary_files(tmp_path):
@@ -80,10 +84,20 @@ def test_missing_and_binary_files(tmp_path):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.dictionaries(st.sampled_from(["name", "length_m", "width_m", "height_m", "min_clearance_m",
-                                        "limits", "rig", "other"]),
-                       st.one_of(st.none(), st.booleans(), st.floats(allow_nan=True), st.text(max_size=5),
-                                 st.dictionaries(st.text(max_size=12), st.floats(allow_nan=True), max_size=3))))
+@given(
+    st.dictionaries(
+        st.sampled_from(
+            ["name", "length_m", "width_m", "height_m", "min_clearance_m", "limits", "rig", "other"]
+        ),
+        st.one_of(
+            st.none(),
+            st.booleans(),
+            st.floats(allow_nan=True),
+            st.text(max_size=5),
+            st.dictionaries(st.text(max_size=12), st.floats(allow_nan=True), max_size=3),
+        ),
+    )
+)
 def test_any_parsed_document_is_a_profile_or_a_profile_error(data):
     try:
         prof = RobotProfile.from_dict(data)
@@ -100,10 +114,14 @@ def test_sim_takes_its_robot_from_the_scene():
     link = open_link("sim://demo", autostart=False)
     session = RobotSession(link)
     assert session.profile.width_m == 0.30 and session.perception.params.robot_width_m == 0.30
-    explicit = RobotSession(open_link("sim://demo", autostart=False), profile=RobotProfile(width_m=0.5))
+    explicit = RobotSession(
+        open_link("sim://demo", autostart=False), profile=RobotProfile(width_m=0.5)
+    )
     assert explicit.perception.params.robot_width_m == 0.5
     # a link that does not know its robot: the default profile (the terminal's settings)
-    fallback = RobotSession(open_link("tcp://127.0.0.1:9"), default_profile=RobotProfile(width_m=0.45))
+    fallback = RobotSession(
+        open_link("tcp://127.0.0.1:9"), default_profile=RobotProfile(width_m=0.45)
+    )
     assert fallback.profile.width_m == 0.45
 
 
@@ -113,7 +131,10 @@ def test_set_profile_switches_on_the_link_thread():
                                      limits=RobotProfile().limits.__class__(max_speed_mm_s=150)))
     assert session.perception.params.robot_width_m == 0.30   # not yet: between two batches
     session.on_tick(0.0)
-    assert session.perception.params.robot_width_m == 0.5 and session.perception.params.side_margin_m == 0.2
+    assert (
+        session.perception.params.robot_width_m == 0.5
+        and session.perception.params.side_margin_m == 0.2
+    )
     assert session.arbiter.limits.max_speed_mm_s == 150
     assert session.arbiter.policy.params.min_clearance_m == 0.2
     assert any("robot profile" in e.text for e in session.events.recent())
@@ -125,4 +146,5 @@ def test_command_line_profile(tmp_path):
     p = subprocess.run([sys.executable, "-m", "app.main", "--headless", "--duration", "1",
                         "--robot-profile", str(bad)], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "width_m must be a number of metres" in p.stderr
-    assert "width_m must be a number" in p.stderr.strip().splitlines()[-1]   # after argparse's usage
+    # after argparse's usage
+    assert "width_m must be a number" in p.stderr.strip().splitlines()[-1]

@@ -88,7 +88,8 @@ def test_a_gap_the_robots_watchdog_saw_restarts_from_standstill_and_ends_manual(
     assert any(kind == "error" and "no command for 3.0 s" in text for _, kind, text, _ in events)
     arbiter.take_manual(t + 3.01)
     arbiter.manual_setpoint(300, 0, t + 3.01)
-    assert arbiter.command(t + 3.0 + DT).speed_mm_s == pytest.approx(600 * DT, abs=1)  # from 0 again
+    # from 0 again
+    assert arbiter.command(t + 3.0 + DT).speed_mm_s == pytest.approx(600 * DT, abs=1)
 
 
 def test_the_operators_speed_limit_lowers_the_profiles_never_raises_it():

@@ -162,7 +162,9 @@ def test_clamped_bits_name_fields_in_block_order():
 def test_clamped_is_one_config_field_type_from_wire_to_names():
     # bit i of the wire's mask is field i of the block, and a parsed answer carries the type
     assert [f.name for f in p.ConfigField] == list(p.ScanConfig.FIELD_NAMES)
-    assert [f.value for f in p.ConfigField] == [1 << i for i in range(len(p.ScanConfig.FIELD_NAMES))]
+    assert [f.value for f in p.ConfigField] == [
+        1 << i for i in range(len(p.ScanConfig.FIELD_NAMES))
+    ]
     (parsed,) = p.decode(p.encode(p.ConfigApplied(2, p.ScanConfig.DEFAULT, 0b01001000)))
     assert isinstance(parsed.clamped, p.ConfigField)
     assert parsed.clamped == p.ConfigField.alpha_max_cdeg | p.ConfigField.order
@@ -284,7 +286,9 @@ def test_unpack_returns_is_the_absolute_beta_of_the_samples_with_a_return(pairs,
 
 @given(st.lists(st.tuples(_SAMPLES, st.integers(-11520, 11520)), min_size=1, max_size=6))
 def test_unpack_chunks_is_unpack_returns_of_each_chunk_in_order(chunks):
-    messages = [(p.pack_samples([d for d, _ in s], [o for _, o in s]), start) for s, start in chunks]
+    messages = [
+        (p.pack_samples([d for d, _ in s], [o for _, o in s]), start) for s, start in chunks
+    ]
     beta_q6, distance_mm, kept = p.unpack_chunks(messages)
     each = [p.unpack_returns(samples, start) for samples, start in messages]
     assert kept == [b.size for b, _ in each]

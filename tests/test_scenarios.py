@@ -48,7 +48,9 @@ class LockstepLink(Link):
         return self.t
 
     def write(self, data: bytes) -> None:
-        if self.alive and not (self.drop_estops and p.decode(data) and isinstance(p.decode(data)[0], p.EStop)):
+        if self.alive and not (
+            self.drop_estops and p.decode(data) and isinstance(p.decode(data)[0], p.EStop)
+        ):
             self._downlink += data
 
     def step(self, session: RobotSession) -> None:
@@ -131,7 +133,10 @@ def demo_planar():
 def test_auto_crosses_the_demo_room_without_a_collision(demo_3d):
     report = demo_3d.monitor.report()
     assert report["collisions"] == []
-    assert demo_3d.arbiter.mode is Mode.IDLE and demo_3d.arbiter.transitions[-1]["reason"] == "goal reached"
+    assert (
+        demo_3d.arbiter.mode is Mode.IDLE
+        and demo_3d.arbiter.transitions[-1]["reason"] == "goal reached"
+    )
     assert demo_3d.robot.body.pose[0] > 4.3
     assert report["distance_m"] > 4.0
     assert report["obstacles_seen"] >= 3 and report["obstacles_in_corridor"] >= 1
@@ -183,8 +188,10 @@ def test_detection_needs_points_in_the_box_not_a_big_bounding_box():
     (watched,) = run.monitor.watched  # the dropped box: odometry (2.2, 0), 0.4 m square
     ys = np.linspace(-1.5, 1.5, 61)
     xs = np.linspace(-0.5, 5.5, 121)
-    hall = np.vstack([np.c_[xs, np.full_like(xs, y), np.full_like(xs, 0.15)] for y in (-1.5, 1.5)]
-                     + [np.c_[np.full_like(ys, x), ys, np.full_like(ys, 0.15)] for x in (-0.5, 5.5)])
+    hall = np.vstack(
+        [np.c_[xs, np.full_like(xs, y), np.full_like(xs, 0.15)] for y in (-1.5, 1.5)]
+        + [np.c_[np.full_like(ys, x), ys, np.full_like(ys, 0.15)] for x in (-0.5, 5.5)]
+    )
     perception = Perception(PerceptionParams(max_obstacle_extent_m=0))  # keep the hall whole
     empty = perception.update(hall.astype(np.float32), (0.0, 0.0, 0.0), now=3.1)
     assert len(empty.obstacles) == 1  # one cluster whose bounds span the whole hall …
@@ -267,8 +274,14 @@ def test_link_dying_stops_the_robot_by_its_own_watchdog():
     t_cut = run.t
     run.link.alive = False  # gateway and link gone: no more DRIVE reaches the robot
     stopped_at = []
-    run.advance(1.0, each=lambda r: stopped_at.append(r.t) if (
-        not stopped_at and r.robot.firmware.motor_left == r.robot.firmware.motor_right == 0) else None)
+    run.advance(
+        1.0,
+        each=lambda r: (
+            stopped_at.append(r.t)
+            if (not stopped_at and r.robot.firmware.motor_left == r.robot.firmware.motor_right == 0)
+            else None
+        ),
+    )
     assert stopped_at and 0.40 <= stopped_at[0] - t_cut <= 0.52
     x = run.robot.body.pose[0]
     run.advance(1.0)
@@ -312,7 +325,10 @@ def test_headless_autonomous_report(tmp_path):
     assert code == 0
     auto = json.loads(out.read_text())["autonomy"]
     assert auto["collisions"] == [] and auto["collision_count"] == 0
-    assert auto["transitions"][0]["to"] == "AUTO" and auto["transitions"][0]["reason"] == "autonomous run"
+    assert (
+        auto["transitions"][0]["to"] == "AUTO"
+        and auto["transitions"][0]["reason"] == "autonomous run"
+    )
     assert auto["distance_m"] > 1.0 and auto["perception_updates"] >= 70
     (box,) = auto["detections"]
     assert box["name"] == "dropped box" and 0 < box["latency_s"] < 0.5

@@ -147,7 +147,11 @@ def test_every_downlink_attack_is_refused_and_counted_by_reason(seed):
         counts = dict(robot.stats.rejected)
         got = down.deliver(data)
         assert got == [], name
-        diff = {k: v - counts.get(k, 0) for k, v in robot.stats.rejected.items() if v != counts.get(k, 0)}
+        diff = {
+            k: v - counts.get(k, 0)
+            for k, v in robot.stats.rejected.items()
+            if v != counts.get(k, 0)
+        }
         assert diff == {reason: 1}, (name, diff)
     assert robot.stats.accepted == before
     # and the link still works afterwards
@@ -200,7 +204,9 @@ def test_the_gateway_follows_a_reboot_and_then_refuses_the_old_boot():
 
 
 @settings(max_examples=300, deadline=None)
-@given(known=st.integers(0, 2**32 - 5000), ahead=st.integers(0, 4095), frame=st.integers(0, 2**20 - 1))
+@given(
+    known=st.integers(0, 2**32 - 5000), ahead=st.integers(0, 4095), frame=st.integers(0, 2**20 - 1)
+)
 def test_the_uplink_epoch_is_rebuilt_from_its_low_bits(known, ahead, frame):
     epoch = known + ahead
     assert sec.epoch_from_counter(sec.uplink_counter(epoch, frame), known) == epoch

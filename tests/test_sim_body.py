@@ -61,7 +61,9 @@ def test_legs_collide_when_the_robot_drives_into_one():
 
 
 def test_yawed_obstacle_and_turning_in_place():
-    scene = Scene(name="t", boxes=[Box("slab", (0.0, 0.6), (1.0, 0.2), (0.0, 1.0), math.radians(30))])
+    scene = Scene(
+        name="t", boxes=[Box("slab", (0.0, 0.6), (1.0, 0.2), (0.0, 1.0), math.radians(30))]
+    )
     body = Body(scene, RobotSpec(start=(0.0, 0.0, 0.0)))
     # Turn in place: a 0.35 × 0.3 footprint sweeps a circle of radius 0.23 — clear of the slab.
     for i in range(100):

@@ -136,7 +136,15 @@ def test_a_window_lost_to_dropped_samples_repeats_its_position():
     # beta rotations run from A1 angle 180° to 180°: rotation 3's window is near t = 3/7.5 s
     lost = (np.abs(a1.t - 3 / 7.5) < 0.03) & ((angle < 25) | (angle > 335))
     keep = ~lost
-    mcu.run(type(a1)(*(getattr(a1, f)[keep] for f in ("t", "start_flag", "quality", "angle_q6", "distance_q2"))), 2.0)
+    mcu.run(
+        type(a1)(
+            *(
+                getattr(a1, f)[keep]
+                for f in ("t", "start_flag", "quality", "angle_q6", "distance_q2")
+            )
+        ),
+        2.0,
+    )
     slices = [m for m in wire.decode(mcu.take_output()) if isinstance(m, wire.ScanSlice)]
     rotations = [s.rotation for s in slices]
     assert 3 not in rotations and {2, 4} <= set(rotations)
@@ -164,7 +172,11 @@ def test_drive_watchdog_in_simulated_time(gw):
     gw.run(0.04, each_step=heartbeat)  # past t = 0.6
     assert gw.robot.firmware.motor_left == gw.robot.firmware.motor_right == 0
     gw.run(1.0, each_step=heartbeat)
-    timeouts = [(t, m) for t, m in gw.log[since:] if isinstance(m, wire.Error) and m.code == ErrorCode.DRIVE_TIMEOUT]
+    timeouts = [
+        (t, m)
+        for t, m in gw.log[since:]
+        if isinstance(m, wire.Error) and m.code == ErrorCode.DRIVE_TIMEOUT
+    ]
     assert len(timeouts) == 1 and timeouts[0][0] == pytest.approx(0.6, abs=0.011)
     assert not gw.robot.firmware.state() & State.LINK_LOST
     assert gw.robot.body.distance_travelled == pytest.approx(0.1, abs=0.02)  # ≈ 0.5 s at 0.2 m/s
@@ -174,7 +186,8 @@ def test_drive_limits_and_turning(gw):
     gw.send(wire.Drive(3000, 0, 2))  # clamped to 500 mm/s
     assert gw.robot.firmware.motor_left == 255
     gw.send(wire.Drive(0, 2000, 2))  # 2 rad/s: wheels ∓250 mm/s
-    assert (gw.robot.firmware.motor_left, gw.robot.firmware.motor_right) == (-128, 128)  # 127.5: halves away
+    # 127.5: halves away
+    assert (gw.robot.firmware.motor_left, gw.robot.firmware.motor_right) == (-128, 128)
     gw.send(wire.Drive(200, 800, 2))  # wheels 100 and 300 mm/s
     assert (gw.robot.firmware.motor_left, gw.robot.firmware.motor_right) == (51, 153)
     gw.send(wire.Drive(400, 2000, 2))  # the outer wheel saturates
@@ -234,7 +247,9 @@ def test_bad_and_unknown_frames_get_errors_and_counters(gw):
 
 def test_bare_a1_board_sends_only_planar_scans():
     """The rplidar:// configuration: no mirror, no motors — every sample is planar."""
-    mcu = FirmwareModel(Board.fixed_mirror(None, has_motors=False, has_odometry=False), FixedMirror(0.0))
+    mcu = FirmwareModel(
+        Board.fixed_mirror(None, has_motors=False, has_odometry=False), FixedMirror(0.0)
+    )
     mcu.receive(wire.encode(wire.Drive(300, 0, 2)), 0.0)
     assert mcu.motor_left == 0
     mcu.run(synthetic_samples(0.0, 1.0, 2000, 7.5), 1.0)
@@ -271,9 +286,17 @@ def test_any_sample_stream_gives_valid_frames(angles, distances, cuts, alpha):
     n = min(len(angles), len(distances))
     t = np.linspace(0.0, 2.0, n)
     from backend.sim.lidar import A1Samples
-    samples = A1Samples(t, np.zeros(n, bool), np.full(n, 10, np.uint8), np.array(angles[:n], np.uint16),
-                        np.array(distances[:n], np.uint16))
-    mcu = FirmwareModel(Board.fixed_mirror(alpha, has_motors=False), FixedMirror((alpha or 0) / 100))
+
+    samples = A1Samples(
+        t,
+        np.zeros(n, bool),
+        np.full(n, 10, np.uint8),
+        np.array(angles[:n], np.uint16),
+        np.array(distances[:n], np.uint16),
+    )
+    mcu = FirmwareModel(
+        Board.fixed_mirror(alpha, has_motors=False), FixedMirror((alpha or 0) / 100)
+    )
     i = 0
     for cut in cuts * 30:
         if i >= n:
@@ -284,7 +307,11 @@ def test_any_sample_stream_gives_valid_frames(angles, distances, cuts, alpha):
     out = mcu.take_output()
     decoder = wire.Decoder()
     msgs = decoder.feed(out)
-    assert decoder.stats.bad_frames == 0 and decoder.stats.discarded_bytes == 0 and decoder.pending == 0
+    assert (
+        decoder.stats.bad_frames == 0
+        and decoder.stats.discarded_bytes == 0
+        and decoder.pending == 0
+    )
     for m in msgs:
         if isinstance(m, (wire.ScanSlice, wire.PlanarScan)):
             assert np.all(np.diff(m.beta_q6()) >= 0)
@@ -301,7 +328,9 @@ def _planar_rotation_sizes(msgs) -> dict[int, int]:
 def test_a_late_sample_after_the_seam_does_not_end_a_rotation():
     """β −179.9°, then a sample of the rotation just ended (+179°), then −179.2°: the late one
     is dropped, not taken as a rise that the next sample's fall would end."""
-    mcu = FirmwareModel(Board.fixed_mirror(None, has_motors=False, has_odometry=False), FixedMirror(0.0))
+    mcu = FirmwareModel(
+        Board.fixed_mirror(None, has_motors=False, has_odometry=False), FixedMirror(0.0)
+    )
     s = synthetic_samples(0.0, 1.0, 2000, 7.5)
     past = s.angle_q6 > 180 * 64  # β = angle here: β < 0 past the A1's 180°
     seams = np.flatnonzero(past[1:] & ~past[:-1]) + 1  # the first sample of each rotation
@@ -325,8 +354,12 @@ def test_capsule_scan_rotations_are_whole_under_any_read_timing(seed):
     rng = np.random.default_rng(seed)
     emu = EmulatedA1(load_scene("demo"), seed=seed)
     parser = rplidar.HostParser()
-    mcu = FirmwareModel(Board.fixed_mirror(None, has_motors=False, has_odometry=False), FixedMirror(0.0))
-    pending = bytearray(emu.receive(rplidar.request(rplidar.Command.EXPRESS_SCAN, bytes([1, 0, 0, 0, 0])), 0.0))
+    mcu = FirmwareModel(
+        Board.fixed_mirror(None, has_motors=False, has_odometry=False), FixedMirror(0.0)
+    )
+    pending = bytearray(
+        emu.receive(rplidar.request(rplidar.Command.EXPRESS_SCAN, bytes([1, 0, 0, 0, 0])), 0.0)
+    )
     t = last = 0.0
     while t < 2.5:
         t += rng.uniform(0.001, 0.03)

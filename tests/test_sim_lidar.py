@@ -19,13 +19,25 @@ def square_room(half: float, height: float = 3.0) -> Scene:
     ])
 
 
-def run(spec: LidarSpec, scene: Scene, seconds: float, mount=Mount(x=0.0), alpha_deg=0.0, seed=0, dt=0.05):
+def run(
+    spec: LidarSpec,
+    scene: Scene,
+    seconds: float,
+    mount=Mount(x=0.0),
+    alpha_deg=0.0,
+    seed=0,
+    dt=0.05,
+):
     model = A1Model(spec, np.random.default_rng(seed))
     parts = []
     steps = int(round(seconds / dt))
     from backend.sim.lidar import A1Samples
     for k in range(1, steps + 1):
-        parts.append(model.advance(k * dt, scene, mount, (0.0, 0.0, 0.0), lambda t: np.full(np.shape(t), alpha_deg)))
+        parts.append(
+            model.advance(
+                k * dt, scene, mount, (0.0, 0.0, 0.0), lambda t: np.full(np.shape(t), alpha_deg)
+            )
+        )
     return model, A1Samples.concatenate(parts)
 
 
@@ -99,7 +111,10 @@ def test_dropouts_random_and_out_of_range():
 
 def test_grazing_incidence_drops_more():
     # A long corridor along x: rays nearly parallel to its walls meet them at grazing angles.
-    scene = Scene(name="c", walls=[Box("n", (0, 0.6), (40, 0.1), (0, 3)), Box("s", (0, -0.6), (40, 0.1), (0, 3))])
+    scene = Scene(
+        name="c",
+        walls=[Box("n", (0, 0.6), (40, 0.1), (0, 3)), Box("s", (0, -0.6), (40, 0.1), (0, 3))],
+    )
     _, s = run(LidarSpec(dropout_rate=0.0), scene, 5.0)
     theta = np.radians(s.angle_q6 / 64.0)
     incidence = np.degrees(np.arccos(np.abs(np.sin(theta))))  # from the walls' normal (±y)
@@ -115,7 +130,9 @@ def test_mirrored_samples_reconstruct_the_wall_with_the_shared_geometry():
     """The sim's mirror physics and backend.geometry's reconstruction agree."""
     spec = LidarSpec(angle_jitter_deg=0.0, dropout_rate=0.0, range_noise=0.0)
     mount = Mount(x=0.0, height=0.15, mirror_offset=0.05)
-    scene = Scene(name="wall", floor=False, walls=[Box("wall", (2.05, 0.0), (0.1, 8.0), (0.0, 5.0))])
+    scene = Scene(
+        name="wall", floor=False, walls=[Box("wall", (2.05, 0.0), (0.1, 8.0), (0.0, 5.0))]
+    )
     alpha = 10.0
     _, s = run(spec, scene, 1.0, mount=mount, alpha_deg=alpha)
     beta = np.radians(np.remainder(s.angle_q6 / 64.0 + 180, 360) - 180)

@@ -18,7 +18,11 @@ def scripted_run(seed: int, seconds: float = 3.0) -> bytes:
         if k % 10 == 0 and k < 150:
             robot.receive(enc.encode(wire.Drive(250, 300, wire.DriveMode.AUTO)))
         if k == 120:
-            robot.receive(enc.encode(wire.ConfigSet(5, wire.ScanConfig(-1500, 1500, 200, 1200, 200, 30, 1, 2))))
+            robot.receive(
+                enc.encode(
+                    wire.ConfigSet(5, wire.ScanConfig(-1500, 1500, 200, 1200, 200, 30, 1, 2))
+                )
+            )
         out += robot.step(0.01)
     return bytes(out)
 
@@ -59,7 +63,9 @@ def world_points(gw):
         pts.append(p)
     p = np.concatenate(pts).astype(float)
     c, s = math.cos(h0), math.sin(h0)
-    return np.stack((x0 + c * p[:, 0] - s * p[:, 1], y0 + s * p[:, 0] + c * p[:, 1], p[:, 2]), axis=1)
+    return np.stack(
+        (x0 + c * p[:, 0] - s * p[:, 1], y0 + s * p[:, 0] + c * p[:, 1], p[:, 2]), axis=1
+    )
 
 
 def test_slices_reconstruct_the_demo_room():
@@ -71,7 +77,13 @@ def test_slices_reconstruct_the_demo_room():
     wall = p[(p[:, 0] > 5.7) & (np.abs(p[:, 1] - 2.0) < 0.3) & (p[:, 2] > 0.3)]
     assert len(wall) > 100 and np.median(wall[:, 0]) == pytest.approx(6.0, abs=0.02)
     # The table top's underside: the paper's case, invisible to the planar scan.
-    top = p[(p[:, 0] > 2.2) & (p[:, 0] < 3.0) & (np.abs(p[:, 1] - 2.0) < 0.5) & (p[:, 2] > 0.3) & (p[:, 2] < 0.5)]
+    top = p[
+        (p[:, 0] > 2.2)
+        & (p[:, 0] < 3.0)
+        & (np.abs(p[:, 1] - 2.0) < 0.5)
+        & (p[:, 2] > 0.3)
+        & (p[:, 2] < 0.5)
+    ]
     assert len(top) > 50 and np.median(top[:, 2]) == pytest.approx(0.40, abs=0.01)
     # The crate's front face at x = 5.15, z < 0.25.
     crate = p[(p[:, 0] > 4.9) & (p[:, 0] < 5.3) & (np.abs(p[:, 1] - 2.0) < 0.25) & (p[:, 2] < 0.25)]
@@ -90,14 +102,25 @@ def test_in_plane_slices_see_only_the_legs_of_the_table():
     assert len(under_table) > 20
     assert (np.abs(under_table[:, 1] - 2.0) > 0.44).all()  # legs at |y − 2| = 0.45…0.5
     half_width = gw.robot.scene.robot.footprint[1] / 2
-    assert not (np.abs(p[:, 1] - 2.0) < half_width)[(p[:, 0] < 5.0)].any()  # the corridor looks free
+    # the corridor looks free
+    assert not (np.abs(p[:, 1] - 2.0) < half_width)[(p[:, 0] < 5.0)].any()
 
 
 def test_scripted_box_appears_mid_run_and_blocks():
     data = {
         "walls": [{"name": "far wall", "center": [5.0, 0.0], "size": [0.1, 6.0], "z": [0.0, 2.0]}],
         "robot": {"start": [0.0, 0.0, 0.0]},
-        "events": [{"t": 1.0, "add_box": {"name": "surprise", "center": [1.5, 0.0], "size": [0.3, 0.6], "z": [0, 0.3]}}],
+        "events": [
+            {
+                "t": 1.0,
+                "add_box": {
+                    "name": "surprise",
+                    "center": [1.5, 0.0],
+                    "size": [0.3, 0.6],
+                    "z": [0, 0.3],
+                },
+            }
+        ],
     }
     scene = scene_from_dict(data, "ev.json")
     gw = RobotProbe(VirtualRobot(scene, seed=0))
@@ -109,7 +132,10 @@ def test_scripted_box_appears_mid_run_and_blocks():
 
     gw.run(0.9)
     assert ahead_mm() == pytest.approx(4960, abs=40)  # the wall face at x = 4.95, slightly oblique
-    gw.run(7.0, each_step=lambda t: gw.send(wire.Drive(200, 0, 1)) if round(t * 100) % 10 == 0 else None)
+    gw.run(
+        7.0,
+        each_step=lambda t: gw.send(wire.Drive(200, 0, 1)) if round(t * 100) % 10 == 0 else None,
+    )
     assert [n for _, n in gw.robot.body.collisions] == ["surprise"]
     assert ahead_mm() < 400  # the box, right in front
     assert [b.name for b in scene.obstacles] == ["far wall"]  # the caller's scene is untouched

@@ -33,7 +33,9 @@ def test_demo_scene_has_the_low_table_case():
 
 def test_load_by_path_and_errors(tmp_path):
     good = tmp_path / "one.json"
-    good.write_text(json.dumps({"boxes": [{"name": "b", "center": [1, 0], "size": [0.2, 0.2], "z": [0, 1]}]}))
+    good.write_text(
+        json.dumps({"boxes": [{"name": "b", "center": [1, 0], "size": [0.2, 0.2], "z": [0, 1]}]})
+    )
     scene = load_scene(str(good))
     assert scene.name == "one" and [b.name for b in scene.obstacles] == ["b"]
 
@@ -45,25 +47,51 @@ def test_load_by_path_and_errors(tmp_path):
         load_scene(str(bad))
 
 
-@pytest.mark.parametrize("patch, message", [
-    ({"walls": [{"name": "a", "center": [0, 0], "size": [1, 1], "z": [0, 1]}] * 2 + [
-        {"name": "c", "center": [0, 0], "size": [1, 1, 1], "z": [0, 1]}]}, r"walls\[2\]\.size: expected 2 numbers"),
-    ({"boxes": [{"name": "a", "center": [0, "x"], "size": [1, 1], "z": [0, 1]}]}, r"boxes\[0\]\.center\[1\]: expected a number"),
-    ({"boxes": [{"name": "a", "center": [0, 0], "size": [1, 1], "z": [1, 0.5]}]}, r"boxes\[0\]\.z: top 0\.5 must be above"),
-    ({"boxes": [{"name": "a", "center": [0, 0], "size": [0, 1], "z": [0, 1]}]}, r"boxes\[0\]\.size\[0\]: 0 out of range"),
-    ({"boxes": [{"name": "a", "center": [0, 0], "size": [1, 1], "z": [0, 1], "colour": 3}]}, r"boxes\[0\]\.colour: unknown field"),
-    ({"robot": {"height": -1}}, r"robot\.height: -1 out of range"),
-    ({"lidar": {"rotation_hz": 20}}, r"lidar\.rotation_hz: 20 out of range"),
-    ({"rig": {"upside_down": "yes"}}, r"rig\.upside_down: expected true or false"),
-    ({"rig": {"mirror_offset": 1e300}}, r"rig\.mirror_offset: 1e\+300 out of range \(expected > 0\.0 and <= 1\.0\)"),
-    ({"rig": {"height": 7}}, r"rig\.height: 7 out of range"),
-    ({"rig": {"y": -6}}, r"rig\.y: -6 out of range \(expected within -5\.0…5\.0\)"),
-    ({"rig": {"yaw_deg": 400}}, r"rig\.yaw_deg: 400 out of range"),
-    ({"rig": {"yaw": 0.1}}, r"rig\.yaw: unknown field"),
-    ({"events": [{"t": 1}]}, r"events\[0\]: expected exactly one of add_box, remove"),
-    ({"walls": {}}, r"walls: expected a list"),
-    ({"boxes": [{"name": "a", "center": [0, 0], "size": [1, 1], "z": [0, 1]}] * 2}, r"boxes\[1\]\.name: 'a' is used twice"),
-])
+@pytest.mark.parametrize(
+    "patch, message",
+    [
+        (
+            {
+                "walls": [{"name": "a", "center": [0, 0], "size": [1, 1], "z": [0, 1]}] * 2
+                + [{"name": "c", "center": [0, 0], "size": [1, 1, 1], "z": [0, 1]}]
+            },
+            r"walls\[2\]\.size: expected 2 numbers",
+        ),
+        (
+            {"boxes": [{"name": "a", "center": [0, "x"], "size": [1, 1], "z": [0, 1]}]},
+            r"boxes\[0\]\.center\[1\]: expected a number",
+        ),
+        (
+            {"boxes": [{"name": "a", "center": [0, 0], "size": [1, 1], "z": [1, 0.5]}]},
+            r"boxes\[0\]\.z: top 0\.5 must be above",
+        ),
+        (
+            {"boxes": [{"name": "a", "center": [0, 0], "size": [0, 1], "z": [0, 1]}]},
+            r"boxes\[0\]\.size\[0\]: 0 out of range",
+        ),
+        (
+            {"boxes": [{"name": "a", "center": [0, 0], "size": [1, 1], "z": [0, 1], "colour": 3}]},
+            r"boxes\[0\]\.colour: unknown field",
+        ),
+        ({"robot": {"height": -1}}, r"robot\.height: -1 out of range"),
+        ({"lidar": {"rotation_hz": 20}}, r"lidar\.rotation_hz: 20 out of range"),
+        ({"rig": {"upside_down": "yes"}}, r"rig\.upside_down: expected true or false"),
+        (
+            {"rig": {"mirror_offset": 1e300}},
+            r"rig\.mirror_offset: 1e\+300 out of range \(expected > 0\.0 and <= 1\.0\)",
+        ),
+        ({"rig": {"height": 7}}, r"rig\.height: 7 out of range"),
+        ({"rig": {"y": -6}}, r"rig\.y: -6 out of range \(expected within -5\.0…5\.0\)"),
+        ({"rig": {"yaw_deg": 400}}, r"rig\.yaw_deg: 400 out of range"),
+        ({"rig": {"yaw": 0.1}}, r"rig\.yaw: unknown field"),
+        ({"events": [{"t": 1}]}, r"events\[0\]: expected exactly one of add_box, remove"),
+        ({"walls": {}}, r"walls: expected a list"),
+        (
+            {"boxes": [{"name": "a", "center": [0, 0], "size": [1, 1], "z": [0, 1]}] * 2},
+            r"boxes\[1\]\.name: 'a' is used twice",
+        ),
+    ],
+)
 def test_validation_messages(patch, message):
     with pytest.raises(SceneError, match=r"^t\.json: " + message):
         scene_from_dict(patch, "t.json")
@@ -105,7 +133,11 @@ def test_cast_top_face_z_range_and_normals():
 
 def test_cast_yawed_box_matches_rotated_geometry():
     # A 1 x 1 box at the origin turned 45°: its corner points along +x at x = √2/2.
-    scene = Scene(name="t", floor=False, boxes=[Box("d", (0.0, 0.0), (1.0, 1.0), (0.0, 1.0), math.radians(45))])
+    scene = Scene(
+        name="t",
+        floor=False,
+        boxes=[Box("d", (0.0, 0.0), (1.0, 1.0), (0.0, 1.0), math.radians(45))],
+    )
     d, hit, normal = scene.cast_with_normals(np.array([[-3, 0.2, 0.5]]), np.array([[1.0, 0, 0]]))
     # Face x·cos45 − y·sin45 ... the face through (−√2/2, 0) and (0, √2/2): y = x + √2/2.
     assert hit[0] == 0
@@ -115,7 +147,10 @@ def test_cast_yawed_box_matches_rotated_geometry():
 
 def test_cast_inside_box_and_parallel_rays():
     scene = _one_box()
-    d, hit = scene.cast(np.array([[2, 0, 0.5], [0, 1.0, 0.5], [0, 1.0001, 0.5]]), unit([[1, 0, 0], [1, 0, 0], [1, 0, 0]]))
+    d, hit = scene.cast(
+        np.array([[2, 0, 0.5], [0, 1.0, 0.5], [0, 1.0001, 0.5]]),
+        unit([[1, 0, 0], [1, 0, 0], [1, 0, 0]]),
+    )
     assert hit[0] == 0 and d[0] == 0.0  # starts inside
     assert hit[1] == 0 and d[1] == pytest.approx(1.5)  # grazes the side face y = 1: inclusive
     assert hit[2] == NO_HIT
@@ -143,8 +178,17 @@ def test_cast_is_vectorised_over_many_rays_and_boxes():
 
 
 def test_events_add_and_remove_boxes_on_a_copy():
-    scene = scene_from_dict({"events": [{"t": 1.0, "add_box": {"name": "new", "center": [1, 0], "size": [0.2, 0.2],
-                                                                 "z": [0, 0.5]}}, {"t": 2.0, "remove": "new"}]})
+    scene = scene_from_dict(
+        {
+            "events": [
+                {
+                    "t": 1.0,
+                    "add_box": {"name": "new", "center": [1, 0], "size": [0.2, 0.2], "z": [0, 0.5]},
+                },
+                {"t": 2.0, "remove": "new"},
+            ]
+        }
+    )
     work = scene.copy()
     work.apply_event(scene.events[0])
     assert [b.name for b in work.obstacles] == ["new"] and scene.obstacles == []

@@ -108,11 +108,22 @@ def test_clamping_rules_and_bits(requested, expected, changed):
 
 
 def test_round_to_degree_is_c_like():
-    assert [round_to_degree(v) for v in (0, 49, 50, 149, 150, -49, -50, -150)] == [0, 0, 100, 100, 200, 0, -100, -200]
+    assert [round_to_degree(v) for v in (0, 49, 50, 149, 150, -49, -50, -150)] == [
+        0,
+        0,
+        100,
+        100,
+        200,
+        0,
+        -100,
+        -200,
+    ]
 
 
 def test_fixed_mirror_board_pins_alpha():
-    applied, clamped = clamp_config(cfg(alpha_min_cdeg=0, alpha_max_cdeg=2000), Board.fixed_mirror(1000))
+    applied, clamped = clamp_config(
+        cfg(alpha_min_cdeg=0, alpha_max_cdeg=2000), Board.fixed_mirror(1000)
+    )
     assert (applied.alpha_min_cdeg, applied.alpha_max_cdeg) == (1000, 1000)
     assert clamped == bits("alpha_min_cdeg", "alpha_max_cdeg")
 

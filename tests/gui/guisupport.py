@@ -63,8 +63,12 @@ def drag_slider(slider, to_position: int, steps: int = 12, step_ms: int = 25,
     opt = QtWidgets.QStyleOptionSlider()
     slider.initStyleOption(opt)
     style = slider.style()
-    handle = style.subControlRect(QtWidgets.QStyle.CC_Slider, opt, QtWidgets.QStyle.SC_SliderHandle, slider)
-    groove = style.subControlRect(QtWidgets.QStyle.CC_Slider, opt, QtWidgets.QStyle.SC_SliderGroove, slider)
+    handle = style.subControlRect(
+        QtWidgets.QStyle.CC_Slider, opt, QtWidgets.QStyle.SC_SliderHandle, slider
+    )
+    groove = style.subControlRect(
+        QtWidgets.QStyle.CC_Slider, opt, QtWidgets.QStyle.SC_SliderGroove, slider
+    )
     span = groove.width() - handle.width()
     target_x = groove.x() + handle.width() // 2 + QtWidgets.QStyle.sliderPositionFromValue(
         slider.minimum(), slider.maximum(), to_position, span)
@@ -76,4 +80,6 @@ def drag_slider(slider, to_position: int, steps: int = 12, step_ms: int = 25,
                                  QtCore.Qt.NoButton, QtCore.Qt.LeftButton, QtCore.Qt.NoModifier)
         QtWidgets.QApplication.sendEvent(slider, move)  # QTest.mouseMove cannot hold a button
         QTest.qWait(step_ms + (hold_ms if i == hold_after else 0))
-    QTest.mouseRelease(slider, QtCore.Qt.LeftButton, QtCore.Qt.NoModifier, QtCore.QPoint(target_x, start.y()))
+    QTest.mouseRelease(
+        slider, QtCore.Qt.LeftButton, QtCore.Qt.NoModifier, QtCore.QPoint(target_x, start.y())
+    )

@@ -20,8 +20,21 @@ def test_screenshot_option_writes_the_window_with_its_gl_view(tmp_path):
     out = tmp_path / "shot.png"
     env = dict(os.environ, HOME=str(tmp_path), XDG_CONFIG_HOME=str(tmp_path))  # own QSettings
     result = subprocess.run(
-        [sys.executable, "-m", "app.main", "--speed", "8", "--screenshot", str(out), "--quit-after", "3"],
-        capture_output=True, text=True, timeout=90, env=env,
+        [
+            sys.executable,
+            "-m",
+            "app.main",
+            "--speed",
+            "8",
+            "--screenshot",
+            str(out),
+            "--quit-after",
+            "3",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=90,
+        env=env,
     )
     assert result.returncode == 0, result.stderr
     image = QtGui.QImage(str(out))
@@ -79,11 +92,17 @@ def test_corrupt_settings_file_gives_defaults(qtbot, tmp_path):
 
 
 def test_widgets_import_neither_serial_nor_links():
-    code = ("import sys, pkgutil, importlib, widgets\n"
-            "for m in pkgutil.iter_modules(widgets.__path__): importlib.import_module('widgets.' + m.name)\n"
-            "bad = sorted(n for n in sys.modules if n == 'serial' or n.startswith(('serial.', 'backend.links')))\n"
-            "print(len([n for n in sys.modules if n.startswith('widgets.')]), bad)\n")
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    code = (
+        "import sys, pkgutil, importlib, widgets\n"
+        "for m in pkgutil.iter_modules(widgets.__path__): importlib.import_module('widgets.' + "
+        "m.name)\n"
+        "bad = sorted(n for n in sys.modules if n == 'serial' or n.startswith(('serial.', "
+        "'backend.links')))\n"
+        "print(len([n for n in sys.modules if n.startswith('widgets.')]), bad)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 0, result.stderr
     count, bad = result.stdout.split(" ", 1)
     assert int(count) >= 7 and bad.strip() == "[]"
@@ -100,7 +119,9 @@ def test_bad_link_exits_2_before_the_window_opens(tmp_path):
                                 capture_output=True, text=True, timeout=60, env=env)
         assert result.returncode == 2, (argv, result.stderr)
         lines = result.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("mirrorscan: ") and what in lines[0], result.stderr
+        assert len(lines) == 1 and lines[0].startswith("mirrorscan: ") and what in lines[0], (
+            result.stderr
+        )
     assert not list(tmp_path.rglob("*.conf"))  # no window, no settings touched
 
 
@@ -113,7 +134,9 @@ def test_recent_links_keep_only_links_that_connected(qtbot, tmp_path):
     try:
         w.connect_robot("warp://nowhere")
         w.connect_robot(f"serial://{tmp_path}/no-such-port")
-        qtbot.waitUntil(lambda: sum("cannot connect" in line for line in w.log.lines()) == 2, timeout=10000)
+        qtbot.waitUntil(
+            lambda: sum("cannot connect" in line for line in w.log.lines()) == 2, timeout=10000
+        )
         assert w.settings.recent_links() == []
         connect_sim(qtbot, w, "sim://demo")
         assert w.settings.recent_links() == ["sim://demo"]
@@ -122,9 +145,16 @@ def test_recent_links_keep_only_links_that_connected(qtbot, tmp_path):
     assert Settings(str(tmp_path / "terminal.ini")).recent_links() == ["sim://demo"]
 
 
-@pytest.mark.parametrize("suffix,fmt,magic", [("jpg", b"jpeg", b"\xff\xd8\xff"), ("jpeg", b"jpeg", b"\xff\xd8\xff"),
-                                              ("png", b"png", b"\x89PNG"), ("bmp", b"bmp", b"BM"),
-                                              ("webp", b"webp", b"RIFF")])
+@pytest.mark.parametrize(
+    "suffix,fmt,magic",
+    [
+        ("jpg", b"jpeg", b"\xff\xd8\xff"),
+        ("jpeg", b"jpeg", b"\xff\xd8\xff"),
+        ("png", b"png", b"\x89PNG"),
+        ("bmp", b"bmp", b"BM"),
+        ("webp", b"webp", b"RIFF"),
+    ],
+)
 def test_screenshot_is_written_in_the_type_its_suffix_names(qtbot, tmp_path, suffix, fmt, magic):
     from app.screenshot import save_screenshot
 

@@ -33,8 +33,10 @@ def test_a_killed_backend_is_shown_and_auto_reconnect_brings_the_robot_back(qtbo
     connect_sim(qtbot, w)
     backend = w.terminal.gateway
     os.kill(backend.pid, signal.SIGKILL)
-    qtbot.waitUntil(lambda: any("backend process exited (code -9)" in line for line in w.log.lines()),
-                    timeout=10000)
+    qtbot.waitUntil(
+        lambda: any("backend process exited (code -9)" in line for line in w.log.lines()),
+        timeout=10000,
+    )
     # The terminal's link check sees the robot closed, and reconnects it in a new backend.
     qtbot.waitUntil(lambda: backend.generation == 2 and w.terminal.current() is not None
                     and w.terminal.current().session.generation == 2, timeout=20000)

@@ -35,7 +35,8 @@ def test_two_stations_fit_and_apply(qtbot, gateway):
     assert not dialog.fit_button.isEnabled() and "Step 1" in dialog.instructions.text()
     _record(qtbot, dialog)
     assert "Step 2" in dialog.instructions.text() and "station 1:" in dialog.station_list.text()
-    dialog.set_session(_session(gateway, "sim://wall-far"))  # the same rig (seed) 2.5 m from its wall
+    # the same rig (seed) 2.5 m from its wall
+    dialog.set_session(_session(gateway, "sim://wall-far"))
     _record(qtbot, dialog)
     qtbot.mouseClick(dialog.fit_button, Qt.LeftButton)
     qtbot.waitUntil(lambda: dialog.calibration is not None or bool(dialog.refusal), timeout=60000)

@@ -53,7 +53,9 @@ def test_manual_override_keys_and_estop(qtbot, window):
     QTest.keyRelease(target, QtCore.Qt.Key_Up)
     qtbot.waitUntil(lambda: snapshot(window).mode is Mode.ESTOP, timeout=5000)
     assert snapshot(window).drive.speed_mm_s == 0  # at once, no ramp
-    qtbot.waitUntil(lambda: drive.mode_label.text() == "ESTOP" and drive.reset_button.isEnabled(), timeout=2000)
+    qtbot.waitUntil(
+        lambda: drive.mode_label.text() == "ESTOP" and drive.reset_button.isEnabled(), timeout=2000
+    )
 
     # Stopped: over one simulated second the robot does not move (after it halts).
     qtbot.waitUntil(lambda: snapshot(window).telemetry.motor_left == 0
@@ -93,8 +95,10 @@ def test_estop_button_stops_every_robot(qtbot, window):
     first = connect_sim(qtbot, window, "sim://demo")
     second = connect_sim(qtbot, window, "sim://demo", seed=1)
     qtbot.mouseClick(window.drive.estop_button, QtCore.Qt.LeftButton)
-    qtbot.waitUntil(lambda: first.snapshot().mode is Mode.ESTOP and second.snapshot().mode is Mode.ESTOP,
-                    timeout=5000)
+    qtbot.waitUntil(
+        lambda: first.snapshot().mode is Mode.ESTOP and second.snapshot().mode is Mode.ESTOP,
+        timeout=5000,
+    )
 
 
 def test_keys_drive_from_the_start_but_not_while_typing(qtbot, window):
@@ -115,7 +119,9 @@ def test_keys_drive_from_the_start_but_not_while_typing(qtbot, window):
 def _button_geometry(drive):
     buttons = [drive.override_button, drive.auto_button, drive.estop_button, drive.reset_button,
                *drive.arrow_buttons.values()]
-    return [b.geometry().translated(b.parentWidget().mapTo(drive, QtCore.QPoint(0, 0))) for b in buttons]
+    return [
+        b.geometry().translated(b.parentWidget().mapTo(drive, QtCore.QPoint(0, 0))) for b in buttons
+    ]
 
 
 def test_the_drive_buttons_hold_still_across_modes_and_reasons(qtbot, window):
@@ -127,14 +133,20 @@ def test_the_drive_buttons_hold_still_across_modes_and_reasons(qtbot, window):
     steps = [
         ("AUTO", "IDLE → AUTO: operator (terminal)"),
         ("MANUAL", "AUTO → MANUAL: operator took over from AUTO"),
-        ("MANUAL", "MANUAL → MANUAL: manual input overrides AUTO after the robot lost its link for a while"),
+        (
+            "MANUAL",
+            "MANUAL → MANUAL: manual input overrides AUTO after the robot lost its link for a "
+            "while",
+        ),
         ("ESTOP", "MANUAL → ESTOP: e-stop: operator (terminal)"),
         ("IDLE", "ESTOP → IDLE: e-stop reset"),
         ("IDLE", ""),
     ]
     for k, (mode, reason) in enumerate(steps):
         window._show_mode(mode, reason)  # as for the shown robot's mode and its last transition
-        drive.show_gamepad("no gamepad support (pip install mirrorscan[gamepad])" if k % 2 else "none")
+        drive.show_gamepad(
+            "no gamepad support (pip install mirrorscan[gamepad])" if k % 2 else "none"
+        )
         qtbot.wait(30)
         assert drive.mode_label.text() == mode
         assert _button_geometry(drive) == start, (mode, reason)

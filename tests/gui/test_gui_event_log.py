@@ -21,8 +21,10 @@ def _clamp_event(config: ScanConfig, clamped: list[str], config_id: int = 3) -> 
 
 
 def test_the_log_says_what_the_robot_clamped_in_words(qtbot, window):
-    event = _clamp_event(ScanConfig.DEFAULT.__class__(**{**asdict(ScanConfig.DEFAULT), "alpha_max_cdeg": 3000}),
-                         ["alpha_max_cdeg"])
+    event = _clamp_event(
+        ScanConfig.DEFAULT.__class__(**{**asdict(ScanConfig.DEFAULT), "alpha_max_cdeg": 3000}),
+        ["alpha_max_cdeg"],
+    )
     window.terminal.robot_event.emit("sim://demo", event)
     line = window.log.lines()[-1]
     assert line.endswith("config 3 applied; robot clamped the window's top to 30°")
@@ -32,12 +34,21 @@ def test_the_log_says_what_the_robot_clamped_in_words(qtbot, window):
 def test_the_log_says_why_the_robot_booted_and_what_an_error_means(qtbot, window):
     window.terminal.robot_event.emit("r", Event(0.0, "info", "robot booted (MCUSR 0x01)",
                                           {"code": ErrorCode.RESET, "detail": 0x01}))
-    window.terminal.robot_event.emit("r", Event(0.5, "error", "robot error LIDAR_TIMEOUT (detail 0)",
-                                          {"code": ErrorCode.LIDAR_TIMEOUT, "detail": 0}))
+    window.terminal.robot_event.emit(
+        "r",
+        Event(
+            0.5,
+            "error",
+            "robot error LIDAR_TIMEOUT (detail 0)",
+            {"code": ErrorCode.LIDAR_TIMEOUT, "detail": 0},
+        ),
+    )
     lines = window.log.lines()
     assert lines[-2].endswith("robot booted (power on)")
     assert lines[-1].endswith("the LIDAR sent nothing for a second: the robot restarts it")
-    assert "MCUSR" not in window.log.toPlainText() and "LIDAR_TIMEOUT" not in window.log.toPlainText()
+    assert (
+        "MCUSR" not in window.log.toPlainText() and "LIDAR_TIMEOUT" not in window.log.toPlainText()
+    )
 
 
 def test_a_long_line_wraps_in_the_log(qtbot, window):

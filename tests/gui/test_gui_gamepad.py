@@ -148,7 +148,8 @@ def test_poller_edges_and_final_zero(qtbot, pad):
         pad.hold(-1.0, 0.0, "b", "start", "a")  # e-stop wins: the stick and other buttons ignored
         qtbot.waitUntil(lambda: pad.reads >= reads + 4, timeout=2000)
         tail = seen[seen.index(("setpoint", 0, 0)):]
-        assert tail == [("setpoint", 0, 0), ("estop_requested",)]  # final zero, one e-stop per press
+        # final zero, one e-stop per press
+        assert tail == [("setpoint", 0, 0), ("estop_requested",)]
 
         seen.clear()
         pad.hold(0, 0, "start")  # still held since the e-stop: no new press, so no reset yet
@@ -160,7 +161,8 @@ def test_poller_edges_and_final_zero(qtbot, pad):
         qtbot.waitUntil(lambda: ("estop_reset_requested",) in seen, timeout=2000)
         pad.state = None
         qtbot.waitUntil(lambda: ("device_changed", "none") in seen, timeout=2000)
-        assert seen == [("estop_reset_requested",), ("device_changed", "none")]  # no zero: not driving
+        # no zero: not driving
+        assert seen == [("estop_reset_requested",), ("device_changed", "none")]
         assert poller._timer.interval() == 1000 // SEARCH_HZ   # unplugged: only looks for a pad
         pad.hold()
         qtbot.waitUntil(lambda: ("device_changed", PAD) in seen, timeout=2000)
@@ -194,7 +196,9 @@ def test_without_pygame_the_label_says_so(qtbot, tmp_path, monkeypatch):
 
     window = _make_window(qtbot, tmp_path, open_reader)
     try:
-        qtbot.waitUntil(lambda: window.drive.gamepad_label.text() == f"Gamepad: {NO_SUPPORT}", timeout=3000)
+        qtbot.waitUntil(
+            lambda: window.drive.gamepad_label.text() == f"Gamepad: {NO_SUPPORT}", timeout=3000
+        )
         qtbot.wait(200)
         assert sum(NO_SUPPORT in line for line in window.log.lines()) == 1  # reported once
         assert window.gamepad.reader is None

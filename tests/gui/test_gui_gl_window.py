@@ -22,19 +22,45 @@ def test_the_gl_view_is_a_native_window_that_orbits_and_zooms(qtbot, window):
     view = window.view3d.gl
     if NATIVE_GL_WINDOW:
         assert isinstance(view, GLViewWindow)
-        assert window.view3d.gl_widget is not view and window.view3d.gl_widget.width() == view.width()
-    azimuth, elevation, distance = view.opts["azimuth"], view.opts["elevation"], view.opts["distance"]
+        assert (
+            window.view3d.gl_widget is not view and window.view3d.gl_widget.width() == view.width()
+        )
+    azimuth, elevation, distance = (
+        view.opts["azimuth"],
+        view.opts["elevation"],
+        view.opts["distance"],
+    )
     centre = QtCore.QPoint(view.width() // 2, view.height() // 2)
     left = QtCore.Qt.LeftButton
     _send_mouse(view, QtCore.QEvent.MouseButtonPress, centre, left, left)
     for dx in (10, 20, 40):
-        _send_mouse(view, QtCore.QEvent.MouseMove, centre + QtCore.QPoint(dx, dx // 2), QtCore.Qt.NoButton, left)
-    _send_mouse(view, QtCore.QEvent.MouseButtonRelease, centre + QtCore.QPoint(40, 20), left, QtCore.Qt.NoButton)
-    assert view.opts["azimuth"] != azimuth and view.opts["elevation"] != elevation  # left-drag orbits
+        _send_mouse(
+            view,
+            QtCore.QEvent.MouseMove,
+            centre + QtCore.QPoint(dx, dx // 2),
+            QtCore.Qt.NoButton,
+            left,
+        )
+    _send_mouse(
+        view,
+        QtCore.QEvent.MouseButtonRelease,
+        centre + QtCore.QPoint(40, 20),
+        left,
+        QtCore.Qt.NoButton,
+    )
+    # left-drag orbits
+    assert view.opts["azimuth"] != azimuth and view.opts["elevation"] != elevation
 
-    wheel = QtGui.QWheelEvent(QtCore.QPointF(centre), QtCore.QPointF(view.mapToGlobal(centre)), QtCore.QPoint(),
-                              QtCore.QPoint(0, 240), QtCore.Qt.NoButton, QtCore.Qt.NoModifier,
-                              QtCore.Qt.NoScrollPhase, False)
+    wheel = QtGui.QWheelEvent(
+        QtCore.QPointF(centre),
+        QtCore.QPointF(view.mapToGlobal(centre)),
+        QtCore.QPoint(),
+        QtCore.QPoint(0, 240),
+        QtCore.Qt.NoButton,
+        QtCore.Qt.NoModifier,
+        QtCore.Qt.NoScrollPhase,
+        False,
+    )
     QtWidgets.QApplication.sendEvent(view, wheel)
     assert view.opts["distance"] < distance  # the wheel zooms in
 
@@ -61,7 +87,10 @@ def test_the_gl_window_draws_frames_and_its_framebuffer_has_the_points(qtbot, wi
         qtbot.wait(40)
     assert swaps[0] >= 2
     image = window.view3d.grab_image()
-    assert (image.width(), image.height()) == (window.view3d.gl_widget.width(), window.view3d.gl_widget.height())
+    assert (image.width(), image.height()) == (
+        window.view3d.gl_widget.width(),
+        window.view3d.gl_widget.height(),
+    )
     assert non_background(image) > 500
 
 

@@ -23,14 +23,17 @@ def test_a_robot_that_sends_nothing_new_is_not_redrawn(qtbot, window, tmp_path):
     window.connect_robot(f"replay://{capture}?speed=2")
     qtbot.waitUntil(lambda: window.terminal.current() is not None, timeout=15000)
     session = window.terminal.current().session
-    qtbot.waitUntil(lambda: not session.link.running and window.view3d.point_count > 0, timeout=20000)
+    qtbot.waitUntil(
+        lambda: not session.link.running and window.view3d.point_count > 0, timeout=20000
+    )
     qtbot.wait(700)  # the last frames drawn, the gate gone quiet
     swaps = []
     window.view3d.gl.frameSwapped.connect(lambda: swaps.append(1))
     scenes, frames, points = window.scenes_drawn, window.frames_drawn, window.view3d.point_count
     qtbot.wait(1500)
     assert window.scenes_drawn == scenes and swaps == []  # nothing new: nothing uploaded or painted
-    assert window.frames_drawn - frames <= 1.5 / QUIET_LOOK_S + 1  # the status, a few times a second
+    # the status, a few times a second
+    assert window.frames_drawn - frames <= 1.5 / QUIET_LOOK_S + 1
     assert window.view3d.point_count == points > 0  # the picture holds
     window.view3d._color_by.setCurrentIndex(1)  # the user changes how it is drawn: redrawn
     qtbot.waitUntil(lambda: window.scenes_drawn > scenes, timeout=3000)

@@ -47,7 +47,8 @@ def test_in_manual_a_touched_slider_does_not_take_the_drive_keys(qtbot, window, 
     before = slider.value()
     QTest.keyPress(slider, key)
     try:
-        qtbot.waitUntil(lambda: any(s != (0, 0) for s in setpoints.calls), timeout=2000)  # it drives …
+        # it drives …
+        qtbot.waitUntil(lambda: any(s != (0, 0) for s in setpoints.calls), timeout=2000)
     finally:
         QTest.keyRelease(slider, key)
     qtbot.wait(2 * panel_send_interval())

@@ -19,9 +19,14 @@ def test_gl_view_does_not_shrink_when_the_robot_and_its_config_arrive(qtbot, win
 
     window.connect_robot(f"replay://{capture}?speed=1")
     qtbot.waitUntil(lambda: window.terminal.current() is not None, timeout=15000)
-    qtbot.waitUntil(lambda: window.terminal.current().session.snapshot().config.applied is not None, timeout=15000)
+    qtbot.waitUntil(
+        lambda: window.terminal.current().session.snapshot().config.applied is not None,
+        timeout=15000,
+    )
     qtbot.waitUntil(lambda: "connected" in window.telemetry.values["link"].text(), timeout=15000)
-    qtbot.waitUntil(lambda: window.scan_panel.summary.text().startswith("robot applied"), timeout=15000)
+    qtbot.waitUntil(
+        lambda: window.scan_panel.summary.text().startswith("robot applied"), timeout=15000
+    )
     qtbot.wait(300)  # let the layout settle
 
     assert window.view3d.gl.width() >= gl_width

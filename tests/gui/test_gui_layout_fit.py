@@ -22,7 +22,9 @@ def test_the_scan_panel_fits_its_dock_with_every_field_clamped(qtbot, window):
     scroll = window.docks["scan"].widget()
     asked = ScanConfig(-2500, 2500, 0, 3000, 1000, 1000, 1, 20)  # long texts in every field
     applied = ScanConfig(-2450, 2450, 100, 2900, 900, 990, 2, 19)
-    panel.show_refused("the robot refused the scan config (reason 3), a long line to wrap twice or more")
+    panel.show_refused(
+        "the robot refused the scan config (reason 3), a long line to wrap twice or more"
+    )
     panel.show_state(asked, applied, clamped=(1 << len(ScanConfig.FIELD_NAMES)) - 1, applied_id=123)
     qtbot.wait(100)
     assert scroll.verticalScrollBar().maximum() == 0  # no scrolling needed …
@@ -56,7 +58,11 @@ def test_the_3d_view_has_a_colour_legend(qtbot, window, mode, lo, hi):
     view._color_by.setCurrentIndex(["height", "range", "age"].index(mode))  # the option row
     qtbot.wait(50)
     assert window.terminal.frame_settings.color_by == mode
-    assert (view.legend_title.text(), view.legend_lo.text(), view.legend_hi.text()) == (mode, lo, hi)
+    assert (view.legend_title.text(), view.legend_lo.text(), view.legend_hi.text()) == (
+        mode,
+        lo,
+        hi,
+    )
     bar = qimage_array(view.legend_bar.pixmap().toImage())[..., :3].astype(int)
     lut = (LUTS[mode][:, :3] * 255).astype(int)
     assert np.abs(bar[5, 0] - lut[0]).max() <= 2 and np.abs(bar[5, -1] - lut[-1]).max() <= 2
@@ -72,12 +78,21 @@ def test_the_bars_hold_every_label_and_a_new_text_relays_out_nothing(qtbot, wind
     from app.window import link_text
     from backend.links import LinkState
 
-    for bar, parent in ((window.connection, window.connection), (window.statusBar(), window.statusBar())):
-        widgets = [w for w in bar.findChildren(QtWidgets.QWidget)
-                   if w.parentWidget() is parent and w.isVisible() and not isinstance(w, QtWidgets.QSizeGrip)]
+    for bar, parent in (
+        (window.connection, window.connection),
+        (window.statusBar(), window.statusBar()),
+    ):
+        widgets = [
+            w
+            for w in bar.findChildren(QtWidgets.QWidget)
+            if w.parentWidget() is parent
+            and w.isVisible()
+            and not isinstance(w, QtWidgets.QSizeGrip)
+        ]
         boxes = [w.geometry() for w in widgets]
         for w, box in zip(widgets, boxes, strict=False):
-            assert parent.rect().contains(box), (type(w).__name__, box)  # nothing pushed off the bar
+            # nothing pushed off the bar
+            assert parent.rect().contains(box), (type(w).__name__, box)
         for i, a in enumerate(boxes):
             assert not any(a.intersects(b) for b in boxes[i + 1:]), a  # nor laid over another
 

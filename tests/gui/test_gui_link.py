@@ -16,9 +16,13 @@ def test_serial_link_loss_is_shown_and_recovered(qtbot, window, tmp_path):
         assert window.connection.robot.currentText() == name
 
         robot.vanish()  # the HC-05 drops out: the port disappears
-        qtbot.waitUntil(lambda: window.connection.state.text().startswith(("link lost", "reconnecting")),
-                        timeout=10000)
-        qtbot.waitUntil(lambda: window.connection.state.text().startswith("reconnecting"), timeout=10000)
+        qtbot.waitUntil(
+            lambda: window.connection.state.text().startswith(("link lost", "reconnecting")),
+            timeout=10000,
+        )
+        qtbot.waitUntil(
+            lambda: window.connection.state.text().startswith("reconnecting"), timeout=10000
+        )
         assert "color: #ff" in window.connection.state.styleSheet()  # shown as a warning, not as OK
         assert any("lost" in line for line in window.log.lines())
 
@@ -38,10 +42,14 @@ def test_silent_robot_shows_seconds_since_the_last_frame(qtbot, window, tmp_path
         window.connect_robot(f"serial://{robot.path}")
         qtbot.waitUntil(lambda: window.connection.state.text() == "connected", timeout=10000)
         robot.go_silent()  # out of radio range: the port stays, the frames stop
-        qtbot.waitUntil(lambda: window.connection.state.text().startswith("link lost "), timeout=10000)
+        qtbot.waitUntil(
+            lambda: window.connection.state.text().startswith("link lost "), timeout=10000
+        )
         first = float(window.connection.state.text().split()[2])
         assert first >= 1.5  # the session's silence threshold
-        qtbot.waitUntil(lambda: float(window.connection.state.text().split()[2]) >= first + 0.3, timeout=5000)
+        qtbot.waitUntil(
+            lambda: float(window.connection.state.text().split()[2]) >= first + 0.3, timeout=5000
+        )
         assert window.link_status.text().endswith(window.connection.state.text())
         robot.go_silent(False)
         qtbot.waitUntil(lambda: window.connection.state.text() == "connected", timeout=10000)
@@ -52,7 +60,9 @@ def test_silent_robot_shows_seconds_since_the_last_frame(qtbot, window, tmp_path
 def test_closed_sim_link_is_reopened_by_auto_reconnect(qtbot, window):
     session = connect_sim(qtbot, window)
     session.link.close()  # the link ends under the terminal (not a user disconnect)
-    qtbot.waitUntil(lambda: any("reconnecting in" in line for line in window.log.lines()), timeout=10000)
+    qtbot.waitUntil(
+        lambda: any("reconnecting in" in line for line in window.log.lines()), timeout=10000
+    )
     qtbot.waitUntil(lambda: window.terminal.current() is not None
                     and window.terminal.current().session is not session, timeout=15000)
     qtbot.waitUntil(lambda: window.connection.state.text() == "connected", timeout=10000)
@@ -78,14 +88,18 @@ def test_two_robots_are_listed_and_selectable(qtbot, window):
 def test_bad_uri_is_one_clear_line_and_no_robot(qtbot, window):
     window.connection.uri.setEditText("bogus://nowhere")
     window.connection.connect_button.click()
-    qtbot.waitUntil(lambda: any("cannot connect bogus://nowhere" in line for line in window.log.lines()),
-                    timeout=5000)
+    qtbot.waitUntil(
+        lambda: any("cannot connect bogus://nowhere" in line for line in window.log.lines()),
+        timeout=5000,
+    )
     line = next(line for line in window.log.lines() if "cannot connect" in line)
     assert "unknown link type" in line and "Traceback" not in line
     assert window.terminal.robots == {} and window.connection.robot.count() == 0
     window.connection.uri.setEditText(f"serial://{window.settings._q.fileName()}.missing")
     window.connection.connect_button.click()
-    qtbot.waitUntil(lambda: sum("cannot connect" in line for line in window.log.lines()) == 2, timeout=5000)
+    qtbot.waitUntil(
+        lambda: sum("cannot connect" in line for line in window.log.lines()) == 2, timeout=5000
+    )
     assert window.terminal.robots == {}
 
 

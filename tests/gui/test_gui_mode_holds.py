@@ -14,7 +14,8 @@ from PySide6.QtTest import QTest
 from backend.control import Mode
 
 TRIES = 20
-SETTLE_MS = 150   # ≈ 4 keep-alive periods (25 Hz): a setpoint in flight would have flipped it by then
+# ≈ 4 keep-alive periods (25 Hz): a setpoint in flight would have flipped it by then
+SETTLE_MS = 150
 
 
 def _arbiter_mode(window) -> Mode:
@@ -62,5 +63,12 @@ def test_switches_out_of_manual_hold(qtbot, window, key_held):
     assert held == dict.fromkeys(held, TRIES)
     # Nothing bounced: exactly the six transitions asked for per try, each by the operator.
     transitions = list(window.terminal.current().session.arbiter.transitions)
-    assert [t["to"] for t in transitions] == ["MANUAL", "AUTO", "MANUAL", "AUTO", "MANUAL", "IDLE"] * TRIES
+    assert [t["to"] for t in transitions] == [
+        "MANUAL",
+        "AUTO",
+        "MANUAL",
+        "AUTO",
+        "MANUAL",
+        "IDLE",
+    ] * TRIES
     assert all(t["reason"].startswith("operator") for t in transitions)

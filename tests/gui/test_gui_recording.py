@@ -24,12 +24,16 @@ def test_ctrl_r_records_every_channel_and_shows_time_and_size(qtbot, window, tmp
     assert control.recording and control.action.isChecked()
     path = control.publisher.path
     assert path.parent == tmp_path and path.suffix == ".mcap"
-    qtbot.waitUntil(lambda: "REC 0:01" in control.label.text() and " kB" in control.label.text(), timeout=10000)
+    qtbot.waitUntil(
+        lambda: "REC 0:01" in control.label.text() and " kB" in control.label.text(), timeout=10000
+    )
     qtbot.keyClick(window.drive, QtCore.Qt.Key_R, QtCore.Qt.ControlModifier)
     assert not control.recording and not control.action.isChecked() and control.label.text() == ""
     assert any(f"recording saved: {path}" in line for line in window.log.lines())
     prefix = "/" + control_prefix(session)
-    assert {prefix + t for t in ("/points", "/scan", "/tf", "/mode", "/link/rx", "/link/tx")} <= topics(path)
+    assert {
+        prefix + t for t in ("/points", "/scan", "/tf", "/mode", "/link/rx", "/link/tx")
+    } <= topics(path)
     # the session writes no more to it, and records again into a new file
     assert session._capture is None
     control.start(tmp_path / "second.mcap")
@@ -86,7 +90,9 @@ def test_ctrl_r_records_in_the_backend_process_and_late_robots_join(qtbot, remot
     assert len(names) == 2
     for name in names:
         prefix = "/" + control_prefix_of(name)
-        assert {prefix + t for t in ("/points", "/tf", "/link/rx", "/link/tx")} <= topics(path), name
+        assert {prefix + t for t in ("/points", "/tf", "/link/rx", "/link/tx")} <= topics(path), (
+            name
+        )
 
 
 def control_prefix_of(name):

@@ -14,7 +14,9 @@ def test_telemetry_shows_the_a1_scan_mode_and_rate(qtbot, window, emulator):
     window.connect_robot(f"rplidar://{path}")
     qtbot.waitUntil(lambda: window.connection.state.text() == "connected", timeout=15000)
     qtbot.waitUntil(lambda: lidar_row(window).startswith("Sensitivity · "), timeout=15000)
-    qtbot.waitUntil(lambda: int(lidar_row(window).split()[2].replace(",", "")) > 3000, timeout=15000)
+    qtbot.waitUntil(
+        lambda: int(lidar_row(window).split()[2].replace(",", "")) > 3000, timeout=15000
+    )
     assert lidar_row(window).endswith(" samples/s")
 
 

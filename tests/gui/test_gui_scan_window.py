@@ -56,7 +56,9 @@ def test_dragging_beta_max_is_applied_and_new_slices_respect_it(qtbot, window):
 
     at_apply = snapshot(window)
     applied_at = at_apply.t
-    qtbot.waitUntil(lambda: snapshot(window).stats.sweeps >= at_apply.stats.sweeps + 2, timeout=20000)
+    qtbot.waitUntil(
+        lambda: snapshot(window).stats.sweeps >= at_apply.stats.sweeps + 2, timeout=20000
+    )
     after = snapshot(window)
     new = robot_frame_points(after, KIND_MIRRORED, since=applied_at + 0.5)
     beta = mirrored_beta_deg(new, session.mount)
@@ -73,18 +75,24 @@ def test_clamped_value_is_shown_plainly(qtbot, window):
     editor.slider.setFocus()
     QTest.keyClick(editor.slider, QtCore.Qt.Key_End)  # the slider ends at the mirror's edge …
     qtbot.waitUntil(lambda: snapshot(window).config.applied.beta_max_cdeg == 2500, timeout=10000)
-    assert "beta_max_cdeg" not in snapshot(window).config.clamped.names()  # … so the robot takes it as is
+    assert (
+        "beta_max_cdeg" not in snapshot(window).config.clamped.names()
+    )  # … so the robot takes it as is
     # A request beyond the robot's limits (what a panel for another rig could ask) is clamped,
     # and the answer is shown next to the request, in the field and in words in the log.
     window.terminal.set_config(replace(snapshot(window).config.applied, alpha_max_cdeg=3400))
-    qtbot.waitUntil(lambda: "alpha_max_cdeg" in snapshot(window).config.clamped.names(), timeout=10000)
+    qtbot.waitUntil(
+        lambda: "alpha_max_cdeg" in snapshot(window).config.clamped.names(), timeout=10000
+    )
     assert snapshot(window).config.applied.alpha_max_cdeg == 3000
     status = window.scan_panel.status["alpha_max_cdeg"]
     qtbot.waitUntil(lambda: "clamped" in status.text(), timeout=2000)
     assert "robot clamped to 30°" in status.text() and "asked 34°" in status.text()
     assert editor.value() == 25.0  # the editor keeps the user's value
-    qtbot.waitUntil(lambda: any("robot clamped the window's top to 30°" in line for line in window.log.lines()),
-                    timeout=2000)
+    qtbot.waitUntil(
+        lambda: any("robot clamped the window's top to 30°" in line for line in window.log.lines()),
+        timeout=2000,
+    )
 
 
 def test_refusal_stays_visible_until_the_next_request(qtbot):
@@ -107,12 +115,16 @@ def test_refusal_stays_visible_until_the_next_request(qtbot):
 def test_choosing_upside_down_mounting_flips_the_shown_robots_points(qtbot, window):
     session = connect_sim(qtbot, window)
     height = session.mount.height
-    qtbot.waitUntil(lambda: (robot_frame_points(snapshot(window), KIND_MIRRORED)[:, 2] > height + 0.05).any(),
-                    timeout=10000)
+    qtbot.waitUntil(
+        lambda: (robot_frame_points(snapshot(window), KIND_MIRRORED)[:, 2] > height + 0.05).any(),
+        timeout=10000,
+    )
     window.scan_panel.mount.setCurrentIndex(1)     # what the user picks in the combo box
     qtbot.waitUntil(lambda: session.mount.upside_down, timeout=5000)
     assert session.mount.x == session.link.mount.x  # the rest of the rig is kept
-    qtbot.waitUntil(lambda: len(robot_frame_points(snapshot(window), KIND_MIRRORED)) > 50, timeout=10000)
+    qtbot.waitUntil(
+        lambda: len(robot_frame_points(snapshot(window), KIND_MIRRORED)) > 50, timeout=10000
+    )
     z = robot_frame_points(snapshot(window), KIND_MIRRORED)[:, 2]
     assert np.all(z <= height + 1e-3)              # every point now below the LIDAR: fan down
 

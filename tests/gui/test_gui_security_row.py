@@ -12,9 +12,15 @@ def test_security_row_shows_the_lock_or_the_warning(qtbot):
     assert "link not secured" in panel.values["security"].text()
     panel.show_values({"security": security_text(True, 1234, {"bad_tag": 3, "replayed": 1})})
     text = panel.values["security"].text()
-    assert "🔒" in text and "1,234 authenticated" in text and "4 refused (bad_tag 3, replayed 1)" in text
+    assert (
+        "🔒" in text
+        and "1,234 authenticated" in text
+        and "4 refused (bad_tag 3, replayed 1)" in text
+    )
     assert "robot:" not in text
-    panel.show_values({"security": security_text(True, 9, {"bad_tag": 0}, {"unsecured": 2, "replayed": 0})})
+    panel.show_values(
+        {"security": security_text(True, 9, {"bad_tag": 0}, {"unsecured": 2, "replayed": 0})}
+    )
     text = panel.values["security"].text()
     assert "0 refused · robot: 2 refused (unsecured 2)" in text
     assert panel.titles["security"].text() == "Link security"

@@ -65,12 +65,19 @@ def wait_for(predicate, timeout_s, proc):
 def test_signal_closes_the_terminal_cleanly(signum, to_group, extra, tmp_path):
     robot = FakeRobot()
     env = dict(os.environ, HOME=str(tmp_path), XDG_CONFIG_HOME=str(tmp_path))  # own QSettings
-    proc = subprocess.Popen([sys.executable, "-m", "app.main", "--link", f"tcp://127.0.0.1:{robot.port}", *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                            start_new_session=True)  # a process group of its own, as in a shell
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "app.main", "--link", f"tcp://127.0.0.1:{robot.port}", *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=True,
+    )  # a process group of its own, as in a shell
     try:
         # A heartbeat on the wire: the session has started (the gateway knows it).
-        started = wait_for(lambda: any(isinstance(m, p.Heartbeat) for m in robot.messages()), 60, proc)
+        started = wait_for(
+            lambda: any(isinstance(m, p.Heartbeat) for m in robot.messages()), 60, proc
+        )
         assert started, proc.communicate(timeout=10)
         if to_group:
             os.killpg(proc.pid, signum)

@@ -82,9 +82,15 @@ def test_only_obstacles_near_the_path_are_boxed(qtbot, window, heading_deg, seed
     assert 1 <= shown <= 5  # … but what is drawn is the box ahead and what is beside the path
     assert window.topview.box_count == shown  # the top view draws the same ones
     near = frame.boxes_near
-    for lo, hi, n, blocking in zip(frame.boxes_lo, frame.boxes_hi, near, frame.boxes_blocking, strict=False):
+    for lo, hi, n, blocking in zip(
+        frame.boxes_lo, frame.boxes_hi, near, frame.boxes_blocking, strict=False
+    ):
         gap = _gap(lo, hi, polygon)
-        assert n == (blocking or gap <= NEAR_CORRIDOR_M) or abs(gap - NEAR_CORRIDOR_M) < 0.03, (lo, hi, gap)
+        assert n == (blocking or gap <= NEAR_CORRIDOR_M) or abs(gap - NEAR_CORRIDOR_M) < 0.03, (
+            lo,
+            hi,
+            gap,
+        )
     assert frame.boxes_blocking.any() and near[frame.boxes_blocking].all()  # the box ahead is red
 
     window.view3d._all_boxes.setChecked(True)  # the user asks for every box: shown at once
@@ -95,9 +101,16 @@ def test_only_obstacles_near_the_path_are_boxed(qtbot, window, heading_deg, seed
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.floats(-2.0, 2.0), st.booleans(), st.booleans(),
-       st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(0.02, 1.5), st.floats(0.02, 1.5)),
-                min_size=1, max_size=12))
+@given(
+    st.floats(-2.0, 2.0),
+    st.booleans(),
+    st.booleans(),
+    st.lists(
+        st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(0.02, 1.5), st.floats(0.02, 1.5)),
+        min_size=1,
+        max_size=12,
+    ),
+)
 def test_near_corridor_agrees_with_brute_force(curvature, in_place, reverse, boxes):
     polygon = corridor_polygon(curvature, PerceptionParams(), in_place, reverse)
     lo = np.array([(x, y, 0.0) for x, y, _, _ in boxes], np.float32)

@@ -24,7 +24,9 @@ def test_framebuffer_shows_points_and_obstacle_boxes(qtbot, window):
     connect_sim(qtbot, window)
     window.view3d.set_camera("iso")
     # The demo room has furniture in front of the robot: perception reports it as obstacles.
-    qtbot.waitUntil(lambda: window.view3d.box_count > 0 and window.view3d.point_count > 1500, timeout=20000)
+    qtbot.waitUntil(
+        lambda: window.view3d.box_count > 0 and window.view3d.point_count > 1500, timeout=20000
+    )
     window.view3d.freeze_action.trigger()  # hold the picture: only what the test hides changes
     scenes, frames = window.scenes_drawn, window.frames_drawn
     qtbot.waitUntil(lambda: window.frames_drawn > frames + 3, timeout=5000)  # status stays live …
@@ -41,7 +43,10 @@ def test_framebuffer_shows_points_and_obstacle_boxes(qtbot, window):
     boxes_item.setVisible(False)
     without_boxes = _render(qtbot, window)
     boxes_item.setVisible(True)
-    points_px, boxes_px = _changed_pixels(full, without_points), _changed_pixels(full, without_boxes)
+    points_px, boxes_px = (
+        _changed_pixels(full, without_points),
+        _changed_pixels(full, without_boxes),
+    )
     assert points_px > 2000  # the points are drawn (≈ 7000 px here) …
     assert boxes_px > 1000  # … and so are the obstacle boxes near the path (≈ 2000 px, 6 boxes)
 
@@ -90,7 +95,10 @@ def test_top_view_draws_the_robots_left_on_the_left_under_its_own_y(qtbot, seed)
     qtbot.waitExposed(view)
     y = float(rng.uniform(0.6, 2.0)) * (1 if seed % 2 == 0 else -1)  # left of the robot for y > 0
     x = float(rng.uniform(0.5, 3.0))
-    lo, hi = np.array([[x - 0.1, y - 0.1, 0.0]], np.float32), np.array([[x + 0.1, y + 0.1, 0.3]], np.float32)
+    lo, hi = (
+        np.array([[x - 0.1, y - 0.1, 0.0]], np.float32),
+        np.array([[x + 0.1, y + 0.1, 0.3]], np.float32),
+    )
     view.set_boxes(lo, hi, np.array([True]))  # drawn red
     grid = np.zeros((140, 140), np.uint8)  # 5 cm cells around the robot, origin at (−3.5, −3.5)
     iy, ix = int((y + 3.5) / 0.05), int((x + 3.5) / 0.05)
