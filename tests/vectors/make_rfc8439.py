@@ -163,13 +163,32 @@ def main() -> None:
     check()
     out = {
         "source": "RFC 8439, section 2 examples and appendix A (checked with pyca cryptography)",
-        "block": [dict(zip(("where", "key", "nonce", "counter", "block"), v, strict=False)) for v in BLOCKS],
-        "encrypt": [dict(zip(("where", "key", "nonce", "counter", "plaintext", "ciphertext"), v, strict=False))
-                    for v in ENCRYPTIONS],
+        "block": [
+            dict(zip(("where", "key", "nonce", "counter", "block"), v, strict=False))
+            for v in BLOCKS
+        ],
+        "encrypt": [
+            dict(
+                zip(
+                    ("where", "key", "nonce", "counter", "plaintext", "ciphertext"), v, strict=False
+                )
+            )
+            for v in ENCRYPTIONS
+        ],
         "poly1305": [dict(zip(("where", "key", "message", "tag"), v, strict=False)) for v in POLY],
-        "poly1305_keygen": [dict(zip(("where", "key", "nonce", "otk"), v, strict=False)) for v in KEYGEN],
-        "aead": [dict(zip(("where", "key", "nonce", "aad", "plaintext", "ciphertext", "tag"), v, strict=False))
-                 for v in AEAD],
+        "poly1305_keygen": [
+            dict(zip(("where", "key", "nonce", "otk"), v, strict=False)) for v in KEYGEN
+        ],
+        "aead": [
+            dict(
+                zip(
+                    ("where", "key", "nonce", "aad", "plaintext", "ciphertext", "tag"),
+                    v,
+                    strict=False,
+                )
+            )
+            for v in AEAD
+        ],
     }
     path = Path(__file__).with_name("rfc8439.json")
     path.write_text(json.dumps(out, indent=1) + "\n")

@@ -95,7 +95,9 @@ def frame_vectors() -> list[dict]:
         ("pair", p.Pair(bytes(range(0x80, 0xA0))), 14),
         (
             "secure_drive",
-            p.SecureFrame(p.MsgType.DRIVE, 0xA1B2C3D4, bytes.fromhex("0badc0ffee"), bytes(range(16))),
+            p.SecureFrame(
+                p.MsgType.DRIVE, 0xA1B2C3D4, bytes.fromhex("0badc0ffee"), bytes(range(16))
+            ),
             12,
         ),
     ]
@@ -126,7 +128,10 @@ def stream_vectors() -> list[dict]:
         ("garbage_then_frames", bytes.fromhex("00ff4d12534d") + hb[0] + b"\x4d" + hb[1]),
         ("corrupt_frame_then_frame", corrupt + hb[4]),
         ("frame_inside_false_header", false_start + hb[0] + slice_frame + b"\xaa" * 200),
-        ("bad_version_and_reserved_flag", bytes.fromhex("4d53200100") + bytes.fromhex("4d531201") + hb[2]),
+        (
+            "bad_version_and_reserved_flag",
+            bytes.fromhex("4d53200100") + bytes.fromhex("4d531201") + hb[2],
+        ),
         ("unknown_type_skipped", hb[0] + unknown + hb[2]),
         ("bad_length_skipped", hb[1] + short_heartbeat + hb[3]),
         ("seq_gap_counts_lost", hb[0] + hb[1] + hb[5] + hb[0]),
