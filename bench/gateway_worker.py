@@ -35,19 +35,22 @@ import threading
 import time
 from typing import Any
 
+from backend.links.base import Link
+
 TICK_S = 0.010
 
 
-class PortLink:
-    """Just enough of a Link for a session driven by the selector loop: writes and a clock."""
-
-    mount = None
+class PortLink(Link):
+    """A Link whose reads are the selector loop's (no thread of its own): writes and a clock."""
 
     def __init__(self, port: str):
-        self.uri = f"serial://{port}"
+        super().__init__(f"serial://{port}")
         self.port = port
         self.fd = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        self.running = True
+
+    @property
+    def running(self) -> bool:  # the selector loop reads it until close()
+        return not self._stop.is_set()
 
     def write(self, data: bytes) -> None:
         try:
@@ -58,7 +61,7 @@ class PortLink:
     def clock(self) -> float:
         return time.monotonic()
 
-    def close(self) -> None:
+    def _close_transport(self) -> None:
         os.close(self.fd)
 
 
@@ -123,7 +126,9 @@ def main(argv=None) -> int:
             for s in sessions[:int(values.get("watch", 0))]:
                 s.want_perception()  # as a viewer showing these robots' obstacles would
             deadline = time.monotonic() + 30
-            while time.monotonic() < deadline and not all(s.link.state is LinkState.CONNECTED for s in sessions):
+            while time.monotonic() < deadline and not all(
+                s.link.state is LinkState.CONNECTED for s in sessions
+            ):
                 time.sleep(0.01)
         print("ready", flush=True)
         cpu_start, wall_start = time.process_time(), time.perf_counter()
@@ -132,10 +137,18 @@ def main(argv=None) -> int:
         out = []
         for s in sessions:
             st = s.stats()
-            out.append({"port": getattr(s.link, "port", s.name), "stored_at": s.stored_at, "frames": st.frames,
-                        "frames_lost": st.frames_lost, "frames_corrupt": st.frames_corrupt,
-                        "discarded_bytes": st.discarded_bytes, "bytes": st.bytes_received,
-                        "perception_updates": st.perception_updates})
+            out.append(
+                {
+                    "port": getattr(s.link, "port", s.name),
+                    "stored_at": s.stored_at,
+                    "frames": st.frames,
+                    "frames_lost": st.frames_lost,
+                    "frames_corrupt": st.frames_corrupt,
+                    "discarded_bytes": st.discarded_bytes,
+                    "bytes": st.bytes_received,
+                    "perception_updates": st.perception_updates,
+                }
+            )
         print(json.dumps({"robots": out, "cpu_s": cpu_s, "wall_s": wall_s}), flush=True)
     finally:
         stop.set()
