@@ -74,7 +74,7 @@ POINTS_PERIOD_S = 0.1         # link clock: new points go out this often …
 STATE_PERIOD_S = 0.5          # … obstacles, corridor and mode this often (a snapshot and the
                               # obstacle clustering each time: 2 Hz keeps recording cheap)
 TF_PERIOD_S = 0.1             # link clock: frame tree at most this often
-SCAN_BIN_DEG = 1                   # LaserScan bearing bins (the planar samples are not evenly spaced)
+SCAN_BIN_DEG = 1                   # LaserScan bins (the planar samples are not evenly spaced)
 SCAN_BIN_RAD = math.radians(SCAN_BIN_DEG)
 SCAN_BINS = 360 // SCAN_BIN_DEG
 _HALF_TURN_Q6, _BIN_Q6 = 180 * 64, SCAN_BIN_DEG * 64   # β comes in 1/64 degree
@@ -110,7 +110,8 @@ def _json_schema(title: str, props: dict) -> dict:
 
 
 _TELEMETRY_FIELDS = tuple(f.name for f in fields(p.Telemetry))
-TELEMETRY_SCHEMA = _json_schema("mirrorscan.Telemetry", {name: {"type": "integer"} for name in _TELEMETRY_FIELDS})
+TELEMETRY_SCHEMA = _json_schema("mirrorscan.Telemetry",
+                                {name: {"type": "integer"} for name in _TELEMETRY_FIELDS})
 MODE_SCHEMA = _json_schema("mirrorscan.Mode", {
     "mode": {"type": "string"}, "robot_state": {"type": "integer"}, "estop_engaged": {"type": "boolean"},
     "speed_mm_s": {"type": "integer"}, "turn_mrad_s": {"type": "integer"}, "reason": {"type": "string"},

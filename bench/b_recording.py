@@ -89,7 +89,8 @@ def run(ctx: Context) -> None:
             for key in live:
                 ctx.log(f"live {key}, repeat {k + 1}/{repeats}")
                 live[key].append(
-                    _child([str(capture), f"{speed:.4f}", "--prefill", str(LIVE_POINTS), *serve[key]])
+                    _child([str(capture), f"{speed:.4f}", "--prefill", str(LIVE_POINTS),
+                            *serve[key]])
                 )
     _live_figures(r, live)
     pct = {key: [100.0 * o["cpu_s"] / o["wall_s"] for o in outs] for key, outs in runs.items()}
