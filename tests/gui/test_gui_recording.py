@@ -36,8 +36,11 @@ def test_ctrl_r_records_every_channel_and_shows_time_and_size(qtbot, window, tmp
     } <= topics(path)
     # the session writes no more to it, and records again into a new file
     assert session._capture is None
+    stored = session.points.appended
     control.start(tmp_path / "second.mcap")
-    qtbot.waitUntil(lambda: control.publisher.size_bytes() > 2000, timeout=10000)
+    # the schemas alone pass 2 kB: wait for new points too, or the file may hold none
+    qtbot.waitUntil(lambda: control.publisher.size_bytes() > 2000
+                    and session.points.appended > stored, timeout=10000)
     window.close()   # closing the window finishes the file
     assert "/sim_demo/points" in topics(tmp_path / "second.mcap")
 
