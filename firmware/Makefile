@@ -6,6 +6,7 @@
 #   make host-test           build and run the C unit tests with the machine's gcc
 #   make crypto-host         build/host/crypto_tool: the firmware's AEAD on the host
 #   make crypto-avr          build/crypto_test.elf: the same on the ATmega328P (simavr tests)
+#   make SECURE_SCANS=1      scan slices and planar chunks authenticated too (docs/security.md)
 #   make clean
 #
 # The Arduino core is compiled once into build/core/libcore.a (avr-gcc-ar), so only what
@@ -17,6 +18,7 @@ VARIANT_DIR := $(ARDUINO_AVR)/variants/standard
 
 MCU     := atmega328p
 F_CPU   := 16000000L
+SECURE_SCANS ?= 0
 PORT    ?= /dev/ttyACM0
 PROG_BAUD ?= 115200
 
@@ -34,7 +36,7 @@ SIZE    := avr-size
 AVRDUDE := avrdude
 
 DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10807 -DARDUINO_AVR_UNO \
-            -DARDUINO_ARCH_AVR -DDECIMAL_DIG=__DECIMAL_DIG__
+            -DARDUINO_ARCH_AVR -DDECIMAL_DIG=__DECIMAL_DIG__ -DSECURE_SCANS=$(SECURE_SCANS)
 INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR)
 OPT      := -Os -g -flto -ffunction-sections -fdata-sections
 CFLAGS_COMMON   := $(DEFS) $(INCLUDES) $(OPT) -MMD -MP

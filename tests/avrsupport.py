@@ -49,6 +49,18 @@ def firmware_elf(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def secure_scans_elf(tmp_path_factory) -> Path:
+    """The firmware built with SECURE_SCANS=1 (scan slices and planar chunks authenticated
+    too; docs/security.md), in a build directory of its own."""
+    if not have_avr_toolchain():
+        pytest.skip("avr-gcc / simavr not installed (CI installs them: bash .ci/setup --test)")
+    _make("-C", str(REPO / "firmware" / "sim"), "harness")
+    build = tmp_path_factory.mktemp("secure-scans-build")
+    _make("-C", str(REPO / "firmware"), f"BUILD={build}", "SECURE_SCANS=1")
+    return build / "mirrorscan.elf"
+
+
+@pytest.fixture(scope="session")
 def sketch_elf(tmp_path_factory) -> Path:
     """The harness's own test sketch (firmware/sim/testsketch) and the harness."""
     if not have_avr_toolchain():

@@ -3,7 +3,7 @@ import subprocess
 import sys
 
 import pytest
-from avrsupport import firmware_elf, sketch_elf  # noqa: F401  (fixtures for every module)
+from avrsupport import firmware_elf, secure_scans_elf, sketch_elf  # noqa: F401  (fixtures for every module)
 
 
 @pytest.fixture(scope="session", autouse=True)

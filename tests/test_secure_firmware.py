@@ -7,6 +7,8 @@ from __future__ import annotations
 import random
 import subprocess
 
+import pytest
+
 from backend import protocol as wire
 from backend.links.avr import AvrHarness, FirmwareRig, UartTx
 from backend.security import Endpoint, parse_robot_eeprom, robot_eeprom
@@ -81,15 +83,21 @@ def _heap_start(elf) -> int:
     return max(ends) & 0xFFFF
 
 
-def test_secure_commands_at_full_load_all_open_and_leave_a_fifth_of_the_ram(firmware_elf):
+@pytest.mark.parametrize("build", ["default", "secure_scans"])
+def test_secure_commands_at_full_load_all_open_and_leave_a_fifth_of_the_ram(build, request):
     """DRIVE at 25 Hz and a HEARTBEAT or REQUEST 20 ms after every sixth (the gateway spaces
     SECURE frames by ≥ 10 ms: receiving one takes ~93 % of the CPU for 2.9 ms, opening it
     2 ms) while the A1 streams: the soft UART's 64-byte ring never overflows, no frame fails
-    its tag, and with the deepest stack seen ≥ 20 % of the RAM is free. The soft UART
+    its tag, and with the deepest stack seen (the lowest SP after every instruction,
+    interrupts included) ≥ 20 % of the RAM is free — in the default build and in the
+    SECURE_SCANS one, where every scan frame is authenticated too and the commands are opened
+    in the sent part of the block on the wire (app.c open_space()). The soft UART
     itself corrupts a byte now and then under the A1's interrupts (a 33-byte SECURE frame is
     2.5 times a plain DRIVE); those frames fail their CRC, are counted in rx_bad and are
     never acted on."""
     from backend.sim import load_scene
+
+    firmware_elf = request.getfixturevalue("firmware_elf" if build == "default" else "secure_scans_elf")
 
     key = random.Random(7).randbytes(32)
     rig = FirmwareRig(firmware_elf, load_scene("demo"), seed=3, eeprom=robot_eeprom(key, 41))
@@ -123,6 +131,10 @@ def test_secure_commands_at_full_load_all_open_and_leave_a_fifth_of_the_ram(firm
     assert any(t.motor_left != 0 for t in telemetry)
     assert len(gw.of(wire.ScanSlice)) > 10  # the scan went on meanwhile
     assert gw.end.stats.rejected.total() == 0 and gw.decoder.stats.bad_frames == 0
+    scans = len(gw.of(wire.ScanSlice)) + len(gw.of(wire.PlanarScan))
+    authenticated = len(gw.nonces)
+    assert authenticated == (len(gw.log) if build == "secure_scans" else len(gw.log) - scans)
+    assert RAM_END - lowest_sp > 60  # the crypto under the pass and an interrupt: measured
     free = lowest_sp + 1 - _heap_start(firmware_elf)
     assert free >= 0.20 * RAM_BYTES, f"{free} B free with the deepest stack (< 20 %)"
 

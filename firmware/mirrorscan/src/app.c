@@ -83,16 +83,12 @@ static void handle_request(app *a, uint8_t what)
  * may release it, drive it, configure it, or keep its link alive). */
 enum { REFUSE, ADMIT, STOP_ONLY };
 
-static uint8_t admit(app *a, wire_frame *f)
+static uint8_t admit(app *a, wire_frame *f, poly1305 *work)
 {
     if (!a->sec.keyed)
         return ADMIT;
     if (f->secure)
-#if SECURE_SCANS
-        return secure_open(&a->sec, f, &a->open_work) == SEC_OK ? ADMIT : REFUSE;
-#else
-        return secure_open(&a->sec, f, &a->mac) == SEC_OK ? ADMIT : REFUSE;
-#endif
+        return secure_open(&a->sec, f, work) == SEC_OK ? ADMIT : REFUSE;
     if (f->type == MSG_ESTOP && f->len == LEN_ESTOP && f->payload[0])
         return STOP_ONLY;
     a->sec.unsecured++;
@@ -103,9 +99,9 @@ static uint8_t admit(app *a, wire_frame *f)
  * while it runs, not under the downlink's crypto (docs: the deepest stack) */
 __attribute__((noinline)) static void act(app *a, wire_frame *f, uint32_t now_ms);
 
-static void handle_frame(app *a, wire_frame *f, uint32_t now_ms)
+static void handle_frame(app *a, wire_frame *f, poly1305 *work, uint32_t now_ms)
 {
-    uint8_t verdict = admit(a, f);
+    uint8_t verdict = admit(a, f, work);
     if (verdict == STOP_ONLY) {       /* latch it; not a sign of our gateway's life */
         motors_estop(&a->mot, 1);
         return;
@@ -151,6 +147,21 @@ static void act(app *a, wire_frame *f, uint32_t now_ms)
     }
 }
 
+typedef char samples_hold_a_mac[sizeof(((scan_block *)0)->samples) >= sizeof(poly1305) ? 1 : -1];
+
+/* Where a SECURE downlink frame is opened (66 bytes; docs/security.md "RAM"): in the uplink
+ * MAC between frames. A SECURE scan block streams over many passes with its MAC in `mac`;
+ * then in the block's samples already on the wire (dead until scan_release()), once there
+ * are enough of them; until then 0: the frame waits in the soft UART's ring (~6 ms). */
+static poly1305 *open_space(app *a)
+{
+    if (!(SECURE_SCANS && a->enc.secure))
+        return &a->mac;
+    if (a->sending_done >= sizeof(poly1305))   /* the header is out: not 0xFF */
+        return (poly1305 *)a->sending->samples;
+    return 0;
+}
+
 /* A SECURE frame takes ~2 ms to open, and receiving a byte takes ~93 % of the CPU: so at
  * most one is opened per call, and this is called several times a pass (app_poll); the
  * bytes behind it wait in the soft UART's 64-byte ring for the next call. */
@@ -159,12 +170,15 @@ static void receive_commands(app *a, uint32_t now_ms)
     uint8_t budget = GATEWAY_BYTES_PER_PASS;
     int16_t c;
     wire_frame f;
+    poly1305 *work = open_space(a);
+    if (a->sec.keyed && !work)
+        return;
     while (budget-- && (c = hal_gateway_read()) >= 0) {
         a->last_byte_us = a->now_us;
         wire_decoder_put(&a->dec, (uint8_t)c);
         while (wire_decoder_next(&a->dec, &f)) {
             uint8_t costly = a->sec.keyed && f.secure;
-            handle_frame(a, &f, now_ms);
+            handle_frame(a, &f, work, now_ms);
             if (costly)
                 return;
         }
@@ -244,7 +258,9 @@ __attribute__((noinline)) static void receive_lidar(app *a, uint32_t now_ms)
 
 /* ---- output ---------------------------------------------------------------- */
 
-static void send_telemetry(app *a, uint32_t now_ms)
+/* noinline: these locals are on the stack only while the message is built, not in
+ * send_output()'s frame under the uplink MAC's crypto (docs: the deepest stack) */
+__attribute__((noinline)) static void send_telemetry(app *a, uint32_t now_ms)
 {
     telemetry_msg t;
     t.uptime_ms = now_ms;
@@ -276,7 +292,7 @@ static void arm(app *a)
         wire_arm(&a->enc, &a->mac, secure_uplink_begin(&a->sec, &a->mac));
 }
 
-static void send_security(app *a)
+__attribute__((noinline)) static void send_security(app *a)
 {
     const secure_link *s = &a->sec;
     uint16_t counts[5];
@@ -335,6 +351,14 @@ static void send_small(app *a, uint32_t now_ms)
     }
 }
 
+__attribute__((noinline)) static void begin_block(wire_encoder *e, const scan_block *b)
+{
+    uint8_t header[LEN_SLICE_HEADER];
+    uint8_t n = scan_block_header(b, header);
+    wire_begin(e, b->type, scan_block_payload_len(b));
+    wire_bytes(e, header, n);
+}
+
 /* Stream the block on the wire as far as the TX ring allows; 1 when it is complete. */
 static uint8_t send_block(app *a)
 {
@@ -344,15 +368,13 @@ static uint8_t send_block(app *a)
     uint8_t room = hal_link_tx_free();
     uint8_t secure = SECURE_SCANS && a->sec.keyed;
     if (a->sending_done == 0xFF) {                       /* header not out yet */
-        uint8_t header[LEN_SLICE_HEADER];
-        uint8_t n = scan_block_header(b, header);
+        uint8_t n = b->type == MSG_SCAN_SLICE ? LEN_SLICE_HEADER : LEN_PLANAR_HEADER;
         uint8_t head = (uint8_t)(WIRE_HEADER_LEN + n + (secure ? 4 : 0));
         if (room < head)
             return 0;
         if (secure)
             arm(a);
-        wire_begin(e, b->type, scan_block_payload_len(b));
-        wire_bytes(e, header, n);
+        begin_block(e, b);
         room = (uint8_t)(room - head);
         a->sending_done = 0;
     }
@@ -420,7 +442,8 @@ static void lidar_send(const uint8_t *bytes, uint8_t n)
     hal_lidar_send(bytes, n);
 }
 
-void app_init(uint32_t now_ms, uint32_t now_us, uint8_t reset_flags)
+/* noinline: with -flto its locals would stay in main()'s frame for good */
+__attribute__((noinline)) void app_init(uint32_t now_ms, uint32_t now_us, uint8_t reset_flags)
 {
     app *a = &the_app;
     wire_encoder_init(&a->enc, link_put);
@@ -454,6 +477,13 @@ void app_init(uint32_t now_ms, uint32_t now_us, uint8_t reset_flags)
     push_error(a, ERR_RESET, reset_flags);
 }
 
+/* noinline: the odometry's float temporaries would otherwise be main()'s frame, on the
+ * stack under every other step of the pass (docs/security.md: the deepest stack) */
+__attribute__((noinline)) static uint8_t poll_motors(app *a, uint32_t now_ms)
+{
+    return motors_poll(&a->mot, now_ms);
+}
+
 void app_poll(uint32_t now_ms, uint32_t now_us)
 {
     app *a = &the_app;
@@ -469,7 +499,7 @@ void app_poll(uint32_t now_ms, uint32_t now_us)
         receive_commands(a, now_ms);  /* more often with a key: the ring never waits long */
     receive_lidar(a, now_ms);
     receive_commands(a, now_ms);
-    if (motors_poll(&a->mot, now_ms))
+    if (poll_motors(a, now_ms))
         push_error(a, ERR_DRIVE_TIMEOUT, 0);
     schedule(a, now_ms);
     send_output(a, now_ms);

@@ -69,10 +69,8 @@ typedef struct {
     uint8_t sending_done;            /* samples bytes of it written               */
     secure_link sec;                 /* key, epoch, downlink window, counts       */
     poly1305 mac;                    /* of the SECURE uplink frame being written;
-                                        between frames secure_open() computes in it */
-#if SECURE_SCANS
-    poly1305 open_work;              /* a block streams over many passes: its own */
-#endif
+                                        between frames secure_open() computes in it
+                                        (app.c open_space(): or in a block's sent part) */
     uint8_t pairing;                 /* still in the boot's pairing window        */
     uint32_t boot_ms;
     uint16_t now_us, last_byte_us;   /* low bits of the pass's time, of the last downlink byte */
