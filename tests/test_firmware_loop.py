@@ -149,8 +149,8 @@ def test_bad_elf_is_one_line_link_error(tmp_path, name, content, what):
 class Bench:
     """The firmware rig with a test-side gateway: send() encodes, run() steps and decodes."""
 
-    def __init__(self, elf, seed: int = 1, scene: str = "demo"):
-        self.rig = FirmwareRig(elf, load_scene(scene), seed=seed)
+    def __init__(self, elf, seed: int = 1, scene: str = "demo", a1_byte_loss: float = 0.0):
+        self.rig = FirmwareRig(elf, load_scene(scene), seed=seed, a1_byte_loss=a1_byte_loss)
         self.encoder = wire.Encoder()
         self.decoder = wire.Decoder()
         self.log: list[tuple[float, object]] = []
@@ -255,10 +255,20 @@ def test_frames_decode_and_reconstruct_the_demo_scene(bench):
 BETA_TOL_DEG = 1 / 16 + 1 / 64
 
 
-def test_slices_hold_only_window_samples_while_the_gateway_talks(bench):
+@pytest.fixture
+def lossy_bench(firmware_elf):
+    """A bench whose A1 line loses a byte in 0.5 % of the samples: the gateway's traffic no
+    longer costs A1 bytes (docs/security.md "Line errors"), so the resync is provoked here."""
+    b = Bench(firmware_elf, a1_byte_loss=0.005)
+    yield b
+    b.close()
+
+
+def test_slices_hold_only_window_samples_while_the_gateway_talks(lossy_bench):
     """Regression (fixed in 92d4916): after a LIDAR resync one garbage sample could set the
     window phase — β in the window while the rotation was before it put every later sample of
     the rotation into the slice (βs from −140°, wrong 3D points)."""
+    bench = lossy_bench
     bench.run(6.0, every=bench.heartbeat_every(0.2))   # an ordinary 5 Hz gateway heartbeat
     assert bench.of(wire.Telemetry)[-1].lidar_bytes_lost > 0
     slices = bench.of(wire.ScanSlice)
@@ -309,7 +319,7 @@ def _plateaus(pulses, t0):
 def test_interlaced_order_is_what_the_servo_does(bench):
     bench.run(0.3, every=bench.heartbeat_every())
     t_ack, _ = bench.configure(5, ScanConfig(-1000, 1000, 0, 700, 100, 20, 2, 0))  # N = 8, B = 3
-    bench.run(3.2)   # quiet downlink: see test_sweep_skips_no_position_while_the_downlink_costs_lidar_bytes
+    bench.run(3.2)   # quiet downlink: see test_sweep_skips_no_position_while_the_a1_loses_bytes
     plateaus = _plateaus(bench.rig.record.servo_pulses, t_ack)
     order = [0, 4, 2, 6, 1, 5, 3, 7]  # bit-reversed 0…7
     expected = [1000 + 10 * order[i % 8] for i in range(len(plateaus))]
@@ -383,17 +393,20 @@ def test_garbage_on_the_command_line_neither_crashes_nor_moves(bench):
     bench.configure(3, ScanConfig(-1000, 1000, 0, 1000, 100, 20, 0, 1))
 
 
-def test_lidar_bytes_lost_while_softwareserial_receives_are_counted(bench):
-    # a gateway flooding the downlink: SoftwareSerial blocks interrupts for each byte it
-    # clocks in, so the UART (2 bytes + shift register) overruns on the A1's stream
+def test_a_downlink_flood_costs_no_lidar_bytes(bench):
+    # a gateway flooding the downlink: the soft UART holds interrupts off for each byte it
+    # clocks in, but the A1's RX ISR (short, interrupts off) runs in the gaps between them,
+    # so the UART (2 bytes + shift register) never overruns. Before the RX ISR stopped
+    # letting interrupts in (docs/security.md "Line errors"), INT0 stretched it over several
+    # downlink bytes with its own interrupt masked: 700 overruns in these 2 s.
     bench.run(1.0, every=bench.heartbeat_every())
     before = bench.of(wire.Telemetry)[-1]
     flood = bench.heartbeat_every(0.01)
     bench.run(2.0, every=flood)
     bench.run(1.0, every=bench.heartbeat_every())
     after = bench.of(wire.Telemetry)[-1]
-    assert bench.rig.counters.rx_overrun > 0                     # the UART really lost bytes
-    assert after.lidar_bytes_lost > before.lidar_bytes_lost      # … and the firmware counted them
+    assert bench.rig.counters.rx_overrun == 0
+    assert after.lidar_bytes_lost == before.lidar_bytes_lost
     # not fatal: scanning went on all the time and still goes on
     assert after.rotations - before.rotations >= 20
     late = bench.of(wire.ScanSlice, 3.5)
@@ -401,9 +414,17 @@ def test_lidar_bytes_lost_while_softwareserial_receives_are_counted(bench):
     assert all(m.state & State.SWEEPING for m in bench.of(wire.Heartbeat, 3.5))
 
 
-def test_sweep_skips_no_position_while_the_downlink_costs_lidar_bytes(bench):
+def test_lidar_bytes_lost_on_the_line_are_counted(lossy_bench):
+    lossy_bench.run(3.0, every=lossy_bench.heartbeat_every())
+    tel = lossy_bench.of(wire.Telemetry)
+    assert tel[-1].lidar_bytes_lost > tel[1].lidar_bytes_lost > 0
+    assert tel[-1].rotations - tel[1].rotations >= 10   # not fatal: 7.5 rotations a second
+
+
+def test_sweep_skips_no_position_while_the_a1_loses_bytes(lossy_bench):
     """Regression (mostly fixed in 92d4916): a garbage sample with β past the window made the
     firmware 'use' an empty window, advance the sweep and skip the position."""
+    bench = lossy_bench
     bench.run(6.0, every=bench.heartbeat_every(0.2))   # an ordinary 5 Hz gateway heartbeat
     assert bench.of(wire.Telemetry)[-1].lidar_bytes_lost > 0
     slices = bench.of(wire.ScanSlice)

@@ -91,10 +91,8 @@ def test_secure_commands_at_full_load_all_open_and_leave_a_fifth_of_the_ram(buil
     its tag, and with the deepest stack seen (the lowest SP after every instruction,
     interrupts included) ≥ 20 % of the RAM is free — in the default build and in the
     SECURE_SCANS one, where every scan frame is authenticated too and the commands are opened
-    in the sent part of the block on the wire (app.c open_space()). The soft UART
-    itself corrupts a byte now and then under the A1's interrupts (a 33-byte SECURE frame is
-    2.5 times a plain DRIVE); those frames fail their CRC, are counted in rx_bad and are
-    never acted on."""
+    in the sent part of the block on the wire (app.c open_space()). Every frame opens: none
+    is corrupted on the line (test_no_secure_frame_is_corrupted_on_the_line_at_full_load)."""
     from backend.sim import load_scene
 
     firmware_elf = request.getfixturevalue("firmware_elf" if build == "default" else "secure_scans_elf")
@@ -125,9 +123,8 @@ def test_secure_commands_at_full_load_all_open_and_leave_a_fifth_of_the_ram(buil
     assert security.keyed == 1 and security.epoch == 41
     assert (security.bad_tag, security.replayed, security.too_old, security.unsecured) == (0, 0, 0, 0)
     telemetry = gw.of(wire.Telemetry)
-    lost = sent - security.accepted
-    assert lost <= 0.05 * sent and telemetry[-1].rx_ok == security.accepted
-    assert (telemetry[-1].rx_bad > 0) == (lost > 0)  # a corrupted frame is a bad frame
+    assert security.accepted == sent and telemetry[-1].rx_ok == sent
+    assert telemetry[-1].rx_bad == 0  # no frame corrupted on the line either
     assert any(t.motor_left != 0 for t in telemetry)
     assert len(gw.of(wire.ScanSlice)) > 10  # the scan went on meanwhile
     assert gw.end.stats.rejected.total() == 0 and gw.decoder.stats.bad_frames == 0
@@ -223,4 +220,40 @@ def test_secure_frames_back_to_back_overflow_the_ring_and_spaced_ones_do_not(fir
     assert overflows > 0 and accepted < 6
     overflows, accepted = run(0.010)
     print(f"10 ms apart: {overflows} ring overflows, {accepted} of 6 opened")
-    assert overflows == 0 and accepted >= 5  # the soft UART may corrupt one (a CRC error)
+    assert overflows == 0 and accepted == 6
+
+
+@pytest.mark.parametrize("build", ["default", "secure_scans"])
+def test_no_secure_frame_is_corrupted_on_the_line_at_full_load(build, request):
+    """docs/security.md "Line errors": the soft UART misread a bit when an interrupt held it
+    off for > ~95 cycles at a start bit (the timer's ISR nested in the A1's RX ISR, or just
+    the timer's ISR): 6 of 1 500 SECURE DRIVEs at 100 Hz failed their CRC. Sampling 21
+    cycles earlier and an RX ISR that no longer lets the timer's nest in it: the same
+    traffic (the session's densest, SECURE_SPACING_S = 10 ms) with the A1 streaming, 4 seeds
+    x 250 frames, every frame opens, no bad frame, no ring overflow."""
+    from backend.sim import load_scene
+
+    elf = request.getfixturevalue("firmware_elf" if build == "default" else "secure_scans_elf")
+    sent = accepted = bad = overflows = 0
+    for seed in range(4):
+        key = random.Random(seed).randbytes(32)
+        rig = FirmwareRig(elf, load_scene("demo"), seed=seed, eeprom=robot_eeprom(key, 5))
+        gw = Gateway(key, epoch=5)
+        try:
+            gw.feed([UartTx(0, rig.step(0.3))])
+            for _ in range(250):
+                rig.downlink(gw.sealed(wire.Drive(100, 0, wire.DriveMode.MANUAL)))
+                gw.feed([UartTx(0, rig.step(0.01))])
+            gw.feed([UartTx(0, rig.step(0.6))])
+            rig.harness.memory()
+            at = _symbol(elf, "softuart_lost") - RAM_START
+            overflows += int.from_bytes(rig.harness.sram[at:at + 2], "little")
+        finally:
+            rig.close()
+        sent += 250
+        accepted += gw.of(wire.LinkSecurity)[-1].accepted
+        bad += gw.of(wire.Telemetry)[-1].rx_bad
+        assert len(gw.of(wire.ScanSlice)) > 10  # the A1 streamed meanwhile
+    print(f"{build}: {sent - accepted} of {sent} SECURE frames lost, rx_bad {bad}, "
+          f"{overflows} ring overflows")
+    assert (accepted, bad, overflows) == (sent, 0, 0)

@@ -453,8 +453,10 @@ class FirmwareRig:
     """
 
     def __init__(self, elf, scene, seed: int = 0, *, watchdog_s: float = 60.0,
-                 eeprom: bytes | None = None):
+                 eeprom: bytes | None = None, a1_byte_loss: float = 0.0):
         self.scene = scene.copy()
+        # the share of A1 samples whose first byte is lost on the line (tests of the resync)
+        self.a1_byte_loss = a1_byte_loss
         self.mount = self.scene.mount
         self._events = sorted(self.scene.events, key=lambda e: e.t)
         rng_lidar, _rng_servo, rng_mcu = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
@@ -525,7 +527,20 @@ class FirmwareRig:
         s = s[keep]
         raw = np.frombuffer(rplidar.encode_samples(s.start_flag, s.quality, s.angle_q6, s.distance_q2),
                             dtype=np.uint8).reshape(-1, rplidar.SAMPLE_LEN)
-        self.harness.uart_rx_records(np.round(s.t * self.harness.frequency).astype(np.uint64), raw)
+        self._send_a1(np.round(s.t * self.harness.frequency).astype(np.uint64), raw)
+
+    def _send_a1(self, cycles: np.ndarray, raw: np.ndarray) -> None:
+        if not self.a1_byte_loss:
+            self.harness.uart_rx_records(cycles, raw)
+            return
+        start = 0
+        for i in np.flatnonzero(self._rng.random(len(raw)) < self.a1_byte_loss):
+            if i > start:
+                self.harness.uart_rx_records(cycles[start:i], raw[start:i])
+            self.harness.uart_rx_records(cycles[i:i + 1], raw[i:i + 1, 1:])
+            start = i + 1
+        if start < len(raw):
+            self.harness.uart_rx_records(cycles[start:], raw[start:])
 
     def _handle(self, ev, F: int) -> None:
         if isinstance(ev, UartTx):

@@ -152,7 +152,7 @@ typedef char samples_hold_a_mac[sizeof(((scan_block *)0)->samples) >= sizeof(pol
 /* Where a SECURE downlink frame is opened (66 bytes; docs/security.md "RAM"): in the uplink
  * MAC between frames. A SECURE scan block streams over many passes with its MAC in `mac`;
  * then in the block's samples already on the wire (dead until scan_release()), once there
- * are enough of them; until then 0: the frame waits in the soft UART's ring (~6 ms). */
+ * are enough of them; until then 0, and the frame waits in the decoder (`held`). */
 static poly1305 *open_space(app *a)
 {
     if (!(SECURE_SCANS && a->enc.secure))
@@ -171,13 +171,23 @@ static void receive_commands(app *a, uint32_t now_ms)
     int16_t c;
     wire_frame f;
     poly1305 *work = open_space(a);
-    if (a->sec.keyed && !work)
+    if (a->held) {                    /* a SECURE frame waiting for room to be opened in */
+        if (!work)
+            return;
+        a->held = 0;
+        wire_decoder_again(&a->dec, &f);
+        handle_frame(a, &f, work, now_ms);
         return;
+    }
     while (budget-- && (c = hal_gateway_read()) >= 0) {
         a->last_byte_us = a->now_us;
         wire_decoder_put(&a->dec, (uint8_t)c);
         while (wire_decoder_next(&a->dec, &f)) {
             uint8_t costly = a->sec.keyed && f.secure;
+            if (costly && !work) {    /* kept in the decoder; the ring fills behind it */
+                a->held = 1;
+                return;
+            }
             handle_frame(a, &f, work, now_ms);
             if (costly)
                 return;
@@ -469,6 +479,7 @@ __attribute__((noinline)) void app_init(uint32_t now_ms, uint32_t now_us, uint8_
     a->last_byte_us = (uint16_t)(now_us - DOWNLINK_QUIET_US);
     a->boot_ms = now_ms;
     a->pair_pos = 0;
+    a->held = 0;
     scan_init(&a->scan, &a->config, now_ms);
     hal_lidar_motor(1);
     rplidar_init(&a->lidar, lidar_send, now_ms);

@@ -71,6 +71,7 @@ typedef struct {
     poly1305 mac;                    /* of the SECURE uplink frame being written;
                                         between frames secure_open() computes in it
                                         (app.c open_space(): or in a block's sent part) */
+    uint8_t held;                    /* a SECURE frame in the decoder waits for that   */
     uint8_t pairing;                 /* still in the boot's pairing window        */
     uint32_t boot_ms;
     uint16_t now_us, last_byte_us;   /* low bits of the pass's time, of the last downlink byte */

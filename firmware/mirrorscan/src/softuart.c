@@ -46,11 +46,15 @@ uint16_t softuart_rx_lost(void)
 }
 
 /* Start bit: falling edge at t = 0; the first instruction here runs at t ~ 8 (interrupt
- * response + vector jump). Bit k is sampled at t = 24 + 3*PRE + 133 + 138*k, i.e. bit 0 at
- * 187 (centre 208), bit 7 at 1153 (centre 1181). Then it waits for the stop bit, so every
+ * response + vector jump) plus the latency L of whatever holds interrupts off: up to ~100
+ * cycles (the Arduino core's timer 0 ISR, ~93 cycles, then maybe a short cli section).
+ * Bit k (139k + 139 <= t < 139k + 278) is sampled at t = 24 + 3*PRE + 133 + 138*k + L:
+ * bit 0 at 166 + L, bit 7 at 1132 + L, so every sample stays inside its bit for
+ * L <= 112 (docs/security.md "Line errors": with PRE 10, 21 cycles later, a timer ISR
+ * right at the start bit misread a bit). Then it waits for the stop bit, so every
  * falling edge inside the byte has passed when INTF0 is cleared (and a re-entry on one
  * would find the line high and leave): the next start bit is >= 1 bit away. */
-#define RX_PRE   10   /* 3*PRE cycles before the bit loop                         */
+#define RX_PRE    3   /* 3*PRE cycles before the bit loop                         */
 #define RX_LOOP  44   /* 3*44 + 6 = 138 cycles a bit                              */
 
 ISR(INT0_vect, ISR_NAKED)

@@ -26,17 +26,16 @@ void uart_init(uint32_t baud)
 }
 
 /* The soft UART samples the gateway's bits from its INT0 ISR, timed from the moment that
- * ISR starts: every microsecond another ISR holds interrupts off shifts its samples (a bit
- * is 8.7 us at 115200). So this ISR takes the byte and lets interrupts in again at once,
- * with its own interrupt masked so it cannot nest. */
+ * ISR starts: every cycle another ISR holds interrupts off shifts its samples (a bit is
+ * 139 cycles at 115200). This ISR is short (~50 cycles) and runs with interrupts off:
+ * letting them in (as it once did, for INT0) let the timer's ISR nest in it, and INT0 then
+ * waited for the rest of that and for this ISR's tail: ~125 cycles, enough to misread a bit
+ * (measured on simavr, docs/security.md "Line errors"). */
 ISR(USART_RX_vect)
 {
     uint8_t overrun = UCSR0A & _BV(DOR0);          /* read before UDR0 */
     uint8_t byte = UDR0;
-    uint8_t next;
-    UCSR0B &= (uint8_t)~_BV(RXCIE0);
-    sei();
-    next = (uint8_t)((rx_head + 1u) & (UART_RX_RING - 1u));
+    uint8_t next = (uint8_t)((rx_head + 1u) & (UART_RX_RING - 1u));
     if (overrun)
         rx_lost++;
     if (next == rx_tail) {
@@ -45,8 +44,6 @@ ISR(USART_RX_vect)
         rx_buf[rx_head] = byte;
         rx_head = next;
     }
-    cli();
-    UCSR0B |= _BV(RXCIE0);
 }
 
 ISR(USART_UDRE_vect)
@@ -90,7 +87,7 @@ void uart_put(uint8_t byte)
     }
     tx_buf[tx_head] = byte;
     tx_head = next;
-    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {   /* the RX ISR also rewrites UCSR0B */
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {   /* the UDRE ISR also rewrites UCSR0B */
         UCSR0B |= _BV(UDRIE0);
     }
 }

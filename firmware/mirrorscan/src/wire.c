@@ -181,20 +181,28 @@ uint8_t wire_decoder_next(wire_decoder *d, wire_frame *out)
             drop_front(d, 1);
             continue;
         }
-        out->type = d->buf[3];
-        out->seq = d->buf[4];
-        out->len = len;
-        out->secure = flags & WIRE_FLAG_SECURE;
-        out->payload = d->buf + WIRE_HEADER_LEN + (out->secure ? 4 : 0);
+        d->consumed = total;
+        wire_decoder_again(d, out);
         if (d->have_seq)
             d->lost_frames = (uint16_t)(d->lost_frames + (uint8_t)(out->seq - d->last_seq - 1));
         d->have_seq = 1;
         d->last_seq = out->seq;
         d->frames++;
-        d->consumed = total;
         return 1;
     }
     return 0;
+}
+
+uint8_t wire_decoder_again(const wire_decoder *d, wire_frame *out)
+{
+    if (!d->consumed)
+        return 0;
+    out->type = d->buf[3];
+    out->seq = d->buf[4];
+    out->len = d->buf[5];
+    out->secure = d->buf[2] & WIRE_FLAG_SECURE;
+    out->payload = d->buf + WIRE_HEADER_LEN + (out->secure ? 4 : 0);
+    return 1;
 }
 
 int8_t wire_length_ok(uint8_t type, uint8_t len)

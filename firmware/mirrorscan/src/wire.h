@@ -143,6 +143,9 @@ void wire_decoder_put(wire_decoder *d, uint8_t byte);
 /* 1 and *out filled when a frame with a good CRC is ready, else 0. */
 uint8_t wire_decoder_next(wire_decoder *d, wire_frame *out);
 
+/* The frame wire_decoder_next() handed out last, again: 1 and *out filled, 0 if none (its
+ * bytes stay in the buffer until the next wire_decoder_put() or _next()). */
+uint8_t wire_decoder_again(const wire_decoder *d, wire_frame *out);
 /* Does `len` fit message `type`? 1 yes, 0 bad length, -1 unknown type (docs §3). */
 int8_t wire_length_ok(uint8_t type, uint8_t len);
 
