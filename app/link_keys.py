@@ -130,12 +130,17 @@ class LinkKeysControl(QtCore.QObject):
             self._done.emit(
                 "info",
                 name,
-                f"{name} paired (robot epoch {epoch}); reconnect it to secure its link",
+                f"{name} paired (robot epoch {epoch})",
             )
 
         threading.Thread(target=work, name=f"pair {name}", daemon=True).start()
 
     def _finished(self, kind: str, name: str, text: str) -> None:
+        robot = self.terminal.robots.get(name)
+        rekey = getattr(robot.session, "rekey", None) if robot is not None else None
+        if kind == "info" and rekey is not None:  # connected: its link takes the new key now
+            rekey()  # (a fleet gateway's session finds it by itself: RobotSession.rekey)
+            text += "; its connected session takes the new key (no reconnect)"
         self.message.emit(kind, f"link keys: {text}")
         if self.dialog is not None:
             self.dialog.set_busy(False)

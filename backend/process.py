@@ -278,6 +278,9 @@ class RemoteSession:
         self.call("set_mount", mount)
         self.mount = mount
 
+    def rekey(self) -> None:
+        self.call("rekey")
+
     def set_profile(self, profile) -> None:
         self.call("set_profile", profile)
         self.profile = profile
@@ -491,6 +494,9 @@ class _Backend:
 
     def set_profile(self, name: str, profile) -> None:
         self.sessions[name].set_profile(profile)
+
+    def rekey(self, name: str) -> None:
+        self.sessions[name].rekey()
 
     def link_state(self, name: str) -> LinkState:
         return self.sessions[name].link_state

@@ -43,6 +43,7 @@ import numpy as np
 from backend import protocol as p
 from backend.control import WIRE_MODE, Arbiter, DriveCommand, Mode
 from backend.geometry import Mount, MoveDirection
+from backend.keystore import KeyStoreError
 from backend.links import Link, LinkError, LinkState
 from backend.links.base import StreamLink
 from backend.loss_bursts import LossBurstDetector
@@ -74,6 +75,7 @@ _CDEG = math.pi / 18000.0       # centidegrees → radians
 _Q6 = math.pi / (180.0 * 64.0)  # 1/64 degree → radians
 _Q6_F32 = np.float32(_Q6)
 _MM_F32 = np.float32(0.001)
+KEY_LOOK_S = 1.0               # SECURE frames it cannot open: the session reads the key store again
 SECURE_SPACING_S = 0.010        # SECURE frames this far apart: the MCU opens one at a time (docs/security.md)
 _TIMER_SLACK_S = 1e-6           # link clocks advance in float steps of 0.01: 0.6 may be 0.59999…
 # Bytes a plain SCAN_SLICE frame costs besides its samples: framing (8) + slice header (10).
@@ -276,8 +278,13 @@ class RobotSession:
 
         self._new_mount: Mount | None = None   # set_mount() → switched on the link thread
         self._new_profile: RobotProfile | None = None   # set_profile() → likewise
+        self._keys = keys
+        self._key = keys.key(self.name) if keys is not None else None
         self.link_security = keys.endpoint(self.name) if keys is not None else None
         self.refuse_unsecured = refuse_unsecured
+        self._rekey_wanted = False           # rekey() → the key store read on the link thread
+        self._key_failures_seen = 0          # SECURE frames not opened, when last looked
+        self._next_key_look_t = -math.inf
         self._secure_queue: collections.deque = collections.deque()  # commands waiting for SECURE_SPACING_S
         self._secure_next_t = -math.inf
         self._decoder = p.Decoder(open_secure=self.link_security.open if self.link_security else None)
@@ -561,6 +568,7 @@ class RobotSession:
         self._now = t
         self._switch_mount()
         messages = self._decoder.feed(data)
+        self._look_for_key(t)
         if self.link_security is not None:  # a keyed robot: its plain frames are not its own
             kept = [m for m, s in zip(messages, self._decoder.secured) if s or isinstance(m, (p.ScanSlice, p.PlanarScan))]
             for _ in range(len(messages) - len(kept)):
@@ -647,6 +655,7 @@ class RobotSession:
         (a `LinkHub` ticks the session then instead of every period; a link thread ignores it)."""
         self._now = t
         self._switch_mount()
+        self._look_for_key(t)
         self._send_spaced(t)
         if t + _TIMER_SLACK_S >= self._next_perception_t:  # the floor, when no slices come
             if self.hub is not None:
@@ -888,6 +897,41 @@ class RobotSession:
                             f"≤ {profile.limits.max_speed_mm_s:.0f} mm/s")
         if profile.mount != self.mount:
             self._new_mount = profile.mount
+
+    def rekey(self) -> None:
+        """Read this robot's key from the key store again (paired, rotated or forgotten while
+        connected; docs/security.md "Keys"): the link is secured, re-keyed or unsecured without
+        a reconnect, on the link thread. The session also looks by itself when SECURE frames
+        arrive that it cannot open (at most every KEY_LOOK_S): `mirrorscan pair` in a shell."""
+        self._rekey_wanted = True
+        self._tick_soon()
+
+    def _look_for_key(self, t: float) -> None:  # link thread
+        if self._keys is None:
+            return
+        stats = self._decoder.stats
+        failures = stats.secure_frames_unverified + stats.secure_frames_rejected
+        if failures != self._key_failures_seen and t >= self._next_key_look_t:
+            self._key_failures_seen, self._next_key_look_t = failures, t + KEY_LOOK_S
+            self._rekey_wanted = True
+        if not self._rekey_wanted:
+            return
+        self._rekey_wanted = False
+        try:
+            key = self._keys.key(self.name)
+            if key == self._key:
+                return
+            endpoint = self._keys.endpoint(self.name) if key is not None else None
+        except KeyStoreError as exc:
+            self._event("error", f"link key of {self.name}: {exc}")
+            return
+        with self._send_lock:
+            self._key, self.link_security = key, endpoint
+            self._decoder.open_secure = endpoint.open if endpoint is not None else None
+            self._secure_queue.clear()
+            self._secure_next_t = -math.inf
+        self._event("link", f"{self.name}: new link key from the key store, link secured"
+                    if endpoint is not None else f"{self.name}: no link key any more, link not secured")
 
     def _switch_mount(self) -> None:
         if self._new_profile is not None:

@@ -98,3 +98,42 @@ def test_pair_command_lists_and_forgets(store, capsys):
     assert main(["pair", "r1", "--forget"]) == 0 and store.key("r1") is None
     assert main(["pair", "r1", "--port", "/dev/nonexistent-mirrorscan"]) == 1
     assert "mirrorscan pair:" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("how", ["window", "shell"])
+def test_pairing_a_connected_robot_secures_its_link_without_a_reconnect(store, how):
+    """Paired while connected (docs/security.md "Keys"): the window calls session.rekey();
+    `mirrorscan pair` in a shell only writes the key store, and the session looks there by
+    itself once SECURE frames arrive that it cannot open. Either way the same session, never
+    reconnected, ends up secured: its frames authenticate and the robot obeys a sealed DRIVE."""
+    import time
+
+    from backend.links import open_link
+    from backend.session import RobotSession
+
+    session = RobotSession(open_link("sim://demo?seed=3", speed=1), name="bot", keys=store)
+    firmware = session.link.robot.firmware
+    session.start()
+    try:
+        time.sleep(0.5)
+        assert not session.stats().link_secured
+        key = ks.generate_key()          # what pairing over USB does on both ends
+        firmware.set_key(key, epoch=7)
+        store.store("bot", key)
+        store.note_epoch("bot", 7)
+        if how == "window":
+            session.rekey()
+        deadline = time.monotonic() + 10
+        while not session.stats().link_secured and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert session.stats().link_secured
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and firmware.motor_left == 0:
+            session.drive(200, 0)
+            time.sleep(0.1)
+        stats = session.stats()
+    finally:
+        session.stop()
+    assert firmware.motor_left != 0      # a sealed DRIVE, opened by the robot
+    assert firmware.security.stats.accepted > 0 and stats.link_accepted > 0
+    assert sum(firmware.security.stats.rejected.values()) == 0

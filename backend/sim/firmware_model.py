@@ -211,6 +211,13 @@ class FirmwareModel:
         self._send(wire.Error(ErrorCode.RESET, B.MCUSR_POWER_ON))
 
     # -- outputs ---------------------------------------------------------------------------
+
+    def set_key(self, key: bytes | None, epoch: int) -> None:
+        """What a PAIR over USB leaves (docs/security.md "Keys"): the key in the EEPROM (None or
+        all zero: none) and a new epoch. The reset that comes with it is not modelled."""
+        security = None if key is None or not any(key) else Endpoint(key, "robot", epoch=epoch)
+        self._decoder = wire.Decoder(open_secure=security.open if security else None)
+        self.security = security
     def take_output(self) -> bytes:
         """The uplink bytes produced since the last call."""
         out = bytes(self._out)

@@ -160,3 +160,33 @@ def test_refuse_unsecured_robots_is_enforced_with_a_clear_message(qtbot, keyed_w
     session = connect_sim(qtbot, window, f"sim://demo?key={key.hex()}", name="keyed")
     qtbot.waitUntil(lambda: session.snapshot(points=False).stats.link_accepted > 5, timeout=20000)
     assert list(window.terminal.robots) == ["keyed"]
+
+
+def test_pairing_a_connected_robot_secures_its_link_without_a_reconnect(qtbot, keyed_window):
+    """Pair from the dialog while the robot is connected (its Bluetooth link stays up while
+    its USB pairs it): the same session becomes secured, the window says so, no reconnect."""
+    window, store, _ = keyed_window
+    session = connect_sim(qtbot, window, "sim://demo", name="robot-b")
+    qtbot.waitUntil(lambda: "not secured" in window.link_status.text(), timeout=5000)
+    firmware = session.link.robot.firmware
+
+    def pair(port, key):  # the USB pairing: this very robot gets the key, epoch 21
+        firmware.set_key(key, epoch=21)
+        return 21
+
+    window.link_keys.pair = pair
+    window.link_keys.action.trigger()
+    dialog = window.link_keys.dialog
+    qtbot.keyClicks(dialog.name, "robot-b")
+    dialog.port.lineEdit().clear()
+    qtbot.keyClicks(dialog.port.lineEdit(), "/dev/ttyACM7")
+    qtbot.mouseClick(dialog.pair_button, QtCore.Qt.LeftButton)
+    qtbot.waitUntil(lambda: "paired" in dialog.status.text(), timeout=5000)
+    assert "no reconnect" in dialog.status.text()
+    qtbot.waitUntil(lambda: session.snapshot(points=False).stats.link_accepted > 5, timeout=20000)
+    qtbot.waitUntil(
+        lambda: "🔒 secured" in window.telemetry.values["security"].text(), timeout=5000
+    )
+    assert window.terminal.current().session is session  # never reconnected
+    assert "not secured" not in window.link_status.text()
+    assert firmware.security.stats.accepted > 0  # the robot opens the session's commands
