@@ -75,6 +75,7 @@ _CDEG = math.pi / 18000.0       # centidegrees → radians
 _Q6 = math.pi / (180.0 * 64.0)  # 1/64 degree → radians
 _Q6_F32 = np.float32(_Q6)
 _MM_F32 = np.float32(0.001)
+WRONG_KEY_AFTER = 10           # bad tags, none opened: the session says the key looks wrong
 KEY_LOOK_S = 1.0               # SECURE frames it cannot open: the session reads the key store again
 SECURE_SPACING_S = 0.010        # SECURE frames this far apart: the MCU opens one at a time (docs/security.md)
 _TIMER_SLACK_S = 1e-6           # link clocks advance in float steps of 0.01: 0.6 may be 0.59999…
@@ -285,6 +286,7 @@ class RobotSession:
         self._rekey_wanted = False           # rekey() → the key store read on the link thread
         self._key_failures_seen = 0          # SECURE frames not opened, when last looked
         self._next_key_look_t = -math.inf
+        self._wrong_key_said = False
         self._secure_queue: collections.deque = collections.deque()  # commands waiting for SECURE_SPACING_S
         self._secure_next_t = -math.inf
         self._decoder = p.Decoder(open_secure=self.link_security.open if self.link_security else None)
@@ -914,6 +916,12 @@ class RobotSession:
         if failures != self._key_failures_seen and t >= self._next_key_look_t:
             self._key_failures_seen, self._next_key_look_t = failures, t + KEY_LOOK_S
             self._rekey_wanted = True
+            security = self.link_security
+            if (security is not None and not self._wrong_key_said and security.stats.accepted == 0
+                    and security.stats.rejected["bad_tag"] >= WRONG_KEY_AFTER):
+                self._wrong_key_said = True  # once: the window's lock and stats keep saying it
+                self._event("error", f"{self.name}: none of the robot's frames opens under its "
+                            "stored link key (another key?): it refuses our commands; pair it again")
         if not self._rekey_wanted:
             return
         self._rekey_wanted = False
@@ -926,7 +934,7 @@ class RobotSession:
             self._event("error", f"link key of {self.name}: {exc}")
             return
         with self._send_lock:
-            self._key, self.link_security = key, endpoint
+            self._key, self.link_security, self._wrong_key_said = key, endpoint, False
             self._decoder.open_secure = endpoint.open if endpoint is not None else None
             self._secure_queue.clear()
             self._secure_next_t = -math.inf

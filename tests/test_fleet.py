@@ -231,6 +231,8 @@ class GatewayProcess:
         port: int,
         zenoh_config: Path | None = None,
         protocol: str = "tcp/127.0.0.1",
+        link_options: str = "",
+        key_store: Path | None = None,
     ):
         self.path = directory / f"{name}.toml"
         lines = [
@@ -242,7 +244,9 @@ class GatewayProcess:
         if zenoh_config is not None:
             lines.append(f'zenoh_config = "{zenoh_config}"')
         for i, robot in enumerate(robots):
-            lines += ["[[robot]]", f'name = "{robot}"', f'link = "sim://demo?seed={i + 1}"']
+            lines += ["[[robot]]", f'name = "{robot}"', f'link = "sim://demo?seed={i + 1}{link_options}"']
+            if key_store is not None:
+                lines.append(f'key = "{key_store}"')
         self.path.write_text("\n".join(lines) + "\n")
         self.log = directory / f"{name}.log"
         self.port = port
@@ -518,3 +522,49 @@ def test_a_keyed_fleet_robot_gets_the_key_store_and_is_never_served_unsecured(tm
         assert seen[0]["refuse_unsecured"] is True
     finally:
         fleet.close()
+
+
+@pytest.mark.parametrize("right_key", [True, False])
+def test_a_keyed_sim_robot_through_a_gateway_process(gateways, tmp_path, right_key):
+    """docs/security.md, docs/fleet.md: a keyed sim robot, served by a `mirrorscan-gateway`
+    process with its key store, seen by a FleetClient terminal. With the robot's key: data
+    arrives, the robot reports its link secured, a DRIVE from the terminal moves it. With
+    another key in the store: the gateway's session opens nothing the robot sends, the robot
+    opens none of its commands (it never moves), and the terminal's stats say why."""
+    from backend.keystore import KeyStore, generate_key
+
+    key = generate_key()
+    store = tmp_path / "link-keys.json"
+    KeyStore(store).store("k1", key if right_key else generate_key())
+    gateway = gateways("gw-k", ["k1"], free_port(), link_options=f"&key={key.hex()}&epoch=4",
+                       key_store=store)
+    with FleetClient(f"zenoh://127.0.0.1:{gateway.port}/t") as client:
+        assert client.wait_for(lambda c: c.robots() == ["k1"], START_S), gateway.log.read_text()
+        session = client.connect(client.robot_uris()[0])
+        assert wait_until(lambda: session.received["points"] > 0 and session.received["state"] > 0,
+                          20.0), session.received
+        stats = lambda: session.snapshot(points=False).stats  # noqa: E731
+        assert wait_until(lambda: stats().link_secured, 20.0)
+        if right_key:
+            assert wait_until(lambda: stats().link_accepted > 10, 20.0), stats()
+            assert session.arbiter.take_manual(0.0, "test drives")
+
+            def moving():
+                session.arbiter.manual_setpoint(200, 0, 0.0)
+                telemetry = session.snapshot(points=False).telemetry
+                return telemetry is not None and telemetry.motor_left > 0
+            assert wait_until(moving, 20.0, period=0.1)
+            assert wait_until(lambda: session.snapshot(points=False).pose[0] > 0.02, 20.0, period=0.1)
+            assert sum(stats().link_refused.values()) == 0
+        else:
+            assert wait_until(lambda: stats().link_refused.get("bad_tag", 0) > 10, 20.0), stats()
+            assert session.arbiter.take_manual(0.0, "test drives")
+            for _ in range(20):
+                session.arbiter.manual_setpoint(200, 0, 0.0)
+                time.sleep(0.1)
+            snap = session.snapshot(points=False)
+            assert snap.stats.link_accepted == 0
+            assert snap.telemetry is None  # nothing the robot said authenticated: no motor state
+            assert snap.pose == (0.0, 0.0, 0.0)  # no odometry either
+            assert wait_until(lambda: any("stored link key (another key?)" in e.text
+                                          for e in session.events.recent("error")), 10.0)
