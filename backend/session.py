@@ -921,7 +921,8 @@ class RobotSession:
                     and security.stats.rejected["bad_tag"] >= WRONG_KEY_AFTER):
                 self._wrong_key_said = True  # once: the window's lock and stats keep saying it
                 self._event("error", f"{self.name}: none of the robot's frames opens under its "
-                            "stored link key (another key?): it refuses our commands; pair it again")
+                            "stored link key (another key?): it refuses our commands; "
+                            "pair it again")
         if not self._rekey_wanted:
             return
         self._rekey_wanted = False
@@ -939,7 +940,8 @@ class RobotSession:
             self._secure_queue.clear()
             self._secure_next_t = -math.inf
         self._event("link", f"{self.name}: new link key from the key store, link secured"
-                    if endpoint is not None else f"{self.name}: no link key any more, link not secured")
+                    if endpoint is not None
+                    else f"{self.name}: no link key any more, link not secured")
 
     def _switch_mount(self) -> None:
         if self._new_profile is not None:

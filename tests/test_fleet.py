@@ -244,7 +244,8 @@ class GatewayProcess:
         if zenoh_config is not None:
             lines.append(f'zenoh_config = "{zenoh_config}"')
         for i, robot in enumerate(robots):
-            lines += ["[[robot]]", f'name = "{robot}"', f'link = "sim://demo?seed={i + 1}{link_options}"']
+            link = f"sim://demo?seed={i + 1}{link_options}"
+            lines += ["[[robot]]", f'name = "{robot}"', f'link = "{link}"']
             if key_store is not None:
                 lines.append(f'key = "{key_store}"')
         self.path.write_text("\n".join(lines) + "\n")
@@ -554,7 +555,9 @@ def test_a_keyed_sim_robot_through_a_gateway_process(gateways, tmp_path, right_k
                 telemetry = session.snapshot(points=False).telemetry
                 return telemetry is not None and telemetry.motor_left > 0
             assert wait_until(moving, 20.0, period=0.1)
-            assert wait_until(lambda: session.snapshot(points=False).pose[0] > 0.02, 20.0, period=0.1)
+            assert wait_until(
+                lambda: session.snapshot(points=False).pose[0] > 0.02, 20.0, period=0.1
+            )
             assert sum(stats().link_refused.values()) == 0
         else:
             assert wait_until(lambda: stats().link_refused.get("bad_tag", 0) > 10, 20.0), stats()
