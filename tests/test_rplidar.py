@@ -1,4 +1,4 @@
-"""RPLIDAR A1 protocol (backend/rplidar.py): byte layouts, both parsers, resync."""
+"""RPLIDAR A1 protocol (backend/rplidar/): byte layouts, both parsers, resync."""
 
 from __future__ import annotations
 

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from backend import rplidar
-from backend.rplidar import HostParser, ScanSamples
+from backend.rplidar import HostParser, ScanSamples, _host, _scan
 
 
 class GeneralOnly(HostParser):
@@ -110,12 +110,12 @@ def test_fast_path_is_taken_for_aligned_reads_and_decodes_exactly():
     parser = HostParser()
     parser.feed(rplidar.SCAN_DESCRIPTOR)
     calls = []
-    real = rplidar._aligned_samples
-    rplidar._aligned_samples = lambda run: calls.append(len(run)) or real(run)
+    real = _host._aligned_samples
+    _host._aligned_samples = lambda run: calls.append(len(run)) or real(run)
     try:
         events = [e for i in range(0, len(data), 64) for e in parser.feed(data[i : i + 64])]
     finally:
-        rplidar._aligned_samples = real
+        _host._aligned_samples = real
     assert calls  # reads without an A5 byte went the fast way
     batch = merged(events)
     assert len(batch) == 1 and parser.dropped_bytes == 0
@@ -131,7 +131,7 @@ def test_an_invalid_sample_in_an_aligned_read_falls_back_to_the_resync_rule():
     bad[5] = 0b11  # sample 1: start flag equal to its inverse
     parser = HostParser()
     parser.feed(rplidar.SCAN_DESCRIPTOR)
-    assert rplidar._aligned_samples(bytes(bad)) is None
+    assert _scan._aligned_samples(bytes(bad)) is None
     events = parser.feed(bytes(bad))
     assert parser.dropped_bytes > 0
     angles = np.concatenate([e.angle_q6 for e in events if isinstance(e, ScanSamples)])
