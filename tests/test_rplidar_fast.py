@@ -111,7 +111,7 @@ def test_fast_path_is_taken_for_aligned_reads_and_decodes_exactly():
     parser.feed(rplidar.SCAN_DESCRIPTOR)
     calls = []
     real = _host._aligned_samples
-    _host._aligned_samples = lambda run: calls.append(len(run)) or real(run)
+    _host._aligned_samples = lambda buf, whole: calls.append(whole) or real(buf, whole)
     try:
         events = [e for i in range(0, len(data), 64) for e in parser.feed(data[i : i + 64])]
     finally:
@@ -131,7 +131,7 @@ def test_an_invalid_sample_in_an_aligned_read_falls_back_to_the_resync_rule():
     bad[5] = 0b11  # sample 1: start flag equal to its inverse
     parser = HostParser()
     parser.feed(rplidar.SCAN_DESCRIPTOR)
-    assert _scan._aligned_samples(bytes(bad)) is None
+    assert _scan._aligned_samples(bad, len(bad)) is None
     events = parser.feed(bytes(bad))
     assert parser.dropped_bytes > 0
     angles = np.concatenate([e.angle_q6 for e in events if isinstance(e, ScanSamples)])

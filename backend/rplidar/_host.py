@@ -59,6 +59,7 @@ _DESCRIPTOR_PREFIXES = frozenset(
 )
 # keyed by HostParser._scan (int | None; only capsule scans are looked up)
 _CAPSULE_SIZE: dict[int | None, int] = {DataType.EXPRESS_SCAN: CAPSULE_LEN, DataType.ULTRA_SCAN: ULTRA_LEN}
+_SCAN = DataType.SCAN  # a module global: looked up on every feed
 _WRAP_Q6 = 180 * 64  # an angle falling back by more than this starts a new rotation
 
 
@@ -126,7 +127,7 @@ class HostParser:
         """Consume ``data``; return the events it completed, in order."""
         buf = self._buf
         buf += data
-        if self._scan == DataType.SCAN and self._body is None:
+        if self._scan == _SCAN and self._body is None:
             fast = self._fast_scan(buf)
             if fast is not None:
                 return fast
@@ -169,18 +170,18 @@ class HostParser:
     def _fast_scan(self, buf: bytearray) -> list[HostEvent] | None:
         """A SCAN feed of whole valid samples and no descriptor (whole or a possible start of
         one in the tail): the same events and state as the general path, or None to take it."""
-        if buf.find(SYNC) >= 0 and (  # no A5 at all: the usual case, one search
+        if SYNC in buf and (  # no A5 at all: the usual case, one search
             DESCRIPTOR_SYNC in buf or buf.find(SYNC, max(0, len(buf) - (DESCRIPTOR_LEN - 1))) >= 0
         ):
             return None
         whole = len(buf) - len(buf) % SAMPLE_LEN
         if not whole:
             return []
-        batch = _aligned_samples(bytes(buf[:whole]))
+        batch = _aligned_samples(buf, whole)
         if batch is None:
             return None
         del buf[:whole]
-        self.samples += len(batch)
+        self.samples += whole // SAMPLE_LEN
         return [batch]
 
     @staticmethod

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import re
-
 import numpy as np
 
 from ._protocol import Q6_TURN, SAMPLE_LEN, ScanSamples
@@ -46,58 +44,62 @@ def _sample_starts(seg: np.ndarray) -> tuple[np.ndarray, int, int]:
     return np.concatenate(runs) if runs else np.empty(0, dtype=np.intp), i, dropped
 
 
-
-# decoded with bytes methods and one structured frombuffer, a handful of C calls whatever its
-# size, instead of the resync rule's dozen NumPy passes (see _sample_starts for the rule).
-def _byte_set(test) -> bytes:
-    return bytes(b for b in range(256) if test(b))
-
-
-_OK_BYTE0 = _byte_set(lambda b: ((b ^ (b >> 1)) & 1) == 1)  # start flag ≠ its inverse
-_OK_BYTE1 = _byte_set(lambda b: b & 1 == 1)  # the check bit
-_OK_BYTE2 = _byte_set(lambda b: b < (Q6_TURN << 1) >> 8)  # angle below 360°
-_START_OF = bytes(b & 1 for b in range(256))
-_QUALITY_OF = bytes(b >> 2 for b in range(256))
+# The SCAN-mode fast path (HostParser._fast_scan): a feed that is a run of whole, valid 5-byte
+# samples after any leftover — what a serial read delivers nearly always — is checked and
+# decoded with bytes methods, one big-integer shift and three frombuffers: a fixed handful of C
+# calls whatever its size, instead of the resync rule's dozen NumPy passes (see _sample_starts).
+def _table(value) -> bytes:
+    return bytes(value(b) for b in range(256))
 
 
-def _byte_class(allowed: bytes) -> bytes:
-    return b"[" + b"".join(re.escape(bytes([b])) for b in allowed) + b"]"
+_BAD = 2  # what _START_OR_BAD gives a byte 0 that fails the check (S = !S)
+_START_OR_BAD = _table(lambda b: b & 1 if (b ^ (b >> 1)) & 1 else _BAD)
+_QUALITY_OF = _table(lambda b: b >> 2)
+_ANGLE_HIGH_BAD = _table(lambda b: int(b >= (Q6_TURN << 1) >> 8))  # 1: angle of 360° or more
+_FAST_SAMPLES_MAX = 8192  # longer runs take the general path (NumPy pays off there anyway)
 
 
-# whole samples, each passing the three checks: one C-level match for a whole run
-_VALID_RUN = re.compile(
-    b"(?:" + _byte_class(_OK_BYTE0) + _byte_class(_OK_BYTE1) + _byte_class(_OK_BYTE2) + b"..)*", re.DOTALL
-)
+def _repeated(item: bytes) -> int:
+    return int.from_bytes(item * _FAST_SAMPLES_MAX, "little")
 
 
-_SHIFT_RIGHT = bytes(b >> 1 for b in range(256))
-_BIT0_TO_BIT7 = bytes((b & 1) << 7 for b in range(256))
+# Masks over the samples' (angle word, distance) u16 pairs read as one little-endian integer.
+_ANGLE_Q6_BITS = _repeated(b"\xff\x7f\0\0")  # bits 0-14 of each angle word
+_DISTANCE_BITS = _repeated(b"\0\0\xff\xff")
+_CHECK_BITS = _repeated(b"\1\0\0\0")  # the check bit C of each angle word
+_U1, _U2, _BOOL = np.dtype(np.uint8), np.dtype("<u2"), np.dtype(np.bool_)
 
 
-def _aligned_samples(run: bytes) -> ScanSamples | None:
-    """The samples of ``run`` (whole 5-byte samples) if every one passes the resync rule's
-    checks, else None (then the caller takes the general path).
+def _aligned_samples(buf: bytearray, whole: int) -> ScanSamples | None:
+    """The samples of ``buf[:whole]`` (whole 5-byte samples) if every one passes the resync
+    rule's checks, else None (then the caller takes the general path).
 
-    C-level byte operations only, no NumPy arithmetic: dropping byte 0 of every sample
-    leaves (angle word, distance) as little-endian u16 pairs; the angle word's bytes are
-    replaced by q6 = word >> 1 (its low byte takes bit 0 of the high byte: one big-integer
-    OR), and flags and qualities come from translate tables."""
-    if _VALID_RUN.fullmatch(run) is None:
+    Byte 0's checks, start flag and quality come from translate tables; dropping byte 0 of
+    every sample leaves (angle word, distance) u16 pairs, and one shift of them read as one
+    big integer, masked, gives q6 = word >> 1 in place (the check bit C, bit 0 of each word,
+    is 1 in all of them: one popcount). Start flags, qualities and the pairs go into one
+    buffer, read by three frombuffers."""
+    n = whole // SAMPLE_LEN
+    if n > _FAST_SAMPLES_MAX:
         return None
-    n = len(run) // SAMPLE_LEN
-    flags, hi = run[0::SAMPLE_LEN], run[2::SAMPLE_LEN]
-    words = bytearray(run)
-    del words[0::SAMPLE_LEN]
-    low = int.from_bytes(run[1::SAMPLE_LEN].translate(_SHIFT_RIGHT), "little")
-    low |= int.from_bytes(hi.translate(_BIT0_TO_BIT7), "little")
-    words[0::4] = low.to_bytes(n, "little")
-    words[1::4] = hi.translate(_SHIFT_RIGHT)
-    pairs = np.frombuffer(words, "<u2")
+    flags = buf[0:whole:SAMPLE_LEN]
+    start = flags.translate(_START_OR_BAD)
+    if _BAD in start or 1 in buf[2:whole:SAMPLE_LEN].translate(_ANGLE_HIGH_BAD):
+        return None
+    pairs = buf[:whole]
+    del pairs[0::SAMPLE_LEN]
+    words = int.from_bytes(pairs, "little")
+    if (words & _CHECK_BITS).bit_count() != n:
+        return None
+    out = bytearray(start)
+    out += flags.translate(_QUALITY_OF)
+    out += ((words >> 1) & _ANGLE_Q6_BITS | words & _DISTANCE_BITS).to_bytes(4 * n, "little")
+    values = np.frombuffer(out, _U2, 2 * n, 2 * n)
     batch = object.__new__(ScanSamples)  # the frozen dataclass's __init__ costs more than the rest
     batch.__dict__.update(
-        start_flag=np.frombuffer(bytearray(flags.translate(_START_OF)), np.bool_),
-        quality=np.frombuffer(bytearray(flags.translate(_QUALITY_OF)), np.uint8),
-        angle_q6=pairs[0::2],
-        distance_q2=pairs[1::2],
+        start_flag=np.frombuffer(out, _BOOL, n),
+        quality=np.frombuffer(out, _U1, n, n),
+        angle_q6=values[0::2],
+        distance_q2=values[1::2],
     )
     return batch
