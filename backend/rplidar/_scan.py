@@ -68,6 +68,7 @@ _ANGLE_Q6_BITS = _repeated(b"\xff\x7f\0\0")  # bits 0-14 of each angle word
 _DISTANCE_BITS = _repeated(b"\0\0\xff\xff")
 _CHECK_BITS = _repeated(b"\1\0\0\0")  # the check bit C of each angle word
 _U1, _U2, _BOOL = np.dtype(np.uint8), np.dtype("<u2"), np.dtype(np.bool_)
+_new = object.__new__
 
 
 def _aligned_samples(buf: bytearray, whole: int) -> ScanSamples | None:
@@ -77,8 +78,8 @@ def _aligned_samples(buf: bytearray, whole: int) -> ScanSamples | None:
     Byte 0's checks, start flag and quality come from translate tables; dropping byte 0 of
     every sample leaves (angle word, distance) u16 pairs, and one shift of them read as one
     big integer, masked, gives q6 = word >> 1 in place (the check bit C, bit 0 of each word,
-    is 1 in all of them: one popcount). Start flags, qualities and the pairs go into one
-    buffer, read by three frombuffers."""
+    is 1 in all of them: one popcount). Pairs, start flags and qualities go into one buffer,
+    read by three frombuffers."""
     n = whole // SAMPLE_LEN
     if n > _FAST_SAMPLES_MAX:
         return None
@@ -91,15 +92,16 @@ def _aligned_samples(buf: bytearray, whole: int) -> ScanSamples | None:
     words = int.from_bytes(pairs, "little")
     if (words & _CHECK_BITS).bit_count() != n:
         return None
-    out = bytearray(start)
+    q6_and_distance = (words >> 1) & _ANGLE_Q6_BITS | words & _DISTANCE_BITS
+    out = bytearray(q6_and_distance.to_bytes(4 * n, "little"))
+    out += start
     out += flags.translate(_QUALITY_OF)
-    out += ((words >> 1) & _ANGLE_Q6_BITS | words & _DISTANCE_BITS).to_bytes(4 * n, "little")
-    values = np.frombuffer(out, _U2, 2 * n, 2 * n)
-    batch = object.__new__(ScanSamples)  # the frozen dataclass's __init__ costs more than the rest
-    batch.__dict__.update(
-        start_flag=np.frombuffer(out, _BOOL, n),
-        quality=np.frombuffer(out, _U1, n, n),
-        angle_q6=values[0::2],
-        distance_q2=values[1::2],
-    )
+    values = np.frombuffer(out, _U2, 2 * n)
+    # Filled in directly: the frozen dataclass's __init__ would cost more than the decoding.
+    batch = _new(ScanSamples)
+    fields = batch.__dict__
+    fields["start_flag"] = np.frombuffer(out, _BOOL, n, 4 * n)
+    fields["quality"] = np.frombuffer(out, _U1, n, 5 * n)
+    fields["angle_q6"] = values[0::2]
+    fields["distance_q2"] = values[1::2]
     return batch
