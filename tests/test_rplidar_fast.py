@@ -136,3 +136,47 @@ def test_an_invalid_sample_in_an_aligned_read_falls_back_to_the_resync_rule():
     assert parser.dropped_bytes > 0
     angles = np.concatenate([e.angle_q6 for e in events if isinstance(e, ScanSamples)])
     assert 100 in angles and 400 in angles and 200 not in angles
+
+
+# Each corruption makes one sample fail one check of the resync rule (docs/rplidar.md).
+CORRUPT = {
+    "start_equals_inverse": lambda b: (0, (b[0] & ~0b11) | (0b11 if b[0] & 1 else 0)),
+    "check_bit_clear": lambda b: (1, b[1] & 0xFE),
+    "angle_360_or_more": lambda b: (2, max(b[2], 0xB4)),
+}
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n=st.integers(0, 60),
+    chunk_sizes=st.lists(st.integers(1, 64), min_size=1, max_size=12),
+    corruptions=st.lists(
+        st.tuples(st.integers(0, 59), st.sampled_from(sorted(CORRUPT))), max_size=3
+    ),
+)
+def test_small_reads_with_one_bad_field_match_the_general_path(seed, n, chunk_sizes, corruptions):
+    rng = np.random.default_rng(seed)
+    data = bytearray(
+        rplidar.encode_samples(
+            rng.random(n) < 0.1,
+            rng.integers(0, 64, n),
+            rng.integers(0, 23040, n),
+            rng.integers(0, 65536, n),
+        )
+    )
+    for index, kind in corruptions:
+        if index < n:
+            offset, value = CORRUPT[kind](data[5 * index : 5 * index + 5])
+            data[5 * index + offset] = value
+    fast, general = HostParser(), GeneralOnly()
+    a, b = fast.feed(rplidar.SCAN_DESCRIPTOR), general.feed(rplidar.SCAN_DESCRIPTOR)
+    i, k = 0, 0
+    while i < len(data):
+        step = chunk_sizes[k % len(chunk_sizes)]
+        a += fast.feed(bytes(data[i : i + step]))
+        b += general.feed(bytes(data[i : i + step]))
+        i, k = i + step, k + 1
+    same_events(a, b)
+    assert (fast.samples, fast.dropped_bytes) == (general.samples, general.dropped_bytes)
+    assert bytes(fast._buf) == bytes(general._buf)
