@@ -57,7 +57,7 @@ def same_events(a: list, b: list) -> None:
         if isinstance(x, ScanSamples):
             for name in ("start_flag", "quality", "angle_q6", "distance_q2"):
                 u, v = getattr(x, name), getattr(y, name)
-                assert u.dtype == v.dtype, name
+                assert u.dtype == v.dtype and u.flags.writeable == v.flags.writeable, name
                 np.testing.assert_array_equal(u, v, err_msg=name)
         else:
             assert x == y
