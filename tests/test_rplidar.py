@@ -350,6 +350,19 @@ def test_ultra_capsule_decodes_as_documented():
     assert got["angle_q6"][0] == 213  # ⌊(10° − 6.657° at 1 m) · 64⌋
 
 
+def test_ultra_capsule_predictions_of_511_and_minus_512_are_no_return():
+    def word(major, p1, p2):
+        return (major | (p1 & 0x3FF) << 12 | (p2 & 0x3FF) << 22).to_bytes(4, "little")
+
+    # Cabin 0: 1000 mm, both predictions invalid; cabin 1: 2000 mm (code 1256), +10 steps of
+    # 2 mm, then -512 (invalid, else 1664 mm) against cabin 2's 5760 mm (code 2000, 8 mm steps).
+    body = word(756, 511, 511) + word(1256, 10, -512) + word(2000, 0, 0) + bytes(4 * 29)
+    a = _capsule(640, body)
+    b = _capsule(640 + 3 * 64, bytes(128))
+    got = joined(samples_of(r.HostParser().feed(r.ULTRA_DESCRIPTOR + a + b)))
+    assert (got["distance_q2"][:6] // 4).tolist() == [1000, 0, 0, 2000, 2020, 0]
+
+
 def _turret_scan(rng, n, step_deg):
     """Bearings and distances as a spinning A1 measures them: the turret turns evenly, each
     return seen at turret − its distance's compensation; distances smooth, with dropouts."""
