@@ -37,6 +37,11 @@ def varbitscale_decode(code) -> tuple[np.ndarray, np.ndarray]:
     return mm, shift
 
 
+# varbitscale_decode of every 12-bit code, looked up by the host's decoder (two index
+# operations instead of the loop's twenty-odd NumPy calls per capsule)
+_VBS_MM, _VBS_SHIFT = varbitscale_decode(np.arange(_VBS_CODE_MAX + 1))
+
+
 def varbitscale_encode(mm) -> np.ndarray:
     """The 12-bit codes nearest to distances in mm (clipped to what the code reaches)."""
     mm = np.clip(np.asarray(mm, dtype=np.int64), 0, _VBS_MM_MAX)
@@ -124,14 +129,15 @@ def decode_ultra_capsules(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     code = word & 0xFFF
     code_next = np.concatenate((code[:-1, 1:], code[1:, :1]), axis=1)  # the following cabin's
     word = word[:-1]
-    m1, s1 = varbitscale_decode(code[:-1])
-    m2, s2 = varbitscale_decode(code_next)
+    m1, s1 = _VBS_MM[code[:-1]], _VBS_SHIFT[code[:-1]]
+    m2, s2 = _VBS_MM[code_next], _VBS_SHIFT[code_next]
     p1 = ((word >> 12) & 0x3FF) - (((word >> 12) & 0x200) << 1)  # signed 10 bits
     p2 = (word >> 22) - ((word >> 22 & 0x200) << 1)
     borrow = (m1 == 0) & (m2 != 0)  # an empty first sample: predict from the next cabin
     base1, s1 = np.where(borrow, m2, m1), np.where(borrow, s2, s1)
-    d1 = np.where(np.isin(p1, _ULTRA_INVALID), 0, base1 + p1 * (1 << s1))
-    d2 = np.where(np.isin(p2, _ULTRA_INVALID), 0, m2 + p2 * (1 << s2))
+    low, high = _ULTRA_INVALID
+    d1 = np.where((p1 == low) | (p1 == high), 0, base1 + p1 * (1 << s1))
+    d2 = np.where((p2 == low) | (p2 == high), 0, m2 + p2 * (1 << s2))
     mm = np.stack((m1, d1, d2), axis=2).reshape(len(raw), -1)
     dist_q2 = np.where((mm > 0) & (mm <= 0xFFFF >> 2), mm << 2, 0)  # garbage → no return
     angle = _wrap_q6((raw - ultra_angle_offset_q16(dist_q2)) >> 10)
