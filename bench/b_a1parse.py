@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from .harness import Context, NotAvailable, paired, repeat
+from .measure import Context, NotAvailable, paired, repeat
 
 READ_SIZES = (64, 4096)
 
