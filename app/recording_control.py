@@ -43,8 +43,15 @@ class RecordingControl(QtCore.QObject):
         self._timer = QtCore.QTimer(self)
         self._timer.setInterval(UPDATE_MS)
         self._timer.timeout.connect(self.update_label)
-        # with --backend-process the publisher runs in the backend's process (RemotePublisher)
+        # with --backend-process the publisher runs in the backend's process (RemotePublisher);
+        # a fleet terminal (zenoh://) holds no link bytes to record: the robot's machine does
         self.local = isinstance(terminal.gateway, Gateway)
+        self.unsupported = None if self.local or hasattr(terminal.gateway, "open_publisher") else (
+            "recording is done where the robot's link is: on its machine, "
+            "mirrorscan --headless --link URI --record FILE.mcap")
+        if self.unsupported:
+            self.action.setEnabled(False)
+            self.action.setToolTip(f"Record: not here — {self.unsupported}")
         terminal.session_hooks.append(self._new_session)
 
     # -- the file ---------------------------------------------------------------------------
@@ -59,6 +66,10 @@ class RecordingControl(QtCore.QObject):
         """Record from now on to `path` (default: a new file in `directory`); False if it failed."""
         if self.recording:
             return True
+        if self.unsupported:
+            self.message.emit("error", f"cannot record a fleet robot here: {self.unsupported}")
+            self._sync()
+            return False
         from backend.recording import CaptureError
         target = Path(path) if path else self.default_path()
         try:
@@ -88,6 +99,10 @@ class RecordingControl(QtCore.QObject):
     def serve(self, address: tuple[str, int]) -> bool:
         """Start the live Foxglove server (read-only) for every robot."""
         from backend.recording import CaptureError
+        if self.unsupported:
+            self.message.emit("error", "no Foxglove server for fleet robots here: run it where "
+                              "the link is (mirrorscan --headless --link URI --foxglove PORT)")
+            return False
         try:
             publisher = self._publisher(serve=address)
         except CaptureError as exc:
@@ -151,9 +166,10 @@ class RecordingControl(QtCore.QObject):
             self.message.emit("error", "no robot to export points from")
             return False
         try:
-            points = robot.session.points.snapshot()
+            # the snapshot: what every session offers, here, in the backend process or a fleet's
+            points = robot.session.snapshot(points=True).points
             save_points(path, points)
-        except (OSError, AttributeError) as exc:
+        except OSError as exc:
             self.message.emit("error", f"cannot export points: {exc}")
             return False
         self.message.emit("info", f"{len(points)} points saved to {path}")

@@ -7,6 +7,7 @@ import os
 import signal
 
 from guisupport import connect_sim, non_background, snapshot
+from plyfile import PlyData
 from PySide6 import QtCore
 
 from backend.control import Mode
@@ -43,3 +44,14 @@ def test_a_killed_backend_is_shown_and_auto_reconnect_brings_the_robot_back(qtbo
     before = w.frames_drawn
     qtbot.waitUntil(lambda: w.frames_drawn > before + 5 and w.view3d.point_count > 0, timeout=20000)
     assert "connected" in w.link_status.text()
+
+
+def test_export_points_from_the_backend_process(qtbot, remote_window, tmp_path):
+    """File > Export points... in the default terminal: the points live in the child."""
+    w = remote_window
+    connect_sim(qtbot, w, speed=4)
+    qtbot.waitUntil(lambda: w.view3d.point_count > 300, timeout=20000)
+    path = tmp_path / "p.ply"
+    assert w.recording.export_points(path)
+    assert PlyData.read(str(path))["vertex"].count > 300
+    assert any(f"points saved to {path}" in line for line in w.log.lines())

@@ -67,3 +67,16 @@ def test_a_fleet_robot_in_the_window_and_estop_all(qtbot, fleet_window):
     qtbot.waitUntil(lambda: session.snapshot(points=False).mode is Mode.ESTOP, timeout=10000)
     other = client.connect(uri.replace("/t/r1", "/t/r2"))  # r2 was never open in the window
     qtbot.waitUntil(lambda: other.snapshot(points=False).mode is Mode.ESTOP, timeout=10000)
+
+
+def test_record_in_a_fleet_window_says_where_to_record(qtbot, fleet_window, tmp_path):
+    """No link bytes reach a fleet terminal: Record is disabled and says why, never crashes."""
+    w, _ = fleet_window
+    control = w.recording
+    assert not control.action.isEnabled() and "--record" in control.action.toolTip()
+    assert not control.start(tmp_path / "run.mcap") and not control.action.isChecked()
+    assert not control.serve(("127.0.0.1", 0))
+    lines = w.log.lines()
+    assert any("cannot record a fleet robot here" in line for line in lines)
+    assert any("no Foxglove server for fleet robots here" in line for line in lines)
+    assert not (tmp_path / "run.mcap").exists()
