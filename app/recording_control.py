@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from backend.gateway import Gateway
+
+if TYPE_CHECKING:
+    from backend.session import Session
 
 UPDATE_MS = 500
 
@@ -108,7 +111,7 @@ class RecordingControl(QtCore.QObject):
             raise CaptureError("start the Foxglove server before recording (--foxglove)")
         return self.publisher
 
-    def _new_session(self, session) -> None:
+    def _new_session(self, session: Session) -> None:
         """A robot is connecting (its link not started yet): give it channels if we publish."""
         publisher = self.publisher
         if publisher is not None:

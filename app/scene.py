@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 from app.frames import (
     Frame,
@@ -25,6 +26,9 @@ from app.frames import (
 )
 from backend.geometry import Mount, odom_to_robot
 from backend.links import LinkState
+
+if TYPE_CHECKING:
+    from backend.session import Session
 
 
 def build_frame(robot: str, snapshot, settings: FrameSettings, mount: Mount,
@@ -95,7 +99,7 @@ class SceneGate:
     costs the GUI — and a software GL rasteriser — nothing; the link state says it is stale.
     """
 
-    def __init__(self, name: str, session, clock=time.monotonic):
+    def __init__(self, name: str, session: Session, clock=time.monotonic):
         self._name = name
         self._session = session
         self._clock = clock

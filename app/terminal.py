@@ -16,8 +16,9 @@ It sits between the backend and the window:
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from PySide6 import QtCore
 
@@ -32,6 +33,7 @@ from backend.protocol import ScanConfig
 
 if TYPE_CHECKING:
     from backend.process import BackendProcess
+    from backend.session import Session
 
 RECONNECT_DELAYS_S = (1.0, 2.0, 4.0, 8.0)
 LINK_CHECK_MS = 500  # how often the terminal looks for links that ended
@@ -41,7 +43,7 @@ LINK_CHECK_MS = 500  # how often the terminal looks for links that ended
 class Robot:
     """The terminal's record of one connected robot."""
 
-    session: Any  # a backend.session.RobotSession, or a RemoteSession of a BackendProcess
+    session: Session  # a RobotSession, a RemoteSession of a BackendProcess, a FleetSession
     uri: str
     options: dict
     user_closed: bool = False
@@ -78,7 +80,7 @@ class Terminal(QtCore.QObject):
         self._settings = FrameSettings()
         self._connecting: set[str] = set()
         # Called with each new session before its link starts (a recorder attaches there).
-        self.session_hooks: list = []
+        self.session_hooks: list[Callable[[Session], None]] = []
         self._reconnecting: dict[str, tuple[int, dict]] = {}  # uri → (attempt, link options)
         self._link_watch = QtCore.QTimer(self)
         self._link_watch.setInterval(LINK_CHECK_MS)

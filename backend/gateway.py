@@ -16,7 +16,7 @@ from backend.geometry import Mount
 from backend.links import open_link
 from backend.links.hub import LinkHub
 from backend.profile import RobotProfile
-from backend.session import DEFAULT_CAPACITY, PERCEPTION_PERIOD_S, RobotSession
+from backend.session import DEFAULT_CAPACITY, PERCEPTION_PERIOD_S, RobotSession, Session
 
 
 class Gateway:
@@ -55,7 +55,7 @@ class Gateway:
             self._sessions.append(session)
         return session
 
-    def disconnect(self, session: RobotSession) -> None:
+    def disconnect(self, session: Session) -> None:
         """Stop a session and forget it (no-op if it is not ours)."""
         with self._lock:
             if session not in self._sessions:

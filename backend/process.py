@@ -8,9 +8,10 @@ with `rt_priority` their I/O threads also go ahead of the software GL rasteriser
 (backend/realtime.py). `mirrorscan --backend-process` runs the terminal this way.
 
 `BackendProcess` has the `Gateway` interface (connect, disconnect, sessions, close) and
-returns `RemoteSession`s with the parts of `RobotSession` a terminal uses: name, mount,
-perception.params, events, start/stop, snapshot, set_config, set_mount, link_state,
-link.clock()/running/state and the arbiter's commands. Everything else stays in the child.
+returns `RemoteSession`s with the parts of `RobotSession` a terminal uses — the
+`backend.session.Session` protocol: name, mount, profile, events, start/stop, snapshot,
+set_config, set_mount, set_profile, link_state, link.clock()/running/state and the arbiter's
+commands — and perception.params. Everything else stays in the child.
 
 Between the processes (`multiprocessing.connection` over socket pairs, pickled):
 
@@ -38,11 +39,17 @@ from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from backend.links import LinkError, LinkState
 from backend.realtime import check_priority, make_realtime
-from backend.session import Event, EventBus
+from backend.session import Event, EventBus, Session, SessionSnapshot
+
+if TYPE_CHECKING:
+    from backend.geometry import Mount
+    from backend.perception import PerceptionParams
+    from backend.profile import RobotProfile
+    from backend.protocol import ScanConfig
 
 EVENT_BACKLOG = 10_000      # events queued in the child for a parent that does not read
 START_TIMEOUT_S = 60.0      # the child imports NumPy and the backend before it answers
@@ -63,9 +70,9 @@ class SessionInfo:
 
     name: str
     uri: str
-    mount: object               # backend.geometry.Mount
-    perception_params: object   # backend.perception.PerceptionParams
-    profile: object             # backend.profile.RobotProfile
+    mount: Mount
+    perception_params: PerceptionParams
+    profile: RobotProfile
 
 
 # ---------------------------------------------------------------------------------------------
@@ -177,14 +184,16 @@ class BackendProcess:
             session.start()
         return session
 
-    def disconnect(self, session: RemoteSession) -> None:
+    def disconnect(self, session: Session) -> None:
+        """Stop a session and forget it (no-op if it is not ours)."""
         with self._lock:
-            if self._sessions.get(session.name) is not session:
+            remote = self._sessions.get(session.name)
+            if remote is None or remote is not session:
                 return
-            del self._sessions[session.name]
-        if session.generation == self.generation and self._gone is None:
+            del self._sessions[remote.name]
+        if remote.generation == self.generation and self._gone is None:
             try:
-                self.call("disconnect", session.name)
+                self.call("disconnect", remote.name)
             except BackendGone:
                 pass
 
@@ -225,7 +234,15 @@ class BackendProcess:
 
 
 class RemoteSession:
-    """A session living in the backend process, with the `RobotSession` parts a terminal uses."""
+    """A session living in the backend process, with the `RobotSession` parts a terminal uses
+    (it implements `backend.session.Session`)."""
+
+    name: str
+    mount: Mount
+    profile: RobotProfile
+    events: EventBus
+    link: RemoteLink
+    arbiter: RemoteArbiter
 
     def __init__(self, backend: BackendProcess, info: SessionInfo, generation: int):
         self._backend = backend
@@ -258,7 +275,8 @@ class RemoteSession:
         if self.gone is None:
             self.call("stop")
 
-    def snapshot(self, points: bool = True, max_age: float | None = None, max_points: int | None = None):
+    def snapshot(self, points: bool = True, max_age: float | None = None,
+                 max_points: int | None = None) -> SessionSnapshot:
         """The child's `RobotSession.snapshot`; once the backend is gone, the last one taken,
         CLOSED, with the reason (BackendGone if there was none)."""
         try:
@@ -271,14 +289,14 @@ class RemoteSession:
         self.link.last_clock = snapshot.t
         return snapshot
 
-    def set_config(self, config) -> int:
+    def set_config(self, config: ScanConfig) -> int:
         return self.call("set_config", config)
 
-    def set_mount(self, mount) -> None:
+    def set_mount(self, mount: Mount) -> None:
         self.call("set_mount", mount)
         self.mount = mount
 
-    def set_profile(self, profile) -> None:
+    def set_profile(self, profile: RobotProfile) -> None:
         self.call("set_profile", profile)
         self.profile = profile
         self.perception = SimpleNamespace(params=profile.perception_params(self.perception.params))

@@ -7,8 +7,9 @@
 
 `FleetClient` has the `Gateway` interface (connect, disconnect, sessions, close), as
 `backend.process.BackendProcess` has, and returns `FleetSession`s with the `RobotSession`
-parts a terminal uses (name, mount, profile, perception.params, events, points, start/stop,
-snapshot, set_config, link_state, link.clock()/running/state, the arbiter's commands). A URI
+parts a terminal uses: the `backend.session.Session` protocol (name, mount, profile, events,
+start/stop, snapshot, set_config, set_mount, set_profile, link_state,
+link.clock()/running/state, the arbiter's commands), and perception.params and points. A URI
 that is not zenoh:// is opened by a local `Gateway`, so one terminal mixes both.
 
 Liveliness (keys.py): a robot whose token vanishes — its gateway died or let it go — is LOST
@@ -34,12 +35,13 @@ import numpy as np
 from backend.control import DriveCommand, Mode
 from backend.fleet import codec, keys
 from backend.gateway import Gateway
+from backend.geometry import Mount
 from backend.links import LinkError, LinkState
 from backend.perception import Corridor, Obstacle, Occupancy, PerceptionResult
 from backend.planar import Scan
 from backend.points import PointBuffer
 from backend.profile import ProfileError, RobotProfile
-from backend.protocol import ConfigField, Telemetry
+from backend.protocol import ConfigField, ScanConfig, Telemetry
 from backend.session import (
     DEFAULT_CAPACITY,
     ConfigState,
@@ -337,7 +339,15 @@ class FleetArbiter:
 
 
 class FleetSession:
-    """One robot of the fleet, fed by its Zenoh keys; see the module docstring."""
+    """One robot of the fleet, fed by its Zenoh keys; see the module docstring. It implements
+    `backend.session.Session`."""
+
+    name: str
+    mount: Mount
+    profile: RobotProfile
+    events: EventBus
+    link: FleetLink
+    arbiter: FleetArbiter
 
     def __init__(self, client: FleetClient, robot: str, uri: str, capacity: int):
         self.client, self.robot, self.name = client, robot, robot
@@ -563,7 +573,7 @@ class FleetSession:
 
     def snapshot(
         self, points: bool = True, max_age: float | None = None, max_points: int | None = None
-    ):
+    ) -> SessionSnapshot:
         with self._lock:
             state, alive = self._state, self._alive
         gone = "" if alive else self._gone
@@ -619,14 +629,14 @@ class FleetSession:
             perception=self._perception,
         )
 
-    def set_config(self, config) -> int:
+    def set_config(self, config: ScanConfig) -> int:
         self.arbiter._send("set_config", config=codec.config_to_dict(config))
         return 0
 
-    def set_mount(self, mount) -> None:
+    def set_mount(self, mount: Mount) -> None:
         self._not_remote("changing the rig")
 
-    def set_profile(self, profile) -> None:
+    def set_profile(self, profile: RobotProfile) -> None:
         self._not_remote("changing the robot profile")
 
     def _not_remote(self, what: str) -> None:

@@ -56,7 +56,15 @@ DEFAULT_CAPACITY = 300_000      # points kept (about 20 min of the default sweep
 
 
 class RobotSession:
-    """One robot: its link, decoder, points, state, counters, events and commands."""
+    """One robot: its link, decoder, points, state, counters, events and commands (it
+    implements `backend.session.Session`, what the terminal uses)."""
+
+    name: str
+    mount: Mount
+    profile: RobotProfile
+    events: EventBus
+    link: Link
+    arbiter: Arbiter
 
     def __init__(self, link: Link, mount: Mount | None = None, name: str | None = None,
                  capacity: int = DEFAULT_CAPACITY, *, hub=None,
