@@ -66,6 +66,34 @@ class LateSink(CollectingSink):
         return t + 10.0
 
 
+class WholeSecondSink(CollectingSink):
+    """Says its next tick is due at a whole second 10 s on: an int is a time like a float."""
+
+    def on_tick(self, t):
+        super().on_tick(t)
+        return int(t) + 10
+
+
+def test_the_link_sleeps_until_the_time_on_tick_returns_whatever_its_number_type(server):
+    import time
+
+    from backend.links.base import TICK_S
+
+    port = server.getsockname()[1]
+    link = open_link(f"tcp://127.0.0.1:{port}")
+    sink = WholeSecondSink()
+    link.start(sink)
+    try:
+        server.accept()
+        wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
+        before, t0 = len(sink.ticks), time.monotonic()
+        time.sleep(0.5)
+        ticks, elapsed = len(sink.ticks) - before, time.monotonic() - t0
+        assert ticks < elapsed / TICK_S / 10, ticks   # not ticked every TICK_S
+    finally:
+        link.close()
+
+
 def test_a_silent_link_sleeps_until_due_and_wakes_for_writes_and_tick_requests(server):
     import time
 

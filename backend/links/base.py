@@ -50,12 +50,24 @@ class LinkSink(Protocol):
     """What a link talks to (implemented by `backend.session.RobotSession`).
 
     All three are called on the link's I/O thread (or a hub's), with ``t`` the link clock.
-    ``on_tick`` returns the link time at which the sink next has something due (its next
-    DRIVE, HEARTBEAT, resend or perception update), or None for "nothing in particular"
-    (then it is ticked again within TICK_S). A simulated link ticks every TICK_S and ignores
-    it; a serial/TCP stream link and a ``LinkHub`` tick the sink only then (a stream link at
-    least every IDLE_WAIT_S), so a sink that becomes due sooner because of another thread
-    asks for a tick (``Link.request_tick()``, ``hub.request_tick(link)``).
+
+    ``on_tick(t)`` returns when the sink next needs a tick: a time on the link clock (the
+    clock of ``t``; a deadline, not a delay), the earliest of the sink's own deadlines — for
+    a `RobotSession` its next HEARTBEAT, DRIVE, reacting DRIVE, spaced SECURE frame, config
+    resend, perception update or silence check, always a finite time. ``None``, or a time
+    not after ``t``, says "no deadline of mine": the sink is ticked again one period on.
+    What a link does with the answer:
+
+    * a stream link that sleeps in select() (serial:// on POSIX, tcp://) ticks the sink then
+      (or ``t + TICK_S``), waking meanwhile for bytes and writes without ticking it; one that
+      polls its port ticks it on every read timeout and ignores the answer; either ticks it
+      every TICK_S while it waits to reconnect;
+    * a ``LinkHub`` ticks it then (or one ``tick_period_s`` on), never sooner than one period
+      after its previous tick and never later than ``MAX_WAIT_S`` from now;
+    * a link with a clock of its own (sim://, replay://) ticks it every TICK_S and ignores it.
+
+    A sink whose next deadline moves earlier because of another thread (a mode change) asks
+    for a tick: ``Link.request_tick()``, or ``hub.request_tick(link)`` on a hub.
     """
 
     def on_bytes(self, data: bytes, t: float) -> None: ...
@@ -512,7 +524,7 @@ class StreamLink(Link):
         if self._sink is None:
             return t + TICK_S
         due = self._sink.on_tick(t)
-        return due if isinstance(due, float) and due > t else t + TICK_S
+        return due if due is not None and due > t else t + TICK_S
 
     def _wake_pipe(self) -> tuple[socket.socket, socket.socket]:
         # a socket pair, not os.pipe(): a closed socket object refuses writes, where a closed
