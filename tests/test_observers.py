@@ -1,4 +1,4 @@
-"""backend.observers.Caller: the one observer type (session events, arbiter events)."""
+"""backend.observers.Caller: the one observer type (session events, arbiter events, perception)."""
 
 from __future__ import annotations
 
@@ -56,3 +56,20 @@ def test_the_arbiter_tells_its_listeners_through_a_caller():
     events.clear()
     arbiter.stop(1.0)
     assert events and all(who == "ctor" for who, _ in events)
+
+
+def test_perception_tells_its_subscribers_through_a_caller():
+    import numpy as np
+
+    from backend.perception import Perception
+
+    perception = Perception()
+    got: list = []
+    perception.subscribe(lambda result: 1 / 0)  # a faulty listener does not stop the update
+    remove = perception.subscribe(got.append)
+    first = perception.update(np.zeros((0, 3), np.float32), (0.0, 0.0, 0.0), 1.0)
+    assert got == [first] and perception.listeners.failures == 1
+    remove()
+    perception.update(np.zeros((0, 3), np.float32), (0.0, 0.0, 0.0), 2.0)
+    assert got == [first] and len(perception.listeners) == 1
+

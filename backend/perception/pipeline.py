@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import cast
 
 import numpy as np
 
 from backend.geometry import odom_to_robot
+from backend.observers import Caller
 from backend.perception._arrays import _ALL, _ANY, _rows_finite
 from backend.perception.clustering import _cluster_voxels, _split_large_clusters
 from backend.perception.corridor import _corridor_hits, corridor_polygon
@@ -57,7 +59,7 @@ class Perception:
         self.params = params or PerceptionParams()
         self._tracker = Tracker()
         self._lock = threading.Lock()
-        self._listeners: list = []
+        self.listeners: Caller[[PerceptionResult]] = Caller()
         self.latest: PerceptionResult | None = None
         self._planning: tuple[PerceptionParams, PerceptionParams] | None = None
         self._last_corridor: tuple | None = None  # (params, motion key, Corridor)
@@ -67,9 +69,11 @@ class Perception:
         """The id the next new track gets."""
         return self._tracker.next_id
 
-    def subscribe(self, fn) -> None:
-        """Call ``fn(result)`` after every update, on the updating thread (keep it quick)."""
-        self._listeners.append(fn)
+    def subscribe(self, fn: Callable[[PerceptionResult], object]) -> Callable[[], None]:
+        """Call ``fn(result)`` after every update, on the updating thread (keep it quick);
+        returns the function that unsubscribes it. A listener that raises is counted in
+        ``listeners.failures`` and does not stop the update (backend.observers.Caller)."""
+        return self.listeners.add(fn)
 
     def reset(self) -> None:
         """Forget all tracks (e.g. after the odometry frame was reset)."""
@@ -99,8 +103,7 @@ class Perception:
         if verdict is not None:
             verdict(result)
         clustering.value()  # the tracks are settled before the next update can start
-        for fn in list(self._listeners):
-            fn(result)
+        self.listeners.call(result)
         return result
 
     def _verdict(self, points_odom, pose, now: float, motion) -> tuple[PerceptionResult, _Once]:
