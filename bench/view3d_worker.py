@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     from app.settings import Settings
     from app.terminal import Terminal
     from app.window import DEFAULT_SIZE, MainWindow, freeze_startup_heap, make_application
-    from backend.session import DEFAULT_CAPACITY
+    from backend.session import DEFAULT_CAPACITY, RobotSession
     from bench.b_perception import scene_cloud
     from bench.streams import write_capture
     from bench.timed import TimedGateway
@@ -107,6 +107,7 @@ def main(argv=None) -> int:
         current = terminal.current()
         assert current is not None  # spin waited for it
         session = current.session
+        assert isinstance(session, RobotSession)  # a TimedGateway's: in this process
         xyz, _, sweep, kind = scene_cloud(args.points)
         injected_t = session.link.clock()
         session.points.append(xyz, injected_t, sweep=0, kind=kind)

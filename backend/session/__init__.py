@@ -14,6 +14,7 @@ concern and wires them, as cflib's `Crazyflie` composes its subsystems.
                            on demand (`want_perception`); the latest verdict
     drive_cadence.py       DriveCadence: HEARTBEAT, the 20 Hz DRIVE keep-alive, reacting DRIVEs
                            and their rate limits, ESTOP and its repeat
+    rig.py                 RigSwitch: set_mount / set_profile, applied between two batches
     api.py                 Session: the typed Protocol the terminal uses, which RobotSession,
                            process.RemoteSession and fleet.client.FleetSession implement
 

@@ -11,9 +11,10 @@ them; each part keeps its own state and the session holds no logic of theirs:
     dispatch            Dispatch (dispatch.py)          bytes → messages → their handlers
     perception_cadence  PerceptionCadence (...)         when perception runs, the latest verdict
     drive_cadence       DriveCadence (...)              HEARTBEAT, DRIVE (keep-alive, reactions), ESTOP
+    rig                 RigSwitch (rig.py)              set_mount / set_profile, applied between batches
 
-What stays here: the link's state and the robot's silence, the rig and profile switch, the
-public commands and reads, and the order in which the link's calls visit the parts.
+What stays here: the link's state and the robot's silence, the public commands and reads,
+and the order in which the link's calls visit the parts.
 
 Threads: everything for incoming data runs on the link's I/O thread (`on_bytes`, `on_tick`,
 `on_link_state`); commands (`drive`, `estop`, `set_config`, `request`) may be called from any
@@ -47,6 +48,7 @@ from backend.session.drive_cadence import DriveCadence
 from backend.session.events import Event, EventBus
 from backend.session.perception_cadence import PERCEPTION_PERIOD_S, PerceptionCadence
 from backend.session.reports import RobotReports
+from backend.session.rig import RigSwitch
 from backend.session.stats import Counters, SessionStats, session_stats
 from backend.session.timing import TIMER_SLACK_S
 from backend.session.wire import Wire
@@ -99,8 +101,6 @@ class RobotSession:
         self.link_security = keys.endpoint(self.name) if keys is not None else None
         self.refuse_unsecured = refuse_unsecured
         self._lock = threading.Lock()           # the parts' state another thread reads
-        self._new_mount: Mount | None = None   # set_mount() → switched on the link thread
-        self._new_profile: RobotProfile | None = None   # set_profile() → likewise
         # the link and the robot's silence
         self._link_state = LinkState.CLOSED
         self._link_detail = ""
@@ -125,6 +125,7 @@ class RobotSession:
         self.scan_config = ConfigRoundTrip(self)
         self.drive_cadence = DriveCadence(self)
         self.dispatch = Dispatch(self)
+        self.rig = RigSwitch(self)
 
     # -- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
@@ -189,12 +190,12 @@ class RobotSession:
         """Use another rig geometry from now on (the user corrected the mounting). Points
         reconstructed with the old one are dropped rather than mixed with the new. Any thread:
         the link thread makes the switch between two batches, so no slice is half old, half new."""
-        self._new_mount = mount
+        self.rig.new_mount = mount
 
     def set_profile(self, profile: RobotProfile) -> None:
         """Use another robot profile from now on (size, limits, clearance; its rig if it differs:
         see set_mount).  Any thread: the link thread makes the switch between two batches."""
-        self._new_profile = profile
+        self.rig.new_profile = profile
 
     # -- perception and the drive hook (link thread; subclasses may stamp them: bench/timed.py)
     def update_perception(self, t: float) -> PerceptionResult:
@@ -252,7 +253,7 @@ class RobotSession:
         entered = time.perf_counter()
         self.wire.record_rx(data, t)
         self._now = t
-        self._switch_mount()
+        self.rig.apply()
         dispatch = self.dispatch
         messages = dispatch.decode(data, t)
         if not messages:
@@ -272,7 +273,7 @@ class RobotSession:
         something due (the earliest of its parts' deadlines and the silence check), always a
         finite time — a `LinkHub` or a stream link ticks it then (see `LinkSink`)."""
         self._now = t
-        self._switch_mount()
+        self.rig.apply()
         self.wire.send_spaced(t)
         self.perception_cadence.tick(t)
         self.drive_cadence.tick(t)
@@ -327,33 +328,6 @@ class RobotSession:
         self.planar.clear()
         self.perception.reset()
         self.perception_cadence.result = None
-
-    def _switch_profile(self) -> None:
-        profile, self._new_profile = self._new_profile, None
-        if profile is None:
-            return
-        self.profile = profile
-        self.perception.params = profile.perception_params(self.perception.params)
-        self.arbiter.limits = profile.limits
-        self.arbiter.set_auto(**profile.auto_params(self.arbiter.policy.params).__dict__)
-        self._event("info", f"robot profile {profile.name!r}: {profile.length_m:.2f} × "
-                            f"{profile.width_m:.2f} × {profile.height_m:.2f} m, clearance "
-                            f"{profile.min_clearance_m:.2f} m, "
-                            f"≤ {profile.limits.max_speed_mm_s:.0f} mm/s")
-        if profile.mount != self.mount:
-            self._new_mount = profile.mount
-
-    def _switch_mount(self) -> None:
-        if self._new_profile is not None:
-            self._switch_profile()
-        mount, self._new_mount = self._new_mount, None
-        if mount is None:
-            return
-        self.mount = mount
-        self.profile = replace(self.profile, mount=mount)
-        self._forget_points()
-        self._event("info", "mounting changed to "
-                    + ("upside down" if mount.upside_down else "upright") + ": points cleared")
 
     # -- reading (any thread) -------------------------------------------------------------------
     def stats(self) -> SessionStats:
