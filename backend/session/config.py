@@ -77,9 +77,11 @@ class ConfigRoundTrip:
             self.applied_id = m.config_id
             self.clamped = m.clamped
         event = self._s._event
-        data: dict[str, Any] = {"config_id": m.config_id, "clamped": list(clamped), "config": asdict(m.config)}
+        data: dict[str, Any] = {"config_id": m.config_id, "clamped": list(clamped),
+                                "config": asdict(m.config)}
         if clamped:
-            event("config", f"config {m.config_id} applied; robot clamped {', '.join(clamped)}", **data)
+            event("config", f"config {m.config_id} applied; robot clamped {', '.join(clamped)}",
+                  **data)
         elif requested is not None:
             event("config", f"config {m.config_id} applied as sent", **data)
         elif not unchanged:  # a REQUEST answered with what we knew already is no news

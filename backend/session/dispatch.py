@@ -1,7 +1,7 @@
 """Decoded-message dispatch: bytes → protocol.Decoder → messages → the part that handles each.
 
     ScanSlice  ─► Mount.odom_points_from_samples (pose folded in) ─► PointBuffer
-    PlanarScan ─► (per rotation, on first read) planar_from_samples ─► to_odom ─► PlanarRotations
+    PlanarScan ─► PlanarRotations (per rotation, on first read: planar_from_samples, to_odom)
     ConfigApplied ─► ConfigRoundTrip;  Heartbeat / Telemetry / LinkSecurity / Odometry / Error
     ─► RobotReports
 

@@ -43,7 +43,7 @@ class PerceptionCadence:
         self.idle_period_s = None if idle_period_s is None else float(idle_period_s)
         self._gap_s = self.period_s * (PERCEPTION_MIN_GAP_S / PERCEPTION_PERIOD_S)
         self.viewers = 0
-        self._deferred: float | None = None   # perf_counter of the batch a deferred update waits for
+        self._deferred: float | None = None   # perf_counter of the batch a deferred update is for
         self.result: PerceptionResult | None = None   # the latest verdict
         self.verdict_published = 0.0   # perf_counter when the last verdict was published
         self._planar_set: tuple | None = None   # (Scan, sweeps, PointSet): perception's planar part

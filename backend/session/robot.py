@@ -10,8 +10,8 @@ them; each part keeps its own state and the session holds no logic of theirs:
     scan_config         ConfigRoundTrip (config.py)     CONFIG_SET / CONFIG_APPLIED, retries
     dispatch            Dispatch (dispatch.py)          bytes → messages → their handlers
     perception_cadence  PerceptionCadence (...)         when perception runs, the latest verdict
-    drive_cadence       DriveCadence (...)              HEARTBEAT, DRIVE (keep-alive, reactions), ESTOP
-    rig                 RigSwitch (rig.py)              set_mount / set_profile, applied between batches
+    drive_cadence       DriveCadence (...)              HEARTBEAT, DRIVE (keep-alive, react), ESTOP
+    rig                 RigSwitch (rig.py)              set_mount / set_profile between batches
 
 What stays here: the link's state and the robot's silence, the public commands and reads,
 and the order in which the link's calls visit the parts.
@@ -107,7 +107,7 @@ class RobotSession:
         self._silent = False
         self._last_frame_t: float | None = None
         self._now = 0.0
-        #: False: DRIVE only on the 20 Hz tick (a verdict's reaction waits for it) — for comparisons
+        #: False: DRIVE only on the 20 Hz tick (a verdict's reaction waits for it): comparisons
         self.drive_reactions = True
         # what is kept, one Perception and one Arbiter per robot
         self.events = EventBus()
@@ -133,7 +133,8 @@ class RobotSession:
         be opened)."""
         if self.refuse_unsecured and self.link_security is None:
             raise LinkError(f"refused: {self.name} is not paired (link not secured); pair it "
-                            f"(Robot → Link keys…, or mirrorscan pair) or allow unsecured robots")
+                            f"(Robot → Link keys…, or mirrorscan pair) or allow unsecured "
+                            f"robots")
         if self.hub is not None:
             self.link.start(self, hub=self.hub)
         else:
@@ -172,7 +173,8 @@ class RobotSession:
         return self.arbiter.manual_setpoint(speed_mm_s, turn_mrad_s, now)
 
     def estop(self, engage: bool = True) -> None:
-        """Latch (True) or release (False) the e-stop through the arbiter; ESTOP goes out at once."""
+        """Latch (True) or release (False) the e-stop through the arbiter; ESTOP goes out at
+        once."""
         if engage:
             self.arbiter.estop(self.link.clock(), reason="session")
         else:

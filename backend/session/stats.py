@@ -1,4 +1,4 @@
-"""The session's counters (`Counters`, link thread) and what the GUI reads of them (`SessionStats`)."""
+"""The session's counters (`Counters`, link thread) and what the GUI reads (`SessionStats`)."""
 from __future__ import annotations
 
 import collections
@@ -43,7 +43,7 @@ class SessionStats:
     robot_errors: int = 0            # ERROR messages from the robot
     loss_bursts: int = 0             # seq gaps of >= 2 frames at once (a second reader on the port)
     since_last_frame_s: float = math.inf
-    lidar_mode: str = ""             # the scan mode of a link that reads a LIDAR itself (rplidar://)
+    lidar_mode: str = ""             # the scan mode of a link reading a LIDAR itself (rplidar://)
     lidar_samples_per_s: float = 0.0  # the samples per second that link decodes
     link_secured: bool = False       # the robot is paired: "link not secured" otherwise
     link_accepted: int = 0           # authenticated frames from the robot
