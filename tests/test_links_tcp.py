@@ -83,15 +83,19 @@ def test_the_link_sleeps_until_the_time_on_tick_returns_whatever_its_number_type
     link = open_link(f"tcp://127.0.0.1:{port}")
     sink = WholeSecondSink()
     link.start(sink)
+    conn = None
     try:
-        server.accept()
+        conn, _ = server.accept()   # kept open: a closed peer makes the link reconnect
         wait_for(lambda: link.state is LinkState.CONNECTED, what="connected")
         before, t0 = len(sink.ticks), time.monotonic()
         time.sleep(0.5)
         ticks, elapsed = len(sink.ticks) - before, time.monotonic() - t0
+        assert link.state is LinkState.CONNECTED
         assert ticks < elapsed / TICK_S / 10, ticks   # not ticked every TICK_S
     finally:
         link.close()
+        if conn is not None:
+            conn.close()
 
 
 def test_a_silent_link_sleeps_until_due_and_wakes_for_writes_and_tick_requests(server):
