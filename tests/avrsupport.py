@@ -16,12 +16,17 @@ SKETCH = REPO / "firmware" / "sim" / "build" / "testsketch.elf"
 
 
 def have_avr_toolchain() -> bool:
-    return all(shutil.which(t) for t in ("avr-gcc", "make", "gcc")) and Path("/usr/include/simavr/sim_avr.h").exists()
+    return (
+        all(shutil.which(t) for t in ("avr-gcc", "make", "gcc"))
+        and Path("/usr/include/simavr/sim_avr.h").exists()
+    )
 
 
 def _make(*args: str) -> None:
     r = subprocess.run(["make", *args], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, f"make {' '.join(args)} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
+    assert r.returncode == 0, (
+        f"make {' '.join(args)} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}"
+    )
 
 
 def _private_copy(src: Path, tmp_path_factory) -> Path:
@@ -46,6 +51,18 @@ def firmware_elf(tmp_path_factory) -> Path:
         return _private_copy(Path(given), tmp_path_factory)
     _make("-C", str(REPO / "firmware"))
     return _private_copy(ELF, tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def secure_scans_elf(tmp_path_factory) -> Path:
+    """The firmware built with SECURE_SCANS=1 (scan slices and planar chunks authenticated
+    too; docs/security.md), in a build directory of its own."""
+    if not have_avr_toolchain():
+        pytest.skip("avr-gcc / simavr not installed (CI installs them: bash .ci/setup --test)")
+    _make("-C", str(REPO / "firmware" / "sim"), "harness")
+    build = tmp_path_factory.mktemp("secure-scans-build")
+    _make("-C", str(REPO / "firmware"), f"BUILD={build}", "SECURE_SCANS=1")
+    return build / "mirrorscan.elf"
 
 
 @pytest.fixture(scope="session")

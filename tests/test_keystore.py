@@ -66,7 +66,9 @@ def test_pairing_over_usb_then_forgetting(firmware_elf, store):
         store.store("bench", key)
         assert parse_robot_eeprom(h.memory()[1]) == (key, epoch + 1)
         assert pair_robot(write, read, bytes(32), clock=clock) == 0
-        assert not parse_robot_eeprom(h.memory()[1])[0] or not any(parse_robot_eeprom(h.memory()[1])[0])
+        assert not parse_robot_eeprom(h.memory()[1])[0] or not any(
+            parse_robot_eeprom(h.memory()[1])[0]
+        )
     finally:
         h.close()
 
@@ -77,7 +79,9 @@ def test_session_uses_the_robots_key_and_reports_it(store):
 
     key = ks.generate_key()
     store.store("keyed", key)
-    secured = RobotSession(open_link(f"sim://demo?seed=2&key={key.hex()}", speed="max"), name="keyed", keys=store)
+    secured = RobotSession(
+        open_link(f"sim://demo?seed=2&key={key.hex()}", speed="max"), name="keyed", keys=store
+    )
     plain = RobotSession(open_link("sim://demo?seed=2", speed="max"), name="plain", keys=store)
     for s in (secured, plain):
         s.link.stop_at = 1.5
@@ -98,3 +102,42 @@ def test_pair_command_lists_and_forgets(store, capsys):
     assert main(["pair", "r1", "--forget"]) == 0 and store.key("r1") is None
     assert main(["pair", "r1", "--port", "/dev/nonexistent-mirrorscan"]) == 1
     assert "mirrorscan pair:" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("how", ["window", "shell"])
+def test_pairing_a_connected_robot_secures_its_link_without_a_reconnect(store, how):
+    """Paired while connected (docs/security.md "Keys"): the window calls session.rekey();
+    `mirrorscan pair` in a shell only writes the key store, and the session looks there by
+    itself once SECURE frames arrive that it cannot open. Either way the same session, never
+    reconnected, ends up secured: its frames authenticate and the robot obeys a sealed DRIVE."""
+    import time
+
+    from backend.links import open_link
+    from backend.session import RobotSession
+
+    session = RobotSession(open_link("sim://demo?seed=3", speed=1), name="bot", keys=store)
+    firmware = session.link.robot.firmware
+    session.start()
+    try:
+        time.sleep(0.5)
+        assert not session.stats().link_secured
+        key = ks.generate_key()          # what pairing over USB does on both ends
+        firmware.set_key(key, epoch=7)
+        store.store("bot", key)
+        store.note_epoch("bot", 7)
+        if how == "window":
+            session.rekey()
+        deadline = time.monotonic() + 10
+        while not session.stats().link_secured and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert session.stats().link_secured
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and firmware.motor_left == 0:
+            session.drive(200, 0)
+            time.sleep(0.1)
+        stats = session.stats()
+    finally:
+        session.stop()
+    assert firmware.motor_left != 0      # a sealed DRIVE, opened by the robot
+    assert firmware.security.stats.accepted > 0 and stats.link_accepted > 0
+    assert sum(firmware.security.stats.rejected.values()) == 0

@@ -15,6 +15,8 @@ concern and wires them, as cflib's `Crazyflie` composes its subsystems.
     drive_cadence.py       DriveCadence: HEARTBEAT, the 20 Hz DRIVE keep-alive, reacting DRIVEs
                            and their rate limits, ESTOP and its repeat
     rig.py                 RigSwitch: set_mount / set_profile, applied between two batches
+    link_key.py            LinkKey: the robot's link key, read again on rekey() or on frames
+                           that do not open
     api.py                 Session: the typed Protocol the terminal uses, which RobotSession,
                            process.RemoteSession and fleet.client.FleetSession implement
 
@@ -31,6 +33,7 @@ from backend.session.drive_cadence import (
     HEARTBEAT_PERIOD_S,
 )
 from backend.session.events import EVENT_KINDS, EVENTS_KEPT, Event, EventBus
+from backend.session.link_key import KEY_LOOK_S, WRONG_KEY_AFTER
 from backend.session.perception_cadence import (
     PERCEPTION_MIN_GAP_S,
     PERCEPTION_PERIOD_S,
@@ -43,8 +46,8 @@ from backend.session.wire import SECURE_SPACING_S
 __all__ = [
     "CONFIG_RETRY_S", "CONFIG_TRIES", "DEFAULT_CAPACITY", "DRIVE_PERIOD_S", "DRIVE_REACT_GAP_S",
     "DRIVE_REACT_TURN_MRAD_S", "DRIVE_ZERO_TAIL_S", "ESTOP_REPEAT_S", "EVENTS_KEPT",
-    "EVENT_KINDS", "HEARTBEAT_PERIOD_S", "LATENCY_WINDOW", "PERCEPTION_MIN_GAP_S",
+    "EVENT_KINDS", "HEARTBEAT_PERIOD_S", "KEY_LOOK_S", "LATENCY_WINDOW", "PERCEPTION_MIN_GAP_S",
     "PERCEPTION_PERIOD_S", "RATE_WINDOW_S", "SECURE_SPACING_S", "SILENCE_LOST_S",
-    "SILENT_PERCEPTION_PERIOD_S", "ArbiterCommands", "ConfigState", "Event", "EventBus",
+    "SILENT_PERCEPTION_PERIOD_S", "WRONG_KEY_AFTER", "ArbiterCommands", "ConfigState", "Event", "EventBus",
     "RobotSession", "Session", "SessionLink", "SessionSnapshot", "SessionStats",
 ]

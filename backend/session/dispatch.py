@@ -62,7 +62,9 @@ class Dispatch:
         """The messages `data` completes that this robot may send."""
         decoder = self.decoder
         messages = decoder.feed(data)
-        security = self._s.link_security
+        s = self._s
+        s.link_key.look(t)
+        security = s.link_security
         if security is not None:  # a keyed robot: its plain frames are not its own
             kept = [m for m, secured in zip(messages, decoder.secured, strict=True)
                     if secured or isinstance(m, (p.ScanSlice, p.PlanarScan))]

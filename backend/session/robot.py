@@ -12,6 +12,7 @@ them; each part keeps its own state and the session holds no logic of theirs:
     perception_cadence  PerceptionCadence (...)         when perception runs, the latest verdict
     drive_cadence       DriveCadence (...)              HEARTBEAT, DRIVE (keep-alive, react), ESTOP
     rig                 RigSwitch (rig.py)              set_mount / set_profile between batches
+    link_key            LinkKey (link_key.py)           the key store read again: rekey()
 
 What stays here: the link's state and the robot's silence, the public commands and reads,
 and the order in which the link's calls visit the parts.
@@ -46,6 +47,7 @@ from backend.session.config import ConfigRoundTrip, ConfigState
 from backend.session.dispatch import Dispatch
 from backend.session.drive_cadence import DriveCadence
 from backend.session.events import Event, EventBus
+from backend.session.link_key import LinkKey
 from backend.session.perception_cadence import PERCEPTION_PERIOD_S, PerceptionCadence
 from backend.session.reports import RobotReports
 from backend.session.rig import RigSwitch
@@ -98,9 +100,10 @@ class RobotSession:
         self.mount = mount or link.mount or profile.mount
         self.profile = replace(profile, mount=self.mount)
         self.name = name or link.uri
-        self.link_security = keys.endpoint(self.name) if keys is not None else None
-        self.refuse_unsecured = refuse_unsecured
         self._lock = threading.Lock()           # the parts' state another thread reads
+        self.link_key = LinkKey(self, keys)
+        self.link_security = self.link_key.endpoint()
+        self.refuse_unsecured = refuse_unsecured
         # the link and the robot's silence
         self._link_state = LinkState.CLOSED
         self._link_detail = ""
@@ -199,6 +202,13 @@ class RobotSession:
         see set_mount).  Any thread: the link thread makes the switch between two batches."""
         self.rig.new_profile = profile
 
+    def rekey(self) -> None:
+        """Read this robot's key from the key store again (paired, rotated or forgotten while
+        connected; docs/security.md "Keys"): the link is secured, re-keyed or unsecured without
+        a reconnect, on the link thread. The session also looks by itself when SECURE frames
+        arrive that it cannot open (at most every KEY_LOOK_S): `mirrorscan pair` in a shell."""
+        self.link_key.rekey()
+
     # -- perception and the drive hook (link thread; subclasses may stamp them: bench/timed.py)
     def update_perception(self, t: float) -> PerceptionResult:
         """One perception update at link time t: the rolling store plus the latest planar
@@ -276,6 +286,7 @@ class RobotSession:
         finite time — a `LinkHub` or a stream link ticks it then (see `LinkSink`)."""
         self._now = t
         self.rig.apply()
+        self.link_key.look(t)
         self.wire.send_spaced(t)
         self.perception_cadence.tick(t)
         self.drive_cadence.tick(t)

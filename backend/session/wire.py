@@ -61,6 +61,14 @@ class Wire:
                 self._secure_next_t = t + SECURE_SPACING_S
                 self._write(self._secure_queue.popleft())
 
+    def switch_security(self, endpoint) -> None:
+        """A new link key (`endpoint`, or None: unsecured) from the next frame on; SECURE
+        frames waiting for their spacing are dropped (sealed with the old key they are lost)."""
+        with self._send_lock:
+            self._s.link_security = endpoint
+            self._secure_queue.clear()
+            self._secure_next_t = -math.inf
+
     def due(self) -> float | None:
         """The link time the next queued frame may go, or None if none waits."""
         return self._secure_next_t if self._secure_queue else None
