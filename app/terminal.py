@@ -16,8 +16,9 @@ It sits between the backend and the window:
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from PySide6 import QtCore
 
@@ -30,6 +31,9 @@ from backend.links import LinkError, LinkState
 from backend.profile import RobotProfile
 from backend.protocol import ScanConfig
 
+if TYPE_CHECKING:
+    from backend.session import Session
+
 RECONNECT_DELAYS_S = (1.0, 2.0, 4.0, 8.0)
 LINK_CHECK_MS = 500  # how often the terminal looks for links that ended
 
@@ -37,15 +41,16 @@ LINK_CHECK_MS = 500  # how often the terminal looks for links that ended
 class RobotGateway(Protocol):
     """Where the terminal opens its robots: backend.gateway.Gateway (in this process),
     backend.process.BackendProcess (in a child process) or backend.fleet.client.FleetClient.
-    Sessions are Any: a RobotSession, a RemoteSession or a FleetSession (see Robot)."""
+    Its sessions are `backend.session.Session`s: a RobotSession, a RemoteSession or a
+    FleetSession (see Robot)."""
 
     def connect(self, uri: str, *, name: str | None = ..., start: bool = ...,
-                **options: Any) -> Any: ...
+                **options: Any) -> Session: ...
 
-    def disconnect(self, session: Any) -> None: ...
+    def disconnect(self, session: Session) -> None: ...
 
     @property
-    def sessions(self) -> list[Any]: ...
+    def sessions(self) -> Sequence[Session]: ...
 
     def close(self) -> None: ...
 
@@ -54,7 +59,7 @@ class RobotGateway(Protocol):
 class Robot:
     """The terminal's record of one connected robot."""
 
-    session: Any  # a backend.session.RobotSession, or a RemoteSession of a BackendProcess
+    session: Session  # a RobotSession, a RemoteSession of a BackendProcess, a FleetSession
     uri: str
     options: dict
     user_closed: bool = False
@@ -91,7 +96,7 @@ class Terminal(QtCore.QObject):
         self._settings = FrameSettings()
         self._connecting: set[str] = set()
         # Called with each new session before its link starts (a recorder attaches there).
-        self.session_hooks: list = []
+        self.session_hooks: list[Callable[[Session], None]] = []
         self._reconnecting: dict[str, tuple[int, dict]] = {}  # uri → (attempt, link options)
         self._link_watch = QtCore.QTimer(self)
         self._link_watch.setInterval(LINK_CHECK_MS)
@@ -138,9 +143,8 @@ class Terminal(QtCore.QObject):
                     **options,
                 )
                 # Subscribe before the link starts, so the log misses nothing (boot config …).
-                session.events.subscribe(
-                    lambda event, n=session.name: self.bridge.post_event(n, event)
-                )
+                name = session.name
+                session.events.subscribe(lambda event: self.bridge.post_event(name, event))
                 for hook in list(self.session_hooks):
                     hook(session)
                 session.start()

@@ -4,18 +4,14 @@ Python sources.
 E501 is left out until the long lines are wrapped (see the comment in pyproject.toml).
 """
 
-import importlib.util
 import os
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.mark.skipif(importlib.util.find_spec("ruff") is None, reason="ruff not installed")
 def test_ruff_check_is_clean():
     proc = subprocess.run(
         [
@@ -40,9 +36,6 @@ def test_ruff_check_is_clean():
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
-# Remove once the session facade is merged: backend/session.py still has mypy findings there.
-@pytest.mark.xfail(strict=False, reason="backend/session.py is being rewritten on another branch")
-@pytest.mark.skipif(importlib.util.find_spec("mypy") is None, reason="mypy not installed")
 def test_mypy_is_clean():
     # The files and the level are [tool.mypy]'s; no cache, so a stale one cannot hide a finding.
     proc = subprocess.run(

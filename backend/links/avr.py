@@ -534,7 +534,7 @@ class FirmwareRig:
             self.harness.uart_rx_records(cycles, raw)
             return
         start = 0
-        for i in np.flatnonzero(self._rng.random(len(raw)) < self.a1_byte_loss):
+        for i in np.flatnonzero(self._rng.random(len(raw)) < self.a1_byte_loss).tolist():
             if i > start:
                 self.harness.uart_rx_records(cycles[start:i], raw[start:i])
             self.harness.uart_rx_records(cycles[i:i + 1], raw[i:i + 1, 1:])
