@@ -47,6 +47,12 @@ def child(module: str, args: list[str], timeout: float) -> dict:
     return out
 
 
+def mid(outs: list[dict], key: str) -> str:
+    """The median of one worker figure over the repeats, as text ("?" where none had it)."""
+    values = sorted(o[key] for o in outs if o.get(key) is not None)
+    return f"{values[len(values) // 2]:.1f}" if values else "?"
+
+
 def run(ctx: Context) -> None:
     display = terminal_display("widgets.view3d")
     r = ctx.result
@@ -93,6 +99,10 @@ def run(ctx: Context) -> None:
                 "GUI thread CPU %": sorted(o["gui_thread_cpu_pct"] for o in runs[key])[
                     len(runs[key]) // 2
                 ],
+                "paint / swap p50 (ms)": "{} / {}".format(
+                    *(mid(runs[key], f) for f in ("paint_ms_p50", "swap_ms_p50"))
+                ),
+                "frame block max (ms)": mid(runs[key], "frame_block_ms_max"),
                 "process CPU %": sorted(o["process_cpu_pct"] for o in runs[key])[
                     len(runs[key]) // 2
                 ],
@@ -110,6 +120,8 @@ def run(ctx: Context) -> None:
                 "stall max (ms)": stall,
                 "GUI thread CPU %": "",
                 "process CPU %": "",
+                "paint / swap p50 (ms)": "",
+                "frame block max (ms)": "",
             }
         )
         if key in fps_of and fps.median > 0:

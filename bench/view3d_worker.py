@@ -18,6 +18,11 @@ on the link thread at 10–20 Hz), warms up for a second, then measures for ``--
   the window by another panel's repaint, so before that the figure could exceed the 30 Hz pump);
 * ``stall_max_ms`` / ``stall_p99_ms`` — how late a 5 ms precise timer on the GUI thread
   fires: the longest the event loop was blocked (input would have waited that long);
+* ``paint_ms_p50`` / ``swap_ms_p50`` / ``frame_block_ms_max`` — where a frame's time goes on
+  the GUI thread: pyqtgraph's ``paintGL`` (the items' GL calls; llvmpipe bins every point on
+  the calling thread), then paintGL's end to ``frameSwapped`` (waiting for the rasteriser
+  threads and the copy to the screen), and the longest paint + swap of one frame — the two run
+  back to back in one event, so that sum is the stall a frame causes by itself;
 * ``gui_thread_cpu_pct`` / ``process_cpu_pct`` — CPU used by the GUI thread and by the whole
   process (software GL rasterises on in-process threads) as a share of one core: a GUI
   thread that stalls while mostly idle is waiting (for the rasteriser or the GIL), not working.
@@ -61,6 +66,23 @@ def spin(seconds: float, until=None) -> bool:
     return until() if until is not None else True
 
 
+def median(values: list[float]) -> float | None:
+    return sorted(values)[len(values) // 2] if values else None
+
+
+def time_paint(cls, spans: list) -> None:
+    """Record (start, end) of every ``cls.paintGL`` call in ``spans`` (this process only; before
+    the first instance is made: PySide looks a Python override up once per object)."""
+    paint = cls.paintGL
+
+    def timed(self) -> None:
+        begin = time.perf_counter()
+        paint(self)
+        spans.append((begin, time.perf_counter()))
+
+    cls.paintGL = timed
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--points", type=int, required=True)
@@ -76,6 +98,7 @@ def main(argv=None) -> int:
 
     import itertools
 
+    from pyqtgraph.opengl import GLViewWidget
     from PySide6 import QtCore
 
     import app.scene
@@ -86,11 +109,14 @@ def main(argv=None) -> int:
     from bench.b_perception import scene_cloud
     from bench.streams import write_capture
     from bench.timed import TimedGateway
+    from widgets import view3d
 
     capacity = max(DEFAULT_CAPACITY, args.points + 200_000)
     counter = itertools.count()
     app.scene.scene_key = lambda snapshot, settings: ((next(counter),), ())  # draw every frame
 
+    paints: list[tuple[float, float]] = []  # (paintGL start, end) of every frame
+    time_paint(view3d.GLViewWindow if view3d.NATIVE_GL_WINDOW else GLViewWidget, paints)
     qt_app = make_application()  # noqa: F841  (held: the window needs a live QApplication)
     settings_file = tempfile.NamedTemporaryFile(suffix=".ini", delete=False)
     settings_file.close()
@@ -121,7 +147,15 @@ def main(argv=None) -> int:
             terminal.set_view_options(point_budget=args.budget if args.budget > 0 else 1 << 62)
 
         swaps = [0]
+        blocks: list[tuple[float, float]] = []  # (paint ms, paint end to swapped ms)
         window.view3d.gl.frameSwapped.connect(lambda: swaps.__setitem__(0, swaps[0] + 1))
+
+        def swapped() -> None:
+            if paints:
+                begin, end = paints[-1]
+                blocks.append(((end - begin) * 1000, (time.perf_counter() - end) * 1000))
+
+        window.view3d.gl.frameSwapped.connect(swapped)
         gaps: list[float] = []
         last = [time.perf_counter()]
 
@@ -142,7 +176,7 @@ def main(argv=None) -> int:
                     "the injected points did not age out of perception's window in 60 s"
                 )
         spin(1.0)  # warm-up: first uploads, shader compiles
-        swaps[0], gaps[:] = 0, []
+        swaps[0], gaps[:], blocks[:] = 0, [], []
         last[0] = time.perf_counter()
         start, thread_cpu, process_cpu = (
             time.perf_counter(),
@@ -165,6 +199,9 @@ def main(argv=None) -> int:
             # frame threads, and Mesa's llvmpipe rasteriser threads, which run in-process).
             "gui_thread_cpu_pct": 100 * thread_cpu / elapsed,
             "process_cpu_pct": 100 * process_cpu / elapsed,
+            "paint_ms_p50": median([p for p, _ in blocks]),
+            "swap_ms_p50": median([w for _, w in blocks]),
+            "frame_block_ms_max": max((p + w for p, w in blocks), default=None),
             "gl_size": f"{window.view3d.gl.width()}x{window.view3d.gl.height()}",
         })
     except Exception as exc:  # the parent reports it as "failed: …"

@@ -117,6 +117,24 @@ def _box_mesh(size: tuple[float, float, float], centre: tuple[float, float, floa
     return gl.MeshData(vertexes=v, faces=faces)
 
 
+class _Lines(gl.GLLinePlotItem):
+    """Line segments that cost nothing while they have none: pyqtgraph sets up the GL state,
+    matrices and attribute pointers of an empty item on every frame (≈ 0.3 ms of the GUI
+    thread each under llvmpipe), and the frustum, corridor and boxes are often empty."""
+
+    def paint(self):
+        if self.pos is not None and len(self.pos):
+            super().paint()
+
+
+class _Points(gl.GLScatterPlotItem):
+    """A scatter item that skips its paint while empty (as :class:`_Lines`)."""
+
+    def paint(self):
+        if self.pos is not None and len(self.pos):
+            super().paint()
+
+
 class View3D(QtWidgets.QWidget):
     """GL view plus its option row.  Feed it with the ``set_*`` methods (float32 arrays)."""
 
@@ -153,25 +171,25 @@ class View3D(QtWidgets.QWidget):
         self._grid.setColor((110, 120, 140, 110))
         self._axes = gl.GLAxisItem()
         self._axes.setSize(0.6, 0.6, 0.6)
-        self._points = gl.GLScatterPlotItem(pos=np.zeros((0, 3), _F32), size=3.0, pxMode=True)
+        self._points = _Points(pos=np.zeros((0, 3), _F32), size=3.0, pxMode=True)
         self._points.setGLOptions("opaque")
         self._robot = gl.GLMeshItem(meshdata=_box_mesh((0.35, 0.30, 0.5), (0.0, 0.0, 0.25)),
                                     color=(0.25, 0.55, 0.95, 0.35), shader="shaded", smooth=False,
                                     glOptions="translucent")
         self._lidar = gl.GLMeshItem(meshdata=_box_mesh((0.07, 0.07, 0.05), (0.0, 0.0, 0.15)),
                                     color=(0.9, 0.9, 0.95, 1.0), shader="shaded", smooth=False)
-        self._planar = gl.GLScatterPlotItem(pos=np.zeros((0, 3), _F32), size=2.0, pxMode=True,
+        self._planar = _Points(pos=np.zeros((0, 3), _F32), size=2.0, pxMode=True,
                                             color=(0.45, 0.85, 1.0, 0.9))
         self._planar.setGLOptions("opaque")
-        self._boxes = gl.GLLinePlotItem(
+        self._boxes = _Lines(
             pos=np.zeros((0, 3), _F32), mode="lines", width=2.0, antialias=True
         )
         self._boxes.setGLOptions("opaque")
-        self._corridor = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=2.0,
+        self._corridor = _Lines(pos=np.zeros((0, 3), _F32), mode="lines", width=2.0,
                                            color=(0.2, 0.95, 0.45, 0.9), antialias=True)
-        self._frustum = gl.GLLinePlotItem(pos=np.zeros((0, 3), _F32), mode="lines", width=1.0,
+        self._frustum = _Lines(pos=np.zeros((0, 3), _F32), mode="lines", width=1.0,
                                           color=(1.0, 0.85, 0.2, 0.7), antialias=True)
-        self._frustum_pending = gl.GLLinePlotItem(
+        self._frustum_pending = _Lines(
             pos=np.zeros((0, 3), _F32),
             mode="lines",
             width=1.0,
