@@ -13,12 +13,10 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tests"))
-
-from test_secure_firmware import GatewayEnd, _heap_start  # noqa: E402
 
 from backend import protocol as wire  # noqa: E402
 from backend.links.avr import FirmwareRig, UartTx  # noqa: E402
+from backend.links.avr_probe import GatewayEnd, heap_start  # noqa: E402
 from backend.security import robot_eeprom  # noqa: E402
 from backend.sim import load_scene  # noqa: E402
 
@@ -46,7 +44,7 @@ def run(elf: str, keyed: bool) -> dict:
         "loop_us_max": max(t.loop_us_max for t in tel[2:]),
         "lidar_bytes_lost": tel[-1].lidar_bytes_lost,
         "deepest_stack": 0x8FF - lowest_sp,
-        "ram_free": lowest_sp + 1 - _heap_start(elf),
+        "ram_free": lowest_sp + 1 - heap_start(elf),
     }
 
 

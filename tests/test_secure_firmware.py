@@ -11,39 +11,11 @@ import pytest
 
 from backend import protocol as wire
 from backend.links.avr import AvrHarness, FirmwareRig, UartTx
-from backend.security import Endpoint, parse_robot_eeprom, robot_eeprom
+from backend.links.avr_probe import GatewayEnd, heap_start
+from backend.security import parse_robot_eeprom, robot_eeprom
 
 RAM_START, RAM_END = 0x100, 0x8FF  # ATmega328P SRAM
 RAM_BYTES = RAM_END - RAM_START + 1
-
-
-class GatewayEnd:
-    """The gateway's end of a keyed link (an `Endpoint` in the "gateway" role) and its
-    decoder; records the (epoch, counter) of each uplink frame that authenticated."""
-
-    def __init__(self, key: bytes, **kw):
-        self.end = Endpoint(key, "gateway", **kw)
-        self.nonces: list[tuple[int, int]] = []
-        self.decoder = wire.Decoder(open_secure=self._open)
-        self.encoder = wire.Encoder()
-        self.log: list = []
-
-    def _open(self, frame, aad):
-        plain = self.end.open(frame, aad)
-        if plain is not None:
-            self.nonces.append((self.end.epoch, frame.counter))
-        return plain
-
-    def feed(self, events) -> None:
-        for ev in events:
-            if isinstance(ev, UartTx):
-                self.log += self.decoder.feed(ev.data)
-
-    def sealed(self, *messages) -> bytes:
-        return b"".join(self.encoder.encode(self.end.seal(m, self.encoder.seq)) for m in messages)
-
-    def of(self, cls) -> list:
-        return [m for m in self.log if isinstance(m, cls)]
 
 
 def test_every_reset_is_a_new_epoch_and_no_uplink_nonce_repeats(firmware_elf):
@@ -73,14 +45,6 @@ def _symbol(elf, name: str) -> int:
     """A RAM symbol's address (avr-nm)."""
     out = subprocess.run(["avr-nm", str(elf)], capture_output=True, text=True, check=True).stdout
     return next(int(line.split()[0], 16) & 0xFFFF for line in out.splitlines() if line.endswith(" " + name))
-
-
-def _heap_start(elf) -> int:
-    """The first RAM byte after .data, .bss and .noinit (where the stack may grow to)."""
-    out = subprocess.run(["avr-objdump", "-h", str(elf)], capture_output=True, text=True, check=True).stdout
-    ends = [int(f[3], 16) + int(f[2], 16) for f in (line.split() for line in out.splitlines())
-            if len(f) > 3 and f[1] in (".data", ".bss", ".noinit")]
-    return max(ends) & 0xFFFF
 
 
 @pytest.mark.parametrize("build", ["default", "secure_scans"])
@@ -133,7 +97,7 @@ def test_secure_commands_at_full_load_all_open_and_leave_a_fifth_of_the_ram(buil
     authenticated = len(gw.nonces)
     assert authenticated == (len(gw.log) if build == "secure_scans" else len(gw.log) - scans)
     assert RAM_END - lowest_sp > 60  # the crypto under the pass and an interrupt: measured
-    free = lowest_sp + 1 - _heap_start(firmware_elf)
+    free = lowest_sp + 1 - heap_start(firmware_elf)
     assert free >= 0.20 * RAM_BYTES, f"{free} B free with the deepest stack (< 20 %)"
 
 
