@@ -20,21 +20,48 @@ class LinkType(NamedTuple):
 
 # The one list of link types: open_link, `mirrorscan --help` and the docs' table follow it.
 SCHEMES: dict[str, LinkType] = {
-    "sim": LinkType("backend.links.sim:SimLink", "sim://demo", "the built-in virtual robot (or sim://scene.json)"),
-    "serial": LinkType("backend.links.serial_link:SerialLink", "serial:///dev/rfcomm0",
-                       "a robot over USB serial, an HC-05 (rfcomm) or serial://COM5"),
-    "tcp": LinkType("backend.links.tcp:TcpLink", "tcp://HOST:PORT", "a robot or a serial-to-TCP bridge"),
-    "rplidar": LinkType("backend.links.rplidar_link:RplidarLink", "rplidar:///dev/ttyUSB0",
-                        "a bare RPLIDAR A1 on USB (Slamtec protocol)"),
-    "replay": LinkType("backend.links.replay:ReplayLink", "replay://capture.bin", "a raw capture played back"),
-    "avr": LinkType("backend.links.avr:AvrLink", "avr://firmware/build/mirrorscan.elf",
-                    "the real firmware on simavr"),
+    "sim": LinkType(
+        "backend.links.sim:SimLink",
+        "sim://demo",
+        "the built-in virtual robot (or sim://scene.json)",
+    ),
+    "serial": LinkType(
+        "backend.links.serial_link:SerialLink",
+        "serial:///dev/rfcomm0",
+        "a robot over USB serial, an HC-05 (rfcomm) or serial://COM5",
+    ),
+    "tcp": LinkType(
+        "backend.links.tcp:TcpLink", "tcp://HOST:PORT", "a robot or a serial-to-TCP bridge"
+    ),
+    "rplidar": LinkType(
+        "backend.links.rplidar_link:RplidarLink",
+        "rplidar:///dev/ttyUSB0",
+        "a bare RPLIDAR A1 on USB (Slamtec protocol)",
+    ),
+    "replay": LinkType(
+        "backend.links.replay:ReplayLink", "replay://capture.bin", "a raw capture played back"
+    ),
+    "avr": LinkType(
+        "backend.links.avr:AvrLink",
+        "avr://firmware/build/mirrorscan.elf",
+        "the real firmware on simavr",
+    ),
 }
 
 DEFAULT_URI = "sim://demo"
 
-__all__ = ["open_link", "scheme_of", "Link", "LinkError", "LinkSink", "LinkState", "Backoff", "SCHEMES", "LinkType",
-           "DEFAULT_URI"]
+__all__ = [
+    "open_link",
+    "scheme_of",
+    "Link",
+    "LinkError",
+    "LinkSink",
+    "LinkState",
+    "Backoff",
+    "SCHEMES",
+    "LinkType",
+    "DEFAULT_URI",
+]
 
 
 def scheme_of(uri: str) -> str:
@@ -54,7 +81,9 @@ def open_link(uri: str, **options) -> Link:
         if scheme_of(uri) == "serial":
             uri = "serial://" + uri
         else:
-            raise LinkError(f"not a link URI: {uri!r} (expected e.g. sim://demo, serial:///dev/ttyUSB0, tcp://host:port)")
+            raise LinkError(
+                f"not a link URI: {uri!r} (expected e.g. sim://demo, serial:///dev/ttyUSB0, tcp://host:port)"
+            )
     parts = urlsplit(uri)
     target = SCHEMES.get(parts.scheme)
     if target is None:

@@ -2,10 +2,10 @@
 
 ``avr://firmware/build/mirrorscan.elf?speed=0&scene=demo&seed=1`` (path relative to the
 repository or absolute); ``key=<64 hex digits>`` (and ``epoch=N``) programs the robot's EEPROM
-with a link key before it boots (docs/security.md). The link starts ``firmware/sim/build/avrsim`` (built with ``make -C
-firmware/sim`` if missing), which runs the ELF as an ATmega328P and reports what its pins do;
-this module plays everything around the chip, in lockstep on simulated time
-(docs/firmware-in-the-loop.md):
+with a link key before it boots (docs/security.md). The link starts
+``firmware/sim/build/avrsim`` (built with ``make -C firmware/sim`` if missing), which runs the
+ELF as an ATmega328P and reports what its pins do; this module plays everything around the
+chip, in lockstep on simulated time (docs/firmware-in-the-loop.md):
 
 * the A1 (UART RX, D3 requests, D4 motor) — backend.sim's LIDAR model sampling the scene with
   the mirror tilt measured from the D9 pulse widths;
@@ -141,7 +141,9 @@ def check_elf(path: Path) -> Path:
         with open(path, "rb") as f:
             head = f.read(20)
     except FileNotFoundError:
-        raise LinkError(f"firmware ELF not found: {path} (build it with: make -C firmware)") from None
+        raise LinkError(
+            f"firmware ELF not found: {path} (build it with: make -C firmware)"
+        ) from None
     except OSError as exc:
         raise LinkError(f"cannot read firmware {path}: {exc.strerror or exc}") from None
     if len(head) < 20 or head[:4] != b"\x7fELF" or int.from_bytes(head[18:20], "little") != EM_AVR:
@@ -159,7 +161,9 @@ def build_harness(timeout: float = 120.0) -> Path:
     if not Path("/usr/include/simavr/sim_avr.h").exists():
         raise LinkError("avr:// needs simavr (Debian: apt install simavr libsimavr-dev libelf-dev)")
     try:
-        r = subprocess.run(["make", "-C", str(SIM_DIR), "harness"], capture_output=True, text=True, timeout=timeout)
+        r = subprocess.run(
+            ["make", "-C", str(SIM_DIR), "harness"], capture_output=True, text=True, timeout=timeout
+        )
     except subprocess.TimeoutExpired:
         raise LinkError("building the simavr harness timed out") from None
     if r.returncode != 0 or not HARNESS.exists():
@@ -183,7 +187,16 @@ class AvrHarness:
         elf = check_elf(Path(elf))
         exe = build_harness()
         self._stderr = tempfile.TemporaryFile()
-        args = [str(exe), "-s", f"{speed:g}", "-w", str(max(0, int(watchdog_s))), "-W", str(pwm_window), str(elf)]
+        args = [
+            str(exe),
+            "-s",
+            f"{speed:g}",
+            "-w",
+            str(max(0, int(watchdog_s))),
+            "-W",
+            str(pwm_window),
+            str(elf),
+        ]
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       stderr=self._stderr, bufsize=0)
         assert self._proc.stdin is not None and self._proc.stdout is not None  # both PIPE
@@ -233,7 +246,9 @@ class AvrHarness:
         its own start cycle — e.g. A1 samples at their measurement times. One 'U' command per
         record, built in one go."""
         n, size = records.shape
-        cmd = np.zeros(n, dtype=[("kind", "u1"), ("len", "<u2"), ("start", "<u8"), ("data", "u1", size)])
+        cmd = np.zeros(
+            n, dtype=[("kind", "u1"), ("len", "<u2"), ("start", "<u8"), ("data", "u1", size)]
+        )
         cmd["kind"] = ord("U")
         cmd["len"] = 8 + size
         cmd["start"] = start_cycles
@@ -298,7 +313,9 @@ class AvrHarness:
 
     # -- channel input
     def _read_frame(self) -> tuple[int, bytes]:
-        while len(self._rbuf) < 3 or len(self._rbuf) < 3 + int.from_bytes(self._rbuf[1:3], "little"):
+        while len(self._rbuf) < 3 or len(self._rbuf) < 3 + int.from_bytes(
+            self._rbuf[1:3], "little"
+        ):
             chunk = self._stdout.read(65536)
             if not chunk:
                 raise HarnessError(f"avrsim exited: {self._exit_reason()}")
@@ -396,13 +413,21 @@ class A1Device:
                                      serial=bytes(range(16)))
                 out.append((at, rp.INFO_DESCRIPTOR + rp.encode_info(info)))
             elif req.cmd == rp.Command.GET_HEALTH:
-                out.append((at, rp.HEALTH_DESCRIPTOR + rp.encode_health(rp.DeviceHealth(rp.HealthStatus.GOOD))))
+                out.append(
+                    (
+                        at,
+                        rp.HEALTH_DESCRIPTOR
+                        + rp.encode_health(rp.DeviceHealth(rp.HealthStatus.GOOD)),
+                    )
+                )
             elif req.cmd == rp.Command.GET_SAMPLERATE:
-                out.append((at, rp.SAMPLERATE_DESCRIPTOR + rp.encode_samplerate(rp.SampleRate(500, 125))))
+                out.append(
+                    (at, rp.SAMPLERATE_DESCRIPTOR + rp.encode_samplerate(rp.SampleRate(500, 125)))
+                )
         return out
 
 
-# ----------------------------------------------------------------------------- the world around the chip
+# --------------------------------------------------------------------- the world around the chip
 
 STEP_S = 0.005          # lockstep interval: the A1 answers within one step
 MOTOR_PIN_LEFT_DIR = 7
@@ -459,12 +484,15 @@ class FirmwareRig:
         self.a1_byte_loss = a1_byte_loss
         self.mount = self.scene.mount
         self._events = sorted(self.scene.events, key=lambda e: e.t)
-        rng_lidar, _rng_servo, rng_mcu = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
+        rng_lidar, _rng_servo, rng_mcu = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)
+        )
         self._rng = rng_mcu
         self.lidar = A1Model(self.scene.lidar, rng_lidar)
         self.a1 = A1Device()
         self.servo = Servo(0.0)
-        # PWM 255 drives a wheel at MAX_SPEED_MM_S (board.h), the speed the firmware dead-reckons with
+        # PWM 255 drives a wheel at MAX_SPEED_MM_S (board.h), the speed the firmware
+        # dead-reckons with
         self.body = Body(self.scene, wheel_max_mm_s=MAX_SPEED_MM_S)
         self.record = PinRecord()
         self.pwm_left = self.pwm_right = 0
@@ -485,7 +513,8 @@ class FirmwareRig:
 
     @property
     def counters(self) -> RunDone | None:
-        """Harness counters: UART RX bytes handed over / lost to overrun, D3 framing errors, D2 bytes."""
+        """Harness counters: UART RX bytes handed over / lost to overrun, D3 framing errors, D2
+        bytes."""
         return self.harness.done
 
     def downlink(self, data: bytes) -> None:
@@ -525,8 +554,10 @@ class FirmwareRig:
         if not keep.any():
             return
         s = s[keep]
-        raw = np.frombuffer(rplidar.encode_samples(s.start_flag, s.quality, s.angle_q6, s.distance_q2),
-                            dtype=np.uint8).reshape(-1, rplidar.SAMPLE_LEN)
+        raw = np.frombuffer(
+            rplidar.encode_samples(s.start_flag, s.quality, s.angle_q6, s.distance_q2),
+            dtype=np.uint8,
+        ).reshape(-1, rplidar.SAMPLE_LEN)
         self._send_a1(np.round(s.t * self.harness.frequency).astype(np.uint64), raw)
 
     def _send_a1(self, cycles: np.ndarray, raw: np.ndarray) -> None:
@@ -590,8 +621,16 @@ class AvrLink(Link):
 
     scheme = "avr"
 
-    def __init__(self, uri: str, elf: Path, scene, seed: int = 0, speed: float = 1.0, step_s: float = STEP_S,
-                 eeprom: bytes | None = None):
+    def __init__(
+        self,
+        uri: str,
+        elf: Path,
+        scene,
+        seed: int = 0,
+        speed: float = 1.0,
+        step_s: float = STEP_S,
+        eeprom: bytes | None = None,
+    ):
         super().__init__(uri)
         self.eeprom = eeprom
         self.elf = elf
@@ -636,7 +675,9 @@ class AvrLink(Link):
     def _run(self) -> None:
         rig = self.rig
         assert rig is not None  # _open made it
-        self._set_state(LinkState.CONNECTED, f"firmware {self.elf.name} on simavr, scene {self.scene.name}")
+        self._set_state(
+            LinkState.CONNECTED, f"firmware {self.elf.name} on simavr, scene {self.scene.name}"
+        )
         try:
             while not self._should_stop():
                 wait = self._pacer.delay(self._t)

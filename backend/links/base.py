@@ -228,7 +228,9 @@ class Link:
                 self._set_state(LinkState.CLOSED, str(exc))
                 raise
             return
-        self._thread = threading.Thread(target=self._run_guarded, name=f"link {self.uri}", daemon=True)
+        self._thread = threading.Thread(
+            target=self._run_guarded, name=f"link {self.uri}", daemon=True
+        )
         self._thread.start()
 
     def write(self, data: bytes) -> None:  # pragma: no cover - abstract
@@ -403,7 +405,8 @@ class StreamLink(Link):
         return self._connect(), False
 
     def _hub_connected(self, handle) -> None:
-        """Finish a connection `_hub_connect` left in progress; LinkError (one line) if it failed."""
+        """Finish a connection `_hub_connect` left in progress; LinkError (one line) if it
+        failed."""
 
     @staticmethod
     def reason(exc: BaseException) -> str:

@@ -50,15 +50,23 @@ def list_ports(include_sim: bool = True) -> list[PortInfo]:
     for port in comports:
         hwid = port.hwid or ""
         kind = _kind(port.device, hwid)
-        text = port.description if port.description and port.description != "n/a" else (port.product or "")
+        text = (
+            port.description
+            if port.description and port.description != "n/a"
+            else (port.product or "")
+        )
         if kind == "bluetooth" and not text:
             text = "HC-05 / rfcomm"
-        found[port.device] = PortInfo(_serial_uri(port.device), port.device, _describe(kind, port.device, text), kind)
+        found[port.device] = PortInfo(
+            _serial_uri(port.device), port.device, _describe(kind, port.device, text), kind
+        )
     for device in glob.glob("/dev/rfcomm*"):
         if device not in found:
             found[device] = PortInfo(_serial_uri(device), device,
                                      _describe("bluetooth", device, "HC-05 / rfcomm"), "bluetooth")
     ports = [found[d] for d in sorted(found)]
     if include_sim:
-        ports.insert(0, PortInfo(DEFAULT_URI, "", "Virtual robot in the demo room (simulator)", "sim"))
+        ports.insert(
+            0, PortInfo(DEFAULT_URI, "", "Virtual robot in the demo room (simulator)", "sim")
+        )
     return ports

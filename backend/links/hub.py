@@ -67,8 +67,19 @@ _READ = selectors.EVENT_READ
 class _Slot:
     """What the hub keeps for one link."""
 
-    __slots__ = ("link", "fd", "events", "pending", "connecting", "connect_deadline", "delays", "alive",
-                 "next_tick", "read", "sink")
+    __slots__ = (
+        "link",
+        "fd",
+        "events",
+        "pending",
+        "connecting",
+        "connect_deadline",
+        "delays",
+        "alive",
+        "next_tick",
+        "read",
+        "sink",
+    )
 
     def __init__(self, link: StreamLink):
         self.link = link
@@ -79,7 +90,8 @@ class _Slot:
         self.connect_deadline = 0.0       # … which counts as failed at this time
         self.delays: Iterator[float] | None = None  # back-off iterator while the link is down
         self.alive = True                 # False once detached: its timers are ignored
-        self.next_tick = 0.0              # when the live tick timer is due (older entries are stale)
+        # when the live tick timer is due (older entries are stale)
+        self.next_tick = 0.0
         self.read: Callable[[], bytes] | None = None  # link._hub_read bound to the open handle
         self.sink: LinkSink | None = link._sink
 
@@ -336,7 +348,8 @@ class LinkHub:
         timers = self._timers
         while timers and timers[0][0] <= now:
             due, _, callback, slot = heapq.heappop(timers)
-            if slot.alive and (callback != self._tick or due == slot.next_tick):  # a stale tick: skip
+            # a stale tick: skip
+            if slot.alive and (callback != self._tick or due == slot.next_tick):
                 self._guard(slot, callback, slot)
                 if time.monotonic() > stop:
                     return

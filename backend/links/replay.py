@@ -52,7 +52,10 @@ def _open_reader(path, robot=None):
         try:
             from backend.mcap_capture import McapCaptureReader
         except ImportError as exc:
-            raise CaptureError(f"replaying MCAP needs the foxglove extra (pip install 'mirrorscan[foxglove]'): {exc}") from None
+            raise CaptureError(
+                "replaying MCAP needs the foxglove extra "
+                f"(pip install 'mirrorscan[foxglove]'): {exc}"
+            ) from None
         return McapCaptureReader(path, robot)
     if robot is not None:
         raise CaptureError(f"robot={robot} only applies to MCAP recordings, not {path}")
@@ -154,7 +157,9 @@ class ReplayLink(Link):
             if self._pending is None:
                 self._tick(self._t)
                 if self.skipped_bytes:
-                    self._end_detail = f"end of capture ({self.skipped_bytes} damaged bytes skipped)"
+                    self._end_detail = (
+                        f"end of capture ({self.skipped_bytes} damaged bytes skipped)"
+                    )
                 return
             self._t += TICK_S
             self._tick(self._t)

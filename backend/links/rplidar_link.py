@@ -86,8 +86,17 @@ class RplidarLink(StreamLink):
     scheme = "rplidar"
     stream_errors = (serial.SerialException, OSError)
 
-    def __init__(self, uri: str, port: str, baud: int = DEFAULT_BAUD, alpha_deg: float | None = None,
-                 azimuth_deg: float = 0.0, mode: str = "boost", min_quality: int = rplidar.QUALITY_MIN, **kwargs):
+    def __init__(
+        self,
+        uri: str,
+        port: str,
+        baud: int = DEFAULT_BAUD,
+        alpha_deg: float | None = None,
+        azimuth_deg: float = 0.0,
+        mode: str = "boost",
+        min_quality: int = rplidar.QUALITY_MIN,
+        **kwargs,
+    ):
         super().__init__(uri, **kwargs)
         self.min_quality = min_quality  # weaker returns are dropped (docs/geometry.md §9)
         if mode not in MODES:
@@ -124,8 +133,15 @@ class RplidarLink(StreamLink):
         azimuth = _angle_option(uri, options, "azimuth", -180.0, 360.0)
         mode = options.get("mode") or "boost"
         min_quality = _int_option(uri, options, "min_quality", 0, 63, rplidar.QUALITY_MIN)
-        return cls(uri, port, baud, alpha_deg=alpha, azimuth_deg=azimuth or 0.0, mode=str(mode).lower(),
-                   min_quality=min_quality)
+        return cls(
+            uri,
+            port,
+            baud,
+            alpha_deg=alpha,
+            azimuth_deg=azimuth or 0.0,
+            mode=str(mode).lower(),
+            min_quality=min_quality,
+        )
 
     def describe(self) -> str:
         rig = "2D" if self.alpha_deg is None else f"mirror fixed at {self.alpha_deg:g}°"
@@ -152,8 +168,15 @@ class RplidarLink(StreamLink):
         recent = [(t, n) for t, n in list(self._rate) if t > now - RATE_WINDOW_S]
         span = min(RATE_WINDOW_S, now - recent[0][0]) if recent else 0.0
         rate = sum(n for _, n in recent[1:]) / span if span > 0 else 0.0
-        return LidarStats(mode.name, mode.answer_type, mode.samples_per_s, rate, self._parser.samples,
-                          self.device.firmware if self.device else "", self._parser.dropped_bytes)
+        return LidarStats(
+            mode.name,
+            mode.answer_type,
+            mode.samples_per_s,
+            rate,
+            self._parser.samples,
+            self.device.firmware if self.device else "",
+            self._parser.dropped_bytes,
+        )
 
     # -- StreamLink ---------------------------------------------------------------------
     def _connect(self):
@@ -166,9 +189,14 @@ class RplidarLink(StreamLink):
         try:
             _set_dtr(port, False)  # motor on
             self._stop_scan(port)
-            self.health = self._ask(port, rplidar.request(Command.GET_HEALTH), rplidar.DeviceHealth, HEALTH_TIMEOUT_S)
+            self.health = self._ask(
+                port, rplidar.request(Command.GET_HEALTH), rplidar.DeviceHealth, HEALTH_TIMEOUT_S
+            )
             if self.health is None:
-                raise LinkError(f"no answer to GET_HEALTH from {self.port}: is an RPLIDAR A1 connected at {self.baud} baud?")
+                raise LinkError(
+                    f"no answer to GET_HEALTH from {self.port}: "
+                    f"is an RPLIDAR A1 connected at {self.baud} baud?"
+                )
             if self.health.status == rplidar.HealthStatus.ERROR:
                 self.firmware.report_lidar_health(self.health.error_code)
             self.device = self._ask(port, rplidar.request(Command.GET_INFO), rplidar.DeviceInfo)
@@ -176,13 +204,17 @@ class RplidarLink(StreamLink):
             self._begin_scan(port)
         except (serial.SerialException, OSError) as exc:
             port.close()
-            raise LinkError(f"cannot talk to the RPLIDAR on {self.port}: {self.reason(exc)}") from None
+            raise LinkError(
+                f"cannot talk to the RPLIDAR on {self.port}: {self.reason(exc)}"
+            ) from None
         except LinkError:
             port.close()
             raise
         return port
 
-    def _ask(self, port, req: bytes, kind, timeout: float = QUERY_TIMEOUT_S, accept=lambda event: True):
+    def _ask(
+        self, port, req: bytes, kind, timeout: float = QUERY_TIMEOUT_S, accept=lambda event: True
+    ):
         """Send `req` (twice within `timeout` if need be) and return the first `kind` event
         `accept` takes, or None."""
         parser = rplidar.HostParser()
@@ -208,8 +240,15 @@ class RplidarLink(StreamLink):
             return (), None
         modes = []
         for i in range(min(n_modes, MAX_CONF_MODES)):
-            us, dist, ans, name = (self._conf(port, t, i) for t in (ConfType.SCAN_MODE_US_PER_SAMPLE, ConfType.SCAN_MODE_MAX_DISTANCE,
-                                                                    ConfType.SCAN_MODE_ANS_TYPE, ConfType.SCAN_MODE_NAME))
+            us, dist, ans, name = (
+                self._conf(port, t, i)
+                for t in (
+                    ConfType.SCAN_MODE_US_PER_SAMPLE,
+                    ConfType.SCAN_MODE_MAX_DISTANCE,
+                    ConfType.SCAN_MODE_ANS_TYPE,
+                    ConfType.SCAN_MODE_NAME,
+                )
+            )
             if us is None or dist is None or ans is None or name is None:
                 continue
             # _conf returns only answers with data, so these are never None; the check narrows
@@ -228,7 +267,11 @@ class RplidarLink(StreamLink):
         if want == "standard":
             return STANDARD, scan, ""
         if firmware < (1, 17):
-            return STANDARD, scan, f"firmware {self.device.firmware if self.device else '?'} has no express scan"
+            return (
+                STANDARD,
+                scan,
+                f"firmware {self.device.firmware if self.device else '?'} has no express scan",
+            )
         legacy = LEGACY_EXPRESS
         rate = self._ask(port, rplidar.request(Command.GET_SAMPLERATE), rplidar.SampleRate)
         if rate is not None and rate.express_us:
@@ -241,7 +284,11 @@ class RplidarLink(StreamLink):
         if best is None and usable:
             best = min(usable, key=lambda m: m.us_per_sample)
         if best is None:
-            why = "no scan modes from GET_LIDAR_CONF" if firmware >= (1, 24) else f"firmware {self.device.firmware if self.device else '?'} has no scan modes"
+            why = (
+                "no scan modes from GET_LIDAR_CONF"
+                if firmware >= (1, 24)
+                else f"firmware {self.device.firmware if self.device else '?'} has no scan modes"
+            )
             return legacy, rplidar.express_scan_request(0), why
         if best.answer_type == DataType.SCAN:
             return best, scan, ""
@@ -253,7 +300,8 @@ class RplidarLink(StreamLink):
         port.reset_input_buffer()
 
     def _begin_scan(self, port) -> None:
-        """Start the chosen scan and wait for its descriptor; fall back to SCAN if it does not come."""
+        """Start the chosen scan and wait for its descriptor; fall back to SCAN if it does not
+        come."""
         if self._start_and_wait(port):
             return
         assert self.scan_mode is not None  # chosen by _choose_scan before any start
@@ -286,7 +334,11 @@ class RplidarLink(StreamLink):
     def _read(self, port) -> bytes:
         data = port.read(max(1, min(port.in_waiting, READ_MAX)))
         now = self.clock()
-        batches = [e for e in self._parser.feed(data) if isinstance(e, rplidar.ScanSamples)] if data else []
+        batches = (
+            [e for e in self._parser.feed(data) if isinstance(e, rplidar.ScanSamples)]
+            if data
+            else []
+        )
         samples = self._timestamped(batches, now)
         if len(samples):
             self._last_sample_t = now
@@ -310,7 +362,13 @@ class RplidarLink(StreamLink):
         t = np.linspace(self._last_batch_t, now, n + 1)[1:]
         self._last_batch_t = now
         cat = lambda name: np.concatenate([getattr(b, name) for b in batches])  # noqa: E731
-        return A1Samples(t, cat("start_flag"), cat("quality").astype(np.uint8), cat("angle_q6"), cat("distance_q2"))
+        return A1Samples(
+            t,
+            cat("start_flag"),
+            cat("quality").astype(np.uint8),
+            cat("angle_q6"),
+            cat("distance_q2"),
+        )
 
     def _send(self, port, data: bytes) -> None:
         # Gateway frames are for the robot's firmware, which here is the model in this process.

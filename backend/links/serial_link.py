@@ -46,7 +46,8 @@ def serial_port_reason(exc: BaseException) -> str:
         return f"device disconnected ({text})"
     busy = ("exclusively lock" in text                      # pyserial: the flock was refused
             or getattr(exc, "errno", None) == errno.EBUSY   # the kernel: TIOCEXCL
-            or "Access is denied" in text)                  # Windows: another program has the COM port
+            # Windows: another program has the COM port
+            or "Access is denied" in text)
     if busy:
         return "the port is in use by another program"
     return text
@@ -109,7 +110,9 @@ class SerialLink(StreamLink):
         # exclusive anyway).
         exclusive = {"exclusive": True} if os.name == "posix" else {}
         try:
-            ser = serial.Serial(self.port, self.baud, timeout=READ_TIMEOUT_S, write_timeout=0.5, **exclusive)
+            ser = serial.Serial(
+                self.port, self.baud, timeout=READ_TIMEOUT_S, write_timeout=0.5, **exclusive
+            )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"cannot open serial port {self.port}: {self.reason(exc)}") from None
         if os.name == "posix":

@@ -3,8 +3,9 @@
     sim://demo                      the demo room (default)
     sim:///path/to/scene.json       any scene file (sim://relative/scene.json works too)
     options: key=<64 hex digits> (and epoch=N): the robot is paired with that link key
-             (docs/security.md); seed=N (default 0), speed=X (1 = real time, 20 = 20x, "max" or 0 = as fast as
-             the machine goes), autostart=0|1 (0: the simulated clock waits for `resume()`),
+             (docs/security.md); seed=N (default 0), speed=X (1 = real time, 20 = 20x,
+             "max" or 0 = as fast as the machine goes), autostart=0|1 (0: the simulated clock
+             waits for `resume()`),
              rig_errors=typical|none (the rig's error preset, backend/sim/rig_errors.py)
 
 The robot runs on the link thread in fixed 10 ms simulated steps. Each step: bytes written by
@@ -86,7 +87,9 @@ def parse_int(name: str, value) -> int:
 class SimLink(Link):
     scheme = "sim"
 
-    def __init__(self, uri: str, robot, scene_name: str, speed: float = 1.0, autostart: bool = True):
+    def __init__(
+        self, uri: str, robot, scene_name: str, speed: float = 1.0, autostart: bool = True
+    ):
         super().__init__(uri)
         self.robot = robot
         self.mount = robot.mount
@@ -105,7 +108,8 @@ class SimLink(Link):
         speed = parse_speed(options.get("speed", 1))
         autostart = parse_bool("autostart", options.get("autostart", 1))
         scene = load_scene_option(scene_ref)
-        if "rig_errors" in options:  # a real rig's errors on the virtual one (backend/sim/rig_errors.py)
+        # a real rig's errors on the virtual one (backend/sim/rig_errors.py)
+        if "rig_errors" in options:
             scene = with_rig_errors(scene, options["rig_errors"])
         from backend.security import parse_key_options
         from backend.sim import VirtualRobot

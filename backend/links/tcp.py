@@ -107,12 +107,16 @@ class TcpLink(StreamLink):
         code = sock.connect_ex((host, port))
         if code not in (0, errno.EINPROGRESS, errno.EWOULDBLOCK):
             sock.close()
-            raise LinkError(f"cannot connect to {self.describe()}: {os.strerror(code)} (errno {code})")
+            raise LinkError(
+                f"cannot connect to {self.describe()}: {os.strerror(code)} (errno {code})"
+            )
         return sock, code != 0
 
     def _hub_connected(self, sock) -> None:
         code = sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR)
         if code:
             sock.close()
-            raise LinkError(f"cannot connect to {self.describe()}: {os.strerror(code)} (errno {code})")
+            raise LinkError(
+                f"cannot connect to {self.describe()}: {os.strerror(code)} (errno {code})"
+            )
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
