@@ -56,10 +56,18 @@ class Watched:
     obstacle_id: int | None = None
 
     def as_dict(self) -> dict:
-        latency = None if self.first_report_t is None else round(self.first_report_t - self.appeared_t, 3)
-        return {"name": self.name, "appeared_t": round(self.appeared_t, 3),
-                "first_report_t": None if self.first_report_t is None else round(self.first_report_t, 3),
-                "latency_s": latency, "obstacle_id": self.obstacle_id}
+        latency = (
+            None if self.first_report_t is None else round(self.first_report_t - self.appeared_t, 3)
+        )
+        return {
+            "name": self.name,
+            "appeared_t": round(self.appeared_t, 3),
+            "first_report_t": None
+            if self.first_report_t is None
+            else round(self.first_report_t, 3),
+            "latency_s": latency,
+            "obstacle_id": self.obstacle_id,
+        }
 
 
 class RunMonitor:
@@ -100,7 +108,9 @@ class RunMonitor:
             if box is None:
                 continue
             # World → odometry frame (odometry starts at the start pose).
-            corners = odom_to_robot(np.c_[box.corners(), np.zeros(4)].astype(np.float32), x0, y0, h0)[:, :2]
+            corners = odom_to_robot(
+                np.c_[box.corners(), np.zeros(4)].astype(np.float32), x0, y0, h0
+            )[:, :2]
             watched.append(Watched(box.name, float(event.t), corners, tuple(box.z)))
         return watched
 
@@ -112,7 +122,9 @@ class RunMonitor:
                 self.min_free_travel_m = min(self.min_free_travel_m, result.clearance_m)
             if not command.is_stop:
                 self.min_seen_clearance_m = min(self.min_seen_clearance_m, result.nearest_m())
-            if command.note.startswith("blocked") and (not self.blocked or self.blocked[-1][1] != command.note):
+            if command.note.startswith("blocked") and (
+                not self.blocked or self.blocked[-1][1] != command.note
+            ):
                 self.blocked.append((result.t, command.note))
             for o in result.obstacles:
                 self.obstacles_seen[o.id] += 1
@@ -134,7 +146,9 @@ class RunMonitor:
         xy = result.blocking_xy
         if len(xy) == 0:
             return None
-        corners = odom_to_robot(np.c_[w.corners_odom, np.zeros(4)].astype(np.float32), *result.pose)[:, :2]
+        corners = odom_to_robot(
+            np.c_[w.corners_odom, np.zeros(4)].astype(np.float32), *result.pose
+        )[:, :2]
         inside = _in_convex(xy, corners, self.margin_m)
         if not inside.any():
             return None
@@ -159,7 +173,11 @@ class RunMonitor:
 
     @property
     def distance_m(self) -> float:
-        return self.robot.body.distance_travelled if self.robot is not None else self._odometry_distance
+        return (
+            self.robot.body.distance_travelled
+            if self.robot is not None
+            else self._odometry_distance
+        )
 
     def report(self) -> dict:
         """The autonomy part of the headless report (JSON-ready)."""
@@ -167,7 +185,9 @@ class RunMonitor:
         stuck = [d for d in list(self.session.arbiter.transitions) if d["to"] == "STUCK"]
         with self._lock:
             return {
-                "collisions": None if collisions is None else [[round(t, 3), name] for t, name in collisions],
+                "collisions": None
+                if collisions is None
+                else [[round(t, 3), name] for t, name in collisions],
                 "collision_count": None if collisions is None else len(collisions),
                 "min_clearance_m": self.true_min_clearance_m,
                 "min_seen_clearance_m": _finite(self.min_seen_clearance_m),
@@ -175,10 +195,14 @@ class RunMonitor:
                 "stuck": stuck[-1]["reason"] if stuck else None,
                 "blocked": [[round(t, 3), note] for t, note in self.blocked],
                 "distance_m": round(self.distance_m, 3),
-                "transitions": [{"t": round(d["t"], 3), "from": d["from"], "to": d["to"], "reason": d["reason"]}
-                                for d in list(self.session.arbiter.transitions)],
+                "transitions": [
+                    {"t": round(d["t"], 3), "from": d["from"], "to": d["to"], "reason": d["reason"]}
+                    for d in list(self.session.arbiter.transitions)
+                ],
                 "obstacles_seen": len(self.obstacles_seen),
-                "obstacles_persistent": sum(1 for n in self.obstacles_seen.values() if n >= PERSISTENT_UPDATES),
+                "obstacles_persistent": sum(
+                    1 for n in self.obstacles_seen.values() if n >= PERSISTENT_UPDATES
+                ),
                 "obstacles_in_corridor": len(self.obstacles_in_corridor),
                 "perception_updates": self.updates,
                 "detections": [w.as_dict() for w in self.watched],

@@ -106,7 +106,10 @@ class AvoidancePolicy:
 
     def goal_reached(self, pose) -> bool:
         goal = self.params.goal_xy
-        return goal is not None and math.hypot(goal[0] - pose[0], goal[1] - pose[1]) <= self.params.goal_tolerance_m
+        return (
+            goal is not None
+            and math.hypot(goal[0] - pose[0], goal[1] - pose[1]) <= self.params.goal_tolerance_m
+        )
 
     def goal_distance(self, pose) -> float:
         """How far the goal still is (m): to ``goal_xy``, or for a heading goal minus the
@@ -122,7 +125,9 @@ class AvoidancePolicy:
         """Direction of the goal in the robot frame (rad, + left)."""
         x, y, heading = pose
         goal = self.params.goal_xy
-        absolute = self.params.goal_heading_rad if goal is None else math.atan2(goal[1] - y, goal[0] - x)
+        absolute = (
+            self.params.goal_heading_rad if goal is None else math.atan2(goal[1] - y, goal[0] - x)
+        )
         return float(_wrap(absolute - heading))
 
     def decide(self, perception: PerceptionResult) -> tuple[float, float, str]:
@@ -158,7 +163,9 @@ class AvoidancePolicy:
         self._curvature = k
 
         ramp = (room - a.stop_m) / max(a.slow_distance_m - a.stop_m, 1e-6)
-        speed = a.min_speed_mm_s + (a.cruise_speed_mm_s - a.min_speed_mm_s) * min(max(ramp, 0.0), 1.0)
+        speed = a.min_speed_mm_s + (a.cruise_speed_mm_s - a.min_speed_mm_s) * min(
+            max(ramp, 0.0), 1.0
+        )
         speed *= 1.0 - 0.4 * abs(k) / a.max_curvature  # slower in tight turns
         note = "cruising" if ramp >= 1.0 else f"slowing: {room:.2f} m free"
         return speed, speed * k, note  # mm/s × rad/m = mrad/s

@@ -1,12 +1,12 @@
 """Calibrating a robot's rig over its link: record the wall scans, write the fitted rig.
 
-The command line is app/calibrate.py (`mirrorscan calibrate`). Each link is one *station*: the robot parked in front of a flat wall (a second station at
-another distance lets the fit tell |OH| from the servo's gain; docs/geometry.md §8). At each
-station the robot is sent a calibration scan (α 0…30° in 1° steps, interlaced, so the mirror
-moves both ways), the slices and planar scans of `--duration` link seconds are recorded, and
-after the last station the rig is fitted (backend/calibration.py). The output is the rig as a
-profile's ``[rig]`` table: JSON (``{"rig": {...}, "calibration": {...}}``) or, for a .toml
-path, a ``[rig]`` table to paste into the robot profile.
+The command line is app/calibrate.py (`mirrorscan calibrate`). Each link is one *station*: the robot
+parked in front of a flat wall (a second station at another distance lets the fit tell |OH| from the
+servo's gain; docs/geometry.md §8). At each station the robot is sent a calibration scan (α 0…30° in
+1° steps, interlaced, so the mirror moves both ways), the slices and planar scans of `--duration`
+link seconds are recorded, and after the last station the rig is fitted (backend/calibration.py).
+The output is the rig as a profile's ``[rig]`` table: JSON (``{"rig": {...}, "calibration":
+{...}}``) or, for a .toml path, a ``[rig]`` table to paste into the robot profile.
 """
 from __future__ import annotations
 
@@ -21,8 +21,16 @@ from backend import protocol as p
 from backend.calibration import Calibration, CalibrationRefused, Observations, rig_dict
 from backend.geometry import MoveDirection
 
-CALIBRATION_CONFIG = p.ScanConfig(beta_min_cdeg=-2000, beta_max_cdeg=2000, alpha_min_cdeg=0, alpha_max_cdeg=3000,
-                                  alpha_step_cdeg=100, settle_ms=20, order=p.ScanOrder.INTERLACED, planar_every=1)
+CALIBRATION_CONFIG = p.ScanConfig(
+    beta_min_cdeg=-2000,
+    beta_max_cdeg=2000,
+    alpha_min_cdeg=0,
+    alpha_max_cdeg=3000,
+    alpha_step_cdeg=100,
+    settle_ms=20,
+    order=p.ScanOrder.INTERLACED,
+    planar_every=1,
+)
 CONFIG_WAIT_S = 10.0  # link seconds for the robot to apply the calibration scan
 _Q6 = 1.0 / 64.0
 
@@ -71,8 +79,14 @@ class SliceRecorder:
         pb = cat([b for b, _ in self._planar])
         pd = cat([L for _, L in self._planar])
         far = np.abs(pb) >= math.radians(27)  # beyond the mirror's edge
-        return Observations(alpha=cat(alpha), direction=cat(direction, np.int8), beta=cat(beta), distance=cat(distance),
-                            planar_beta=pb[far], planar_distance=pd[far])
+        return Observations(
+            alpha=cat(alpha),
+            direction=cat(direction, np.int8),
+            beta=cat(beta),
+            distance=cat(distance),
+            planar_beta=pb[far],
+            planar_distance=pd[far],
+        )
 
 
 def _samples(samples: bytes, beta_start_q6: int) -> tuple[np.ndarray, np.ndarray]:
@@ -120,7 +134,10 @@ class LiveStation:
     @property
     def stalled(self) -> bool:
         """The robot has not applied the calibration scan within CONFIG_WAIT_S."""
-        return not self.recorder.recording and self.session.link.clock() - self._asked_t > CONFIG_WAIT_S
+        return (
+            not self.recorder.recording
+            and self.session.link.clock() - self._asked_t > CONFIG_WAIT_S
+        )
 
     def finish(self) -> Observations:
         """Stop recording (the session runs on as before) and return what was recorded."""
@@ -152,9 +169,15 @@ def record_station(uri: str, seconds: float, link_options: dict, profile=None, o
             fraction, text = station.progress()
             if fraction - shown >= 0.2:
                 shown = fraction
-                print(f"mirrorscan calibrate: {uri}: {fraction * 100:3.0f} %, {text}", file=out, flush=True)
+                print(
+                    f"mirrorscan calibrate: {uri}: {fraction * 100:3.0f} %, {text}",
+                    file=out,
+                    flush=True,
+                )
         if not station.recorder.recording:
-            raise CalibrationRefused(f"{uri}: the robot did not start the calibration scan within {CONFIG_WAIT_S:g} s")
+            raise CalibrationRefused(
+                f"{uri}: the robot did not start the calibration scan within {CONFIG_WAIT_S:g} s"
+            )
         return station.finish(), session.mount
     finally:
         gateway.close()
@@ -163,14 +186,19 @@ def record_station(uri: str, seconds: float, link_options: dict, profile=None, o
 def write_result(path: str, cal: Calibration) -> None:
     rig = rig_dict(cal.mount)
     if path.endswith(".toml"):
-        lines = [f"# mirrorscan calibrate: rms {cal.rms_before_mm:.1f} mm → {cal.rms_after_mm:.1f} mm off the wall",
-                 "[rig]"]
+        lines = [
+            f"# mirrorscan calibrate: rms {cal.rms_before_mm:.1f} mm → "
+            f"{cal.rms_after_mm:.1f} mm off the wall",
+            "[rig]",
+        ]
         for key, value in rig.items():
             text = ("true" if value else "false") if isinstance(value, bool) else repr(float(value))
             lines.append(f"{key} = {text}")
         Path(path).write_text("\n".join(lines) + "\n")
     else:
-        Path(path).write_text(json.dumps({"rig": rig, "calibration": _plain(cal.report())}, indent=2) + "\n")
+        Path(path).write_text(
+            json.dumps({"rig": rig, "calibration": _plain(cal.report())}, indent=2) + "\n"
+        )
 
 
 def _plain(value):

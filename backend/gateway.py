@@ -44,11 +44,19 @@ class Gateway:
         `keys`, `refuse_unsecured`: the link keys (backend.keystore.KeyStore) and whether a robot
         without one is refused (RobotSession; docs/security.md)."""
         link = open_link(uri, **link_options)
-        session = RobotSession(link, mount=mount, profile=profile, default_profile=default_profile, name=self._unique_name(name or uri), capacity=capacity,
-                               hub=self.hub if link.hub_capable else None,
-                               perception_period_s=perception_period_s or self.perception_period_s,
-                               perception_idle_period_s=self.perception_idle_period_s,
-                               keys=keys, refuse_unsecured=refuse_unsecured)
+        session = RobotSession(
+            link,
+            mount=mount,
+            profile=profile,
+            default_profile=default_profile,
+            name=self._unique_name(name or uri),
+            capacity=capacity,
+            hub=self.hub if link.hub_capable else None,
+            perception_period_s=perception_period_s or self.perception_period_s,
+            perception_idle_period_s=self.perception_idle_period_s,
+            keys=keys,
+            refuse_unsecured=refuse_unsecured,
+        )
         if start:
             session.start()  # raises LinkError before the session is registered
         with self._lock:

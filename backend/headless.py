@@ -60,7 +60,10 @@ def open_publisher(record: str | None, serve: tuple[str, int] | None, sessions):
     try:
         from backend.mcap_recorder import Publisher
     except ImportError as exc:
-        raise UsageError(f"--record/--foxglove need the foxglove extra (pip install 'mirrorscan[foxglove]'): {exc}") from None
+        raise UsageError(
+            "--record/--foxglove need the foxglove extra "
+            f"(pip install 'mirrorscan[foxglove]'): {exc}"
+        ) from None
     publisher = Publisher(record=record, serve=serve)
     for session in sessions:
         publisher.attach(session, {"argv": sys.argv[1:]})
@@ -90,7 +93,10 @@ def report(session: RobotSession, wall_s: float, duration_s: float) -> dict:
         "bytes_received": s.bytes_received,
         "bytes_per_sample_wire": round(s.bytes_per_sample_wire, 4),
         "latency_ms": {"p50": round(s.latency_ms_p50, 4), "p99": round(s.latency_ms_p99, 4)},
-        "verdict_latency_ms": {"p50": round(s.verdict_ms_p50, 4), "p99": round(s.verdict_ms_p99, 4)},
+        "verdict_latency_ms": {
+            "p50": round(s.verdict_ms_p50, 4),
+            "p99": round(s.verdict_ms_p99, 4),
+        },
         "sweep_time_s": round(s.sweep_time_s, 4),
         "slices_per_s": round(s.slices_per_s, 3),
         "samples_per_s": round(s.samples_per_s, 2),
@@ -98,8 +104,12 @@ def report(session: RobotSession, wall_s: float, duration_s: float) -> dict:
         "loss_bursts": s.loss_bursts,
         "capture_skipped_bytes": getattr(session.link, "skipped_bytes", 0),  # replay:// only
         "link_state": session.link_state.value,
-        "link_events": [{"t": round(e.t, 3), "text": e.text} for e in session.events.recent("link")],
-        "config_applied": None if config.applied is None else {
+        "link_events": [
+            {"t": round(e.t, 3), "text": e.text} for e in session.events.recent("link")
+        ],
+        "config_applied": None
+        if config.applied is None
+        else {
             "config_id": config.applied_id,
             "clamped": list(config.clamped.names()),
             **{name: int(getattr(config.applied, name)) for name in config.applied.FIELD_NAMES},
@@ -141,7 +151,12 @@ def run(args: HeadlessOptions, out=None) -> int:
     try:
         while not link.wait(PROGRESS_PERIOD_S):
             line = _progress(session, link.stop_at, start_t)
-            print(("\r" + line) if interactive else line, end="" if interactive else "\n", file=out, flush=True)
+            print(
+                ("\r" + line) if interactive else line,
+                end="" if interactive else "\n",
+                file=out,
+                flush=True,
+            )
     except KeyboardInterrupt:
         print("\nmirrorscan: interrupted", file=out)
     wall_s = time.perf_counter() - started_wall
@@ -149,8 +164,12 @@ def run(args: HeadlessOptions, out=None) -> int:
     gateway.close()  # stops the link thread and closes the capture
     if publisher is not None:
         publisher.close()
-    print(("\r" if interactive else "") + _progress(session, link.stop_at, start_t) + f"  ({wall_s:.1f} s wall)",
-          file=out)
+    print(
+        ("\r" if interactive else "")
+        + _progress(session, link.stop_at, start_t)
+        + f"  ({wall_s:.1f} s wall)",
+        file=out,
+    )
 
     try:
         if args.report:

@@ -120,7 +120,9 @@ class KeyStore:
 class StoredEndpoint(Endpoint):
     """An :class:`Endpoint` whose downlink counters come from key-store reservations."""
 
-    def __init__(self, store: KeyStore, name: str, key: bytes, epoch: int, others: tuple[bytes, ...]):
+    def __init__(
+        self, store: KeyStore, name: str, key: bytes, epoch: int, others: tuple[bytes, ...]
+    ):
         self._store, self._name = store, name
         start = store.reserve(name)
         super().__init__(key, "gateway", epoch=epoch, next_counter=start, others=others)
@@ -159,5 +161,7 @@ def pair_robot(write: Callable[[bytes], None], read: Callable[[float], bytes], k
             return gw.epoch
         if forgetting and any(isinstance(m, wire.Heartbeat) for m in messages):
             return 0
-    raise TimeoutError("the robot did not answer: power-cycle or reset it and pair within 5 s of its boot "
-                       "(the A1 unplugged from D0)")
+    raise TimeoutError(
+        "the robot did not answer: power-cycle or reset it and pair within 5 s of its boot "
+        "(the A1 unplugged from D0)"
+    )

@@ -39,7 +39,8 @@ class LossBurstDetector:
         self.min_bursts = min_bursts
         self.min_share = min_share
         self.repeat_s = repeat_s
-        self._gaps: collections.deque[tuple[float, int]] = collections.deque()  # (t, frames missing)
+        # (t, frames missing)
+        self._gaps: collections.deque[tuple[float, int]] = collections.deque()
         self._last_warning_t = -math.inf
         self.bursts = 0      # every burst so far (for SessionStats)
         self.warnings = 0
@@ -61,4 +62,6 @@ class LossBurstDetector:
             return None
         self._last_warning_t = t
         self.warnings += 1
-        return BurstWarning(sum(gap for _, gap in bursts), len(bursts), bursts[-1][0] - bursts[0][0])
+        return BurstWarning(
+            sum(gap for _, gap in bursts), len(bursts), bursts[-1][0] - bursts[0][0]
+        )

@@ -44,7 +44,9 @@ def recorded_robots(path: str | Path) -> dict[str, dict]:
         with open(path, "rb") as f:
             for record in StreamReader(f, skip_magic=False, emit_chunks=True).records:
                 if isinstance(record, Metadata) and record.name.startswith(METADATA_PREFIX):
-                    robots[record.name[len(METADATA_PREFIX):]] = json.loads(record.metadata.get("meta", "{}"))
+                    robots[record.name[len(METADATA_PREFIX) :]] = json.loads(
+                        record.metadata.get("meta", "{}")
+                    )
     except _READ_ERRORS:
         pass  # a damaged or unfinished tail: the robots found before it
     return robots
@@ -60,11 +62,15 @@ class McapCaptureReader:
             raise CaptureError(f"{self.path}: no mirrorscan robot recorded in this MCAP file")
         if robot is None:
             if len(robots) > 1:
-                raise CaptureError(f"{self.path} holds {len(robots)} robots: pick one with ?robot=NAME "
-                                   f"({', '.join(sorted(robots))})")
+                raise CaptureError(
+                    f"{self.path} holds {len(robots)} robots: pick one with ?robot=NAME "
+                    f"({', '.join(sorted(robots))})"
+                )
             robot = next(iter(robots))
         if robot not in robots:
-            raise CaptureError(f"{self.path}: no robot {robot!r} (recorded: {', '.join(sorted(robots))})")
+            raise CaptureError(
+                f"{self.path}: no robot {robot!r} (recorded: {', '.join(sorted(robots))})"
+            )
         self.robot = robot
         self.meta = robots[robot]
         self._topics = {f"/{robot}/link/rx": RX, f"/{robot}/link/tx": TX}
@@ -77,14 +83,20 @@ class McapCaptureReader:
         reader = NonSeekingReader(self._file, validate_crcs=True)
         last_good = 0
         try:
-            for _, channel, message in reader.iter_messages(topics=list(self._topics), log_time_order=False):
+            for _, channel, message in reader.iter_messages(
+                topics=list(self._topics), log_time_order=False
+            ):
                 last_good = self._file.tell()
-                yield Chunk(self._topics[channel.topic], message.log_time / 1e9, message.data, last_good)
+                yield Chunk(
+                    self._topics[channel.topic], message.log_time / 1e9, message.data, last_good
+                )
         except _READ_ERRORS as exc:
             # the tail after the last finished chunk (a killed recording) or a damaged record
             size = self.path.stat().st_size
             what = " ".join(str(exc).split()) or type(exc).__name__
-            self.damage.append(Damage(last_good, max(0, size - last_good), f"unreadable MCAP ({what})"))
+            self.damage.append(
+                Damage(last_good, max(0, size - last_good), f"unreadable MCAP ({what})")
+            )
             self.damaged_regions += 1
             self.skipped_bytes += max(1, size - last_good)
 

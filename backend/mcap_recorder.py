@@ -82,7 +82,8 @@ _LAST_CHUNK = int(p.PlanarFlag.LAST_CHUNK)   # a plain int: IntFlag's & costs mi
 RAW_ENCODING = "mirrorscan.link-bytes"   # the message is the bytes as they crossed the link
 RAW_SCHEMA = "mirrorscan.LinkBytes"
 DEFAULT_FOXGLOVE_HOST = "127.0.0.1"
-METADATA_PREFIX = "mirrorscan.robot/"   # + prefix: one metadata record per robot (its capture header)
+# + prefix: one metadata record per robot (its capture header)
+METADATA_PREFIX = "mirrorscan.robot/"
 
 # The window's colours (widgets/topview.py, widgets/view3d.py), RGBA 0–1.
 OBSTACLE_RGBA = (255 / 255, 180 / 255, 50 / 255, 0.35)
@@ -91,9 +92,13 @@ CORRIDOR_RGBA = (60 / 255, 240 / 255, 115 / 255, 0.9)
 
 _OBSTACLE, _BLOCKING, _CORRIDOR = (Color(r=c[0], g=c[1], b=c[2], a=c[3])
                                    for c in (OBSTACLE_RGBA, BLOCKING_RGBA, CORRIDOR_RGBA))
-_IDENTITY = Pose(position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+_IDENTITY = Pose(
+    position=Vector3(x=0.0, y=0.0, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+)
 
-POINT_DTYPE = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("time", "<f8"), ("sweep", "<u4")])
+POINT_DTYPE = np.dtype(
+    [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("time", "<f8"), ("sweep", "<u4")]
+)
 _F = PackedElementFieldNumericType
 POINT_FIELDS = [PackedElementField(name="x", offset=0, type=_F.Float32),
                 PackedElementField(name="y", offset=4, type=_F.Float32),
@@ -112,13 +117,29 @@ def _json_schema(title: str, props: dict) -> dict:
 _TELEMETRY_FIELDS = tuple(f.name for f in fields(p.Telemetry))
 TELEMETRY_SCHEMA = _json_schema("mirrorscan.Telemetry",
                                 {name: {"type": "integer"} for name in _TELEMETRY_FIELDS})
-MODE_SCHEMA = _json_schema("mirrorscan.Mode", {
-    "mode": {"type": "string"}, "robot_state": {"type": "integer"}, "estop_engaged": {"type": "boolean"},
-    "speed_mm_s": {"type": "integer"}, "turn_mrad_s": {"type": "integer"}, "reason": {"type": "string"},
-    "link_state": {"type": "string"}})
-CONFIG_SCHEMA = _json_schema("mirrorscan.ConfigApplied", {
-    "config_id": {"type": "integer"}, "clamped": {"type": "integer"},
-    "config": {"type": "object", "properties": {n: {"type": "integer"} for n in p.ScanConfig.FIELD_NAMES}}})
+MODE_SCHEMA = _json_schema(
+    "mirrorscan.Mode",
+    {
+        "mode": {"type": "string"},
+        "robot_state": {"type": "integer"},
+        "estop_engaged": {"type": "boolean"},
+        "speed_mm_s": {"type": "integer"},
+        "turn_mrad_s": {"type": "integer"},
+        "reason": {"type": "string"},
+        "link_state": {"type": "string"},
+    },
+)
+CONFIG_SCHEMA = _json_schema(
+    "mirrorscan.ConfigApplied",
+    {
+        "config_id": {"type": "integer"},
+        "clamped": {"type": "integer"},
+        "config": {
+            "type": "object",
+            "properties": {n: {"type": "integer"} for n in p.ScanConfig.FIELD_NAMES},
+        },
+    },
+)
 
 
 def topic_prefix(name: str) -> str:
@@ -145,16 +166,36 @@ def _matrix_quat(m: np.ndarray) -> Quaternion:
     tr = m[0, 0] + m[1, 1] + m[2, 2]
     if tr > 0:
         s = 2.0 * math.sqrt(1.0 + tr)
-        w, x, y, z = s / 4, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
+        w, x, y, z = (
+            s / 4,
+            (m[2, 1] - m[1, 2]) / s,
+            (m[0, 2] - m[2, 0]) / s,
+            (m[1, 0] - m[0, 1]) / s,
+        )
     elif m[0, 0] >= m[1, 1] and m[0, 0] >= m[2, 2]:
         s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        w, x, y, z = (m[2, 1] - m[1, 2]) / s, s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
+        w, x, y, z = (
+            (m[2, 1] - m[1, 2]) / s,
+            s / 4,
+            (m[0, 1] + m[1, 0]) / s,
+            (m[0, 2] + m[2, 0]) / s,
+        )
     elif m[1, 1] >= m[2, 2]:
         s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        w, x, y, z = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s
+        w, x, y, z = (
+            (m[0, 2] - m[2, 0]) / s,
+            (m[0, 1] + m[1, 0]) / s,
+            s / 4,
+            (m[1, 2] + m[2, 1]) / s,
+        )
     else:
         s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        w, x, y, z = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4
+        w, x, y, z = (
+            (m[1, 0] - m[0, 1]) / s,
+            (m[0, 2] + m[2, 0]) / s,
+            (m[1, 2] + m[2, 1]) / s,
+            s / 4,
+        )
     return Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))
 
 
@@ -206,7 +247,9 @@ class Publisher:
                 writer = foxglove.open_mcap(path, allow_overwrite=True, context=self.context,
                                             writer_options=options)
             except Exception as exc:  # the SDK raises its own FoxgloveError for I/O problems
-                raise CaptureError(f"cannot write recording {path}: {' '.join(str(exc).split())}") from None
+                raise CaptureError(
+                    f"cannot write recording {path}: {' '.join(str(exc).split())}"
+                ) from None
             self._writer, self.path, self.error = writer, Path(path), None
             self._last_flush = self.recording_started = time.monotonic()
             for robot in self._robots:
@@ -215,8 +258,10 @@ class Publisher:
     def _write_header(self, robot: RobotChannels) -> None:
         """The robot's capture header (uri, name, rig …) as a metadata record: a replay
         reconstructs with the rig used live. Caller holds the lock."""
-        self._writer.write_metadata(f"{METADATA_PREFIX}{robot.prefix}",
-                                    {"prefix": robot.prefix, "meta": json.dumps(robot.header, sort_keys=True)})
+        self._writer.write_metadata(
+            f"{METADATA_PREFIX}{robot.prefix}",
+            {"prefix": robot.prefix, "meta": json.dumps(robot.header, sort_keys=True)},
+        )
 
     def stop_recording(self) -> None:
         """Finish the file (summary and footer); the live server, if any, goes on."""
@@ -234,9 +279,15 @@ class Publisher:
     def attach(self, session, meta: dict | None = None, owned: bool = False) -> RobotChannels:
         """Give `session` its channels and make them its capture writer. `meta` is added to
         its header. `owned`: the session's stop_capture closes the publisher too."""
-        header = {"uri": session.link.uri, "name": session.name,
-                  "mount": {f.name: getattr(session.mount, f.name) for f in fields(session.mount) if f.init},
-                  "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **(meta or {})}
+        header = {
+            "uri": session.link.uri,
+            "name": session.name,
+            "mount": {
+                f.name: getattr(session.mount, f.name) for f in fields(session.mount) if f.init
+            },
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            **(meta or {}),
+        }
         robot = RobotChannels(self, session, header, owned=owned)
         with self._lock:
             self._robots.append(robot)
@@ -276,7 +327,8 @@ class Publisher:
             robot.report(error)
 
     def close(self) -> None:
-        """Publish what the robots still hold, detach them, close the file (footer) and the server."""
+        """Publish what the robots still hold, detach them, close the file (footer) and the
+        server."""
         self.stop_recording()
         with self._lock:
             robots, self._robots = self._robots, []
@@ -307,16 +359,28 @@ class RobotChannels:
         ctx = publisher.context
         raw_schema = foxglove.Schema(name=RAW_SCHEMA, encoding="", data=b"")
         meta = {"robot": session.name, "uri": session.link.uri}
-        self.rx = foxglove.Channel(f"/{prefix}/link/rx", message_encoding=RAW_ENCODING, schema=raw_schema,
-                                   context=ctx, metadata={**meta, "direction": "rx"})
-        self.tx = foxglove.Channel(f"/{prefix}/link/tx", message_encoding=RAW_ENCODING, schema=raw_schema,
-                                   context=ctx, metadata={**meta, "direction": "tx"})
+        self.rx = foxglove.Channel(
+            f"/{prefix}/link/rx",
+            message_encoding=RAW_ENCODING,
+            schema=raw_schema,
+            context=ctx,
+            metadata={**meta, "direction": "rx"},
+        )
+        self.tx = foxglove.Channel(
+            f"/{prefix}/link/tx",
+            message_encoding=RAW_ENCODING,
+            schema=raw_schema,
+            context=ctx,
+            metadata={**meta, "direction": "tx"},
+        )
         self.points = PointCloudChannel(f"/{prefix}/points", context=ctx)
         self.scan = LaserScanChannel(f"/{prefix}/scan", context=ctx)
         self.tf = FrameTransformsChannel(f"/{prefix}/tf", context=ctx)
         self.scene = SceneUpdateChannel(f"/{prefix}/obstacles", context=ctx)
         self.log = LogChannel(f"/{prefix}/log", context=ctx)
-        self.telemetry = foxglove.Channel(f"/{prefix}/telemetry", schema=TELEMETRY_SCHEMA, context=ctx)
+        self.telemetry = foxglove.Channel(
+            f"/{prefix}/telemetry", schema=TELEMETRY_SCHEMA, context=ctx
+        )
         self.mode = foxglove.Channel(f"/{prefix}/mode", schema=MODE_SCHEMA, context=ctx)
         self.config = foxglove.Channel(f"/{prefix}/config", schema=CONFIG_SCHEMA, context=ctx)
         self._derived = True          # False after a failure in the derived channels
@@ -329,7 +393,8 @@ class RobotChannels:
         self._next_tf_t = -math.inf
         self._tf_dirty = True
         self._pose = (0.0, 0.0, 0.0)
-        self._rig: tuple[Any, ...] | None = None  # (mount, its base → lidar transform parts, the hinge)
+        # (mount, its base → lidar transform parts, the hinge)
+        self._rig: tuple[Any, ...] | None = None
         self._alpha = 0.0
         self._planar: list[p.PlanarScan] = []
         self._perception = None
@@ -414,9 +479,14 @@ class RobotChannels:
             elif isinstance(m, p.Telemetry) and self.telemetry.has_sinks():
                 self.telemetry.log({k: getattr(m, k) for k in _TELEMETRY_FIELDS}, log_time=ns(t))
             elif isinstance(m, p.ConfigApplied):
-                self.config.log({"config_id": m.config_id, "clamped": m.clamped,
-                                 "config": {n: int(getattr(m.config, n)) for n in m.config.FIELD_NAMES}},
-                                log_time=ns(t))
+                self.config.log(
+                    {
+                        "config_id": m.config_id,
+                        "clamped": m.clamped,
+                        "config": {n: int(getattr(m.config, n)) for n in m.config.FIELD_NAMES},
+                    },
+                    log_time=ns(t),
+                )
         if self._tf_dirty and t >= self._next_tf_t and self.tf.has_sinks():
             self._next_tf_t = t + TF_PERIOD_S
             self._tf_dirty = False
@@ -429,8 +499,24 @@ class RobotChannels:
                self.session.link_state.value)
         if key != self._mode_key and self.mode.has_sinks():   # (a new subscriber gets it next)
             self._mode_key = key
-            self.mode.log(dict(zip(("mode", "robot_state", "estop_engaged", "speed_mm_s", "turn_mrad_s",
-                                    "reason", "link_state"), key, strict=False)), log_time=ns(t))
+            self.mode.log(
+                dict(
+                    zip(
+                        (
+                            "mode",
+                            "robot_state",
+                            "estop_engaged",
+                            "speed_mm_s",
+                            "turn_mrad_s",
+                            "reason",
+                            "link_state",
+                        ),
+                        key,
+                        strict=False,
+                    )
+                ),
+                log_time=ns(t),
+            )
         if perception is not None and perception is not self._perception and self.scene.has_sinks():
             self._perception = perception
             self._publish_scene(perception)
@@ -450,10 +536,17 @@ class RobotChannels:
         packed = np.empty(n, POINT_DTYPE)
         packed["x"], packed["y"], packed["z"] = cloud.xyz[:, 0], cloud.xyz[:, 1], cloud.xyz[:, 2]
         packed["time"], packed["sweep"] = cloud.t, cloud.sweep
-        self.points.log(PointCloud(timestamp=_stamp(float(cloud.t[-1])), frame_id=self.frames["odom"],
-                                   pose=_IDENTITY,
-                                   point_stride=POINT_DTYPE.itemsize, fields=POINT_FIELDS,
-                                   data=packed.tobytes()), log_time=ns(t))
+        self.points.log(
+            PointCloud(
+                timestamp=_stamp(float(cloud.t[-1])),
+                frame_id=self.frames["odom"],
+                pose=_IDENTITY,
+                point_stride=POINT_DTYPE.itemsize,
+                fields=POINT_FIELDS,
+                data=packed.tobytes(),
+            ),
+            log_time=ns(t),
+        )
         self.counts["points"] += n
         self.counts["point_messages"] += 1
 
@@ -480,22 +573,46 @@ class RobotChannels:
 
     def _publish_tf(self, t: float) -> None:
         mount = self.session.mount
-        if self._rig is None or self._rig[0] is not mount:   # base → lidar: fixed per rig
-            self._rig = (mount, Vector3(x=mount.x, y=mount.y, z=mount.height), _matrix_quat(mount.rotation),
-                         Vector3(x=-mount.mirror_offset, y=0.0, z=0.0))
+        if self._rig is None or self._rig[0] is not mount:  # base → lidar: fixed per rig
+            self._rig = (
+                mount,
+                Vector3(x=mount.x, y=mount.y, z=mount.height),
+                _matrix_quat(mount.rotation),
+                Vector3(x=-mount.mirror_offset, y=0.0, z=0.0),
+            )
         _, lidar_at, lidar_rot, hinge = self._rig
         x, y, heading = self._pose
         stamp = _stamp(t)
         f = self.frames
         half = self._alpha / 2   # the mirror turns about its hinge (LIDAR y) by α
-        self.tf.log(FrameTransforms(transforms=[
-            FrameTransform(timestamp=stamp, parent_frame_id=f["odom"], child_frame_id=f["base"],
-                           translation=Vector3(x=x, y=y, z=0.0), rotation=_yaw_quat(heading)),
-            FrameTransform(timestamp=stamp, parent_frame_id=f["base"], child_frame_id=f["lidar"],
-                           translation=lidar_at, rotation=lidar_rot),
-            FrameTransform(timestamp=stamp, parent_frame_id=f["lidar"], child_frame_id=f["mirror"],
-                           translation=hinge, rotation=Quaternion(x=0.0, y=math.sin(half), z=0.0, w=math.cos(half))),
-        ]), log_time=ns(t))
+        self.tf.log(
+            FrameTransforms(
+                transforms=[
+                    FrameTransform(
+                        timestamp=stamp,
+                        parent_frame_id=f["odom"],
+                        child_frame_id=f["base"],
+                        translation=Vector3(x=x, y=y, z=0.0),
+                        rotation=_yaw_quat(heading),
+                    ),
+                    FrameTransform(
+                        timestamp=stamp,
+                        parent_frame_id=f["base"],
+                        child_frame_id=f["lidar"],
+                        translation=lidar_at,
+                        rotation=lidar_rot,
+                    ),
+                    FrameTransform(
+                        timestamp=stamp,
+                        parent_frame_id=f["lidar"],
+                        child_frame_id=f["mirror"],
+                        translation=hinge,
+                        rotation=Quaternion(x=0.0, y=math.sin(half), z=0.0, w=math.cos(half)),
+                    ),
+                ]
+            ),
+            log_time=ns(t),
+        )
 
     def _publish_scene(self, result) -> None:
         """Obstacles (boxes) and the corridor (a loop) in the odometry frame: the result is in
@@ -512,20 +629,31 @@ class RobotChannels:
             ox = x0 + c * mid[:, 0] - s * mid[:, 1]
             oy = y0 + s * mid[:, 0] + c * mid[:, 1]
             turn = _yaw_quat(heading)
-            for o, px, py, pz, (sx, sy, sz) in zip(obstacles, ox.tolist(), oy.tolist(), mid[:, 2].tolist(),
-                                                   size.tolist(), strict=False):
-                cubes.append(CubePrimitive(pose=Pose(position=Vector3(x=px, y=py, z=pz), orientation=turn),
-                                           size=Vector3(x=sx, y=sy, z=sz),
-                                           color=_BLOCKING if o.in_corridor else _OBSTACLE))
+            for o, px, py, pz, (sx, sy, sz) in zip(
+                obstacles, ox.tolist(), oy.tolist(), mid[:, 2].tolist(), size.tolist(), strict=False
+            ):
+                cubes.append(
+                    CubePrimitive(
+                        pose=Pose(position=Vector3(x=px, y=py, z=pz), orientation=turn),
+                        size=Vector3(x=sx, y=sy, z=sz),
+                        color=_BLOCKING if o.in_corridor else _OBSTACLE,
+                    )
+                )
         polygon = np.asarray(result.corridor.polygon, float).reshape(-1, 2)
         lines = []
         if len(polygon):
             px = (x0 + c * polygon[:, 0] - s * polygon[:, 1]).tolist()
             py = (y0 + s * polygon[:, 0] + c * polygon[:, 1]).tolist()
-            lines.append(LinePrimitive(type=LinePrimitiveLineType.LineLoop, pose=_IDENTITY,
-                                       thickness=2.0, scale_invariant=True,
-                                       points=[Point3(x=a, y=b, z=0.0) for a, b in zip(px, py, strict=False)],
-                                       color=_CORRIDOR))
+            lines.append(
+                LinePrimitive(
+                    type=LinePrimitiveLineType.LineLoop,
+                    pose=_IDENTITY,
+                    thickness=2.0,
+                    scale_invariant=True,
+                    points=[Point3(x=a, y=b, z=0.0) for a, b in zip(px, py, strict=False)],
+                    color=_CORRIDOR,
+                )
+            )
         self.scene.log(SceneUpdate(entities=[
             SceneEntity(timestamp=stamp, frame_id=self.frames["odom"], id="obstacles", cubes=cubes),
             SceneEntity(timestamp=stamp, frame_id=self.frames["odom"], id="corridor", lines=lines),

@@ -83,7 +83,11 @@ class PointBuffer:
         # Conversions outside the lock: the critical section is copies only.  Scalars (the
         # session's case: one t, sweep and kind per slice) become NumPy scalars of the
         # column's dtype and are written as fills, not broadcast to views first.
-        t = np.float64(t) if isinstance(t, (int, float)) else np.broadcast_to(np.asarray(t, dtype=np.float64), (n,))
+        t = (
+            np.float64(t)
+            if isinstance(t, (int, float))
+            else np.broadcast_to(np.asarray(t, dtype=np.float64), (n,))
+        )
         sweep = (np.uint32(sweep) if isinstance(sweep, int)
                  else np.broadcast_to(np.asarray(sweep, dtype=np.uint32), (n,)))
         kind = (np.uint8(kind) if isinstance(kind, int)
@@ -95,7 +99,12 @@ class PointBuffer:
         with self._lock:
             end = (self._start + self._len) % self.capacity
             first = min(n, self.capacity - end)  # up to the end of the arrays, then wrap to 0
-            for dst, src in ((self._xyz, xyz), (self._t, t), (self._sweep, sweep), (self._kind, kind)):
+            for dst, src in (
+                (self._xyz, xyz),
+                (self._t, t),
+                (self._sweep, sweep),
+                (self._kind, kind),
+            ):
                 if src.ndim == 0:
                     dst[end:end + first] = src
                     if first < n:
@@ -116,8 +125,10 @@ class PointBuffer:
             n = max(0, min(int(n), self._len))
             end = (self._start + self._len) % self.capacity or self.capacity
             begin = end - n
-            if begin >= 0:   # the usual case: one slice copy per column
-                xyz, t, sweep, kind = (a[begin:end].copy() for a in (self._xyz, self._t, self._sweep, self._kind))
+            if begin >= 0:  # the usual case: one slice copy per column
+                xyz, t, sweep, kind = (
+                    a[begin:end].copy() for a in (self._xyz, self._t, self._sweep, self._kind)
+                )
             else:
                 xyz, t, sweep, kind = (np.concatenate((a[begin:], a[:end]))
                                        for a in (self._xyz, self._t, self._sweep, self._kind))
@@ -162,24 +173,37 @@ class PointBuffer:
                                         for a in (self._xyz, self._t, self._sweep, self._kind))
                 points = PointSet(xyz, t, sweep, kinds, strided_from=count if stride > 1 else None)
             else:
-                xyz, t, sweep, kinds = (self._strided(a, begin, stride, tail)
-                                        for a, tail in ((self._xyz, then.xyz), (self._t, then.t),
-                                                        (self._sweep, then.sweep), (self._kind, then.kind)))
-                points = PointSet(xyz, t, sweep, kinds, strided_from=count + len(then) if stride > 1 else None)
+                xyz, t, sweep, kinds = (
+                    self._strided(a, begin, stride, tail)
+                    for a, tail in (
+                        (self._xyz, then.xyz),
+                        (self._t, then.t),
+                        (self._sweep, then.sweep),
+                        (self._kind, then.kind),
+                    )
+                )
+                points = PointSet(
+                    xyz, t, sweep, kinds, strided_from=count + len(then) if stride > 1 else None
+                )
         if kind is not None and len(points):
             return points.select(points.kind == kind)
         return points
 
-    def _strided(self, array: np.ndarray, begin: int, stride: int, tail: np.ndarray | None = None) -> np.ndarray:
+    def _strided(
+        self, array: np.ndarray, begin: int, stride: int, tail: np.ndarray | None = None
+    ) -> np.ndarray:
         """Copy of logical elements begin, begin+stride, … < len: basic slices of the (at most
-        two) ring segments, so no index array is built; ``tail`` appended.  Caller holds the lock."""
+        two) ring segments, so no index array is built; ``tail`` appended.  Caller holds the
+        lock."""
         head_len = min(self._len, self.capacity - self._start)   # logical [0, head_len) → head
         parts = []
         if begin < head_len:
             parts.append(array[self._start + begin:self._start + head_len:stride])
         if self._len > head_len:
             # first logical index of the progression that falls in the wrapped part
-            tail_begin = begin if begin >= head_len else begin + -(-(head_len - begin) // stride) * stride
+            tail_begin = (
+                begin if begin >= head_len else begin + -(-(head_len - begin) // stride) * stride
+            )
             if tail_begin < self._len:
                 parts.append(array[tail_begin - head_len:self._len - head_len:stride])
         if tail is not None:

@@ -33,9 +33,15 @@ def write_ply(path: str | Path, points: PointSet) -> None:
     rows = np.empty(n, PLY_DTYPE)
     rows["x"], rows["y"], rows["z"] = points.xyz[:, 0], points.xyz[:, 1], points.xyz[:, 2]
     rows["t"], rows["sweep"] = points.t, points.sweep
-    header = ["ply", "format binary_little_endian 1.0", "comment mirrorscan points, odometry frame, metres",
-              f"element vertex {n}"]
-    header += [f"property {_PLY_TYPES[PLY_DTYPE[name].str]} {name}" for name in PLY_DTYPE.names or ()]
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        "comment mirrorscan points, odometry frame, metres",
+        f"element vertex {n}",
+    ]
+    header += [
+        f"property {_PLY_TYPES[PLY_DTYPE[name].str]} {name}" for name in PLY_DTYPE.names or ()
+    ]
     header.append("end_header")
     with open(path, "wb") as f:
         f.write(("\n".join(header) + "\n").encode("ascii"))

@@ -91,7 +91,8 @@ class BackendProcess:
         self.gateway_factory = gateway_factory
         self.gateway_options = gateway_options
         self._lock = threading.Lock()          # one request in flight; guards the fields below
-        self._start_lock = threading.Lock()    # one restart, however many connects find the child dead
+        # one restart, however many connects find the child dead
+        self._start_lock = threading.Lock()
         self._sessions: dict[str, RemoteSession] = {}
         self.generation = 0                    # children started so far (a session names its own)
         self._gone: str | None = None          # why the current child is gone, or None
@@ -100,7 +101,10 @@ class BackendProcess:
     # -- the child's life ----------------------------------------------------------------
     def _start_child(self) -> None:
         if os.name != "posix":  # socket descriptors cannot be passed to a child on Windows
-            raise LinkError("the backend process needs Linux or macOS; run the terminal without --backend-process")
+            raise LinkError(
+                "the backend process needs Linux or macOS; "
+                "run the terminal without --backend-process"
+            )
         # A plain `python -m backend.process` with two socket pairs, not multiprocessing's
         # spawn: spawn re-imports the parent's __main__ (a Qt program, pytest, a bench worker).
         requests, child_requests = socket.socketpair()
@@ -114,9 +118,19 @@ class BackendProcess:
         self.generation += 1
         self._gone = None
         self._sessions = {}
-        threading.Thread(target=self._read_events, args=(Connection(events_in.detach()), self.generation),
-                         name="backend events", daemon=True).start()
-        self.call("init", self.gateway_factory, self.gateway_options, self.rt_priority, timeout=START_TIMEOUT_S)
+        threading.Thread(
+            target=self._read_events,
+            args=(Connection(events_in.detach()), self.generation),
+            name="backend events",
+            daemon=True,
+        ).start()
+        self.call(
+            "init",
+            self.gateway_factory,
+            self.gateway_options,
+            self.rt_priority,
+            timeout=START_TIMEOUT_S,
+        )
 
     @property
     def pid(self) -> int:
@@ -281,7 +295,9 @@ class RemoteSession:
         """The child's `RobotSession.snapshot`; once the backend is gone, the last one taken,
         CLOSED, with the reason (BackendGone if there was none)."""
         try:
-            snapshot, self.mount = self.call("snapshot", points=points, max_age=max_age, max_points=max_points)
+            snapshot, self.mount = self.call(
+                "snapshot", points=points, max_age=max_age, max_points=max_points
+            )
         except BackendGone as exc:
             if self._last_snapshot is None:
                 raise
@@ -357,7 +373,9 @@ class RemoteArbiter:
 
     def __getattr__(self, command: str):
         if command not in ARBITER_COMMANDS:
-            raise AttributeError(f"the arbiter has no command {command!r} (remote: {sorted(ARBITER_COMMANDS)})")
+            raise AttributeError(
+                f"the arbiter has no command {command!r} (remote: {sorted(ARBITER_COMMANDS)})"
+            )
 
         def send(*args, **kwargs):
             session = self._session
@@ -492,7 +510,13 @@ class _Backend:
         session.events.subscribe(lambda event, name=session.name: self.outbox.put(name, event))
         if self.publisher is not None:
             self.publisher.attach(session)
-        return SessionInfo(session.name, session.link.uri, session.mount, session.perception.params, session.profile)
+        return SessionInfo(
+            session.name,
+            session.link.uri,
+            session.mount,
+            session.perception.params,
+            session.profile,
+        )
 
     def start(self, name: str) -> None:
         session = self.sessions[name]

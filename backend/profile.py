@@ -65,9 +65,16 @@ class RobotProfile:
             value = getattr(self, key)
             if not (_is_number(value) and 0.05 <= value <= 3.0):
                 raise ProfileError(f"{key} must be a number of metres in 0.05 … 3, got {value!r}")
-        if not (_is_number(self.min_clearance_m) and 0.0 <= self.min_clearance_m <= MAX_CLEARANCE_M):
-            raise ProfileError(f"min_clearance_m must be in 0 … {MAX_CLEARANCE_M} m, got {self.min_clearance_m!r}")
-        if self.limits.max_speed_mm_s > MAX_SPEED_MM_S or self.limits.max_turn_mrad_s > MAX_TURN_MRAD_S:
+        if not (
+            _is_number(self.min_clearance_m) and 0.0 <= self.min_clearance_m <= MAX_CLEARANCE_M
+        ):
+            raise ProfileError(
+                f"min_clearance_m must be in 0 … {MAX_CLEARANCE_M} m, got {self.min_clearance_m!r}"
+            )
+        if (
+            self.limits.max_speed_mm_s > MAX_SPEED_MM_S
+            or self.limits.max_turn_mrad_s > MAX_TURN_MRAD_S
+        ):
             raise ProfileError(f"limits above what the robot accepts ({MAX_SPEED_MM_S} mm/s, "
                                f"{MAX_TURN_MRAD_S} mrad/s): {self.limits.max_speed_mm_s:g} mm/s, "
                                f"{self.limits.max_turn_mrad_s:g} mrad/s")
@@ -119,13 +126,17 @@ class RobotProfile:
             name = data.get("name", default.name)
             if not isinstance(name, str) or not name.strip():
                 raise ProfileError(f"name must be a non-empty string, got {name!r}")
-            return cls(name=name.strip(),
-                       length_m=_number(data, "length_m", default.length_m),
-                       width_m=_number(data, "width_m", default.width_m),
-                       height_m=_number(data, "height_m", default.height_m),
-                       min_clearance_m=_number(data, "min_clearance_m", default.min_clearance_m),
-                       limits=Limits(**{**asdict(default.limits), **{k: float(v) for k, v in limits.items()}}),
-                       mount=mount)
+            return cls(
+                name=name.strip(),
+                length_m=_number(data, "length_m", default.length_m),
+                width_m=_number(data, "width_m", default.width_m),
+                height_m=_number(data, "height_m", default.height_m),
+                min_clearance_m=_number(data, "min_clearance_m", default.min_clearance_m),
+                limits=Limits(
+                    **{**asdict(default.limits), **{k: float(v) for k, v in limits.items()}}
+                ),
+                mount=mount,
+            )
         except ProfileError as e:
             raise ProfileError(f"{where}: {e}") from None
         except SceneError as e:   # already names where and what
@@ -139,7 +150,9 @@ class RobotProfile:
         try:
             text = path.read_text(encoding="utf-8")
         except OSError as e:
-            raise ProfileError(f"robot profile {path}: cannot read it ({e.strerror or e})") from None
+            raise ProfileError(
+                f"robot profile {path}: cannot read it ({e.strerror or e})"
+            ) from None
         except UnicodeDecodeError:
             raise ProfileError(f"robot profile {path}: not a text file") from None
         try:
@@ -152,9 +165,13 @@ class RobotProfile:
 def profile_from_scene(scene) -> RobotProfile:
     """The profile of a scene's robot (``sim://``): its footprint, height and rig."""
     length, width = scene.robot.footprint
-    return RobotProfile(name=f"sim: {scene.name}" if getattr(scene, "name", "") else "sim",
-                        length_m=float(length), width_m=float(width), height_m=float(scene.robot.height),
-                        mount=scene.mount)
+    return RobotProfile(
+        name=f"sim: {scene.name}" if getattr(scene, "name", "") else "sim",
+        length_m=float(length),
+        width_m=float(width),
+        height_m=float(scene.robot.height),
+        mount=scene.mount,
+    )
 
 
 def _no_unknown(data: dict, allowed, where: str) -> None:

@@ -19,7 +19,9 @@ MAX_PRIORITY = 99
 def check_priority(priority: int) -> int:
     """`priority` if it is a SCHED_FIFO priority (1…99), else ValueError with the range."""
     if not MIN_PRIORITY <= int(priority) <= MAX_PRIORITY:
-        raise ValueError(f"real-time priority must be {MIN_PRIORITY}…{MAX_PRIORITY}, got {priority}")
+        raise ValueError(
+            f"real-time priority must be {MIN_PRIORITY}…{MAX_PRIORITY}, got {priority}"
+        )
     return int(priority)
 
 
@@ -34,10 +36,15 @@ def make_realtime(native_thread_id: int, priority: int) -> str | None:
     try:
         os.sched_setscheduler(native_thread_id, os.SCHED_FIFO, os.sched_param(priority))
     except PermissionError:
-        return (f"real-time priority {priority} refused: it needs root, CAP_SYS_NICE or an rtprio "
-                f"limit ≥ {priority} (ulimit -r); running at normal priority")
+        return (
+            f"real-time priority {priority} refused: it needs root, CAP_SYS_NICE or an rtprio "
+            f"limit ≥ {priority} (ulimit -r); running at normal priority"
+        )
     except OSError as exc:
-        return f"real-time priority {priority} failed: {exc.strerror or exc}; running at normal priority"
+        return (
+            f"real-time priority {priority} failed: {exc.strerror or exc}; "
+            "running at normal priority"
+        )
     return None
 
 
@@ -47,8 +54,10 @@ def realtime_refusal(priority: int) -> str | None:
     import threading
 
     outcome: list[str | None] = []
-    probe = threading.Thread(target=lambda: outcome.append(make_realtime(threading.get_native_id(), priority)),
-                             name="real-time probe")
+    probe = threading.Thread(
+        target=lambda: outcome.append(make_realtime(threading.get_native_id(), priority)),
+        name="real-time probe",
+    )
     probe.start()
     probe.join()
     return outcome[0]

@@ -169,7 +169,9 @@ class CaptureReader:
         _, version, meta_len = _HEADER.unpack(head)
         if version != VERSION:
             self._file.close()
-            raise CaptureError(f"{self.path}: capture version {version} is not supported (expected {VERSION})")
+            raise CaptureError(
+                f"{self.path}: capture version {version} is not supported (expected {VERSION})"
+            )
         meta_bytes = self._file.read(meta_len)
         try:
             if len(meta_bytes) < meta_len:
@@ -179,7 +181,9 @@ class CaptureReader:
                 raise ValueError("not an object")
         except (ValueError, UnicodeDecodeError) as exc:
             self._file.close()
-            raise CaptureError(f"{self.path}: damaged header metadata at byte {_HEADER.size} ({exc})") from None
+            raise CaptureError(
+                f"{self.path}: damaged header metadata at byte {_HEADER.size} ({exc})"
+            ) from None
         self._buf = b""                     # file bytes from offset _buf_at on
         self._buf_at = _HEADER.size + meta_len
         self._eof = False

@@ -101,7 +101,9 @@ class ReplayWindow:
         """Record ``counter`` (call only after the frame authenticated)."""
         if counter > self.top:
             shift = counter - self.top
-            self.bits = ((self.bits << shift) | 1) & ((1 << self.size) - 1) if shift < self.size else 1
+            self.bits = (
+                ((self.bits << shift) | 1) & ((1 << self.size) - 1) if shift < self.size else 1
+            )
             self.top = counter
         else:
             self.bits |= 1 << (self.top - counter)
@@ -137,7 +139,9 @@ class Endpoint:
         self.role = role
         self._aead = ChaCha20Poly1305(bytes(key))
         self._others = tuple(ChaCha20Poly1305(bytes(k)) for k in others)
-        self.send_dir, self.recv_dir = (DOWNLINK, UPLINK) if role == "gateway" else (UPLINK, DOWNLINK)
+        self.send_dir, self.recv_dir = (
+            (DOWNLINK, UPLINK) if role == "gateway" else (UPLINK, DOWNLINK)
+        )
         self.epoch = epoch  # robot: its own; gateway: the robot's newest seen
         self.next_counter = next_counter  # robot: frame number in the epoch; gateway: downlink
         self.window = ReplayWindow()
@@ -152,7 +156,9 @@ class Endpoint:
         msg_type = message.TYPE
         if self.send_dir == UPLINK:
             if self.next_counter >= FRAMES_PER_EPOCH:
-                raise OverflowError("uplink counter space of this epoch used up: a new epoch is due")
+                raise OverflowError(
+                    "uplink counter space of this epoch used up: a new epoch is due"
+                )
             counter = uplink_counter(self.epoch, self.next_counter)
         else:
             if self.next_counter > 0xFFFFFFFF:

@@ -79,7 +79,9 @@ def _capsule_checksum(rows: np.ndarray) -> np.ndarray:
 def _capsules_ok(rows: np.ndarray) -> np.ndarray:
     """Which (n, size) rows are whole capsules: sync nibbles and checksum."""
     got = (rows[:, 0] & 0x0F) | ((rows[:, 1] & 0x0F) << 4)
-    return ((rows[:, 0] >> 4) == 0xA) & ((rows[:, 1] >> 4) == 0x5) & (_capsule_checksum(rows) == got)
+    return (
+        ((rows[:, 0] >> 4) == 0xA) & ((rows[:, 1] >> 4) == 0x5) & (_capsule_checksum(rows) == got)
+    )
 
 
 def _start_q6(rows: np.ndarray) -> np.ndarray:
@@ -91,7 +93,11 @@ def _first_flag(rows: np.ndarray) -> np.ndarray:
 
 
 def _wrap_q6(angle_q6: np.ndarray) -> np.ndarray:
-    return np.where(angle_q6 < 0, angle_q6 + Q6_TURN, np.where(angle_q6 >= Q6_TURN, angle_q6 - Q6_TURN, angle_q6))
+    return np.where(
+        angle_q6 < 0,
+        angle_q6 + Q6_TURN,
+        np.where(angle_q6 >= Q6_TURN, angle_q6 - Q6_TURN, angle_q6),
+    )
 
 
 def _raw_angles_q16(start: np.ndarray, nxt: np.ndarray, n: int) -> np.ndarray:
@@ -177,7 +183,8 @@ class CapsuleWriter:
         return rows.tobytes()
 
     def _capsules(self, bearing: np.ndarray, dist_q2: np.ndarray) -> np.ndarray:
-        """(k, size) capsule bytes from (k, n + 1) samples (the last of a row: the next one's first)."""
+        """(k, size) capsule bytes from (k, n + 1) samples (the last of a row: the next one's
+        first)."""
         mm = np.clip((dist_q2 + 2) >> 2, 0, 0x3FFF)
         ends = mm[:, [0, -1]]
         ultra = self.data_type == DataType.ULTRA_SCAN
@@ -206,7 +213,9 @@ class CapsuleWriter:
         off = np.clip((lag + 4096) >> 13, 0, 63)  # dθ in q3, 0…7.875° as the SDK reads it
         word = (mm << 2) | (off >> 4)
         d1, d2, o1, o2 = word[:, 0::2], word[:, 1::2], off[:, 0::2], off[:, 1::2]
-        cab = np.stack((d1 & 0xFF, d1 >> 8, d2 & 0xFF, d2 >> 8, (o1 & 0xF) | (o2 & 0xF) << 4), axis=2)
+        cab = np.stack(
+            (d1 & 0xFF, d1 >> 8, d2 & 0xFF, d2 >> 8, (o1 & 0xF) | (o2 & 0xF) << 4), axis=2
+        )
         return cab.reshape(len(mm), -1).astype(np.uint8)
 
     @staticmethod
@@ -223,7 +232,11 @@ class CapsuleWriter:
             ok = (target > 0) & (p >= -511) & (p <= 510) & (base + p * step > 0)
             return np.where(ok, p, -512) & 0x3FF
 
-        word = code[:, :-1] | predict(mm[:, 1:-1:3], base1, s1) << 12 | predict(mm[:, 2::3], m2, s2) << 22
+        word = (
+            code[:, :-1]
+            | predict(mm[:, 1:-1:3], base1, s1) << 12
+            | predict(mm[:, 2::3], m2, s2) << 22
+        )
         return np.ascontiguousarray(word.astype("<u4"))
 
 

@@ -48,9 +48,16 @@ _KNOWN_DESCRIPTORS = {
     SCAN_DESCRIPTOR: Descriptor(SAMPLE_LEN, SendMode.MULTIPLE, DataType.SCAN),
     EXPRESS_DESCRIPTOR: Descriptor(CAPSULE_LEN, SendMode.MULTIPLE, DataType.EXPRESS_SCAN),
     ULTRA_DESCRIPTOR: Descriptor(ULTRA_LEN, SendMode.MULTIPLE, DataType.ULTRA_SCAN),
-    **{encode_descriptor(n, SendMode.SINGLE, t): Descriptor(n, SendMode.SINGLE, t) for n, t in _SINGLE_BODIES},
-    **{encode_descriptor(4 + n, SendMode.SINGLE, DataType.LIDAR_CONF):
-       Descriptor(4 + n, SendMode.SINGLE, DataType.LIDAR_CONF) for n in range(CONF_DATA_MAX + 1)},
+    **{
+        encode_descriptor(n, SendMode.SINGLE, t): Descriptor(n, SendMode.SINGLE, t)
+        for n, t in _SINGLE_BODIES
+    },
+    **{
+        encode_descriptor(4 + n, SendMode.SINGLE, DataType.LIDAR_CONF): Descriptor(
+            4 + n, SendMode.SINGLE, DataType.LIDAR_CONF
+        )
+        for n in range(CONF_DATA_MAX + 1)
+    },
 }
 # The responses the host parser understands, by their exact descriptor bytes: matching all 7
 # bytes (not just A5 5A) keeps scan data that happens to contain A5 5A from being taken for one.
@@ -58,7 +65,10 @@ _DESCRIPTOR_PREFIXES = frozenset(
     pattern[:k] for pattern in _KNOWN_DESCRIPTORS for k in range(1, DESCRIPTOR_LEN)
 )
 # keyed by HostParser._scan (int | None; only capsule scans are looked up)
-_CAPSULE_SIZE: dict[int | None, int] = {DataType.EXPRESS_SCAN: CAPSULE_LEN, DataType.ULTRA_SCAN: ULTRA_LEN}
+_CAPSULE_SIZE: dict[int | None, int] = {
+    DataType.EXPRESS_SCAN: CAPSULE_LEN,
+    DataType.ULTRA_SCAN: ULTRA_LEN,
+}
 _SCAN = DataType.SCAN  # a module global: looked up on every feed
 _WRAP_Q6 = 180 * 64  # an angle falling back by more than this starts a new rotation
 
@@ -233,7 +243,9 @@ class HostParser:
     def _emit_capsule_samples(self, angle: np.ndarray, dist: np.ndarray, events: list) -> None:
         if not angle.size:
             return
-        prev = np.concatenate(([angle[0] if self._last_angle is None else self._last_angle], angle[:-1]))
+        prev = np.concatenate(
+            ([angle[0] if self._last_angle is None else self._last_angle], angle[:-1])
+        )
         self._last_angle = int(angle[-1])
         events.append(ScanSamples(
             start_flag=angle < prev - _WRAP_Q6,
