@@ -30,7 +30,9 @@ def robot_uri(request):
     return f"avr://{elf}?seed=1"
 
 
-def send_config_until_acked(gw: LinkScript, t: float, config_id: int, cfg: ScanConfig, tries: int = 20):
+def send_config_until_acked(
+    gw: LinkScript, t: float, config_id: int, cfg: ScanConfig, tries: int = 20
+):
     """CONFIG_SET at t, repeated every 0.15 s until its CONFIG_APPLIED comes back."""
     request = wire.ConfigSet(config_id, cfg)
     for k in range(tries):
@@ -49,7 +51,9 @@ def test_boot_reports_reset_and_the_default_config(robot_uri):
     gw.run(1.0)
     boot = acks(gw, 0)
     assert boot, "no CONFIG_APPLIED at boot"
-    assert boot[0].config == ScanConfig(-2000, 2000, 0, 2000, 100, 20, 2, 1) and boot[0].clamped == 0
+    assert (
+        boot[0].config == ScanConfig(-2000, 2000, 0, 2000, 100, 20, 2, 1) and boot[0].clamped == 0
+    )
     assert [m.code for m in gw.of(wire.Error)][:1] == [ErrorCode.RESET]
     assert gw.of(wire.Heartbeat) and gw.of(wire.ScanSlice) and gw.of(wire.PlanarScan)
 
@@ -58,14 +62,30 @@ def test_boot_reports_reset_and_the_default_config(robot_uri):
 
 # (requested, applied, clamped bits) — the rules of docs/protocol.md §3 worked by hand.
 CONFIG_CASES = [
-    pytest.param(ScanConfig(-9000, 9000, -500, 4000, 240, 5000, 9, 3),
-                 ScanConfig(-2500, 2500, 0, 3000, 200, 1000, 0, 3), 0b0111_1111, id="everything-out-of-range"),
-    pytest.param(ScanConfig(1500, -1500, 1234, 260, 100, 20, 2, 1),
-                 ScanConfig(-1500, 1500, 300, 1200, 100, 20, 2, 1), 0b0000_1111, id="swapped-and-rounded"),
-    pytest.param(ScanConfig(-1000, 1000, 500, 1500, 40, 0, 1, 0),
-                 ScanConfig(-1000, 1000, 500, 1500, 100, 0, 1, 0), 0b0001_0000, id="step-at-least-one-degree"),
-    pytest.param(ScanConfig(-1000, 1200, 500, 1500, 200, 0, 1, 0),
-                 ScanConfig(-1000, 1200, 500, 1500, 200, 0, 1, 0), 0, id="valid-as-is"),
+    pytest.param(
+        ScanConfig(-9000, 9000, -500, 4000, 240, 5000, 9, 3),
+        ScanConfig(-2500, 2500, 0, 3000, 200, 1000, 0, 3),
+        0b0111_1111,
+        id="everything-out-of-range",
+    ),
+    pytest.param(
+        ScanConfig(1500, -1500, 1234, 260, 100, 20, 2, 1),
+        ScanConfig(-1500, 1500, 300, 1200, 100, 20, 2, 1),
+        0b0000_1111,
+        id="swapped-and-rounded",
+    ),
+    pytest.param(
+        ScanConfig(-1000, 1000, 500, 1500, 40, 0, 1, 0),
+        ScanConfig(-1000, 1000, 500, 1500, 100, 0, 1, 0),
+        0b0001_0000,
+        id="step-at-least-one-degree",
+    ),
+    pytest.param(
+        ScanConfig(-1000, 1200, 500, 1500, 200, 0, 1, 0),
+        ScanConfig(-1000, 1200, 500, 1500, 200, 0, 1, 0),
+        0,
+        id="valid-as-is",
+    ),
 ]
 
 
@@ -89,7 +109,8 @@ def test_config_is_clamped_and_acknowledged(robot_uri, requested, applied, clamp
 # N = 4 positions (alpha 0…300 step 100): one period of each order, with its sweep starts.
 SWEEP_PERIODS = {
     0: [(0, True), (1, False), (2, False), (3, False)],
-    1: [(0, True), (1, False), (2, False), (3, True), (2, False), (1, False)],  # a sweep starts at each end
+    # a sweep starts at each end
+    1: [(0, True), (1, False), (2, False), (3, True), (2, False), (1, False)],
     2: [(0, True), (2, False), (1, False), (3, False)],  # bit-reversed k = 0, 1, 2, 3 (B = 2)
 }
 
@@ -191,7 +212,9 @@ PWM_RIGHT = (DRIVE_SPEED + DRIVE_TURN * 250 // 2000) * 255 // 500  # 300 mm/s �
 
 def drive_script(gw: LinkScript, start: float, stop: float) -> float:
     """DRIVE at 10 Hz from start to before stop; returns the time of the last one."""
-    return gw.every(start, stop, 0.1, lambda t: wire.Drive(DRIVE_SPEED, DRIVE_TURN, wire.DriveMode.MANUAL))
+    return gw.every(
+        start, stop, 0.1, lambda t: wire.Drive(DRIVE_SPEED, DRIVE_TURN, wire.DriveMode.MANUAL)
+    )
 
 
 def test_drive_moves_the_motors_by_the_documented_mapping(robot_uri):
@@ -200,7 +223,9 @@ def test_drive_moves_the_motors_by_the_documented_mapping(robot_uri):
     drive_script(gw, 0.5, 2.0)
     gw.run(2.0)
     moving = gw.of(wire.Telemetry, 1.0, 2.0)
-    assert moving and all((m.motor_left, m.motor_right) == (PWM_LEFT, PWM_RIGHT) for m in moving), moving
+    assert moving and all((m.motor_left, m.motor_right) == (PWM_LEFT, PWM_RIGHT) for m in moving), (
+        moving
+    )
     # odometry turns at (300 − 100 mm/s) / 250 mm = 0.8 rad/s for the 1.5 s of driving
     # (the virtual robot measures its body, the firmware dead-reckons its commands)
     odo = gw.of(wire.Odometry)[-1]

@@ -88,17 +88,30 @@ def _attacks(gw: KeyedLinkScript) -> list:
         return _reseal_raw(g.sealed(drive), lambda b, n: (b[:4 + n - 1] + b[4 + n:], n - 1))
 
     def forged(g):
-        f = wire.SecureFrame(wire.MsgType.DRIVE, g.end.next_counter + 7, rnd.randbytes(5), rnd.randbytes(16))
+        f = wire.SecureFrame(
+            wire.MsgType.DRIVE, g.end.next_counter + 7, rnd.randbytes(5), rnd.randbytes(16)
+        )
         return g.encoder.encode(f)
 
     return [
-        ("capture", capture), ("replayed", lambda g: captured["frame"]),
-        ("keep_old", keep_old), ("reordered", old_counter),
-        ("forged", forged), ("bit_flipped", flip), ("truncated", truncate),
-        ("wrong_key", other_key(bytes(32 * [0x5A]))), ("other_robot", other_key(OTHER)),
-        ("reflected", reflected), ("old_boot", other_key(KEY, EPOCH - 1)),
+        ("capture", capture),
+        ("replayed", lambda g: captured["frame"]),
+        ("keep_old", keep_old),
+        ("reordered", old_counter),
+        ("forged", forged),
+        ("bit_flipped", flip),
+        ("truncated", truncate),
+        ("wrong_key", other_key(bytes(32 * [0x5A]))),
+        ("other_robot", other_key(OTHER)),
+        ("reflected", reflected),
+        ("old_boot", other_key(KEY, EPOCH - 1)),
         ("plain_drive", lambda g: g.encoder.encode(drive)),
-        ("plain_config", lambda g: g.encoder.encode(wire.ConfigSet(9, wire.ScanConfig(-500, 500, 0, 0, 100, 0, 0, 0)))),
+        (
+            "plain_config",
+            lambda g: g.encoder.encode(
+                wire.ConfigSet(9, wire.ScanConfig(-500, 500, 0, 0, 100, 0, 0, 0))
+            ),
+        ),
         ("plain_release", lambda g: g.encoder.encode(wire.EStop(0))),
     ]
 
@@ -124,7 +137,8 @@ def test_every_attack_is_refused_and_valid_traffic_accepted(keyed_uri):
     refused = sec.bad_tag + sec.replayed + sec.too_old + sec.unsecured
     tel = gw.of(wire.Telemetry)
     assert sec.keyed == 1 and sec.epoch == EPOCH
-    assert all(abs(t.motor_left) < 100 and abs(t.motor_right) < 100 for t in tel)  # never at 400 mm/s
+    # never at 400 mm/s
+    assert all(abs(t.motor_left) < 100 and abs(t.motor_right) < 100 for t in tel)
     assert any(t.motor_left > 0 for t in tel)  # the gateway's own drive worked
     assert gw.of(wire.ConfigApplied)[-1].config_id == 0  # the plain CONFIG_SET did nothing
     assert sec.replayed >= 1 and sec.too_old >= 1 and sec.unsecured == 3
@@ -138,7 +152,11 @@ def test_every_attack_is_refused_and_valid_traffic_accepted(keyed_uri):
 
 def test_an_attacker_who_can_write_to_the_port_cannot_move_the_robot(keyed_uri):
     gw = KeyedLinkScript(keyed_uri)
-    attacks = [make for name, make in _attacks(gw) if name not in ("capture", "replayed", "keep_old", "reordered")]
+    attacks = [
+        make
+        for name, make in _attacks(gw)
+        if name not in ("capture", "replayed", "keep_old", "reordered")
+    ]
     for k in range(40):
         gw.at_call(0.3 + 0.05 * k, attacks[k % len(attacks)])
     gw.run(2.8)

@@ -1,5 +1,5 @@
-"""The firmware's ChaCha20, Poly1305 and AEAD (firmware/mirrorscan/src/chacha20.c, poly1305.c, aead.c):
-the same C on the host (gcc) and on the ATmega328P (avr-gcc, run on simavr), against every
+"""The firmware's ChaCha20, Poly1305 and AEAD (firmware/mirrorscan/src/chacha20.c, poly1305.c,
+aead.c): the same C on the host (gcc) and on the ATmega328P (avr-gcc, run on simavr), against every
 RFC 8439 vector (tests/vectors/rfc8439.json, itself checked with pyca cryptography) and
 differentially against `cryptography` on random keys, nonces, lengths and associated data.
 

@@ -28,14 +28,18 @@ async def first_points(port: int):
         info = json.loads(await asyncio.wait_for(ws.recv(), 10))
         assert info["op"] == "serverInfo"
         # read-only: nothing a viewer could send to a robot is offered
-        assert not {"clientPublish", "parameters", "parametersSubscribe", "services"} & set(info["capabilities"])
+        assert not {"clientPublish", "parameters", "parametersSubscribe", "services"} & set(
+            info["capabilities"]
+        )
         while "/live/points" not in channels:
             message = json.loads(await asyncio.wait_for(ws.recv(), 10))
             if message["op"] == "advertise":
                 channels.update({c["topic"]: c for c in message["channels"]})
         points = channels["/live/points"]
         assert points["schemaName"] == "foxglove.PointCloud" and points["encoding"] == "protobuf"
-        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": points["id"]}]}))
+        await ws.send(
+            json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": points["id"]}]})
+        )
         while True:
             frame = await asyncio.wait_for(ws.recv(), 10)
             if isinstance(frame, bytes) and frame[0] == MESSAGE_DATA:
@@ -57,8 +61,9 @@ def test_a_client_subscribes_and_gets_points():
     assert subscription == 7 and log_time > 0
     cloud = PointCloud.FromString(payload)   # Foxglove's own schema package decodes it
     assert cloud.frame_id == "live/odom" and len(cloud.data) // cloud.point_stride > 0
-    xyz = np.frombuffer(cloud.data, np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("t", "<f8"),
-                                               ("s", "<u4")]))
+    xyz = np.frombuffer(
+        cloud.data, np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("t", "<f8"), ("s", "<u4")])
+    )
     assert np.isfinite(xyz["x"]).all() and (np.abs(xyz["x"]) < 20).all()
 
 
@@ -80,8 +85,14 @@ def test_only_the_channels_a_viewer_subscribed_to_are_built():
 def test_the_server_binds_loopback_by_default():
     from app.main import parse_args
 
-    assert parse_args(["--headless", "--duration", "1", "--foxglove", "8765"]).foxglove == ("127.0.0.1", 8765)
-    assert parse_args(["--headless", "--duration", "1", "--foxglove", "0.0.0.0:9"]).foxglove == ("0.0.0.0", 9)
+    assert parse_args(["--headless", "--duration", "1", "--foxglove", "8765"]).foxglove == (
+        "127.0.0.1",
+        8765,
+    )
+    assert parse_args(["--headless", "--duration", "1", "--foxglove", "0.0.0.0:9"]).foxglove == (
+        "0.0.0.0",
+        9,
+    )
 
 
 def test_a_taken_port_is_one_line():
@@ -98,7 +109,9 @@ def test_the_old_subprotocol_name_alone_is_refused():
     publisher = Publisher(serve=("127.0.0.1", 0))
 
     async def old_only():
-        async with websockets.connect(f"ws://127.0.0.1:{publisher.port}", subprotocols=["foxglove.websocket.v1"]):
+        async with websockets.connect(
+            f"ws://127.0.0.1:{publisher.port}", subprotocols=["foxglove.websocket.v1"]
+        ):
             pass
     try:
         with pytest.raises(websockets.exceptions.InvalidStatus):

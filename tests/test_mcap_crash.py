@@ -16,12 +16,30 @@ PROGRESS = re.compile(r"mirrorscan:\s+([0-9.]+)/")
 
 def test_sigkill_loses_at_most_a_second(tmp_path):
     path = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "app.main", "--headless", "--link", "sim://demo", "--seed", "4",
-                             "--duration", "60", "--speed", "1", "--record", str(path)],
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "app.main",
+            "--headless",
+            "--link",
+            "sim://demo",
+            "--seed",
+            "4",
+            "--duration",
+            "60",
+            "--speed",
+            "1",
+            "--record",
+            str(path),
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         clock = 0.0
-        while clock < 3.0:   # progress lines: the link clock, once a wall second (speed 1 = real time)
+        # progress lines: the link clock, once a wall second (speed 1 = real time)
+        while clock < 3.0:
             line = proc.stderr.readline()
             assert line, "the recording ended early"
             match = PROGRESS.search(line)

@@ -20,8 +20,13 @@ SECONDS = 12
 # channel → the Foxglove well-known schema (None: ours, JSON or raw bytes)
 FOXGLOVE = {"points": "PointCloud", "scan": "LaserScan", "tf": "FrameTransforms",
             "obstacles": "SceneUpdate", "log": "Log"}
-OURS = {"telemetry": "mirrorscan.Telemetry", "mode": "mirrorscan.Mode", "config": "mirrorscan.ConfigApplied",
-        "link/rx": "mirrorscan.LinkBytes", "link/tx": "mirrorscan.LinkBytes"}
+OURS = {
+    "telemetry": "mirrorscan.Telemetry",
+    "mode": "mirrorscan.Mode",
+    "config": "mirrorscan.ConfigApplied",
+    "link/rx": "mirrorscan.LinkBytes",
+    "link/tx": "mirrorscan.LinkBytes",
+}
 
 
 def run_session(uri, record=None, seconds=None, **options):
@@ -49,7 +54,9 @@ def read_all(path):
     out = {}
     with open(path, "rb") as f:
         for schema, channel, message, decoded in _decoded(make_reader(f)):
-            out.setdefault(channel.topic, []).append((schema.name if schema else None, message, decoded))
+            out.setdefault(channel.topic, []).append(
+                (schema.name if schema else None, message, decoded)
+            )
     return out
 
 
@@ -61,7 +68,9 @@ def _decoded(reader):
         if channel.message_encoding == "json":
             yield schema, channel, message, json.loads(message.data)
         elif channel.message_encoding == "protobuf":
-            decode = cache.get(schema.id) or cache.setdefault(schema.id, factory.decoder_for("protobuf", schema))
+            decode = cache.get(schema.id) or cache.setdefault(
+                schema.id, factory.decoder_for("protobuf", schema)
+            )
             yield schema, channel, message, decode(message.data)
         else:
             yield schema, channel, message, None
@@ -71,8 +80,16 @@ def _decoded(reader):
 def recorded(tmp_path_factory):
     d = tmp_path_factory.mktemp("mcap")
     path = d / "run.mcap"
-    session, verdicts = run_session("sim://demo", record=path, seconds=SECONDS, seed=SEED, speed="max")
-    return {"path": path, "session": session, "verdicts": verdicts, "topics": read_all(path), "dir": d}
+    session, verdicts = run_session(
+        "sim://demo", record=path, seconds=SECONDS, seed=SEED, speed="max"
+    )
+    return {
+        "path": path,
+        "session": session,
+        "verdicts": verdicts,
+        "topics": read_all(path),
+        "dir": d,
+    }
 
 
 def test_every_channel_is_there_with_foxglove_schemas(recorded):
@@ -110,7 +127,9 @@ def test_point_clouds_are_the_sessions_points(recorded):
     dtype = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("time", "<f8"), ("sweep", "<u4")])
     for c in clouds:
         assert c.frame_id == "sim_demo/odom" and c.point_stride == dtype.itemsize
-        assert [(f.name, f.offset) for f in c.fields] == [(n, dtype.fields[n][1]) for n in dtype.names]
+        assert [(f.name, f.offset) for f in c.fields] == [
+            (n, dtype.fields[n][1]) for n in dtype.names
+        ]
     rows = np.concatenate([np.frombuffer(c.data, dtype) for c in clouds])
     mine = recorded["session"].points.snapshot()
     np.testing.assert_array_equal(np.stack([rows["x"], rows["y"], rows["z"]], 1), mine.xyz)
@@ -136,7 +155,9 @@ def test_frame_tree_carries_the_live_mirror_angle(recorded):
     assert math.degrees(max(alphas) - min(alphas)) > 10
     # the last odom → base is the session's pose
     last = recorded["topics"]["/sim_demo/tf"][-1][2].transforms[0]
-    assert (last.translation.x, last.translation.y) == pytest.approx(session.snapshot(points=False).pose[:2], abs=1e-6)
+    assert (last.translation.x, last.translation.y) == pytest.approx(
+        session.snapshot(points=False).pose[:2], abs=1e-6
+    )
 
 
 def test_scene_has_the_obstacles_and_corridor_in_the_windows_colours(recorded):
@@ -168,7 +189,9 @@ def test_telemetry_mode_config_are_json_with_their_fields(recorded):
     config = topics["/sim_demo/config"][-1][2]
     applied = recorded["session"].config_state()
     assert config["config_id"] == applied.applied_id
-    assert config["config"] == {n: int(getattr(applied.applied, n)) for n in applied.applied.FIELD_NAMES}
+    assert config["config"] == {
+        n: int(getattr(applied.applied, n)) for n in applied.applied.FIELD_NAMES
+    }
 
 
 def test_replay_of_mcap_is_replay_of_mscap(recorded, tmp_path):
@@ -193,8 +216,28 @@ def test_command_line_record_and_ply(tmp_path):
     from plyfile import PlyData
 
     rec, ply, report = tmp_path / "cli.mcap", tmp_path / "pts.ply", tmp_path / "r.json"
-    assert main(["--headless", "--link", "sim://demo", "--duration", "4", "--speed", "max", "--seed", "5",
-                 "--record", str(rec), "--points", str(ply), "--report", str(report)]) == 0
+    assert (
+        main(
+            [
+                "--headless",
+                "--link",
+                "sim://demo",
+                "--duration",
+                "4",
+                "--speed",
+                "max",
+                "--seed",
+                "5",
+                "--record",
+                str(rec),
+                "--points",
+                str(ply),
+                "--report",
+                str(report),
+            ]
+        )
+        == 0
+    )
     data = PlyData.read(str(ply))
     assert data.text is False and data.byte_order == "<"
     vertex = data["vertex"]
@@ -206,7 +249,10 @@ def test_command_line_record_and_ply(tmp_path):
     for a, b in (("x", "x"), ("y", "y"), ("z", "z"), ("t", "time"), ("sweep", "sweep")):
         np.testing.assert_array_equal(vertex[a], rows[b])
     # and it replays from the command line
-    assert main(["--headless", "--link", f"replay://{rec}", "--speed", "max", "--report", str(report)]) == 0
+    assert (
+        main(["--headless", "--link", f"replay://{rec}", "--speed", "max", "--report", str(report)])
+        == 0
+    )
     assert json.loads(report.read_text())["points_kept"] == vertex.count
 
 
@@ -231,7 +277,9 @@ def test_replay_picks_a_robot_in_a_fleet_recording(tmp_path):
 
     path = tmp_path / "fleet.mcap"
     publisher = Publisher(record=path)
-    sessions = [RobotSession(open_link("sim://demo", seed=s, speed="max"), name=f"r{s}") for s in (1, 2)]
+    sessions = [
+        RobotSession(open_link("sim://demo", seed=s, speed="max"), name=f"r{s}") for s in (1, 2)
+    ]
     for s in sessions:
         publisher.attach(s)
         s.link.stop_at = 2.0

@@ -255,7 +255,9 @@ def test_conf_and_express_request_layouts():
     # What Slamtec's SDK 2.1.0 sends first to an A1 (the desired motor speed, type 0x01).
     assert r.lidar_conf_request(r.ConfType.DESIRED_ROT_FREQ) == bytes.fromhex("a584040100000024")
     assert r.lidar_conf_request(r.ConfType.SCAN_MODE_COUNT) == bytes.fromhex("a584047000000055")
-    assert r.lidar_conf_request(r.ConfType.SCAN_MODE_US_PER_SAMPLE, 1) == bytes.fromhex("a5840671000000010057")
+    assert r.lidar_conf_request(r.ConfType.SCAN_MODE_US_PER_SAMPLE, 1) == bytes.fromhex(
+        "a5840671000000010057"
+    )
     padded = r.lidar_conf_request(r.ConfType.SCAN_MODE_TYPICAL, pad_to=36)
     assert padded[:7] == bytes.fromhex("a584247c000000") and len(padded) == 3 + 36 + 1
     assert r.express_scan_request(1) == bytes.fromhex("a58205010000000023")
@@ -267,7 +269,7 @@ def test_conf_and_express_request_layouts():
 def test_capsule_and_conf_descriptor_layouts():
     assert r.EXPRESS_DESCRIPTOR == bytes.fromhex("a55a5400004082")
     assert r.ULTRA_DESCRIPTOR == bytes.fromhex("a55a8400004084")
-    assert r.encode_lidar_conf(0x70, b"\x02\x00") == bytes.fromhex("a55a0600000020" "70000000" "0200")
+    assert r.encode_lidar_conf(0x70, b"\x02\x00") == bytes.fromhex("a55a0600000020700000000200")
     with pytest.raises(ValueError):
         r.encode_lidar_conf(0x7F, bytes(r.CONF_DATA_MAX + 1))
 
@@ -319,7 +321,9 @@ def _capsule(start_q6: int, body: bytes, first: bool = False) -> bytes:
 def test_legacy_capsule_decodes_as_documented():
     # Cabin 0: 1000 mm with dθ = 2° (q3 16: low nibble 0, high bits 1 in the distance word),
     # then no return; the next capsule starts 1° later (1/32° a sample).
-    cabin = (1000 << 2 | 16 >> 4).to_bytes(2, "little") + (0).to_bytes(2, "little") + bytes((16 & 0xF,))
+    cabin = (
+        (1000 << 2 | 16 >> 4).to_bytes(2, "little") + (0).to_bytes(2, "little") + bytes((16 & 0xF,))
+    )
     a = _capsule(640, cabin + bytes(5 * 15), first=True)
     b = _capsule(704, bytes(80))
     c = _capsule(768, bytes(80))
@@ -345,7 +349,9 @@ def test_ultra_capsule_decodes_as_documented():
     b = _capsule(640 + 3 * 64, bytes(128))  # 3° on: 1/32° a sample
     got = joined(samples_of(r.HostParser().feed(r.ULTRA_DESCRIPTOR + a + b)))
     assert (got["distance_q2"][:6] // 4).tolist() == [1000, 1020, 1994, 2000, 0, 0]
-    expected = (640 * 1024 + np.arange(3) * 2048 - r.ultra_angle_offset_q16(got["distance_q2"][:3])) >> 10
+    expected = (
+        640 * 1024 + np.arange(3) * 2048 - r.ultra_angle_offset_q16(got["distance_q2"][:3])
+    ) >> 10
     assert got["angle_q6"][:3].tolist() == expected.tolist()
     assert got["angle_q6"][0] == 213  # ⌊(10° − 6.657° at 1 m) · 64⌋
 
@@ -370,7 +376,9 @@ def _turret_scan(rng, n, step_deg):
     walk = np.cumsum(rng.normal(0, 0.01, n))
     dist_m = np.clip(2.0 + walk + 1.5 * np.sin(np.arange(n) / 40), 0.3, 11.0)
     dist_m[rng.random(n) < 0.03] = 0.0
-    bearing = np.round((turret - r.angle_offset_deg(dist_m)) % 360 * 64).astype(np.int64) % r.Q6_TURN
+    bearing = (
+        np.round((turret - r.angle_offset_deg(dist_m)) % 360 * 64).astype(np.int64) % r.Q6_TURN
+    )
     return bearing, np.round(dist_m * 4000).astype(np.int64)
 
 
@@ -414,7 +422,9 @@ def test_capsule_start_flags_and_first_capsule():
     # A capsule flagged as a scan's first ends what came before: its predecessor is dropped.
     second = r.CapsuleWriter(r.DataType.EXPRESS_SCAN).add(bearing[:200], dist_q2[:200])
     parser = r.HostParser()
-    n_before = len(joined(samples_of(parser.feed(r.EXPRESS_DESCRIPTOR + data[:84 * 10])))["angle_q6"])
+    n_before = len(
+        joined(samples_of(parser.feed(r.EXPRESS_DESCRIPTOR + data[: 84 * 10])))["angle_q6"]
+    )
     n_after = len(joined(samples_of(parser.feed(second)))["angle_q6"])
     assert n_before == 9 * 32 and n_after == 5 * 32  # 6 new capsules; the old 10th is lost
 
@@ -468,6 +478,8 @@ def test_a_capsule_lost_at_a_feed_boundary_takes_its_predecessor_along():
     rest = joined(samples_of(parser.feed(b"".join(caps[6:]))))  # capsule 5 never came
     assert len(first["angle_q6"]) == 4 * 32  # capsule 4 waits for its successor…
     assert len(rest["angle_q6"]) == (len(caps) - 7) * 32  # …which is lost: 4 is not decoded
-    err = (rest["angle_q6"].astype(int) - bearing[6 * 32 : 6 * 32 + len(rest["angle_q6"])] + 11520) % 23040 - 11520
+    err = (
+        rest["angle_q6"].astype(int) - bearing[6 * 32 : 6 * 32 + len(rest["angle_q6"])] + 11520
+    ) % 23040 - 11520
     assert np.abs(err[rest["distance_q2"] > 0]).max() <= 6
     assert parser.dropped_bytes == 100

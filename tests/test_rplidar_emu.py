@@ -71,7 +71,9 @@ def test_info_health_scan_stop_over_pyserial(emulator):
     for deg, expected in ((180.0, 0.72), (90.0, 2.0), (270.0, 2.0)):
         near = (np.abs(angle - deg) < 3.0) & (dist > 0)
         assert near.sum() >= 5
-        assert np.median(dist[near] * np.abs(np.cos(np.radians(angle[near] - deg)))) == pytest.approx(expected, abs=0.01)
+        assert np.median(
+            dist[near] * np.abs(np.cos(np.radians(angle[near] - deg)))
+        ) == pytest.approx(expected, abs=0.01)
 
 
 def test_reset_prints_the_banner_and_stops_scanning(emulator):
@@ -107,7 +109,10 @@ def test_bad_scene_is_one_line(tmp_path):
 def test_emulated_a1_sans_io_mirror_tilt():
     """With the mirror tilted, rays ahead go up: the window sees farther than the plane."""
     scene = load_scene("demo")
-    flat, tilted = EmulatedA1(scene, seed=1, alpha_deg=0.0), EmulatedA1(scene, seed=1, alpha_deg=3.0)
+    flat, tilted = (
+        EmulatedA1(scene, seed=1, alpha_deg=0.0),
+        EmulatedA1(scene, seed=1, alpha_deg=3.0),
+    )
     out = {}
     for name, dev in (("flat", flat), ("tilted", tilted)):
         assert dev.receive(rplidar.request(Command.SCAN), 0.0) == rplidar.SCAN_DESCRIPTOR
@@ -162,7 +167,9 @@ def test_independent_rplidar_library_reads_the_emulator(emulator, monkeypatch):
         quality, angle, distance = (np.array(v) for v in zip(*scan, strict=False))
         assert 200 <= len(scan) <= 300  # ≈ 267 returns a rotation, less dropouts
         back = np.abs(angle - 180) < 3
-        assert np.median(distance[back] * np.abs(np.cos(np.radians(angle[back] - 180)))) == pytest.approx(720, abs=10)
+        assert np.median(
+            distance[back] * np.abs(np.cos(np.radians(angle[back] - 180)))
+        ) == pytest.approx(720, abs=10)
 
 
 def test_pty_really_refuses_dtr(emulator):
@@ -187,7 +194,9 @@ def _xor(data: bytes) -> int:
 def _sdk_conf(conf_type: int, mode: int | None, padded: bool) -> bytes:
     """GET_LIDAR_CONF as the SDK writes it: type u32 [+ mode u16]; the driver in the SDK's
     repository sends a 36-byte payload (type + 32 reserved), SDK 2.1.0 only what it needs."""
-    payload = conf_type.to_bytes(4, "little") + (b"" if mode is None else mode.to_bytes(2, "little"))
+    payload = conf_type.to_bytes(4, "little") + (
+        b"" if mode is None else mode.to_bytes(2, "little")
+    )
     if padded:
         payload = payload.ljust(36, b"\0")
     head = bytes((0xA5, 0x84, len(payload))) + payload
@@ -291,7 +300,11 @@ def test_official_sdk_startup_sequence_byte_for_byte(emulator, padded):
         port.write(bytes.fromhex("a525"))
 
     parser = rplidar.HostParser()
-    batches = [e for e in parser.feed(rplidar.ULTRA_DESCRIPTOR + data) if isinstance(e, rplidar.ScanSamples)]
+    batches = [
+        e
+        for e in parser.feed(rplidar.ULTRA_DESCRIPTOR + data)
+        if isinstance(e, rplidar.ScanSamples)
+    ]
     assert parser.dropped_bytes == 0
     angle = np.concatenate([b.angle_q6 for b in batches]) / 64.0
     dist = np.concatenate([b.distance_q2 for b in batches]) / 4000.0
@@ -303,7 +316,9 @@ def test_official_sdk_startup_sequence_byte_for_byte(emulator, padded):
     for deg, expected in ((180.0, 0.72), (90.0, 2.0), (270.0, 2.0)):
         near = (np.abs(angle - deg) < 3.0) & (dist > 0)
         assert near.sum() >= 20
-        assert np.median(dist[near] * np.abs(np.cos(np.radians(angle[near] - deg)))) == pytest.approx(expected, abs=0.01)
+        assert np.median(
+            dist[near] * np.abs(np.cos(np.radians(angle[near] - deg)))
+        ) == pytest.approx(expected, abs=0.01)
 
 
 # ----------------------------------------------------------------- sans-I/O: firmware, timing
@@ -346,7 +361,11 @@ def test_firmware_124_offers_boost_and_115_has_only_scan():
     assert dev.info.firmware == "1.24"
     conf = lambda t, m=None: answers(dev, rplidar.lidar_conf_request(t, m), 0.1)[1]  # noqa: E731
     assert conf(rplidar.ConfType.SCAN_MODE_COUNT).integer() == 3
-    assert [conf(rplidar.ConfType.SCAN_MODE_NAME, i).text() for i in range(3)] == ["Standard", "Express", "Boost"]
+    assert [conf(rplidar.ConfType.SCAN_MODE_NAME, i).text() for i in range(3)] == [
+        "Standard",
+        "Express",
+        "Boost",
+    ]
     assert conf(rplidar.ConfType.SCAN_MODE_TYPICAL).integer() == 2
     assert conf(rplidar.ConfType.SCAN_MODE_US_PER_SAMPLE, 2).q8() == 125.0
     _, batches, _, _ = scan_for(dev, rplidar.express_scan_request(2), 0.2, 1.0)
@@ -389,7 +408,10 @@ def test_stop_settles_for_1_ms_and_reset_boots_for_2_ms():
     assert dev.poll(0.6) == b"" and not dev.scanning
     dev.receive(rplidar.request(Command.STOP), 1.0)
     # Asked 0.5 ms after STOP: answered once the A1 has stopped, 1 ms after it.
-    assert dev.receive(rplidar.request(Command.GET_HEALTH) + rplidar.request(Command.GET_INFO), 1.0005) == b""
+    assert (
+        dev.receive(rplidar.request(Command.GET_HEALTH) + rplidar.request(Command.GET_INFO), 1.0005)
+        == b""
+    )
     assert dev.poll(1.0009) == b""
     events = rplidar.HostParser().feed(dev.poll(1.0010))
     assert isinstance(events[1], rplidar.DeviceHealth) and isinstance(events[3], rplidar.DeviceInfo)

@@ -101,7 +101,9 @@ def test_3d_slices_at_the_fixed_angle_match_the_demo_scene(emulator, links):
     for s in slices:
         d = s.distance_mm() / 1000.0
         ok = d > 0
-        pts.append(mount.points_from_samples(math.radians(4.0), np.radians(s.beta_q6()[ok] / 64), d[ok]))
+        pts.append(
+            mount.points_from_samples(math.radians(4.0), np.radians(s.beta_q6()[ok] / 64), d[ok])
+        )
         ranges.append(d[ok])
     p = to_world(np.concatenate(pts))
     assert len(p) > 150 and p[:, 2].max() > 0.4  # the fan rises 8°
@@ -111,8 +113,14 @@ def test_3d_slices_at_the_fixed_angle_match_the_demo_scene(emulator, links):
     assert near.mean() > 0.98
     # And the planar rest of the rotation at z = 0.15.
     chunks = sink.of(wire.PlanarScan)
-    q = np.concatenate([mount.planar_from_samples(np.radians(c.beta_q6() / 64), c.distance_mm() / 1000.0)[c.distance_mm() > 0]
-                        for c in chunks])
+    q = np.concatenate(
+        [
+            mount.planar_from_samples(np.radians(c.beta_q6() / 64), c.distance_mm() / 1000.0)[
+                c.distance_mm() > 0
+            ]
+            for c in chunks
+        ]
+    )
     q = to_world(q)
     assert np.allclose(q[:, 2], 0.15) and (scene_distance(q) < 0.03).mean() > 0.97
     assert sink.decoder.stats.bad_frames == 0 and sink.decoder.stats.lost_frames == 0
@@ -131,10 +139,14 @@ def test_2d_mode_sends_only_planar_scans_and_answers_config(emulator, links, mod
     assert sink.wait_for(lambda: len({c.rotation for c in sink.of(wire.PlanarScan)}) >= 4)
     assert sink.of(wire.ScanSlice) == []
     rotation = sorted({c.rotation for c in sink.of(wire.PlanarScan)})[2]
-    beta = np.concatenate([c.beta_q6() for c in sink.of(wire.PlanarScan) if c.rotation == rotation]) / 64
+    beta = (
+        np.concatenate([c.beta_q6() for c in sink.of(wire.PlanarScan) if c.rotation == rotation])
+        / 64
+    )
     assert per_turn[0] <= beta.size <= per_turn[1] and np.abs(beta).min() < 1.5  # the whole turn
     before, t0 = link.lidar_stats().samples, link.clock()
-    assert sink.wait_for(lambda: link.clock() > max(t0, connected + 0.3) + 2.0)  # a whole rate window
+    # a whole rate window
+    assert sink.wait_for(lambda: link.clock() > max(t0, connected + 0.3) + 2.0)
     stats, t1 = link.lidar_stats(), link.clock()
     assert stats.mode == scan and stats.firmware == "1.29" and stats.dropped_bytes == 0
     decoded = (stats.samples - before) / (t1 - t0)
@@ -148,7 +160,9 @@ def test_2d_mode_sends_only_planar_scans_and_answers_config(emulator, links, mod
     applied = [m for m in sink.of(wire.ConfigApplied) if m.config_id == 9][0]
     assert (applied.config.alpha_min_cdeg, applied.config.alpha_max_cdeg) == (0, 0)
     assert "alpha_max_cdeg" in applied.clamped.names()
-    assert sink.wait_for(lambda: sink.of(wire.Telemetry) and sink.of(wire.Telemetry)[-1].rotations >= 3)
+    assert sink.wait_for(
+        lambda: sink.of(wire.Telemetry) and sink.of(wire.Telemetry)[-1].rotations >= 3
+    )
     assert sink.of(wire.Heartbeat)
 
 
@@ -166,7 +180,9 @@ def test_older_firmware(emulator, links, firmware, mode, scan, fallback):
     assert sink.wait_for(lambda: len({c.rotation for c in sink.of(wire.PlanarScan)}) >= 3)
     if fallback:
         assert fallback in sink.states[-1][1]
-    assert link.scan_mode.samples_per_s == pytest.approx({"Boost": 8000, "Express": 4000, "Standard": 2000}[scan])
+    assert link.scan_mode.samples_per_s == pytest.approx(
+        {"Boost": 8000, "Express": 4000, "Standard": 2000}[scan]
+    )
 
 
 def test_session_stats_carry_the_lidar_scan(emulator, links):
@@ -192,7 +208,9 @@ def test_stalled_scan_is_restarted(emulator, links):
     with serial.Serial(path, 115200, timeout=0.1) as other:
         other.write(rplidar.request(rplidar.Command.STOP))
     stopped_at = len(sink.of(wire.PlanarScan))
-    assert sink.wait_for(lambda: any(e.code == wire.ErrorCode.LIDAR_TIMEOUT for e in sink.of(wire.Error)), timeout=4)
+    assert sink.wait_for(
+        lambda: any(e.code == wire.ErrorCode.LIDAR_TIMEOUT for e in sink.of(wire.Error)), timeout=4
+    )
     assert sink.wait_for(lambda: len(sink.of(wire.PlanarScan)) > stopped_at + 10, timeout=4)
     assert sink.wait_for(lambda: sink.of(wire.Telemetry)[-1].lidar_resyncs >= 1, timeout=2)
 
@@ -211,8 +229,10 @@ def test_vanished_port_is_lost_then_reconnected(emulator, links, tmp_path):
     _, new_path = emulator("--seed", "4")
     os.unlink(alias)
     os.symlink(new_path, alias)
-    assert sink.wait_for(lambda: sink.states[-1][0] is LinkState.CONNECTED and "reconnected" in sink.states[-1][1],
-                         timeout=8)
+    assert sink.wait_for(
+        lambda: sink.states[-1][0] is LinkState.CONNECTED and "reconnected" in sink.states[-1][1],
+        timeout=8,
+    )
     before = len(sink.of(wire.PlanarScan))
     assert sink.wait_for(lambda: len(sink.of(wire.PlanarScan)) > before + 5)
 

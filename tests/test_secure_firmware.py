@@ -44,7 +44,9 @@ def test_every_reset_is_a_new_epoch_and_no_uplink_nonce_repeats(firmware_elf):
 def _symbol(elf, name: str) -> int:
     """A RAM symbol's address (avr-nm)."""
     out = subprocess.run(["avr-nm", str(elf)], capture_output=True, text=True, check=True).stdout
-    return next(int(line.split()[0], 16) & 0xFFFF for line in out.splitlines() if line.endswith(" " + name))
+    return next(
+        int(line.split()[0], 16) & 0xFFFF for line in out.splitlines() if line.endswith(" " + name)
+    )
 
 
 @pytest.mark.parametrize("build", ["default", "secure_scans"])
@@ -86,7 +88,12 @@ def test_secure_commands_at_full_load_all_open_and_leave_a_fifth_of_the_ram(buil
     assert ring_overflows == 0
     security = gw.of(wire.LinkSecurity)[-1]
     assert security.keyed == 1 and security.epoch == 41
-    assert (security.bad_tag, security.replayed, security.too_old, security.unsecured) == (0, 0, 0, 0)
+    assert (security.bad_tag, security.replayed, security.too_old, security.unsecured) == (
+        0,
+        0,
+        0,
+        0,
+    )
     telemetry = gw.of(wire.Telemetry)
     assert security.accepted == sent and telemetry[-1].rx_ok == sent
     assert telemetry[-1].rx_bad == 0  # no frame corrupted on the line either
@@ -114,7 +121,9 @@ def test_pairing_works_over_usb_in_the_boot_window_and_never_over_the_radio(firm
         plain = wire.Decoder()
         errors = [m for ev in h.run_for(0.2) if isinstance(ev, UartTx) for m in plain.feed(ev.data)
                   if isinstance(m, wire.Error)]
-        assert (wire.ErrorCode.UNKNOWN_TYPE, wire.MsgType.PAIR) in [(e.code, e.detail) for e in errors]
+        assert (wire.ErrorCode.UNKNOWN_TYPE, wire.MsgType.PAIR) in [
+            (e.code, e.detail) for e in errors
+        ]
         assert parse_robot_eeprom(h.memory()[1])[0] is None
         h.uart_rx(b"\x00\x4d" + _pair_frame(key)[:-1] + b"\x00" + _pair_frame(key, 1),
                   start_cycle=h.cycle)  # a broken copy, then a good one
@@ -123,7 +132,9 @@ def test_pairing_works_over_usb_in_the_boot_window_and_never_over_the_radio(firm
         gw = GatewayEnd(key)
         gw.feed(h.run_for(0.5))
         assert len(gw.nonces) >= 3 and gw.end.stats.rejected.total() == 0
-        assert plain.feed(b"") == [] and not [m for m in gw.log if isinstance(m, wire.Heartbeat)] == []
+        assert (
+            plain.feed(b"") == [] and not [m for m in gw.log if isinstance(m, wire.Heartbeat)] == []
+        )
         # forgetting (an all-zero key) is pairing too; after the window nothing pairs
         h.run_for(4.5)
         h.uart_rx(_pair_frame(bytes(32), 2), start_cycle=h.cycle)

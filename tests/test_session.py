@@ -46,7 +46,9 @@ def robot_frames(messages, first_seq=0):
 def make_slice(alpha_cdeg=1000, beta_deg=(-10, -5, 0, 5, 10), dist_mm=(1000, 0, 1200, 1500, 2000),
                flags=0, step=0, rotation=0):
     beta_q6 = np.round(np.asarray(beta_deg, float) * 64).astype(int)
-    return p.ScanSlice.from_samples(rotation, step, flags, alpha_cdeg, alpha_cdeg, beta_q6, np.asarray(dist_mm))
+    return p.ScanSlice.from_samples(
+        rotation, step, flags, alpha_cdeg, alpha_cdeg, beta_q6, np.asarray(dist_mm)
+    )
 
 
 def connected_session(mount=None, **kw):
@@ -70,7 +72,9 @@ def test_slice_reconstructs_with_mount_and_pose():
     assert len(pts) == 4  # the no-return (0 mm) sample is dropped
     beta = sl.beta_q6()[sl.distance_mm() > 0] / 64.0
     dist = sl.distance_mm()[sl.distance_mm() > 0] / 1000.0
-    expected = to_odom(mount.points_from_samples(math.radians(10.0), np.radians(beta), dist), 1.5, -0.25, 0.785)
+    expected = to_odom(
+        mount.points_from_samples(math.radians(10.0), np.radians(beta), dist), 1.5, -0.25, 0.785
+    )
     np.testing.assert_allclose(pts.xyz, expected, atol=1e-5)
     assert np.all(pts.kind == KIND_MIRRORED) and np.all(pts.t == 1.0)
     st = s.stats()
@@ -89,7 +93,8 @@ def test_counters_for_loss_garbage_and_corruption():
     frames = [p.encode(make_slice(), seq) for seq in range(6)]
     corrupt = bytearray(frames[3])
     corrupt[12] ^= 0x40
-    stream = frames[0] + b"\x00garbage\xff" * 3 + frames[1] + bytes(corrupt) + frames[5]  # 2, 4 never sent
+    # 2, 4 never sent
+    stream = frames[0] + b"\x00garbage\xff" * 3 + frames[1] + bytes(corrupt) + frames[5]
     feed(s, link, stream, t=0.5)
     st = s.stats()
     assert st.frames == 3 and st.slices == 3
@@ -105,7 +110,12 @@ def test_sweep_time_sweeps_and_rates():
     for rotation in range(30):
         flags = p.SliceFlag.FIRST_OF_SWEEP if rotation % 10 == 0 else 0
         t = rotation * 0.125
-        feed(s, link, robot_frames([make_slice(flags=flags, rotation=rotation)], first_seq=rotation), t=t)
+        feed(
+            s,
+            link,
+            robot_frames([make_slice(flags=flags, rotation=rotation)], first_seq=rotation),
+            t=t,
+        )
     st = s.stats()
     assert st.sweeps == 3 and st.sweep_time_s == pytest.approx(1.25)
     assert st.slices_per_s == pytest.approx(8.0, rel=0.1)
@@ -219,8 +229,10 @@ def test_a_silent_robot_costs_one_perception_update_a_second_until_it_talks_agai
     before = [t for t in runs if t < lost_at]
     after = [t for t in runs if t > lost_at + 0.2]
     assert len(before) >= 10                      # the 10 Hz floor while the link is up
-    assert 3 <= len(after) <= 5, after            # ~1 Hz while it is lost (4.3 s of it)
-    assert all(b - a >= SILENT_PERCEPTION_PERIOD_S - 0.011 for a, b in zip(after, after[1:], strict=False))
+    assert 3 <= len(after) <= 5, after  # ~1 Hz while it is lost (4.3 s of it)
+    assert all(
+        b - a >= SILENT_PERCEPTION_PERIOD_S - 0.011 for a, b in zip(after, after[1:], strict=False)
+    )
     runs.clear()
     feed(s, link, robot_frames([p.Heartbeat(6000, 0)], first_seq=2), t=6.01)
     for i in range(602, 631):
@@ -248,10 +260,20 @@ def test_planar_chunks_make_one_latest_scan():
 
 def test_robot_errors_and_state_become_events():
     link, s = connected_session()
-    s.arbiter.take_manual(link.clock())   # driving: the robot's watchdog stopping it is a fault
-    feed(s, link, robot_frames([p.Error(p.ErrorCode.DRIVE_TIMEOUT, 0), p.Error(p.ErrorCode.RESET, 4),
-                                p.Error(p.ErrorCode.LIDAR_TIMEOUT, 0),
-                                p.Heartbeat(5, p.State.ESTOP_LATCHED | p.State.LINK_LOST)]), t=1.0)
+    s.arbiter.take_manual(link.clock())  # driving: the robot's watchdog stopping it is a fault
+    feed(
+        s,
+        link,
+        robot_frames(
+            [
+                p.Error(p.ErrorCode.DRIVE_TIMEOUT, 0),
+                p.Error(p.ErrorCode.RESET, 4),
+                p.Error(p.ErrorCode.LIDAR_TIMEOUT, 0),
+                p.Heartbeat(5, p.State.ESTOP_LATCHED | p.State.LINK_LOST),
+            ]
+        ),
+        t=1.0,
+    )
     texts = [(e.kind, e.text) for e in s.events.recent()]
     assert ("error", "robot stopped its motors: no DRIVE for 500 ms while driving") in texts
     assert ("info", "robot booted (MCUSR 0x04)") in texts
@@ -284,7 +306,12 @@ def test_failing_subscriber_does_not_break_the_session():
 def test_two_sessions_are_independent():
     (la, a), (lb, b) = connected_session(), connected_session(mount=Mount(mirror_offset=0.08))
     feed(a, la, robot_frames([make_slice()] * 3), t=1.0)
-    feed(b, lb, b"\x00" * 50 + robot_frames([p.Odometry(0, 1000, 0, 0), make_slice(alpha_cdeg=500)]), t=2.0)
+    feed(
+        b,
+        lb,
+        b"\x00" * 50 + robot_frames([p.Odometry(0, 1000, 0, 0), make_slice(alpha_cdeg=500)]),
+        t=2.0,
+    )
     a.drive(100, 0)
     sa, sb = a.stats(), b.stats()
     assert (sa.slices, sa.points, sa.discarded_bytes, sa.frames) == (1 * 3, 12, 0, 3)
@@ -380,7 +407,9 @@ def test_robot_reboot_clears_points_in_the_old_odometry_frame():
     assert len(s.points) == 4
     events = []
     s.events.subscribe(events.append)
-    feed(s, link, robot_frames([p.Error(p.ErrorCode.RESET, 0x01), make_slice()], first_seq=2), t=2.0)
+    feed(
+        s, link, robot_frames([p.Error(p.ErrorCode.RESET, 0x01), make_slice()], first_seq=2), t=2.0
+    )
     pts = s.points.snapshot()
     # only the slice after the boot is kept, reconstructed at the restarted (zero) pose
     assert len(pts) == 4 and np.all(pts.t == 2.0)
@@ -415,7 +444,12 @@ def test_set_mount_drops_old_points_and_places_new_ones_with_the_new_rig():
 
 def test_obstacle_verdict_follows_a_slice_at_once_not_at_the_next_tick():
     link, s = connected_session()
-    feed(s, link, robot_frames([make_slice(alpha_cdeg=500, dist_mm=(800, 800, 800, 800, 800))]), t=1.003)
+    feed(
+        s,
+        link,
+        robot_frames([make_slice(alpha_cdeg=500, dist_mm=(800, 800, 800, 800, 800))]),
+        t=1.003,
+    )
     result = s.snapshot(points=False).perception
     assert result is not None and result.t == 1.003       # no on_tick has run
     assert result.obstacles and s.stats().verdict_ms_p50 > 0
@@ -437,7 +471,12 @@ def test_the_arbiter_sees_the_verdict_before_the_clustering_runs():
         seen.append(s.snapshot(points=False).perception)
         return cluster(*args, **kwargs)
     s.perception._obstacles = spying
-    feed(s, link, robot_frames([make_slice(alpha_cdeg=500, dist_mm=(800, 800, 800, 800, 800))]), t=1.003)
+    feed(
+        s,
+        link,
+        robot_frames([make_slice(alpha_cdeg=500, dist_mm=(800, 800, 800, 800, 800))]),
+        t=1.003,
+    )
     latest = s.snapshot(points=False).perception
     assert len(seen) == 1 and seen[0] is latest and latest.t == 1.003  # published first …
     assert latest.obstacles and s.stats().perception_updates == 1     # … boxes settled after

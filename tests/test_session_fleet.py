@@ -32,8 +32,16 @@ def test_planar_rotation_is_built_once_yet_each_chunk_keeps_its_own_pose():
     betas = np.arange(30 * 64, 210 * 64, 64)     # 180 samples: three chunks of 60
     dist = 1500 + (np.arange(len(betas)) * 7) % 900
     dist[[3, 70, 150]] = 0                        # no-returns in every chunk
-    chunks = [p.PlanarScan.from_samples(4, k, p.PlanarFlag.LAST_CHUNK if k == 2 else 0,
-                                        betas[60 * k:60 * k + 60], dist[60 * k:60 * k + 60]) for k in range(3)]
+    chunks = [
+        p.PlanarScan.from_samples(
+            4,
+            k,
+            p.PlanarFlag.LAST_CHUNK if k == 2 else 0,
+            betas[60 * k : 60 * k + 60],
+            dist[60 * k : 60 * k + 60],
+        )
+        for k in range(3)
+    ]
     poses = [(0.0, 0.0, 0.0), (0.25, -0.1, 0.3), (0.25, -0.1, 0.3)]
     seq = 0
     for k, chunk in enumerate(chunks):
@@ -44,7 +52,9 @@ def test_planar_rotation_is_built_once_yet_each_chunk_keeps_its_own_pose():
         if k < 2:
             assert s.planar.get() is None            # nothing published before the last chunk
     scan = s.planar.get()
-    expected = np.concatenate([_chunk_points(mount, c, pose) for c, pose in zip(chunks, poses, strict=False)])
+    expected = np.concatenate(
+        [_chunk_points(mount, c, pose) for c, pose in zip(chunks, poses, strict=False)]
+    )
     assert scan.rotation == 4 and scan.t == 0.1
     assert np.array_equal(scan.xyz, expected)        # bit for bit what chunk-by-chunk gives
     assert s.stats().planar_scans == 1 and s.stats().planar_points == 177
@@ -55,15 +65,24 @@ def test_an_unfinished_rotation_is_published_when_the_next_begins_and_dropped_on
     betas = np.arange(40 * 64, 100 * 64, 64)
     dist = np.full(len(betas), 1000)
     feed(s, link, robot_frames([p.PlanarScan.from_samples(1, 0, 0, betas, dist)]), t=0.1)
-    feed(s, link, robot_frames([p.PlanarScan.from_samples(2, 0, 0, betas, dist)], first_seq=1), t=0.2)
+    feed(
+        s, link, robot_frames([p.PlanarScan.from_samples(2, 0, 0, betas, dist)], first_seq=1), t=0.2
+    )
     scan = s.planar.get()
     assert scan.rotation == 1 and len(scan.xyz) == 60
     assert s.stats().planar_scans == 0                # not a complete (last-flagged) rotation
     # a boot drops the half-collected rotation 2: rotation 3's last chunk is published alone
     feed(s, link, robot_frames([p.Error(p.ErrorCode.RESET, 0)], first_seq=2), t=0.3)
     assert s.planar.get() is None
-    feed(s, link, robot_frames([p.PlanarScan.from_samples(2, 1, p.PlanarFlag.LAST_CHUNK, betas[:10], dist[:10])],
-                               first_seq=3), t=0.4)
+    feed(
+        s,
+        link,
+        robot_frames(
+            [p.PlanarScan.from_samples(2, 1, p.PlanarFlag.LAST_CHUNK, betas[:10], dist[:10])],
+            first_seq=3,
+        ),
+        t=0.4,
+    )
     assert len(s.planar.get().xyz) == 10
 
 
@@ -71,15 +90,18 @@ def test_an_unfinished_rotation_is_published_when_the_next_begins_and_dropped_on
 
 def test_on_tick_returns_the_next_deadline_of_its_timers():
     link, s = connected_session()
-    assert s.on_tick(0.0) == pytest.approx(0.05)                # drive (50 ms) before perception (100 ms), heartbeat (200 ms)
-    assert s.on_tick(0.05) == pytest.approx(0.1)                # drive and perception floor both at 0.1
+    # drive (50 ms) before perception (100 ms), heartbeat (200 ms)
+    assert s.on_tick(0.0) == pytest.approx(0.05)
+    # drive and perception floor both at 0.1
+    assert s.on_tick(0.05) == pytest.approx(0.1)
     link.t = 0.07
     s.set_config(p.ScanConfig(-3000, 3000, 0, 2000, 100, 20, 2, 1))   # the retry is due at 0.57
     assert s.on_tick(0.1) == pytest.approx(0.15)
     for t in (0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5):
         assert s.on_tick(t) == pytest.approx(t + 0.05)
     assert [type(m).__name__ for m in link.take_sent()].count("ConfigSet") == 1
-    assert s.on_tick(0.55) == pytest.approx(0.57)                 # the retry comes before the next drive
+    # the retry comes before the next drive
+    assert s.on_tick(0.55) == pytest.approx(0.57)
     s.on_tick(0.57)
     assert [type(m).__name__ for m in link.take_sent()].count("ConfigSet") == 1  # resent
 
@@ -95,8 +117,19 @@ class CountingSession(RobotSession):
 
 def _slice_every(s, link, times, seq0=0):
     for k, t in enumerate(times):
-        feed(s, link, robot_frames([p.ScanSlice.from_samples(k & 0xFFFF, 0, 0, 1000, 1000, np.array([0, 64]),
-                                                              np.array([1500, 1600]))], first_seq=seq0 + k), t=t)
+        feed(
+            s,
+            link,
+            robot_frames(
+                [
+                    p.ScanSlice.from_samples(
+                        k & 0xFFFF, 0, 0, 1000, 1000, np.array([0, 64]), np.array([1500, 1600])
+                    )
+                ],
+                first_seq=seq0 + k,
+            ),
+            t=t,
+        )
         s.on_tick(t)
 
 
@@ -117,7 +150,8 @@ def test_perception_on_demand_follows_auto_mode_and_viewers():
     assert s.update_times[-1] == 3.0                            # AUTO gets a verdict at once
     before = len(s.update_times)
     _slice_every(s, link, [round(3.0 + 0.1 * k, 3) for k in range(1, 11)], seq0=30)
-    assert len(s.update_times) - before >= 10                   # every batch (≥ 50 ms apart) in AUTO
+    # every batch (≥ 50 ms apart) in AUTO
+    assert len(s.update_times) - before >= 10
     s.arbiter.stop(4.0)
     assert not s.perception_needed
     release = s.want_perception()                               # a viewer opens the obstacles panel
@@ -133,5 +167,6 @@ def test_without_an_idle_period_perception_is_always_at_full_rate():
     s._bench_init()
     s.on_link_state(LinkState.CONNECTED, "by hand")
     _slice_every(s, link, [round(0.1 * k, 3) for k in range(1, 21)])
-    assert s.perception_needed and len(s.update_times) >= 20    # the terminal's behaviour, unchanged
+    # the terminal's behaviour, unchanged
+    assert s.perception_needed and len(s.update_times) >= 20
     assert s.stats().perception_updates == len(s.update_times)
