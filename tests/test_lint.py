@@ -1,7 +1,5 @@
 """The lint and the types configured in pyproject.toml ([tool.ruff], [tool.mypy]) hold over the
 Python sources.
-
-E501 is left out until the long lines are wrapped (see the comment in pyproject.toml).
 """
 
 import os
@@ -20,8 +18,6 @@ def test_ruff_check_is_clean():
             "ruff",
             "check",
             "--no-cache",
-            "--extend-ignore",
-            "E501",
             "app",
             "widgets",
             "backend",
