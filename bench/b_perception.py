@@ -107,7 +107,8 @@ def session_store_update(repeats: int):
         for _ in range(repeats):
             start = time.perf_counter()
             session.update_perception(t)
-            to_verdict.append(session._verdict_published - start)  # stamped by the verdict
+            # stamped by the verdict
+            to_verdict.append(session.perception_cadence.verdict_published - start)
         return seconds, to_verdict, result.n_points
 
 

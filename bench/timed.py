@@ -42,30 +42,30 @@ class TimedSession(RobotSession):
 
     @property
     def slice_count(self) -> int:
-        return self._slices
+        return self.counters.slices
 
     def _stamp_stored(self) -> None:
-        missing = self._slices - len(self.stored_at)
+        missing = self.counters.slices - len(self.stored_at)
         if missing > 0:
             self.stored_at.extend([time.perf_counter()] * missing)
 
     def on_bytes(self, data, t):
-        before = self._slices
+        before = self.counters.slices
         self._bench_in_bytes = True
         try:
             super().on_bytes(data, t)
         finally:
             self._bench_in_bytes = False
         self._stamp_stored()
-        if self._slices != before:
+        if self.counters.slices != before:
             self.slice_stored.set()
 
     def update_perception(self, t):
         if self._bench_in_bytes:
             self._stamp_stored()
         if not self.perception_enabled:
-            return self._perception_result
-        self._bench_included = included = self._slices
+            return self.perception_cadence.result
+        self._bench_included = included = self.counters.slices
         result = super().update_perception(t)
         self.updates.append((included, time.perf_counter()))
         return result
@@ -73,10 +73,10 @@ class TimedSession(RobotSession):
     def _publish_verdict(self, result):
         self._bench_verdict_slices = self._bench_included
         super()._publish_verdict(result)   # a reacting DRIVE goes out in here
-        self.verdicts.append((self._bench_included, self._verdict_published))
+        self.verdicts.append((self._bench_included, self.perception_cadence.verdict_published))
 
     def _send_drive(self, command, drive, t):
-        seq = self._encoder.seq
+        seq = self.wire.encoder.seq
         super()._send_drive(command, drive, t)
         self.drives_sent.append((seq, time.perf_counter(), self._bench_verdict_slices))
 

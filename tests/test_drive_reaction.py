@@ -74,7 +74,7 @@ class Robot:
         while self.next_tick < t - 1e-9:
             self.link.t = self.next_tick
             keepalive = (
-                self.next_tick + 1e-6 >= self.session._next_drive_t
+                self.next_tick + 1e-6 >= self.session.drive_cadence.next_drive_t
             )  # the 20 Hz stream's turn
             self.session.on_tick(self.next_tick)
             self._take(self.next_tick, "keepalive" if keepalive else "tick")
@@ -170,7 +170,8 @@ def test_without_reactions_the_same_slice_waits_for_the_tick():
 
 def _just_after_a_keepalive(robot: Robot, t: float) -> float:
     robot.ticks_until(t)
-    robot.ticks_until(robot.session._next_drive_t + 0.001)  # up to just after a keep-alive
+    # up to just after a keep-alive
+    robot.ticks_until(robot.session.drive_cadence.next_drive_t + 0.001)
     return robot.last_drive_t
 
 

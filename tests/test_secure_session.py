@@ -66,12 +66,12 @@ def test_secure_commands_are_spaced_and_none_is_lost_or_stale(keyed):
     assert not ticks
     session.set_config(cfg)  # the same instant: waits
     assert ticks == [1.0]
-    session._send(wire.Drive(100, 0, wire.DriveMode.MANUAL))
-    session._send(wire.Drive(200, 0, wire.DriveMode.MANUAL))  # a newer setpoint replaces it
+    session.wire.send(wire.Drive(100, 0, wire.DriveMode.MANUAL))
+    session.wire.send(wire.Drive(200, 0, wire.DriveMode.MANUAL))  # a newer setpoint replaces it
     assert len(written) == 1
     for k in range(1, 8):  # link ticks every 5 ms (the links tick at least every 10 ms)
         clock["t"] = 1.0 + 0.005 * k
-        session._send_spaced(clock["t"])
+        session.wire.send_spaced(clock["t"])
     session.estop(True)  # ESTOP never waits
     got = _opened(key, written)
     times = [t for t, _ in written]

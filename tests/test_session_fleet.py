@@ -158,7 +158,7 @@ def test_perception_on_demand_follows_auto_mode_and_viewers():
     assert s.perception_needed
     release()
     release()                                                   # releasing twice counts once
-    assert not s.perception_needed and s._perception_viewers == 0
+    assert not s.perception_needed and s.perception_cadence.viewers == 0
 
 
 def test_without_an_idle_period_perception_is_always_at_full_rate():

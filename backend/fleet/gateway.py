@@ -87,8 +87,8 @@ def state_document(session: RobotSession, gateway: str, full: bool = True) -> di
         # read-only attributes the session replaces whole (tuples, a frozen message)
         t, pose, telemetry, detail = (
             session._now,
-            session._pose,
-            session._telemetry,
+            session.reports.pose,
+            session.reports.telemetry,
             session._link_detail,
         )
     document = {
@@ -337,7 +337,8 @@ class FleetGateway:
             image = now >= robot.occupancy_due
             if image:
                 robot.occupancy_due = now + OCCUPANCY_PERIOD_S
-            document = perception_document(result, session._verdict_published, image)
+            published = session.perception_cadence.verdict_published
+            document = perception_document(result, published, image)
             robot.pub["perception"].put(zlib.compress(codec.dumps(document), 1))
 
     def _publish(self, robot: _Served) -> None:

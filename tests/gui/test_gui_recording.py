@@ -35,7 +35,7 @@ def test_ctrl_r_records_every_channel_and_shows_time_and_size(qtbot, window, tmp
         prefix + t for t in ("/points", "/scan", "/tf", "/mode", "/link/rx", "/link/tx")
     } <= topics(path)
     # the session writes no more to it, and records again into a new file
-    assert session._capture is None
+    assert session.wire.capture is None
     stored = session.points.appended
     control.start(tmp_path / "second.mcap")
     # the schemas alone pass 2 kB: wait for new points too, or the file may hold none
