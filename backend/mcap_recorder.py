@@ -447,7 +447,7 @@ class RobotChannels:
     def detach(self) -> None:
         """The publisher closes: leave the session (its capture slot) as if never attached."""
         self.finish()
-        if getattr(self.session, "_capture", None) is self:   # not a newer capture
+        if self.session.wire.capture is self:   # not a newer capture
             self.session.stop_capture()
 
     def report(self, text: str) -> None:

@@ -437,3 +437,26 @@ def test_random_single_bit_noise_does_not_cry_wolf(pty, seed):
     assert stats.frames_corrupt >= 50 and stats.frames_lost >= 50  # the noise was real
     assert not _burst_warnings(session)
     assert stats.loss_bursts <= 3
+
+
+@pytest.mark.parametrize("stopped_s, lost", [(3.0, False), (0.5, True)])
+def test_a_write_timeout_after_a_stopped_process_is_not_a_lost_port(monkeypatch, stopped_s, lost):
+    """pyserial checks its write deadline after os.write(): a process stopped inside the call
+    (SIGSTOP) comes back "Write timeout" seconds late with the bytes written — not a stuck
+    port, which raises at the 0.5 s deadline."""
+    from backend.links import serial_link
+
+    clock = [100.0]
+    monkeypatch.setattr(serial_link.time, "monotonic", lambda: clock[0])
+
+    class StoppedMidWrite:
+        def write(self, data):
+            clock[0] += stopped_s
+            raise serial.SerialTimeoutException("Write timeout")
+
+    link = open_link("serial:///dev/null-mirrorscan-test")
+    if lost:
+        with pytest.raises(serial.SerialTimeoutException):
+            link._send(StoppedMidWrite(), b"frame")
+    else:
+        link._send(StoppedMidWrite(), b"frame")

@@ -21,6 +21,7 @@ from __future__ import annotations
 import errno
 import logging
 import os
+import time
 
 import serial
 
@@ -33,6 +34,7 @@ from .base import LinkError, StreamLink
 DEFAULT_BAUD = 115200
 READ_TIMEOUT_S = 0.005
 READ_MAX = 4096
+WRITE_TIMEOUT_S = 0.5  # a write the port has not taken by then: the port is stuck (LOST)
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +113,8 @@ class SerialLink(StreamLink):
         exclusive = {"exclusive": True} if os.name == "posix" else {}
         try:
             ser = serial.Serial(
-                self.port, self.baud, timeout=READ_TIMEOUT_S, write_timeout=0.5, **exclusive
+                self.port, self.baud, timeout=READ_TIMEOUT_S, write_timeout=WRITE_TIMEOUT_S,
+                **exclusive,
             )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"cannot open serial port {self.port}: {self.reason(exc)}") from None
@@ -141,7 +144,18 @@ class SerialLink(StreamLink):
         return first + ser.read(min(waiting, READ_MAX)) if waiting else first
 
     def _send(self, ser, data: bytes) -> None:
-        ser.write(data)
+        started = time.monotonic()
+        try:
+            ser.write(data)
+        except serial.SerialTimeoutException:
+            # pyserial checks its deadline after each os.write(), so a process stopped inside
+            # the call (SIGSTOP, a debugger, a paused VM) comes back "Write timeout" with the
+            # bytes written. A port that is really stuck raises at the deadline, not seconds
+            # past it: only that one is a lost link.
+            if time.monotonic() - started < 2 * WRITE_TIMEOUT_S:
+                raise
+            log.info("serial port %s: the process was stopped during a write (%.1f s); "
+                     "carrying on", self.port, time.monotonic() - started)
 
     def _disconnect(self, ser) -> None:
         if os.name == "posix":
