@@ -23,7 +23,9 @@ def test_the_robot_panel_applies_an_edited_profile(qtbot, window, tmp_path):
     assert (round(rect.width(), 3), round(rect.height(), 3)) == (0.52, 0.35)
     qtbot.waitUntil(lambda: snapshot(window).perception is not None
                     and snapshot(window).perception.params.robot_width_m == 0.52, timeout=5000)
-    assert any("robot profile" in line for line in window.log.lines())
+    # the event reaches the log through the GUI's event queue: it may come a frame later
+    qtbot.waitUntil(lambda: any("robot profile" in line for line in window.log.lines()),
+                    timeout=5000)
     assert window.settings.robot_profile().width_m == 0.52      # remembered for real robots
 
 
