@@ -59,6 +59,9 @@ DEFAULT_GATEWAY = "backend.gateway:Gateway"
 _PACKAGE_ROOT = str(Path(__file__).resolve().parent.parent)  # so the child imports this backend
 ARBITER_COMMANDS = frozenset({"take_manual", "stop", "engage_auto", "manual_setpoint",
                               "set_limits", "set_speed_cap", "estop", "reset_estop"})
+# where each timed command takes its `now` (backend.control.Arbiter's signatures)
+_NOW_ARGUMENT = {"take_manual": 0, "stop": 0, "engage_auto": 0, "estop": 0, "reset_estop": 0,
+                 "manual_setpoint": 2}
 
 
 class BackendGone(LinkError):
@@ -565,7 +568,18 @@ class _Backend:
     def arbiter(self, name: str, command: str, *args, **kwargs):
         if command not in ARBITER_COMMANDS:
             raise ValueError(f"unknown arbiter command {command!r}")
-        return getattr(self.sessions[name].arbiter, command)(*args, **kwargs)
+        session = self.sessions[name]
+        at = _NOW_ARGUMENT.get(command)
+        if at is not None:
+            # The terminal read `now` one round trip earlier, and frames it got in between were
+            # built later than that: a mode change stamped with it would not keep those frames'
+            # older mode off the screen (the window's _mode_event_t). Stamp it when it happens.
+            live = session.link.clock()
+            if "now" in kwargs:
+                kwargs["now"] = max(kwargs["now"], live)
+            elif len(args) > at:
+                args = (*args[:at], max(args[at], live), *args[at + 1:])
+        return getattr(session.arbiter, command)(*args, **kwargs)
 
     def fetch(self, name: str, attribute: str):
         return getattr(self.sessions[name], attribute)

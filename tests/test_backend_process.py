@@ -192,3 +192,21 @@ def test_robots_reconnecting_at_once_after_a_crash_share_one_new_backend(backend
     assert backend.generation == 2 and sorted(s.name for s in backend.sessions) == ["r0", "r1"]
     for session in sessions:
         wait_for(lambda s=session: len(s.snapshot().points) > 0, what=f"points of {session.name}")
+
+
+def test_a_mode_change_is_stamped_when_the_backend_carries_it_out(backend):
+    """The terminal reads the clock a round trip before its command arrives, and frames built
+    in between are later than that: the transition takes the clock of its execution, so the
+    window's rule "no frame older than the last transition" keeps their old mode off screen."""
+    session = backend.connect("sim://demo", speed=8)
+    events = []
+    session.events.subscribe(events.append)
+    wait_for(lambda: session.link.clock() > 1.0, what="the link clock running")
+    stale = session.link.clock()
+    later = wait_for(lambda: (t := session.snapshot(points=False).t) > stale + 0.2 and t,
+                     what="a frame built after the stale clock reading")
+    session.arbiter.take_manual(stale)
+    assert session.snapshot(points=False).mode is Mode.MANUAL
+    change = wait_for(lambda: next((e for e in events if e.kind == "mode"
+                                    and e.data.get("to") == "MANUAL"), None), what="the event")
+    assert change.t >= later  # not `stale`: that frame's IDLE would have passed the window's rule
