@@ -41,7 +41,9 @@ def _holds(qtbot, window, mode: Mode) -> bool:
 
 @pytest.mark.parametrize("key_held", [False, True], ids=["no-key", "key-held"])
 def test_switches_out_of_manual_hold(qtbot, window, key_held):
-    connect_sim(qtbot, window, speed=4)
+    # real time: at 4x the robot's 500 ms DRIVE watchdog is 125 ms of wall time, which a link
+    # thread stalled under load can miss (a ROBOT_STOPPED -> IDLE no operator asked for)
+    connect_sim(qtbot, window, speed=1)
     drive, target = window.drive, window.view3d.gl
     # (name, the key held in MANUAL, the button clicked, the mode that must hold); run in this
     # order each try: MANUAL → AUTO, AUTO → MANUAL → AUTO, MANUAL → IDLE (un-toggling)
