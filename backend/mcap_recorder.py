@@ -359,20 +359,12 @@ class RobotChannels:
         ctx = publisher.context
         raw_schema = foxglove.Schema(name=RAW_SCHEMA, encoding="", data=b"")
         meta = {"robot": session.name, "uri": session.link.uri}
-        self.rx = foxglove.Channel(
-            f"/{prefix}/link/rx",
-            message_encoding=RAW_ENCODING,
-            schema=raw_schema,
-            context=ctx,
-            metadata={**meta, "direction": "rx"},
-        )
-        self.tx = foxglove.Channel(
-            f"/{prefix}/link/tx",
-            message_encoding=RAW_ENCODING,
-            schema=raw_schema,
-            context=ctx,
-            metadata={**meta, "direction": "tx"},
-        )
+        def raw_channel(direction: str) -> foxglove.Channel:
+            return foxglove.Channel(f"/{prefix}/link/{direction}", message_encoding=RAW_ENCODING,
+                                    schema=raw_schema, context=ctx,
+                                    metadata={**meta, "direction": direction})
+
+        self.rx, self.tx = raw_channel("rx"), raw_channel("tx")
         self.points = PointCloudChannel(f"/{prefix}/points", context=ctx)
         self.scan = LaserScanChannel(f"/{prefix}/scan", context=ctx)
         self.tf = FrameTransformsChannel(f"/{prefix}/tf", context=ctx)
